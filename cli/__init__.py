@@ -1,0 +1,1 @@
+"""viewsel's command-line interface (typer)."""

@@ -1,0 +1,189 @@
+"""viewsel's command line: one thin command per stage, run-all, config-schema.
+
+Each command parses its arguments, loads the config, calls one function of the
+pipeline and prints what it returns. Stage modules (and their heavy imports:
+open3d, pybullet, ompl, pymoo) are imported inside the commands, never at
+start-up. Bad input ends in one line on stderr and exit code 2; ``--verbose``
+shows the traceback.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import json
+import sys
+import traceback
+from pathlib import Path
+from typing import Callable, Optional
+
+import typer
+from rich.console import Console
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    rich_markup_mode="rich",
+    help="Plan where supervising robots' cameras should stand to watch a construction robot pick and place building elements.",
+)
+
+console = Console()
+err_console = Console(stderr=True)
+_state = {"verbose": False}
+
+RUN_CONFIG_NAME = "run_config.yaml"
+
+
+def _stage_help(section: str) -> str:
+    """The config keys of one section, for a command's --help (read from the pydantic models)."""
+    from viewsel.pipeline import config as cfgmod
+
+    model = cfgmod.RunConfig.model_fields[section].annotation
+    lines = [f"[b]Config section `{section}`[/b] (see `viewsel config-schema`):", ""]
+    for name, field in model.model_fields.items():
+        default = field.get_default(call_default_factory=True)
+        lines.append(f"[cyan]{section}.{name}[/cyan] = {default!r}: {field.description or ''}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _guard(fn: Callable) -> Callable:
+    """Turn ViewselError into one line + exit 2, Ctrl-C into a short note + exit 130."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from viewsel.pipeline.errors import ViewselError
+
+        try:
+            return fn(*args, **kwargs)
+        except ViewselError as e:
+            if _state["verbose"]:
+                err_console.print(traceback.format_exc(), markup=False, highlight=False)
+            err_console.print(f"error: {e}", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(2)
+        except KeyboardInterrupt:
+            err_console.print("interrupted: finished files are kept, nothing was left half-written", markup=False)
+            raise typer.Exit(130)
+        except typer.Exit:
+            raise
+        except Exception as e:  # a bug in viewsel, not bad input
+            if _state["verbose"]:
+                err_console.print(traceback.format_exc(), markup=False, highlight=False)
+            err_console.print(f"internal error: {type(e).__name__}: {e} (run with --verbose for the traceback)",
+                              markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(1)
+
+    return wrapper
+
+
+def _load_config(config: Optional[Path], run_dir: Optional[Path] = None):
+    """The config given, else the one the run folder was made with."""
+    from viewsel.pipeline.config import load_config
+    from viewsel.pipeline.errors import ViewselError
+
+    if config is not None:
+        return load_config(config)
+    if run_dir is not None and (run_dir / RUN_CONFIG_NAME).exists():
+        return load_config(run_dir / RUN_CONFIG_NAME)
+    raise ViewselError("no config given; pass --config C (for example configs/case_study.yaml)")
+
+
+def _stage(module: str):
+    return importlib.import_module(f"viewsel.pipeline.{module}")
+
+
+def _print(result) -> None:
+    if result is None:
+        return
+    if isinstance(result, str):
+        console.print(result, markup=False, highlight=False, soft_wrap=True)
+    else:
+        console.print(result)
+
+
+@app.callback()
+def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the traceback when a command fails.")):
+    _state["verbose"] = verbose
+
+
+ConfigOpt = typer.Option(None, "--config", "-c", help="The run config (YAML). Default: the run folder's run_config.yaml.",
+                         exists=False, dir_okay=False)
+
+
+@app.command("extract-bim", epilog=_stage_help("extract_bim"))
+@_guard
+def extract_bim_cmd(
+    bim_file: Path = typer.Argument(..., help="The BIM: Rhino .3dm, IFC .ifc or viewsel .yaml scene."),
+    out: Path = typer.Option(..., "--out", "-o", help="The run folder; writes OUT/bim/."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="The run config (YAML); default: DESIGN §5's defaults."),
+):
+    """Extract the BIM's as-built, materials and targets into bim/scene.json, bim/meshes/ and the grid M(E)."""
+    from viewsel.pipeline.config import default_config, load_config
+
+    cfg = load_config(config) if config is not None else default_config(bim_file)
+    _print(_stage("extract_bim").run(bim_file, out, cfg))
+
+
+@app.command("plan", epilog=_stage_help("plan"))
+@_guard
+def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/)."), config: Optional[Path] = ConfigOpt):
+    """Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."""
+    _print(_stage("plan").run(run_dir, _load_config(config, run_dir)))
+
+
+def _op_command(name: str, module: str, section: str, doc: str):
+    def cmd(op_dir: Path = typer.Argument(..., help="An op folder: RUN_DIR/ops/NN_kind_target."),
+            config: Optional[Path] = ConfigOpt):
+        from viewsel.pipeline.artifacts import run_dir_of_op
+
+        _print(_stage(module).run(op_dir, _load_config(config, run_dir_of_op(op_dir))))
+
+    cmd.__doc__ = doc
+    cmd.__name__ = f"{module}_cmd"
+    app.command(name, epilog=_stage_help(section))(_guard(cmd))
+
+
+_op_command("sample-poses", "sample_poses", "sample_poses",
+            "Sample camera poses in the supervising robots' configuration space (Eq. 10 pre-filter); writes poses.npz.")
+_op_command("filter", "filter_poses", "filter",
+            "Filter poses by coverage (Eq. 11, 12) and collision; writes candidates.npz.")
+_op_command("optimize", "optimize", "optimize",
+            "Find the Pareto front of coverage and distance (NSGA-II or exact); writes pareto.json.")
+_op_command("visibility", "visibility", "visibility",
+            "Ray-cast the held element's visibility (Eq. 4-7) and select a solution; writes selection.json.")
+_op_command("allocate", "allocate", "allocate",
+            "Assign the selected viewpoints to supervising robots by path cost; writes assignment.json.")
+_op_command("simulate", "simulate", "simulate",
+            "Replay the op in PyBullet with rendered frames and a fused point cloud; writes sim/.")
+
+
+@app.command("run-all")
+@_guard
+def run_all_cmd(
+    config: Path = typer.Argument(..., help="The run config (YAML)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="The run folder; default runs/<config stem>."),
+    force: bool = typer.Option(False, "--force", help="Re-run every stage even where inputs and config are unchanged."),
+):
+    """Run every stage for every op in order, then write summary.json and summary.md (the paper's Table 3)."""
+    from viewsel.pipeline.config import load_config
+
+    cfg = load_config(config)
+    _print(_stage("run_all").run(cfg, out, force=force, console=console))
+
+
+@app.command("config-schema")
+@_guard
+def config_schema_cmd():
+    """Print the JSON schema of the run config, with every key's description."""
+    from viewsel.pipeline.config import config_schema
+
+    sys.stdout.write(json.dumps(config_schema(), indent=2) + "\n")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,25 @@
+"""Import open3d after making sure its libusb dependency can be found.
+
+Open3D's Linux wheels link ``libusb-1.0.so.0``, which a new machine may lack.
+The ``libusb-package`` wheel ships that library; loading it with RTLD_GLOBAL
+before the first ``import open3d`` satisfies the link without a system package.
+"""
+
+import ctypes
+import ctypes.util
+
+
+def import_open3d():
+    """Return the open3d module, preloading libusb from libusb-package if the system has none."""
+    if ctypes.util.find_library("usb-1.0") is None:
+        try:
+            import libusb_package
+
+            path = libusb_package.get_library_path()
+            if path is not None:
+                ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
+        except ImportError:
+            pass
+    import open3d
+
+    return open3d

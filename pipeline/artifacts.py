@@ -1,0 +1,369 @@
+"""Reading and writing every artifact (DESIGN §4): schema versions, manifests, atomic writes.
+
+Writers add ``schema_version``; readers check it and the required keys and raise
+a ViewselError that names the file and says what to do. All writes go to a
+temporary file in the same folder and are renamed into place, so an interrupted
+stage never leaves a half-written file. A stage that writes several files uses
+``StagedOutputs``: nothing lands until every file is ready.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import os
+import shutil
+import tempfile
+import time
+import zlib
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Optional
+
+import numpy as np
+
+from . import __version__
+from .errors import ViewselError
+
+# One version per artifact kind; bump it (and note it in the README) when a format changes.
+SCHEMA_VERSIONS: dict[str, int] = {
+    "scene": 1,
+    "ogm": 1,
+    "op": 1,
+    "trajectory": 1,
+    "poses": 1,
+    "candidates": 1,
+    "pareto": 1,
+    "selection": 1,
+    "visibility": 1,
+    "assignment": 1,
+    "simulation": 1,
+    "summary": 1,
+    "manifest": 1,
+}
+
+
+# --------------------------------------------------------------------------- low-level atomic writes
+
+
+def atomic_write_bytes(path: Path | str, data: bytes) -> Path:
+    """Write bytes to path through a temporary file and a rename; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.bool_,)):
+        return bool(o)
+    if isinstance(o, Path):
+        return o.as_posix()
+    raise TypeError(f"cannot write {type(o).__name__} to JSON")
+
+
+def dumps_json(obj: Any) -> str:
+    """Deterministic JSON text (sorted keys off, fixed indent) with numpy values converted."""
+    return json.dumps(obj, indent=2, default=_json_default, allow_nan=False) + "\n"
+
+
+def write_json(path: Path | str, kind: str, obj: dict) -> Path:
+    """Write a JSON artifact of the given kind, with ``schema_version`` first."""
+    data = {"schema_version": SCHEMA_VERSIONS[kind], **{k: v for k, v in obj.items() if k != "schema_version"}}
+    return atomic_write_bytes(path, dumps_json(data).encode("utf-8"))
+
+
+def write_npz(path: Path | str, kind: str, **arrays) -> Path:
+    """Write an ``.npz`` artifact (no pickles) with a ``schema_version`` scalar."""
+    buf = io.BytesIO()
+    clean = {}
+    for k, v in arrays.items():
+        a = np.asarray(v)
+        if a.dtype == object:
+            raise TypeError(f"{k}: object arrays cannot be written without pickles")
+        clean[k] = a
+    clean["schema_version"] = np.asarray(SCHEMA_VERSIONS[kind], dtype=np.int64)
+    np.savez_compressed(buf, **clean)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+# --------------------------------------------------------------------------- readers
+
+
+def _missing(path: Path, what: str, hint: Optional[str]) -> ViewselError:
+    fix = hint or "run the stage that writes it first"
+    return ViewselError(f"{path}: {what} not found; {fix}")
+
+
+def _check_version(path: Path, kind: str, found) -> None:
+    expected = SCHEMA_VERSIONS[kind]
+    if found is None:
+        raise ViewselError(f"{path}: no schema_version; it was not written by viewsel, re-run the stage that writes it")
+    if int(found) != expected:
+        raise ViewselError(
+            f"{path}: {kind} artifact has schema_version {int(found)}, this viewsel ({__version__}) reads {expected};"
+            " re-run the stage that writes it"
+        )
+
+
+def read_json(path: Path | str, kind: str, required: Iterable[str] = (), hint: Optional[str] = None) -> dict:
+    """Read a JSON artifact, checking its schema version and that the required keys are there."""
+    path = Path(path)
+    if not path.exists():
+        raise _missing(path, f"{kind} file", hint)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ViewselError(f"{path}: not valid JSON (line {e.lineno}): {e.msg}; re-run the stage that writes it") from e
+    if not isinstance(data, dict):
+        raise ViewselError(f"{path}: expected a JSON object; re-run the stage that writes it")
+    _check_version(path, kind, data.get("schema_version"))
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise ViewselError(f"{path}: missing key(s) {', '.join(missing)}; re-run the stage that writes it")
+    return data
+
+
+def read_npz(path: Path | str, kind: str, required: Iterable[str] = (), hint: Optional[str] = None) -> dict[str, np.ndarray]:
+    """Read an ``.npz`` artifact into a dict of arrays, checking version and required keys."""
+    path = Path(path)
+    if not path.exists():
+        raise _missing(path, f"{kind} file", hint)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (ValueError, OSError, zlib.error, EOFError) as e:
+        raise ViewselError(f"{path}: cannot read ({e}); re-run the stage that writes it") from e
+    _check_version(path, kind, data.pop("schema_version", None))
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise ViewselError(f"{path}: missing array(s) {', '.join(missing)}; re-run the stage that writes it")
+    return data
+
+
+# --------------------------------------------------------------------------- meshes
+
+
+def write_ply(path: Path | str, vertices: np.ndarray, faces: Optional[np.ndarray] = None,
+              colors: Optional[np.ndarray] = None) -> Path:
+    """Write a binary little-endian PLY: vertices (n, 3) float, optional faces (m, 3) int, colors (n, 3) uint8."""
+    v = np.ascontiguousarray(vertices, dtype="<f4").reshape(-1, 3)
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(v)}",
+              "property float x", "property float y", "property float z"]
+    if colors is not None:
+        header += ["property uchar red", "property uchar green", "property uchar blue"]
+    f = None if faces is None else np.ascontiguousarray(faces, dtype="<i4").reshape(-1, 3)
+    if f is not None:
+        header += [f"element face {len(f)}", "property list uchar int vertex_indices"]
+    header.append("end_header")
+    out = io.BytesIO()
+    out.write(("\n".join(header) + "\n").encode("ascii"))
+    if colors is not None:
+        c = np.ascontiguousarray(colors, dtype=np.uint8).reshape(-1, 3)
+        rec = np.empty(len(v), dtype=[("p", "<f4", 3), ("c", "u1", 3)])
+        rec["p"], rec["c"] = v, c
+        out.write(rec.tobytes())
+    else:
+        out.write(v.tobytes())
+    if f is not None:
+        rec = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", 3)])
+        rec["n"], rec["i"] = 3, f
+        out.write(rec.tobytes())
+    return atomic_write_bytes(path, out.getvalue())
+
+
+def read_ply(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh written by ``write_ply`` (or any PLY trimesh reads): (vertices (n, 3), faces (m, 3))."""
+    import trimesh
+
+    path = Path(path)
+    if not path.exists():
+        raise _missing(path, "mesh", "re-run extract-bim")
+    mesh = trimesh.load(path, force="mesh", process=False)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+# --------------------------------------------------------------------------- staged, all-or-nothing outputs
+
+
+class StagedOutputs:
+    """Collect a stage's files in a hidden temporary folder and move them into place only on success.
+
+    >>> with StagedOutputs(out_dir) as staged:
+    ...     write_json(staged / "scene.json", "scene", {...})
+    On an exception (or Ctrl-C) the temporary folder is removed and nothing in
+    ``out_dir`` changes. Paths are relative to ``out_dir``; sub-folders allowed.
+    """
+
+    def __init__(self, out_dir: Path | str):
+        self.out_dir = Path(out_dir)
+        self._tmp: Optional[Path] = None
+
+    def __enter__(self) -> "StagedOutputs":
+        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out_dir.name}.staging.", dir=self.out_dir.parent))
+        return self
+
+    def __truediv__(self, rel: str) -> Path:
+        assert self._tmp is not None, "use StagedOutputs as a context manager"
+        p = self._tmp / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        return p
+
+    @property
+    def files(self) -> list[Path]:
+        """Files staged so far, relative to the output folder."""
+        assert self._tmp is not None
+        return sorted(p.relative_to(self._tmp) for p in self._tmp.rglob("*") if p.is_file() and not p.name.endswith(".tmp"))
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        assert self._tmp is not None
+        try:
+            if exc_type is None:
+                self.out_dir.mkdir(parents=True, exist_ok=True)
+                for rel in self.files:
+                    dst = self.out_dir / rel
+                    dst.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(self._tmp / rel, dst)
+        finally:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+        return False
+
+
+# --------------------------------------------------------------------------- manifests, hashing, seeding
+
+
+def sha256_file(path: Path | str) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def config_hash(section: dict) -> str:
+    """Stable sha256 of a config section (as written in a manifest)."""
+    return hashlib.sha256(json.dumps(section, sort_keys=True, default=_json_default).encode()).hexdigest()
+
+
+def rng_for(seed: int, stage: str, *extra: str) -> np.random.Generator:
+    """The numpy Generator of one stage (and optionally one op), from the run's seed and the stage name."""
+    words = [int(seed) & 0xFFFFFFFF, zlib.crc32(stage.encode())] + [zlib.crc32(e.encode()) for e in extra]
+    return np.random.default_rng(np.random.SeedSequence(words))
+
+
+class StageTimer:
+    """Measure a stage's own wall time (start-up excluded) and write its manifest."""
+
+    def __init__(self, stage: str):
+        self.stage = stage
+        self.t0 = time.perf_counter()
+        self.extra: dict[str, Any] = {}
+
+    @property
+    def wall_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+def write_manifest(path: Path | str, stage: str, config_section: dict, inputs: Iterable[Path | str],
+                   outputs: Iterable[Path | str], wall_s: float, root: Optional[Path] = None,
+                   extra: Optional[dict] = None) -> Path:
+    """Write ``<stage>.manifest.json``: stage, config section and its hash, seed, inputs and outputs with sha256, version, wall_s.
+
+    Paths are written relative to ``root`` (default: the manifest's folder).
+    """
+    path = Path(path)
+    root = Path(root) if root is not None else path.parent
+
+    def entry(p):
+        p = Path(p)
+        try:
+            rel = os.path.relpath(p, root)
+        except ValueError:
+            rel = str(p)
+        return {"path": Path(rel).as_posix(), "sha256": sha256_file(p) if p.exists() else None}
+
+    data = {
+        "stage": stage,
+        "package_version": __version__,
+        "seed": config_section.get("seed"),
+        "config": config_section,
+        "config_sha256": config_hash(config_section),
+        "inputs": [entry(p) for p in inputs],
+        "outputs": [entry(p) for p in outputs],
+        "wall_s": round(float(wall_s), 6),
+    }
+    if extra:
+        data.update(extra)
+    return write_json(path, "manifest", data)
+
+
+def read_manifest(path: Path | str) -> Optional[dict]:
+    """A manifest, or None if there is none or it cannot be read (so the stage counts as stale)."""
+    try:
+        return read_json(path, "manifest", required=("stage", "inputs", "outputs", "config_sha256"))
+    except ViewselError:
+        return None
+
+
+def manifest_is_fresh(path: Path | str, config_section: dict, root: Optional[Path] = None) -> bool:
+    """True when the manifest's config hash, inputs and outputs all still match the files on disk."""
+    m = read_manifest(path)
+    if m is None or m.get("config_sha256") != config_hash(config_section):
+        return False
+    root = Path(root) if root is not None else Path(path).parent
+    for e in list(m["inputs"]) + list(m["outputs"]):
+        p = root / e["path"]
+        if not p.exists() or e.get("sha256") is None or sha256_file(p) != e["sha256"]:
+            return False
+    return True
+
+
+# --------------------------------------------------------------------------- run and op folders
+
+
+def op_dirs(run_dir: Path | str) -> list[Path]:
+    """The op folders of a run, in order (``ops/NN_kind_target``)."""
+    ops = Path(run_dir) / "ops"
+    if not ops.is_dir():
+        return []
+    return sorted(p for p in ops.iterdir() if p.is_dir() and p.name[:2].isdigit())
+
+
+def run_dir_of_op(op_dir: Path | str) -> Path:
+    """The run folder an op folder belongs to (``RUN_DIR/ops/NN_kind_target`` -> ``RUN_DIR``)."""
+    op_dir = Path(op_dir)
+    return op_dir.parent.parent
+
+
+def require_op_dir(op_dir: Path | str) -> Path:
+    """Check an op folder exists and has an op.json; raise a clear error otherwise."""
+    op_dir = Path(op_dir)
+    if not (op_dir / "op.json").exists():
+        raise ViewselError(f"{op_dir}: not an op folder (no op.json); pass RUN_DIR/ops/NN_kind_target after `viewsel plan`")
+    return op_dir
+
+
+@contextlib.contextmanager
+def stage_outputs(out_dir: Path | str) -> Iterator[StagedOutputs]:
+    """Shorthand for ``with StagedOutputs(out_dir) as staged``."""
+    with StagedOutputs(out_dir) as s:
+        yield s

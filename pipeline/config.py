@@ -1,0 +1,400 @@
+"""The run configuration: one pydantic model per stage section, plus the shared seed, camera and robots.
+
+Every field carries a description; it shows in ``viewsel <stage> --help`` and in
+the JSON schema that ``viewsel config-schema`` prints. Units are SI; keys that
+end in ``_deg`` are in degrees and the models expose the radian value.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import ViewselError
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, validate_default=True)
+
+
+# --------------------------------------------------------------------------- shared sections
+
+
+class CameraConfig(_Section):
+    """The supervising robots' camera (Intel RealSense D435, Table 2)."""
+
+    sensor: Literal["depth", "color"] = "depth"
+    """Which D435 sensor defines the view: `depth` (87 x 58 deg, the default) or `color` (69.4 x 42.5 deg)."""
+    fov_h_deg: Optional[float] = Field(None, gt=0, lt=180)
+    """Horizontal field of view in degrees; empty to take the chosen sensor's."""
+    fov_v_deg: Optional[float] = Field(None, gt=0, lt=180)
+    """Vertical field of view in degrees; empty to take the chosen sensor's."""
+    near: float = Field(0.28, ge=0)
+    """Near distance of the view frustum along the optical axis, metres (D435 min-Z)."""
+    far: float = Field(10.0, gt=0)
+    """Far distance of the view frustum along the optical axis, metres (D435 depth range)."""
+    width: Optional[int] = Field(None, gt=0)
+    """Rendered image width in pixels for `simulate`; empty for the sensor's (1280 depth, 1920 colour)."""
+    height: Optional[int] = Field(None, gt=0)
+    """Rendered image height in pixels for `simulate`; empty for the sensor's (720 depth, 1080 colour)."""
+
+    @model_validator(mode="after")
+    def _near_before_far(self):
+        if self.near >= self.far:
+            raise ValueError(f"near ({self.near}) must be smaller than far ({self.far})")
+        return self
+
+    @property
+    def fov_h(self) -> float:
+        """Horizontal FOV in radians."""
+        deg = self.fov_h_deg if self.fov_h_deg is not None else (87.0 if self.sensor == "depth" else 69.4)
+        return math.radians(deg)
+
+    @property
+    def fov_v(self) -> float:
+        """Vertical FOV in radians."""
+        deg = self.fov_v_deg if self.fov_v_deg is not None else (58.0 if self.sensor == "depth" else 42.5)
+        return math.radians(deg)
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(width, height) in pixels for rendering."""
+        w0, h0 = (1280, 720) if self.sensor == "depth" else (1920, 1080)
+        return (self.width or w0, self.height or h0)
+
+
+class ConstructionRobotConfig(_Section):
+    """The construction robot: a KUKA KR60-3 on a tracked base (ROBOTS.md)."""
+
+    urdf: str = "kr60_3_tracked"
+    """A built-in robot name (`kr60_3_tracked`) or a path to your own URDF, relative to the config file."""
+    base_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """World position (x, y, z) of the tracked base's footprint centre, metres. The base stands still during an op."""
+    base_yaw_deg: float = 0.0
+    """Heading of the tracked base about world Z, degrees (0: the arm's zero pose points along world +X)."""
+    home_q_deg: list[float] = Field(default_factory=lambda: [0.0, -90.0, 90.0, 0.0, 0.0, 0.0])
+    """Start configuration of the arm joints a1..a6 in degrees (KUKA home: a2 = -90, a3 = +90)."""
+    tool_frame: str = "gripper_tcp"
+    """Name of the URDF link whose origin and +z axis are the gripper's contact point and approach direction."""
+
+
+class SupervisorStart(_Section):
+    """One supervising robot and where it stands before the first op."""
+
+    id: str
+    """The robot's name, used in `assignment.json` and the summary."""
+    start: tuple[float, float] = (0.0, 0.0)
+    """Start position (x, y) of its base on the floor, metres."""
+    yaw_deg: float = 0.0
+    """Start heading in degrees."""
+
+
+class SupervisingRobotConfig(_Section):
+    """The supervising robots: TurtleBot3 Waffle Pi + OpenManipulator-X + RealSense D435 (ROBOTS.md)."""
+
+    urdf: str = "turtlebot3_omx_d435"
+    """A built-in robot name (`turtlebot3_omx_d435`) or a path to your own URDF, relative to the config file."""
+    camera_frame: str = "camera_optical_frame"
+    """URDF link whose frame is the camera in the OpenCV convention (+z optical axis, +x right, +y down)."""
+    fleet: list[SupervisorStart] = Field(
+        default_factory=lambda: [
+            SupervisorStart(id="sr1", start=(-2.0, -2.0)),
+            SupervisorStart(id="sr2", start=(-2.0, 2.0)),
+        ]
+    )
+    """The supervising robots; their number is N, the number of cameras a viewpoint solution may use."""
+    radius: float = Field(0.45, gt=0)
+    """Radius of the cylinder that bounds a supervising robot with its arm (base size plus arm reach), metres; used for the collision filter."""
+    height: float = Field(0.65, gt=0)
+    """Height of that bounding cylinder above the floor, metres."""
+    floor_clearance: float = Field(0.05, ge=0)
+    """The bounding box starts this far above the floor, since the floor itself is occupied in M(E), metres."""
+    footprint_radius: float = Field(0.21, gt=0)
+    """Radius of the base's footprint, metres; the 2D navigation grid is inflated by it."""
+
+    @field_validator("fleet")
+    @classmethod
+    def _fleet_not_empty(cls, v):
+        if not v:
+            raise ValueError("at least one supervising robot is needed")
+        ids = [r.id for r in v]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robot ids must be unique, got {ids}")
+        return v
+
+    @property
+    def n_robots(self) -> int:
+        """N: how many supervising robots (and so cameras) there are."""
+        return len(self.fleet)
+
+
+class RobotsConfig(_Section):
+    """The construction robot and the team of supervising robots."""
+
+    construction: ConstructionRobotConfig = Field(default_factory=ConstructionRobotConfig)
+    """The construction robot."""
+    supervising: SupervisingRobotConfig = Field(default_factory=SupervisingRobotConfig)
+    """The supervising robots."""
+
+
+# --------------------------------------------------------------------------- stage sections
+
+
+class ExtractBimConfig(_Section):
+    """`extract-bim` (paper §3.2, §3.3): BIM to scene, meshes and the environment grid M(E)."""
+
+    voxel_size: float = Field(0.05, gt=0)
+    """Edge length of an occupancy-grid voxel, metres (not given in the paper)."""
+    grid_margin: float = Field(1.0, ge=0)
+    """The grid extends this far beyond the site's bounding box on every side, metres."""
+    sample_spacing: Optional[float] = Field(None, gt=0)
+    """Spacing of the points sampled on every mesh to fill M(E), metres; empty for half the voxel size."""
+    floor_top_tolerance: float = Field(0.01, ge=0)
+    """A floor triangle belongs to the top face when its highest point is within this of the floor's top, metres."""
+
+
+class PlanConfig(_Section):
+    """`plan` (paper §3.3): grasp and install poses, IK, RRT-Connect, interpolation."""
+
+    planner: Literal["rrtconnect"] = "rrtconnect"
+    """OMPL planner in joint space (RRT-Connect, MoveIt's default)."""
+    time_limit_s: float = Field(10.0, gt=0)
+    """Time limit of one OMPL solve, seconds; the op fails with an error if no path is found within it."""
+    max_joint_step: float = Field(0.05, gt=0)
+    """Largest change of any joint between consecutive trajectory states, radians."""
+    collision_check_step: float = Field(0.02, gt=0)
+    """Joint-space resolution at which OMPL checks motions between states, radians."""
+    approach_distance: float = Field(0.3, ge=0)
+    """Pre-grasp / pre-place poses are backed off by this along the picking direction / target normal, metres."""
+    ik_seeds: int = Field(24, ge=1)
+    """How many start configurations IK tries for one pose."""
+    ik_iterations: int = Field(100, ge=1)
+    """IK reset-and-resolve iterations per seed."""
+    ik_position_tolerance: float = Field(0.002, gt=0)
+    """IK succeeds when the tool position is within this of the goal, metres."""
+    ik_orientation_tolerance_deg: float = Field(0.5, gt=0)
+    """IK succeeds when the tool orientation is within this of the goal, degrees."""
+    object_points: int = Field(500, ge=0)
+    """P: points sampled evenly on the held element's mesh, in its own frame (not given in the paper)."""
+    collision_margin: float = Field(0.005, ge=0)
+    """Bodies closer than this count as colliding, metres."""
+
+
+class SamplePosesConfig(_Section):
+    """`sample-poses` (paper §4.2): configuration-space sampling of camera poses and the Eq. 10 pre-filter."""
+
+    n_poses: int = Field(800, ge=1)
+    """How many camera poses must pass the pre-filter (paper: 800)."""
+    base_spacing: float = Field(0.2, gt=0)
+    """Spacing of the base-position grid inside the floor polygons, metres."""
+    operable_area: Optional[list[list[tuple[float, float]]]] = None
+    """Polygons [[x, y], ...] that replace the BIM's floor polygons as the area bases may stand in; empty to use the floor."""
+    alpha_threshold_deg: float = Field(40.0, gt=0, le=180)
+    """Eq. 10: drop a pose whose optical axis is more than this from the direction to the envelope centroid, degrees (not given in the paper)."""
+    max_draws: int = Field(400_000, ge=1)
+    """Sampling budget: give up with an error after this many draws without n_poses passing."""
+    batch_size: int = Field(8192, ge=1)
+    """Poses drawn and checked per vectorised batch."""
+    min_camera_height: float = Field(0.12, ge=0)
+    """Reject a pose whose camera is lower than this above the floor, metres."""
+
+
+class FilterConfig(_Section):
+    """`filter` (paper §4.3): single-view coverage, target-object coverage, collision."""
+
+    c_single: float = Field(0.5, ge=0, le=1)
+    """Eq. 11: drop a pose whose own coverage C(v) of the motion envelope is below this (paper: 0.5)."""
+    c_single_target: float = Field(0.4, ge=0, le=1)
+    """Eq. 12: for a place, drop a pose whose coverage of the target object's envelope is below this (paper: 0.4)."""
+
+
+class OptimizeConfig(_Section):
+    """`optimize` (paper §4.4.1): maximise coverage C(V), minimise distance d."""
+
+    method: Literal["auto", "nsga2", "exact"] = "auto"
+    """`nsga2` (the paper's), `exact` (every combination, the true front) or `auto` (exact under max_exact_combinations)."""
+    population: int = Field(200, ge=4)
+    """NSGA-II population size (paper: 200)."""
+    generations: int = Field(70, ge=1)
+    """NSGA-II generations (paper: 70)."""
+    coverage_threshold: float = Field(0.97, ge=0, le=1)
+    """Solutions must reach this coverage C(V) (paper: 0.97)."""
+    max_exact_combinations: int = Field(2_000_000, ge=1)
+    """`auto` uses `exact` when the number of combinations of up to N candidates is at most this."""
+    compare_with_exact: bool = True
+    """When NSGA-II runs and exact is affordable, also run exact and record NSGA-II's hypervolume share."""
+    allow_below_threshold: bool = False
+    """If no solution reaches coverage_threshold, use the best one found instead of failing."""
+    visibility_objective: bool = False
+    """Add AvgVis as a third objective of `exact` (place ops only); computed by the visibility module."""
+
+
+class VisibilityConfig(_Section):
+    """`visibility` (paper §4.1.4, §4.4.2): ray-cast visibility of the held element; the final selection."""
+
+    epsilon: float = Field(0.10, gt=0)
+    """Eq. 6: a point is visible when the first occupied voxel on its ray is within this of it, metres (not given in the paper)."""
+    raycaster: Literal["voxel", "open3d"] = "voxel"
+    """`voxel`: vectorised voxel traversal on the grid; `open3d`: RaycastingScene on the occupied voxels."""
+
+
+class AllocateConfig(_Section):
+    """`allocate` (paper §3.5.2): 2D grid, shortest paths, Hungarian assignment."""
+
+    height_band: tuple[float, float] = (0.02, 0.65)
+    """Occupied voxels between these heights above the floor block the supervising robots, metres."""
+    connectivity: Literal[4, 8] = 8
+    """Grid neighbourhood of the path search."""
+    fallback_to_next_solution: bool = True
+    """If a selected viewpoint cannot be reached, use the next-ranked Pareto solution (and say so) instead of failing."""
+
+
+class SimulateConfig(_Section):
+    """`simulate` (paper §5): PyBullet replay, rendered frames and a fused point cloud."""
+
+    every_nth_state: int = Field(5, ge=1)
+    """Render every n-th trajectory state."""
+    max_frames: int = Field(40, ge=1)
+    """At most this many rendered states per op."""
+    scale: float = Field(0.5, gt=0, le=1)
+    """Render at this fraction of the camera's resolution (intrinsics scaled alike)."""
+
+
+class RunConfig(_Section):
+    """A whole viewsel run: the BIM, the seed, the shared camera and robots, one section per stage."""
+
+    name: Optional[str] = None
+    """Run name; the default run folder is runs/<name>. Empty for the config file's stem."""
+    bim: Path
+    """The BIM file (.3dm, .ifc or .yaml), relative to the config file."""
+    seed: int = 0
+    """Seed of every random draw (numpy and OMPL); the same config and seed give byte-identical artifacts."""
+    camera: CameraConfig = Field(default_factory=CameraConfig)
+    """The camera of the supervising robots."""
+    robots: RobotsConfig = Field(default_factory=RobotsConfig)
+    """The construction robot and the supervising robots."""
+    extract_bim: ExtractBimConfig = Field(default_factory=ExtractBimConfig)
+    """Stage `extract-bim`."""
+    plan: PlanConfig = Field(default_factory=PlanConfig)
+    """Stage `plan`."""
+    sample_poses: SamplePosesConfig = Field(default_factory=SamplePosesConfig)
+    """Stage `sample-poses`."""
+    filter: FilterConfig = Field(default_factory=FilterConfig)
+    """Stage `filter`."""
+    optimize: OptimizeConfig = Field(default_factory=OptimizeConfig)
+    """Stage `optimize`."""
+    visibility: VisibilityConfig = Field(default_factory=VisibilityConfig)
+    """Stage `visibility`."""
+    allocate: AllocateConfig = Field(default_factory=AllocateConfig)
+    """Stage `allocate`."""
+    simulate: SimulateConfig = Field(default_factory=SimulateConfig)
+    """Stage `simulate`."""
+
+    # Set by load_config: the folder relative paths in the file are resolved against.
+    _base_dir: Path = Path(".")
+    _source: Optional[Path] = None
+
+    @property
+    def base_dir(self) -> Path:
+        """Folder of the config file; relative paths in it are resolved against this."""
+        return self._base_dir
+
+    @property
+    def source(self) -> Optional[Path]:
+        """The config file this was loaded from, if any."""
+        return self._source
+
+    def resolve(self, p: Path | str) -> Path:
+        """A path from the config, resolved against the config file's folder."""
+        p = Path(p)
+        return p if p.is_absolute() else (self._base_dir / p)
+
+    @property
+    def bim_path(self) -> Path:
+        """The BIM file as a path usable from the current directory."""
+        return self.resolve(self.bim)
+
+    @property
+    def run_name(self) -> str:
+        """The run's name: `name`, else the config file's stem."""
+        if self.name:
+            return self.name
+        return self._source.stem if self._source is not None else "run"
+
+    def section(self, stage: str) -> dict[str, Any]:
+        """The config a stage depends on: its own section and the shared ones, as plain JSON data."""
+        own = stage.replace("-", "_")
+        data = {"seed": self.seed, "camera": self.camera.model_dump(mode="json"),
+                "robots": self.robots.model_dump(mode="json")}
+        if own in type(self).model_fields and own not in ("camera", "robots", "seed"):
+            data[own] = getattr(self, own).model_dump(mode="json")
+        return data
+
+
+def _format_loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "(top level)"
+
+
+def config_error_message(path: Path | str, err: ValidationError) -> str:
+    """One line naming the file, the key path and what was expected, for the first error."""
+    first = err.errors()[0]
+    loc = _format_loc(tuple(first.get("loc", ())))
+    msg = first.get("msg", "invalid value")
+    kind = first.get("type", "")
+    if kind == "extra_forbidden":
+        return f"{path}: unknown key '{loc}'; remove it or check its spelling (`viewsel config-schema` lists every key)"
+    if kind == "missing":
+        return f"{path}: missing key '{loc}'; add it (`viewsel config-schema` lists every key)"
+    got = first.get("input")
+    got_s = "" if isinstance(got, (dict, list)) else f" (got {got!r})"
+    more = f" and {len(err.errors()) - 1} more problem(s)" if len(err.errors()) > 1 else ""
+    return f"{path}: key '{loc}': {msg}{got_s}{more}"
+
+
+def load_config(path: Path | str) -> RunConfig:
+    """Read and validate a run config from YAML; raise ViewselError with one clear line on any problem."""
+    path = Path(path)
+    if not path.exists():
+        raise ViewselError(f"{path}: config file not found; pass an existing YAML file (see configs/case_study.yaml)")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or "syntax error"
+        raise ViewselError(f"{path}: broken YAML{where}: {problem}; fix the syntax") from e
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ViewselError(f"{path}: a config must be a mapping of keys (bim:, seed:, ...), got {type(data).__name__}")
+    return config_from_dict(data, base_dir=path.parent, source=path)
+
+
+def config_from_dict(data: dict, base_dir: Path | str = ".", source: Optional[Path] = None) -> RunConfig:
+    """Validate a config given as a dict (tests, scripts); relative paths resolve against base_dir."""
+    try:
+        cfg = RunConfig.model_validate(data)
+    except ValidationError as e:
+        raise ViewselError(config_error_message(source or "config", e)) from e
+    cfg._base_dir = Path(base_dir)
+    cfg._source = Path(source) if source is not None else None
+    return cfg
+
+
+def default_config(bim: Path | str) -> RunConfig:
+    """Defaults (DESIGN §5) for a BIM given on the command line without a config."""
+    bim = Path(bim)
+    cfg = config_from_dict({"bim": bim.name}, base_dir=bim.parent)
+    return cfg
+
+
+def config_schema() -> dict:
+    """The JSON schema of the run config, every field with its description."""
+    return RunConfig.model_json_schema()

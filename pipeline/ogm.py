@@ -1,0 +1,108 @@
+"""Occupancy grids: voxelising points, world/index conversion, grid I/O.
+
+A grid is ``occupied`` (X, Y, Z) bool, ``origin`` (3,) the world position of
+the min corner of voxel (0, 0, 0), and ``voxel_size`` (metres). Voxel (i, j, k)
+spans origin + [i, i+1) * voxel_size along x, and likewise y, z; its centre is
+origin + (i + 0.5) * voxel_size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .artifacts import read_npz, write_npz
+
+
+@dataclass
+class Grid:
+    """A 3D occupancy grid (see the module docstring for the conventions)."""
+
+    occupied: np.ndarray
+    """(X, Y, Z) bool"""
+    origin: np.ndarray
+    """(3,) float, world position of voxel (0, 0, 0)'s min corner"""
+    voxel_size: float
+    """edge length, metres"""
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.occupied.shape)  # type: ignore[return-value]
+
+    @property
+    def upper(self) -> np.ndarray:
+        """(3,) world position of the grid's max corner."""
+        return self.origin + np.asarray(self.shape) * self.voxel_size
+
+    def copy(self) -> "Grid":
+        return Grid(self.occupied.copy(), self.origin.copy(), float(self.voxel_size))
+
+    def world_to_index(self, points: np.ndarray) -> np.ndarray:
+        """(n, 3) world points -> (n, 3) int voxel indices (may lie outside the grid)."""
+        return np.floor((np.asarray(points, dtype=np.float64) - self.origin) / self.voxel_size).astype(np.int64)
+
+    def index_to_center(self, idx: np.ndarray) -> np.ndarray:
+        """(n, 3) int voxel indices -> (n, 3) world positions of the voxel centres."""
+        return self.origin + (np.asarray(idx, dtype=np.float64) + 0.5) * self.voxel_size
+
+    def inside(self, idx: np.ndarray) -> np.ndarray:
+        """(n, 3) int indices -> (n,) bool: which lie inside the grid."""
+        idx = np.asarray(idx)
+        return np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=-1)
+
+    def mark_points(self, points: np.ndarray) -> None:
+        """Set every voxel that contains one of the world points (n, 3) to occupied; points outside are ignored."""
+        idx = self.world_to_index(points)
+        idx = idx[self.inside(idx)]
+        self.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+
+    def occupied_centers(self) -> np.ndarray:
+        """(n, 3) world centres of the occupied voxels."""
+        return self.index_to_center(np.argwhere(self.occupied))
+
+    def any_occupied_in_box(self, lo: np.ndarray, hi: np.ndarray) -> bool:
+        """True if a voxel whose centre lies in the axis-aligned box [lo, hi] (world, (3,)) is occupied."""
+        i0 = np.ceil((np.asarray(lo) - self.origin) / self.voxel_size - 0.5).astype(int)
+        i1 = np.floor((np.asarray(hi) - self.origin) / self.voxel_size - 0.5).astype(int)
+        i0 = np.maximum(i0, 0)
+        i1 = np.minimum(i1, np.asarray(self.shape) - 1)
+        if np.any(i1 < i0):
+            return False
+        return bool(self.occupied[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].any())
+
+
+def empty_grid(lo: np.ndarray, hi: np.ndarray, voxel_size: float) -> Grid:
+    """An empty grid whose voxels cover the world box [lo, hi] (3,), its origin snapped to multiples of voxel_size."""
+    lo = np.floor(np.asarray(lo, dtype=np.float64) / voxel_size) * voxel_size
+    n = np.maximum(np.ceil((np.asarray(hi, dtype=np.float64) - lo) / voxel_size - 1e-9).astype(int), 1)
+    return Grid(np.zeros(tuple(n), dtype=bool), lo, float(voxel_size))
+
+
+def voxelize_points(points: np.ndarray, voxel_size: float, lo: np.ndarray | None = None,
+                    hi: np.ndarray | None = None) -> Grid:
+    """A grid over [lo, hi] (default: the points' bounds) with every voxel that holds a point occupied.
+
+    points : (n, 3) float, world; voxel_size : metres.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if lo is None:
+        lo = points.min(axis=0)
+    if hi is None:
+        hi = points.max(axis=0) + voxel_size
+    grid = empty_grid(lo, hi, voxel_size)
+    grid.mark_points(points)
+    return grid
+
+
+def save_grid(path: Path | str, grid: Grid) -> Path:
+    """Write a grid as an ``env_ogm.npz`` artifact."""
+    return write_npz(path, "ogm", occupied=grid.occupied.astype(bool), origin=grid.origin.astype(np.float64),
+                     voxel_size=np.float64(grid.voxel_size))
+
+
+def load_grid(path: Path | str) -> Grid:
+    """Read an ``env_ogm.npz`` artifact."""
+    d = read_npz(path, "ogm", required=("occupied", "origin", "voxel_size"), hint="re-run extract-bim or plan")
+    return Grid(d["occupied"].astype(bool), d["origin"].astype(np.float64), float(d["voxel_size"]))

@@ -398,3 +398,22 @@ def default_config(bim: Path | str) -> RunConfig:
 def config_schema() -> dict:
     """The JSON schema of the run config, every field with its description."""
     return RunConfig.model_json_schema()
+
+
+def dump_config(cfg: RunConfig, path: Path | str) -> Path:
+    """Write the resolved config as YAML beside a run (``run_config.yaml``), its BIM path relative to that file.
+
+    Loading it again (``load_config``) gives the same config, so any stage can
+    be re-run on the run folder without naming the original config file.
+    """
+    import os
+
+    from .artifacts import atomic_write_bytes
+
+    path = Path(path)
+    data = cfg.model_dump(mode="json")
+    data["bim"] = Path(os.path.relpath(cfg.bim_path.resolve(), path.parent.resolve())).as_posix()
+    if data.get("name") is None:
+        data["name"] = cfg.run_name
+    text = "# The resolved config this run was made with (written by viewsel).\n" + yaml.safe_dump(data, sort_keys=False)
+    return atomic_write_bytes(path, text.encode("utf-8"))

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .artifacts import read_npz, write_npz
+from .geometry import obb_surface_points
 
 
 @dataclass
@@ -106,3 +107,36 @@ def load_grid(path: Path | str) -> Grid:
     """Read an ``env_ogm.npz`` artifact."""
     d = read_npz(path, "ogm", required=("occupied", "origin", "voxel_size"), hint="re-run extract-bim or plan")
     return Grid(d["occupied"].astype(bool), d["origin"].astype(np.float64), float(d["voxel_size"]))
+
+
+def obb_surface_voxel_indices(grid: Grid, center: np.ndarray, rotation: np.ndarray, extent: np.ndarray) -> np.ndarray:
+    """The voxels of ``grid`` that the surface of one OBB passes through (Eq. 5).
+
+    center : (3,) float, rotation : (3, 3) float (box axes as columns), extent : (3,) float full side lengths, metres.
+    returns : (n, 3) int64 unique voxel indices inside the grid, in lexicographic order.
+
+    The surface is sampled at half the voxel size, fine enough that every voxel
+    the surface crosses holds at least one sample.
+    """
+    points = obb_surface_points(center, rotation, extent, spacing=grid.voxel_size / 2.0)
+    idx = grid.world_to_index(points)
+    idx = idx[grid.inside(idx)]
+    if len(idx) == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    return np.unique(idx, axis=0)
+
+
+def state_grid(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray) -> Grid:
+    """M(theta_i) (Eq. 5): the environment grid M(E) plus the surface voxels of every box at one state.
+
+    env : M(E); box_center : (L, 3), box_rotation : (L, 3, 3), box_extent : (L, 3), metres.
+    returns : a new Grid with the same origin, shape and voxel size as ``env`` (``env`` is not changed).
+    """
+    out = env.copy()
+    box_center = np.asarray(box_center, dtype=np.float64).reshape(-1, 3)
+    box_rotation = np.asarray(box_rotation, dtype=np.float64).reshape(-1, 3, 3)
+    box_extent = np.asarray(box_extent, dtype=np.float64).reshape(-1, 3)
+    for c, R, e in zip(box_center, box_rotation, box_extent):
+        idx = obb_surface_voxel_indices(out, c, R, e)
+        out.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    return out

@@ -128,7 +128,8 @@ def extract_bim_cmd(
 @_guard
 def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/)."), config: Optional[Path] = ConfigOpt):
     """Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."""
-    _print(_stage("plan").run(run_dir, _load_config(config, run_dir)))
+    cfg = _load_config(config, run_dir)
+    _print(_stage("plan").run(run_dir, cfg))
 
 
 def _op_command(name: str, module: str, section: str, doc: str):
@@ -136,7 +137,8 @@ def _op_command(name: str, module: str, section: str, doc: str):
             config: Optional[Path] = ConfigOpt):
         from viewsel.pipeline.artifacts import run_dir_of_op
 
-        _print(_stage(module).run(op_dir, _load_config(config, run_dir_of_op(op_dir))))
+        cfg = _load_config(config, run_dir_of_op(op_dir))
+        _print(_stage(module).run(op_dir, cfg))
 
     cmd.__doc__ = doc
     cmd.__name__ = f"{module}_cmd"

@@ -238,8 +238,8 @@ class VisibilityConfig(_Section):
 
     epsilon: float = Field(0.10, gt=0)
     """Eq. 6: a point is visible when the first occupied voxel on its ray is within this of it, metres (not given in the paper)."""
-    raycaster: Literal["voxel", "open3d"] = "voxel"
-    """`voxel`: vectorised voxel traversal on the grid; `open3d`: RaycastingScene on the occupied voxels."""
+    raycaster: Literal["open3d", "voxel", "reference"] = "open3d"
+    """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only)."""
 
 
 class AllocateConfig(_Section):
@@ -251,6 +251,12 @@ class AllocateConfig(_Section):
     """Grid neighbourhood of the path search."""
     fallback_to_next_solution: bool = True
     """If a selected viewpoint cannot be reached, use the next-ranked Pareto solution (and say so) instead of failing."""
+    snap_radius: float = Field(0.3, ge=0)
+    """A robot or viewpoint standing in a blocked cell moves to the nearest free cell within this, else it is unreachable, metres."""
+    block_construction_robot: bool = True
+    """The construction robot's boxes at the op's first state block the 2D grid too (it stands there while the supervising robots drive)."""
+    picture: bool = True
+    """Draw allocation.png (2D grid, floor, starts, paths, goals with headings)."""
 
 
 class SimulateConfig(_Section):

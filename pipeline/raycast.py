@@ -1,0 +1,454 @@
+"""Ray casting over voxel grids: the first occupied voxel on a segment, and the visibility of points (Eq. 5-7).
+
+The question every caster answers: for a segment from an origin (a camera
+centre) to a target (a point on the element), which voxel is the first
+occupied one that the segment passes through, counting voxels from the
+origin's voxel up to and including the target's own voxel? In the segment's
+parameter t (point = origin + t (target - origin)), these are the voxels whose
+entry parameter is at most 1. Voxels outside the grid are free.
+
+Occupancy is the grid's ``occupied`` plus, optionally, a set of extra voxels
+(the surfaces of the robot's and the held element's OBBs at one state, Eq. 5),
+so the large environment grid is never copied per state.
+
+Casters (``make_caster(name, grid)``):
+
+- ``open3d`` (fast, the default): the exposed faces of the occupied voxels
+  (faces between an occupied and a free voxel) as triangles in an Open3D
+  ``RaycastingScene``; each triangle knows its voxel, so the first triangle a
+  ray meets names the first occupied voxel it enters. One static scene holds
+  M(E); the extra voxels of a state get their own small scene and the nearer of
+  the two hits wins. Triangles are built in voxel units relative to the grid
+  origin, so their corners are small integers, exact in float32.
+- ``voxel``: Amanatides-Woo traversal vectorised over all rays with numpy (no
+  Open3D needed; exact in float64, slower).
+- ``reference``: the same traversal one ray at a time in plain Python, the
+  yardstick the others are tested against.
+
+Where a ray passes within float rounding of a voxel edge or corner, casters
+may name different, equally first, voxels; nothing else may differ.
+
+Visibility (Eq. 6): a point p is visible from a camera when p is in the
+camera's view and the first occupied voxel on the segment from the camera
+centre to p has its centre within ``epsilon`` of p. A segment that meets no
+occupied voxel up to p's own voxel ends in that voxel: p is visible when the
+centre of its own voxel is within ``epsilon`` (always so for epsilon at least
+half the voxel diagonal). Vis (Eq. 7) is the share of points visible from any
+camera of a combination, AvgVis (Eq. 4) its mean over the states.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional, Protocol
+
+import numpy as np
+
+from .errors import ViewselError
+from .geometry import in_view, transform_points
+from .ogm import Grid, obb_surface_voxel_indices
+
+RAYCASTERS = ("open3d", "voxel", "reference")
+"""Names accepted by ``make_caster`` (and by the config key ``visibility.raycaster``)."""
+
+_NO_HIT = -1
+
+
+class VoxelCaster(Protocol):
+    """What a caster offers: first hits of segments against a grid plus optional extra voxels."""
+
+    grid: Grid
+
+    def first_hits(self, origins: np.ndarray, targets: np.ndarray,
+                   extra: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+        """origins, targets : (R, 3) world; extra : (n, 3) int voxel indices also occupied (outside the grid: ignored).
+
+        returns : (hit (R,) bool, voxel (R, 3) int64, the first occupied voxel, -1 where no hit).
+        """
+
+
+def _extra_inside(grid: Grid, extra: Optional[np.ndarray]) -> np.ndarray:
+    """(n, 3) int64 extra occupied voxels, those outside the grid dropped (voxels outside the grid are free)."""
+    if extra is None:
+        return np.zeros((0, 3), dtype=np.int64)
+    extra = np.asarray(extra, dtype=np.int64).reshape(-1, 3)
+    return extra[grid.inside(extra)]
+
+
+def _to_voxel_units(grid: Grid, points: np.ndarray) -> np.ndarray:
+    """(n, 3) world -> (n, 3) float64 coordinates in voxel units relative to the grid origin."""
+    return (np.asarray(points, dtype=np.float64).reshape(-1, 3) - grid.origin) / grid.voxel_size
+
+
+def _extra_block(extra: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) int voxel indices -> (bool block over their bounding box, (3,) int index of its min corner)."""
+    lo = extra.min(axis=0)
+    block = np.zeros(tuple(extra.max(axis=0) - lo + 1), dtype=bool)
+    local = extra - lo
+    block[local[:, 0], local[:, 1], local[:, 2]] = True
+    return block, lo
+
+
+def _lookup(block: np.ndarray, lo: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(n, 3) int voxel indices -> (n,) bool value of ``block`` (whose voxel (0, 0, 0) is index ``lo``); False outside."""
+    local = np.asarray(idx, dtype=np.int64).reshape(-1, 3) - lo
+    ok = np.all((local >= 0) & (local < np.asarray(block.shape)), axis=1)
+    out = np.zeros(len(local), dtype=bool)
+    j = local[ok]
+    out[ok] = block[j[:, 0], j[:, 1], j[:, 2]]
+    return out
+
+
+# --------------------------------------------------------------------------- reference: one ray at a time
+
+
+def traverse_reference(origin: np.ndarray, target: np.ndarray) -> list[tuple[int, int, int]]:
+    """Amanatides-Woo: the voxels (in voxel units) the segment origin -> target passes, in order.
+
+    origin, target : (3,) float in voxel units (world minus grid origin, over voxel size).
+    returns : voxel indices from the origin's voxel to the target's, each with entry parameter t <= 1.
+    Where two axes cross at exactly the same t, the lower axis steps first.
+    """
+    o = [float(v) for v in origin]
+    d = [float(b) - float(a) for a, b in zip(origin, target)]
+    idx = [math.floor(v) for v in o]
+    step, t_max, t_delta = [0, 0, 0], [math.inf] * 3, [math.inf] * 3
+    for a in range(3):
+        if d[a] > 0:
+            step[a], t_max[a], t_delta[a] = 1, (idx[a] + 1 - o[a]) / d[a], 1.0 / d[a]
+        elif d[a] < 0:
+            step[a], t_max[a], t_delta[a] = -1, (idx[a] - o[a]) / d[a], -1.0 / d[a]
+    out = [tuple(idx)]
+    while True:
+        a = 0
+        if t_max[1] < t_max[a]:
+            a = 1
+        if t_max[2] < t_max[a]:
+            a = 2
+        if t_max[a] > 1.0:
+            return out
+        idx[a] += step[a]
+        t_max[a] += t_delta[a]
+        out.append(tuple(idx))
+
+
+class ReferenceCaster:
+    """Plain-Python Amanatides-Woo traversal, one ray at a time (slow; the yardstick for the others)."""
+
+    def __init__(self, grid: Grid):
+        self.grid = grid
+
+    def first_hits(self, origins, targets, extra=None):
+        uo = _to_voxel_units(self.grid, origins)
+        ut = _to_voxel_units(self.grid, targets)
+        occupied = self.grid.occupied
+        nx, ny, nz = self.grid.shape
+        extra_set = set(map(tuple, _extra_inside(self.grid, extra).tolist()))
+        hit = np.zeros(len(uo), dtype=bool)
+        voxel = np.full((len(uo), 3), _NO_HIT, dtype=np.int64)
+        for r in range(len(uo)):
+            for v in traverse_reference(uo[r], ut[r]):
+                i, j, k = v
+                inside = 0 <= i < nx and 0 <= j < ny and 0 <= k < nz
+                if (inside and occupied[i, j, k]) or v in extra_set:
+                    hit[r] = True
+                    voxel[r] = v
+                    break
+        return hit, voxel
+
+
+# --------------------------------------------------------------------------- numpy: all rays in lockstep
+
+
+class NumpyCaster:
+    """Amanatides-Woo traversal vectorised over rays with numpy, exact in float64."""
+
+    def __init__(self, grid: Grid, chunk: int = 1 << 16):
+        self.grid = grid
+        self.chunk = chunk
+
+    def first_hits(self, origins, targets, extra=None):
+        uo = _to_voxel_units(self.grid, origins)
+        ut = _to_voxel_units(self.grid, targets)
+        occ = self.grid.occupied
+        extra = _extra_inside(self.grid, extra)
+        if len(extra):
+            occ = occ.copy()
+            occ[extra[:, 0], extra[:, 1], extra[:, 2]] = True
+        hit = np.zeros(len(uo), dtype=bool)
+        voxel = np.full((len(uo), 3), _NO_HIT, dtype=np.int64)
+        for s in range(0, len(uo), self.chunk):
+            h, v = _lockstep_first_hits(occ, uo[s:s + self.chunk], ut[s:s + self.chunk])
+            hit[s:s + self.chunk], voxel[s:s + self.chunk] = h, v
+        return hit, voxel
+
+
+def _lockstep_first_hits(occ: np.ndarray, uo: np.ndarray, ut: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First occupied voxel of each segment uo -> ut (voxel units) inside the grid ``occ``; traversal in lockstep."""
+    n = len(uo)
+    shape = np.asarray(occ.shape, dtype=np.int64)
+    d = ut - uo
+    hit = np.zeros(n, dtype=bool)
+    voxel = np.full((n, 3), _NO_HIT, dtype=np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        # Clip each segment to the grid box [0, shape] (slab method) so the walk starts inside it.
+        t0 = np.where(d != 0, (0.0 - uo) * inv, -np.inf)
+        t1 = np.where(d != 0, (shape - uo) * inv, np.inf)
+        t_lo = np.minimum(t0, t1)
+        t_hi = np.maximum(t0, t1)
+        inside0 = (uo >= 0) & (uo < shape)
+        t_lo = np.where(d == 0, np.where(inside0, -np.inf, np.inf), t_lo)
+        t_hi = np.where(d == 0, np.where(inside0, np.inf, -np.inf), t_hi)
+    t_enter = np.maximum(t_lo.max(axis=1), 0.0)
+    t_exit = t_hi.min(axis=1)
+    live = (t_enter <= np.minimum(t_exit, 1.0)) & (t_enter < t_exit)
+    rows = np.flatnonzero(live)
+    if len(rows) == 0:
+        return hit, voxel
+    o, dd, iv = uo[rows], d[rows], inv[rows]
+    start = o + t_enter[rows, None] * dd
+    idx = np.floor(start).astype(np.int64)
+    # A walk that starts on the grid's far face belongs to the last voxel along that axis.
+    idx = np.clip(idx, 0, shape - 1)
+    # Where the walk starts at the origin itself, keep floor(origin): the same start voxel as the reference.
+    at_origin = t_enter[rows] == 0.0
+    idx[at_origin] = np.clip(np.floor(o[at_origin]).astype(np.int64), 0, shape - 1)
+    step = np.sign(dd).astype(np.int64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        plane = idx + (step > 0)
+        t_max = np.where(step != 0, (plane - o) * iv, np.inf)
+        t_delta = np.where(step != 0, np.abs(iv), np.inf)
+    # Plane crossings left along each axis before the walk leaves the grid (counted, not compared in t,
+    # since accumulated t_max values drift from the grid's exit parameter by rounding).
+    left = np.where(step > 0, shape - 1 - idx, np.where(step < 0, idx, 0))
+    strides = np.array([occ.shape[1] * occ.shape[2], occ.shape[2], 1], dtype=np.int64)
+    flat_occ = occ.ravel()
+    flat = idx @ strides
+    flat_step = step * strides
+    ar = np.arange(len(rows))
+    while len(rows):
+        h = flat_occ[flat]
+        if h.any():
+            hr = rows[h]
+            hit[hr] = True
+            voxel[hr] = np.stack(np.unravel_index(flat[h], occ.shape), axis=1)
+        a = np.argmin(t_max, axis=1)
+        ar_n = ar[:len(rows)]
+        t_next = t_max[ar_n, a]
+        # t_next <= 1 keeps the target's own voxel; no crossings left means the next voxel is outside the grid.
+        keep = ~h & (t_next <= 1.0) & (left[ar_n, a] > 0)
+        if not keep.all():
+            rows, a, t_next = rows[keep], a[keep], t_next[keep]
+            flat, t_max, t_delta, flat_step, left = flat[keep], t_max[keep], t_delta[keep], flat_step[keep], left[keep]
+            ar_n = ar[:len(rows)]
+        flat = flat + flat_step[ar_n, a]
+        t_max[ar_n, a] = t_next + t_delta[ar_n, a]
+        left[ar_n, a] -= 1
+    return hit, voxel
+
+
+# --------------------------------------------------------------------------- open3d: triangles of exposed faces
+
+
+def _exposed_faces(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Faces between occupied and free voxels of a bool (X, Y, Z) block (outside the block is free).
+
+    returns : vertices (4F, 3) float32 in voxel units of the block, triangles (2F, 3) uint32,
+    face_voxel (F, 3) int64 the occupied voxel each face belongs to.
+    """
+    pad = np.pad(occ, 1)
+    core = pad[1:-1, 1:-1, 1:-1]
+    quads, voxels = [], []
+    for axis in range(3):
+        for side in (0, 1):
+            sl = [slice(1, -1)] * 3
+            sl[axis] = slice(2, None) if side else slice(0, -2)
+            faces = np.argwhere(core & ~pad[tuple(sl)])
+            if len(faces) == 0:
+                continue
+            a, b = [i for i in range(3) if i != axis]
+            corner = faces.astype(np.float64)
+            corner[:, axis] += side
+            q = np.repeat(corner[:, None, :], 4, axis=1)
+            q[:, 1, a] += 1
+            q[:, 2, a] += 1
+            q[:, 2, b] += 1
+            q[:, 3, b] += 1
+            quads.append(q)
+            voxels.append(faces)
+    if not quads:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32), np.zeros((0, 3), np.int64)
+    q = np.concatenate(quads)
+    F = len(q)
+    base = (np.arange(F, dtype=np.uint32) * 4)[:, None]
+    tris = np.concatenate([base + np.array([0, 1, 2], np.uint32), base + np.array([0, 2, 3], np.uint32)], axis=1)
+    return q.reshape(-1, 3).astype(np.float32), tris.reshape(-1, 3), np.concatenate(voxels).astype(np.int64)
+
+
+class _FaceScene:
+    """An Open3D RaycastingScene of the exposed faces of a block of voxels at an index offset."""
+
+    def __init__(self, occ: np.ndarray, offset: np.ndarray, o3d):
+        self.o3d = o3d
+        verts, tris, self.face_voxel = _exposed_faces(occ)
+        self.face_voxel = self.face_voxel + np.asarray(offset, dtype=np.int64)
+        self.offset = np.asarray(offset, dtype=np.float64)
+        self.scene = None
+        if len(tris):
+            self.scene = o3d.t.geometry.RaycastingScene()
+            self.scene.add_triangles(o3d.core.Tensor(verts), o3d.core.Tensor(tris))
+
+    def cast(self, uo: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rays from uo along d (voxel units, global): (t_hit (R,) float64, inf where none; voxel (R, 3) int64)."""
+        t = np.full(len(uo), np.inf)
+        voxel = np.full((len(uo), 3), _NO_HIT, dtype=np.int64)
+        if self.scene is None or len(uo) == 0:
+            return t, voxel
+        rays = np.empty((len(uo), 6), dtype=np.float32)
+        rays[:, :3] = uo - self.offset
+        rays[:, 3:] = d
+        res = self.scene.cast_rays(self.o3d.core.Tensor(rays))
+        th = res["t_hit"].numpy().astype(np.float64)
+        prim = res["primitive_ids"].numpy()
+        ok = np.isfinite(th)
+        t[ok] = th[ok]
+        voxel[ok] = self.face_voxel[prim[ok].astype(np.int64) // 2]
+        return t, voxel
+
+
+class Open3DCaster:
+    """Open3D RaycastingScene over the exposed voxel faces (see the module docstring)."""
+
+    def __init__(self, grid: Grid):
+        from ._open3d import import_open3d
+
+        self.grid = grid
+        self.o3d = import_open3d()
+        self._env = _FaceScene(grid.occupied, np.zeros(3, dtype=np.int64), self.o3d)
+
+    def first_hits(self, origins, targets, extra=None):
+        uo = _to_voxel_units(self.grid, origins)
+        d = _to_voxel_units(self.grid, targets) - uo
+        t, voxel = self._env.cast(uo, d)
+        extra = _extra_inside(self.grid, extra)
+        # A ray that starts inside an occupied voxel never crosses that voxel's exposed face inwards.
+        start = np.floor(uo).astype(np.int64)
+        in_start = _lookup(self.grid.occupied, np.zeros(3, dtype=np.int64), start)
+        if len(extra):
+            block, lo = _extra_block(extra)
+            t2, v2 = _FaceScene(block, lo, self.o3d).cast(uo, d)
+            nearer = t2 < t
+            t[nearer], voxel[nearer] = t2[nearer], v2[nearer]
+            in_start |= _lookup(block, lo, start)
+        t[in_start], voxel[in_start] = 0.0, start[in_start]
+        hit = t <= 1.0
+        voxel[~hit] = _NO_HIT
+        return hit, voxel
+
+
+def make_caster(name: str, grid: Grid) -> VoxelCaster:
+    """The caster called ``name`` (one of RAYCASTERS) over ``grid``."""
+    if name == "open3d":
+        return Open3DCaster(grid)
+    if name == "voxel":
+        return NumpyCaster(grid)
+    if name == "reference":
+        return ReferenceCaster(grid)
+    raise ViewselError(f"visibility.raycaster: unknown caster '{name}'; use one of {', '.join(RAYCASTERS)}")
+
+
+# --------------------------------------------------------------------------- visibility (Eq. 5-7, 4)
+
+
+def points_visible(caster: VoxelCaster, origins: np.ndarray, points: np.ndarray, epsilon: float,
+                   extra: Optional[np.ndarray] = None) -> np.ndarray:
+    """Eq. 6 without the view test: is the first occupied voxel from origin to point within epsilon of the point?
+
+    origins, points : (R, 3) world, metres; epsilon : metres; extra : (n, 3) int extra occupied voxels.
+    returns : (R,) bool. Where the segment meets nothing, the point's own voxel is the one measured.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    hit, voxel = caster.first_hits(origins, points, extra)
+    grid = caster.grid
+    measured = np.where(hit[:, None], voxel, grid.world_to_index(points))
+    return np.linalg.norm(points - grid.index_to_center(measured), axis=1) <= epsilon
+
+
+def state_surface_voxels(grid: Grid, box_center: np.ndarray, box_rotation: np.ndarray,
+                         box_extent: np.ndarray) -> np.ndarray:
+    """The voxels on the surfaces of every box at one state (the OBB part of Eq. 5).
+
+    box_center : (L, 3), box_rotation : (L, 3, 3), box_extent : (L, 3), metres.
+    returns : (n, 3) int64 unique voxel indices inside the grid.
+    """
+    parts = [obb_surface_voxel_indices(grid, c, R, e) for c, R, e in zip(box_center, box_rotation, box_extent)]
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return np.zeros((0, 3), dtype=np.int64)
+    return np.unique(np.concatenate(parts), axis=0)
+
+
+def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray,
+                     object2world: np.ndarray, object_points_local: np.ndarray, cam2world: np.ndarray,
+                     fov_h: float, fov_v: float, near: float, far: float, epsilon: float,
+                     raycaster: str = "open3d", caster: Optional[VoxelCaster] = None,
+                     on_state: Optional[Callable[[int], None]] = None) -> np.ndarray:
+    """Vis(p_k, v_n) (Eq. 6) of every target point at every state from every camera.
+
+    env : M(E); box_center : (K, L, 3), box_rotation : (K, L, 3, 3), box_extent : (L, 3) (the held element is
+    one of the boxes, so it is in M(theta_i), Eq. 5); object2world : (K, 4, 4); object_points_local : (P, 3);
+    cam2world : (C, 4, 4) OpenCV frame; fov_h, fov_v radians; near, far, epsilon metres.
+    ``caster`` reuses a caster already built on ``env`` (else one named ``raycaster`` is made);
+    ``on_state(i)`` is called after each state (progress).
+    returns : (C, K, P) bool.
+    """
+    cam2world = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
+    box_center = np.asarray(box_center, dtype=np.float64)
+    K = len(box_center)
+    P = len(object_points_local)
+    C = len(cam2world)
+    visible = np.zeros((C, K, P), dtype=bool)
+    if C == 0 or P == 0 or K == 0:
+        return visible
+    caster = caster if caster is not None else make_caster(raycaster, env)
+    centres = cam2world[:, :3, 3]
+    extent = np.asarray(box_extent, dtype=np.float64)
+    for i in range(K):
+        points = transform_points(object2world[i], object_points_local)
+        view = in_view(points, cam2world, fov_h, fov_v, near, far)
+        cam_idx, pt_idx = np.nonzero(view)
+        if len(cam_idx):
+            extra = state_surface_voxels(env, box_center[i], box_rotation[i], extent)
+            vis = points_visible(caster, centres[cam_idx], points[pt_idx], epsilon, extra)
+            visible[cam_idx[vis], i, pt_idx[vis]] = True
+        if on_state is not None:
+            on_state(i)
+    return visible
+
+
+def combination_visibility(visible: np.ndarray, combos: np.ndarray) -> np.ndarray:
+    """Vis (Eq. 7) of each combination at each state: the share of points visible from any of its cameras.
+
+    visible : (C, K, P) bool per camera; combos : (S, N) int rows of camera indices into ``visible``, -1 padding
+    for combinations with fewer cameras.
+    returns : (S, K) float64. AvgVis (Eq. 4) is its mean along axis 1. With P = 0 the result is NaN.
+    """
+    visible = np.asarray(visible, dtype=bool)
+    combos = np.atleast_2d(np.asarray(combos, dtype=np.int64))
+    C, K, P = visible.shape
+    if P == 0:
+        return np.full((len(combos), K), np.nan)
+    packed = np.packbits(visible, axis=2)  # (C, K, ceil(P / 8))
+    empty = np.zeros((1,) + packed.shape[1:], dtype=np.uint8)
+    table = np.concatenate([packed, empty])  # index C (= -1 padding) is the empty camera
+    rows = np.where(combos < 0, C, combos)
+    out = np.empty((len(combos), K))
+    popcount = np.unpackbits(np.arange(256, dtype=np.uint8)[:, None], axis=1).sum(axis=1).astype(np.int64)
+    step = max(1, (1 << 24) // max(1, K * packed.shape[2] * rows.shape[1]))
+    for s in range(0, len(rows), step):
+        union = np.bitwise_or.reduce(table[rows[s:s + step]], axis=1)  # (s, K, B)
+        out[s:s + step] = popcount[union].sum(axis=2) / P
+    return out

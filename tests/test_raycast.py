@@ -1,0 +1,242 @@
+"""Ray casting over voxel grids and the visibility of points (Eq. 5-7), on hand-made grids."""
+
+import numpy as np
+import pytest
+
+from viewsel.pipeline import geometry, ogm, raycast
+
+FOV_H, FOV_V, NEAR, FAR = np.radians(87.0), np.radians(58.0), 0.28, 10.0
+EPS = 0.10
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def entry_t(origin_u: np.ndarray, target_u: np.ndarray, voxel: np.ndarray) -> float:
+    """Parameter t at which the segment (voxel units) enters the unit box of ``voxel`` (slab method)."""
+    d = target_u - origin_u
+    lo_t, hi_t = -np.inf, np.inf
+    for a in range(3):
+        if d[a] == 0:
+            if not (voxel[a] <= origin_u[a] <= voxel[a] + 1):
+                return np.inf
+            continue
+        t0, t1 = (voxel[a] - origin_u[a]) / d[a], (voxel[a] + 1 - origin_u[a]) / d[a]
+        lo_t, hi_t = max(lo_t, min(t0, t1)), min(hi_t, max(t0, t1))
+    return max(lo_t, 0.0) if lo_t <= hi_t + 1e-9 else np.inf
+
+
+def camera_looking_along_x(position) -> np.ndarray:
+    """cam2world of an OpenCV camera at ``position`` whose optical axis is world +x (image x = world -y, y = -z)."""
+    R = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    return geometry.make_transform(R, np.asarray(position, dtype=float))
+
+
+def box_surface_samples(extent, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """n points uniform on the surface of a box of full ``extent`` in its own frame, and each one's face (axis, sign)."""
+    e = np.asarray(extent, dtype=float)
+    areas = np.array([e[1] * e[2], e[0] * e[2], e[0] * e[1]])
+    face_p = np.repeat(areas / areas.sum() / 2, 2)
+    faces = rng.choice(6, size=n, p=face_p)
+    pts = rng.uniform(-0.5, 0.5, (n, 3)) * e
+    axis, sign = faces // 2, np.where(faces % 2 == 0, -1.0, 1.0)
+    pts[np.arange(n), axis] = sign * e[axis] / 2
+    return pts, faces
+
+
+def one_state(center, rotation, extent):
+    """A trajectory of one state whose only box is the element itself (so M(theta) holds its surface, Eq. 5)."""
+    T = geometry.make_transform(rotation, center)
+    return (np.asarray(center, float)[None, None], np.asarray(rotation, float)[None, None],
+            np.asarray(extent, float)[None], T[None])
+
+
+def site_grid() -> ogm.Grid:
+    return ogm.empty_grid(np.array([-1.0, -3.0, -0.5]), np.array([5.0, 3.0, 3.5]), 0.05)
+
+
+# --------------------------------------------------------------------------- the reference traversal
+
+
+def test_reference_traversal_walks_axis_aligned_and_stops_in_the_target_voxel():
+    path = raycast.traverse_reference(np.array([0.5, 0.5, 0.5]), np.array([3.2, 0.5, 0.5]))
+    assert path == [(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)]
+    back = raycast.traverse_reference(np.array([3.2, 0.5, 0.5]), np.array([0.5, 0.5, 0.5]))
+    assert back == path[::-1]
+    assert raycast.traverse_reference(np.array([1.2, 1.3, 1.4]), np.array([1.7, 1.1, 1.9])) == [(1, 1, 1)]
+
+
+def test_reference_traversal_is_six_connected_and_ordered_by_entry():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        o, t = rng.uniform(-5, 5, 3), rng.uniform(-5, 5, 3)
+        path = np.array(raycast.traverse_reference(o, t))
+        assert np.array_equal(path[0], np.floor(o)) and np.array_equal(path[-1], np.floor(t))
+        assert np.all(np.abs(np.diff(path, axis=0)).sum(axis=1) == 1)
+        entries = [entry_t(o, t, v) for v in path]
+        assert np.all(np.diff(entries) >= -1e-12) and entries[-1] <= 1.0
+
+
+def test_first_hit_is_the_first_occupied_voxel_and_ignores_voxels_past_the_target():
+    grid = ogm.empty_grid(np.zeros(3), np.ones(3), 0.1)
+    grid.occupied[6, 5, 5] = True
+    grid.occupied[8, 5, 5] = True
+    o, far, near = np.array([[0.05, 0.55, 0.55]]), np.array([[0.95, 0.55, 0.55]]), np.array([[0.55, 0.55, 0.55]])
+    for name in raycast.RAYCASTERS:
+        caster = raycast.make_caster(name, grid)
+        hit, voxel = caster.first_hits(o, far)
+        assert hit[0] and voxel[0].tolist() == [6, 5, 5], name
+        hit, voxel = caster.first_hits(o, near)
+        assert not hit[0] and voxel[0].tolist() == [-1, -1, -1], name
+        hit, voxel = caster.first_hits(o, near, extra=np.array([[3, 5, 5]]))
+        assert hit[0] and voxel[0].tolist() == [3, 5, 5], name
+        # A camera inside an occupied voxel sees that voxel first.
+        hit, voxel = caster.first_hits(np.array([[0.85, 0.55, 0.55]]), o)
+        assert hit[0] and voxel[0].tolist() == [8, 5, 5], name
+
+
+# --------------------------------------------------------------------------- fast casters against the reference
+
+
+@pytest.mark.parametrize("name", ["open3d", "voxel"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_casters_match_the_reference_on_random_grids(name, seed):
+    rng = np.random.default_rng(seed)
+    shape = tuple(rng.integers(12, 30, 3))
+    grid = ogm.Grid(rng.random(shape) < rng.uniform(0.01, 0.06), rng.uniform(-2, 2, 3), float(rng.uniform(0.04, 0.2)))
+    extra = np.argwhere(rng.random(shape) < 0.01)
+    # Rays start and end inside and outside the grid, some in occupied voxels.
+    lo, hi = grid.origin - 0.3 * (grid.upper - grid.origin), grid.upper + 0.3 * (grid.upper - grid.origin)
+    n = 2500
+    origins, targets = rng.uniform(lo, hi, (n, 3)), rng.uniform(lo, hi, (n, 3))
+    ref_hit, ref_vox = raycast.ReferenceCaster(grid).first_hits(origins, targets, extra)
+    hit, vox = raycast.make_caster(name, grid).first_hits(origins, targets, extra)
+    assert 0.2 < ref_hit.mean() < 0.95, "the random grid should block some rays and not others"
+    differ = np.flatnonzero((hit != ref_hit) | np.any(vox != ref_vox, axis=1))
+    uo = (origins - grid.origin) / grid.voxel_size
+    ut = (targets - grid.origin) / grid.voxel_size
+    for r in differ:
+        # Only exact ties may differ: both voxels entered at the same t (an edge or corner), or a hit at t ~ 1
+        # (the target on the boundary of its voxel) that one caster counts and the other does not.
+        t_ref = entry_t(uo[r], ut[r], ref_vox[r]) if ref_hit[r] else 1.0
+        t_fast = entry_t(uo[r], ut[r], vox[r]) if hit[r] else 1.0
+        assert abs(t_ref - t_fast) < 1e-5, (r, ref_vox[r], vox[r], t_ref, t_fast)
+    assert len(differ) <= 0.002 * n
+
+
+# --------------------------------------------------------------------------- visibility (Eq. 6, 7)
+
+
+def test_points_visible_measures_the_own_voxel_when_nothing_is_hit():
+    grid = ogm.empty_grid(np.zeros(3), np.ones(3), 0.1)
+    caster = raycast.make_caster("reference", grid)
+    o = np.array([[0.05, 0.05, 0.05]])
+    p = np.array([[0.81, 0.81, 0.81]])  # own voxel centre 0.85: 0.069 away
+    assert raycast.points_visible(caster, o, p, epsilon=0.1)[0]
+    assert not raycast.points_visible(caster, o, p, epsilon=0.05)[0]
+    grid.occupied[4, 4, 4] = True  # on the diagonal, far from the point
+    assert not raycast.points_visible(caster, o, p, epsilon=0.1)[0]
+
+
+def test_wall_between_camera_and_element_gives_visibility_zero():
+    env = site_grid()
+    wall = geometry.obb_surface_points(np.array([1.5, 0.0, 1.5]), np.eye(3), np.array([0.1, 6.0, 4.0]), 0.02)
+    env.mark_points(wall)
+    R = geometry.frame_from_normal([-1.0, 0.0, 0.0])
+    bc, br, be, o2w = one_state([3.5, 0.0, 1.2], R, [1.2, 0.089, 2.4])
+    local, _ = box_surface_samples([1.2, 0.089, 2.4], 400, np.random.default_rng(0))
+    cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
+    vis = raycast.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)
+    points = geometry.transform_points(o2w[0], local)
+    assert geometry.in_view(points, cam[0], FOV_H, FOV_V, NEAR, FAR).mean() > 0.8
+    assert vis.sum() == 0
+    assert np.all(raycast.combination_visibility(vis, np.array([[0]])) == 0.0)
+
+
+@pytest.mark.parametrize("name", raycast.RAYCASTERS)
+def test_open_view_of_a_frame_thinner_than_epsilon_sees_nearly_all_points_in_view(name):
+    env = site_grid()
+    extent = [1.2, 0.03, 2.4]
+    R = geometry.frame_from_normal([-1.0, 0.0, 0.0])
+    bc, br, be, o2w = one_state([3.0, 0.2, 1.3], R, extent)
+    local, _ = box_surface_samples(extent, 500, np.random.default_rng(1))
+    cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
+    vis = raycast.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS, raycaster=name)
+    view = geometry.in_view(geometry.transform_points(o2w[0], local), cam[0], FOV_H, FOV_V, NEAR, FAR)
+    assert view.sum() > 300
+    assert not np.any(vis[0, 0] & ~view)
+    assert vis[0, 0][view].mean() >= 0.95
+
+
+def test_box_thicker_than_epsilon_shows_its_front_face_and_hides_its_back_face():
+    env = site_grid()
+    extent = np.array([0.5, 0.8, 0.8])  # 0.5 m deep along the optical axis
+    bc, br, be, o2w = one_state([3.0, 0.0, 1.2], np.eye(3), extent)
+    local, faces = box_surface_samples(extent, 600, np.random.default_rng(2))
+    cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
+    vis = raycast.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)[0, 0]
+    front, back = faces == 0, faces == 1  # the -x face looks at the camera, the +x face away
+    assert front.sum() > 50 and back.sum() > 50
+    assert vis[front].all()
+    assert not vis[back].any()
+
+
+def test_point_outside_the_frustum_is_invisible_even_with_a_clear_ray():
+    env = site_grid()
+    cam = camera_looking_along_x([0.0, 0.0, 1.2])
+    points = np.array([[0.1, 0.0, 1.2],    # in front but nearer than `near`
+                       [2.0, 2.9, 1.2],    # 55 deg to the side, beyond fov_h / 2
+                       [-0.5, 0.0, 1.2],   # behind the camera
+                       [2.0, 0.0, 1.2]])   # in view, as a control
+    caster = raycast.make_caster("open3d", env)
+    clear = raycast.points_visible(caster, np.repeat(cam[None, :3, 3], 4, axis=0), points, EPS)
+    assert clear.all()
+    local = points  # identity pose: the points are their own local coordinates
+    bc = np.zeros((1, 0, 3)); br = np.zeros((1, 0, 3, 3)); be = np.zeros((0, 3))
+    vis = raycast.visibility_masks(env, bc, br, be, np.eye(4)[None], local, cam[None], FOV_H, FOV_V, NEAR, FAR, EPS)
+    assert vis[0, 0].tolist() == [False, False, False, True]
+
+
+def test_or_of_per_camera_visibility_equals_the_combination_point_by_point():
+    rng = np.random.default_rng(4)
+    env = site_grid()
+    env.mark_points(geometry.obb_surface_points(np.array([1.6, -0.6, 0.8]), np.eye(3), np.array([0.3, 0.6, 1.6]), 0.02))
+    extent = np.array([1.2, 0.089, 2.4])
+    K = 3
+    centers = np.array([[3.0, 0.0, 1.3], [3.1, 0.1, 1.3], [3.2, 0.2, 1.25]])
+    rots = np.stack([geometry.frame_from_normal([-np.cos(a), -np.sin(a), 0.0]) for a in (0.0, 0.2, 0.4)])
+    o2w = np.stack([geometry.make_transform(r, c) for r, c in zip(rots, centers)])
+    local, _ = box_surface_samples(extent, 300, rng)
+    cams = np.stack([camera_looking_along_x([0.0, -0.4, 1.0]), camera_looking_along_x([0.3, 0.9, 1.5])])
+    args = (centers[:, None], rots[:, None], extent[None], o2w, local)
+    both = raycast.visibility_masks(env, *args, cams, FOV_H, FOV_V, NEAR, FAR, EPS)
+    for c in range(2):
+        alone = raycast.visibility_masks(env, *args, cams[c:c + 1], FOV_H, FOV_V, NEAR, FAR, EPS)
+        assert np.array_equal(alone[0], both[c])
+    ref = raycast.ReferenceCaster(env)
+    expected = np.zeros((K, len(local)), dtype=bool)
+    for i in range(K):
+        extra = raycast.state_surface_voxels(env, centers[i:i + 1], rots[i:i + 1], extent[None])
+        for k, p in enumerate(geometry.transform_points(o2w[i], local)):
+            for cam in cams:
+                if geometry.in_view(p[None], cam, FOV_H, FOV_V, NEAR, FAR)[0] and \
+                        raycast.points_visible(ref, cam[None, :3, 3], p[None], EPS, extra)[0]:
+                    expected[i, k] = True
+                    break
+    assert np.array_equal(both[0] | both[1], expected)
+    assert 0.05 < expected.mean() < 0.95, "the scene should hide some points and show others"
+    per_state = raycast.combination_visibility(both, np.array([[0, 1], [1, -1]]))
+    assert np.allclose(per_state[0], expected.mean(axis=1))
+    assert np.allclose(per_state[1], both[1].mean(axis=1))
+
+
+def test_combination_visibility_of_no_points_is_nan():
+    out = raycast.combination_visibility(np.zeros((2, 4, 0), dtype=bool), np.array([[0, 1]]))
+    assert out.shape == (1, 4) and np.isnan(out).all()
+
+
+def test_unknown_caster_is_a_clear_error():
+    from viewsel.pipeline.errors import ViewselError
+
+    with pytest.raises(ViewselError, match="visibility.raycaster"):
+        raycast.make_caster("magic", site_grid())

@@ -221,8 +221,8 @@ def in_view(points: np.ndarray, cam2world: np.ndarray, fov_h: float, fov_v: floa
     points = np.asarray(points, dtype=np.float64)
     R = C[:, :3, :3]  # (M, 3, 3)
     t = C[:, :3, 3]  # (M, 3)
-    # camera coordinates: R^T (p - t)
-    local = np.einsum("mji,mpj->mpi", R, points[None, :, :] - t[:, None, :])
+    # camera coordinates R^T (p - t), as row vectors p R - t R: one batched matmul, no (M, P, 3) difference array
+    local = np.matmul(points[None, :, :], R) - np.einsum("mj,mji->mi", t, R)[:, None, :]
     x, y, z = local[..., 0], local[..., 1], local[..., 2]
     th = np.tan(fov_h / 2.0)
     tv = np.tan(fov_v / 2.0)

@@ -121,9 +121,9 @@ def obb_surface_voxel_indices(grid: Grid, center: np.ndarray, rotation: np.ndarr
     points = obb_surface_points(center, rotation, extent, spacing=grid.voxel_size / 2.0)
     idx = grid.world_to_index(points)
     idx = idx[grid.inside(idx)]
-    if len(idx) == 0:
-        return np.zeros((0, 3), dtype=np.int64)
-    return np.unique(idx, axis=0)
+    # unique on flat indices: much faster than np.unique(axis=0), and C order keeps the lexicographic order
+    flat = np.unique(np.ravel_multi_index(idx.T, grid.shape))
+    return np.column_stack(np.unravel_index(flat, grid.shape)).astype(np.int64).reshape(-1, 3)
 
 
 def state_grid(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray) -> Grid:

@@ -1,0 +1,236 @@
+"""The run's summary (paper §5, Table 3): summary.json (one row per op), summary.md and the terminal table.
+
+Everything here is read from the files the stages wrote: ``op.json``,
+``selection.json``, ``assignment.json`` and the stages' manifests. Per camera n,
+d(G(s), v_n) is Eq. 8 for camera n alone (``d_envelope``) and d(obj, v_n) is
+Eq. 9 for camera n alone (``d_object``). Where ``allocate`` fell back to another
+Pareto solution, the row describes the cameras that were actually assigned
+(C(V) and distances of that solution; its AvgVis was not computed, so it is
+left empty and the row says so).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+from .artifacts import StagedOutputs, atomic_write_bytes, op_dirs, read_json, read_manifest, write_json
+from .config import RunConfig
+from .errors import ViewselError
+
+OP_STAGES = ("sample-poses", "filter", "optimize", "visibility", "allocate")
+RUN_STAGES = ("extract-bim", "plan")
+RUN_MANIFESTS = {"extract-bim": Path("bim") / "extract-bim.manifest.json", "plan": Path("ops") / "plan.manifest.json"}
+
+
+def _wall(path: Path) -> Optional[float]:
+    m = read_manifest(path)
+    return None if m is None else m.get("wall_s")
+
+
+def op_row(op_dir: Path) -> dict:
+    """The summary row of one op (see the module docstring)."""
+    op_dir = Path(op_dir)
+    op = read_json(op_dir / "op.json", "op", required=("kind",))
+    sel = read_json(op_dir / "selection.json", "selection", required=("cameras", "metrics"),
+                    hint=f"run `viewsel visibility {op_dir}` first")
+    asg = read_json(op_dir / "assignment.json", "assignment", required=("assignments",),
+                    hint=f"run `viewsel allocate {op_dir}` first")
+    metrics = sel["metrics"]
+    fell_back = asg.get("fallback_from") is not None
+    cameras = asg.get("viewpoints") if fell_back else sel["cameras"]
+    if fell_back:
+        coverage = (asg.get("metrics") or {}).get("coverage")
+        distance = (asg.get("metrics") or {}).get("distance")
+        avg_vis = None
+    else:
+        coverage, distance, avg_vis = metrics.get("coverage"), metrics.get("distance"), metrics.get("avg_visibility")
+    robot_of = {e["camera"]: e for e in asg["assignments"] if e.get("camera") is not None}
+    cams = []
+    for n, c in enumerate(cameras):
+        e = robot_of.get(n)
+        cams.append({
+            "base": c["base"],
+            "candidate": c.get("candidate"),
+            "d_envelope": c.get("d_envelope"),
+            "d_object": c.get("d_object"),
+            "robot": e["robot"] if e else None,
+            "path_length": e["path_length"] if e else None,
+        })
+    place = op["kind"] == "place"
+    return {
+        "op": op_dir.name,
+        "kind": op["kind"],
+        "target": op.get("target"),
+        "material": op.get("material"),
+        "order": op.get("order"),
+        "coverage": coverage,
+        "distance": distance,
+        "d_envelope": [c["d_envelope"] for c in cams],
+        "d_object": [c["d_object"] for c in cams] if place else None,
+        "avg_visibility": avg_vis if place else None,
+        "target_coverage": None if fell_back else metrics.get("target_coverage"),
+        "cameras": cams,
+        "assignment": [{"robot": e["robot"], "camera": e.get("camera"), "path_length": e["path_length"]}
+                       for e in asg["assignments"]],
+        "total_path_length": asg.get("total_cost"),
+        "solution": asg.get("solution", sel.get("solution")),
+        "fallback_from": asg.get("fallback_from"),
+        "stage_wall_s": {s: _wall(op_dir / f"{s}.manifest.json") for s in OP_STAGES},
+    }
+
+
+def build_summary(run_dir: Path | str, cfg: Optional[RunConfig] = None) -> dict:
+    """summary.json's content: the run's name, N, one row per op in order, the run-level stages' times."""
+    run_dir = Path(run_dir)
+    ops = op_dirs(run_dir)
+    if not ops:
+        raise ViewselError(f"{run_dir}: no op folders in ops/; run `viewsel plan {run_dir}` and the op stages first")
+    rows = [op_row(p) for p in ops]
+    n = max([len(r["cameras"]) for r in rows] + ([cfg.robots.supervising.n_robots] if cfg is not None else []))
+    return {
+        "run": cfg.run_name if cfg is not None else run_dir.name,
+        "n_cameras": n,
+        "ops": rows,
+        "stage_wall_s": {s: _wall(run_dir / p) for s, p in RUN_MANIFESTS.items()},
+    }
+
+
+# --------------------------------------------------------------------------- the Table 3 layout
+
+
+def _f(x, digits: int) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def _cols(values, n: int, digits: int) -> list[str]:
+    values = list(values or [])
+    return [_f(values[k] if k < len(values) else None, digits) for k in range(n)]
+
+
+def table3(summary: dict) -> tuple[list[str], list[list[str]]]:
+    """The paper's Table 3 as (header, rows): one row per target, its pick and place side by side.
+
+    Columns: Target | Pick C(V), d(G(s), v_1..N) | Place C(V), d(G(s), v_1..N), d(obj, v_1..N), AvgVis(V).
+    """
+    n = summary["n_cameras"]
+    header = (["Target", "Pick C(V)"] + [f"Pick d(G(s),v{k + 1})" for k in range(n)] + ["Place C(V)"]
+              + [f"Place d(G(s),v{k + 1})" for k in range(n)] + [f"d(obj,v{k + 1})" for k in range(n)] + ["AvgVis(V)"])
+    targets: dict = {}
+    for r in summary["ops"]:
+        targets.setdefault(r["target"], {})[r["kind"]] = r
+    rows = []
+    for target, ops in targets.items():
+        pick, place = ops.get("pick"), ops.get("place")
+        row = [str(target)]
+        row += ([_f(pick["coverage"], 3)] + _cols(pick["d_envelope"], n, 2)) if pick else ["–"] * (1 + n)
+        if place:
+            row += [_f(place["coverage"], 3)] + _cols(place["d_envelope"], n, 2) + _cols(place["d_object"], n, 2)
+            row += [_f(place["avg_visibility"], 2)]
+        else:
+            row += ["–"] * (2 + 2 * n)
+        rows.append(row)
+    return header, rows
+
+
+def allocation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
+    """Per op: which robot goes to which camera and how far, and the total path length."""
+    header = ["Op", "Assignment (robot -> camera: path)", "Total path (m)", "Note"]
+    rows = []
+    for r in summary["ops"]:
+        moves = ", ".join(f"{a['robot']} -> v{a['camera'] + 1}: {a['path_length']:.2f} m" if a["camera"] is not None
+                          else f"{a['robot']} stays" for a in r["assignment"])
+        note = (f"fell back from solution {r['fallback_from']} to {r['solution']}"
+                if r["fallback_from"] is not None else "")
+        rows.append([r["op"], moves, _f(r["total_path_length"], 2), note])
+    return header, rows
+
+
+def _md_table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def markdown(summary: dict) -> str:
+    """summary.md: Table 3 and the allocation table (no wall times, so the file depends only on the results)."""
+    h, rows = table3(summary)
+    ah, arows = allocation_rows(summary)
+    return (f"# viewsel run `{summary['run']}`\n\n"
+            "Distances in metres. d(G(s), v_n): Eq. 8 for camera n alone; d(obj, v_n): Eq. 9 for camera n alone; "
+            "C(V): Eq. 3; AvgVis(V): Eq. 4.\n\n"
+            "## Distance and coverage / visibility (the paper's Table 3)\n\n" + _md_table(h, rows)
+            + "\n## Allocation\n\n" + _md_table(ah, arows))
+
+
+def op_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
+    """Table 3's cells with one row per op (for narrow terminals): Op | C(V) | d(G(s), v_n) | d(obj, v_n) | AvgVis(V)."""
+    n = summary["n_cameras"]
+    header = (["Op", "C(V)"] + [f"d(G(s),v{k + 1})" for k in range(n)] + [f"d(obj,v{k + 1})" for k in range(n)]
+              + ["AvgVis(V)"])
+    rows = []
+    for r in summary["ops"]:
+        rows.append([r["op"], _f(r["coverage"], 3)] + _cols(r["d_envelope"], n, 2)
+                    + (_cols(r["d_object"], n, 2) if r["d_object"] is not None else ["–"] * n)
+                    + [_f(r["avg_visibility"], 2)])
+    return header, rows
+
+
+def rich_table(summary: dict, width: Optional[int] = None):
+    """Table 3 as a rich Table for the terminal.
+
+    Pick and place side by side as in the paper (the cells of summary.md), or,
+    where that is wider than ``width`` characters, one row per op.
+    """
+    from rich import box
+    from rich.table import Table
+
+    header, rows = table3(summary)
+    labels = [(("Pick" if h.startswith("Pick") else "Place"), h.removeprefix("Pick ").removeprefix("Place ")
+               .replace("d(G(s),", "d(G,")) for h in header[1:]]
+    cols = [max(len(a), len(b), *(len(r[k + 1]) for r in rows)) for k, (a, b) in enumerate(labels)]
+    needed = max([len("Target")] + [len(r[0]) for r in rows]) + sum(cols) + 2 * (len(cols) + 1) + 2
+    title = f"{summary['run']}: distance (m) and coverage / visibility (the paper's Table 3)"
+    t = Table(title=title, box=box.SIMPLE_HEAD, padding=(0, 1))
+    if width is not None and needed > width:
+        header, rows = op_rows(summary)
+        for k, name in enumerate(header):
+            t.add_column(name.replace("d(G(s),", "d(G,"), justify="right" if k else "left", no_wrap=True)
+    else:
+        t.add_column(header[0], justify="left", no_wrap=True)
+        for group, label in labels:
+            t.add_column(f"{group}\n{label}", justify="right", style="cyan" if group == "Pick" else "magenta",
+                         no_wrap=True)
+    for row in rows:
+        t.add_row(*row)
+    return t
+
+
+def write_summary(run_dir: Path | str, cfg: Optional[RunConfig] = None) -> dict:
+    """Write RUN_DIR/summary.json and summary.md together (both or neither); returns the summary."""
+    run_dir = Path(run_dir)
+    summary = build_summary(run_dir, cfg)
+    with StagedOutputs(run_dir) as st:
+        write_json(st / "summary.json", "summary", summary)
+        atomic_write_bytes(st / "summary.md", markdown(summary).encode("utf-8"))
+    return summary
+
+
+def stage_times_line(summary: dict) -> str:
+    """Total wall time of every stage over the run, from the manifests."""
+    totals = {s: v for s, v in summary["stage_wall_s"].items() if v is not None}
+    for r in summary["ops"]:
+        for s, v in r["stage_wall_s"].items():
+            if v is not None:
+                totals[s] = totals.get(s, 0.0) + v
+    total = sum(totals.values())
+    return "stage times: " + ", ".join(f"{s} {v:.1f} s" for s, v in totals.items()) + f"; total {total:.1f} s"
+
+
+def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> str:
+    """`viewsel summarize RUN_DIR`: write summary.json and summary.md, print Table 3 to the console."""
+    run_dir = Path(run_dir)
+    summary = write_summary(run_dir, cfg)
+    if console is not None:
+        console.print(rich_table(summary, console.width))
+    return f"{stage_times_line(summary)}\nwrote {run_dir / 'summary.json'} and {run_dir / 'summary.md'}"

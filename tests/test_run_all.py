@@ -1,0 +1,225 @@
+"""Tests for `run-all` and the summary: stage order, skipping fresh stages, --force, errors, Table 3."""
+
+import json
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from viewsel.pipeline import allocate, run_all, summary
+from viewsel.pipeline.artifacts import op_dirs, read_json, write_json, write_manifest, write_npz
+from viewsel.pipeline.errors import ViewselError
+from viewsel.pipeline.ogm import empty_grid, save_grid
+
+OPS = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
+
+
+def _config(tmp_path, extra=None) -> Path:
+    data = {"bim": "scene.yaml", "seed": 3, "allocate": {"picture": False},
+            "robots": {"supervising": {"fleet": [{"id": "sr1", "start": [-2.0, -2.0]}, {"id": "sr2", "start": [-2.0, 2.0]}]}}}
+    data.update(extra or {})
+    (tmp_path / "scene.yaml").write_text("objects: []\n")
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+class FakeStages:
+    """Stand-ins for the stages before allocate: each writes a tiny output and its manifest; allocate is real.
+
+    ``calls`` records (stage, folder name) in call order; ``fail`` = (op name, stage) raises there.
+    """
+
+    def __init__(self, fail=None):
+        self.calls: list[tuple[str, str]] = []
+        self.fail = fail
+
+    def _op_stage(self, stage, inp, outp, write):
+        def run(op_dir, cfg):
+            op_dir = Path(op_dir)
+            self.calls.append((stage, op_dir.name))
+            if self.fail == (op_dir.name, stage):
+                raise ViewselError(f"{op_dir / inp}: nothing passes the filter (funnel 800 -> 0)")
+            write(op_dir, cfg)
+            write_manifest(op_dir / f"{stage}.manifest.json", stage, cfg.section(stage), [op_dir / inp],
+                           [op_dir / outp], 0.01)
+            return f"{stage} done"
+        return run
+
+    def module(self, name):
+        if name == "allocate":
+            return allocate
+        if name == "extract_bim":
+            return types.SimpleNamespace(run=self._extract)
+        if name == "plan":
+            return types.SimpleNamespace(run=self._plan)
+        spec = {
+            "sample_poses": ("sample-poses", "trajectory.npz", "poses.json", lambda d, c: self._touch(d / "poses.json")),
+            "filter_poses": ("filter", "poses.json", "candidates.json", lambda d, c: self._touch(d / "candidates.json")),
+            "optimize": ("optimize", "candidates.json", "pareto.json",
+                         lambda d, c: write_json(d / "pareto.json", "pareto", {"solutions": []})),
+            "visibility": ("visibility", "pareto.json", "selection.json", self._selection),
+        }[name]
+        return types.SimpleNamespace(run=self._op_stage(*spec))
+
+    @staticmethod
+    def _touch(path):
+        path.write_text("x\n")
+
+    def _extract(self, bim, run_dir, cfg):
+        self.calls.append(("extract-bim", ""))
+        bim_dir = Path(run_dir) / "bim"
+        write_json(bim_dir / "scene.json", "scene", {"objects": [], "floor_polygons": [
+            {"exterior": [[-4, -4], [4, -4], [4, 4], [-4, 4]], "holes": []}]})
+        write_manifest(bim_dir / "extract-bim.manifest.json", "extract-bim", cfg.section("extract-bim"), [bim],
+                       [bim_dir / "scene.json"], 0.02)
+        return "extracted"
+
+    def _plan(self, run_dir, cfg):
+        self.calls.append(("plan", ""))
+        run_dir = Path(run_dir)
+        g = empty_grid(np.array([-5.0, -5.0, -0.1]), np.array([5.0, 5.0, 1.0]), 0.1)
+        for name in OPS:
+            op = run_dir / "ops" / name
+            kind, target = name.split("_")[1:]
+            write_json(op / "op.json", "op", {"kind": kind, "target": target, "material": "M" + target[1:],
+                                              "order": int(target[1:])})
+            save_grid(op / "env_ogm.npz", g)
+            write_npz(op / "trajectory.npz", "trajectory", box_center=np.zeros((1, 0, 3)),
+                      box_rotation=np.zeros((1, 0, 3, 3)), box_extent=np.zeros((0, 3)))
+        write_manifest(run_dir / "ops" / "plan.manifest.json", "plan", cfg.section("plan"),
+                       [run_dir / "bim" / "scene.json"], [run_dir / "ops" / n / "op.json" for n in OPS], 0.03)
+        return "planned"
+
+    def _selection(self, op_dir, cfg):
+        i = OPS.index(op_dir.name)
+        place = "place" in op_dir.name
+        cams = []
+        for n, (x, y) in enumerate([(1.0 + 0.5 * i, -1.5), (1.0, 1.5 + 0.2 * i)]):
+            cam = {"cam2world": np.eye(4).tolist(), "base": [x, y, 0.1 * n], "arm": [0, 0, 0, 0], "candidate": n,
+                   "d_envelope": 2.0 + n + 0.1 * i}
+            if place:
+                cam["d_object"] = 3.0 + n
+            cams.append(cam)
+        metrics = {"coverage": 0.99 + 0.001 * i, "distance": 2.5}
+        if place:
+            metrics.update(avg_visibility=0.7 + 0.01 * i, visibility_per_state=[0.7], target_coverage=0.9)
+        write_json(op_dir / "selection.json", "selection", {"cameras": cams, "metrics": metrics, "solution": 0,
+                                                             "ranking": [0]})
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    stages = FakeStages()
+    monkeypatch.setattr(run_all, "_module", stages.module)
+    return stages
+
+
+def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake, cli_runner, cli_app):
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 0, res.output
+    order = ["sample-poses", "filter", "optimize", "visibility"]
+    assert fake.calls == [("extract-bim", ""), ("plan", "")] + [(s, op) for op in OPS for s in order]
+    for op in OPS:
+        assert (run_dir / "ops" / op / "assignment.json").exists()
+        assert (run_dir / "ops" / op / "allocate.manifest.json").exists()
+    data = read_json(run_dir / "summary.json", "summary")
+    assert [r["op"] for r in data["ops"]] == list(OPS)
+    place = data["ops"][1]
+    assert place["kind"] == "place" and place["avg_visibility"] == pytest.approx(0.71)
+    assert place["d_object"] == [3.0, 4.0] and place["d_envelope"] == pytest.approx([2.1, 3.1])
+    assert {c["robot"] for c in place["cameras"]} == {"sr1", "sr2"}
+    assert place["stage_wall_s"]["filter"] == pytest.approx(0.01)
+    assert data["ops"][0]["avg_visibility"] is None and data["ops"][0]["d_object"] is None
+    md = (run_dir / "summary.md").read_text()
+    assert "| T1 | 0.990 | 2.00 | 3.00 | 0.991 | 2.10 | 3.10 | 3.00 | 4.00 | 0.71 |" in md
+    assert "Place d(G(s),v2)" in md and "d(obj,v1)" in md
+    assert "Table 3" in res.output and "AvgVis" in res.output
+
+
+def test_run_all_skips_fresh_stages_and_force_reruns(tmp_path, fake, cli_runner, cli_app):
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    n_first = len(fake.calls)
+    before = (run_dir / "ops" / OPS[2] / "assignment.json").read_bytes()
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 0 and len(fake.calls) == n_first  # nothing ran again
+    assert "ran 0 stage(s), 22 up to date" in res.output
+
+    # a changed filter section makes filter and everything after it stale, not extract-bim or plan
+    cfg2 = _config(tmp_path, {"filter": {"c_single": 0.4}})
+    fake.calls.clear()
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg2), "--out", str(run_dir)]).exit_code == 0
+    stages = {s for s, _ in fake.calls}
+    assert stages == {"filter"}  # its outputs are byte-identical, so optimize and later stay fresh
+    assert (run_dir / "ops" / OPS[2] / "assignment.json").read_bytes() == before
+
+    fake.calls.clear()
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg2), "--out", str(run_dir), "--force"]).exit_code == 0
+    assert len(fake.calls) == n_first
+
+
+def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monkeypatch, cli_runner, cli_app):
+    stages = FakeStages(fail=("02_place_T1", "filter"))
+    monkeypatch.setattr(run_all, "_module", stages.module)
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 2
+    assert "error: 02_place_T1: filter: " in res.output and "nothing passes the filter" in res.output
+    assert "Traceback" not in res.output
+    assert (run_dir / "ops" / "01_pick_T1" / "assignment.json").exists()
+    assert (run_dir / "ops" / "02_place_T1" / "poses.json").exists()
+    assert not (run_dir / "ops" / "02_place_T1" / "candidates.json").exists()
+    assert not (run_dir / "ops" / "03_pick_T2" / "poses.json").exists()
+    assert not (run_dir / "summary.json").exists() and not (run_dir / "summary.md").exists()
+    assert not [p for p in run_dir.rglob("*") if ".tmp" in p.name or ".staging." in p.name]
+
+    # fixing the problem and re-running resumes: op 1 is not run again
+    stages.fail = None
+    stages.calls.clear()
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    assert ("sample-poses", "01_pick_T1") not in stages.calls and ("filter", "02_place_T1") in stages.calls
+
+
+def test_run_level_error_names_the_stage(tmp_path, monkeypatch, cli_runner, cli_app):
+    stages = FakeStages()
+
+    def broken_plan(run_dir, cfg):
+        raise ViewselError("T2: no material of type 'wall_b' left to pick; add one to the Materials layer")
+
+    def module(name):
+        return types.SimpleNamespace(run=broken_plan) if name == "plan" else stages.module(name)
+
+    monkeypatch.setattr(run_all, "_module", module)
+    res = cli_runner.invoke(cli_app, ["run-all", str(_config(tmp_path)), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "error: plan: T2: no material" in res.output
+
+
+def test_default_run_dir_is_runs_config_stem(tmp_path):
+    from viewsel.pipeline.config import load_config
+
+    cfg = load_config(_config(tmp_path))
+    assert run_all.default_run_dir(cfg) == Path("runs") / "cfg"
+
+
+def test_summary_of_a_fallback_row_uses_the_assigned_cameras(tmp_path, fake, cli_runner, cli_app):
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    op = run_dir / "ops" / "02_place_T1"
+    asg = read_json(op / "assignment.json", "assignment")
+    asg.update(fallback_from=0, solution=4, metrics={"coverage": 0.98, "distance": 3.0},
+               viewpoints=[{"base": [0.5, 0.5, 0.0], "candidate": 7, "d_envelope": 2.5, "d_object": 2.7},
+                           {"base": [1.5, 0.5, 0.0], "candidate": 8, "d_envelope": 2.6, "d_object": 2.8}])
+    write_json(op / "assignment.json", "assignment", asg)
+    row = summary.op_row(op)
+    assert row["coverage"] == 0.98 and row["d_object"] == [2.7, 2.8] and row["avg_visibility"] is None
+    assert row["fallback_from"] == 0 and row["solution"] == 4
+    text = summary.markdown(summary.build_summary(run_dir))
+    assert "fell back from solution 0 to 4" in text

@@ -171,6 +171,14 @@ def run_all_cmd(
     _print(_stage("run_all").run(cfg, out, force=force, console=console))
 
 
+@app.command("summarize")
+@_guard
+def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),
+                  config: Optional[Path] = ConfigOpt):
+    """Write RUN_DIR/summary.json and summary.md from the ops' files and print the paper's Table 3."""
+    _print(_stage("summary").run(run_dir, _load_config(config, run_dir), console=console))
+
+
 @app.command("config-schema")
 @_guard
 def config_schema_cmd():

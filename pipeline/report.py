@@ -1,0 +1,192 @@
+"""Pictures of a run (DESIGN §2.9): per op a top-down plan, the Pareto front and visibility over the trajectory.
+
+``make_report(run_dir, cfg) -> list[Path]`` writes ``RUN_DIR/report/NN_kind_target_plan.png``,
+``..._pareto.png`` and, for a place, ``..._visibility.png``, from the files the
+stages wrote (it computes nothing the stages did not already write). Panels
+whose input is missing are left out, so it can be run on a partial run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import geometry
+from .artifacts import op_dirs, read_json, read_npz
+from .config import RunConfig
+from .ogm import load_grid
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    """Save a figure atomically (render to memory, then rename)."""
+    import io
+
+    from .artifacts import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def _frustum_footprint(cam2world: np.ndarray, fov_h: float, far_draw: float) -> np.ndarray:
+    """(4, 2) xy polygon of a camera's horizontal view wedge, drawn to far_draw metres."""
+    th = np.tan(fov_h / 2)
+    local = np.array([[0, 0, 0], [-th * far_draw, 0, far_draw], [th * far_draw, 0, far_draw], [0, 0, 0]])
+    return geometry.transform_points(cam2world, local)[:, :2]
+
+
+def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
+    """Top-down plan of one op: floor, obstacles (height band), envelope footprint, candidates, chosen frusta, paths."""
+    plt = _mpl()
+    run_dir = op_dir.parent.parent
+    scene_p = run_dir / "bim" / "scene.json"
+    traj_p = op_dir / "trajectory.npz"
+    if not scene_p.exists() or not traj_p.exists():
+        return None
+    scene = read_json(scene_p, "scene")
+    traj = read_npz(traj_p, "trajectory")
+    fig, ax = plt.subplots(figsize=(8, 7))
+    for poly in scene.get("floor_polygons", []):
+        ext = np.asarray(poly["exterior"])
+        ax.fill(ext[:, 0], ext[:, 1], color="#f1efe6", zorder=0)
+        ax.plot(ext[:, 0], ext[:, 1], color="#8a8470", lw=1, zorder=1)
+        for hole in poly.get("holes", []):
+            h = np.asarray(hole)
+            ax.fill(h[:, 0], h[:, 1], color="white", zorder=1)
+            ax.plot(h[:, 0], h[:, 1], color="#8a8470", lw=1, zorder=1)
+    grid_p = op_dir / "env_ogm.npz"
+    if grid_p.exists():
+        grid = load_grid(grid_p)
+        lo_z, hi_z = cfg.allocate.height_band
+        floor_z = 0.0
+        k0 = max(int(np.floor((floor_z + lo_z - grid.origin[2]) / grid.voxel_size)), 0)
+        k1 = max(int(np.ceil((floor_z + hi_z - grid.origin[2]) / grid.voxel_size)), k0 + 1)
+        occ2d = grid.occupied[:, :, k0:k1].any(axis=2)
+        extent = (grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1])
+        ax.imshow(np.where(occ2d.T, 1.0, np.nan), origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.4,
+                  zorder=2, interpolation="nearest")
+    env = geometry.envelope_points(traj["box_center"], traj["box_rotation"], traj["box_extent"])
+    ax.scatter(env[:, 0], env[:, 1], s=1, color="#3b6fb6", alpha=0.25, zorder=3, label="motion envelope G(s)")
+    if int(traj["object_index"]) >= 0 and traj["object_points_local"].shape[0] > 0:
+        c = np.einsum("kij,j->ki", traj["object2world"][:, :3, :3], traj["object_points_local"].mean(0)) + traj["object2world"][:, :3, 3]
+        ax.plot(c[:, 0], c[:, 1], color="#d1495b", lw=2, zorder=4, label="element centroid path")
+    cand_p = op_dir / "candidates.npz"
+    if cand_p.exists():
+        cand = read_npz(cand_p, "candidates")
+        xy = cand["cam2world"][:, :2, 3]
+        ax.scatter(xy[:, 0], xy[:, 1], s=6, c=cand["coverage"], cmap="viridis", vmin=0, vmax=1, zorder=5,
+                   label="candidates (colour: C(v))")
+    sel_p = op_dir / "selection.json"
+    if sel_p.exists():
+        sel = read_json(sel_p, "selection")
+        for i, cam in enumerate(sel["cameras"]):
+            T = np.asarray(cam["cam2world"])
+            wedge = _frustum_footprint(T, cfg.camera.fov_h, 2.5)
+            ax.fill(wedge[:, 0], wedge[:, 1], color="#edae49", alpha=0.3, zorder=6)
+            ax.plot(*T[:2, 3], marker="*", ms=14, color="#edae49", mec="k", zorder=7)
+            ax.annotate(f"v{i + 1}", T[:2, 3], xytext=(6, 6), textcoords="offset points", zorder=8)
+    asg_p = op_dir / "assignment.json"
+    if asg_p.exists():
+        asg = read_json(asg_p, "assignment")
+        for a in asg["assignments"]:
+            start = np.asarray(a["start"])
+            ax.plot(*start, marker="o", color="#00798c", ms=7, zorder=7)
+            if a.get("camera") is not None and a.get("path"):
+                path = np.asarray(a["path"])
+                ax.plot(path[:, 0], path[:, 1], color="#00798c", lw=1.8, zorder=7)
+                ax.annotate(f"{a['robot']} ({a['path_length']:.2f} m)", start, xytext=(6, -12),
+                            textcoords="offset points", color="#00798c", zorder=8)
+    base = traj["base2world"]
+    ax.plot(*base[:2, 3], marker="s", ms=10, color="#30343f", zorder=7, label="construction robot base")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{op_dir.name}: plan view")
+    ax.legend(loc="upper right", fontsize=7, markerscale=2)
+    path = _save(fig, out)
+    plt.close(fig)
+    return path
+
+
+def plot_pareto(op_dir: Path, out: Path) -> Path | None:
+    """The Pareto front of coverage against distance, the selected solution marked."""
+    plt = _mpl()
+    par_p = op_dir / "pareto.json"
+    if not par_p.exists():
+        return None
+    par = read_json(par_p, "pareto")
+    sols = par.get("solutions", [])
+    if not sols:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    cov = np.array([s["coverage"] for s in sols])
+    dist = np.array([s["distance"] for s in sols])
+    order = np.argsort(dist)
+    ax.step(dist[order], cov[order], where="post", color="#3b6fb6", alpha=0.5)
+    ax.scatter(dist, cov, color="#3b6fb6", zorder=3, label=f"front ({par.get('method')})")
+    for key, colour in (("nsga2_solutions", "#d1495b"), ("exact_solutions", "#30343f")):
+        other = par.get(key)
+        if other:
+            ax.scatter([s["distance"] for s in other], [s["coverage"] for s in other], marker="x", color=colour,
+                       label=key.replace("_solutions", ""), zorder=4)
+    sel_p = op_dir / "selection.json"
+    if sel_p.exists():
+        sel = read_json(sel_p, "selection")
+        m = sel["metrics"]
+        ax.scatter([m["distance"]], [m["coverage"]], s=160, facecolor="none", edgecolor="#edae49", lw=2.5,
+                   zorder=5, label="selected")
+    ax.set_xlabel("distance d(V) (m)")
+    ax.set_ylabel("coverage C(V)")
+    ax.set_title(f"{op_dir.name}: Pareto front")
+    ax.legend(fontsize=8)
+    path = _save(fig, out)
+    plt.close(fig)
+    return path
+
+
+def plot_visibility(op_dir: Path, out: Path) -> Path | None:
+    """Vis(G_obj, V) (Eq. 7) state by state for the selected solution, with its mean AvgVis (Eq. 4)."""
+    plt = _mpl()
+    sel_p = op_dir / "selection.json"
+    if not sel_p.exists():
+        return None
+    m = read_json(sel_p, "selection")["metrics"]
+    vis = m.get("visibility_per_state")
+    if not vis:
+        return None
+    vis = np.asarray(vis)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(np.arange(len(vis)), vis, color="#00798c")
+    ax.axhline(m["avg_visibility"], color="#d1495b", ls="--", label=f"AvgVis = {m['avg_visibility']:.3f}")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("trajectory state i")
+    ax.set_ylabel("Vis(G_obj, V)")
+    ax.set_title(f"{op_dir.name}: visibility of the element")
+    ax.legend()
+    path = _save(fig, out)
+    plt.close(fig)
+    return path
+
+
+def make_report(run_dir: Path | str, cfg: RunConfig) -> list[Path]:
+    """Write every picture of the run into RUN_DIR/report/; returns the files written."""
+    run_dir = Path(run_dir)
+    out_dir = run_dir / "report"
+    written: list[Path] = []
+    for op in op_dirs(run_dir):
+        for fn, suffix in ((lambda o, p: plot_plan(o, cfg, p), "plan"), (plot_pareto, "pareto"),
+                           (plot_visibility, "visibility")):
+            p = fn(op, out_dir / f"{op.name}_{suffix}.png")
+            if p is not None:
+                written.append(p)
+    return written

@@ -1,0 +1,44 @@
+"""Report pictures: a plan view and a Pareto front per op, drawn from the files the stages wrote."""
+
+import numpy as np
+
+from synthetic import make_synthetic_op, make_synthetic_poses, write_config
+from viewsel.pipeline import report
+from viewsel.pipeline.config import load_config
+
+
+def _png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def test_report_draws_plan_and_front(tmp_path):
+    from viewsel.pipeline import filter_poses, optimize
+
+    op = make_synthetic_op(tmp_path, kind="place")
+    make_synthetic_poses(op, n=300)
+    cfg = load_config(write_config(op.parent.parent, {"optimize": {"allow_below_threshold": True}}))
+    filter_poses.run(op, cfg)
+    optimize.run(op, cfg)
+    written = report.make_report(op.parent.parent, cfg)
+    names = sorted(p.name for p in written)
+    assert names == ["01_place_T1_pareto.png", "01_place_T1_plan.png"]
+    for p in written:
+        w, h = _png_size(p)
+        assert w > 300 and h > 200
+
+
+def test_report_skips_ops_without_inputs(tmp_path):
+    op = make_synthetic_op(tmp_path, kind="pick")
+    cfg = load_config(write_config(op.parent.parent))
+    (op / "trajectory.npz").unlink()
+    assert report.make_report(op.parent.parent, cfg) == []
+
+
+def test_frustum_footprint_points_along_optical_axis():
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]])  # optical axis along world +x
+    wedge = report._frustum_footprint(T, np.radians(90), 2.0)
+    assert np.allclose(wedge[0], [0, 0]) and np.allclose(sorted(wedge[1:3, 1]), [-2, 2])
+    assert np.allclose(wedge[1:3, 0], 2.0)

@@ -429,6 +429,38 @@ def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray
     return visible
 
 
+def avg_visibility_objective(visible: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """-AvgVis (Eq. 4) of combinations, as a third objective to minimise (``coverage.ViewSelectionProblem``'s extra_objective).
+
+    visible : (M, K, P) bool, Vis(p_k, v_n) of every candidate (``visibility_masks`` on all candidates).
+    returns : a function combos (S, n) int candidate indices -> (S,) float64, -AvgVis.
+    Every state has the same P points, so AvgVis = (points visible at any state, summed) / (K P): one popcount
+    of the OR of the members' K P bits.
+    """
+    visible = np.asarray(visible, dtype=bool)
+    M, K, P = visible.shape
+    total = K * P
+    packed = np.packbits(visible.reshape(M, total), axis=1)
+    width = -(-packed.shape[1] // 8) * 8
+    words = np.zeros((M, width), dtype=np.uint8)
+    words[:, :packed.shape[1]] = packed
+    words = words.view(np.uint64)
+
+    def objective(combos: np.ndarray) -> np.ndarray:
+        combos = np.atleast_2d(np.asarray(combos, dtype=np.int64))
+        out = np.empty(len(combos))
+        if total == 0:
+            out[:] = np.nan
+            return out
+        step = max(1, (1 << 22) // max(1, words.shape[1]))
+        for s in range(0, len(combos), step):
+            union = np.bitwise_or.reduce(words[combos[s:s + step]], axis=1)
+            out[s:s + step] = -np.bitwise_count(union).sum(axis=1, dtype=np.int64) / total
+        return out
+
+    return objective
+
+
 def combination_visibility(visible: np.ndarray, combos: np.ndarray) -> np.ndarray:
     """Vis (Eq. 7) of each combination at each state: the share of points visible from any of its cameras.
 

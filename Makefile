@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.viewsel-installed
 CONFIG ?= configs/case_study.yaml
 RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 
-.PHONY: setup test run bench samples clean
+.PHONY: setup test run chain run-all bench samples clean
 
 setup: $(STAMP)
 
@@ -20,7 +20,21 @@ $(STAMP): pyproject.toml
 test: setup
 	$(BIN)/python -m pytest
 
+# `make run` builds the run from the single stage commands as file targets (mk/run.mk), so
+# `make -j2 run` runs independent ops side by side and re-runs only what is stale.
 run: setup
+	@$(MAKE) --no-print-directory chain
+
+# The chain without set-up: config stamps, extract-bim + plan, every op's stages, the summary (Table 3).
+CHAIN = $(MAKE) --no-print-directory --output-sync=target -f mk/run.mk CONFIG=$(CONFIG) RUN_DIR=$(RUN_DIR) VIEWSEL=$(BIN)/viewsel
+chain:
+	@$(BIN)/python mk/config_stamps.py $(CONFIG) $(RUN_DIR)/.make
+	@$(CHAIN) plan
+	@$(CHAIN) ops
+	@$(BIN)/viewsel summarize $(RUN_DIR) --config $(CONFIG)
+
+# The same run in one process (viewsel run-all), with progress bars.
+run-all: setup
 	$(BIN)/viewsel run-all $(CONFIG) --out $(RUN_DIR)
 
 bench: setup

@@ -5,8 +5,8 @@ Everything here is read from the files the stages wrote: ``op.json``,
 d(G(s), v_n) is Eq. 8 for camera n alone (``d_envelope``) and d(obj, v_n) is
 Eq. 9 for camera n alone (``d_object``). Where ``allocate`` fell back to another
 Pareto solution, the row describes the cameras that were actually assigned
-(C(V) and distances of that solution; its AvgVis was not computed, so it is
-left empty and the row says so).
+(C(V) and distances of that solution, its AvgVis from selection.json's
+``ranking_avg_visibility``), and the allocation table says so.
 """
 
 from __future__ import annotations
@@ -42,7 +42,10 @@ def op_row(op_dir: Path) -> dict:
     if fell_back:
         coverage = (asg.get("metrics") or {}).get("coverage")
         distance = (asg.get("metrics") or {}).get("distance")
-        avg_vis = None
+        # visibility ranks every Pareto solution with its AvgVis, so the fall-back's is known where it was ranked
+        ranking, ranked_vis = sel.get("ranking") or [], sel.get("ranking_avg_visibility") or []
+        j = asg.get("solution")
+        avg_vis = ranked_vis[ranking.index(j)] if j in ranking and ranking.index(j) < len(ranked_vis) else None
     else:
         coverage, distance, avg_vis = metrics.get("coverage"), metrics.get("distance"), metrics.get("avg_visibility")
     robot_of = {e["camera"]: e for e in asg["assignments"] if e.get("camera") is not None}

@@ -220,6 +220,11 @@ def test_summary_of_a_fallback_row_uses_the_assigned_cameras(tmp_path, fake, cli
     write_json(op / "assignment.json", "assignment", asg)
     row = summary.op_row(op)
     assert row["coverage"] == 0.98 and row["d_object"] == [2.7, 2.8] and row["avg_visibility"] is None
+    sel = read_json(op / "selection.json", "selection")
+    sel.update(ranking=[0, 4], ranking_avg_visibility=[0.71, 0.64])
+    write_json(op / "selection.json", "selection", sel)
+    row = summary.op_row(op)
+    assert row["avg_visibility"] == 0.64
     assert row["fallback_from"] == 0 and row["solution"] == 4
     text = summary.markdown(summary.build_summary(run_dir))
     assert "fell back from solution 0 to 4" in text

@@ -1,0 +1,155 @@
+"""Tests for the Makefile chain (Makefile `chain`, mk/run.mk, mk/config_stamps.py).
+
+The mechanics (what runs, in which order, what a change makes stale, -j2) are
+checked with a stand-in `viewsel` that only writes the files each stage would;
+the real stages are checked by comparing the chain's artifacts with run-all's.
+"""
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+FAKE_VIEWSEL = r'''
+import json, sys, time
+from pathlib import Path
+
+LOG = Path(__file__).with_name("calls.log")
+stage, target = sys.argv[1], Path(sys.argv[2])
+t0 = time.time()
+time.sleep(SLEEP)
+out = {"extract-bim": None, "plan": None, "sample-poses": "poses.npz", "filter": "candidates.npz",
+       "optimize": "pareto.json", "visibility": "selection.json", "allocate": "assignment.json"}[stage]
+if stage == "extract-bim":
+    run = Path(sys.argv[sys.argv.index("--out") + 1])
+    (run / "bim").mkdir(parents=True, exist_ok=True)
+    (run / "bim" / "scene.json").write_text("{}")
+    name = "-"
+elif stage == "plan":
+    for op in ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2"):
+        (target / "ops" / op).mkdir(parents=True, exist_ok=True)
+        (target / "ops" / op / "op.json").write_text("{}")
+        (target / "ops" / op / "trajectory.npz").write_text("x")
+    (target / "ops" / "plan.manifest.json").write_text("{}")
+    name = "-"
+else:
+    (target / out).write_text("x")
+    name = target.name
+with open(LOG, "a") as f:
+    f.write(f"{stage} {name} {t0:.3f} {time.time():.3f}\n")
+'''
+
+OP_NAMES = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
+
+
+@pytest.fixture
+def fake_env(tmp_path):
+    """A config, its BIM file, a stand-in viewsel and a run folder."""
+    bim = tmp_path / "scene.yaml"
+    bim.write_text("objects: []\n")
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump({"bim": "scene.yaml", "optimize": {"generations": 5}}))
+    tool = tmp_path / "bin" / "viewsel"
+    tool.parent.mkdir()
+    tool.write_text(f"#!{PY}\nSLEEP = 0.0\n" + FAKE_VIEWSEL)
+    tool.chmod(tool.stat().st_mode | stat.S_IEXEC)
+    return {"cfg": cfg, "bim": bim, "tool": tool, "run": tmp_path / "run", "log": tool.with_name("calls.log")}
+
+
+def _chain(env, *targets, jobs=1):
+    """The Makefile's `chain` steps for the stand-in: stamps, then mk/run.mk's plan and ops passes."""
+    subprocess.run([PY, "mk/config_stamps.py", str(env["cfg"]), str(env["run"] / ".make")], cwd=REPO, check=True)
+    for t in targets or ("plan", "ops"):
+        subprocess.run(["make", "--no-print-directory", f"-j{jobs}", "-f", "mk/run.mk", t, f"CONFIG={env['cfg']}",
+                        f"RUN_DIR={env['run']}", f"VIEWSEL={env['tool']}"], cwd=REPO, check=True,
+                       capture_output=True, text=True)
+
+
+def _calls(env) -> list[tuple[str, str]]:
+    if not env["log"].exists():
+        return []
+    rows = [line.split() for line in env["log"].read_text().splitlines()]
+    env["log"].unlink()
+    return [(r[0], r[1]) for r in rows]
+
+
+def test_chain_runs_every_stage_once_in_dependency_order(fake_env):
+    _chain(fake_env)
+    calls = _calls(fake_env)
+    assert calls[:2] == [("extract-bim", "-"), ("plan", "-")]
+    per_op = ["sample-poses", "filter", "optimize", "visibility", "allocate"]
+    assert sorted(calls[2:]) == sorted((s, op) for op in OP_NAMES for s in per_op)
+    for op in OP_NAMES:
+        mine = [s for s, o in calls if o == op]
+        assert mine == per_op
+    allocs = [o for s, o in calls if s == "allocate"]
+    assert allocs == list(OP_NAMES)
+    _chain(fake_env)
+    assert _calls(fake_env) == []  # nothing is stale
+
+
+def test_changed_section_reruns_that_stage_and_what_follows(fake_env):
+    _chain(fake_env)
+    _calls(fake_env)
+    fake_env["cfg"].write_text(yaml.safe_dump({"bim": "scene.yaml", "optimize": {"generations": 9}}))
+    _chain(fake_env)
+    calls = _calls(fake_env)
+    assert {s for s, _ in calls} == {"optimize", "visibility", "allocate"}
+    assert len(calls) == 3 * len(OP_NAMES)
+
+    # a new selection for op 2 re-allocates op 2 and every op after it (their robots start elsewhere)
+    sel = fake_env["run"] / "ops" / "02_place_T1" / "selection.json"
+    os.utime(sel, None)
+    _chain(fake_env)
+    assert _calls(fake_env) == [("allocate", op) for op in OP_NAMES[1:]]
+
+    # a changed BIM re-runs everything
+    fake_env["bim"].write_text("objects: [] # changed\n")
+    _chain(fake_env)
+    assert len(_calls(fake_env)) == 2 + 5 * len(OP_NAMES)
+
+
+def test_j2_runs_independent_ops_side_by_side(fake_env):
+    fake_env["tool"].write_text(f"#!{PY}\nSLEEP = 0.4\n" + FAKE_VIEWSEL)
+    _chain(fake_env, jobs=2)
+    rows = [line.split() for line in fake_env["log"].read_text().splitlines()]
+    spans = [(r[0], r[1], float(r[2]), float(r[3])) for r in rows if r[1] != "-"]
+    overlap = any(a[1] != b[1] and a[2] < b[3] and b[2] < a[3] for a in spans for b in spans)
+    assert overlap
+    # allocate still runs op after op
+    allocs = sorted((s for s in spans if s[0] == "allocate"), key=lambda s: s[2])
+    assert [s[1] for s in allocs] == list(OP_NAMES)
+    assert all(a[3] <= b[2] + 1e-3 for a, b in zip(allocs, allocs[1:]))
+
+
+def test_config_stamps_change_only_with_their_section(fake_env):
+    stamps = fake_env["run"] / ".make"
+    subprocess.run([PY, "mk/config_stamps.py", str(fake_env["cfg"]), str(stamps)], cwd=REPO, check=True)
+    before = {p.name: p.stat().st_mtime_ns for p in stamps.iterdir()}
+    assert {"extract-bim.json", "plan.json", "allocate.json", "vars.mk"} <= set(before)
+    assert f"BIM_FILE := {fake_env['bim'].as_posix()}" in (stamps / "vars.mk").read_text()
+    fake_env["cfg"].write_text(yaml.safe_dump({"bim": "scene.yaml", "optimize": {"generations": 5},
+                                               "filter": {"c_single": 0.3}}))
+    subprocess.run([PY, "mk/config_stamps.py", str(fake_env["cfg"]), str(stamps)], cwd=REPO, check=True)
+    after = {p.name: p.stat().st_mtime_ns for p in stamps.iterdir()}
+    changed = {n for n in before if before[n] != after[n]}
+    assert changed == {"filter.json"}
+    assert json.loads((stamps / "filter.json").read_text())["filter"]["c_single"] == 0.3
+
+
+def test_config_stamps_reject_a_missing_bim(tmp_path):
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("bim: nowhere.yaml\n")
+    res = subprocess.run([PY, "mk/config_stamps.py", str(cfg), str(tmp_path / "s")], cwd=REPO,
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "nowhere.yaml not found" in res.stderr

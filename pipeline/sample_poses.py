@@ -1,0 +1,249 @@
+"""Stage `sample-poses` (paper §4.2): configuration-space sampling of camera poses with the Eq. 10 pre-filter; writes poses.npz.
+
+Base positions come from an evenly spaced grid (``sample_poses.base_spacing``)
+inside the floor polygons of ``bim/scene.json`` (holes excluded), or inside
+``sample_poses.operable_area`` where that is set. Each draw takes a grid point
+at random, a yaw uniform in 360 degrees and every arm joint uniform within its
+limits; the camera pose follows by the supervising robot's forward
+kinematics (no inverse kinematics). A draw is rejected when
+
+- the camera is lower than ``sample_poses.min_camera_height`` above the floor
+  (z = 0), or a box of the moving arm reaches below the floor;
+- the arm passes through its own base: a box of a link that moves relative to
+  the base by two joints or more (these include the camera) overlaps a box of
+  the base body (the links fixed to the robot's root);
+- Eq. 10: the optical axis is more than ``alpha_threshold_deg`` from the
+  direction to the centroid of the motion envelope G(s) (the mean of its 8KL
+  points).
+
+Draws are made in vectorised batches of ``batch_size`` until ``n_poses`` pass
+or ``max_draws`` are spent, from ``rng_for(seed, "sample-poses", op name)``.
+``poses.npz`` holds the passing poses in draw order, with ``n_drawn``: how many
+draws it took (the first entry of the filter funnel) and ``joint_names``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import geometry
+from .artifacts import (StagedOutputs, read_json, read_npz, require_op_dir, rng_for, run_dir_of_op, write_manifest,
+                        write_npz)
+from .config import RunConfig
+from .errors import ViewselError
+
+
+# --------------------------------------------------------------------------- base grid
+
+
+def floor_geometry(polygons: list[dict] | None, operable_area: list | None, where: str):
+    """The area bases may stand in, as one shapely geometry.
+
+    polygons : scene.json's ``floor_polygons`` ({exterior: [[x, y], ...], holes: [[[x, y], ...], ...]});
+    operable_area : the config override, a list of polygons [[x, y], ...] without holes, or None.
+    """
+    import shapely
+
+    if operable_area:
+        rings = [(p, []) for p in operable_area]
+        key = "sample_poses.operable_area"
+    else:
+        if not polygons:
+            raise ViewselError(f"{where}: no floor_polygons; give the floor object the role 'floor' in the BIM, "
+                               "or set sample_poses.operable_area")
+        rings = [(p.get("exterior", []), p.get("holes", []) or []) for p in polygons]
+        key = f"{where} floor_polygons"
+    parts = []
+    for i, (ext, holes) in enumerate(rings):
+        if len(ext) < 3 or any(len(h) < 3 for h in holes):
+            raise ViewselError(f"{key}[{i}]: a polygon (and each hole) needs at least 3 points [x, y]")
+        poly = shapely.Polygon(np.asarray(ext, dtype=np.float64)[:, :2],
+                               [np.asarray(h, dtype=np.float64)[:, :2] for h in holes])
+        if not poly.is_valid:
+            poly = shapely.make_valid(poly)
+        if poly.area <= 0:
+            raise ViewselError(f"{key}[{i}]: the polygon has no area; check its points")
+        parts.append(poly)
+    return shapely.union_all(parts)
+
+
+def base_grid(area, spacing: float) -> np.ndarray:
+    """(n, 2) points of an evenly spaced grid (``spacing`` metres) over the area's bounding box that lie inside it.
+
+    The grid is centred in the bounding box; points on the boundary or in a hole are left out
+    (``shapely.contains_xy``).
+    """
+    import shapely
+
+    minx, miny, maxx, maxy = area.bounds
+    axes = []
+    for lo, hi in ((minx, maxx), (miny, maxy)):
+        n = int(math.floor((hi - lo) / spacing + 1e-9)) + 1
+        start = lo + ((hi - lo) - (n - 1) * spacing) / 2.0
+        axes.append(start + spacing * np.arange(n))
+    X, Y = np.meshgrid(axes[0], axes[1], indexing="ij")
+    x, y = X.ravel(), Y.ravel()
+    inside = shapely.contains_xy(area, x, y)
+    return np.column_stack([x[inside], y[inside]])
+
+
+# --------------------------------------------------------------------------- self-collision
+
+
+def obb_overlap(c1: np.ndarray, R1: np.ndarray, e1: np.ndarray, c2: np.ndarray, R2: np.ndarray,
+                e2: np.ndarray) -> np.ndarray:
+    """Whether pairs of OBBs overlap, by the separating-axis test (15 axes).
+
+    c : (..., 3) centres, R : (..., 3, 3) rotations (box axes as columns), e : (..., 3) full extents;
+    the two sets broadcast against each other. returns : (...,) bool (touching counts as overlap).
+    """
+    a, b = np.asarray(e1) / 2.0, np.asarray(e2) / 2.0
+    Rt = np.einsum("...ji,...jk->...ik", R1, R2)  # R2's axes in R1's frame
+    t = np.einsum("...ji,...j->...i", R1, np.asarray(c2) - np.asarray(c1))
+    absR = np.abs(Rt) + 1e-9
+    sep = np.zeros(np.broadcast_shapes(t.shape[:-1], absR.shape[:-2]), dtype=bool)
+    for i in range(3):  # axes of box 1
+        sep |= np.abs(t[..., i]) > a[..., i] + np.einsum("...j,...j->...", b, absR[..., i, :])
+    for j in range(3):  # axes of box 2
+        sep |= np.abs(np.einsum("...i,...i->...", t, Rt[..., :, j])) > \
+            np.einsum("...i,...i->...", a, absR[..., :, j]) + b[..., j]
+    for i in range(3):  # cross products of one axis of each
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            ra = a[..., i1] * absR[..., i2, j] + a[..., i2] * absR[..., i1, j]
+            rb = b[..., j1] * absR[..., i, j2] + b[..., j2] * absR[..., i, j1]
+            d = np.abs(t[..., i2] * Rt[..., i1, j] - t[..., i1] * Rt[..., i2, j])
+            sep |= d > ra + rb
+    return ~sep
+
+
+def _arm_and_body_boxes(robot) -> tuple[np.ndarray, np.ndarray]:
+    """Indices into ``robot.box_names`` of the arm's boxes (two or more joints from the root) and the base body's (fixed to the root)."""
+    groups = robot.rigid_groups()
+    near = {b for a, b in robot.adjacent_groups() if a == 0} | {0}
+    box_group = [groups[n] for n in robot.box_names]
+    body = np.array([i for i, g in enumerate(box_group) if g == 0], dtype=np.int64)
+    arm = np.array([i for i, g in enumerate(box_group) if g not in near], dtype=np.int64)
+    return arm, body
+
+
+def reject_self(robot, camera_frame: str, arm_q: np.ndarray, min_camera_height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Base-frame checks of arm configurations: camera too low / arm below the floor, and arm through the base.
+
+    arm_q : (b, J) joint values. The base stands on the floor (z = 0), so heights in the base frame are heights
+    above the floor. returns : cam2base (b, 4, 4), too_low (b,) bool, self_hit (b,) bool.
+    """
+    cam2base = robot.frame_pose(camera_frame, arm_q)
+    _, center, rotation, extent = robot.collision_boxes(arm_q)
+    arm_i, body_i = _arm_and_body_boxes(robot)
+    too_low = cam2base[:, 2, 3] < min_camera_height
+    self_hit = np.zeros(len(arm_q), dtype=bool)
+    if len(arm_i):
+        corners = geometry.obb_corners(center[:, arm_i], rotation[:, arm_i],
+                                       np.broadcast_to(extent[arm_i], center[:, arm_i].shape))
+        too_low |= corners[..., 2].min(axis=(1, 2)) < 0.0
+        if len(body_i):
+            hit = obb_overlap(center[:, arm_i, None], rotation[:, arm_i, None], extent[arm_i][None, :, None],
+                              center[:, None, body_i], rotation[:, None, body_i], extent[body_i][None, None, :])
+            self_hit = hit.any(axis=(1, 2))
+    return cam2base, too_low, self_hit & ~too_low
+
+
+# --------------------------------------------------------------------------- the stage
+
+
+def _progress(enabled_total: int):
+    """A rich progress bar on stderr when it is a terminal (tests and logs get none)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    console = Console(stderr=True)
+    return Progress(TextColumn("sample-poses"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    console=console, transient=True, disable=not console.is_terminal or enabled_total <= 0)
+
+
+def run(op_dir: Path, cfg: RunConfig) -> str:
+    """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``."""
+    from .robots import load_supervising_robot, planar_base2world
+
+    t0 = time.perf_counter()
+    op_dir = require_op_dir(op_dir)
+    sc, sup = cfg.sample_poses, cfg.robots.supervising
+    read_json(op_dir / "op.json", "op", required=("kind",), hint="re-run `viewsel plan`")
+    tr = read_npz(op_dir / "trajectory.npz", "trajectory", required=("box_center", "box_rotation", "box_extent"),
+                  hint="re-run `viewsel plan`")
+    scene_path = run_dir_of_op(op_dir) / "bim" / "scene.json"
+    polygons = None
+    if not sc.operable_area:
+        polygons = read_json(scene_path, "scene", hint="run `viewsel extract-bim` first").get("floor_polygons")
+    area = floor_geometry(polygons, sc.operable_area, str(scene_path))
+    grid = base_grid(area, sc.base_spacing)
+    if len(grid) == 0:
+        raise ViewselError(f"no base-grid point lies inside the floor area (sample_poses.base_spacing = "
+                           f"{sc.base_spacing} m over bounds {tuple(round(v, 3) for v in area.bounds)}); lower "
+                           "sample_poses.base_spacing or set sample_poses.operable_area")
+    centroid = geometry.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"]).mean(axis=0)
+
+    robot = load_supervising_robot(cfg)
+    lower = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    upper = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    alpha = math.radians(sc.alpha_threshold_deg)
+    rng = rng_for(cfg.seed, "sample-poses", op_dir.name)
+
+    kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    n_kept = drawn = n_drawn = 0
+    rejected = {"too_low": 0, "self": 0, "angle": 0}
+    with _progress(sc.n_poses) as progress:
+        task = progress.add_task("sample", total=sc.n_poses)
+        while n_kept < sc.n_poses and drawn < sc.max_draws:
+            b = min(sc.batch_size, sc.max_draws - drawn)
+            pick = rng.integers(0, len(grid), size=b)
+            yaw = rng.uniform(-np.pi, np.pi, size=b)
+            arm = rng.uniform(lower, upper, size=(b, robot.n_joints))
+            base2world = planar_base2world(grid[pick, 0], grid[pick, 1], yaw)
+            cam2base, too_low, self_hit = reject_self(robot, sup.camera_frame, arm, sc.min_camera_height)
+            cam2world = base2world @ cam2base
+            facing = geometry.angle_to_target(cam2world, centroid) <= alpha
+            ok = ~too_low & ~self_hit & facing
+            take = np.flatnonzero(ok)[: sc.n_poses - n_kept]
+            # n_drawn counts the draws up to the last pose kept, whatever the batch size
+            n_drawn = drawn + (int(take[-1]) + 1 if n_kept + len(take) >= sc.n_poses else b)
+            used = slice(0, n_drawn - drawn)
+            rejected["too_low"] += int(too_low[used].sum())
+            rejected["self"] += int(self_hit[used].sum())
+            rejected["angle"] += int((~too_low & ~self_hit & ~facing)[used].sum())
+            base = np.column_stack([grid[pick[take]], yaw[take]])
+            kept.append((cam2world[take], base, arm[take]))
+            n_kept += len(take)
+            drawn += b
+            progress.update(task, completed=n_kept)
+
+    why = (f"{n_drawn} drawn: {rejected['too_low']} with the camera below sample_poses.min_camera_height = "
+           f"{sc.min_camera_height} m or the arm below the floor, {rejected['self']} with the arm through its base, "
+           f"{rejected['angle']} facing more than sample_poses.alpha_threshold_deg = {sc.alpha_threshold_deg} "
+           "from the envelope centroid")
+    if n_kept == 0:
+        raise ViewselError(f"{op_dir}: no sampled pose passes the pre-filter within the budget ({why}); raise "
+                           "sample_poses.max_draws or sample_poses.alpha_threshold_deg")
+    cam2world = np.concatenate([k[0] for k in kept])
+    base = np.concatenate([k[1] for k in kept])
+    arm = np.concatenate([k[2] for k in kept])
+    with StagedOutputs(op_dir) as st:
+        write_npz(st / "poses.npz", "poses", cam2world=cam2world, base=base, arm=arm, n_drawn=np.int64(n_drawn),
+                  joint_names=np.array(robot.joint_names))
+    wall = time.perf_counter() - t0
+    inputs = [op_dir / "op.json", op_dir / "trajectory.npz", robot.urdf_path]
+    if not sc.operable_area:
+        inputs.append(scene_path)
+    write_manifest(op_dir / "sample-poses.manifest.json", "sample-poses", cfg.section("sample-poses"), inputs,
+                   [op_dir / "poses.npz"], wall, extra={"n_drawn": n_drawn, "rejected": rejected,
+                                                       "base_grid_points": int(len(grid))})
+    short = "" if n_kept >= sc.n_poses else (f" (only {n_kept} of sample_poses.n_poses = {sc.n_poses} passed within "
+                                             "sample_poses.max_draws; raise it for more)")
+    return (f"sample-poses {op_dir.name}: {n_kept} poses passed of {n_drawn} drawn from {len(grid)} base-grid "
+            f"points{short}; wrote poses.npz ({wall:.2f} s)")

@@ -175,7 +175,7 @@ def run_all_cmd(
 @_guard
 def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),
                   config: Optional[Path] = ConfigOpt):
-    """Write RUN_DIR/summary.json and summary.md from the ops' files and print the paper's Table 3."""
+    """Write RUN_DIR/summary.json, summary.md and the report/ pictures from the ops' files; print the paper's Table 3."""
     _print(_stage("summary").run(run_dir, _load_config(config, run_dir), console=console))
 
 

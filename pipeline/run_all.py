@@ -6,7 +6,8 @@ module's ``run``, so run-all writes exactly the files the single stage commands
 write. A stage whose manifest says its config section, inputs and outputs are
 unchanged is skipped, unless ``force``. The first stage error stops the run with
 one line naming the op and the stage; finished ops stay as they are, and the
-summary is written (atomically) only when every op has finished.
+summary (and the report/ pictures) are written only when every op has
+finished, the summary's two files atomically together.
 """
 
 from __future__ import annotations
@@ -95,7 +96,9 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
             progress.advance(task)
         progress.update(task, description="summary")
     summary = summary_mod.write_summary(run_dir, cfg)
+    pictures = summary_mod.write_report(run_dir, cfg)
     console.print(summary_mod.rich_table(summary, console.width))
     return (f"run-all {run_dir}: {len(ops)} ops; ran {len(runner.ran)} stage(s), {len(runner.skipped)} up to date "
             f"({time.perf_counter() - t0:.1f} s)\n{summary_mod.stage_times_line(summary)}\n"
-            f"wrote {run_dir / 'summary.json'} and {run_dir / 'summary.md'}")
+            f"wrote {run_dir / 'summary.json'}, {run_dir / 'summary.md'} and {len(pictures)} picture(s) in "
+            f"{run_dir / 'report'}")

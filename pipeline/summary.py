@@ -219,6 +219,13 @@ def write_summary(run_dir: Path | str, cfg: Optional[RunConfig] = None) -> dict:
     return summary
 
 
+def write_report(run_dir: Path | str, cfg: RunConfig) -> list[Path]:
+    """The run's pictures in RUN_DIR/report/ (DESIGN §2.9, pipeline/report.py); returns the files written."""
+    from .report import make_report
+
+    return make_report(run_dir, cfg)
+
+
 def stage_times_line(summary: dict) -> str:
     """Total wall time of every stage over the run, from the manifests."""
     totals = {s: v for s, v in summary["stage_wall_s"].items() if v is not None}
@@ -231,9 +238,11 @@ def stage_times_line(summary: dict) -> str:
 
 
 def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> str:
-    """`viewsel summarize RUN_DIR`: write summary.json and summary.md, print Table 3 to the console."""
+    """`viewsel summarize RUN_DIR`: write summary.json, summary.md and report/, print Table 3 to the console."""
     run_dir = Path(run_dir)
     summary = write_summary(run_dir, cfg)
+    pictures = write_report(run_dir, cfg) if cfg is not None else []
     if console is not None:
         console.print(rich_table(summary, console.width))
-    return f"{stage_times_line(summary)}\nwrote {run_dir / 'summary.json'} and {run_dir / 'summary.md'}"
+    return (f"{stage_times_line(summary)}\nwrote {run_dir / 'summary.json'}, {run_dir / 'summary.md'} and "
+            f"{len(pictures)} picture(s) in {run_dir / 'report'}")

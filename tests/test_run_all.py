@@ -87,8 +87,12 @@ class FakeStages:
             write_json(op / "op.json", "op", {"kind": kind, "target": target, "material": "M" + target[1:],
                                               "order": int(target[1:])})
             save_grid(op / "env_ogm.npz", g)
-            write_npz(op / "trajectory.npz", "trajectory", box_center=np.zeros((1, 0, 3)),
-                      box_rotation=np.zeros((1, 0, 3, 3)), box_extent=np.zeros((0, 3)))
+            # the construction robot: one box standing at the origin, still for two states
+            write_npz(op / "trajectory.npz", "trajectory", joint_names=np.array(["a1"]), q=np.zeros((2, 1)),
+                      t=np.array([0.0, 1.0]), base2world=np.eye(4), box_names=np.array(["base"]),
+                      box_center=np.tile([0.0, 0.0, 0.5], (2, 1, 1)), box_rotation=np.tile(np.eye(3), (2, 1, 1, 1)),
+                      box_extent=np.array([[0.6, 0.6, 1.0]]), object_index=np.int64(-1),
+                      object2world=np.tile(np.eye(4), (2, 1, 1)), object_points_local=np.zeros((0, 3)))
         write_manifest(run_dir / "ops" / "plan.manifest.json", "plan", cfg.section("plan"),
                        [run_dir / "bim" / "scene.json"], [run_dir / "ops" / n / "op.json" for n in OPS], 0.03)
         return "planned"
@@ -139,6 +143,10 @@ def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake
     assert "| T1 | 0.990 | 2.00 | 3.00 | 0.991 | 2.10 | 3.10 | 3.00 | 4.00 | 0.71 |" in md
     assert "Place d(G(s),v2)" in md and "d(obj,v1)" in md
     assert "Table 3" in res.output and "AvgVis" in res.output
+    assert (run_dir / "report" / "02_place_T1_plan.png").exists()
+    for e in read_json(run_dir / "ops" / "01_pick_T1" / "assignment.json", "assignment")["assignments"]:
+        pts = np.asarray(e["path"])
+        assert not ((np.abs(pts[:, 0]) < 0.3) & (np.abs(pts[:, 1]) < 0.3)).any()  # around the robot's box
 
 
 def test_run_all_skips_fresh_stages_and_force_reruns(tmp_path, fake, cli_runner, cli_app):

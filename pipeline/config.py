@@ -150,11 +150,13 @@ class ExtractBimConfig(_Section):
     voxel_size: float = Field(0.05, gt=0)
     """Edge length of an occupancy-grid voxel, metres (not given in the paper)."""
     grid_margin: float = Field(1.0, ge=0)
-    """The grid extends this far beyond the site's bounding box on every side, metres."""
+    """The grid extends this far beyond the site's bounding box and the robot's reach on every side but below (nothing is under the lowest object), metres."""
+    reach_radius: float = Field(3.0, gt=0)
+    """The grid also covers a sphere of this radius around robots.construction.base_position (down to the lowest object), so every robot box of the later stages lies inside it, metres."""
     sample_spacing: Optional[float] = Field(None, gt=0)
     """Spacing of the points sampled on every mesh to fill M(E), metres; empty for half the voxel size."""
     floor_top_tolerance: float = Field(0.01, ge=0)
-    """A floor triangle belongs to the top face when its highest point is within this of the floor's top, metres."""
+    """A floor triangle belongs to the top face when it faces up and all its corners are within this of the floor mesh's top, metres."""
 
 
 class PlanConfig(_Section):
@@ -268,6 +270,12 @@ class SimulateConfig(_Section):
     """At most this many rendered states per op."""
     scale: float = Field(0.5, gt=0, le=1)
     """Render at this fraction of the camera's resolution (intrinsics scaled alike)."""
+    cloud_state: Optional[int] = Field(None, ge=0)
+    """Trajectory state whose depth images are fused into sim/fused_cloud.ply (the nearest rendered one); empty for the middle."""
+    cloud_voxel: float = Field(0.02, gt=0)
+    """Voxel size of the fused point cloud's down-sampling (Open3D), metres."""
+    enabled: bool = True
+    """Whether `run-all` runs this stage (it is the slowest; the viewpoint results do not depend on it)."""
 
 
 class RunConfig(_Section):

@@ -1,0 +1,234 @@
+"""Tests for the camera view (geometry.in_view), packed-mask coverage, Pareto utilities and the exact / NSGA-II solvers."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from viewsel.pipeline import coverage as cv
+from viewsel.pipeline import geometry
+
+FOV_H, FOV_V, NEAR, FAR = math.radians(87.0), math.radians(58.0), 0.28, 10.0
+
+
+def _camera_at_origin_looking_x() -> np.ndarray:
+    """OpenCV camera at the origin, optical axis (+z) along world +x, image right (+x) along world -y, down (+y) along -z."""
+    R = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    return geometry.make_transform(R, [0.0, 0.0, 0.0])
+
+
+# --------------------------------------------------------------------------- in_view
+
+
+def test_point_on_axis_inside_near_far_is_in_view():
+    cam = _camera_at_origin_looking_x()
+    pts = np.array([[NEAR, 0, 0], [1.0, 0, 0], [5.0, 0, 0], [FAR, 0, 0]])
+    assert geometry.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR).all()
+
+
+def test_point_before_near_or_past_far_is_not_in_view():
+    cam = _camera_at_origin_looking_x()
+    pts = np.array([[NEAR - 1e-3, 0, 0], [FAR + 1e-3, 0, 0], [-1.0, 0, 0]])
+    assert not geometry.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR).any()
+
+
+def test_half_fov_edges_horizontal_and_vertical():
+    cam = _camera_at_origin_looking_x()
+    d = 4.0
+    h = d * math.tan(FOV_H / 2)
+    v = d * math.tan(FOV_V / 2)
+    inside = np.array([[d, h - 1e-3, 0], [d, -(h - 1e-3), 0], [d, 0, v - 1e-3], [d, 0, -(v - 1e-3)],
+                       [d, h - 1e-3, v - 1e-3]])
+    outside = np.array([[d, h + 1e-3, 0], [d, -(h + 1e-3), 0], [d, 0, v + 1e-3], [d, 0, -(v + 1e-3)],
+                        # within the horizontal half-FOV but past the vertical one: the view is a pyramid, not a cone
+                        [d, 0.5 * h, v + 1e-3]])
+    assert geometry.in_view(inside, cam, FOV_H, FOV_V, NEAR, FAR).all()
+    assert not geometry.in_view(outside, cam, FOV_H, FOV_V, NEAR, FAR).any()
+
+
+def test_box_in_front_is_covered_and_behind_is_not():
+    cam = _camera_at_origin_looking_x()
+    box = geometry.obb_corners(np.array([3.0, 0.0, 0.0]), np.eye(3), np.array([0.5, 0.8, 1.0]))
+    behind = geometry.obb_corners(np.array([-3.0, 0.0, 0.0]), np.eye(3), np.array([0.5, 0.8, 1.0]))
+    assert geometry.in_view(box, cam, FOV_H, FOV_V, NEAR, FAR).all()
+    assert not geometry.in_view(behind, cam, FOV_H, FOV_V, NEAR, FAR).any()
+
+
+def test_in_view_is_vectorised_over_cameras_and_follows_the_pose():
+    base = _camera_at_origin_looking_x()
+    turned = geometry.make_transform(geometry.rot_z(np.pi) @ base[:3, :3], [0.0, 0.0, 0.0])  # looks along -x
+    lifted = geometry.make_transform(base[:3, :3], [0.0, 0.0, 20.0])
+    pts = np.array([[2.0, 0, 0], [-2.0, 0, 0]])
+    mask = geometry.in_view(pts, np.stack([base, turned, lifted]), FOV_H, FOV_V, NEAR, FAR)
+    assert mask.shape == (3, 2)
+    assert mask.tolist() == [[True, False], [False, True], [False, False]]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3), st.integers(0, 2**31 - 1))
+def test_in_view_matches_the_camera_frame_definition(roll, pitch, yaw, seed):
+    rng = np.random.default_rng(seed)
+    cam = geometry.make_transform(geometry.rpy_to_matrix((roll, pitch, yaw)), rng.normal(0, 2, 3))
+    pts = rng.normal(0, 5, (200, 3))
+    local = geometry.transform_points(geometry.invert_transform(cam), pts)
+    x, y, z = local.T
+    expected = (z >= NEAR) & (z <= FAR) & (np.abs(x) <= z * math.tan(FOV_H / 2)) & (np.abs(y) <= z * math.tan(FOV_V / 2))
+    np.testing.assert_array_equal(geometry.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR), expected)
+
+
+# --------------------------------------------------------------------------- packed masks
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 12), st.integers(1, 300), st.integers(1, 4), st.integers(0, 2**31 - 1))
+def test_or_combination_coverage_equals_pointwise_union(M, P, n, seed):
+    rng = np.random.default_rng(seed)
+    mask = rng.random((M, P)) < rng.random()
+    n = min(n, M)
+    combos = np.array([np.sort(rng.choice(M, n, replace=False)) for _ in range(20)])
+    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), P, rng.random(M), n)
+    expected = np.array([np.mean([mask[list(c), p].any() for p in range(P)]) for c in combos])
+    np.testing.assert_allclose(problem.coverage(combos), expected, atol=1e-12)
+    words = cv.mask_words(cv.pack_masks(mask))
+    np.testing.assert_array_equal(cv.union_counts(words, combos, chunk=7), np.round(expected * P).astype(int))
+
+
+def test_pack_unpack_round_trip_and_single_coverage():
+    rng = np.random.default_rng(3)
+    mask = rng.random((5, 77)) < 0.4
+    packed = cv.pack_masks(mask)
+    assert packed.shape == (5, 10) and packed.dtype == np.uint8
+    np.testing.assert_array_equal(cv.unpack_masks(packed, 77), mask)
+    problem = cv.ViewSelectionProblem(packed, 77, np.ones(5), 2)
+    np.testing.assert_allclose(problem.single_coverage, mask.mean(axis=1))
+
+
+def test_distance_is_the_mean_of_the_members():
+    mask = np.eye(4, dtype=bool)
+    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 4, np.array([1.0, 2.0, 4.0, 8.0]), 3)
+    np.testing.assert_allclose(problem.distance(np.array([[0, 1, 3], [2, 3, 1]])), [11 / 3, 14 / 3])
+    F = problem.objectives(np.array([[0, 1]]))
+    np.testing.assert_allclose(F, [[-0.5, 1.5]])
+
+
+def test_extra_objective_hook_adds_a_column():
+    mask = np.eye(3, dtype=bool)
+    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 3, np.ones(3), 2,
+                                      extra_objective=lambda c: -c.sum(axis=1).astype(float), extra_name="neg_vis")
+    assert problem.n_obj == 3 and problem.objective_names == ["-coverage", "distance", "neg_vis"]
+    np.testing.assert_allclose(problem.objectives(np.array([[0, 2]]))[0], [-2 / 3, 1.0, -2.0])
+
+
+# --------------------------------------------------------------------------- combinations and Pareto utilities
+
+
+@pytest.mark.parametrize("M,n", [(1, 1), (5, 1), (5, 2), (6, 3), (7, 4), (4, 4), (3, 5)])
+def test_iter_combinations_is_lexicographic_and_complete(M, n):
+    got = [tuple(r) for block in cv.iter_combinations(M, n, chunk=4) for r in block]
+    assert got == list(itertools.combinations(range(M), n))
+    assert cv.count_combinations(M, n) == sum(math.comb(M, k) for k in range(1, min(n, M) + 1))
+
+
+def _brute_non_dominated(F):
+    n = len(F)
+    return np.array([not any(np.all(F[j] <= F[i]) and np.any(F[j] < F[i]) for j in range(n)) for i in range(n)])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 60), st.sampled_from([2, 3]), st.integers(0, 2**31 - 1))
+def test_non_dominated_matches_brute_force(n, m, seed):
+    rng = np.random.default_rng(seed)
+    F = rng.integers(0, 6, (n, m)).astype(float)  # many ties on purpose
+    np.testing.assert_array_equal(cv.non_dominated(F), _brute_non_dominated(F))
+
+
+def test_hypervolume_two_points_by_hand_and_against_pymoo():
+    F = np.array([[-1.0, 3.0], [-0.98, 2.0], [-0.96, 1.0]])  # the last is not better than the reference in -C
+    ref = np.array([-0.97, 10.0])
+    # rectangles: (-0.98 - -1.0) * (10 - 3) + (-0.97 - -0.98) * (10 - 2)
+    assert cv.hypervolume(F, ref) == pytest.approx(0.02 * 7 + 0.01 * 8)
+    from pymoo.indicators.hv import HV
+
+    rng = np.random.default_rng(0)
+    G = rng.random((30, 2))
+    assert cv.hypervolume(G, np.array([1.1, 1.1])) == pytest.approx(float(HV(ref_point=np.array([1.1, 1.1]))(G)))
+    assert cv.hypervolume(np.zeros((0, 2)), ref) == 0.0
+
+
+# --------------------------------------------------------------------------- solvers
+
+
+def _arc_masks(M, P, seed):
+    """Cameras that each see one arc of a ring of points; distance grows with the arc's width, so objectives conflict."""
+    rng = np.random.default_rng(seed)
+    start = rng.integers(0, P, M)
+    width = rng.integers(P // 4, P - P // 20, M)
+    mask = ((np.arange(P)[None, :] - start[:, None]) % P) < width[:, None]
+    dist = 1.0 + 3.0 * width / P + rng.uniform(0, 0.5, M)
+    return mask, dist
+
+
+def _brute_front(mask, dist, N, threshold):
+    combos = [c for n in range(1, N + 1) for c in itertools.combinations(range(len(mask)), n)]
+    F = np.array([[-mask[list(c)].any(axis=0).mean(), dist[list(c)].mean()] for c in combos])
+    ok = -F[:, 0] >= threshold
+    F, combos = F[ok], [c for c, k in zip(combos, ok) if k]
+    nd = _brute_non_dominated(F)
+    return {tuple(c) for c, k in zip(combos, nd) if k}, F[nd]
+
+
+@pytest.mark.parametrize("N", [1, 2, 3])
+def test_exact_is_the_true_front(N):
+    mask, dist = _arc_masks(24, 240, seed=N)
+    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 240, dist, N)
+    res = cv.solve_exact(problem, 0.8, chunk=50)
+    expected, _ = _brute_front(mask, dist, N, 0.8)
+    assert {tuple(c) for c in res.combos} == expected
+    assert not cv.non_dominated(res.F).size or cv.non_dominated(res.F).all()
+    assert res.n_evaluations == cv.count_combinations(24, N)
+    cov = -res.F[:, 0]
+    assert np.all(np.diff(cov) <= 0)  # coverage descending
+    assert np.all(cov >= 0.8)
+
+
+def test_nsga2_never_dominates_exact_and_is_seeded():
+    mask, dist = _arc_masks(150, 600, seed=11)
+    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 600, dist, 2)
+    ex = cv.solve_exact(problem, 0.9)
+    a = cv.solve_nsga2(problem, 0.9, population=60, generations=25, seed=5)
+    b = cv.solve_nsga2(problem, 0.9, population=60, generations=25, seed=5)
+    assert len(ex.combos) > 1 and len(a.combos) >= 1
+    assert not cv.dominates_any(a.F, ex.F).any()
+    assert [c.tolist() for c in a.combos] == [c.tolist() for c in b.combos]
+    for c in a.combos:
+        assert len(set(c.tolist())) == len(c)
+    ref = np.array([-0.9, 10.0])
+    assert cv.hypervolume(a.F, ref) <= cv.hypervolume(ex.F, ref) + 1e-12
+
+
+def test_nsga2_keeps_good_single_views_aside():
+    # candidate 0 sees everything and is the closest: alone it dominates every pair, which a chromosome of
+    # two distinct indices cannot express, so only the kept-aside single views bring it back
+    P = 64
+    mask = np.zeros((30, P), dtype=bool)
+    mask[0] = True
+    mask[1:, :10] = True
+    dist = np.r_[0.5, np.full(29, 1.0)]
+    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), P, dist, 2)
+    res = cv.solve_nsga2(problem, 0.97, population=20, generations=5, seed=1)
+    assert [c.tolist() for c in res.combos] == [[0]]
+    assert [c.tolist() for c in cv.solve_exact(problem, 0.97).combos] == [[0]]
+
+
+def test_no_solution_above_threshold_reports_the_best():
+    mask = np.zeros((4, 16), dtype=bool)
+    mask[0, :6] = True
+    mask[1, 6:10] = True
+    mask[2, :3] = True
+    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 16, np.array([1.0, 2.0, 3.0, 4.0]), 2)
+    res = cv.solve_exact(problem, 0.97)
+    assert res.combos == []
+    assert res.best_combo.tolist() == [0, 1] and -res.best_F[0] == pytest.approx(10 / 16)

@@ -251,39 +251,57 @@ def _lockstep_first_hits(occ: np.ndarray, uo: np.ndarray, ut: np.ndarray) -> tup
 # --------------------------------------------------------------------------- open3d: triangles of exposed faces
 
 
-def _exposed_faces(occ: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Faces between occupied and free voxels of a bool (X, Y, Z) block (outside the block is free).
+def _exposed_faces(occ: np.ndarray, max_run: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Faces between occupied and free voxels of a bool (X, Y, Z) block (outside the block is free), merged into runs.
 
-    returns : vertices (4F, 3) float32 in voxel units of the block, triangles (2F, 3) uint32,
-    face_voxel (F, 3) int64 the occupied voxel each face belongs to.
+    Faces of one orientation that follow each other along one axis in the same plane become one quad (up to
+    ``max_run`` voxels long), so a floor or a wall costs a few triangles per row instead of two per voxel.
+    returns : vertices (4Q, 3) float32 in voxel units of the block, triangles (2Q, 3) uint32, and per quad
+    run_start (Q, 3) int64 its first voxel, run_axis (Q,) int64 the axis it runs along, run_length (Q,) int64.
     """
     pad = np.pad(occ, 1)
     core = pad[1:-1, 1:-1, 1:-1]
-    quads, voxels = [], []
+    quads, starts, axes, lengths = [], [], [], []
     for axis in range(3):
+        run = 2 if axis != 2 else 1
+        other = 3 - axis - run
+        perm = (other, axis, run)
         for side in (0, 1):
             sl = [slice(1, -1)] * 3
             sl[axis] = slice(2, None) if side else slice(0, -2)
-            faces = np.argwhere(core & ~pad[tuple(sl)])
+            faces = np.argwhere((core & ~pad[tuple(sl)]).transpose(perm))  # sorted by (other, axis, run)
             if len(faces) == 0:
                 continue
-            a, b = [i for i in range(3) if i != axis]
-            corner = faces.astype(np.float64)
+            new = np.ones(len(faces), dtype=bool)
+            new[1:] = np.any(faces[1:, :2] != faces[:-1, :2], axis=1) | (faces[1:, 2] != faces[:-1, 2] + 1)
+            first = np.flatnonzero(new)
+            length = np.diff(np.append(first, len(faces)))
+            # Long thin quads make a poor bounding-volume hierarchy: split runs at max_run voxels.
+            pieces = -(-length // max_run)
+            piece = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+            first = np.repeat(first, pieces) + piece * max_run
+            length = np.minimum(np.repeat(length, pieces) - piece * max_run, max_run)
+            voxel = np.empty((len(first), 3), dtype=np.int64)
+            voxel[:, list(perm)] = faces[first]
+            corner = voxel.astype(np.float64)
             corner[:, axis] += side
             q = np.repeat(corner[:, None, :], 4, axis=1)
-            q[:, 1, a] += 1
-            q[:, 2, a] += 1
-            q[:, 2, b] += 1
-            q[:, 3, b] += 1
+            q[:, 1, other] += 1
+            q[:, 2, other] += 1
+            q[:, 2, run] += length
+            q[:, 3, run] += length
             quads.append(q)
-            voxels.append(faces)
+            starts.append(voxel)
+            axes.append(np.full(len(first), run, dtype=np.int64))
+            lengths.append(length.astype(np.int64))
     if not quads:
-        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32), np.zeros((0, 3), np.int64)
+        z = np.zeros(0, dtype=np.int64)
+        return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32), np.zeros((0, 3), np.int64), z, z
     q = np.concatenate(quads)
-    F = len(q)
-    base = (np.arange(F, dtype=np.uint32) * 4)[:, None]
+    base = (np.arange(len(q), dtype=np.uint32) * 4)[:, None]
     tris = np.concatenate([base + np.array([0, 1, 2], np.uint32), base + np.array([0, 2, 3], np.uint32)], axis=1)
-    return q.reshape(-1, 3).astype(np.float32), tris.reshape(-1, 3), np.concatenate(voxels).astype(np.int64)
+    return (q.reshape(-1, 3).astype(np.float32), tris.reshape(-1, 3), np.concatenate(starts),
+            np.concatenate(axes), np.concatenate(lengths))
 
 
 class _FaceScene:
@@ -291,8 +309,8 @@ class _FaceScene:
 
     def __init__(self, occ: np.ndarray, offset: np.ndarray, o3d):
         self.o3d = o3d
-        verts, tris, self.face_voxel = _exposed_faces(occ)
-        self.face_voxel = self.face_voxel + np.asarray(offset, dtype=np.int64)
+        verts, tris, start, self.run_axis, self.run_length = _exposed_faces(occ)
+        self.run_start = start + np.asarray(offset, dtype=np.int64)
         self.offset = np.asarray(offset, dtype=np.float64)
         self.scene = None
         if len(tris):
@@ -310,10 +328,16 @@ class _FaceScene:
         rays[:, 3:] = d
         res = self.scene.cast_rays(self.o3d.core.Tensor(rays))
         th = res["t_hit"].numpy().astype(np.float64)
-        prim = res["primitive_ids"].numpy()
-        ok = np.isfinite(th)
+        ok = np.flatnonzero(np.isfinite(th))
+        quad = res["primitive_ids"].numpy()[ok].astype(np.int64) // 2
         t[ok] = th[ok]
-        voxel[ok] = self.face_voxel[prim[ok].astype(np.int64) // 2]
+        # Which voxel of the run: where along the run axis the ray meets the quad.
+        axis, first = self.run_axis[quad], self.run_start[quad]
+        along = uo[ok, axis] + th[ok] * d[ok, axis]
+        v = first.copy()
+        v[np.arange(len(ok)), axis] = np.clip(np.floor(along).astype(np.int64), first[np.arange(len(ok)), axis],
+                                              first[np.arange(len(ok)), axis] + self.run_length[quad] - 1)
+        voxel[ok] = v
         return t, voxel
 
 
@@ -382,13 +406,11 @@ def state_surface_voxels(grid: Grid, box_center: np.ndarray, box_rotation: np.nd
     """The voxels on the surfaces of every box at one state (the OBB part of Eq. 5).
 
     box_center : (L, 3), box_rotation : (L, 3, 3), box_extent : (L, 3), metres.
-    returns : (n, 3) int64 unique voxel indices inside the grid.
+    returns : (n, 3) int64 voxel indices inside the grid; boxes that touch share voxels, which repeat (the
+    casters treat the indices as a set).
     """
     parts = [obb_surface_voxel_indices(grid, c, R, e) for c, R, e in zip(box_center, box_rotation, box_extent)]
-    parts = [p for p in parts if len(p)]
-    if not parts:
-        return np.zeros((0, 3), dtype=np.int64)
-    return np.unique(np.concatenate(parts), axis=0)
+    return np.concatenate(parts).astype(np.int64) if parts else np.zeros((0, 3), dtype=np.int64)
 
 
 def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray,

@@ -124,6 +124,29 @@ def test_fast_casters_match_the_reference_on_random_grids(name, seed):
     assert len(differ) <= 0.002 * n
 
 
+@pytest.mark.parametrize("name", ["open3d", "voxel"])
+def test_fast_casters_match_the_reference_on_floors_walls_and_box_shells(name):
+    rng = np.random.default_rng(7)
+    grid = ogm.empty_grid(np.array([-1.0, -1.0, -0.2]), np.array([3.0, 2.0, 1.5]), 0.05)
+    grid.occupied[:, :, 3:5] = True  # a two-voxel floor slab: long runs of faces
+    grid.occupied[40:42, 5:50, 4:25] = True  # a wall
+    grid.occupied[70:75, 20:25, 4:] = True  # a column through the top of the grid
+    shells = np.concatenate([
+        ogm.obb_surface_voxel_indices(grid, np.array([0.6, 0.4, 0.6]), geometry.rot_z(0.5) @ geometry.rot_x(0.3),
+                                      np.array([0.8, 0.3, 0.5])),
+        ogm.obb_surface_voxel_indices(grid, np.array([2.2, 1.2, 0.9]), geometry.rot_y(0.7), np.array([0.5, 0.5, 0.5]))])
+    n = 3000
+    # Cameras anywhere (some inside the shells and the wall), targets near the shells' surfaces.
+    origins = rng.uniform(grid.origin, grid.upper, (n, 3))
+    centres = np.array([[0.6, 0.4, 0.6], [2.2, 1.2, 0.9]])[rng.integers(0, 2, n)]
+    targets = centres + rng.normal(0.0, 0.3, (n, 3))
+    ref_hit, ref_vox = raycast.ReferenceCaster(grid).first_hits(origins, targets, shells)
+    hit, vox = raycast.make_caster(name, grid).first_hits(origins, targets, shells)
+    assert 0.3 < ref_hit.mean() < 0.98
+    differ = (hit != ref_hit) | np.any(vox != ref_vox, axis=1)
+    assert differ.sum() <= 0.002 * n
+
+
 # --------------------------------------------------------------------------- visibility (Eq. 6, 7)
 
 

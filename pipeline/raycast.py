@@ -260,18 +260,19 @@ def _exposed_faces(occ: np.ndarray, max_run: int = 16) -> tuple[np.ndarray, np.n
     run_start (Q, 3) int64 its first voxel, run_axis (Q,) int64 the axis it runs along, run_length (Q,) int64.
     """
     pad = np.pad(occ, 1)
-    core = pad[1:-1, 1:-1, 1:-1]
+    filled = np.argwhere(occ) + 1  # indices into pad
     quads, starts, axes, lengths = [], [], [], []
     for axis in range(3):
         run = 2 if axis != 2 else 1
         other = 3 - axis - run
-        perm = (other, axis, run)
+        perm = [other, axis, run]
         for side in (0, 1):
-            sl = [slice(1, -1)] * 3
-            sl[axis] = slice(2, None) if side else slice(0, -2)
-            faces = np.argwhere((core & ~pad[tuple(sl)]).transpose(perm))  # sorted by (other, axis, run)
+            nb = filled.copy()
+            nb[:, axis] += 1 if side else -1
+            faces = (filled[~pad[nb[:, 0], nb[:, 1], nb[:, 2]]] - 1)[:, perm]
             if len(faces) == 0:
                 continue
+            faces = faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))]  # by (other, axis, run)
             new = np.ones(len(faces), dtype=bool)
             new[1:] = np.any(faces[1:, :2] != faces[:-1, :2], axis=1) | (faces[1:, 2] != faces[:-1, 2] + 1)
             first = np.flatnonzero(new)
@@ -282,7 +283,7 @@ def _exposed_faces(occ: np.ndarray, max_run: int = 16) -> tuple[np.ndarray, np.n
             first = np.repeat(first, pieces) + piece * max_run
             length = np.minimum(np.repeat(length, pieces) - piece * max_run, max_run)
             voxel = np.empty((len(first), 3), dtype=np.int64)
-            voxel[:, list(perm)] = faces[first]
+            voxel[:, perm] = faces[first]
             corner = voxel.astype(np.float64)
             corner[:, axis] += side
             q = np.repeat(corner[:, None, :], 4, axis=1)

@@ -249,6 +249,21 @@ def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(p
         visibility.candidate_visibility(place_op, cfg, [10_000])
 
 
+@pytest.mark.parametrize("kind", ["place", "pick"])
+def test_after_the_real_filter_and_optimize_through_the_cli(tmp_path, cli_runner, cli_app, kind):
+    op = make_synthetic_op(tmp_path, kind=kind, K=16, n_object_points=160)
+    make_synthetic_poses(op, n=250)
+    cfg_path = write_config(op.parent.parent)
+    for stage in ("filter", "optimize", "visibility"):
+        res = cli_runner.invoke(cli_app, [stage, str(op), "--config", str(cfg_path)])
+        assert res.exit_code == 0, f"{stage}: {res.output}"
+    sel = read_json(op / "selection.json", "selection")
+    sol = read_json(op / "pareto.json", "pareto")["solutions"][sel["solution"]]
+    assert sel["metrics"]["coverage"] == pytest.approx(sol["coverage"], abs=1e-12)
+    assert sel["metrics"]["distance"] == pytest.approx(sol["distance"], abs=1e-9)
+    check_against_the_equations(op, load_config(cfg_path), n_states=3, n_points=160)
+
+
 # --------------------------------------------------------------------------- errors
 
 

@@ -1,0 +1,153 @@
+"""Benchmark: visibility ray casting (rays per second of each caster) and the visibility stage's time per case-study op.
+
+The grid is case-study sized (12 x 10 x 4 m at 0.05 m: a floor slab, walls
+around, stacked frames, a column); rays go from cameras 2-5 m away to points
+on a wall frame held by a moving arm, as in the visibility stage. The stage
+times come from the case study's ops (the pipeline is run up to optimize in a
+temporary folder). Prints figures only.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "configs" / "case_study.yaml"
+FOV_H, FOV_V, NEAR, FAR, EPS = np.radians(87.0), np.radians(58.0), 0.28, 10.0, 0.10
+
+
+def site():
+    """The grid, a K-state trajectory of an arm holding a frame, P points on the frame, C cameras."""
+    from viewsel.pipeline import geometry, ogm
+
+    sys.path.insert(0, str(REPO / "tests"))
+    from synthetic import arm_boxes, look_at
+
+    rng = np.random.default_rng(0)
+    grid = ogm.empty_grid(np.array([-6.0, -5.0, -0.2]), np.array([6.0, 5.0, 3.8]), 0.05)
+    grid.occupied[:, :, 2:4] = True  # floor slab, 0.1 m
+    pts = [geometry.obb_surface_points(np.array(c, float), np.eye(3), np.array(e, float), 0.025) for c, e in (
+        ((0.0, 4.8, 1.5), (12.0, 0.2, 3.0)), ((0.0, -4.8, 1.5), (12.0, 0.2, 3.0)), ((5.8, 0.0, 1.5), (0.2, 9.4, 3.0)),
+        ((-3.0, -3.0, 0.6), (1.3, 0.5, 1.2)), ((3.0, -3.0, 1.25), (0.6, 0.6, 2.5)), ((-2.0, 3.0, 1.2), (0.09, 1.2, 2.4)))]
+    grid.mark_points(np.concatenate(pts))
+    K, C, P = 150, 8, 500
+    bc, br, be = arm_boxes(np.linspace(-0.6, 0.9, K), held=True)
+    o2w = np.tile(np.eye(4), (K, 1, 1))
+    o2w[:, :3, :3], o2w[:, :3, 3] = br[:, 4], bc[:, 4]
+    local = (rng.random((P, 3)) - 0.5) * np.array([1.2, 0.089, 2.4])
+    ang = rng.uniform(-np.pi, np.pi, C)
+    r = rng.uniform(2.5, 4.5, C)
+    eye = np.column_stack([r * np.cos(ang), r * np.sin(ang), rng.uniform(0.3, 0.6, C)])
+    cams = look_at(eye, np.array([1.0, 0.5, 1.3]))
+    return grid, (bc, br, be, o2w, local), cams
+
+
+def ray_rates(grid, traj, cams) -> None:
+    from viewsel.pipeline import geometry, raycast
+
+    bc, br, be, o2w, local = traj
+    print(f"grid {grid.shape} ({grid.occupied.size / 1e6:.1f} M voxels, {int(grid.occupied.sum())} occupied)")
+    i = len(o2w) // 2
+    points = geometry.transform_points(o2w[i], local)
+    origins = np.repeat(cams[:, :3, 3], len(points), axis=0)
+    targets = np.tile(points, (len(cams), 1))
+    extra = raycast.state_surface_voxels(grid, bc[i], br[i], be)
+    t0 = time.perf_counter()
+    fast = raycast.make_caster("open3d", grid)
+    fast.first_hits(origins[:10], targets[:10])
+    print(f"open3d: scene of M(E) built in {time.perf_counter() - t0:.2f} s (Open3D import included)")
+    reps = 20
+    big_o, big_t = np.tile(origins, (reps, 1)), np.tile(targets, (reps, 1))
+    t0 = time.perf_counter()
+    fast.first_hits(big_o, big_t)
+    dt = time.perf_counter() - t0
+    print(f"open3d: {len(big_o) / dt / 1e6:.2f} M rays/s against M(E) alone ({len(big_o)} rays)")
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        fast.first_hits(origins, targets, extra)
+    dt = time.perf_counter() - t0
+    print(f"open3d: {reps * len(origins) / dt / 1e6:.2f} M rays/s with one state's OBB voxels "
+          f"({len(origins)} rays per call, the state's scene rebuilt each call)")
+    n = 20_000
+    t0 = time.perf_counter()
+    raycast.make_caster("voxel", grid).first_hits(origins[:n], targets[:n], extra)
+    print(f"voxel (numpy): {n / (time.perf_counter() - t0) / 1e6:.3f} M rays/s ({n} rays)")
+    n = 2_000
+    t0 = time.perf_counter()
+    ref_hit, ref_vox = raycast.ReferenceCaster(grid).first_hits(origins[:n], targets[:n], extra)
+    print(f"reference (python): {n / (time.perf_counter() - t0) / 1e3:.1f} k rays/s ({n} rays)")
+    hit, vox = fast.first_hits(origins[:n], targets[:n], extra)
+    same = np.mean((hit == ref_hit) & np.all(vox == ref_vox, axis=1))
+    print(f"open3d vs reference: {same:.4%} of {n} first hits identical")
+    t0 = time.perf_counter()
+    vis = raycast.visibility_masks(grid, bc, br, be, o2w, local, cams, FOV_H, FOV_V, NEAR, FAR, EPS, caster=fast)
+    dt = time.perf_counter() - t0
+    K, P = len(o2w), len(local)
+    print(f"visibility_masks: {len(cams)} cameras x {K} states x {P} points in {dt:.2f} s "
+          f"({len(cams) * K * P / dt / 1e6:.2f} M camera-point pairs/s, {dt / K * 1e3:.1f} ms per state, "
+          f"mean Vis {vis.mean():.3f})")
+
+
+def _case_study_ops(tmp: Path) -> list[Path]:
+    """The case study's op folders, after running extract-bim .. optimize in ``tmp``; empty if the pipeline is missing."""
+    stages = ("extract_bim", "plan", "sample_poses", "filter_poses", "optimize")
+    missing = [s for s in stages if importlib.util.find_spec(f"viewsel.pipeline.{s}") is None]
+    if missing or not CONFIG.exists():
+        print(f"case study: skipped (missing {', '.join(missing + ([] if CONFIG.exists() else ['configs/case_study.yaml']))})")
+        return []
+    from viewsel.pipeline import extract_bim, filter_poses, optimize, plan, sample_poses
+    from viewsel.pipeline.artifacts import op_dirs
+    from viewsel.pipeline.config import load_config
+
+    cfg = load_config(CONFIG)
+    run_dir = tmp / "run"
+    extract_bim.run(cfg.bim_path, run_dir, cfg)
+    plan.run(run_dir, cfg)
+    ops = op_dirs(run_dir)
+    for op in ops:
+        sample_poses.run(op, cfg)
+        filter_poses.run(op, cfg)
+        optimize.run(op, cfg)
+    return ops
+
+
+def stage_times() -> None:
+    from viewsel.pipeline import visibility
+    from viewsel.pipeline.artifacts import read_json
+    from viewsel.pipeline.config import load_config
+
+    tmp = Path(tempfile.mkdtemp(prefix="viewsel-bench-raycast-"))
+    try:
+        ops = _case_study_ops(tmp)
+        if not ops:
+            return
+        cfg = load_config(CONFIG)
+        print(f"{'op':<28}{'wall s':>8}{'K':>6}{'P':>6}{'cams':>6}{'AvgVis':>8}")
+        for op in ops:
+            t0 = time.perf_counter()
+            visibility.run(op, cfg, show_progress=False)
+            dt = time.perf_counter() - t0
+            sel = read_json(op / "selection.json", "selection")
+            v = sel["visibility"]
+            avg = sel["metrics"]["avg_visibility"]
+            print(f"{op.name:<28}{dt:>8.2f}{v['n_states']:>6}{v['n_points']:>6}{v['n_cameras_cast']:>6}"
+                  f"{'' if avg is None else f'{avg:.3f}':>8}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main() -> None:
+    grid, traj, cams = site()
+    ray_rates(grid, traj, cams)
+    stage_times()
+
+
+if __name__ == "__main__":
+    main()

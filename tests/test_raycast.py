@@ -1,5 +1,7 @@
 """Ray casting over voxel grids and the visibility of points (Eq. 5-7), on hand-made grids."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -263,3 +265,24 @@ def test_unknown_caster_is_a_clear_error():
 
     with pytest.raises(ViewselError, match="visibility.raycaster"):
         raycast.make_caster("magic", site_grid())
+
+
+def test_avg_visibility_objective_is_minus_avg_vis_and_plugs_into_the_exact_solver():
+    from viewsel.pipeline import coverage
+
+    rng = np.random.default_rng(5)
+    M, K, P = 7, 5, 37
+    visible = rng.random((M, K, P)) < rng.uniform(0.1, 0.7, (M, 1, 1))
+    objective = raycast.avg_visibility_objective(visible)
+    combos = np.array(list(itertools.combinations(range(M), 2)))
+    expected = raycast.combination_visibility(visible, combos).mean(axis=1)
+    assert np.allclose(objective(combos), -expected, atol=1e-12)
+    assert np.allclose(objective(np.arange(M)[:, None]), -visible.mean(axis=(1, 2)), atol=1e-12)
+    mask = rng.random((M, 40)) < 0.6
+    problem = coverage.ViewSelectionProblem(np.packbits(mask, axis=1), 40, rng.uniform(1, 3, M), 2,
+                                            extra_objective=objective, extra_name="-avg_visibility")
+    result = coverage.solve_exact(problem, coverage_threshold=0.0)
+    assert result.F.shape[1] == 3
+    every = [np.array(c) for n in (1, 2) for c in itertools.combinations(range(M), n)]
+    best_vis = max(-objective(c[None])[0] for c in every)
+    assert -result.F[:, 2].min() == pytest.approx(best_vis)

@@ -1,0 +1,231 @@
+"""The scene: the BIM's as-built, material and target objects as later stages read them from bim/scene.json.
+
+Also the two helpers that turn meshes into the environment grid M(E) (§3.3):
+``sample_surface`` (deterministic points on triangles) and ``grid_from_meshes``.
+M(E) is surface-only: a voxel is occupied when a point sampled on some mesh
+surface lies in it; the inside of a thick solid stays free.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Optional, Sequence
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from ..artifacts import read_json, read_ply
+from ..errors import ViewselError
+from ..geometry import transform_points
+from ..ogm import Grid, empty_grid
+from .floor import polygons_from_json
+
+SCENE_FILE = "scene.json"
+MESH_DIR = "meshes"
+GRID_FILE = "env_ogm.npz"
+
+
+@dataclass
+class SceneObject:
+    """One object of scene.json (DESIGN §4). Meshes are stored in the object's own frame."""
+
+    name: str
+    layer: str
+    """``as_built``, ``material`` or ``target``."""
+    type: str
+    """Element type; a target is built from a material of the same type ('' for as-built objects)."""
+    role: str
+    """``floor`` or ''."""
+    mesh: str
+    """Path of its ``.ply``, relative to ``bim/``."""
+    object2world: np.ndarray
+    """(4, 4) float: its stored pose (materials), the pose to install it in (targets), identity for as-built."""
+    pick_direction: Optional[np.ndarray] = None
+    """(3,) unit vector, world: the gripper moves along it to touch the material (materials only)."""
+    offset: Optional[float] = None
+    """Distance from the element's centre back to the face the gripper touches, metres (materials only)."""
+    position: Optional[np.ndarray] = None
+    """(3,) world position of the installed element's centre (targets only)."""
+    normal: Optional[np.ndarray] = None
+    """(3,) unit face normal of the installed element, towards the side the robot installs from (targets only)."""
+    order: Optional[int] = None
+    """Installation order, 1 first (targets only)."""
+    bim_dir: Optional[Path] = field(default=None, repr=False)
+    _mesh_cache: Optional[tuple[np.ndarray, np.ndarray]] = field(default=None, repr=False)
+
+    @property
+    def is_floor(self) -> bool:
+        return self.role == "floor"
+
+    def mesh_local(self) -> tuple[np.ndarray, np.ndarray]:
+        """The mesh in the object's own frame: vertices (n, 3) float metres, faces (m, 3) int."""
+        if self._mesh_cache is None:
+            if self.bim_dir is None:
+                raise ViewselError(f"object '{self.name}': no mesh loaded and no bim folder to read it from")
+            self._mesh_cache = read_ply(self.bim_dir / self.mesh)
+        v, f = self._mesh_cache
+        return v.copy(), f.copy()
+
+    def mesh_world(self, object2world: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+        """The mesh moved to world by its object2world (or the pose given): vertices (n, 3), faces (m, 3)."""
+        v, f = self.mesh_local()
+        T = self.object2world if object2world is None else np.asarray(object2world, dtype=np.float64)
+        return transform_points(T, v), f
+
+    def to_json(self) -> dict:
+        """This object as written in scene.json."""
+        d = {"name": self.name, "layer": self.layer, "type": self.type, "role": self.role, "mesh": self.mesh,
+             "object2world": _clean(self.object2world)}
+        if self.layer == "material":
+            d["pick_direction"] = _clean(self.pick_direction)
+            d["offset"] = float(_clean(self.offset))
+        if self.layer == "target":
+            d["position"] = _clean(self.position)
+            d["normal"] = _clean(self.normal)
+            d["order"] = int(self.order)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict, bim_dir: Optional[Path] = None) -> "SceneObject":
+        def vec(key):
+            return None if d.get(key) is None else np.asarray(d[key], dtype=np.float64)
+
+        return cls(name=d["name"], layer=d["layer"], type=d.get("type", ""), role=d.get("role", ""), mesh=d["mesh"],
+                   object2world=np.asarray(d["object2world"], dtype=np.float64), pick_direction=vec("pick_direction"),
+                   offset=None if d.get("offset") is None else float(d["offset"]), position=vec("position"),
+                   normal=vec("normal"), order=None if d.get("order") is None else int(d["order"]), bim_dir=bim_dir)
+
+
+@dataclass
+class Scene:
+    """The content of bim/scene.json: objects in layer order, the floor polygons and where the BIM came from."""
+
+    objects: list[SceneObject]
+    floor_polygons: list[Polygon]
+    source: dict
+    bim_dir: Optional[Path] = None
+
+    @property
+    def as_built(self) -> list[SceneObject]:
+        return [o for o in self.objects if o.layer == "as_built"]
+
+    @property
+    def materials(self) -> list[SceneObject]:
+        return [o for o in self.objects if o.layer == "material"]
+
+    @property
+    def targets(self) -> list[SceneObject]:
+        """The targets, sorted by installation order."""
+        return sorted((o for o in self.objects if o.layer == "target"), key=lambda o: o.order)
+
+    @property
+    def floors(self) -> list[SceneObject]:
+        return [o for o in self.objects if o.is_floor]
+
+    def by_name(self, name: str) -> SceneObject:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise ViewselError(f"scene: no object named '{name}'; names are listed in bim/scene.json")
+
+    def env_grid(self) -> Grid:
+        """M(E) as written by extract-bim (bim/env_ogm.npz)."""
+        from ..ogm import load_grid
+
+        if self.bim_dir is None:
+            raise ViewselError("scene: not loaded from a run folder, so there is no env_ogm.npz to read")
+        return load_grid(self.bim_dir / GRID_FILE)
+
+
+def _clean(x):
+    """Numbers for JSON: rounded to 1e-12 so float noise and -0.0 do not show."""
+    return (np.round(np.asarray(x, dtype=np.float64), 12) + 0.0).tolist()
+
+
+def load_scene(run_dir: Path | str) -> Scene:
+    """Read RUN_DIR/bim/scene.json (meshes are read lazily from RUN_DIR/bim/meshes/)."""
+    bim_dir = Path(run_dir) / "bim"
+    data = read_json(bim_dir / SCENE_FILE, "scene", required=("objects", "floor_polygons"),
+                     hint=f"run `viewsel extract-bim BIM_FILE --out {run_dir}` first")
+    try:
+        objects = [SceneObject.from_json(d, bim_dir) for d in data["objects"]]
+        polygons = polygons_from_json(data["floor_polygons"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ViewselError(f"{bim_dir / SCENE_FILE}: malformed object or polygon ({e}); re-run extract-bim") from e
+    return Scene(objects=objects, floor_polygons=polygons, source=data.get("source", {}), bim_dir=bim_dir)
+
+
+# --------------------------------------------------------------------------- surface points and grids
+
+
+def _barycentric_grid(n: int) -> np.ndarray:
+    """(p, 2) weights (a, b) = (i / n, j / n) with i + j <= n: the points of a triangle's n-fold subdivision."""
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    keep = (i + j) <= n
+    return np.stack([i[keep], j[keep]], axis=1).astype(np.float64) / n
+
+
+def sample_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
+    """Points on every triangle, no two neighbours farther apart than ``spacing``; no randomness.
+
+    vertices : (n, 3) float, faces : (m, 3) int, spacing : metres.
+    Each triangle is subdivided n-fold, n = ceil(longest edge / spacing), and
+    the grid points v0 + a (v1 - v0) + b (v2 - v0) are returned, so the steps
+    along all three edge directions are at most ``spacing`` and every point of
+    the surface is within ``spacing`` of a sample. Points on shared edges repeat.
+    returns : (p, 3) float
+    """
+    if spacing <= 0:
+        raise ViewselError(f"sample spacing must be positive, got {spacing}")
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) == 0:
+        return np.zeros((0, 3))
+    tri = v[f]
+    e1 = tri[:, 1] - tri[:, 0]
+    e2 = tri[:, 2] - tri[:, 0]
+    longest = np.max(np.stack([np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1),
+                               np.linalg.norm(e2 - e1, axis=1)]), axis=0)
+    n = np.maximum(np.ceil(longest / spacing - 1e-9).astype(np.int64), 1)
+    out = []
+    for k in np.unique(n):
+        sel = n == k
+        w = _barycentric_grid(int(k))  # (p, 2)
+        pts = tri[sel, None, 0] + w[None, :, :1] * e1[sel, None] + w[None, :, 1:] * e2[sel, None]
+        out.append(pts.reshape(-1, 3))
+    return np.concatenate(out)
+
+
+def grid_from_meshes(meshes_world: Iterable[tuple[np.ndarray, np.ndarray]], like: Optional[Grid] = None,
+                     lo: Optional[Sequence[float]] = None, hi: Optional[Sequence[float]] = None,
+                     voxel_size: Optional[float] = None, spacing: Optional[float] = None) -> Grid:
+    """An occupancy grid with every voxel that holds a point sampled on one of the meshes' surfaces.
+
+    meshes_world : (vertices (n, 3), faces (m, 3)) pairs, world, metres.
+    like : take origin, shape and voxel size from this grid (so an op's grid
+    lines up with bim/env_ogm.npz); otherwise the grid covers [lo, hi] (3,)
+    (default: the meshes' bounds) at ``voxel_size``.
+    spacing : sample spacing, metres (default half the voxel size).
+    Points outside the grid are dropped.
+    """
+    meshes = [(np.asarray(v, dtype=np.float64).reshape(-1, 3), np.asarray(f, dtype=np.int64).reshape(-1, 3))
+              for v, f in meshes_world]
+    if like is not None:
+        grid = Grid(np.zeros(like.shape, dtype=bool), np.asarray(like.origin, dtype=np.float64).copy(),
+                    float(like.voxel_size))
+    else:
+        if voxel_size is None:
+            raise ViewselError("grid_from_meshes: give a voxel_size or a grid to copy (like=)")
+        verts = [v for v, _ in meshes if len(v)]
+        if lo is None or hi is None:
+            if not verts:
+                raise ViewselError("grid_from_meshes: no vertices to take the grid's bounds from; give lo and hi")
+            allv = np.concatenate(verts)
+            lo = allv.min(axis=0) if lo is None else lo
+            hi = allv.max(axis=0) + voxel_size if hi is None else hi
+        grid = empty_grid(np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64), float(voxel_size))
+    step = grid.voxel_size / 2.0 if spacing is None else float(spacing)
+    for v, f in meshes:
+        grid.mark_points(sample_surface(v, f, step))
+    return grid

@@ -1,0 +1,130 @@
+"""Stage `extract-bim` (paper §3.2, §3.3): a BIM file to bim/scene.json, bim/meshes/*.ply and the grid M(E).
+
+Reads a Rhino ``.3dm``, an ``.ifc`` or a viewsel ``.yaml`` scene (see
+``pipeline.bim`` for the attribute keys), converts it to metres, computes every
+element's frame, merges the floor's top faces into polygons and voxelises
+points sampled on every as-built and material mesh (not the targets: they are
+not built yet) into M(E). Everything is checked before anything is written, and
+written through one staging folder, so a failure leaves the run folder as it was.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .artifacts import StagedOutputs, StageTimer, sha256_file, write_json, write_manifest, write_ply
+from .bim.build import build_objects
+from .bim.floor import floor_polygons, polygons_to_json
+from .bim.scene import GRID_FILE, MESH_DIR, SCENE_FILE, SceneObject, grid_from_meshes
+from .bim.source import BimSource
+from .config import RunConfig, dump_config
+from .errors import ViewselError
+from .ogm import Grid, empty_grid, save_grid
+
+STAGE = "extract-bim"
+RUN_CONFIG = "run_config.yaml"
+FORMATS = {".3dm": "rhino", ".ifc": "ifc", ".yaml": "yaml", ".yml": "yaml"}
+
+
+def read_bim(bim_file: Path) -> BimSource:
+    """Read a BIM file with the reader its extension names."""
+    bim_file = Path(bim_file)
+    if not bim_file.is_file():
+        raise ViewselError(f"{bim_file}: BIM file not found; pass an existing .3dm, .ifc or .yaml file")
+    fmt = FORMATS.get(bim_file.suffix.lower())
+    if fmt is None:
+        raise ViewselError(f"{bim_file}: unknown BIM format '{bim_file.suffix}'; use .3dm (Rhino), .ifc (IFC)"
+                           " or .yaml (viewsel scene)")
+    if fmt == "rhino":
+        from .bim.rhino import read_rhino
+
+        return read_rhino(bim_file)
+    if fmt == "ifc":
+        from .bim.ifc import read_ifc
+
+        return read_ifc(bim_file)
+    from .bim.yaml_scene import read_yaml_scene
+
+    return read_yaml_scene(bim_file)
+
+
+def grid_bounds(objects: list[SceneObject], cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
+    """World box (lo (3,), hi (3,)) of M(E): every object (targets too) and the robot's reach, plus the margin.
+
+    The margin is added on every side but below: nothing stands under the lowest object.
+    """
+    verts = np.concatenate([o.mesh_world()[0] for o in objects])
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    ec = cfg.extract_bim
+    base = np.asarray(cfg.robots.construction.base_position, dtype=np.float64)
+    lo = np.minimum(lo, base - ec.reach_radius)
+    hi = np.maximum(hi, base + ec.reach_radius)
+    lo[2] = min(verts[:, 2].min(), base[2])
+    return lo - np.array([ec.grid_margin, ec.grid_margin, 0.0]), hi + ec.grid_margin
+
+
+def environment_grid(objects: list[SceneObject], cfg: RunConfig) -> Grid:
+    """M(E): the voxels holding points sampled on every as-built and material mesh (surface-only)."""
+    ec = cfg.extract_bim
+    lo, hi = grid_bounds(objects, cfg)
+    shell = empty_grid(lo, hi, ec.voxel_size)
+    solid = [o.mesh_world() for o in objects if o.layer in ("as_built", "material")]
+    return grid_from_meshes(solid, like=shell, spacing=ec.sample_spacing)
+
+
+def _source_json(src: BimSource, bim_file: Path, run_dir: Path) -> dict:
+    rel = os.path.relpath(Path(bim_file).resolve(), Path(run_dir).resolve())
+    return {"file": Path(rel).as_posix(), "format": src.format, "units": src.units, "scale_to_metres": src.scale,
+            "sha256": sha256_file(bim_file)}
+
+
+def _remove_stale_meshes(mesh_dir: Path, keep: set[str]) -> None:
+    """Meshes of objects that a previous extraction had and this one has not would otherwise linger."""
+    if mesh_dir.is_dir():
+        for p in mesh_dir.glob("*.ply"):
+            if p.name not in keep:
+                p.unlink()
+
+
+def run(bim_file: Path, run_dir: Path, cfg: RunConfig) -> str:
+    """Extract ``bim_file`` into ``run_dir/bim/`` and write ``run_dir/run_config.yaml``; returns a summary line."""
+    timer = StageTimer(STAGE)
+    bim_file, run_dir = Path(bim_file), Path(run_dir)
+    src = read_bim(bim_file)
+    objects = build_objects(src)
+    polygons = floor_polygons([o.mesh_world() for o in objects if o.is_floor], cfg.extract_bim.floor_top_tolerance)
+    if not polygons:
+        floors = ", ".join(o.name for o in objects if o.is_floor)
+        raise ViewselError(f"{bim_file}: the floor object(s) {floors} have no upward-facing top face; give the floor"
+                           " slab a closed mesh whose top triangles face up (+z)")
+    grid = environment_grid(objects, cfg)
+    scene = {
+        "source": _source_json(src, bim_file, run_dir),
+        "objects": [o.to_json() for o in objects],
+        "floor_polygons": polygons_to_json(polygons),
+    }
+    run_cfg = cfg.model_copy(update={"bim": bim_file.resolve()})
+
+    # resolved, so the staging folder is the run folder's sibling even for a relative RUN_DIR like '.'
+    with StagedOutputs(run_dir.resolve()) as st:
+        bim_dir = st / "bim"
+        outputs = [write_json(bim_dir / SCENE_FILE, "scene", scene)]
+        for o in objects:
+            v, f = o.mesh_local()
+            outputs.append(write_ply(bim_dir / o.mesh, v, f))
+        outputs.append(save_grid(bim_dir / GRID_FILE, grid))
+        outputs.append(dump_config(run_cfg, st / RUN_CONFIG))
+        write_manifest(bim_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), [bim_file], outputs,
+                       timer.wall_s, root=bim_dir)
+    _remove_stale_meshes(run_dir / "bim" / MESH_DIR, {Path(o.mesh).name for o in objects})
+
+    counts = {k: sum(o.layer == k for o in objects) for k in ("as_built", "material", "target")}
+    area = sum(p.area for p in polygons)
+    notes = "".join(f"; {n}" for n in src.notes)
+    return (f"extract-bim: {bim_file.name} ({src.format}, {src.units}): {counts['as_built']} as-built,"
+            f" {counts['material']} materials, {counts['target']} targets; floor {len(polygons)} polygon(s),"
+            f" {area:.1f} m2; M(E) {'x'.join(map(str, grid.shape))} voxels of {grid.voxel_size:g} m,"
+            f" {int(grid.occupied.sum())} occupied{notes} -> {run_dir / 'bim'}")

@@ -462,8 +462,10 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
     Single candidates whose own coverage reaches the threshold are kept aside and
     merged with NSGA-II's final non-dominated set before the last non-dominated
     sort; the result is then filtered by the threshold. Where there are no more
-    distinct chromosomes than the population, every chromosome is scored instead
-    (``info['enumerated']``), since NSGA-II cannot fill a population with them.
+    distinct chromosomes than NSGA-II would evaluate (population x generations),
+    every chromosome is scored instead and ``info['enumerated']`` says so: that
+    is cheaper and exact, and NSGA-II's duplicate elimination would spend most of
+    its time failing to fill a population from so small a space.
     """
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.optimize import minimize
@@ -471,7 +473,7 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
     t0 = time.perf_counter()
     n_var, M = problem.n_var, problem.n_candidates
     info: dict = {"population": int(population), "generations": int(generations), "seed": int(seed)}
-    if math.comb(M, n_var) <= population:
+    if math.comb(M, n_var) <= population * generations:
         X = np.concatenate(list(iter_combinations(M, n_var)))
         info["enumerated"] = True
         n_eval = len(X)
@@ -491,7 +493,7 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
     best = _better_best(best, all_singles, np.column_stack([-problem.single_coverage, problem.camera_distance]))
     singles = np.flatnonzero(problem.single_coverage >= coverage_threshold - 1e-12)[:, None]
     fronts = [_threshold_front(X, F, coverage_threshold)]
-    if len(singles) and n_var > 1:
+    if len(singles):
         Fs = problem.objectives(singles)
         n_eval += len(singles)
         fronts.append(_threshold_front(singles, Fs, coverage_threshold))

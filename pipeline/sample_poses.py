@@ -9,12 +9,15 @@ kinematics (no inverse kinematics). A draw is rejected when
 
 - the camera is lower than ``sample_poses.min_camera_height`` above the floor
   (z = 0), or a box of the moving arm reaches below the floor;
-- the arm passes through its own base: a box of a link that moves relative to
-  the base by two joints or more (these include the camera) overlaps a box of
-  the base body (the links fixed to the robot's root);
 - Eq. 10: the optical axis is more than ``alpha_threshold_deg`` from the
   direction to the centroid of the motion envelope G(s) (the mean of its 8KL
-  points).
+  points);
+- the arm passes through its own base: a box of a link that moves relative to
+  the base by two joints or more (these include the camera) overlaps a box of
+  the base body (the links fixed to the robot's root).
+
+The box checks are the expensive ones, so they run only on draws that pass the
+camera checks.
 
 Draws are made in vectorised batches of ``batch_size`` until ``n_poses`` pass
 or ``max_draws`` are spent, from ``rng_for(seed, "sample-poses", op name)``.
@@ -132,26 +135,47 @@ def _arm_and_body_boxes(robot) -> tuple[np.ndarray, np.ndarray]:
     return arm, body
 
 
-def reject_self(robot, camera_frame: str, arm_q: np.ndarray, min_camera_height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Base-frame checks of arm configurations: camera too low / arm below the floor, and arm through the base.
+def arm_box_checks(robot, arm_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Base-frame checks of arm configurations against the floor and the robot's own base.
 
     arm_q : (b, J) joint values. The base stands on the floor (z = 0), so heights in the base frame are heights
-    above the floor. returns : cam2base (b, 4, 4), too_low (b,) bool, self_hit (b,) bool.
+    above the floor. returns : below_floor (b,) bool (an arm box reaches below z = 0) and
+    self_hit (b,) bool (an arm box overlaps a base-body box, and the arm is not below the floor).
     """
-    cam2base = robot.frame_pose(camera_frame, arm_q)
-    _, center, rotation, extent = robot.collision_boxes(arm_q)
     arm_i, body_i = _arm_and_body_boxes(robot)
-    too_low = cam2base[:, 2, 3] < min_camera_height
+    below = np.zeros(len(arm_q), dtype=bool)
     self_hit = np.zeros(len(arm_q), dtype=bool)
-    if len(arm_i):
-        corners = geometry.obb_corners(center[:, arm_i], rotation[:, arm_i],
-                                       np.broadcast_to(extent[arm_i], center[:, arm_i].shape))
-        too_low |= corners[..., 2].min(axis=(1, 2)) < 0.0
-        if len(body_i):
-            hit = obb_overlap(center[:, arm_i, None], rotation[:, arm_i, None], extent[arm_i][None, :, None],
-                              center[:, None, body_i], rotation[:, None, body_i], extent[body_i][None, None, :])
-            self_hit = hit.any(axis=(1, 2))
-    return cam2base, too_low, self_hit & ~too_low
+    if len(arm_i) == 0 or len(arm_q) == 0:
+        return below, self_hit
+    _, center, rotation, extent = robot.collision_boxes(arm_q)
+    corners = geometry.obb_corners(center[:, arm_i], rotation[:, arm_i],
+                                   np.broadcast_to(extent[arm_i], center[:, arm_i].shape))
+    below = corners[..., 2].min(axis=(1, 2)) < 0.0
+    if len(body_i):
+        hit = obb_overlap(center[:, arm_i, None], rotation[:, arm_i, None], extent[arm_i][None, :, None],
+                          center[:, None, body_i], rotation[:, None, body_i], extent[body_i][None, None, :])
+        self_hit = hit.any(axis=(1, 2)) & ~below
+    return below, self_hit
+
+
+def check_draws(robot, camera_frame: str, base2world: np.ndarray, arm_q: np.ndarray, centroid: np.ndarray,
+                min_camera_height: float, alpha: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Camera poses of a batch of draws and why each one fails (if it does).
+
+    base2world : (b, 4, 4); arm_q : (b, J); centroid : (3,) of G(s); alpha : Eq. 10 threshold, radians.
+    returns : cam2world (b, 4, 4) and boolean (b,) masks ``too_low`` (camera below min_camera_height or an arm
+    box below the floor), ``angle`` (Eq. 10 fails) and ``self`` (arm through its base); each draw is counted
+    under the first check it fails, in that order, and the box checks run only on draws the cheap ones pass.
+    """
+    cam2world = base2world @ robot.frame_pose(camera_frame, arm_q)
+    low = cam2world[:, 2, 3] < min_camera_height
+    angle = ~low & (geometry.angle_to_target(cam2world, centroid) > alpha)
+    rest = np.flatnonzero(~low & ~angle)
+    below, self_hit = arm_box_checks(robot, arm_q[rest])
+    low[rest[below]] = True
+    hit = np.zeros(len(arm_q), dtype=bool)
+    hit[rest[self_hit]] = True
+    return cam2world, {"too_low": low, "angle": angle, "self": hit}
 
 
 # --------------------------------------------------------------------------- the stage
@@ -206,17 +230,14 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
             yaw = rng.uniform(-np.pi, np.pi, size=b)
             arm = rng.uniform(lower, upper, size=(b, robot.n_joints))
             base2world = planar_base2world(grid[pick, 0], grid[pick, 1], yaw)
-            cam2base, too_low, self_hit = reject_self(robot, sup.camera_frame, arm, sc.min_camera_height)
-            cam2world = base2world @ cam2base
-            facing = geometry.angle_to_target(cam2world, centroid) <= alpha
-            ok = ~too_low & ~self_hit & facing
+            cam2world, fails = check_draws(robot, sup.camera_frame, base2world, arm, centroid,
+                                           sc.min_camera_height, alpha)
+            ok = ~(fails["too_low"] | fails["angle"] | fails["self"])
             take = np.flatnonzero(ok)[: sc.n_poses - n_kept]
             # n_drawn counts the draws up to the last pose kept, whatever the batch size
             n_drawn = drawn + (int(take[-1]) + 1 if n_kept + len(take) >= sc.n_poses else b)
-            used = slice(0, n_drawn - drawn)
-            rejected["too_low"] += int(too_low[used].sum())
-            rejected["self"] += int(self_hit[used].sum())
-            rejected["angle"] += int((~too_low & ~self_hit & ~facing)[used].sum())
+            for why_key, mask in fails.items():
+                rejected[why_key] += int(mask[: n_drawn - drawn].sum())
             base = np.column_stack([grid[pick[take]], yaw[take]])
             kept.append((cam2world[take], base, arm[take]))
             n_kept += len(take)

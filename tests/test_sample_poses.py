@@ -91,17 +91,27 @@ def test_obb_overlap_agrees_with_point_sampling(seed):
         assert not overlap
 
 
-def test_reject_self_keeps_the_zero_pose_and_drops_a_low_camera(tmp_path):
+def test_zero_pose_passes_and_a_folded_arm_fails(tmp_path):
     cfg = load_config(write_config(tmp_path))
     robot = robots.load_supervising_robot(cfg)
-    q = np.zeros((2, robot.n_joints))
-    # second pose: shoulder forward to the limit and wrist down, so the camera looks at the floor near the base
+    frame = cfg.robots.supervising.camera_frame
+    q = np.zeros((3, robot.n_joints))
+    # shoulder forward to its limit and wrist down: the camera looks at the floor beside the base
     q[1, 1], q[1, 3] = robot.upper[1], robot.upper[3]
-    cam2base, too_low, self_hit = sample_poses.reject_self(robot, cfg.robots.supervising.camera_frame, q, 0.12)
-    assert not too_low[0] and not self_hit[0]
-    assert too_low[1] or self_hit[1]
-    expected = robot.frame_pose(cfg.robots.supervising.camera_frame, q)
-    np.testing.assert_allclose(cam2base, expected)
+    # shoulder back to its limit, elbow and wrist folded: the forearm comes down onto the base
+    q[2, 1], q[2, 2], q[2, 3] = robot.lower[1], robot.upper[2], robot.upper[3]
+    below, self_hit = sample_poses.arm_box_checks(robot, q)
+    assert not below[0] and not self_hit[0]
+    assert below[1] or self_hit[1]
+    assert below[2] or self_hit[2]
+    base2world = robots.planar_base2world([1.0] * 3, [2.0] * 3, [0.5] * 3)
+    cam = robot.frame_pose(frame, q[:1])[0]
+    # aim the centroid straight down the zero pose's optical axis, so Eq. 10 passes for it
+    centroid = (base2world[0] @ cam)[:3, 3] + 3.0 * (base2world[0] @ cam)[:3, 2]
+    cam2world, fails = sample_poses.check_draws(robot, frame, base2world, q, centroid, 0.12, np.radians(40))
+    np.testing.assert_allclose(cam2world, base2world @ robot.frame_pose(frame, q))
+    assert not (fails["too_low"][0] or fails["angle"][0] or fails["self"][0])
+    assert all(int(fails["too_low"][i]) + int(fails["angle"][i]) + int(fails["self"][i]) == 1 for i in (1, 2))
 
 
 # --------------------------------------------------------------------------- the stage

@@ -1,0 +1,448 @@
+"""Forward kinematics in numpy, vectorised over many configurations: link poses and collision OBBs.
+
+A RobotModel is read from a URDF's joint chain. Joint values ``q`` are (M, J)
+(or (J,)) in the order of ``joint_names``; the root link's pose is
+``base2world`` (4, 4) or (M, 4, 4). Every result has a leading M axis.
+Collision boxes follow DESIGN §3: centre, rotation (columns = box axes in
+world), extent (full side lengths); each link with collision geometry has one
+box, the one bounding all of its collision geometry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ViewselError
+from ..geometry import CORNER_SIGNS
+from .urdf import Joint, Urdf
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One joint of the tree walk: child pose = parent pose @ origin @ motion(q[qi])."""
+
+    joint: Joint
+    parent: int
+    child: int
+    qi: int
+    """Index into q, or -1 for a fixed joint."""
+
+
+def _link_box(urdf_link) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The OBB (center (3,), rotation (3, 3), extent (3,)) bounding a link's collision geometry, in the link frame.
+
+    One geometry keeps its own frame (a box stays exact); several are bounded
+    by one box along the link's axes.
+    """
+    cols = urdf_link.collisions
+    if not cols:
+        return None
+    if len(cols) == 1:
+        g = cols[0]
+        R = g.origin[:3, :3]
+        return g.origin[:3, 3] + R @ g.center, R.copy(), g.extent.copy()
+    corners = []
+    for g in cols:
+        local = g.center + CORNER_SIGNS * (g.extent / 2.0)
+        corners.append(local @ g.origin[:3, :3].T + g.origin[:3, 3])
+    pts = np.concatenate(corners)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return (lo + hi) / 2.0, np.eye(3), hi - lo
+
+
+def _motion(joint: Joint, q: np.ndarray) -> np.ndarray:
+    """(M, 4, 4) transform of a movable joint at values q (M,): rotation about / translation along its axis."""
+    M = q.shape[0]
+    T = np.broadcast_to(np.eye(4), (M, 4, 4)).copy()
+    a = joint.axis
+    if joint.type == "prismatic":
+        T[:, :3, 3] = q[:, None] * a
+        return T
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
+    T[:, :3, :3] = np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    return T
+
+
+class RobotModel:
+    """A robot read from a URDF: joints, limits, numpy forward kinematics and collision boxes."""
+
+    def __init__(self, urdf: Urdf):
+        self.urdf = urdf
+        self.name: str = urdf.name
+        self.urdf_path: Path = urdf.path
+        self.root_link: str = urdf.root
+
+        by_parent: dict[str, list[Joint]] = {}
+        for j in urdf.joints:
+            by_parent.setdefault(j.parent, []).append(j)
+        # Depth-first from the root, children in file order: the order of link_names and joint_names.
+        order: list[str] = []
+        steps: list[_Step] = []
+        movable: list[Joint] = []
+        stack = [urdf.root]
+        index: dict[str, int] = {}
+        while stack:
+            name = stack.pop()
+            index[name] = len(order)
+            order.append(name)
+            for j in reversed(by_parent.get(name, [])):
+                stack.append(j.child)
+        if len(order) != len(urdf.links):
+            missing = sorted(set(urdf.links) - set(order))
+            raise ViewselError(f"{urdf.path}: links {', '.join(missing[:5])} are not connected to the root "
+                               f"'{urdf.root}'; fix the joints")
+        parent_joint: dict[str, Joint] = {j.child: j for j in urdf.joints}
+        for name in order[1:]:
+            j = parent_joint[name]
+            qi = -1
+            if j.movable:
+                qi = len(movable)
+                movable.append(j)
+            steps.append(_Step(j, index[j.parent], index[name], qi))
+        self._steps = steps
+        self._index = index
+        self._parent_joint = parent_joint
+
+        self.link_names: tuple[str, ...] = tuple(order)
+        """Every link, root first, in depth-first order."""
+        self.joint_names: tuple[str, ...] = tuple(j.name for j in movable)
+        """(J,) the movable joints, in the order of q."""
+        self.lower: np.ndarray = np.array([j.lower for j in movable], dtype=np.float64)
+        """(J,) lower joint limits, radians (metres for prismatic joints)."""
+        self.upper: np.ndarray = np.array([j.upper for j in movable], dtype=np.float64)
+        """(J,) upper joint limits."""
+        self.max_velocity: np.ndarray = np.array([j.velocity for j in movable], dtype=np.float64)
+        """(J,) largest joint speeds, rad/s (m/s)."""
+        self.joint_types: tuple[str, ...] = tuple(j.type for j in movable)
+
+        boxes = [(n, _link_box(urdf.links[n])) for n in order]
+        boxes = [(n, b) for n, b in boxes if b is not None]
+        self.box_names: tuple[str, ...] = tuple(n for n, _ in boxes)
+        """(L,) the links with collision geometry, in link order: the order of collision_boxes."""
+        self.box_local_center: np.ndarray = np.array([b[0] for _, b in boxes]).reshape(-1, 3)
+        """(L, 3) box centres in their link frames."""
+        self.box_local_rotation: np.ndarray = np.array([b[1] for _, b in boxes]).reshape(-1, 3, 3)
+        """(L, 3, 3) box axes in their link frames."""
+        self.box_extent: np.ndarray = np.array([b[2] for _, b in boxes]).reshape(-1, 3)
+        """(L, 3) full side lengths, metres."""
+
+    # ------------------------------------------------------------------ structure
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    def has_frame(self, name: str) -> bool:
+        """True if the URDF has a link of this name."""
+        return name in self._index
+
+    def require_frame(self, name: str, key: str) -> None:
+        """Raise a ViewselError naming the config key if the URDF has no link ``name``."""
+        if not self.has_frame(name):
+            raise ViewselError(f"{self.urdf_path}: no link '{name}' (config key {key}); add that frame to the URDF "
+                               f"or set {key} to one of its links ({', '.join(self.link_names[-4:])}, ...)")
+
+    def parent_link(self, name: str) -> str | None:
+        """The parent link of ``name`` (None for the root)."""
+        j = self._parent_joint.get(name)
+        return j.parent if j is not None else None
+
+    def rigid_groups(self) -> dict[str, int]:
+        """Link -> id of its rigid group: links joined by fixed joints share a group (the root's is 0)."""
+        group: dict[str, int] = {self.root_link: 0}
+        n = 1
+        for st in self._steps:
+            child = self.link_names[st.child]
+            if st.qi < 0:
+                group[child] = group[self.link_names[st.parent]]
+            else:
+                group[child] = n
+                n += 1
+        return group
+
+    def adjacent_groups(self) -> set[tuple[int, int]]:
+        """Pairs (a, b), a < b, of rigid groups joined by one movable joint."""
+        g = self.rigid_groups()
+        out = set()
+        for st in self._steps:
+            if st.qi >= 0:
+                a, b = g[self.link_names[st.parent]], g[self.link_names[st.child]]
+                out.add((min(a, b), max(a, b)))
+        return out
+
+    def chain_joints(self, frame: str) -> list[str]:
+        """Names of the movable joints from the root to ``frame``, root first."""
+        if not self.has_frame(frame):
+            raise ViewselError(f"{self.urdf_path}: no link '{frame}'")
+        out = []
+        name = frame
+        while name in self._parent_joint:
+            j = self._parent_joint[name]
+            if j.movable:
+                out.append(j.name)
+            name = j.parent
+        return out[::-1]
+
+    def reach(self, frame: str) -> tuple[str, float]:
+        """(first movable joint on the chain to ``frame``, an upper bound on the frame's distance from that joint's origin).
+
+        The bound is the sum of the joint-origin offsets after that joint, so
+        a point farther than it from the joint is certainly out of reach.
+        """
+        chain = self.chain_joints(frame)
+        if not chain:
+            return "", 0.0
+        total = 0.0
+        name = frame
+        while True:
+            j = self._parent_joint[name]
+            if j.name == chain[0]:
+                break
+            total += float(np.linalg.norm(j.origin[:3, 3]))
+            if j.type == "prismatic":
+                total += max(abs(j.lower), abs(j.upper))
+            name = j.parent
+        return chain[0], total
+
+    def joint_origin_link(self, joint_name: str) -> str:
+        """The child link of a joint (its frame sits at the joint's origin)."""
+        for st in self._steps:
+            if st.joint.name == joint_name:
+                return self.link_names[st.child]
+        raise ViewselError(f"{self.urdf_path}: no joint '{joint_name}'")
+
+    def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """(M,) bool (or () for q (J,)): every joint within its limits."""
+        q = np.asarray(q, dtype=np.float64)
+        return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
+
+    def self_collision_pairs(self, reference_q: np.ndarray | None = None) -> list[tuple[str, str]]:
+        """Pairs of box links to check for self-collision, in box order.
+
+        Left out (MoveIt's "adjacent" and "default" rules): links of one rigid
+        group (joined by fixed joints), of two groups joined by one joint, and
+        pairs whose boxes overlap at the reference configuration (default: zero,
+        clipped into the limits), since those touch by construction.
+        """
+        groups = self.rigid_groups()
+        adjacent = self.adjacent_groups()
+        ref = np.clip(np.zeros(self.n_joints), self.lower, self.upper) if reference_q is None else reference_q
+        _, c, R, e = self.collision_boxes(ref)
+        names = self.box_names
+        out = []
+        for i, a in enumerate(names):
+            for k in range(i + 1, len(names)):
+                b = names[k]
+                ga, gb = groups[a], groups[b]
+                if ga == gb or (min(ga, gb), max(ga, gb)) in adjacent:
+                    continue
+                if obb_overlap(c[0, i], R[0, i], e[i], c[0, k], R[0, k], e[k]):
+                    continue
+                out.append((a, b))
+        return out
+
+    def sweep_radii(self, carried_frame: str | None = None, carried_radius: float = 0.0) -> np.ndarray:
+        """(J,) for each joint, a bound on how far any collision point downstream of it lies from its axis, metres.
+
+        A joint step dq moves no point of the robot by more than
+        sum_j |dq_j| radii_j (prismatic joints count 1 per metre). A body
+        carried at ``carried_frame`` whose points lie within ``carried_radius``
+        of that frame's origin is included.
+        """
+        corner_r = {n: float(np.max(np.linalg.norm(
+            self.box_local_center[i] + (CORNER_SIGNS * self.box_extent[i] / 2) @ self.box_local_rotation[i].T,
+            axis=1))) for i, n in enumerate(self.box_names)}
+        radii = np.zeros(self.n_joints)
+        for st in self._steps:
+            if st.qi < 0:
+                continue
+            if st.joint.type == "prismatic":
+                radii[st.qi] = 1.0
+                continue
+            best = 0.0
+            for name in self.link_names:
+                dist = self._chain_length(self.link_names[st.child], name)
+                if dist is None:
+                    continue
+                if name in corner_r:
+                    best = max(best, dist + corner_r[name])
+                if carried_frame == name:
+                    best = max(best, dist + carried_radius)
+            radii[st.qi] = best
+        return radii
+
+    def pair_sweep_radii(self, a: str, b: str) -> np.ndarray:
+        """(J,) for the joints between links a and b, a bound on how far they move one link's box corners from its axis.
+
+        The relative motion of two links under a joint step dq is at most
+        sum_j |dq_j| radii_j; joints not on the path between them get 0.
+        """
+        ja, jb = self.chain_joints(a), self.chain_joints(b)
+        k = 0
+        while k < min(len(ja), len(jb)) and ja[k] == jb[k]:
+            k += 1
+        radii = np.zeros(self.n_joints)
+        for link, joints in ((a, ja[k:]), (b, jb[k:])):
+            i = self.box_names.index(link)
+            corner = float(np.max(np.linalg.norm(
+                self.box_local_center[i] + (CORNER_SIGNS * self.box_extent[i] / 2) @ self.box_local_rotation[i].T,
+                axis=1)))
+            for jn in joints:
+                qi = self.joint_names.index(jn)
+                if self.joint_types[qi] == "prismatic":
+                    radii[qi] = 1.0
+                else:
+                    radii[qi] = self._chain_length(self.joint_origin_link(jn), link) + corner
+        return radii
+
+    def _chain_length(self, ancestor: str, link: str) -> float | None:
+        """Sum of joint-origin offsets from ``ancestor``'s frame down to ``link``'s (None if not a descendant)."""
+        total = 0.0
+        name = link
+        while name != ancestor:
+            j = self._parent_joint.get(name)
+            if j is None:
+                return None
+            total += float(np.linalg.norm(j.origin[:3, 3]))
+            if j.type == "prismatic":
+                total += max(abs(j.lower), abs(j.upper))
+            name = j.parent
+        return total
+
+    def wrap_into_limits(self, q: np.ndarray) -> np.ndarray:
+        """q (..., J) with revolute joints shifted by whole turns into their limits where a turn fits, then clipped."""
+        q = np.array(q, dtype=np.float64)
+        rev = np.array([t != "prismatic" for t in self.joint_types])
+        two_pi = 2.0 * np.pi
+        lo, hi = self.lower, self.upper
+        above = rev & (q > hi)
+        q = np.where(above, q - two_pi * np.ceil((q - hi) / two_pi), q)
+        below = rev & (q < lo)
+        q = np.where(below, q + two_pi * np.ceil((lo - q) / two_pi), q)
+        return np.clip(q, lo, hi)
+
+    # ------------------------------------------------------------------ kinematics
+
+    def _inputs(self, q, base2world) -> tuple[np.ndarray, np.ndarray]:
+        q = np.asarray(q, dtype=np.float64)
+        if q.ndim == 1:
+            q = q[None, :]
+        if q.ndim != 2 or q.shape[1] != self.n_joints:
+            raise ValueError(f"q must be (M, {self.n_joints}) or ({self.n_joints},), got {q.shape}")
+        B = np.eye(4) if base2world is None else np.asarray(base2world, dtype=np.float64)
+        if B.ndim == 2:
+            B = B[None]
+        M = max(q.shape[0], B.shape[0])
+        if q.shape[0] not in (1, M) or B.shape[0] not in (1, M):
+            raise ValueError(f"q has {q.shape[0]} configurations and base2world {B.shape[0]} poses")
+        return np.broadcast_to(q, (M, self.n_joints)), np.broadcast_to(B, (M, 4, 4))
+
+    def _fk(self, q, base2world, wanted: set[int] | None) -> dict[int, np.ndarray]:
+        q, B = self._inputs(q, base2world)
+        poses: dict[int, np.ndarray] = {0: np.array(B)}
+        needed = None
+        if wanted is not None:
+            needed = set()
+            for i in wanted:
+                name = self.link_names[i]
+                while True:
+                    needed.add(self._index[name])
+                    p = self.parent_link(name)
+                    if p is None:
+                        break
+                    name = p
+        for st in self._steps:
+            if needed is not None and st.child not in needed:
+                continue
+            T = poses[st.parent] @ st.joint.origin
+            if st.qi >= 0:
+                T = T @ _motion(st.joint, q[:, st.qi])
+            poses[st.child] = T
+        return poses
+
+    def link_poses(self, q, base2world=None) -> dict[str, np.ndarray]:
+        """Every link's pose: name -> (M, 4, 4) link2world.
+
+        q : (M, J) or (J,) joint values; base2world : (4, 4) or (M, 4, 4) pose of the root link (default identity).
+        """
+        poses = self._fk(q, base2world, None)
+        return {self.link_names[i]: T for i, T in poses.items()}
+
+    def frame_pose(self, name: str, q, base2world=None) -> np.ndarray:
+        """(M, 4, 4) pose of one link (a frame such as ``gripper_tcp`` or ``camera_optical_frame``) in world."""
+        if not self.has_frame(name):
+            raise ViewselError(f"{self.urdf_path}: no link '{name}'")
+        i = self._index[name]
+        return self._fk(q, base2world, {i})[i]
+
+    def collision_boxes(self, q, base2world=None) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray]:
+        """The OBB of every link with collision geometry.
+
+        returns : names (L,), center (M, L, 3), rotation (M, L, 3, 3), extent (L, 3)
+        """
+        idx = [self._index[n] for n in self.box_names]
+        poses = self._fk(q, base2world, set(idx))
+        T = np.stack([poses[i] for i in idx], axis=1)  # (M, L, 4, 4)
+        R = T[..., :3, :3]
+        center = np.einsum("mlij,lj->mli", R, self.box_local_center) + T[..., :3, 3]
+        rotation = np.einsum("mlij,ljk->mlik", R, self.box_local_rotation)
+        return self.box_names, center, rotation, self.box_extent.copy()
+
+
+def clearances(model: RobotModel, margin: float, step: float, carried_frame: str | None = None,
+               carried_radius: float = 0.0) -> tuple[float, dict[tuple[str, str], float]]:
+    """How much to grow shapes so that states checked ``step`` apart (joint-space L2) keep ``margin`` in between.
+
+    Between two checked states no point moves more than S = step * |radii|
+    (Cauchy-Schwarz on the sweep radii), so a moving shape grown by
+    margin + S / 2 that touches nothing at both ends keeps ``margin`` from the
+    static world all along. A self pair moves relative to itself by at most its
+    own S_ab, so each of its links is grown by (margin + S_ab) / 2.
+    returns : (pad for robot and held body against the world, {(a, b): growth of each link of a self pair})
+    """
+    pad = margin + 0.5 * step * float(np.linalg.norm(model.sweep_radii(carried_frame, carried_radius)))
+    pairs = {(a, b): 0.5 * (margin + step * float(np.linalg.norm(model.pair_sweep_radii(a, b))))
+             for a, b in model.self_collision_pairs()}
+    return pad, pairs
+
+
+def obb_overlap(c1: np.ndarray, R1: np.ndarray, e1: np.ndarray, c2: np.ndarray, R2: np.ndarray, e2: np.ndarray,
+                tol: float = 1e-9) -> bool:
+    """True if two OBBs (centre (3,), rotation (3, 3), extent (3,)) overlap or touch (separating-axis test)."""
+    h1, h2 = np.asarray(e1) / 2.0, np.asarray(e2) / 2.0
+    d = np.asarray(c2) - np.asarray(c1)
+    axes = [R1[:, i] for i in range(3)] + [R2[:, i] for i in range(3)]
+    for i in range(3):
+        for k in range(3):
+            a = np.cross(R1[:, i], R2[:, k])
+            n = np.linalg.norm(a)
+            if n > 1e-9:
+                axes.append(a / n)
+    for a in axes:
+        r1 = np.sum(h1 * np.abs(R1.T @ a))
+        r2 = np.sum(h2 * np.abs(R2.T @ a))
+        if abs(d @ a) > r1 + r2 + tol:
+            return False
+    return True
+
+
+def planar_base2world(x, y, yaw) -> np.ndarray:
+    """(M, 4, 4) poses of a base on the floor (z = 0) at (x, y) with heading yaw (radians) about world Z.
+
+    x, y, yaw : scalars or (M,) arrays.
+    """
+    x, y, yaw = np.broadcast_arrays(np.atleast_1d(np.asarray(x, dtype=np.float64)),
+                                    np.atleast_1d(np.asarray(y, dtype=np.float64)),
+                                    np.atleast_1d(np.asarray(yaw, dtype=np.float64)))
+    M = x.shape[0]
+    T = np.zeros((M, 4, 4))
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, 2, 2] = 1.0
+    T[:, 0, 3], T[:, 1, 3] = x, y
+    T[:, 3, 3] = 1.0
+    return T

@@ -118,17 +118,29 @@ def robot_collision(base_xy: np.ndarray, env: ogm.Grid, box_center: np.ndarray, 
     """(M,) bool: the cylinder holds an OBB-surface voxel of some state's grid M(theta_i) (Eq. 5).
 
     base_xy : (M, 2); box_center : (K, L, 3), box_rotation : (K, L, 3, 3), box_extent : (L, 3).
-    Boxes whose bounding box cannot reach any of the cylinders are skipped.
+    Only boxes whose bounding box reaches some cylinder's bounding box are voxelised, and a box
+    that stands still over several states (the same pose bit for bit) only once.
     """
     if len(base_xy) == 0:
         return np.zeros(0, dtype=bool)
     K, L = box_center.shape[:2]
-    corners = geometry.obb_corners(box_center, box_rotation, np.broadcast_to(box_extent, (K, L, 3)))  # (K, L, 8, 3)
-    reach_lo = np.array([*(base_xy.min(axis=0) - radius), z0]) - env.voxel_size
-    reach_hi = np.array([*(base_xy.max(axis=0) + radius), z1]) + env.voxel_size
-    near = np.all((corners.max(axis=2) >= reach_lo) & (corners.min(axis=2) <= reach_hi), axis=2)  # (K, L)
-    voxels = [ogm.obb_surface_voxel_indices(env, box_center[k, j], box_rotation[k, j], box_extent[j])
-              for k, j in np.argwhere(near)]
+    corners = geometry.obb_corners(box_center, box_rotation, np.broadcast_to(box_extent, (K, L, 3)))
+    box_lo = corners.min(axis=2).reshape(-1, 3)  # (K L, 3)
+    box_hi = corners.max(axis=2).reshape(-1, 3)
+    pad = env.voxel_size
+    cyl_lo = np.column_stack([base_xy - radius, np.full(len(base_xy), z0)]) - pad
+    cyl_hi = np.column_stack([base_xy + radius, np.full(len(base_xy), z1)]) + pad
+    near = np.zeros(K * L, dtype=bool)
+    for s in range(0, len(base_xy), 1024):
+        near |= np.any(np.all((box_hi[:, None] >= cyl_lo[None, s:s + 1024]) &
+                              (box_lo[:, None] <= cyl_hi[None, s:s + 1024]), axis=2), axis=1)
+    kj = np.argwhere(near.reshape(K, L))
+    if len(kj):
+        pose_rows = np.column_stack([kj[:, 1], box_center[kj[:, 0], kj[:, 1]],
+                                     box_rotation[kj[:, 0], kj[:, 1]].reshape(-1, 9)])
+        _, first = np.unique(pose_rows, axis=0, return_index=True)
+        kj = kj[np.sort(first)]
+    voxels = [ogm.obb_surface_voxel_indices(env, box_center[k, j], box_rotation[k, j], box_extent[j]) for k, j in kj]
     if not voxels:
         return np.zeros(len(base_xy), dtype=bool)
     flat = np.unique(np.ravel_multi_index(np.concatenate(voxels).T, env.shape))

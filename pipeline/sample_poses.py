@@ -181,14 +181,40 @@ def check_draws(robot, camera_frame: str, base2world: np.ndarray, arm_q: np.ndar
 # --------------------------------------------------------------------------- the stage
 
 
-def _progress(enabled_total: int):
-    """A rich progress bar on stderr when it is a terminal (tests and logs get none)."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+LONG_SAMPLING_BATCHES = 4
+"""Show a progress bar once at least this many more batches look necessary (a short run stays quiet,
+so it never draws over run-all's own progress display)."""
 
-    console = Console(stderr=True)
-    return Progress(TextColumn("sample-poses"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    console=console, transient=True, disable=not console.is_terminal or enabled_total <= 0)
+
+class _LazyProgress:
+    """A rich progress bar on stderr that appears only for long sampling, and only on a terminal."""
+
+    def __init__(self, total: int):
+        self.total = total
+        self._progress = None
+        self._task = None
+
+    def update(self, kept: int, drawn: int, max_draws: int, batch: int) -> None:
+        if self._progress is None:
+            rate = kept / max(drawn, 1)
+            left = (self.total - kept) / rate if rate > 0 else max_draws - drawn
+            if min(left, max_draws - drawn) < LONG_SAMPLING_BATCHES * batch:
+                return
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            console = Console(stderr=True)
+            if not console.is_terminal:
+                return
+            self._progress = Progress(TextColumn("sample-poses"), BarColumn(), MofNCompleteColumn(),
+                                      TimeElapsedColumn(), console=console, transient=True)
+            self._progress.start()
+            self._task = self._progress.add_task("sample", total=self.total)
+        self._progress.update(self._task, completed=kept)
+
+    def close(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
 
 
 def run(op_dir: Path, cfg: RunConfig) -> str:
@@ -222,8 +248,8 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
     kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     n_kept = drawn = n_drawn = 0
     rejected = {"too_low": 0, "self": 0, "angle": 0}
-    with _progress(sc.n_poses) as progress:
-        task = progress.add_task("sample", total=sc.n_poses)
+    progress = _LazyProgress(sc.n_poses)
+    try:
         while n_kept < sc.n_poses and drawn < sc.max_draws:
             b = min(sc.batch_size, sc.max_draws - drawn)
             pick = rng.integers(0, len(grid), size=b)
@@ -242,7 +268,9 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
             kept.append((cam2world[take], base, arm[take]))
             n_kept += len(take)
             drawn += b
-            progress.update(task, completed=n_kept)
+            progress.update(n_kept, drawn, sc.max_draws, sc.batch_size)
+    finally:
+        progress.close()
 
     why = (f"{n_drawn} drawn: {rejected['too_low']} with the camera below sample_poses.min_camera_height = "
            f"{sc.min_camera_height} m or the arm below the floor, {rejected['self']} with the arm through its base, "

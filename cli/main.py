@@ -155,6 +155,8 @@ _op_command("visibility", "visibility", "visibility",
             "Ray-cast the held element's visibility (Eq. 4-7) and select a solution; writes selection.json.")
 _op_command("allocate", "allocate", "allocate",
             "Assign the selected viewpoints to supervising robots by path cost; writes assignment.json.")
+_op_command("simulate", "simulate", "simulate",
+            "Replay the op in PyBullet: rendered RGB/depth frames, animations, a fused point cloud; writes sim/.")
 
 
 @app.command("run-all")

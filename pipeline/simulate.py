@@ -1,0 +1,286 @@
+"""Stage `simulate` (paper §5, DESIGN §2.8): replay an op in PyBullet and render what the selected cameras see.
+
+The site is rebuilt as it stands during the op (as-built, the materials still
+on the rack, the elements installed by earlier ops at their targets), the
+construction robot follows the trajectory with the element attached during a
+place, and the supervising robots stand at their assigned configurations
+(robots without a viewpoint where they are). Every ``simulate.every_nth_state``
+state (at most ``simulate.max_frames``) each selected camera renders RGB, depth
+and segmentation. Writes into ``OP_DIR/sim/``:
+
+- ``frames/cam<n>_<state>.png`` (RGB) and ``frames/cam<n>_<state>_depth.png``
+  (16-bit depth in millimetres, 0 = no return, as a RealSense writes it);
+- ``cam<n>.gif``: the frames of camera n as an animation;
+- ``fused_cloud.ply``: the registered depth of all cameras at one state, in
+  world coordinates with colours (Fig. 13), down-sampled with Open3D;
+- ``simulation.json``: the rendered visibility of the target points state by
+  state (a point counts when it projects inside the image and in the view, the
+  segmentation there shows the element, and the rendered depth is no more than
+  ``visibility.epsilon`` in front of it: Eq. 6 with the renderer as the ray
+  caster), next to the grid estimate of the visibility stage (§2.6).
+
+The renderer uses the intrinsics of the configured frustum (fx = (W/2) /
+tan(fov_h/2), fy = (H/2) / tan(fov_v/2), principal point at the image centre),
+so the rendered views and the grid estimate judge the same view.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import geometry
+from .artifacts import (StagedOutputs, atomic_write_bytes, op_dirs, read_json, read_npz, require_op_dir,
+                        run_dir_of_op, write_json, write_manifest, write_ply)
+from .config import RunConfig
+
+STAGE = "simulate"
+
+COLORS = {
+    "floor": (0.78, 0.76, 0.70, 1.0),
+    "as_built": (0.93, 0.80, 0.35, 1.0),
+    "material": (0.35, 0.55, 0.85, 1.0),
+    "installed": (0.80, 0.62, 0.40, 1.0),
+    "element": (0.85, 0.25, 0.25, 1.0),
+}
+"""RGBA per kind of body, as in the paper's BIM figure: as-built yellow, materials blue, the moving element red."""
+
+
+def intrinsics_for(cfg: RunConfig):
+    """The render intrinsics of the configured camera at ``simulate.scale`` of its resolution."""
+    from .robots.pybullet_render import Intrinsics
+
+    w, h = cfg.camera.image_size
+    w, h = max(int(round(w * cfg.simulate.scale)), 8), max(int(round(h * cfg.simulate.scale)), 8)
+    fx = (w / 2.0) / np.tan(cfg.camera.fov_h / 2.0)
+    fy = (h / 2.0) / np.tan(cfg.camera.fov_v / 2.0)
+    return Intrinsics(w, h, fx, fy, w / 2.0, h / 2.0)
+
+
+def rendered_states(K: int, every: int, max_frames: int) -> np.ndarray:
+    """(S,) int: every ``every``-th of K states, thinned evenly to at most ``max_frames``, always with the last."""
+    idx = np.arange(0, K, every)
+    if idx[-1] != K - 1:
+        idx = np.append(idx, K - 1)
+    if len(idx) > max_frames:
+        idx = idx[np.unique(np.round(np.linspace(0, len(idx) - 1, max_frames)).astype(int))]
+    return idx
+
+
+def site_state(run_dir: Path, op_dir: Path) -> tuple[set[str], list[tuple[str, str]]]:
+    """Which materials are gone and which (target, material) pairs stand installed when ``op_dir`` starts.
+
+    Read from the op folders before it: a pick removes its material from the
+    rack, a place installs it at its target.
+    """
+    gone: set[str] = set()
+    installed: list[tuple[str, str]] = []
+    for other in op_dirs(run_dir):
+        if other.name == op_dir.name:
+            break
+        op = read_json(other / "op.json", "op", required=("kind", "target", "material"))
+        gone.add(op["material"])
+        if op["kind"] == "place":
+            installed.append((op["target"], op["material"]))
+    return gone, installed
+
+
+def render_visibility(points_world: np.ndarray, cam2world: np.ndarray, depth: np.ndarray, body: np.ndarray,
+                      element_body: int, K, cfg: RunConfig) -> np.ndarray:
+    """Which target points a rendered view shows (see the module docstring).
+
+    points_world : (P, 3); cam2world : (4, 4); depth, body : (H, W) from ``render_view``.
+    returns : (P,) bool
+    """
+    cam = cfg.camera
+    inside = geometry.in_view(points_world, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far)
+    local = geometry.transform_points(geometry.invert_transform(cam2world), points_world)
+    z = np.maximum(local[:, 2], 1e-9)
+    u = np.round(K.fx * local[:, 0] / z + K.cx).astype(np.int64)
+    v = np.round(K.fy * local[:, 1] / z + K.cy).astype(np.int64)
+    ok = inside & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    vis = np.zeros(len(points_world), dtype=bool)
+    uu, vv = u[ok], v[ok]
+    vis[ok] = (body[vv, uu] == element_body) & (depth[vv, uu] >= z[ok] - cfg.visibility.epsilon)
+    return vis
+
+
+def backproject(depth: np.ndarray, rgb: np.ndarray, cam2world: np.ndarray, K, far: float) -> tuple[np.ndarray, np.ndarray]:
+    """World points (n, 3) and colours (n, 3) uint8 of every pixel with a depth return closer than ``far``."""
+    v, u = np.nonzero(np.isfinite(depth) & (depth < far))
+    z = depth[v, u]
+    local = np.column_stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z])
+    return geometry.transform_points(cam2world, local), rgb[v, u]
+
+
+def _png(array: np.ndarray, mode: str | None = None) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(array, mode=mode).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _gif(frames: list[np.ndarray], fps: float = 8.0) -> bytes:
+    from PIL import Image
+
+    imgs = [Image.fromarray(f) for f in frames]
+    buf = io.BytesIO()
+    imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
+    return buf.getvalue()
+
+
+def run(op_dir: Path | str, cfg: RunConfig) -> str:
+    """Replay one op in PyBullet, render the selected cameras and write ``sim/``; returns a one-line summary."""
+    from rich.progress import Progress
+
+    from ._open3d import import_open3d
+    from .bim.scene import load_scene
+    from .robots import load_construction_robot, load_supervising_robot, planar_base2world
+    from .robots.pybullet_render import add_visual_mesh, render_view
+    from .robots.pybullet_world import World
+
+    t0 = time.perf_counter()
+    op_dir = require_op_dir(op_dir)
+    run_dir = run_dir_of_op(op_dir)
+    op = read_json(op_dir / "op.json", "op", required=("kind", "target", "material"))
+    traj = read_npz(op_dir / "trajectory.npz", "trajectory",
+                    required=("q", "base2world", "object_index", "object2world", "object_points_local"))
+    sel = read_json(op_dir / "selection.json", "selection", required=("cameras", "metrics"),
+                    hint="run `viewsel visibility` on this op first")
+    asg_path = op_dir / "assignment.json"
+    asg = read_json(asg_path, "assignment", required=("assignments",), hint="run `viewsel allocate` on this op first")
+    scene = load_scene(run_dir)
+    gone, installed = site_state(run_dir, op_dir)
+    held = int(traj["object_index"]) >= 0 and op["kind"] == "place"
+
+    K = intrinsics_for(cfg)
+    cam = cfg.camera
+    states = rendered_states(len(traj["q"]), cfg.simulate.every_nth_state, cfg.simulate.max_frames)
+    # The assignment's viewpoints are the solution the robots actually go to (a fall-back may have replaced the selection).
+    viewpoints = asg.get("viewpoints") or sel["cameras"]
+    solution = asg.get("solution", sel.get("solution"))
+    cameras = [np.asarray(c["cam2world"], dtype=np.float64) for c in viewpoints]
+    points_local = np.asarray(traj["object_points_local"], dtype=np.float64)
+
+    frames: dict[int, list[np.ndarray]] = {n: [] for n in range(len(cameras))}
+    files: dict[str, bytes] = {}
+    rendered_vis = np.zeros((len(states), max(len(points_local), 1), len(cameras)), dtype=bool)
+    cloud_pick = len(states) // 2 if cfg.simulate.cloud_state is None else int(
+        np.argmin(np.abs(states - cfg.simulate.cloud_state)))
+    cloud_pts, cloud_rgb = [], []
+
+    with World() as world:
+        for obj in scene.as_built:
+            add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world,
+                            COLORS["floor" if obj.is_floor else "as_built"])
+        for obj in scene.materials:
+            if obj.name in gone or (obj.name == op["material"] and held):
+                continue
+            add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world, COLORS["material"])
+        for target, material in installed:
+            add_visual_mesh(world, f"installed_{target}", *scene.by_name(material).mesh_local(),
+                            scene.by_name(target).object2world, COLORS["installed"])
+        element = None
+        if held:
+            element = add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(),
+                                      traj["object2world"][0], COLORS["element"])
+        robot = world.add_robot(load_construction_robot(cfg), traj["base2world"], name="construction_robot")
+        sup_model = load_supervising_robot(cfg)
+        for a in asg["assignments"]:
+            if a.get("camera") is not None:
+                c = viewpoints[a["camera"]]
+                x, y, yaw = c["base"]
+                arm = np.asarray(c["arm"], dtype=np.float64)
+            else:
+                x, y, yaw = a["goal"]
+                arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
+            handle = world.add_robot(sup_model, planar_base2world(x, y, yaw)[0], name=f"supervisor_{a['robot']}")
+            handle.set_q(arm)
+
+        with Progress(transient=True) as progress:
+            task = progress.add_task(f"simulate {op_dir.name}", total=len(states) * len(cameras))
+            for s, i in enumerate(states):
+                robot.set_q(traj["q"][i])
+                if element is not None:
+                    world.set_body_pose(element, traj["object2world"][i])
+                pts_world = geometry.transform_points(traj["object2world"][i], points_local) if held else None
+                for n, T in enumerate(cameras):
+                    r = render_view(world, T, K, cam.near, cam.far)
+                    frames[n].append(r.rgb)
+                    stem = f"frames/cam{n + 1}_{int(i):03d}"
+                    files[f"{stem}.png"] = _png(r.rgb)
+                    depth_mm = np.where(np.isfinite(r.depth), np.clip(r.depth * 1000.0, 0, 65535), 0).astype(np.uint16)
+                    files[f"{stem}_depth.png"] = _png(depth_mm)
+                    if held:
+                        rendered_vis[s, :, n] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
+                    if s == cloud_pick:
+                        p, c = backproject(r.depth, r.rgb, T, K, cam.far)
+                        cloud_pts.append(p)
+                        cloud_rgb.append(c)
+                    progress.advance(task)
+
+    o3d = import_open3d()
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(np.concatenate(cloud_pts) if cloud_pts else np.zeros((0, 3)))
+    pcd.colors = o3d.utility.Vector3dVector((np.concatenate(cloud_rgb) / 255.0) if cloud_rgb else np.zeros((0, 3)))
+    pcd = pcd.voxel_down_sample(cfg.simulate.cloud_voxel)
+    cloud_xyz = np.asarray(pcd.points)
+    cloud_col = np.clip(np.round(np.asarray(pcd.colors) * 255), 0, 255).astype(np.uint8)
+
+    grid_vis = sel["metrics"].get("visibility_per_state")
+    if solution != sel.get("solution") and (op_dir / "visibility.npz").exists():
+        per_solution = read_npz(op_dir / "visibility.npz", "visibility", required=("solution_vis_per_state",))
+        grid_vis = per_solution["solution_vis_per_state"][int(solution)]
+    result = {
+        "op": op_dir.name,
+        "kind": op["kind"],
+        "image": {"width": K.width, "height": K.height, "fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy,
+                  "near": cam.near, "far": cam.far},
+        "solution": solution,
+        "states": states.tolist(),
+        "cameras": [{"index": n, "cam2world": T.tolist(), "animation": f"cam{n + 1}.gif"} for n, T in enumerate(cameras)],
+        "cloud_state": int(states[cloud_pick]),
+        "cloud_points": int(len(cloud_xyz)),
+        "cloud_voxel": cfg.simulate.cloud_voxel,
+    }
+    if held:
+        any_cam = rendered_vis.any(axis=2)
+        per_state = any_cam.mean(axis=1)
+        result["visibility"] = {
+            "epsilon": cfg.visibility.epsilon,
+            "rendered_per_state": per_state.round(6).tolist(),
+            "rendered_per_camera": rendered_vis.mean(axis=1).T.round(6).tolist(),
+            "rendered_avg": round(float(per_state.mean()), 6),
+        }
+        if grid_vis is not None:
+            g = np.asarray(grid_vis, dtype=np.float64)[states]
+            result["visibility"].update({
+                "grid_per_state": g.round(6).tolist(),
+                "grid_avg_at_rendered_states": round(float(g.mean()), 6),
+                "mean_abs_difference": round(float(np.abs(g - per_state).mean()), 6),
+            })
+
+    inputs = [op_dir / "op.json", op_dir / "trajectory.npz", op_dir / "selection.json", asg_path,
+              run_dir / "bim" / "scene.json"]
+    sim_dir = op_dir / "sim"
+    with StagedOutputs(sim_dir) as st:
+        for rel, data in files.items():
+            atomic_write_bytes(st / rel, data)
+        for n in frames:
+            atomic_write_bytes(st / f"cam{n + 1}.gif", _gif(frames[n]))
+        write_ply(st / "fused_cloud.ply", cloud_xyz, colors=cloud_col)
+        write_json(st / "simulation.json", "simulation", result)
+        outputs = [st / "simulation.json", st / "fused_cloud.ply"]
+        write_manifest(st / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), inputs, outputs,
+                       time.perf_counter() - t0)
+    vis_txt = ""
+    if held:
+        vis_txt = f", rendered AvgVis {result['visibility']['rendered_avg']:.3f}"
+        if "grid_avg_at_rendered_states" in result["visibility"]:
+            vis_txt += f" (grid estimate {result['visibility']['grid_avg_at_rendered_states']:.3f})"
+    return (f"simulate {op_dir.name}: {len(states)} states x {len(cameras)} camera(s) at {K.width}x{K.height}"
+            f"{vis_txt}, fused cloud {len(cloud_xyz)} points; wrote sim/ ({time.perf_counter() - t0:.1f} s)")

@@ -57,7 +57,9 @@ def read_ifc(path: Path) -> BimSource:
     except Exception as e:  # ifcopenshell raises its own error types for every kind of bad file
         raise ViewselError(f"{path}: cannot be read as IFC ({type(e).__name__}: {e}); export it again as IFC2X3 or IFC4") from e
     scale = float(uu.calculate_unit_scale(model))
-    elements = [e for e in model.by_type("IfcElement") if not any(e.is_a(c) for c in _SKIP_CLASSES)]
+    # by_type groups by class; the file's own order (entity ids) is the order a user wrote them in
+    elements = sorted((e for e in model.by_type("IfcElement") if not any(e.is_a(c) for c in _SKIP_CLASSES)),
+                      key=lambda e: e.id())
 
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)

@@ -1,0 +1,77 @@
+"""Tests of the committed run configs: the paper's values written out, one config per scenario, a lossless dump."""
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from viewsel.pipeline.config import config_from_dict, dump_config, load_config
+from viewsel.pipeline.errors import ViewselError
+
+REPO = Path(__file__).resolve().parents[1]
+CASE = REPO / "configs" / "case_study.yaml"
+SCENARIOS = ["Sp-1", "Sp-2", "Sp-3", "Se-1", "Se-2", "P-1", "P-2", "P-3", "L-1", "L-2"]
+
+# (section, key) -> the paper's value (§5 and Table 2)
+PAPER_VALUES = {
+    ("sample_poses", "n_poses"): 800,
+    ("filter", "c_single"): 0.5,
+    ("filter", "c_single_target"): 0.4,
+    ("optimize", "population"): 200,
+    ("optimize", "generations"): 70,
+    ("optimize", "coverage_threshold"): 0.97,
+    ("camera", "fov_h_deg"): 87.0,
+    ("camera", "fov_v_deg"): 58.0,
+    ("camera", "far"): 10.0,
+}
+DESIGN_DEFAULTS = {
+    ("sample_poses", "alpha_threshold_deg"): 40.0,
+    ("extract_bim", "voxel_size"): 0.05,
+    ("visibility", "epsilon"): 0.10,
+    ("plan", "object_points"): 500,
+    ("camera", "near"): 0.28,
+}
+
+
+def _all_configs():
+    return [CASE] + [REPO / "configs" / "scenarios" / f"{n}.yaml" for n in SCENARIOS]
+
+
+@pytest.mark.parametrize("path", _all_configs(), ids=lambda p: p.stem)
+def test_config_writes_the_paper_values_out_with_a_comment_each(path):
+    raw = yaml.safe_load(path.read_text())
+    lines = path.read_text().splitlines()
+    for (section, key), value in {**PAPER_VALUES, **DESIGN_DEFAULTS}.items():
+        assert raw[section][key] == value, (section, key)
+    for (section, key), _ in PAPER_VALUES.items():
+        line = next(ln for ln in lines if ln.strip().startswith(f"{key}:"))
+        assert "# paper" in line, line
+    assert len(raw["robots"]["supervising"]["fleet"]) == 2  # N = 2 supervising robots
+    cfg = load_config(path)
+    assert cfg.sample_poses.n_poses == 800 and cfg.robots.supervising.n_robots == 2
+    assert not Path(raw["bim"]).is_absolute() and cfg.bim_path.exists()
+    assert cfg.run_name == path.stem
+    assert "base_position" in raw["robots"]["construction"] and "base_yaw_deg" in raw["robots"]["construction"]
+
+
+def test_every_scenario_has_a_config_and_nothing_else_is_there():
+    found = sorted(p.stem for p in (REPO / "configs" / "scenarios").glob("*.yaml"))
+    assert found == sorted(SCENARIOS)
+
+
+def test_dumped_config_loads_back_the_same(tmp_path):
+    cfg = load_config(CASE)
+    out = tmp_path / "deep" / "run_config.yaml"
+    dump_config(cfg, out)
+    back = load_config(out)
+    assert back.bim_path.resolve() == cfg.bim_path.resolve()
+    a, b = cfg.model_dump(mode="json"), back.model_dump(mode="json")
+    a.pop("bim"), b.pop("bim"), a.pop("name"), b.pop("name")
+    assert a == b and back.run_name == "case_study"
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(ViewselError, match="reach_radus"):
+        config_from_dict({"bim": "x.3dm", "extract_bim": {"reach_radus": 2.0}})
+    with pytest.raises(ViewselError, match="voxel_size"):
+        config_from_dict({"bim": "x.3dm", "extract_bim": {"voxel_size": -1}})

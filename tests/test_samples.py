@@ -1,0 +1,148 @@
+"""Tests of the sample BIMs: each extracts, the case study's three formats agree, the builder makes the committed files."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from viewsel.pipeline import extract_bim
+from viewsel.pipeline.bim.build import build_objects
+from viewsel.pipeline.bim.scene import load_scene
+from viewsel.pipeline.config import load_config
+from viewsel.pipeline.geometry import rotation_angle
+from viewsel.pipeline.ogm import load_grid
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLES = REPO / "bim_samples"
+SCENARIOS = ["Sp-1", "Sp-2", "Sp-3", "Se-1", "Se-2", "P-1", "P-2", "P-3", "L-1", "L-2"]
+
+
+def _builder():
+    spec = importlib.util.spec_from_file_location("build_samples", SAMPLES / "build_samples.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # its dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _config_of(name):
+    return REPO / "configs" / ("case_study.yaml" if name == "case_study" else f"scenarios/{name}.yaml")
+
+
+@pytest.fixture(scope="module")
+def case_study_runs(tmp_path_factory):
+    cfg = load_config(_config_of("case_study"))
+    runs = {}
+    for fmt in ("3dm", "ifc", "yaml"):
+        run = tmp_path_factory.mktemp(f"cs_{fmt}")
+        extract_bim.run(SAMPLES / f"case_study.{fmt}", run, cfg)
+        runs[fmt] = load_scene(run)
+    return runs
+
+
+def test_case_study_has_three_frames_on_a_rack_and_a_floor(case_study_runs):
+    scene = case_study_runs["3dm"]
+    assert [t.name for t in scene.targets] == ["T1", "T2", "T3"] and [t.order for t in scene.targets] == [1, 2, 3]
+    assert len(scene.materials) == 3 and {m.type for m in scene.materials} == {"stud_frame"}
+    assert len(scene.floor_polygons) == 1 and len(scene.floor_polygons[0].interiors) == 1
+    grid = scene.env_grid()
+    assert grid.occupied.any()
+    # a real frame: six boxes (plates and studs), 2.4 m high, 1.2 m long, 89 mm thick, standing upright
+    for o in scene.materials + scene.targets:
+        v, f = o.mesh_local()
+        assert len(f) == 6 * 12
+        assert np.allclose(v.max(axis=0) - v.min(axis=0), [1.2, 0.089, 2.4], atol=1e-5)
+        assert abs(o.object2world[2, 2]) == pytest.approx(1.0)
+    # the three targets stand side by side in one line, each on the floor
+    xs = sorted(t.position[0] for t in scene.targets)
+    assert np.allclose(np.diff(xs), 1.215) and {round(t.position[1], 6) for t in scene.targets} == {1.55}
+    assert all(t.mesh_world()[0][:, 2].min() == pytest.approx(0.0, abs=1e-6) for t in scene.targets)
+
+
+def test_case_study_formats_agree(case_study_runs):
+    ref = case_study_runs["3dm"]
+    for fmt in ("ifc", "yaml"):
+        other = case_study_runs[fmt]
+        assert [o.name for o in other.objects] == [o.name for o in ref.objects], fmt
+        for a in ref.objects:
+            b = other.by_name(a.name)
+            assert (b.layer, b.type, b.role, b.order) == (a.layer, a.type, a.role, a.order), (fmt, a.name)
+            assert np.abs(b.object2world[:3, 3] - a.object2world[:3, 3]).max() < 1e-3, (fmt, a.name)
+            assert rotation_angle(a.object2world[:3, :3], b.object2world[:3, :3]) < 1e-3, (fmt, a.name)
+            if a.layer == "material":
+                assert np.allclose(a.pick_direction, b.pick_direction, atol=1e-6) and b.offset == pytest.approx(a.offset)
+            if a.layer == "target":
+                assert np.allclose(a.position, b.position, atol=1e-3) and np.allclose(a.normal, b.normal, atol=1e-6)
+            va, _ = a.mesh_world()
+            vb, _ = b.mesh_world()
+            assert np.allclose(va.min(axis=0), vb.min(axis=0), atol=1e-3) and np.allclose(va.max(axis=0), vb.max(axis=0), atol=1e-3)
+        assert sum(p.area for p in other.floor_polygons) == pytest.approx(sum(p.area for p in ref.floor_polygons), abs=1e-6)
+        assert len(other.floor_polygons[0].interiors) == len(ref.floor_polygons[0].interiors)
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_each_scenario_extracts_with_its_config(name, tmp_path):
+    cfg = load_config(_config_of(name))
+    assert cfg.bim_path.resolve() == (SAMPLES / f"{name}.3dm").resolve()
+    summary = extract_bim.run(cfg.bim_path, tmp_path, cfg)
+    assert "1 materials, 1 targets" in summary
+    scene = load_scene(tmp_path)
+    assert scene.floor_polygons and load_grid(tmp_path / "bim" / "env_ogm.npz").occupied.any()
+    t = scene.targets[0]
+    assert t.type == scene.materials[0].type
+    for robot in cfg.robots.supervising.fleet:
+        from shapely.geometry import Point
+
+        assert any(p.contains(Point(robot.start)) for p in scene.floor_polygons), robot.id
+
+
+def test_scenario_families_differ_the_way_the_paper_says(tmp_path):
+    b = _builder()
+    areas = {}
+    for name in SCENARIOS:
+        objs = b.expand(name, b.SCENES[name])
+        floor = next(o for o in objs if o.attrs.get("role") == "floor")
+        from viewsel.pipeline.bim.floor import floor_polygons
+
+        areas[name] = sum(p.area for p in floor_polygons([floor.world_mesh()], 0.01))
+        mat = next(o for o in objs if o.layer == "material").object2world[:3, 3]
+        tgt = next(o for o in objs if o.layer == "target").object2world[:3, 3]
+        areas[name + ":d"] = float(np.linalg.norm(mat - tgt))
+    assert areas["Sp-1"] > areas["Sp-2"] > areas["Sp-3"] and areas["Se-1"] > areas["Se-2"]
+    assert areas["P-1:d"] < areas["P-2:d"] < areas["P-3:d"]
+    # P-3's material is on the robot's other side: the A1 axis lies between it and the target
+    objs = b.expand("P-3", b.SCENES["P-3"])
+    mat = next(o for o in objs if o.layer == "material").object2world[:2, 3]
+    tgt = next(o for o in objs if o.layer == "target").object2world[:2, 3]
+    assert np.dot(mat - b.A1, tgt - b.A1) < 0
+    n_as_built = {n: sum(o.layer == "as_built" for o in b.expand(n, b.SCENES[n])) for n in ("L-1", "L-2")}
+    assert n_as_built["L-2"] == n_as_built["L-1"] + 3
+
+
+def test_committed_samples_are_what_the_builder_builds(tmp_path):
+    b = _builder()
+    out, cfgs = tmp_path / "bim_samples", tmp_path / "configs"
+    written = b.build_all(out, cfgs)
+    for p in written:
+        rel_root = out if p.is_relative_to(out) else cfgs
+        committed = (SAMPLES if rel_root == out else REPO / "configs") / p.relative_to(rel_root)
+        assert committed.exists(), f"{committed} is not committed; run `make samples`"
+        if p.suffix == ".3dm":
+            # rhino3dm stamps the time into a file, so compare what the reader finds in it
+            a = build_objects(extract_bim.read_bim(committed))
+            c = build_objects(extract_bim.read_bim(p))
+            assert [o.to_json() | {"mesh": ""} for o in a] == [o.to_json() | {"mesh": ""} for o in c], p.name
+            for x, y in zip(a, c):
+                assert np.allclose(x.mesh_local()[0], y.mesh_local()[0]) and np.array_equal(x.mesh_local()[1], y.mesh_local()[1])
+        else:
+            assert p.read_bytes() == committed.read_bytes(), f"{committed} differs from the builder's; run `make samples`"
+    for extra in (out / "meshes").iterdir():
+        assert (SAMPLES / "meshes" / extra.name).read_bytes() == extra.read_bytes()
+    assert sorted(p.name for p in SAMPLES.glob("*.3dm")) == sorted(f"{n}.3dm" for n in ["case_study"] + SCENARIOS)
+
+
+def test_committed_samples_are_small():
+    for p in list(SAMPLES.glob("*.*")) + list((SAMPLES / "meshes").glob("*")):
+        assert p.stat().st_size < 300_000, p

@@ -20,10 +20,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .artifacts import StagedOutputs, op_dirs, read_json, read_npz, read_ply, run_dir_of_op, require_op_dir, write_json, write_manifest
+from .artifacts import StagedOutputs, op_dirs, read_json, read_npz, run_dir_of_op, require_op_dir, write_json, write_manifest
+from .bim.scene import Scene, load_scene
 from .config import RunConfig
 from .errors import ViewselError
-from .geometry import obb_corners, transform_points
+from .geometry import obb_corners
 from .ogm import Grid, load_grid
 
 STAGE = "allocate"
@@ -320,23 +321,17 @@ class Robot:
     yaw: float
 
 
-def floor_of_scene(scene: dict, bim_dir: Path):
-    """(floor polygons as one shapely geometry or None, floor height in metres) of a scene.json.
+def floor_of_scene(scene: Scene):
+    """(floor polygons as one shapely geometry or None, floor height in metres) of a scene.
 
     The floor height is the highest vertex of the floor-role meshes (their top
     face), 0 where the scene has no floor object (DESIGN §3).
     """
     import shapely
-    from shapely.geometry import Polygon
 
-    polys = [Polygon(p["exterior"], p.get("holes") or []) for p in scene.get("floor_polygons") or []]
-    floor = shapely.union_all([p.buffer(0) for p in polys]) if polys else None
-    tops = []
-    for obj in scene.get("objects", []):
-        if obj.get("role") == "floor" and obj.get("mesh"):
-            v, _ = read_ply(bim_dir / obj["mesh"])
-            if len(v):
-                tops.append(float(transform_points(np.asarray(obj["object2world"], dtype=np.float64), v)[:, 2].max()))
+    polys = [p.buffer(0) for p in scene.floor_polygons]
+    floor = shapely.union_all(polys) if polys else None
+    tops = [float(v[:, 2].max()) for v, _ in (o.mesh_world() for o in scene.floors) if len(v)]
     return floor, (max(tops) if tops else 0.0)
 
 
@@ -477,9 +472,8 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
 
     run_dir = run_dir_of_op(op_dir)
     scene_path = run_dir / "bim" / "scene.json"
-    scene = read_json(scene_path, "scene", required=("objects", "floor_polygons"), hint="run `viewsel extract-bim` first")
+    floor, floor_z = floor_of_scene(load_scene(run_dir))
     inputs.append(scene_path)
-    floor, floor_z = floor_of_scene(scene, scene_path.parent)
     grid = load_grid(op_dir / "env_ogm.npz")
     obstacles = []
     traj_path = op_dir / "trajectory.npz"

@@ -285,3 +285,24 @@ def test_robot_in_an_inflated_cell_snaps_to_a_free_one(tmp_path):
     assert _segment_cells_free(nav, table.paths[0][0][1:])
     none = allocate.shortest_paths(nav, start, np.array([[2.0, 0.0]]), snap_radius=0.05)
     assert not none.start_ok[0] and np.isinf(none.cost[0, 0])
+
+
+def test_floor_height_comes_from_the_floor_mesh_and_shifts_the_band(tmp_path):
+    from viewsel.pipeline.artifacts import write_ply
+    from viewsel.pipeline.bim.scene import load_scene
+
+    run = tmp_path / "run"
+    v = np.array([[x, y, z] for x in (-3.0, 3.0) for y in (-3.0, 3.0) for z in (-0.2, 0.3)])
+    write_ply(run / "bim" / "meshes" / "slab.ply", v, np.array([[0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]))
+    write_json(run / "bim" / "scene.json", "scene", {
+        "source": {}, "floor_polygons": [{"exterior": [[-3, -3], [3, -3], [3, 3], [-3, 3]], "holes": []}],
+        "objects": [{"name": "slab", "layer": "as_built", "type": "", "role": "floor", "mesh": "meshes/slab.ply",
+                     "object2world": np.eye(4).tolist()}]})
+    floor, floor_z = allocate.floor_of_scene(load_scene(run))
+    assert floor_z == pytest.approx(0.3) and floor.area == pytest.approx(36.0)
+    # something 0.55 m above a floor at 0.3 blocks; with the floor taken at 0 it would be above the band
+    g = _grid()
+    g.mark_points(np.array([[1.0, 1.0, 0.85]]))
+    assert not allocate.build_nav_grid(g, floor, floor_z, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
+    assert allocate.build_nav_grid(g, floor, 0.0, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
+    assert allocate.band_layers(g, floor_z, (0.02, 0.65)).start == allocate.band_layers(g, 0.0, (0.32, 0.95)).start

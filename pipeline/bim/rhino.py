@@ -44,12 +44,9 @@ def _meshes_of(geometry, rhino3dm) -> list | None:
     if isinstance(geometry, rhino3dm.Mesh):
         return [geometry]
     if isinstance(geometry, rhino3dm.Brep):
-        out = []
-        for i in range(len(geometry.Faces)):
-            m = geometry.Faces[i].GetMesh(rhino3dm.MeshType.Any)
-            if m is not None:
-                out.append(m)
-        return out
+        out = [geometry.Faces[i].GetMesh(rhino3dm.MeshType.Any) for i in range(len(geometry.Faces))]
+        # a Brep with some faces unmeshed would come out with holes; treat it as unmeshed
+        return [] if any(m is None for m in out) else out
     if isinstance(geometry, rhino3dm.Extrusion):
         m = geometry.GetMesh(rhino3dm.MeshType.Any)
         return [] if m is None else [m]

@@ -120,7 +120,8 @@ def read_yaml_scene(path: Path) -> BimSource:
         if not isinstance(spec, dict):
             raise ViewselError(f"{path}: objects[{i}] must be a mapping (name:, layer:, box: / boxes: / mesh:, ...)")
         name = str(spec.get("name", "") or "")
-        what = f"{path}: object '{name}'" if name else f"{path}: objects[{i}]"
+        label = f"object '{name}'" if name else f"objects[{i}]"
+        what = f"{path}: {label}"
         attrs = {}
         for k, v in spec.items():
             ck = canonical_key(k) if k not in _OBJECT_KEYS else None
@@ -144,12 +145,11 @@ def read_yaml_scene(path: Path) -> BimSource:
             v, f = _mesh_file(spec["mesh"], path.parent, what, scale)
         if layer != "as_built" and "position" not in attrs:
             raise ViewselError(f"{what}: no position; give the position of the element's frame (its centre)")
-        rel = what.split(": ", 1)[1]
         R = element_rotation(layer, attrs, None, what)
         p = parse_numbers(attrs.get("position", [0, 0, 0]), 3, f"{what}: position") * scale
         v = transform_points(make_transform(R, p), v)
         objects.append(SourceObject(name=name, layer=layer, attributes=attrs, vertices=v, faces=f,
-                                    where=f"{rel} (layer {spec.get('layer')})"))
+                                    where=f"{label} (layer {spec.get('layer')})"))
     if not any(o.layer == "target" for o in objects):
         raise ViewselError(f"{path}: no object has layer 'targets'; add the elements to install")
     return BimSource(path=path, format="yaml", units=units, scale=scale, objects=objects)

@@ -26,10 +26,12 @@ tracked base at the origin heading +x, so its A1 axis stands at (-0.2, 0)):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
+import tempfile
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -467,10 +469,29 @@ def write_3dm(path: Path, scene: str, objs: list[Obj], units: str) -> None:
         for k, t in _attr_texts(o, scale).items():
             attrs.SetUserString(k, t)
         model.Objects.AddMesh(mesh, attrs)
-    tmp = path.with_suffix(".3dm.tmp")
-    if not model.Write(str(tmp), 8):
-        raise RuntimeError(f"rhino3dm could not write {tmp}")
-    tmp.replace(path)
+    with tempfile.TemporaryDirectory(dir=path.parent) as tmp, contextlib.chdir(tmp):
+        # rhino3dm records the path it was given inside the file: give it the bare file name
+        if not model.Write(path.name, 8):
+            raise RuntimeError(f"rhino3dm could not write {path}")
+        fresh = Path(tmp) / path.name
+        # rhino3dm also stamps the time in, so an unchanged scene keeps its old file (and git stays clean)
+        if not (path.exists() and same_3dm_content(path, fresh)):
+            fresh.replace(path)
+
+
+def same_3dm_content(a: Path, b: Path) -> bool:
+    """True when two .3dm files hold the same unit, objects, layers, user strings and meshes."""
+    from viewsel.pipeline.bim.rhino import read_rhino
+
+    sa, sb = read_rhino(a), read_rhino(b)
+    if (sa.units, len(sa.objects)) != (sb.units, len(sb.objects)):
+        return False
+    for x, y in zip(sa.objects, sb.objects):
+        if (x.name, x.layer, x.where, x.attributes) != (y.name, y.layer, y.where, y.attributes):
+            return False
+        if x.faces.shape != y.faces.shape or not np.array_equal(x.faces, y.faces) or not np.array_equal(x.vertices, y.vertices):
+            return False
+    return True
 
 
 _IFC_PSET_NAMES = {"type": "Type", "role": "Role", "position": "Position", "rotation": "Rotation",
@@ -542,6 +563,13 @@ def write_ifc(path: Path, scene: str, objs: list[Obj], units: str) -> None:
         if props:
             pset = api.pset.add_pset(model, product=el, name="Viewsel")
             api.pset.edit_pset(model, pset=pset, properties=props)
+    # the api keeps relationship members in Python sets; sorted by id, the file is the same every build
+    for rel in model.by_type("IfcRelContainedInSpatialStructure"):
+        rel.RelatedElements = sorted(rel.RelatedElements, key=lambda x: x.id())
+    for rel in model.by_type("IfcRelAggregates"):
+        rel.RelatedObjects = sorted(rel.RelatedObjects, key=lambda x: x.id())
+    for rel in model.by_type("IfcRelDefinesByProperties"):
+        rel.RelatedObjects = sorted(rel.RelatedObjects, key=lambda x: x.id())
     for e in model.by_type("IfcRoot"):
         e.GlobalId = ifcopenshell.guid.compress(uuid.uuid5(uuid.NAMESPACE_URL, f"viewsel/{scene}/ifc/{e.id()}").hex)
     model.header.file_name.name = path.name

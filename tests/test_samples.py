@@ -140,9 +140,17 @@ def test_committed_samples_are_what_the_builder_builds(tmp_path):
             assert p.read_bytes() == committed.read_bytes(), f"{committed} differs from the builder's; run `make samples`"
     for extra in (out / "meshes").iterdir():
         assert (SAMPLES / "meshes" / extra.name).read_bytes() == extra.read_bytes()
+    # building again changes no file, so `make samples` leaves git clean
+    before = {p: p.read_bytes() for p in written}
+    b.build_all(out, cfgs)
+    assert all(p.read_bytes() == data for p, data in before.items())
     assert sorted(p.name for p in SAMPLES.glob("*.3dm")) == sorted(f"{n}.3dm" for n in ["case_study"] + SCENARIOS)
 
 
-def test_committed_samples_are_small():
-    for p in list(SAMPLES.glob("*.*")) + list((SAMPLES / "meshes").glob("*")):
+def test_committed_samples_are_small_and_name_no_machine_path():
+    roots = [r for r in (str(REPO),) if len(r) > 4]  # the checkout's own path, where a builder might leak it
+    for p in list(SAMPLES.glob("*.*")) + list((SAMPLES / "meshes").glob("*")) + list((REPO / "configs").rglob("*.yaml")):
         assert p.stat().st_size < 300_000, p
+        data = p.read_bytes()
+        for root in roots:
+            assert root.encode() not in data and root.encode("utf-16-le") not in data, p

@@ -8,8 +8,8 @@ Reads the op's ``poses.npz`` (from sample-poses), ``trajectory.npz``,
 2. for a place, its coverage of G(s, obj), the 8K corners of the held
    element's box, is at least ``filter.c_single_target`` (Eq. 12);
 3. the supervising robot's bounding cylinder (``robots.supervising.radius``
-   around the base, from ``floor_clearance`` to ``height`` above the floor at
-   z = 0) holds no occupied voxel of M(E); and where that cylinder's box
+   around the base, from ``floor_clearance`` to ``height`` above the floor,
+   whose height poses.npz gives as ``floor_z``) holds no occupied voxel of M(E); and where that cylinder's box
    overlaps the axis-aligned box of G(s), no voxel of any per-state grid
    M(theta_i) (Eq. 5). Since M(theta_i) is M(E) plus the OBB-surface voxels of
    state i, and M(E) is already clear, only those surface voxels are tested.
@@ -206,7 +206,8 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
         target_coverage = None
         ok_target = ok_cov
 
-    z0, z1 = sup.floor_clearance, sup.height
+    floor_z = float(poses["floor_z"]) if "floor_z" in poses else 0.0
+    z0, z1 = floor_z + sup.floor_clearance, floor_z + sup.height
     idx = np.flatnonzero(ok_target)
     xy = base[idx, :2]
     hit = env_collision(xy, env, sup.radius, z0, z1)

@@ -7,8 +7,8 @@ at random, a yaw uniform in 360 degrees and every arm joint uniform within its
 limits; the camera pose follows by the supervising robot's forward
 kinematics (no inverse kinematics). A draw is rejected when
 
-- the camera is lower than ``sample_poses.min_camera_height`` above the floor
-  (z = 0), or a box of the moving arm reaches below the floor;
+- the camera is lower than ``sample_poses.min_camera_height`` above the floor,
+  or a box of the moving arm reaches below the floor;
 - Eq. 10: the optical axis is more than ``alpha_threshold_deg`` from the
   direction to the centroid of the motion envelope G(s) (the mean of its 8KL
   points);
@@ -21,8 +21,10 @@ camera checks.
 
 Draws are made in vectorised batches of ``batch_size`` until ``n_poses`` pass
 or ``max_draws`` are spent, from ``rng_for(seed, "sample-poses", op name)``.
-``poses.npz`` holds the passing poses in draw order, with ``n_drawn``: how many
-draws it took (the first entry of the filter funnel) and ``joint_names``.
+The floor's height is the top of the scene's floor meshes (0 without one); bases
+stand on it. ``poses.npz`` holds the passing poses in draw order, with
+``n_drawn`` (how many draws it took: the first entry of the filter funnel),
+``joint_names`` (the arm's, the columns of ``arm``) and ``floor_z``.
 """
 
 from __future__ import annotations
@@ -94,6 +96,19 @@ def base_grid(area, spacing: float) -> np.ndarray:
     return np.column_stack([x[inside], y[inside]])
 
 
+def floor_height(run_dir: Path) -> float:
+    """Height of the floor's top face: the highest vertex of the floor-role meshes of the run's scene, metres.
+
+    0 where the run has no scene or the scene no floor object (DESIGN §3: floor at z = 0 unless the BIM says otherwise).
+    """
+    from .bim.scene import load_scene
+
+    if not (Path(run_dir) / "bim" / "scene.json").exists():
+        return 0.0
+    tops = [float(v[:, 2].max()) for v, _ in (o.mesh_world() for o in load_scene(run_dir).floors) if len(v)]
+    return max(tops) if tops else 0.0
+
+
 # --------------------------------------------------------------------------- self-collision
 
 
@@ -138,8 +153,8 @@ def _arm_and_body_boxes(robot) -> tuple[np.ndarray, np.ndarray]:
 def arm_box_checks(robot, arm_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Base-frame checks of arm configurations against the floor and the robot's own base.
 
-    arm_q : (b, J) joint values. The base stands on the floor (z = 0), so heights in the base frame are heights
-    above the floor. returns : below_floor (b,) bool (an arm box reaches below z = 0) and
+    arm_q : (b, J) joint values. The base stands on the floor, so in the base frame the floor is z = 0.
+    returns : below_floor (b,) bool (an arm box reaches below the floor) and
     self_hit (b,) bool (an arm box overlaps a base-body box, and the arm is not below the floor).
     """
     arm_i, body_i = _arm_and_body_boxes(robot)
@@ -162,13 +177,14 @@ def check_draws(robot, camera_frame: str, base2world: np.ndarray, arm_q: np.ndar
                 min_camera_height: float, alpha: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Camera poses of a batch of draws and why each one fails (if it does).
 
-    base2world : (b, 4, 4); arm_q : (b, J); centroid : (3,) of G(s); alpha : Eq. 10 threshold, radians.
+    base2world : (b, 4, 4), bases standing on the floor (the floor's height is their z);
+    arm_q : (b, J); centroid : (3,) of G(s); alpha : Eq. 10 threshold, radians.
     returns : cam2world (b, 4, 4) and boolean (b,) masks ``too_low`` (camera below min_camera_height or an arm
     box below the floor), ``angle`` (Eq. 10 fails) and ``self`` (arm through its base); each draw is counted
     under the first check it fails, in that order, and the box checks run only on draws the cheap ones pass.
     """
     cam2world = base2world @ robot.frame_pose(camera_frame, arm_q)
-    low = cam2world[:, 2, 3] < min_camera_height
+    low = cam2world[:, 2, 3] - base2world[:, 2, 3] < min_camera_height
     angle = ~low & (geometry.angle_to_target(cam2world, centroid) > alpha)
     rest = np.flatnonzero(~low & ~angle)
     below, self_hit = arm_box_checks(robot, arm_q[rest])
@@ -228,6 +244,7 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
     tr = read_npz(op_dir / "trajectory.npz", "trajectory", required=("box_center", "box_rotation", "box_extent"),
                   hint="re-run `viewsel plan`")
     scene_path = run_dir_of_op(op_dir) / "bim" / "scene.json"
+    floor_z = floor_height(run_dir_of_op(op_dir))
     polygons = None
     if not sc.operable_area:
         polygons = read_json(scene_path, "scene", hint="run `viewsel extract-bim` first").get("floor_polygons")
@@ -256,6 +273,7 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
             yaw = rng.uniform(-np.pi, np.pi, size=b)
             arm = rng.uniform(lower, upper, size=(b, robot.n_joints))
             base2world = planar_base2world(grid[pick, 0], grid[pick, 1], yaw)
+            base2world[:, 2, 3] = floor_z
             cam2world, fails = check_draws(robot, sup.camera_frame, base2world, arm, centroid,
                                            sc.min_camera_height, alpha)
             ok = ~(fails["too_low"] | fails["angle"] | fails["self"])
@@ -284,10 +302,10 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
     arm = np.concatenate([k[2] for k in kept])
     with StagedOutputs(op_dir) as st:
         write_npz(st / "poses.npz", "poses", cam2world=cam2world, base=base, arm=arm, n_drawn=np.int64(n_drawn),
-                  joint_names=np.array(robot.joint_names))
+                  joint_names=np.array(robot.joint_names), floor_z=np.float64(floor_z))
     wall = time.perf_counter() - t0
     inputs = [op_dir / "op.json", op_dir / "trajectory.npz", robot.urdf_path]
-    if not sc.operable_area:
+    if scene_path.exists():
         inputs.append(scene_path)
     write_manifest(op_dir / "sample-poses.manifest.json", "sample-poses", cfg.section("sample-poses"), inputs,
                    [op_dir / "poses.npz"], wall, extra={"n_drawn": n_drawn, "rejected": rejected,

@@ -153,3 +153,53 @@ def test_config_stamps_reject_a_missing_bim(tmp_path):
     res = subprocess.run([PY, "mk/config_stamps.py", str(cfg), str(tmp_path / "s")], cwd=REPO,
                          capture_output=True, text=True)
     assert res.returncode == 2 and "nowhere.yaml not found" in res.stderr
+
+
+# --------------------------------------------------------------------------- the real stages
+
+
+def _artifacts(run_dir: Path) -> dict[str, object]:
+    """Every file of a run (not the chain's .make stamps), as bytes, or as JSON without wall times."""
+    out = {}
+    for p in sorted(run_dir.rglob("*")):
+        rel = p.relative_to(run_dir).as_posix()
+        if not p.is_file() or rel.startswith(".make/"):
+            continue
+        if p.name.endswith(".manifest.json"):
+            data = json.loads(p.read_text())
+            data.pop("wall_s")
+            out[rel] = data
+        elif p.name == "summary.json":
+            data = json.loads(p.read_text())
+            data.pop("stage_wall_s")
+            for row in data["ops"]:
+                row.pop("stage_wall_s")
+            out[rel] = data
+        else:
+            out[rel] = p.read_bytes()
+    return out
+
+
+def test_chain_and_run_all_give_identical_artifacts(tmp_path):
+    from test_run_all import make_small_config
+
+    cfg = make_small_config(tmp_path)
+    chain, in_process = tmp_path / "chain", tmp_path / "run_all"
+    bin_dir = Path(PY).parent
+    res = subprocess.run(["make", "--no-print-directory", "-j2", "chain", f"CONFIG={cfg}", f"RUN_DIR={chain}",
+                          f"BIN={bin_dir}"], cwd=REPO, capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "Table 3" in res.stdout
+    res = subprocess.run([str(bin_dir / "viewsel"), "run-all", str(cfg), "--out", str(in_process)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    a, b = _artifacts(chain), _artifacts(in_process)
+    assert sorted(a) == sorted(b)
+    assert "ops/02_place_T1/assignment.json" in a and "summary.md" in a
+    different = [k for k in a if a[k] != b[k]]
+    assert different == []
+
+    # the chain again: nothing is stale, no stage runs
+    res = subprocess.run(["make", "--no-print-directory", "chain", f"CONFIG={cfg}", f"RUN_DIR={chain}",
+                          f"BIN={bin_dir}"], cwd=REPO, capture_output=True, text=True)
+    assert res.returncode == 0 and " sample-poses " not in res.stdout and " plan " not in res.stdout

@@ -1,6 +1,7 @@
 """Tests for `run-all` and the summary: stage order, skipping fresh stages, --force, errors, Table 3."""
 
 import json
+import shutil
 import types
 from pathlib import Path
 
@@ -236,3 +237,67 @@ def test_summary_of_a_fallback_row_uses_the_assigned_cameras(tmp_path, fake, cli
     assert row["fallback_from"] == 0 and row["solution"] == 4
     text = summary.markdown(summary.build_summary(run_dir))
     assert "fell back from solution 0 to 4" in text
+
+
+# --------------------------------------------------------------------------- end to end, real stages
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL_DROP = {"T2", "T3", "M2", "M3", "rack_M2", "rack_M3"}
+
+
+def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
+    """A one-frame version of the case study (T1 from M1: two ops) with fewer poses, as a YAML scene in tmp_path.
+
+    Returns the config's path; its run name is ``small``.
+    """
+    scene_dir = tmp_path / "scene"
+    shutil.copytree(REPO / "bim_samples" / "meshes", scene_dir / "meshes")
+    scene = yaml.safe_load((REPO / "bim_samples" / "case_study.yaml").read_text())
+    scene["objects"] = [o for o in scene["objects"] if o["name"] not in SMALL_DROP]
+    (scene_dir / "small.yaml").write_text(yaml.safe_dump(scene, sort_keys=False))
+    cfg = yaml.safe_load((REPO / "configs" / "case_study.yaml").read_text())
+    cfg.update(name="small", bim="scene/small.yaml")
+    cfg["sample_poses"] = {**cfg.get("sample_poses", {}), "n_poses": 200}
+    cfg["optimize"] = {**cfg.get("optimize", {}), "population": 40, "generations": 10}
+    for key, value in (extra or {}).items():
+        cfg[key] = {**cfg.get(key, {}), **value} if isinstance(value, dict) else value
+    path = tmp_path / "small.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return path
+
+
+def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
+    cfg = make_small_config(tmp_path)
+    run_dir = tmp_path / "run"
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 0, res.output
+    names = [p.name for p in op_dirs(run_dir)]
+    assert names == ["01_pick_T1", "02_place_T1"]
+    data = read_json(run_dir / "summary.json", "summary")
+    pick, place = data["ops"]
+    assert pick["coverage"] >= 0.97 and place["coverage"] >= 0.97
+    assert place["avg_visibility"] is not None and 0 < place["avg_visibility"] <= 1
+    assert len(place["d_object"]) == len(place["cameras"])
+    for row in data["ops"]:
+        robots = [c["robot"] for c in row["cameras"]]
+        assert None not in robots and len(set(robots)) == len(robots)  # one robot per viewpoint
+    # the second op's robots start where the first op left them
+    first = {e["robot"]: e for e in read_json(run_dir / "ops" / names[0] / "assignment.json", "assignment")["assignments"]}
+    second = read_json(run_dir / "ops" / names[1] / "assignment.json", "assignment")["assignments"]
+    for e in second:
+        assert e["start"] == first[e["robot"]]["goal"][:2]
+    assert "T1" in (run_dir / "summary.md").read_text()
+    # everything is fresh now: a second run runs nothing
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 0 and "ran 0 stage(s), 12 up to date" in res.output
+
+
+def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):
+    cfg = make_small_config(tmp_path, {"optimize": {"coverage_threshold": 1.0, "allow_below_threshold": False},
+                                       "filter": {"c_single": 0.99}})
+    run_dir = tmp_path / "run"
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 2, res.output
+    assert "error: 01_pick_T1: " in res.output and "Traceback" not in res.output
+    assert (run_dir / "ops" / "01_pick_T1" / "trajectory.npz").exists()
+    assert not (run_dir / "summary.json").exists()

@@ -202,4 +202,5 @@ def test_chain_and_run_all_give_identical_artifacts(tmp_path):
     # the chain again: nothing is stale, no stage runs
     res = subprocess.run(["make", "--no-print-directory", "chain", f"CONFIG={cfg}", f"RUN_DIR={chain}",
                           f"BIN={bin_dir}"], cwd=REPO, capture_output=True, text=True)
-    assert res.returncode == 0 and " sample-poses " not in res.stdout and " plan " not in res.stdout
+    assert res.returncode == 0 and "viewsel sample-poses" not in res.stdout and "viewsel plan" not in res.stdout
+    assert "viewsel allocate" not in res.stdout

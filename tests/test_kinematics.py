@@ -206,3 +206,22 @@ def test_rpy_round_trip():
         np.testing.assert_allclose(rpy_to_matrix(matrix_to_rpy(R)), R, atol=1e-10)
     R = rpy_to_matrix([0.3, np.pi / 2, 0.2])
     np.testing.assert_allclose(rpy_to_matrix(matrix_to_rpy(R)), R, atol=1e-10)
+
+
+def test_jacobian_matches_finite_differences_and_refine_ik_converges(kr60):
+    rng = np.random.default_rng(10)
+    base = planar_base2world(0.5, 0.2, 0.4)[0]
+    for q in rng.uniform(kr60.lower / 2, kr60.upper / 2, (5, 6)):
+        T, Jac = kr60.jacobian("gripper_tcp", q, base)
+        np.testing.assert_allclose(T, kr60.frame_pose("gripper_tcp", q, base)[0], atol=1e-12)
+        h = 1e-6
+        for j in range(6):
+            dq = np.zeros(6)
+            dq[j] = h
+            T1 = kr60.frame_pose("gripper_tcp", q + dq, base)[0]
+            np.testing.assert_allclose((T1[:3, 3] - T[:3, 3]) / h, Jac[:3, j], atol=1e-5)
+            dR = (T1[:3, :3] @ T[:3, :3].T - np.eye(3)) / h  # skew(omega)
+            np.testing.assert_allclose([dR[2, 1], dR[0, 2], dR[1, 0]], Jac[3:, j], atol=1e-5)
+        target = kr60.frame_pose("gripper_tcp", q + rng.normal(0, 0.05, 6), base)[0]
+        q2 = kr60.refine_ik("gripper_tcp", target, q, base)
+        np.testing.assert_allclose(kr60.frame_pose("gripper_tcp", q2, base)[0], target, atol=1e-8)

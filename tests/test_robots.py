@@ -179,29 +179,38 @@ def _down_at(model, robot, xyz):
 
 
 def test_allowed_pairs_and_the_held_body():
-    from viewsel.pipeline.robots.pybullet_world import Attached, World
+    from viewsel.pipeline.robots.pybullet_world import Attached, Carried, ContactChecker, DistanceChecker, World
 
     model = load_robot("kr60_3_tracked")
-    for pad in (0.02, None):
+    pairs = model.self_collision_pairs()
+    # a 35 cm block under the gripper's contact face: it reaches 2 cm into the floor at q_low
+    V, F = _box([1.0, 0.6, 0.35])
+    block_in_tcp = make_transform(translation=[0, 0, 0.175])
+    for exact in (False, True):
         with World() as w:
-            ch = _checker(w, model, pad, margin=0.02)
+            if exact:
+                ch = DistanceChecker(w, w.add_robot(model, np.eye(4)), _static(w), pairs, margin=0.02)
+                body = w.add_object("block", V, F, np.eye(4), movable=True)
+                ch.attach(Attached(body, "gripper_tcp", block_in_tcp, frozenset({"gripper"})))
+            else:
+                ch = ContactChecker(w, model, np.eye(4), _static(w), pairs, 0.02, {pr: 0.02 for pr in pairs},
+                                    carried=Carried("block", "gripper_tcp", V, block_in_tcp, frozenset({"gripper"})))
             robot = ch.robot
             q_high, T_high = _down_at(model, robot, [1.6, 0.0, 1.0])
-            q_low, _ = _down_at(model, robot, [1.3, 0.0, 0.33])
-            assert ch.is_free(q_high), [c.describe() for c in ch.contacts(q_high)]
-            # a 35 cm block under the gripper's contact face: it reaches 2 cm into the floor at q_low
-            V, F = _box([1.0, 0.6, 0.35])
-            panel_in_tcp = make_transform(translation=[0, 0, 0.175])
-            panel = w.add_object("panel", V, F, T_high @ panel_in_tcp, movable=True, inflate=pad or 0.0)
-            ch.attach(Attached(panel, "gripper_tcp", panel_in_tcp, frozenset({"gripper"})))
+            q_low, T_low = _down_at(model, robot, [1.3, 0.0, 0.33])
             assert ch.is_free(q_high), [c.describe() for c in ch.contacts(q_high)]
             hits = ch.contacts(q_low)
-            assert hits and all({c.body_a, c.body_b} == {"panel", "floor"} for c in hits)
-            assert ch.is_free(q_low, allowed=frozenset({("panel", "floor")}))
-            np.testing.assert_allclose(w.body_pose(panel), robot.link_pose("gripper_tcp") @ panel_in_tcp, atol=1e-6)
-            ch.attach(None)
-            w.remove_body(panel)
-            assert ch.is_free(q_low)  # without the block, the gripper itself clears the floor
+            assert hits and all({c.body_a, c.body_b} == {"block", "floor"} for c in hits)
+            assert ch.is_free(q_low, allowed=frozenset({("block", "floor")}))
+            assert not ch.is_free(q_low, allowed=frozenset({("gripper", "floor")}))
+            if exact:
+                np.testing.assert_allclose(w.body_pose(body), robot.link_pose("gripper_tcp") @ block_in_tcp, atol=1e-6)
+            else:
+                assert ch.held_contacts(T_low @ block_in_tcp) == ["floor"]
+                assert ch.held_contacts(T_high @ block_in_tcp) == []
+                assert ch.is_free(q_high)  # the probe went back out of the way
+    with World() as w:
+        assert _checker(w, model, 0.02).is_free(q_low)  # without the block, the gripper itself clears the floor
 
 
 def test_ik_reaches_poses_made_by_fk():
@@ -228,20 +237,21 @@ def test_ik_reaches_poses_made_by_fk():
 
 
 def test_clearances_keep_the_margin_between_checked_states():
-    """Two states one check step apart, both free for the grown shapes: exact distances keep the margin in between."""
+    """Two states one check apart, both free for the grown shapes: exact distances keep the margin in between."""
     from viewsel.pipeline.robots.kinematics import clearances
     from viewsel.pipeline.robots.pybullet_world import ContactChecker, DistanceChecker, World
 
     model = load_robot("kr60_3_tracked")
-    margin, step = 0.005, 0.02
-    pad, grow = clearances(model, margin, step)
-    assert pad > margin and all(margin / 2 < g < pad for g in grow.values())
+    margin, sweep = 0.005, 0.04
+    pad, grow, radii = clearances(model, margin, sweep)
+    assert pad == pytest.approx(margin + sweep / 2) and all(margin / 2 < g <= pad for g in grow.values())
     assert grow[("link_4", "link_6")] < grow[("link_1", "gripper")]
+    np.testing.assert_allclose(radii, model.sweep_radii())
     pairs = model.self_collision_pairs()
     rng = np.random.default_rng(11)
     q0 = rng.uniform(model.lower, model.upper, (400, 6))
     d = rng.normal(size=(400, 6))
-    q1 = q0 + step * d / np.linalg.norm(d, axis=1, keepdims=True)
+    q1 = q0 + sweep * d / (np.abs(d) @ radii)[:, None]  # one check apart: sum |dq| radii = sweep
     with World() as w:
         fast = ContactChecker(w, model, np.eye(4), _static(w), pairs, pad, grow)
         both = np.array([fast.is_free(a) and fast.is_free(b) for a, b in zip(q0, q1)])

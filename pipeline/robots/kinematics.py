@@ -379,6 +379,45 @@ class RobotModel:
         i = self._index[name]
         return self._fk(q, base2world, {i})[i]
 
+    def jacobian(self, frame: str, q: np.ndarray, base2world=None) -> tuple[np.ndarray, np.ndarray]:
+        """Geometric Jacobian of ``frame`` at one configuration q (J,), in world axes.
+
+        returns : (frame2world (4, 4), jacobian (6, J): rows 0-2 linear velocity, 3-5 angular velocity per unit joint speed)
+        """
+        wanted = {self._index[frame]}
+        poses = self._fk(q, base2world, wanted)
+        T = poses[self._index[frame]][0]
+        Jac = np.zeros((6, self.n_joints))
+        chain = set(self.chain_joints(frame))
+        for st in self._steps:
+            if st.qi < 0 or st.joint.name not in chain:
+                continue
+            C = poses[st.child][0]  # the joint frame (its origin lies on the axis)
+            a = C[:3, :3] @ st.joint.axis
+            if st.joint.type == "prismatic":
+                Jac[:3, st.qi] = a
+            else:
+                Jac[:3, st.qi] = np.cross(a, T[:3, 3] - C[:3, 3])
+                Jac[3:, st.qi] = a
+        return T, Jac
+
+    def refine_ik(self, frame: str, target2world: np.ndarray, q: np.ndarray, base2world=None,
+                  iterations: int = 20, damping: float = 1e-3) -> np.ndarray:
+        """Damped least-squares Newton steps that bring ``frame`` onto target2world from a nearby q (J,); clipped to the limits."""
+        from scipy.spatial.transform import Rotation
+
+        q = np.array(q, dtype=np.float64)
+        target2world = np.asarray(target2world, dtype=np.float64)
+        for _ in range(int(iterations)):
+            T, Jac = self.jacobian(frame, q, base2world)
+            err = np.concatenate([target2world[:3, 3] - T[:3, 3],
+                                  Rotation.from_matrix(target2world[:3, :3] @ T[:3, :3].T).as_rotvec()])
+            if np.max(np.abs(err)) < 1e-9:
+                break
+            dq = Jac.T @ np.linalg.solve(Jac @ Jac.T + damping**2 * np.eye(6), err)
+            q = np.clip(q + dq, self.lower, self.upper)
+        return q
+
     def collision_boxes(self, q, base2world=None) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray]:
         """The OBB of every link with collision geometry.
 
@@ -393,21 +432,25 @@ class RobotModel:
         return self.box_names, center, rotation, self.box_extent.copy()
 
 
-def clearances(model: RobotModel, margin: float, step: float, carried_frame: str | None = None,
-               carried_radius: float = 0.0) -> tuple[float, dict[tuple[str, str], float]]:
-    """How much to grow shapes so that states checked ``step`` apart (joint-space L2) keep ``margin`` in between.
+def clearances(model: RobotModel, margin: float, sweep: float, carried_frame: str | None = None,
+               carried_radius: float = 0.0) -> tuple[float, dict[tuple[str, str], float], np.ndarray]:
+    """How much to grow shapes so that states checked ``sweep`` apart keep ``margin`` in between.
 
-    Between two checked states no point moves more than S = step * |radii|
-    (Cauchy-Schwarz on the sweep radii), so a moving shape grown by
-    margin + S / 2 that touches nothing at both ends keeps ``margin`` from the
-    static world all along. A self pair moves relative to itself by at most its
-    own S_ab, so each of its links is grown by (margin + S_ab) / 2.
-    returns : (pad for robot and held body against the world, {(a, b): growth of each link of a self pair})
+    States are checked so close that sum_j |dq_j| radii_j <= sweep between two
+    checks (radii: ``sweep_radii``), so no point moves more than ``sweep``; a
+    moving shape grown by margin + sweep / 2 that touches nothing at both ends
+    keeps ``margin`` from the static world all along. The two links of a self
+    pair move against each other by at most sweep * max_j(pair radius_j /
+    radius_j), so each is grown by half of margin plus that.
+    returns : (pad for robot and held body against the world, {(a, b): growth of each link of a self pair},
+    radii (J,) for spacing the checks)
     """
-    pad = margin + 0.5 * step * float(np.linalg.norm(model.sweep_radii(carried_frame, carried_radius)))
-    pairs = {(a, b): 0.5 * (margin + step * float(np.linalg.norm(model.pair_sweep_radii(a, b))))
+    radii = model.sweep_radii(carried_frame, carried_radius)
+    pad = margin + 0.5 * sweep
+    safe = np.where(radii > 0, radii, 1.0)
+    pairs = {(a, b): 0.5 * (margin + sweep * float(np.max(model.pair_sweep_radii(a, b) / safe)))
              for a, b in model.self_collision_pairs()}
-    return pad, pairs
+    return pad, pairs, radii
 
 
 def obb_overlap(c1: np.ndarray, R1: np.ndarray, e1: np.ndarray, c2: np.ndarray, R2: np.ndarray, e2: np.ndarray,

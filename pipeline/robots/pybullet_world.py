@@ -33,12 +33,26 @@ def _pb():
     return pybullet
 
 
-def _is_convex(V: np.ndarray, F: np.ndarray) -> bool:
-    """True for a closed convex triangle mesh (its hull is then the same solid)."""
+def _write_hull_obj(path: Path, V: np.ndarray) -> None:
+    """Write the convex hull of points V (n, 3) as a Wavefront .obj (PyBullet loads a link's mesh from a file)."""
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(V)
+    used = np.unique(hull.simplices)
+    index = {int(v): k + 1 for k, v in enumerate(used)}
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in V[used]]
+    lines += ["f " + " ".join(str(index[int(v)]) for v in tri) for tri in hull.simplices]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _mesh_parts(V: np.ndarray, F) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+    """The connected parts of a mesh: (vertices (n, 3), faces (m, 3), closed and convex?) each."""
     import trimesh
 
     mesh = trimesh.Trimesh(V, np.asarray(F, dtype=np.int64).reshape(-1, 3), process=True)
-    return bool(mesh.is_watertight and mesh.is_convex)
+    parts = mesh.split(only_watertight=False) if len(mesh.faces) else []
+    return [(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64),
+             bool(m.is_watertight and m.is_convex)) for m in parts]
 
 
 # --------------------------------------------------------------------------- conversions at the edge
@@ -80,12 +94,13 @@ class Contact:
 class RobotHandle:
     """A robot loaded into a World: its body id and the map between its names and PyBullet's link indices."""
 
-    def __init__(self, world: "World", body: int, model: RobotModel, name: str):
+    def __init__(self, world: "World", body: int, model: RobotModel, name: str, base2world: np.ndarray):
         p = _pb()
         self.world = world
         self.body = body
         self.model = model
         self.name = name
+        self.base2world = np.asarray(base2world, dtype=np.float64)
         cid = world.client
         link_index: dict[str, int] = {model.root_link: -1}
         joint_index: dict[str, int] = {}
@@ -126,6 +141,7 @@ class RobotHandle:
         p = _pb()
         pos, orn = pose_to_pb(base2world)
         p.resetBasePositionAndOrientation(self.body, pos, orn, physicsClientId=self.world.client)
+        self.base2world = np.asarray(base2world, dtype=np.float64)
 
     def ik_step(self, frame: str, target2world: np.ndarray, iterations: int = 20, residual: float = 1e-5) -> np.ndarray:
         """One PyBullet IK solve for ``frame`` to reach ``target2world`` from the current joint values; (J,) result.
@@ -150,16 +166,23 @@ class RobotHandle:
         target2world = np.asarray(target2world, dtype=np.float64)
         q = self.model.wrap_into_limits(seed)
         pe = oe = float("inf")
+
+        def errors(q):
+            T = self.model.frame_pose(frame, q, self.base2world)[0]
+            c = (np.trace(T[:3, :3].T @ target2world[:3, :3]) - 1.0) / 2.0
+            return float(np.linalg.norm(T[:3, 3] - target2world[:3, 3])), float(np.arccos(np.clip(c, -1.0, 1.0)))
+
         for _ in range(int(iterations)):
             self.set_q(q)
             q = self.model.wrap_into_limits(self.ik_step(frame, target2world))
-            self.set_q(q)
-            T = self.link_pose(frame)
-            pe = float(np.linalg.norm(T[:3, 3] - target2world[:3, 3]))
-            c = (np.trace(T[:3, :3].T @ target2world[:3, :3]) - 1.0) / 2.0
-            oe = float(np.arccos(np.clip(c, -1.0, 1.0)))
-            if pe <= position_tolerance and oe <= orientation_tolerance:
-                break
+            pe, oe = errors(q)
+            if pe <= 20 * position_tolerance and oe <= 20 * orientation_tolerance:
+                # close: PyBullet's damped steps crawl from here, Newton steps on the numpy FK converge at once
+                q = self.model.refine_ik(frame, target2world, q, self.base2world)
+                pe, oe = errors(q)
+                if pe <= position_tolerance and oe <= orientation_tolerance:
+                    break
+        self.set_q(q)
         return q, pe, oe
 
 
@@ -203,37 +226,45 @@ class World:
         return self._by_name[name]
 
     def add_robot(self, model: RobotModel, base2world: np.ndarray, name: str = "robot",
-                  inflate: Optional[float] = None) -> RobotHandle:
+                  inflate: Optional[float] = None, carried: Optional["Carried"] = None) -> RobotHandle:
         """Load a robot with a fixed base at ``base2world``.
 
         inflate None: the URDF as written (exact shapes). A number: every link's
         collision geometry replaced by its box (``RobotModel.box_*``) grown by
-        that much on every side, for ContactChecker. Self-collision is on for
-        every pair; the checkers switch pairs off.
+        that much on every side, for ContactChecker; ``carried`` then adds the
+        held element as one more link (``CARRIED_LINK``, its convex hull grown
+        alike) fixed to its frame. Self-collision is on for every pair; the
+        checkers switch pairs off.
         """
         p = _pb()
-        path = model.urdf_path if inflate is None else self._box_urdf(model, float(inflate))
+        path = model.urdf_path if inflate is None else self._box_urdf(model, float(inflate), carried)
         pos, orn = pose_to_pb(base2world)
         flags = p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_INCLUDE_PARENT
         body = p.loadURDF(str(path), pos, orn, useFixedBase=True, flags=flags, physicsClientId=self.client)
         self._register(body, name)
-        handle = RobotHandle(self, body, model, name)
+        handle = RobotHandle(self, body, model, name, base2world)
         for i in handle.link_index.values():
             p.setCollisionFilterGroupMask(body, i, _G_ROBOT, _G_STATIC | _G_HELD | _G_ROBOT | _G_BASE,
                                           physicsClientId=self.client)
         return handle
 
-    def _box_urdf(self, model: RobotModel, pad: float) -> Path:
-        """A copy of the robot's URDF with one inflated box per link, written to this world's temporary folder."""
+    def _tmp_dir(self) -> Path:
+        if self._tmp is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="viewsel_pb_")
+        return Path(self._tmp.name)
+
+    def _box_urdf(self, model: RobotModel, pad: float, carried: Optional["Carried"]) -> Path:
+        """A copy of the robot's URDF with one grown box per link (and the carried element), in a temporary folder."""
         import xml.etree.ElementTree as ET
 
         from .urdf import matrix_to_rpy
 
-        if self._tmp is None:
-            self._tmp = tempfile.TemporaryDirectory(prefix="viewsel_pb_")
+        tmp = self._tmp_dir()
+        stem = f"{model.urdf_path.stem}_{len(list(tmp.iterdir()))}"
         tree = ET.parse(model.urdf_path)
+        root = tree.getroot()
         boxes = {n: i for i, n in enumerate(model.box_names)}
-        for le in tree.getroot().findall("link"):
+        for le in root.findall("link"):
             for tag in ("visual", "collision"):
                 for e in le.findall(tag):
                     le.remove(e)
@@ -246,7 +277,24 @@ class World:
                           rpy=" ".join(f"{v:.12g}" for v in rpy))
             geom = ET.SubElement(col, "geometry")
             ET.SubElement(geom, "box", size=" ".join(f"{v + 2 * pad:.9g}" for v in model.box_extent[i]))
-        out = Path(self._tmp.name) / f"{model.urdf_path.stem}_boxes_{len(list(Path(self._tmp.name).iterdir()))}.urdf"
+        if carried is not None:
+            V = carried.vertices_in_frame()
+            V = (V[:, None, :] + CORNER_SIGNS[None] * pad).reshape(-1, 3)
+            obj = tmp / f"{stem}_carried.obj"
+            _write_hull_obj(obj, V)
+            le = ET.SubElement(root, "link", name=CARRIED_LINK)
+            inertial = ET.SubElement(le, "inertial")
+            ET.SubElement(inertial, "origin", xyz="0 0 0")
+            ET.SubElement(inertial, "mass", value="1")
+            ET.SubElement(inertial, "inertia", ixx="0.1", ixy="0", ixz="0", iyy="0.1", iyz="0", izz="0.1")
+            col = ET.SubElement(le, "collision")
+            geom = ET.SubElement(col, "geometry")
+            ET.SubElement(geom, "mesh", filename=obj.name)
+            je = ET.SubElement(root, "joint", name=f"{CARRIED_LINK}_joint", type="fixed")
+            ET.SubElement(je, "parent", link=carried.frame)
+            ET.SubElement(je, "child", link=CARRIED_LINK)
+            ET.SubElement(je, "origin", xyz="0 0 0", rpy="0 0 0")
+        out = tmp / f"{stem}.urdf"
         tree.write(out)
         return out
 
@@ -254,32 +302,45 @@ class World:
                    movable: bool = False, inflate: float = 0.0) -> int:
         """A body from a triangle mesh in its own frame (vertices (n, 3), faces (m, 3)), placed at body2world.
 
-        A convex mesh (and any movable body) becomes its convex hull, solid, grown
-        by ``inflate`` on every side (the hull of the vertices moved to the
-        corners of a cube of that half-size); a concave mesh stays a static
-        triangle mesh (hollow: only its surface collides). Movable bodies have
-        mass, so Bullet's contact pass pairs them with static ones.
+        Static bodies keep their shape piece by piece: every connected part of
+        the mesh that is a closed convex solid becomes its convex hull (solid),
+        any other part a static triangle mesh (hollow: only its surface
+        collides). A movable body (one that is carried) is the convex hull of
+        all its vertices, grown by ``inflate`` on every side (the hull of the
+        vertices moved to the corners of a cube of that half-size), and has
+        mass, so Bullet's contact pass pairs it with static bodies.
         """
         p = _pb()
         V = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
-        convex = movable or faces is None or _is_convex(V, faces)
-        if convex:
+        cid = self.client
+        if movable or faces is None:
             if inflate > 0:
                 V = (V[:, None, :] + CORNER_SIGNS[None] * inflate).reshape(-1, 3)
-            shape = p.createCollisionShape(p.GEOM_MESH, vertices=V.tolist(), physicsClientId=self.client)
+            shapes = [p.createCollisionShape(p.GEOM_MESH, vertices=V.tolist(), physicsClientId=cid)]
         else:
-            F = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1)
-            shape = p.createCollisionShape(p.GEOM_MESH, vertices=V.tolist(), indices=F.tolist(),
-                                           flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=self.client)
-        if shape < 0:
+            shapes = []
+            for part_v, part_f, convex in _mesh_parts(V, faces):
+                if convex:
+                    shapes.append(p.createCollisionShape(p.GEOM_MESH, vertices=part_v.tolist(), physicsClientId=cid))
+                else:
+                    shapes.append(p.createCollisionShape(
+                        p.GEOM_MESH, vertices=part_v.tolist(), indices=part_f.reshape(-1).tolist(),
+                        flags=p.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid))
+        if not shapes or min(shapes) < 0:
             raise ViewselError(f"the mesh of '{name}' could not be made a collision shape (degenerate mesh?); check it")
         pos, orn = pose_to_pb(body2world)
-        body = p.createMultiBody(baseMass=1.0 if movable else 0.0, baseCollisionShapeIndex=shape,
-                                 basePosition=pos, baseOrientation=orn, physicsClientId=self.client)
-        if movable:
-            p.setCollisionFilterGroupMask(body, -1, _G_HELD, _G_STATIC | _G_ROBOT | _G_BASE, physicsClientId=self.client)
-        else:
-            p.setCollisionFilterGroupMask(body, -1, _G_STATIC, _G_ROBOT | _G_HELD, physicsClientId=self.client)
+        n = len(shapes) - 1
+        body = p.createMultiBody(baseMass=1.0 if movable else 0.0, baseCollisionShapeIndex=shapes[0],
+                                 basePosition=pos, baseOrientation=orn,
+                                 linkMasses=[0.0] * n, linkCollisionShapeIndices=shapes[1:],
+                                 linkVisualShapeIndices=[-1] * n, linkPositions=[[0, 0, 0]] * n,
+                                 linkOrientations=[[0, 0, 0, 1]] * n, linkInertialFramePositions=[[0, 0, 0]] * n,
+                                 linkInertialFrameOrientations=[[0, 0, 0, 1]] * n, linkParentIndices=[0] * n,
+                                 linkJointTypes=[p.JOINT_FIXED] * n, linkJointAxis=[[0, 0, 1]] * n,
+                                 physicsClientId=cid)
+        group, mask = (_G_HELD, _G_STATIC | _G_ROBOT | _G_BASE) if movable else (_G_STATIC, _G_ROBOT | _G_HELD)
+        for link in range(-1, n):
+            p.setCollisionFilterGroupMask(body, link, group, mask, physicsClientId=cid)
         return self._register(body, name)
 
     def set_body_pose(self, body: int, body2world: np.ndarray) -> None:
@@ -344,15 +405,19 @@ class _Checker:
         self.moving_links = [n for n in model.box_names if groups[n] != base_group]
         self.self_pairs = [tuple(p) for p in self_pairs]
         self.static: list[int] = []
+        self._static_ids: set[int] = set()
         self.attached: Optional[Attached] = None
         for b in static_bodies:
             self.add_static(b)
 
     def add_static(self, body: int) -> None:
+        """Check the robot (and a held body) against this static body too."""
         self.static.append(body)
+        self._static_ids.add(body)
 
     def remove_static(self, body: int) -> None:
         self.static.remove(body)
+        self._static_ids.discard(body)
 
     def attach(self, attached: Optional[Attached]) -> None:
         """Carry a body (or None to carry nothing)."""
@@ -373,28 +438,55 @@ class _Checker:
         raise NotImplementedError
 
 
+CARRIED_LINK = "viewsel_carried"
+"""Name of the extra link that holds the carried element in ContactChecker's robot."""
+
+_PARKED = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, -1.0e4], [0, 0, 0, 1.0]])
+"""Where the held-element probe waits between queries: far below everything."""
+
+
+@dataclass
+class Carried:
+    """An element the robot holds: its mesh in its own frame and its pose in the holding frame."""
+
+    name: str
+    frame: str
+    vertices: np.ndarray
+    """(n, 3) the element's mesh vertices in its own frame."""
+    object_in_frame: np.ndarray
+    """(4, 4) the element's frame in the holding frame."""
+    ignore_links: frozenset[str] = field(default_factory=frozenset)
+    """Robot links it may touch (the ones holding it)."""
+
+    def vertices_in_frame(self) -> np.ndarray:
+        return np.asarray(self.vertices, dtype=np.float64) @ self.object_in_frame[:3, :3].T + self.object_in_frame[:3, 3]
+
+
 class ContactChecker(_Checker):
     """The planner's checker: grown shapes, one Bullet contact pass per state (tens of microseconds).
 
     Robot against the world: the robot's boxes, grown by ``pad``, against the
-    static bodies (and a held body, grown alike); "no contact" then means every
-    moving point is at least ``pad`` from every static body (Bullet reports
-    touching shapes as slightly penetrating, which errs on the safe side).
-    Self-collision: each checked pair of links is grown by its own amount
-    (``pair_inflation``, half the clearance it must keep), on extra copies of
-    the robot, one per size tier, so that a wrist pair is not held to the
-    clearance that the arm's base needs. The base's own links sit in the main
-    copy, grown by ``pad``. Bullet's group masks keep the copies apart;
-    pairs never checked are switched off in its collision filter.
+    static bodies; a carried element is one more link of that robot (its
+    convex hull grown alike), so it moves with the joints at no extra cost.
+    "No contact" then means every moving point is at least ``pad`` from every
+    static body (Bullet reports touching shapes as slightly penetrating, which
+    errs on the safe side). Self-collision: each checked pair of links is grown
+    by its own amount (``pair_inflation``, half the clearance it must keep), on
+    extra copies of the robot, one per size tier, so that a wrist pair is not
+    held to the clearance that the arm needs against its base. The base's own
+    links, and the carried element against the arm, sit in the main copy,
+    grown by ``pad``. Bullet's group masks keep the copies apart; pairs never
+    checked are switched off in its collision filter.
     """
 
     def __init__(self, world: World, model: RobotModel, base2world: np.ndarray, static_bodies: Iterable[int],
                  self_pairs: Sequence[tuple[str, str]], pad: float, pair_inflation: dict[tuple[str, str], float],
-                 name: str = "robot", max_tiers: int = 4):
+                 name: str = "robot", carried: Optional[Carried] = None, max_tiers: int = 3):
         p = _pb()
         self._cid = world.client
-        robot = world.add_robot(model, base2world, name, inflate=pad)
+        robot = world.add_robot(model, base2world, name, inflate=pad, carried=carried)
         super().__init__(world, robot, (), self_pairs)
+        self.carried = carried
         base = set(self.base_links)
         idx = robot.link_index
         for link in model.box_names:
@@ -403,60 +495,73 @@ class ContactChecker(_Checker):
             p.setCollisionFilterGroupMask(robot.body, idx[link], group, mask, physicsClientId=self._cid)
         main_pairs = [pr for pr in self.self_pairs if pr[0] in base or pr[1] in base]
         arm_pairs = [pr for pr in self.self_pairs if pr[0] not in base and pr[1] not in base]
-        self._switch_off_all_but(robot, main_pairs)
+        extra: list[str] = []
+        self._carried_index: Optional[int] = None
+        if carried is not None:
+            self._carried_index = idx[CARRIED_LINK]
+            p.setCollisionFilterGroupMask(robot.body, idx[CARRIED_LINK], _G_ROBOT, _G_STATIC | _G_BASE | _G_ROBOT,
+                                          physicsClientId=self._cid)
+            main_pairs += [(CARRIED_LINK, n) for n in model.box_names if n not in carried.ignore_links]
+            extra = [CARRIED_LINK]
+            self._probe = world.add_object(f"{name}#probe:{carried.name}", carried.vertices, None, _PARKED,
+                                           movable=True, inflate=pad)
+        self._switch_off_all_but(robot, main_pairs, extra)
         self._copies: list[RobotHandle] = []
+        self.tier_sizes: list[float] = []
+        """How much each self-collision copy of the robot is grown, metres."""
         for k, (size, pairs) in enumerate(_tiers(arm_pairs, pair_inflation, max_tiers)):
             copy = world.add_robot(model, base2world, f"{name}#self{k}", inflate=size)
             bit = _G_TIER << k
             for link in model.box_names:
                 p.setCollisionFilterGroupMask(copy.body, idx[link], bit, bit, physicsClientId=self._cid)
-            self._switch_off_all_but(copy, pairs)
+            self._switch_off_all_but(copy, pairs, [])
             self._copies.append(copy)
+            self.tier_sizes.append(size)
         self._bodies = [robot.body] + [c.body for c in self._copies]
         self._handles = {h.body: h for h in [robot] + self._copies}
-        self._allowed_cache: dict[frozenset, set[tuple[int, int, int, int]]] = {}
+        self._allowed_cache: dict[frozenset, set[tuple[int, int, int]]] = {}
         for b in static_bodies:
             self.add_static(b)
 
-    def _switch_off_all_but(self, handle: RobotHandle, keep_pairs) -> None:
+    def _switch_off_all_but(self, handle: RobotHandle, keep_pairs, extra_links: Sequence[str]) -> None:
         p = _pb()
         idx = handle.link_index
         keep = {frozenset((idx[a], idx[b])) for a, b in keep_pairs}
-        links = sorted(idx[n] for n in handle.model.box_names)
+        links = sorted(idx[n] for n in list(handle.model.box_names) + list(extra_links))
         for i, a in enumerate(links):
             for b in links[i + 1:]:
                 if frozenset((a, b)) not in keep:
                     p.setCollisionFilterPair(handle.body, handle.body, a, b, 0, physicsClientId=self._cid)
 
     def attach(self, attached: Optional[Attached]) -> None:
-        p = _pb()
-        if attached is not None:
-            p.setCollisionFilterGroupMask(attached.body, -1, _G_HELD, _G_STATIC | _G_ROBOT | _G_BASE,
-                                          physicsClientId=self._cid)
-            for n in attached.ignore_links:
-                p.setCollisionFilterPair(attached.body, self.robot.body, -1, self.robot.link_index[n], 0,
-                                         physicsClientId=self._cid)
-        super().attach(attached)
-        self._allowed_cache.clear()
+        raise TypeError("ContactChecker carries its element as a link of its robot: pass carried= when making it")
 
-    def _allowed_ids(self, allowed: frozenset[tuple[str, str]]) -> set[tuple[int, int, int, int]]:
+    def _allowed_ids(self, allowed: frozenset[tuple[str, str]]) -> set[tuple[int, int, int]]:
+        """(moving body, its link, static body) for every allowed pair of names."""
         if allowed not in self._allowed_cache:
             out = set()
             w, r = self.world, self.robot
             for a, b in allowed:
                 if b not in w._by_name:
                     continue
-                bb = w.body(b)
-                if a in r.link_index:
-                    ids = (r.body, r.link_index[a], bb, -1)
-                elif a in w._by_name:
-                    ids = (w.body(a), -1, bb, -1)
-                else:
-                    continue
-                out.add(ids)
-                out.add((ids[2], ids[3], ids[0], ids[1]))
+                if self.carried is not None and a == self.carried.name:
+                    out.add((r.body, self._carried_index, w.body(b)))
+                elif a in r.link_index:
+                    out.add((r.body, r.link_index[a], w.body(b)))
             self._allowed_cache[allowed] = out
         return self._allowed_cache[allowed]
+
+    def held_contacts(self, object2world: np.ndarray) -> list[str]:
+        """Names of the static bodies the carried element (as grown) touches when put at object2world, sorted."""
+        p = _pb()
+        self.world.set_body_pose(self._probe, object2world)
+        p.performCollisionDetection(physicsClientId=self._cid)
+        names = set()
+        for cp in p.getContactPoints(bodyA=self._probe, physicsClientId=self._cid):
+            if cp[8] < 0.0 and cp[2] in self._static_ids:
+                names.add(self.world.body_name(cp[2]))
+        self.world.set_body_pose(self._probe, _PARKED)
+        return sorted(names)
 
     def set_state(self, q: np.ndarray) -> None:
         p = _pb()
@@ -464,23 +569,23 @@ class ContactChecker(_Checker):
         joints = self.robot.joint_indices
         for body in self._bodies:
             p.resetJointStatesMultiDof(body, joints, values, physicsClientId=self._cid)
-        if self.attached is not None:
-            T = self.robot.link_pose(self.attached.link) @ self.attached.object_in_link
-            self.world.set_body_pose(self.attached.body, T)
 
     def contacts(self, q, allowed=frozenset(), first_only=False) -> list[Contact]:
         p = _pb()
         self.set_state(q)
         p.performCollisionDetection(physicsClientId=self._cid)
         skip = self._allowed_ids(allowed) if allowed else ()
+        static = self._static_ids
         out = []
         for cp in p.getContactPoints(physicsClientId=self._cid):
             if cp[8] >= 0.0:
                 continue
-            key = (cp[1], cp[3], cp[2], cp[4])
-            if key in skip:
-                continue
-            out.append(self._describe(key, cp[8]))
+            if skip:
+                if cp[2] in static and (cp[1], cp[3], cp[2]) in skip:
+                    continue
+                if cp[1] in static and (cp[2], cp[4], cp[1]) in skip:
+                    continue
+            out.append(self._describe((cp[1], cp[3], cp[2], cp[4]), cp[8]))
             if first_only:
                 break
         return out
@@ -490,23 +595,25 @@ class ContactChecker(_Checker):
 
         def name(body, link):
             h = self._handles.get(body)
-            if h is not None:
-                return r.name, h.link_name.get(link, str(link))
-            return w.body_name(body), ""
+            if h is None:
+                return w.body_name(body), ""
+            if self.carried is not None and body == r.body and link == self._carried_index:
+                return self.carried.name, ""
+            return r.name, h.link_name.get(link, str(link))
 
         return Contact(*name(key[0], key[1]), *name(key[2], key[3]), d)
 
 
 def _tiers(pairs: Sequence[tuple[str, str]], inflation: dict[tuple[str, str], float],
            max_tiers: int) -> list[tuple[float, list[tuple[str, str]]]]:
-    """Group pairs into at most max_tiers sizes, halving from the largest; each pair in the smallest tier that covers it."""
+    """Group pairs into at most max_tiers sizes, each sqrt(2) below the last from the largest; a pair goes to the smallest that covers it."""
     if not pairs:
         return []
     top = max(inflation[pr] for pr in pairs)
-    sizes = [top / 2 ** k for k in range(max_tiers)][::-1]
+    sizes = [top / 2 ** (k / 2) for k in range(max_tiers)][::-1]
     groups: dict[float, list] = {}
     for pr in pairs:
-        size = next(s for s in sizes if s >= inflation[pr] - 1e-15)
+        size = next((s for s in sizes if s >= inflation[pr] - 1e-15), top)
         groups.setdefault(size, []).append(pr)
     return sorted(groups.items())
 

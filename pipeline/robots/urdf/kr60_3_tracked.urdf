@@ -8,6 +8,12 @@
   KUKA's; at zero pose the arm points along +x, flange at (2.19, 0, 0.96) in
   base_link. gripper_tcp is the gripper's contact point, its +z the approach
   direction (tool0's +z, 0.15 m out from the flange).
+  ROBOTS.md gives the collision boxes' sizes and, for some, where they sit;
+  the others are placed here: link_1 about the A1 axis under the shoulder;
+  link_3 (the A3 gear housing with the wrist motors behind it) from 0.35 m
+  behind the elbow to just short of A4, from 0.2 m below the A3 axis to
+  0.33 m above it (the forearm axis is 0.145 m above);
+  link_4 to link_6 along the wrist.
   Every link's inertial frame is its link frame, so PyBullet's link state and
   the URDF link frame coincide.
 -->
@@ -75,8 +81,8 @@
   </joint>
   <link name="link_3">
     <inertial><origin xyz="0 0 0"/><mass value="80"/><inertia ixx="3" ixy="0" ixz="0" iyy="3" iyz="0" izz="3"/></inertial>
-    <visual><origin xyz="0.20 -0.05 0.10"/><geometry><box size="0.83 0.81 0.53"/></geometry></visual>
-    <collision><origin xyz="0.20 -0.05 0.10"/><geometry><box size="0.83 0.81 0.53"/></geometry></collision>
+    <visual><origin xyz="0.065 -0.095 0.065"/><geometry><box size="0.83 0.81 0.53"/></geometry></visual>
+    <collision><origin xyz="0.065 -0.095 0.065"/><geometry><box size="0.83 0.81 0.53"/></geometry></collision>
   </link>
   <joint name="a4" type="revolute">
     <parent link="link_3"/><child link="link_4"/><origin xyz="0.465 0 0.145" rpy="0 0 0"/><axis xyz="-1 0 0"/>

@@ -168,10 +168,12 @@ class PlanConfig(_Section):
     """Time limit of one OMPL solve, seconds; the op fails with an error if no path is found within it."""
     max_joint_step: float = Field(0.05, gt=0)
     """Largest change of any joint between consecutive trajectory states, radians."""
-    collision_check_step: float = Field(0.02, gt=0)
-    """Joint-space resolution at which OMPL checks motions between states, radians."""
+    collision_check_sweep: float = Field(0.02, gt=0)
+    """Motions are checked at states so close that no point of the robot or the held element moves more than this between two checks, metres; shapes are grown by half of it, so the motion in between keeps collision_margin too."""
     approach_distance: float = Field(0.3, ge=0)
     """Pre-grasp / pre-place poses are backed off by this along the picking direction / target normal, metres."""
+    approach_lift: float = Field(0.1, ge=0)
+    """Where the held element would still touch something when backed off (a frame standing on the floor), the pre-place pose and the retreat after a grasp are also raised by this, metres."""
     ik_seeds: int = Field(24, ge=1)
     """How many start configurations IK tries for one pose."""
     ik_iterations: int = Field(100, ge=1)

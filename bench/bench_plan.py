@@ -1,0 +1,37 @@
+"""Planning time per op of the case study: extract-bim and plan into a temporary run folder, figures from plan's manifest."""
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main(config: Path = REPO / "configs" / "case_study.yaml") -> None:
+    from viewsel.pipeline import extract_bim, plan
+    from viewsel.pipeline.artifacts import read_json
+    from viewsel.pipeline.config import load_config
+    from viewsel.pipeline.errors import ViewselError
+
+    cfg = load_config(config)
+    with tempfile.TemporaryDirectory(prefix="bench_plan_") as tmp:
+        run_dir = Path(tmp) / "run"
+        extract_bim.run(cfg.bim_path, run_dir, cfg)
+        t0 = time.perf_counter()
+        try:
+            plan.run(run_dir, cfg)
+        except ViewselError as e:
+            print(f"plan failed after {time.perf_counter() - t0:.1f} s: {e}")
+            return
+        wall = time.perf_counter() - t0
+        m = read_json(run_dir / "ops" / "plan.manifest.json", "manifest")
+    print(f"{'op':<16}{'K':>5}{'IK s':>8}{'plan s':>8}{'checks':>9}{'clear m':>9}")
+    for s in m["ops"]:
+        print(f"{s['op']:<16}{s['K']:>5}{s['ik_s']:>8.2f}{s['plan_s']:>8.2f}{s['checks']:>9}{s['clearance']:>9.3f}")
+    n = len(m["ops"])
+    print(f"plan: {n} ops in {wall:.1f} s ({wall / max(n, 1):.2f} s per op; stage wall_s {m['wall_s']:.1f})")
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else REPO / "configs" / "case_study.yaml")

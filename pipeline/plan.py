@@ -1,0 +1,733 @@
+"""`plan` (paper §3.3): grasp and install poses, IK, RRT-Connect, straight approaches; one folder per op.
+
+For every target in installation order the construction robot picks a
+material of the target's type (the nearest one left) and places it:
+
+- pick: [retreat from the last install, back along that target's normal] +
+  free motion to the pre-grasp pose + straight approach along the picking
+  direction to the grasp;
+- place: straight retreat from the grasp, carrying the element back against
+  the picking direction + free motion to the pre-place pose + straight
+  approach against the target's normal to the install pose.
+
+The free motions are RRT-Connect paths (OMPL) with PyBullet as the validity
+checker, simplified and interpolated to ``plan.max_joint_step``; nothing may
+touch in them. In a straight segment only the intended contacts are allowed:
+the gripper with the material it grasps, the held element with what it rests
+on or stands against (the rack it leaves, the floor and neighbouring frames at
+its target), the gripper with the frame it has just let go of. op.json lists
+each segment's state range and allowed pairs.
+
+Grasp (element-frame convention of the design): the tool's +z is the picking
+direction, its contact point the material's centre less ``offset`` along it,
+its x the material's height axis or its length axis (the four quarter turns
+of the flat gripper about the picking direction; the first that works).
+The element keeps its pose in the gripper, so the install pose of the tool is
+target2world @ inv(material2world) @ grasp2world.
+
+Collision clearance: the planner checks motions at states so close that no
+point of the robot or the held element moves more than
+``plan.collision_check_sweep`` between two, with their shapes grown by half of
+that on top of ``plan.collision_margin`` (``robots.kinematics.clearances``), so
+the whole motion keeps the margin, not only the checked states.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from . import motion
+from .artifacts import StagedOutputs, op_dirs, rng_for, write_json, write_manifest, write_npz
+from .bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, grid_from_meshes, load_scene
+from .config import RunConfig
+from .errors import ViewselError
+from .geometry import invert_transform, make_transform, rot_z, transform_points
+from .ogm import Grid, save_grid
+
+STAGE = "plan"
+UP = np.array([0.0, 0.0, 1.0])
+
+Pairs = frozenset  # of (moving name, static name): robot link or held element, static body
+
+
+# --------------------------------------------------------------------------- the site as an op sees it
+
+
+@dataclass
+class Site:
+    """What stands where when an op starts: the materials still stored and the elements installed so far."""
+
+    remaining: list[SceneObject]
+    installed: list[tuple[SceneObject, SceneObject]] = field(default_factory=list)
+    """(target, material) pairs, in installation order; the element is the material's mesh at the target's pose."""
+
+    def static_objects(self, scene: Scene, without: Optional[str] = None) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+        """(name, vertices (n, 3) local, faces (m, 3), object2world) of everything standing, less ``without``."""
+        out = []
+        for o in scene.as_built:
+            V, F = o.mesh_local()
+            out.append((o.name, V, F, o.object2world))
+        for m in self.remaining:
+            if m.name != without:
+                V, F = m.mesh_local()
+                out.append((m.name, V, F, m.object2world))
+        for t, m in self.installed:
+            V, F = m.mesh_local()
+            out.append((t.name, V, F, t.object2world))
+        return out
+
+    def grid(self, scene: Scene, like: Grid, spacing: Optional[float], without: Optional[str] = None) -> Grid:
+        """The op's M(E): surface points of everything standing (the held material left out), on like's lattice."""
+        meshes = [(transform_points(T, V), F) for _, V, F, T in self.static_objects(scene, without)]
+        return grid_from_meshes(meshes, like=like, spacing=spacing)
+
+
+def site_before(scene: Scene, op_names: list[str], ops: list[dict]) -> list[Site]:
+    """The site at the start of each op, from the ops' kind / target / material records (op.json content)."""
+    site = Site(list(scene.materials))
+    out = []
+    for op in ops:
+        out.append(Site(list(site.remaining), list(site.installed)))
+        if op["kind"] == "pick":
+            site.remaining = [m for m in site.remaining if m.name != op["material"]]
+        else:
+            site.installed.append((scene.by_name(op["target"]), scene.by_name(op["material"])))
+    return out
+
+
+# --------------------------------------------------------------------------- worlds
+
+
+@dataclass
+class Clearance:
+    """How the planner's shapes are grown for one kind of op (``robots.kinematics.clearances``)."""
+
+    pad: float
+    """Growth of robot and held element against the static world, metres."""
+    pairs: dict
+    """{(link a, link b): growth of each} for the self-collision pairs."""
+    radii: np.ndarray
+    """(J,) sweep radii that space the motion checks."""
+
+
+@dataclass
+class OpWorld:
+    """A PyBullet world for one op: the robot at its base, the static site, the held element if any."""
+
+    world: object
+    checker: object
+    radii: np.ndarray
+    """(J,) sweep radii of the robot (with what it carries)."""
+    held: Optional[str] = None
+
+    def close(self) -> None:
+        self.world.close()
+
+
+def build_world(model, base2world: np.ndarray, scene: Scene, site: Site, held: Optional[SceneObject] = None,
+                object_in_tool: Optional[np.ndarray] = None, tool_frame: str = "gripper_tcp",
+                clearance: Optional[Clearance] = None, margin: float = 0.0) -> OpWorld:
+    """The collision world of an op.
+
+    clearance given: the planner's ContactChecker (shapes grown as it says);
+    None: the exact DistanceChecker at ``margin``. A held material is left out
+    of the static site and carried at ``tool_frame`` with its pose
+    ``object_in_tool`` (4, 4).
+    """
+    from .robots.pybullet_world import Attached, Carried, ContactChecker, DistanceChecker, World
+
+    world = World()
+    try:
+        static = [world.add_object(name, V, F, T) for name, V, F, T in
+                  site.static_objects(scene, without=held.name if held is not None else None)]
+        pairs = model.self_collision_pairs()
+        ignore = frozenset(tool_links(model, tool_frame))
+        if clearance is None:
+            robot = world.add_robot(model, base2world)
+            checker = DistanceChecker(world, robot, static, pairs, margin=margin)
+            radii = model.sweep_radii()
+            if held is not None:
+                V, F = held.mesh_local()
+                body = world.add_object(held.name, V, F, held.object2world, movable=True)
+                checker.attach(Attached(body, tool_frame, np.asarray(object_in_tool, dtype=np.float64), ignore))
+        else:
+            carried = None
+            if held is not None:
+                carried = Carried(held.name, tool_frame, held.mesh_local()[0],
+                                  np.asarray(object_in_tool, dtype=np.float64), ignore)
+            checker = ContactChecker(world, model, base2world, static, pairs, clearance.pad, clearance.pairs,
+                                     carried=carried)
+            radii = clearance.radii
+        return OpWorld(world, checker, radii, held.name if held is not None else None)
+    except BaseException:
+        world.close()
+        raise
+
+
+def tool_links(model, tool_frame: str) -> list[str]:
+    """The links with collision boxes that are rigidly fixed to the tool frame (the gripper and the flange)."""
+    groups = model.rigid_groups()
+    return [n for n in model.box_names if groups[n] == groups[tool_frame]]
+
+
+# --------------------------------------------------------------------------- poses
+
+
+def grasp_poses(material: SceneObject) -> list[np.ndarray]:
+    """The tool poses (4, 4) that grasp a material, in the order tried.
+
+    +z along the picking direction, the contact point ``offset`` before the
+    element's centre; x along its height axis (either sign), then along its
+    length axis (either sign): the four quarter turns of a flat gripper about
+    the picking direction.
+    """
+    d = np.asarray(material.pick_direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    R = material.object2world[:3, :3]
+    for axis in (R[:, 2], R[:, 0], R[:, 1]):
+        u = axis - (axis @ d) * d
+        if np.linalg.norm(u) > 1e-6:
+            break
+    x = u / np.linalg.norm(u)
+    y = np.cross(d, x)
+    p = material.object2world[:3, 3] - float(material.offset) * d
+    return [make_transform(np.column_stack([xs, np.cross(d, xs), d]), p) for xs in (x, -x, y, -y)]
+
+
+def shifted(T: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """T moved by a world offset (3,)."""
+    out = np.array(T, dtype=np.float64)
+    out[:3, 3] += offset
+    return out
+
+
+def op_name(index: int, kind: str, target: str) -> str:
+    """``NN_kind_target`` with the target's name made safe for a folder."""
+    return f"{index:02d}_{kind}_{re.sub(r'[^A-Za-z0-9_.-]+', '-', target)}"
+
+
+# --------------------------------------------------------------------------- the planner
+
+
+@dataclass
+class Segment:
+    kind: str
+    """``retreat``, ``free`` or ``approach``."""
+    q: np.ndarray
+    """(n, J) its states, the first one shared with the segment before."""
+    allowed: Pairs
+
+
+@dataclass
+class Contacts:
+    """The poses and configurations that join a pick and its place."""
+
+    q_grasp: np.ndarray
+    approach_pick: np.ndarray
+    """(n, J) pre-grasp -> grasp."""
+    retreat_place: np.ndarray
+    """(n, J) grasp -> backed off with the element."""
+    q_install: np.ndarray
+    approach_place: np.ndarray
+    """(n, J) pre-place -> install."""
+    T_grasp: np.ndarray
+    T_install: np.ndarray
+    T_pre_place: np.ndarray
+    object_in_tool: np.ndarray
+    allowed_pick: Pairs
+    allowed_leave: Pairs
+    allowed_install: Pairs
+    carry: Clearance
+    """How shapes are grown while the element is carried."""
+
+
+class Planner:
+    """Plans the ops of one run (see the module docstring)."""
+
+    def __init__(self, cfg: RunConfig, scene: Scene, run_dir: Path):
+        from .robots import load_construction_robot
+        from .robots.kinematics import clearances
+
+        self.cfg, self.scene, self.run_dir = cfg, scene, run_dir
+        pc, rc = cfg.plan, cfg.robots.construction
+        self.pc = pc
+        self.model = load_construction_robot(cfg)
+        self.tool = rc.tool_frame
+        J = self.model.n_joints
+        if len(rc.home_q_deg) != J:
+            raise ViewselError(f"robots.construction.home_q_deg has {len(rc.home_q_deg)} values, but the robot "
+                               f"{self.model.name} has {J} joints ({', '.join(self.model.joint_names)}); give one each")
+        self.home = np.radians(np.asarray(rc.home_q_deg, dtype=np.float64))
+        if not self.model.within_limits(self.home):
+            bad = [n for n, v, lo, hi in zip(self.model.joint_names, self.home, self.model.lower, self.model.upper)
+                   if not lo - 1e-9 <= v <= hi + 1e-9]
+            raise ViewselError(f"robots.construction.home_q_deg: joint(s) {', '.join(bad)} outside their limits; "
+                               "give a start configuration within the URDF's limits")
+        self.base2world = make_transform(rot_z(np.radians(rc.base_yaw_deg)), np.asarray(rc.base_position, float))
+        self.tool_links = tool_links(self.model, self.tool)
+        self.clear_pick = Clearance(*clearances(self.model, pc.collision_margin, pc.collision_check_sweep))
+        self._clearances = clearances
+        first, self.reach = self.model.reach(self.tool)
+        self.reach_origin = self.model.frame_pose(self.model.joint_origin_link(first), self.home,
+                                                  self.base2world)[0][:3, 3]
+        self.reach_joint = first
+        self.ori_tol = np.radians(pc.ik_orientation_tolerance_deg)
+
+    # ------------------------------------------------------------------ IK
+
+    def _fk(self, q: np.ndarray) -> np.ndarray:
+        return self.model.frame_pose(self.tool, q, self.base2world)[0]
+
+    def _ik_line(self, robot):
+        pc = self.pc
+
+        def ik(T, seed):
+            q, pe, oe = robot.solve_ik(self.tool, T, seed, pc.ik_iterations, pc.ik_position_tolerance, self.ori_tol)
+            ok = pe <= pc.ik_position_tolerance and oe <= self.ori_tol and self.model.within_limits(q)
+            return q if ok else None
+
+        return ik
+
+    def ik_solutions(self, robot, T: np.ndarray, reference: np.ndarray, rng: np.random.Generator) -> tuple[list, tuple]:
+        """Distinct IK solutions within the limits for tool pose T, the fastest to reach from ``reference`` first.
+
+        Seeds: the reference, home, then ``plan.ik_seeds`` - 2 uniform draws.
+        returns : (solutions [(J,)], (best position error, best orientation error) over all seeds)
+        """
+        pc, m = self.pc, self.model
+        seeds = [reference, self.home] + list(rng.uniform(m.lower, m.upper, (max(pc.ik_seeds - 2, 0), m.n_joints)))
+        seeds = seeds[: max(pc.ik_seeds, 1)]
+        sols: list[np.ndarray] = []
+        best = (np.inf, np.inf)
+
+        def solve(seed):
+            nonlocal best
+            q, pe, oe = robot.solve_ik(self.tool, T, seed, pc.ik_iterations, pc.ik_position_tolerance, self.ori_tol)
+            if pe + oe < sum(best):
+                best = (pe, oe)
+            ok = pe <= pc.ik_position_tolerance and oe <= self.ori_tol and m.within_limits(q)
+            if ok:
+                sols.append(q)
+            return ok
+
+        for s in seeds:
+            solve(s)
+        # One more seed per arm posture found: its first half of joints with the reference's second half
+        # (a 6-axis arm's wrist), so the wrist need not flip between a pick and its place.
+        half = m.n_joints // 2
+        postures = {tuple(np.round(q[:half], 3)): q for q in sols}
+        for q in postures.values():
+            solve(np.concatenate([q[:half], reference[half:]]))
+        # configurations a whole turn apart are one pose of the robot: keep the one nearest the reference
+        sols.sort(key=lambda q: self.travel(reference, q))
+        rev = np.array([t != "prismatic" for t in m.joint_types])
+
+        def apart(a, b):
+            d = a - b
+            return float(np.max(np.abs(np.where(rev, np.remainder(d + np.pi, 2 * np.pi) - np.pi, d))))
+
+        distinct: list[np.ndarray] = []
+        for q in sols:
+            if not any(apart(q, o) < 1e-3 for o in distinct):
+                distinct.append(q)
+        return distinct, best
+
+    def travel(self, a: np.ndarray, b: np.ndarray) -> float:
+        """How far apart two configurations are: the norm of the joint changes, each in seconds at full speed."""
+        return float(np.linalg.norm((np.asarray(b) - np.asarray(a)) / self.model.max_velocity))
+
+    def _line(self, ow: OpWorld, q_from: np.ndarray, T_from: np.ndarray, T_to: np.ndarray,
+              allowed: Pairs) -> tuple[Optional[np.ndarray], str]:
+        """A checked straight tool line from q_from (at T_from) to T_to; (states, '') or (None, why not)."""
+        pc = self.pc
+        states = motion.straight_line(self._ik_line(ow.checker.robot), self._fk, T_from, T_to, q_from,
+                                      pc.max_joint_step, 2 * pc.ik_position_tolerance)
+        if states is None:
+            return None, "the tool cannot follow the straight line there (IK lost it)"
+        k = motion.check_path(lambda q: ow.checker.is_free(q, allowed), states, ow.radii, pc.collision_check_sweep)
+        if k is not None:
+            hit = ow.checker.contacts(states[min(k + 1, len(states) - 1)], allowed)
+            return None, "blocked: " + (hit[0].describe() if hit else "a collision between checked states")
+        return states, ""
+
+    def _describe_free(self, ow: OpWorld, q: np.ndarray, allowed: Pairs = frozenset()) -> str:
+        hits = ow.checker.contacts(q, allowed)
+        return hits[0].describe() if hits else ""
+
+    # ------------------------------------------------------------------ contact poses
+
+    def _check_reach(self, name: str, what: str, T: np.ndarray) -> None:
+        d = float(np.linalg.norm(T[:3, 3] - self.reach_origin))
+        if d > self.reach:
+            raise ViewselError(f"op {name}: {what} is out of reach: the tool must get to {d:.2f} m from the "
+                               f"arm's {self.reach_joint} axis, the robot reaches {self.reach:.2f} m; move it or "
+                               "robots.construction.base_position")
+
+    def contacts(self, name: str, target: SceneObject, material: SceneObject, site: Site, q_now: np.ndarray,
+                 rng: np.random.Generator) -> Contacts:
+        """Choose grasp and install configurations that work together: reachable, collision-free, with clear approaches."""
+        pc = self.pc
+        d = np.asarray(material.pick_direction, dtype=np.float64)
+        d = d / np.linalg.norm(d)
+        n = np.asarray(target.normal, dtype=np.float64)
+        n = n / np.linalg.norm(n)
+        options = grasp_poses(material)
+        self._check_reach(name, f"the grasp of material '{material.name}'", options[0])
+        self._check_reach(name, f"target '{target.name}'",
+                          target.object2world @ invert_transform(material.object2world) @ options[0])
+        object_in_tool = invert_transform(options[0]) @ material.object2world
+        V, _ = material.mesh_local()
+        radius = float(np.max(np.linalg.norm(transform_points(object_in_tool, V), axis=1)))
+        carry = Clearance(*self._clearances(self.model, pc.collision_margin, pc.collision_check_sweep, self.tool,
+                                            radius))
+        pick = build_world(self.model, self.base2world, self.scene, site, clearance=self.clear_pick)
+        place = None
+        failures: list[tuple[int, str]] = []  # (how far the attempt got, why it stopped)
+        try:
+            allowed_pick = frozenset((link, material.name) for link in self.tool_links)
+            for T_grasp in options:
+                object_in_tool = invert_transform(T_grasp) @ material.object2world
+                T_install = target.object2world @ invert_transform(material.object2world) @ T_grasp
+                if place is not None:
+                    place.close()
+                place = build_world(self.model, self.base2world, self.scene, site, held=material,
+                                    object_in_tool=object_in_tool, tool_frame=self.tool, clearance=carry)
+                held = place.checker
+                allowed_leave = frozenset((material.name, b) for b in held.held_contacts(material.object2world))
+                allowed_install = frozenset((material.name, b) for b in held.held_contacts(target.object2world))
+                back_grasp = -pc.approach_distance * d
+                if held.held_contacts(shifted(material.object2world, back_grasp)):
+                    back_grasp = back_grasp + pc.approach_lift * UP
+                back_place = pc.approach_distance * n
+                if held.held_contacts(shifted(target.object2world, back_place)):
+                    back_place = back_place + pc.approach_lift * UP
+                T_pre_grasp = shifted(T_grasp, -pc.approach_distance * d)
+                T_leave = shifted(T_grasp, back_grasp)
+                T_pre_place = shifted(T_install, back_place)
+
+                grasps, best = self.ik_solutions(pick.checker.robot, T_grasp, q_now, rng)
+                if not grasps:
+                    failures.append((0, f"no IK solution for the grasp within the joint limits ({pc.ik_seeds} "
+                                        f"seeds; closest {best[0] * 1000:.0f} mm / {np.degrees(best[1]):.1f} deg)"))
+                installs: Optional[list] = None
+                install_lines: dict[int, tuple] = {}
+                for q_g in grasps:
+                    if not pick.checker.is_free(q_g, allowed_pick):
+                        failures.append((1, f"the gripper at the grasp collides: "
+                                            f"{self._describe_free(pick, q_g, allowed_pick)}"))
+                        continue
+                    back, msg = self._line(pick, q_g, T_grasp, T_pre_grasp, allowed_pick)
+                    if back is None:
+                        failures.append((2, f"the approach to the grasp is {msg}"))
+                        continue
+                    if not pick.checker.is_free(back[-1]):
+                        failures.append((3, f"the pre-grasp pose collides: {self._describe_free(pick, back[-1])}"))
+                        continue
+                    leave, msg = self._line(place, q_g, T_grasp, T_leave, allowed_leave)
+                    if leave is None:
+                        failures.append((4, f"lifting the element off its support is {msg}"))
+                        continue
+                    if not held.is_free(leave[-1]):
+                        failures.append((5, f"backed off with the element, it collides: "
+                                            f"{self._describe_free(place, leave[-1])}"))
+                        continue
+                    if installs is None:
+                        installs, best = self.ik_solutions(place.checker.robot, T_install, q_g, rng)
+                        if not installs:
+                            failures.append((6, f"no IK solution for the install pose within the joint limits "
+                                                f"({pc.ik_seeds} seeds; closest {best[0] * 1000:.0f} mm / "
+                                                f"{np.degrees(best[1]):.1f} deg)"))
+                    order = sorted(range(len(installs)),
+                                   key=lambda k: self.travel(q_g, installs[k]))
+                    for k in order:
+                        if k not in install_lines:
+                            install_lines[k] = self._install_line(place, installs[k], T_install, T_pre_place,
+                                                                  allowed_install)
+                        back_i, rank, msg = install_lines[k]
+                        if back_i is None:
+                            failures.append((rank, msg))
+                            continue
+                        return Contacts(q_g, back[::-1], leave, installs[k], back_i[::-1], T_grasp, T_install,
+                                        T_pre_place, object_in_tool, allowed_pick, allowed_leave, allowed_install,
+                                        carry)
+        finally:
+            pick.close()
+            if place is not None:
+                place.close()
+        reason = max(failures, key=lambda f: f[0])[1] if failures else "no grasp pose"
+        raise ViewselError(f"op {name}: cannot pick material '{material.name}' and install it at target "
+                           f"'{target.name}': {reason} (clearance {carry.pad * 100:.1f} cm)")
+
+    def _install_line(self, ow: OpWorld, q_i: np.ndarray, T_install: np.ndarray, T_pre_place: np.ndarray,
+                      allowed: Pairs) -> tuple[Optional[np.ndarray], int, str]:
+        """The checked line install -> pre-place from q_i: (states, rank, '') or (None, how far it got, why)."""
+        if not ow.checker.is_free(q_i, allowed):
+            return None, 7, f"the install pose collides: {self._describe_free(ow, q_i, allowed)}"
+        back, msg = self._line(ow, q_i, T_install, T_pre_place, allowed)
+        if back is None:
+            return None, 8, f"the approach to the target is {msg}"
+        if not ow.checker.is_free(back[-1]):
+            return None, 9, f"the pre-place pose collides: {self._describe_free(ow, back[-1])}"
+        return back, 10, ""
+
+    # ------------------------------------------------------------------ one op
+
+    def free_motion(self, name: str, ow: OpWorld, q_from: np.ndarray, q_to: np.ndarray,
+                    rng: np.random.Generator) -> tuple[np.ndarray, int]:
+        """RRT-Connect from q_from to q_to (both free), simplified and interpolated; ((K, J), checks)."""
+        pc = self.pc
+        if np.max(np.abs(q_to - q_from)) < 1e-9:
+            return np.array([q_from, q_to]), 0
+        # the straight joint-space line, where it is free, is what the search and its simplification would end at
+        n = len(motion.motion_states(q_from, q_to, ow.radii, pc.collision_check_sweep))
+        if motion.motion_is_free(ow.checker.is_free, q_from, q_to, ow.radii, pc.collision_check_sweep):
+            return motion.interpolate(np.array([q_from, q_to]), pc.max_joint_step), n
+        try:
+            res = motion.rrt_connect(ow.checker.is_free, q_from, q_to, self.model.lower, self.model.upper,
+                                     ow.radii, pc.collision_check_sweep, pc.time_limit_s,
+                                     int(rng.integers(1, 2**31 - 1)))
+        except motion.PlanningFailed:
+            raise ViewselError(f"op {name}: RRT-Connect found no collision-free path within plan.time_limit_s = "
+                               f"{pc.time_limit_s:g} s; raise the limit or clear the way") from None
+        return motion.interpolate(res.path, pc.max_joint_step), n + res.checks
+
+    def start_check(self, name: str, ow: OpWorld, q: np.ndarray, allowed: Pairs) -> None:
+        if not ow.checker.is_free(q, allowed):
+            raise ViewselError(f"op {name}: the start configuration is in collision: "
+                               f"{self._describe_free(ow, q, allowed)} (closer than the planner's clearance); "
+                               "check robots.construction.home_q_deg and base_position")
+
+    def base_check(self, site: Site) -> None:
+        """The tracked base must not stand inside anything (it does not move, so it is checked once)."""
+        ow = build_world(self.model, self.base2world, self.scene, site, margin=self.pc.collision_margin)
+        try:
+            deep = ow.checker.base_overlaps(self.pc.collision_margin)
+        finally:
+            ow.close()
+        if deep:
+            c = deep[0]
+            raise ViewselError(f"plan: the robot's base ({c.link_a}) overlaps '{c.body_b}' by "
+                               f"{-c.distance * 1000:.0f} mm at robots.construction.base_position "
+                               f"{list(self.cfg.robots.construction.base_position)}; move the base or the object")
+
+
+def _concat(segments: list[Segment]) -> tuple[np.ndarray, list[dict]]:
+    """(K, J) states and op.json's segment records (inclusive state ranges, allowed pairs)."""
+    qs, recs = [], []
+    k = 0
+    for i, s in enumerate(segments):
+        part = s.q if i == 0 else s.q[1:]
+        start = k if i == 0 else k - 1
+        qs.append(part)
+        k += len(part)
+        recs.append({"kind": s.kind, "start": int(start), "end": int(k - 1),
+                     "allowed_contacts": [list(p) for p in sorted(s.allowed)]})
+    return np.concatenate(qs), recs
+
+
+def sample_points_on_mesh(V: np.ndarray, F: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n points uniformly on a triangle mesh's surface (area-weighted triangles, uniform barycentrics): (n, 3)."""
+    if n == 0:
+        return np.zeros((0, 3))
+    tri = np.asarray(V, dtype=np.float64)[np.asarray(F, dtype=np.int64)]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    idx = rng.choice(len(tri), size=n, p=area / area.sum())
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1
+    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+    t = tri[idx]
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+
+
+def trajectory_arrays(model, base2world: np.ndarray, tool: str, q: np.ndarray, material: SceneObject,
+                      held: bool, object_in_tool: Optional[np.ndarray], points: np.ndarray) -> dict:
+    """trajectory.npz's arrays (DESIGN §4); the held element is the last box during a place."""
+    t = motion.time_stamps(q, model.max_velocity)
+    names, center, rotation, extent = model.collision_boxes(q, base2world)
+    names = list(names)
+    K = len(q)
+    if held:
+        object2world = model.frame_pose(tool, q, base2world) @ object_in_tool
+        V, _ = material.mesh_local()
+        lo, hi = V.min(axis=0), V.max(axis=0)
+        c_local = (lo + hi) / 2
+        R = object2world[:, :3, :3]
+        center = np.concatenate([center, (np.einsum("kij,j->ki", R, c_local) + object2world[:, :3, 3])[:, None]], 1)
+        rotation = np.concatenate([rotation, R[:, None]], axis=1)
+        extent = np.concatenate([extent, (hi - lo)[None]], axis=0)
+        names.append(material.name)
+        object_index = len(names) - 1
+    else:
+        # a pick holds nothing: object2world is the material's stored pose at every state
+        object2world = np.broadcast_to(material.object2world, (K, 4, 4)).copy()
+        object_index = -1
+        points = np.zeros((0, 3))
+    return {"joint_names": np.array(model.joint_names), "q": q, "t": t, "base2world": base2world,
+            "box_names": np.array(names), "box_center": center, "box_rotation": rotation, "box_extent": extent,
+            "object_index": np.int64(object_index), "object2world": object2world,
+            "object_points_local": np.asarray(points, dtype=np.float64).reshape(-1, 3)}
+
+
+def nearest_material(target: SceneObject, remaining: list[SceneObject]) -> Optional[SceneObject]:
+    """The stored material of the target's type closest to it (ties by name), or None."""
+    same = [m for m in remaining if m.type == target.type]
+    if not same:
+        return None
+    return min(same, key=lambda m: (round(float(np.linalg.norm(m.object2world[:3, 3] - target.object2world[:3, 3])), 9),
+                                    m.name))
+
+
+class _OpProgress:
+    """One rich progress line per op: name, IK time, planning time, states."""
+
+    def __init__(self, console):
+        from rich.console import Console
+        from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(SpinnerColumn(finished_text="[green]✓"), TextColumn("{task.description}"),
+                                 TimeElapsedColumn(), console=console or Console(stderr=True), transient=False)
+        self.tasks: dict[str, int] = {}
+
+    def __enter__(self):
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.progress.stop()
+
+    def update(self, name: str, text: str, done: bool = False) -> None:
+        if name not in self.tasks:
+            self.tasks[name] = self.progress.add_task(name, total=1)
+        self.progress.update(self.tasks[name], description=f"plan {name}: {text}", completed=1 if done else 0)
+
+
+def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
+    """Plan every op of the run: ``ops/NN_kind_target/{op.json, trajectory.npz, env_ogm.npz}`` and ops/plan.manifest.json."""
+    t0 = time.perf_counter()
+    run_dir = Path(run_dir)
+    scene = load_scene(run_dir)
+    targets = scene.targets
+    if not targets:
+        raise ViewselError(f"{run_dir / 'bim' / SCENE_FILE}: no targets, nothing to plan; add objects to the "
+                           "BIM's Targets layer")
+    bim_grid = scene.env_grid()
+    planner = Planner(cfg, scene, run_dir)
+    model, pc = planner.model, cfg.plan
+    ops_dir = run_dir / "ops"
+    site = Site(list(scene.materials))
+    planner.base_check(site)
+    q_now = planner.home.copy()
+    last: Optional[tuple[SceneObject, Contacts]] = None
+    written: list[Path] = []
+    stats: list[dict] = []
+    camera = {"fov_h": cfg.camera.fov_h, "fov_v": cfg.camera.fov_v, "near": cfg.camera.near, "far": cfg.camera.far}
+    spacing = cfg.extract_bim.sample_spacing
+
+    def write_op(name: str, kind: str, target: SceneObject, material: SceneObject, q: np.ndarray,
+                 segs: list[dict], grid: Grid, object_in_tool, points) -> Path:
+        arrays = trajectory_arrays(model, planner.base2world, planner.tool, q, material, kind == "place",
+                                   object_in_tool, points)
+        op = {"kind": kind, "target": target.name, "material": material.name, "order": int(target.order),
+              "K": int(len(q)), "L": int(len(arrays["box_names"])), "camera": camera,
+              "files": {"trajectory": "trajectory.npz", "env_ogm": GRID_FILE},
+              "robot": {"urdf": model.urdf_path.name, "tool_frame": planner.tool},
+              "segments": segs}
+        out = ops_dir / name
+        with StagedOutputs(out) as st:
+            write_json(st / "op.json", "op", op)
+            write_npz(st / "trajectory.npz", "trajectory", **arrays)
+            save_grid(st / GRID_FILE, grid)
+        written.extend(out / f for f in ("op.json", "trajectory.npz", GRID_FILE))
+        return out
+
+    with _OpProgress(console) as prog:
+        for i, target in enumerate(targets):
+            pick_name = op_name(2 * i + 1, "pick", target.name)
+            place_name = op_name(2 * i + 2, "place", target.name)
+            material = nearest_material(target, site.remaining)
+            if material is None:
+                raise ViewselError(f"op {pick_name}: no material of type '{target.type}' left for target "
+                                   f"'{target.name}'; add one to the BIM's Materials layer")
+            rng_pick = rng_for(cfg.seed, STAGE, pick_name)
+            rng_place = rng_for(cfg.seed, STAGE, place_name)
+
+            # ---- pick
+            prog.update(pick_name, "IK ...")
+            t_ik = time.perf_counter()
+            pick = build_world(model, planner.base2world, scene, site, clearance=planner.clear_pick)
+            try:
+                segments: list[Segment] = []
+                q_free = q_now
+                if last is not None:
+                    prev_target, prev = last
+                    allowed = frozenset((link, prev_target.name) for link in planner.tool_links)
+                    planner.start_check(pick_name, pick, q_now, allowed)
+                    back, msg = planner._line(pick, q_now, prev.T_install, prev.T_pre_place, allowed)
+                    if back is None:
+                        raise ViewselError(f"op {pick_name}: backing off target '{prev_target.name}' {msg}")
+                    segments.append(Segment("retreat", back, allowed))
+                    q_free = back[-1]
+                else:
+                    planner.start_check(pick_name, pick, q_now, frozenset())
+                c = planner.contacts(pick_name, target, material, site, q_free, rng_pick)
+                ik_s = time.perf_counter() - t_ik
+                prog.update(pick_name, f"IK {ik_s:.2f} s, planning ...")
+                t_plan = time.perf_counter()
+                free, checks = planner.free_motion(pick_name, pick, q_free, c.approach_pick[0], rng_pick)
+                segments += [Segment("free", free, frozenset()), Segment("approach", c.approach_pick, c.allowed_pick)]
+            finally:
+                pick.close()
+            q, segs = _concat(segments)
+            plan_s = time.perf_counter() - t_plan
+            grid = site.grid(scene, bim_grid, spacing)
+            write_op(pick_name, "pick", target, material, q, segs, grid, None, None)
+            stats.append({"op": pick_name, "K": int(len(q)), "ik_s": round(ik_s, 3), "plan_s": round(plan_s, 3),
+                          "checks": int(checks), "clearance": round(planner.clear_pick.pad, 4)})
+            prog.update(pick_name, f"IK {ik_s:.2f} s, planning {plan_s:.2f} s, {len(q)} states", done=True)
+            site = Site([m for m in site.remaining if m.name != material.name], list(site.installed))
+
+            # ---- place
+            prog.update(place_name, "planning ...")
+            t_plan = time.perf_counter()
+            place = build_world(model, planner.base2world, scene, site, held=material,
+                                object_in_tool=c.object_in_tool, tool_frame=planner.tool, clearance=c.carry)
+            try:
+                free, checks = planner.free_motion(place_name, place, c.retreat_place[-1], c.approach_place[0],
+                                                   rng_place)
+            finally:
+                place.close()
+            segments = [Segment("retreat", c.retreat_place, c.allowed_leave), Segment("free", free, frozenset()),
+                        Segment("approach", c.approach_place, c.allowed_install)]
+            q, segs = _concat(segments)
+            plan_s = time.perf_counter() - t_plan
+            points = sample_points_on_mesh(*material.mesh_local(), pc.object_points, rng_place)
+            grid = site.grid(scene, bim_grid, spacing)
+            write_op(place_name, "place", target, material, q, segs, grid, c.object_in_tool, points)
+            stats.append({"op": place_name, "K": int(len(q)), "ik_s": 0.0, "plan_s": round(plan_s, 3),
+                          "checks": int(checks), "clearance": round(c.carry.pad, 4)})
+            prog.update(place_name, f"planning {plan_s:.2f} s, {len(q)} states", done=True)
+            site = Site(site.remaining, site.installed + [(target, material)])
+            q_now = q[-1]
+            last = (target, c)
+
+    produced = {p.parent.name for p in written}
+    for old in op_dirs(run_dir):
+        if old.name not in produced:
+            shutil.rmtree(old)
+    wall = time.perf_counter() - t0
+    bim = run_dir / "bim"
+    meshes = sorted({bim / o.mesh for o in scene.objects})
+    write_manifest(ops_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE),
+                   [bim / SCENE_FILE, bim / GRID_FILE, *meshes, model.urdf_path], written, wall,
+                   extra={"ops": stats})
+    ks = ", ".join(str(s["K"]) for s in stats)
+    return (f"plan: {len(stats)} ops for {len(targets)} target(s) -> {ops_dir} (K = {ks}; "
+            f"{wall:.1f} s)")
+

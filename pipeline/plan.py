@@ -25,6 +25,11 @@ of the flat gripper about the picking direction; the first that works).
 The element keeps its pose in the gripper, so the install pose of the tool is
 target2world @ inv(material2world) @ grasp2world.
 
+trajectory.npz (DESIGN §4): for a place the held element is the last box and
+object2world follows the tool; for a pick nothing is held (object_index -1,
+object_points_local (0, 3)) and object2world is the material's stored pose at
+every state. op.json adds ``robot`` (URDF, tool frame) and ``segments``.
+
 Collision clearance: the planner checks motions at states so close that no
 point of the robot or the held element moves more than
 ``plan.collision_check_sweep`` between two, with their shapes grown by half of
@@ -54,7 +59,8 @@ from .ogm import Grid, save_grid
 STAGE = "plan"
 UP = np.array([0.0, 0.0, 1.0])
 
-Pairs = frozenset  # of (moving name, static name): robot link or held element, static body
+Pairs = frozenset
+"""Allowed contacts: (robot link or held element, static body) name pairs."""
 
 
 # --------------------------------------------------------------------------- the site as an op sees it
@@ -83,13 +89,13 @@ class Site:
             out.append((t.name, V, F, t.object2world))
         return out
 
-    def grid(self, scene: Scene, like: Grid, spacing: Optional[float], without: Optional[str] = None) -> Grid:
-        """The op's M(E): surface points of everything standing (the held material left out), on like's lattice."""
-        meshes = [(transform_points(T, V), F) for _, V, F, T in self.static_objects(scene, without)]
+    def grid(self, scene: Scene, like: Grid, spacing: Optional[float]) -> Grid:
+        """The op's M(E): surface points of everything standing, on like's lattice (DESIGN §4)."""
+        meshes = [(transform_points(T, V), F) for _, V, F, T in self.static_objects(scene)]
         return grid_from_meshes(meshes, like=like, spacing=spacing)
 
 
-def site_before(scene: Scene, op_names: list[str], ops: list[dict]) -> list[Site]:
+def site_before(scene: Scene, ops: list[dict]) -> list[Site]:
     """The site at the start of each op, from the ops' kind / target / material records (op.json content)."""
     site = Site(list(scene.materials))
     out = []
@@ -125,7 +131,6 @@ class OpWorld:
     checker: object
     radii: np.ndarray
     """(J,) sweep radii of the robot (with what it carries)."""
-    held: Optional[str] = None
 
     def close(self) -> None:
         self.world.close()
@@ -165,7 +170,7 @@ def build_world(model, base2world: np.ndarray, scene: Scene, site: Site, held: O
             checker = ContactChecker(world, model, base2world, static, pairs, clearance.pad, clearance.pairs,
                                      carried=carried)
             radii = clearance.radii
-        return OpWorld(world, checker, radii, held.name if held is not None else None)
+        return OpWorld(world, checker, radii)
     except BaseException:
         world.close()
         raise
@@ -251,11 +256,11 @@ class Contacts:
 class Planner:
     """Plans the ops of one run (see the module docstring)."""
 
-    def __init__(self, cfg: RunConfig, scene: Scene, run_dir: Path):
+    def __init__(self, cfg: RunConfig, scene: Scene):
         from .robots import load_construction_robot
         from .robots.kinematics import clearances
 
-        self.cfg, self.scene, self.run_dir = cfg, scene, run_dir
+        self.cfg, self.scene = cfg, scene
         pc, rc = cfg.plan, cfg.robots.construction
         self.pc = pc
         self.model = load_construction_robot(cfg)
@@ -618,7 +623,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         raise ViewselError(f"{run_dir / 'bim' / SCENE_FILE}: no targets, nothing to plan; add objects to the "
                            "BIM's Targets layer")
     bim_grid = scene.env_grid()
-    planner = Planner(cfg, scene, run_dir)
+    planner = Planner(cfg, scene)
     model, pc = planner.model, cfg.plan
     ops_dir = run_dir / "ops"
     site = Site(list(scene.materials))

@@ -237,7 +237,7 @@ def _exact_world(run_dir, cfg, k, ops, tr, margin):
 
     scene = load_scene(run_dir)
     model = _model(cfg)
-    site = plan.site_before(scene, [], ops)[k]
+    site = plan.site_before(scene, ops)[k]
     tool = cfg.robots.construction.tool_frame
     held = object_in_tool = None
     if ops[k]["kind"] == "place":

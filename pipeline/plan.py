@@ -467,8 +467,13 @@ class Planner:
             if place is not None:
                 place.close()
         reason = max(failures, key=lambda f: f[0])[1] if failures else "no grasp pose"
+        # the robot's body is named "robot" in these worlds (build_world)
+        folded = "robot/" in reason and ("and robot/" in reason or f" and {material.name} " in reason
+                                         or f"{material.name} and robot/" in reason)
+        hint = ("; the arm folds into itself or the element: it stands too close to the robot, move it (or the "
+                "base) farther away") if folded else ""
         raise ViewselError(f"op {name}: cannot pick material '{material.name}' and install it at target "
-                           f"'{target.name}': {reason} (clearance {carry.pad * 100:.1f} cm)")
+                           f"'{target.name}': {reason} (clearance {carry.pad * 100:.1f} cm){hint}")
 
     def _install_line(self, ow: OpWorld, q_i: np.ndarray, T_install: np.ndarray, T_pre_place: np.ndarray,
                       allowed: Pairs) -> tuple[Optional[np.ndarray], int, str]:

@@ -462,3 +462,12 @@ def test_cli_plan(tmp_path, cli_runner, cli_app):
     assert "plan: 2 ops for 1 target(s)" in res.output
     res = cli_runner.invoke(cli_app, ["plan", str(tmp_path / "nowhere"), "--config", str(config)])
     assert res.exit_code == 2 and "scene file not found" in res.output
+
+
+def test_elements_too_close_to_the_robot_are_named_as_such(tmp_path):
+    from viewsel.pipeline import plan
+
+    run_dir = write_site(tmp_path / "run", wall=False, radius=1.6)
+    with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .*robot/link_3 .*the arm folds into itself or "
+                                           "the element: it stands too close to the robot"):
+        plan.run(run_dir, site_config(tmp_path))

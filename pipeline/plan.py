@@ -74,7 +74,8 @@ class Site:
     installed: list[tuple[SceneObject, SceneObject]] = field(default_factory=list)
     """(target, material) pairs, in installation order; the element is the material's mesh at the target's pose."""
 
-    def static_objects(self, scene: Scene, without: Optional[str] = None) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    def static_objects(self, scene: Scene,
+                       without: Optional[str] = None) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
         """(name, vertices (n, 3) local, faces (m, 3), object2world) of everything standing, less ``without``."""
         out = []
         for o in scene.as_built:

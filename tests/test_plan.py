@@ -1,6 +1,5 @@
 """The plan stage on a small hand-made site: artifacts, clearance re-checked exactly, continuity, targets, errors."""
 
-import json
 import math
 
 import numpy as np

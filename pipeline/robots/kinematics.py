@@ -403,7 +403,10 @@ class RobotModel:
 
     def refine_ik(self, frame: str, target2world: np.ndarray, q: np.ndarray, base2world=None,
                   iterations: int = 20, damping: float = 1e-3) -> np.ndarray:
-        """Damped least-squares Newton steps that bring ``frame`` onto target2world from a nearby q (J,); clipped to the limits."""
+        """Damped least-squares Newton steps that bring ``frame`` onto target2world from a nearby q (J,).
+
+        Each step is clipped to the joint limits; returns the final q (J,).
+        """
         from scipy.spatial.transform import Rotation
 
         q = np.array(q, dtype=np.float64)

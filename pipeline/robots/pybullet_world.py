@@ -606,7 +606,10 @@ class ContactChecker(_Checker):
 
 def _tiers(pairs: Sequence[tuple[str, str]], inflation: dict[tuple[str, str], float],
            max_tiers: int) -> list[tuple[float, list[tuple[str, str]]]]:
-    """Group pairs into at most max_tiers sizes, each sqrt(2) below the last from the largest; a pair goes to the smallest that covers it."""
+    """Group pairs into at most max_tiers sizes, each sqrt(2) below the last from the largest.
+
+    A pair goes to the smallest size that covers its own growth.
+    """
     if not pairs:
         return []
     top = max(inflation[pr] for pr in pairs)

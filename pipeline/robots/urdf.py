@@ -184,7 +184,8 @@ def parse_urdf(path: Path | str) -> Urdf:
         where = f"{path}: joint '{name}'"
         jtype = je.get("type", "")
         if jtype not in MOVABLE_TYPES + ("fixed",):
-            raise ViewselError(f"{where}: joint type '{jtype}' is not supported; use revolute, continuous, prismatic or fixed")
+            raise ViewselError(f"{where}: joint type '{jtype}' is not supported; "
+                               "use revolute, continuous, prismatic or fixed")
         pe, ce = je.find("parent"), je.find("child")
         parent = pe.get("link") if pe is not None else None
         child = ce.get("link") if ce is not None else None

@@ -84,7 +84,7 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
         runner = _Runner(cfg, force, progress, task)
         runner.stage("", "extract-bim", run_dir / RUN_MANIFESTS["extract-bim"],
                      lambda: _module("extract_bim").run(cfg.bim_path, run_dir, cfg))
-        runner.stage("", "plan", run_dir / RUN_MANIFESTS["plan"], lambda: _module("plan").run(run_dir, cfg))
+        runner.stage("", "plan", run_dir / RUN_MANIFESTS["plan"], lambda: _module("plan").run(run_dir, cfg, console=progress.console))
         ops = op_dirs(run_dir)
         if not ops:
             raise ViewselError(f"plan: {run_dir / 'ops'} holds no op folders; check the BIM's targets and materials")

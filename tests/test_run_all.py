@@ -78,7 +78,7 @@ class FakeStages:
                        [bim_dir / "scene.json"], 0.02)
         return "extracted"
 
-    def _plan(self, run_dir, cfg):
+    def _plan(self, run_dir, cfg, console=None):
         self.calls.append(("plan", ""))
         run_dir = Path(run_dir)
         g = empty_grid(np.array([-5.0, -5.0, -0.1]), np.array([5.0, 5.0, 1.0]), 0.1)
@@ -199,7 +199,7 @@ def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monke
 def test_run_level_error_names_the_stage(tmp_path, monkeypatch, cli_runner, cli_app):
     stages = FakeStages()
 
-    def broken_plan(run_dir, cfg):
+    def broken_plan(run_dir, cfg, console=None):
         raise ViewselError("T2: no material of type 'wall_b' left to pick; add one to the Materials layer")
 
     def module(name):

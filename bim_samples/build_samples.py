@@ -12,15 +12,22 @@ study), plus ``configs/case_study.yaml`` and ``configs/scenarios/<name>.yaml``.
 Layout rules the descriptions follow (world metres, floor top at z = 0, the
 tracked base at the origin heading +x, so its A1 axis stands at (-0.2, 0)):
 - elements are 1.2 x 2.4 m timber stud frames (38 x 89 mm plates and studs),
-  upright; targets stand on the floor (centre 1.2 m up), their normal pointing
-  to the robot; materials stand on a rack 20 mm above its bearer (centre
-  1.32 m up), face normal towards A1, picked horizontally;
-- every element centre is 1.4-2.0 m from A1 (materials on an arc of 1.65 m,
-  targets on a line 1.55 m off A1), nothing lies in the base's footprint or
-  within 0.6 m of A1; with every stored frame at >= 1.6 m and the robot
-  carrying its frame 0.3 m back (the approach distance), the carried frame
-  passes inside the stored ones, so no rack blocks the swing;
-- the supervising robots start on free floor, >= 0.5 m from anything.
+  upright and facing A1 (face normal horizontal, pointing at the A1 axis);
+  targets stand on the floor (centre 1.2 m up), materials on a rack 20 mm
+  above its bearer (centre 1.32 m up), picked horizontally away from A1;
+- every element centre is 1.8-2.1 m from A1 (elements stand on arcs of
+  ELEMENT_RADIUS): the KR60-3 grips a frame at its centre, and nearer than
+  that its elbow (link_3) folds into the frame's upper half; the case study's
+  targets form a faceted wall on the arc, ARC_STEP_DEG apart, a GAP between
+  the closest corners of neighbours;
+- nothing lies in the base's footprint or within 0.6 m of A1; walls and
+  columns stand outside SWING_RADIUS of A1 (only the racks and the as-built
+  frames in a target's own wall line come nearer), so the arm's swing from a
+  rack to a target is free;
+- the supervising robots (0.45 m in radius with the arm) have free floor
+  strips STRIP_WIDTH wide 1.5-4 m from A1 (STRIP_RING): in front of every target
+  and, where the frame is a partition (``seen_from: both``), behind it too;
+  they start on free floor, >= 0.5 m from anything.
 """
 
 from __future__ import annotations
@@ -59,23 +66,26 @@ RACK_GAP = 0.02
 """A stored frame stands this far above its rack's bearer and in front of its posts, metres."""
 TARGET_Z = FRAME_HEIGHT / 2.0
 MATERIAL_Z = 0.10 + RACK_GAP + FRAME_HEIGHT / 2.0
-MATERIAL_RADIUS = 1.65
-"""Stored frames stand on an arc of this radius about A1, metres."""
-TARGET_LINE = 1.55
-"""Targets stand on a line this far from A1, metres."""
+ELEMENT_RADIUS = 1.9
+"""Element centres (materials and targets) stand on an arc of this radius about A1, metres."""
+ELEMENT_RADII = (1.8, 2.1)
+"""Distances of an element centre from A1 at which every op was checked to plan (plan stage), metres."""
+FACING_TOLERANCE_DEG = 0.5
+"""A target's normal (a material's reversed picking direction) points at A1 within this, degrees."""
 
 A1_OFFSET = -0.2
 """ROBOTS.md: the arm's A1 axis stands about 0.2 m behind the tracked base's centre."""
 BASE_FOOTPRINT = (1.8, 1.2)
 """Tracked base outline (x, y) incl. the tracks at y = +-0.46 of width 0.28, metres."""
-SHOULDER_HEIGHT = 0.6 + 0.2 + 0.815
-"""A2 above the floor: base top 0.6, pedestal 0.2, A1-to-A2 0.815 (ROBOTS.md)."""
-SHOULDER_FORWARD = 0.35
-WRIST_REACH = 0.85 + math.hypot(0.82, 0.145)
-"""Largest A2-to-wrist-centre distance of the KR60-3 (ROBOTS.md)."""
-WRIST_BEHIND_TCP = 0.17 + 0.15
-"""Wrist centre to the gripper's contact face: flange 0.17 m plus gripper 0.15 m."""
 SUPERVISOR_CLEARANCE = 0.5
+"""A supervising robot starts at least this far from anything, metres."""
+STRIP_WIDTH = 1.5
+"""Width of the free floor strips the supervising robots get, metres."""
+STRIP_RING = (1.5, 4.0)
+"""Distances from A1 between which the strips must lie, metres."""
+SWING_RADIUS = 2.6
+"""Walls and columns stand outside this distance of A1, metres: the carried frame's corners sweep out to about
+sqrt(2.1^2 + 0.6^2) = 2.2 m, plus the gripper, the approach and a margin."""
 
 WALL = 0.15
 WALL_HEIGHT = 3.0
@@ -91,10 +101,27 @@ def a1_of(base_xy, yaw_deg=0.0) -> np.ndarray:
 A1 = a1_of((0.0, 0.0))
 
 
-def polar(angle_deg: float, radius: float = MATERIAL_RADIUS) -> tuple[float, float]:
+def polar(angle_deg: float, radius: float = ELEMENT_RADIUS) -> tuple[float, float]:
     """World (x, y) at angle_deg (from +x, counter-clockwise) and radius about A1 of the base at the origin."""
     a = math.radians(angle_deg)
     return (round(A1[0] + radius * math.cos(a), 6), round(A1[1] + radius * math.sin(a), 6))
+
+
+def arc_step_deg(radius: float = ELEMENT_RADIUS, gap: float = GAP) -> float:
+    """Angle about A1 between neighbouring frames on an arc, facing A1, whose closest corners are gap apart, degrees.
+
+    Two frames at +-x about their bisector come closest at the corners of the faces towards A1, each
+    (R - t/2) sin x - (L/2) cos x from the bisector (R the arc's radius, t the thickness, L the length);
+    twice that is the gap, so x = atan2(L/2, R - t/2) + asin(gap / (2 hypot(R - t/2, L/2))).
+    """
+    r, h = radius - FRAME_THICKNESS / 2, FRAME_LENGTH / 2
+    return 2.0 * math.degrees(math.atan2(h, r) + math.asin(gap / (2.0 * math.hypot(r, h))))
+
+
+ARC_STEP_DEG = arc_step_deg()
+"""Angle between the case study's neighbouring targets (36.3 deg for a 15 mm gap at 1.9 m)."""
+WALL_LINE_Y = round(A1[1] + ELEMENT_RADIUS, 6)
+"""The wall line of a target straight in front of A1's foot (at 90 deg): its centre plane, world y."""
 
 
 def room(x0, y0, x1, y1, height=WALL_HEIGHT, skip=()) -> list[tuple]:
@@ -107,43 +134,51 @@ def room(x0, y0, x1, y1, height=WALL_HEIGHT, skip=()) -> list[tuple]:
 
 
 def partition_west(length=1.8, height=FRAME_HEIGHT) -> tuple:
-    """An as-built partition on the target line, ending a gap short of the west edge of a target at A1's foot."""
+    """An as-built partition in the wall line of the target at 90 deg, ending a gap short of the target's west edge."""
     x1 = A1[0] - FRAME_LENGTH / 2 - GAP
-    y = A1[1] + TARGET_LINE
-    return ("partition_west", round(x1 - length, 6), y - FRAME_THICKNESS / 2, round(x1, 6), y + FRAME_THICKNESS / 2,
-            height)
+    y = WALL_LINE_Y
+    return ("partition_west", round(x1 - length, 6), round(y - FRAME_THICKNESS / 2, 6), round(x1, 6),
+            round(y + FRAME_THICKNESS / 2, 6), height)
 
 
-def target_at(name, dx=0.0, order=1) -> dict:
-    """A target on the target line, dx along it from A1's foot, facing the robot (normal -y)."""
-    return {"name": name, "xy": (round(A1[0] + dx, 6), round(A1[1] + TARGET_LINE, 6)), "normal": (0.0, -1.0, 0.0),
+def target_at(name, angle_deg=90.0, order=1, radius=ELEMENT_RADIUS) -> dict:
+    """A target standing on the floor on the arc about A1 at angle_deg, facing A1."""
+    x, y = polar(angle_deg, radius)
+    n = np.array([A1[0] - x, A1[1] - y])
+    n /= np.linalg.norm(n)
+    return {"name": name, "xy": (x, y), "normal": (round(float(n[0]), 9) + 0.0, round(float(n[1]), 9) + 0.0, 0.0),
             "order": order}
 
 
 def exterior_line(x0, x1) -> list[tuple]:
-    """Exterior wall segments on the target line from x0 to x1, leaving the gap the target fills."""
-    y = A1[1] + TARGET_LINE
+    """Exterior wall segments in the wall line of the target at 90 deg from x0 to x1, leaving the gap it fills."""
+    y = WALL_LINE_Y
     ga, gb = A1[0] - FRAME_LENGTH / 2 - GAP, A1[0] + FRAME_LENGTH / 2 + GAP
-    t = FRAME_THICKNESS / 2
-    return [("exterior_wall_west", x0, y - t, round(ga, 6), y + t, FRAME_HEIGHT),
-            ("exterior_wall_east", round(gb, 6), y - t, x1, y + t, FRAME_HEIGHT)]
+    y0, y1 = round(y - FRAME_THICKNESS / 2, 6), round(y + FRAME_THICKNESS / 2, 6)
+    return [("exterior_wall_west", x0, y0, round(ga, 6), y1, FRAME_HEIGHT),
+            ("exterior_wall_east", round(gb, 6), y0, x1, y1, FRAME_HEIGHT)]
 
 
 # --------------------------------------------------------------------------- the scenes
 
-_SE_NORTH = round(A1[1] + TARGET_LINE + FRAME_THICKNESS / 2, 6)  # the floor ends at the exterior wall's outer face
-_SE_INNER = round(A1[1] + TARGET_LINE - FRAME_THICKNESS / 2, 6)  # the side walls end at its inner face
+_SE_NORTH = round(WALL_LINE_Y + FRAME_THICKNESS / 2, 6)  # the floor ends at the exterior wall's outer face
+_SE_INNER = round(WALL_LINE_Y - FRAME_THICKNESS / 2, 6)  # the side walls end at its inner face
 _SP2_ROOM = (-4.2, -3.8, 3.8, 3.8)
+_L_FLOOR = {"rects": [(-4.2, -3.8, 1.8, 3.8), (1.8, -1.8, 3.8, 3.8)]}
+_L_WALLS = [("wall_west", -4.2, -3.8, -4.05, 3.8, WALL_HEIGHT), ("wall_north", -4.05, 3.65, 3.8, 3.8, WALL_HEIGHT),
+            ("wall_east", 3.65, -1.8, 3.8, 3.65, WALL_HEIGHT), ("wall_notch_north", 1.95, -1.8, 3.65, -1.65, WALL_HEIGHT),
+            ("wall_notch_west", 1.8, -3.8, 1.95, -1.8, WALL_HEIGHT), ("wall_south", -4.05, -3.8, 1.8, -3.65, WALL_HEIGHT),
+            ("wall_stub", 2.2, 2.0, 2.35, 3.65, WALL_HEIGHT), partition_west()]
 
 SCENES: dict[str, dict] = {
     "case_study": {
-        "title": "Case study (paper §5): three wall frames installed side by side in one wall line",
+        "title": "Case study (paper §5): three wall frames installed side by side, a faceted wall on an arc about the robot",
         "formats": {"3dm": "mm", "ifc": "mm", "yaml": "m"},
         "floor": {"rects": [(-4.5, -4.0, 4.5, 4.0)], "holes": [(3.4, -1.0, 4.2, -0.2)]},
         "walls": [("wall_north", -4.5, 3.85, 4.5, 4.0, WALL_HEIGHT), ("wall_east", 4.35, -4.0, 4.5, 3.85, WALL_HEIGHT)],
         "columns": [("column_sw", -3.0, -2.8), ("column_ne", 3.0, 2.8)],
-        "targets": [target_at("T1", -(FRAME_LENGTH + GAP), 1), target_at("T2", 0.0, 2),
-                    target_at("T3", FRAME_LENGTH + GAP, 3)],
+        "targets": [target_at("T1", 90.0 + ARC_STEP_DEG, 1), target_at("T2", 90.0, 2),
+                    target_at("T3", 90.0 - ARC_STEP_DEG, 3)],
         "materials": [{"name": "M1", "xy": polar(-90)}, {"name": "M2", "xy": polar(-145)},
                       {"name": "M3", "xy": polar(-35)}],
         "fleet": [("sr1", (-2.0, -3.0)), ("sr2", (2.0, 3.0))],
@@ -166,8 +201,8 @@ SCENES: dict[str, dict] = {
     },
     "Sp-3": {
         "title": "Space constraints (paper §6.1): partition frame, smallest floor",
-        "floor": {"rects": [(-3.2, -3.4, 2.8, 3.4)]},
-        "walls": room(-3.2, -3.4, 2.8, 3.4) + [partition_west()],
+        "floor": {"rects": [(-3.2, -3.0, 2.8, 3.7)]},
+        "walls": room(-3.2, -3.0, 2.8, 3.7) + [partition_west()],
         "targets": [target_at("T1")],
         "materials": [{"name": "M1", "xy": polar(30)}],
         "fleet": [("sr1", (-1.8, -2.2)), ("sr2", (1.6, -2.2))],
@@ -178,6 +213,7 @@ SCENES: dict[str, dict] = {
         "walls": room(-4.7, -4.5, 4.3, _SE_INNER, FRAME_HEIGHT, skip=("north",)) + exterior_line(-4.7, 4.3),
         "targets": [target_at("T1")],
         "materials": [{"name": "M1", "xy": polar(20)}],
+        "seen_from": "inside",
         "fleet": [("sr1", (-1.8, -2.5)), ("sr2", (1.8, -2.5))],
     },
     "Se-2": {
@@ -186,6 +222,7 @@ SCENES: dict[str, dict] = {
         "walls": room(-3.4, -3.3, 3.0, _SE_INNER, FRAME_HEIGHT, skip=("north",)) + exterior_line(-3.4, 3.0),
         "targets": [target_at("T1")],
         "materials": [{"name": "M1", "xy": polar(20)}],
+        "seen_from": "inside",
         "fleet": [("sr1", (-1.6, -2.3)), ("sr2", (1.6, -2.3))],
     },
     "P-1": {
@@ -214,23 +251,17 @@ SCENES: dict[str, dict] = {
     },
     "L-1": {
         "title": "Environmental complexity (paper §6.3): L-shaped room with a partition and a wall stub",
-        "floor": {"rects": [(-4.2, -3.8, 1.8, 3.8), (1.8, -1.8, 3.8, 3.8)]},
-        "walls": [("wall_west", -4.2, -3.8, -4.05, 3.8, WALL_HEIGHT), ("wall_north", -4.05, 3.65, 3.8, 3.8, WALL_HEIGHT),
-                  ("wall_east", 3.65, -1.8, 3.8, 3.65, WALL_HEIGHT), ("wall_notch_north", 1.95, -1.8, 3.65, -1.65, WALL_HEIGHT),
-                  ("wall_notch_west", 1.8, -3.8, 1.95, -1.8, WALL_HEIGHT), ("wall_south", -4.05, -3.8, 1.8, -3.65, WALL_HEIGHT),
-                  ("wall_stub", 2.2, 2.0, 2.35, 3.65, WALL_HEIGHT), partition_west()],
+        "floor": _L_FLOOR,
+        "walls": _L_WALLS,
         "targets": [target_at("T1")],
         "materials": [{"name": "M1", "xy": polar(30)}],
         "fleet": [("sr1", (-1.8, -2.4)), ("sr2", (1.2, -2.6))],
     },
     "L-2": {
         "title": "Environmental complexity (paper §6.3): L-1 with three more partition frames that occlude",
-        "floor": {"rects": [(-4.2, -3.8, 1.8, 3.8), (1.8, -1.8, 3.8, 3.8)]},
-        "walls": [("wall_west", -4.2, -3.8, -4.05, 3.8, WALL_HEIGHT), ("wall_north", -4.05, 3.65, 3.8, 3.8, WALL_HEIGHT),
-                  ("wall_east", 3.65, -1.8, 3.8, 3.65, WALL_HEIGHT), ("wall_notch_north", 1.95, -1.8, 3.65, -1.65, WALL_HEIGHT),
-                  ("wall_notch_west", 1.8, -3.8, 1.95, -1.8, WALL_HEIGHT), ("wall_south", -4.05, -3.8, 1.8, -3.65, WALL_HEIGHT),
-                  ("wall_stub", 2.2, 2.0, 2.35, 3.65, WALL_HEIGHT), partition_west()],
-        "partition_frames": [("partition_frame_1", (-1.6, 2.9), 0.0), ("partition_frame_2", (-0.385, 2.9), 0.0),
+        "floor": _L_FLOOR,
+        "walls": _L_WALLS,
+        "partition_frames": [("partition_frame_1", (-1.7, 2.8), 90.0), ("partition_frame_2", (1.3, 2.85), 90.0),
                              ("partition_frame_3", (-2.6, -1.8), 90.0)],
         "targets": [target_at("T1")],
         "materials": [{"name": "M1", "xy": polar(30)}],
@@ -240,7 +271,9 @@ SCENES: dict[str, dict] = {
 """One description per scene. Walls: (name, x0, y0, x1, y1, height) standing on the floor; columns: (name, x, y)
 of a 0.3 m square column as high as the walls; partition frames: (name, (x, y), yaw in degrees) of as-built stud
 frames; targets: name, (x, y) centre, normal, order; materials: name, (x, y) centre, standing on a rack with their
-face normal towards A1. All scenes put the tracked base at the origin with yaw 0."""
+face normal towards A1; seen_from: ``both`` (a partition frame, the default: the floor goes on behind it) or
+``inside`` (an exterior wall frame: the floor ends at its outer face). All scenes put the tracked base at the
+origin with yaw 0."""
 
 
 # --------------------------------------------------------------------------- from a description to objects
@@ -352,46 +385,83 @@ def _footprint(obj: Obj):
     return MultiPoint(v[:, :2]).convex_hull
 
 
+def _beyond(point, direction, start: float, half_width: float, depth: float = 50.0):
+    """The strip straight beyond a face: from point + start * direction on along direction (2,), half_width to
+    either side of the line through point along it."""
+    from shapely.geometry import Polygon
+
+    d = np.asarray(direction, dtype=float)[:2]
+    d /= np.linalg.norm(d)
+    t = half_width * np.array([-d[1], d[0]])
+    p0 = np.asarray(point, dtype=float)[:2] + start * d
+    return Polygon([p0 - t, p0 + t, p0 + t + depth * d, p0 - t + depth * d])
+
+
 def check_design(name: str, desc: dict, objs: list[Obj]) -> None:
     """Raise AssertionError where the scene breaks a layout rule of the module docstring."""
     from shapely.geometry import Point, box
+    from shapely.ops import unary_union
 
     from viewsel.pipeline.bim.floor import floor_polygons
 
     base = box(-BASE_FOOTPRINT[0] / 2, -BASE_FOOTPRINT[1] / 2, BASE_FOOTPRINT[0] / 2, BASE_FOOTPRINT[1] / 2)
     a1 = Point(*A1)
     solid = [o for o in objs if o.attrs.get("role") != "floor"]
+    fps = {o.name: _footprint(o) for o in solid}
     for o in solid:
-        fp = _footprint(o)
-        assert not fp.intersects(base), f"{name}: {o.name} overlaps the tracked base"
-        assert fp.distance(a1) >= 0.6, f"{name}: {o.name} is within 0.6 m of A1"
+        assert not fps[o.name].intersects(base), f"{name}: {o.name} overlaps the tracked base"
+        assert fps[o.name].distance(a1) >= 0.6, f"{name}: {o.name} is within 0.6 m of A1"
+    lo, hi = ELEMENT_RADII
     for o in (x for x in objs if x.layer in ("material", "target")):
         centre = o.object2world[:3, 3]
         d = float(np.hypot(*(centre[:2] - A1)))
-        assert 1.4 <= d <= 2.0, f"{name}: {o.name} is {d:.2f} m from A1, outside 1.4-2.0 m"
+        # the planner grips a frame at its centre: nearer, the elbow folds into the frame; farther, out of reach
+        assert lo - 1e-6 <= d <= hi + 1e-6, f"{name}: {o.name} is {d:.2f} m from A1, outside {lo}-{hi} m"
         assert centre[2] <= 1.6, f"{name}: {o.name}'s centre is {centre[2]:.2f} m high"
-        approach = np.asarray(o.attrs["pick_direction"]) if o.layer == "material" else -np.asarray(o.attrs["normal"])
-        tcp = centre - FRAME_THICKNESS / 2 * approach
-        for backoff in (0.0, 0.3):
-            wrist = tcp - (WRIST_BEHIND_TCP + backoff) * approach
-            horiz = float(np.hypot(*(wrist[:2] - A1)))
-            reach = math.hypot(horiz - SHOULDER_FORWARD, wrist[2] - SHOULDER_HEIGHT)
-            assert 0.5 <= reach <= 0.92 * WRIST_REACH, f"{name}: {o.name} needs a wrist reach of {reach:.2f} m"
-    stored = {o.name: _footprint(o) for o in objs if o.layer == "material"}
+        assert o.object2world[2, 2] > 1 - 1e-9, f"{name}: {o.name} does not stand upright"
+        facing = -np.asarray(o.attrs["pick_direction"]) if o.layer == "material" else np.asarray(o.attrs["normal"])
+        to_a1 = np.append(A1 - centre[:2], 0.0) / d
+        off = math.degrees(math.acos(min(1.0, float(np.dot(facing, to_a1)) / float(np.linalg.norm(facing)))))
+        assert abs(facing[2]) < 1e-9 and off <= FACING_TOLERANCE_DEG, f"{name}: {o.name} faces {off:.1f} deg off A1"
+    stored = {o.name for o in objs if o.layer == "material"}
     for i, a in enumerate(solid):
         for b in solid[i + 1:]:
             pair = {a.name, b.name}
             if any(pair == {m, f"rack_{m}"} for m in stored):
                 continue
-            overlap = _footprint(a).intersection(_footprint(b)).area
+            overlap = fps[a.name].intersection(fps[b.name]).area
             assert overlap < 1e-6, f"{name}: {a.name} and {b.name} overlap"
+    targets = [o for o in objs if o.layer == "target"]
+    for t in targets:
+        for o in solid:
+            if o is not t:
+                gap = fps[t.name].distance(fps[o.name])
+                assert gap >= GAP - 1e-6, f"{name}: {t.name} stands {1e3 * gap:.1f} mm from {o.name}, less than GAP"
+    wall_line = {o.name for o in solid if o.layer == "as_built"
+                 and any(fps[o.name].distance(fps[t.name]) <= GAP + 1e-3 for t in targets)}
+    for o in solid:
+        if o.layer == "as_built" and o.name not in wall_line and not o.name.startswith("rack_"):
+            d = fps[o.name].distance(a1)
+            assert d >= SWING_RADIUS, f"{name}: {o.name} stands {d:.2f} m from A1, in the arm's swing"
     floor = floor_polygons([o.world_mesh() for o in objs if o.attrs.get("role") == "floor"], 0.01)
+    free = unary_union(floor).difference(unary_union(list(fps.values()) + [base]))
+    # centres of discs STRIP_WIDTH across that fit on free floor, where a supervising robot can stand and turn
+    strips = free.buffer(-STRIP_WIDTH / 2).intersection(a1.buffer(STRIP_RING[1]).difference(a1.buffer(STRIP_RING[0])))
+    for t in targets:
+        c, n = t.object2world[:2, 3], np.asarray(t.attrs["normal"])
+        front = _beyond(c, n, FRAME_THICKNESS / 2, FRAME_LENGTH / 2)
+        behind = _beyond(c, -n, FRAME_THICKNESS / 2, FRAME_LENGTH / 2)
+        assert not strips.intersection(front).is_empty, f"{name}: no free floor strip in front of {t.name}"
+        if desc.get("seen_from", "both") == "both":
+            assert not strips.intersection(behind).is_empty, f"{name}: no free floor strip behind {t.name}"
+        else:
+            assert unary_union(floor).intersection(behind).area < 1e-6, f"{name}: the floor goes on behind {t.name}"
     for rid, (x, y) in desc["fleet"]:
         p = Point(x, y)
         assert any(poly.contains(p) for poly in floor), f"{name}: {rid} starts off the floor"
         assert p.distance(base) >= SUPERVISOR_CLEARANCE, f"{name}: {rid} starts next to the tracked base"
         for o in solid:
-            assert _footprint(o).distance(p) >= SUPERVISOR_CLEARANCE, f"{name}: {rid} starts {o.name}'s side"
+            assert fps[o.name].distance(p) >= SUPERVISOR_CLEARANCE, f"{name}: {rid} starts {o.name}'s side"
 
 
 # --------------------------------------------------------------------------- writers

@@ -1,4 +1,4 @@
-# viewsel run config: Case study (paper §5): three wall frames installed side by side in one wall line
+# viewsel run config: Case study (paper §5): three wall frames installed side by side, a faceted wall on an arc about the robot
 # Written by bim_samples/build_samples.py from the scene's description (robot base and fleet
 # fit the scene's layout); edit the description there and rebuild. Keys: `viewsel config-schema`.
 name: case_study

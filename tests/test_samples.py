@@ -1,6 +1,7 @@
 """Tests of the sample BIMs: each extracts, the case study's three formats agree, the builder makes the committed files."""
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -55,10 +56,23 @@ def test_case_study_has_three_frames_on_a_rack_and_a_floor(case_study_runs):
         assert len(f) == 6 * 12
         assert np.allclose(v.max(axis=0) - v.min(axis=0), [1.2, 0.089, 2.4], atol=1e-5)
         assert abs(o.object2world[2, 2]) == pytest.approx(1.0)
-    # the three targets stand side by side in one line, each on the floor
-    xs = sorted(t.position[0] for t in scene.targets)
-    assert np.allclose(np.diff(xs), 1.215) and {round(t.position[1], 6) for t in scene.targets} == {1.55}
-    assert all(t.mesh_world()[0][:, 2].min() == pytest.approx(0.0, abs=1e-6) for t in scene.targets)
+    # the three targets stand side by side, a faceted wall on an arc about A1 facing it, each on the floor
+    a1 = np.array([-0.2, 0.0])
+    for t in scene.targets:
+        to_a1 = (a1 - t.position[:2]) / np.linalg.norm(a1 - t.position[:2])
+        assert np.linalg.norm(t.position[:2] - a1) == pytest.approx(1.9, abs=1e-5)
+        assert np.allclose(t.normal, [*to_a1, 0.0], atol=1e-6)
+        assert t.mesh_world()[0][:, 2].min() == pytest.approx(0.0, abs=1e-6)
+    offsets = [t.position[:2] - a1 for t in scene.targets]
+    angles = [math.degrees(math.atan2(d[1], d[0])) for d in offsets]
+    assert angles[0] > angles[1] > angles[2] and angles[1] == pytest.approx(90.0)
+    from shapely.geometry import MultiPoint
+
+    feet = [MultiPoint(t.mesh_world()[0][:, :2]).convex_hull for t in scene.targets]
+    # neighbours leave a real 15 mm gap at their closest corners, and none overlaps another
+    assert feet[0].distance(feet[1]) == pytest.approx(0.015, abs=1e-4)
+    assert feet[1].distance(feet[2]) == pytest.approx(0.015, abs=1e-4)
+    assert feet[0].distance(feet[2]) > 1.0
 
 
 def test_case_study_formats_agree(case_study_runs):
@@ -154,3 +168,37 @@ def test_committed_samples_are_small_and_name_no_machine_path():
         data = p.read_bytes()
         for root in roots:
             assert root.encode() not in data and root.encode("utf-16-le") not in data, p
+
+
+def _breaks(b, name, **changes):
+    """The AssertionError check_design raises for scene ``name`` with some description keys replaced, or None."""
+    desc = {**b.SCENES[name], **changes}
+    try:
+        b.check_design(name, desc, b.expand(name, desc))
+    except AssertionError as e:
+        return str(e)
+    return None
+
+
+def test_check_design_accepts_every_sample_and_rejects_layouts_that_do_not_plan():
+    b = _builder()
+    for name, desc in b.SCENES.items():
+        assert _breaks(b, name) is None, name
+    # nearer than 1.8 m the KR60-3 folds its elbow into the frame (the old 1.55-1.65 m layouts)
+    assert "outside 1.8-2.1 m" in _breaks(b, "Sp-1", materials=[{"name": "M1", "xy": b.polar(30, 1.65)}])
+    assert "outside 1.8-2.1 m" in _breaks(b, "Sp-1", targets=[b.target_at("T1", 90.0, 1, 2.3)])
+    tilted = {**b.target_at("T1"), "normal": (0.1, -1.0, 0.0)}
+    assert "deg off A1" in _breaks(b, "Sp-1", targets=[tilted])
+    # case-study neighbours: a step a little smaller leaves less than the gap, 35.5 deg makes the corners overlap
+    def wall(step):
+        return [b.target_at("T1", 90 + step, 1), b.target_at("T2", 90, 2), b.target_at("T3", 90 - b.ARC_STEP_DEG, 3)]
+
+    assert "less than GAP" in _breaks(b, "case_study", targets=wall(b.ARC_STEP_DEG - 0.15))
+    assert "T1 and T2 overlap" in _breaks(b, "case_study", targets=wall(35.5))
+    # a column where the carried frame swings from the rack to the target
+    assert "in the arm's swing" in _breaks(b, "case_study", columns=[("column_x", 1.6, 1.6)])
+    # a partition frame needs floor behind it for the supervising robots; an exterior one must have none
+    small = (-3.2, -3.0, 2.8, 3.4)
+    assert "strip behind T1" in _breaks(b, "Sp-3", floor={"rects": [small]}, walls=b.room(*small) + [b.partition_west()])
+    assert "floor goes on behind" in _breaks(b, "Se-2", floor={"rects": [(-3.4, -3.3, 3.0, 3.5)]})
+    assert "starts" in _breaks(b, "Sp-1", fleet=[("sr1", (0.0, -0.8)), ("sr2", (1.8, -2.2))])

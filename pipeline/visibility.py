@@ -230,8 +230,12 @@ def select(inputs: OpInputs, cfg: RunConfig, on_state: Optional[Callable[[int], 
 # --------------------------------------------------------------------------- the stage
 
 
-def run(op_dir: Path, cfg: RunConfig, show_progress: bool = True) -> str:
-    """`viewsel visibility OP_DIR`: write selection.json, visibility.npz and visibility.manifest.json; returns a summary line."""
+def run(op_dir: Path, cfg: RunConfig, show_progress: bool = True, console=None) -> str:
+    """`viewsel visibility OP_DIR`: write selection.json, visibility.npz and visibility.manifest.json; returns a summary line.
+
+    A progress bar over the camera views shows on ``console`` (a rich Console; default: stderr) unless
+    ``show_progress`` is False; pass run-all's console so the bar nests in its display.
+    """
     t0 = time.perf_counter()
     op_dir = Path(op_dir)
     inputs = OpInputs(op_dir)
@@ -241,7 +245,8 @@ def run(op_dir: Path, cfg: RunConfig, show_progress: bool = True) -> str:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-        with Progress(*columns, console=Console(stderr=True), transient=True) as progress:
+        with Progress(*columns, console=console if console is not None else Console(stderr=True),
+                      transient=True) as progress:
             task = progress.add_task(f"visibility {op_dir.name}: camera views ({n_cams} cameras x {inputs.K} states)",
                                      total=n_cams * inputs.K)
             selection, arrays = select(inputs, cfg, on_state=lambda i: progress.advance(task, n_cams))

@@ -14,9 +14,10 @@ so the large environment grid is never copied per state.
 Casters (``make_caster(name, grid)``):
 
 - ``open3d`` (fast, the default): the exposed faces of the occupied voxels
-  (faces between an occupied and a free voxel) as triangles in an Open3D
-  ``RaycastingScene``; each triangle knows its voxel, so the first triangle a
-  ray meets names the first occupied voxel it enters. One static scene holds
+  (faces between an occupied and a free voxel, merged into runs along a row)
+  as triangles in an Open3D ``RaycastingScene``; each quad knows its run of
+  voxels, so the first triangle a ray meets, and where along the run it meets
+  it, name the first occupied voxel it enters. One static scene holds
   M(E); the extra voxels of a state get their own small scene and the nearer of
   the two hits wins. Triangles are built in voxel units relative to the grid
   origin, so their corners are small integers, exact in float32.

@@ -205,8 +205,9 @@ so it never draws over run-all's own progress display)."""
 class _LazyProgress:
     """A rich progress bar on stderr that appears only for long sampling, and only on a terminal."""
 
-    def __init__(self, total: int):
+    def __init__(self, total: int, console=None):
         self.total = total
+        self.console = console
         self._progress = None
         self._task = None
 
@@ -219,7 +220,7 @@ class _LazyProgress:
             from rich.console import Console
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-            console = Console(stderr=True)
+            console = self.console if self.console is not None else Console(stderr=True)
             if not console.is_terminal:
                 return
             self._progress = Progress(TextColumn("sample-poses"), BarColumn(), MofNCompleteColumn(),
@@ -233,8 +234,12 @@ class _LazyProgress:
             self._progress.stop()
 
 
-def run(op_dir: Path, cfg: RunConfig) -> str:
-    """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``."""
+def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
+    """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``.
+
+    A progress bar shows for long sampling on ``console`` (a rich Console; default: stderr); pass run-all's
+    console so the bar nests in its display.
+    """
     from .robots import load_supervising_robot, planar_base2world
 
     t0 = time.perf_counter()
@@ -265,7 +270,7 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
     kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     n_kept = drawn = n_drawn = 0
     rejected = {"too_low": 0, "self": 0, "angle": 0}
-    progress = _LazyProgress(sc.n_poses)
+    progress = _LazyProgress(sc.n_poses, console)
     try:
         while n_kept < sc.n_poses and drawn < sc.max_draws:
             b = min(sc.batch_size, sc.max_draws - drawn)

@@ -200,6 +200,42 @@ def read_ply(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
+_PLY_TYPES = {"char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1", "short": "<i2", "ushort": "<u2",
+              "int16": "<i2", "uint16": "<u2", "int": "<i4", "uint": "<u4", "int32": "<i4", "uint32": "<u4",
+              "float": "<f4", "float32": "<f4", "double": "<f8", "float64": "<f8"}
+
+
+def read_ply_vertices(path: Path | str) -> np.ndarray:
+    """The vertices (n, 3) float64 of a PLY, without importing trimesh where it is binary little-endian with the
+    vertex element first (as ``write_ply`` writes it); any other PLY goes through ``read_ply``."""
+    path = Path(path)
+    if not path.exists():
+        raise _missing(path, "mesh", "re-run extract-bim")
+    data = path.read_bytes()
+    end = data.find(b"end_header\n")
+    lines = data[:max(end, 0)].decode("ascii", "replace").splitlines()
+    if end < 0 or "format binary_little_endian 1.0" not in lines:
+        return read_ply(path)[0]
+    fields, n, in_vertex = [], None, False
+    for line in lines:
+        words = line.split()
+        if words[:1] == ["element"]:
+            if n is not None:
+                break
+            if words[1:2] != ["vertex"]:
+                return read_ply(path)[0]
+            n, in_vertex = int(words[2]), True
+        elif in_vertex and words[:1] == ["property"]:
+            if words[1] == "list" or words[1] not in _PLY_TYPES:
+                return read_ply(path)[0]
+            fields.append((words[2], _PLY_TYPES[words[1]]))
+    names = [f for f, _ in fields]
+    if n is None or not {"x", "y", "z"} <= set(names):
+        return read_ply(path)[0]
+    rec = np.frombuffer(data, dtype=np.dtype(fields), count=n, offset=end + len(b"end_header\n"))
+    return np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
+
+
 # --------------------------------------------------------------------------- staged, all-or-nothing outputs
 
 

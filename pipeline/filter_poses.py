@@ -55,9 +55,12 @@ def coverage_masks(points: np.ndarray, cam2world: np.ndarray, fov_h: float, fov_
     M = len(cam2world)
     packed = np.zeros((M, -(-P // 8)), dtype=np.uint8)
     sub = None if columns is None else np.zeros((M, -(-len(columns) // 8)), dtype=np.uint8)
-    batch = max(1, MAX_BATCH_ENTRIES // max(P, 1))
+    # boxes that stand still repeat their corners at every state: test each distinct point once
+    unique, inverse = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    batch = max(1, MAX_BATCH_ENTRIES // max(len(unique), 1))
     for s in range(0, M, batch):
-        mask = geometry.in_view(points, cam2world[s:s + batch], fov_h, fov_v, near, far)
+        mask = geometry.in_view(unique, cam2world[s:s + batch], fov_h, fov_v, near, far)[:, inverse]
         packed[s:s + batch] = pack_masks(mask)
         if sub is not None:
             sub[s:s + batch] = pack_masks(mask[:, columns])
@@ -86,14 +89,31 @@ def _band_columns(grid: ogm.Grid, z0: float, z1: float) -> np.ndarray:
     return grid.occupied[:, :, k0:k1 + 1].any(axis=2)
 
 
-def _near_any(base_xy: np.ndarray, points_xy: np.ndarray, radius: float) -> np.ndarray:
-    """(M,) bool: which bases have one of the points (n, 2) within ``radius`` in the plane."""
-    if len(points_xy) == 0 or len(base_xy) == 0:
-        return np.zeros(len(base_xy), dtype=bool)
-    from scipy.spatial import cKDTree
+def _disk_hits(base_xy: np.ndarray, columns: np.ndarray, grid: ogm.Grid, radius: float) -> np.ndarray:
+    """(M,) bool: which bases (M, 2) have the centre of a marked column within ``radius`` in the plane.
 
-    dist, _ = cKDTree(points_xy).query(base_xy, k=1, distance_upper_bound=radius * (1 + 1e-12))
-    return np.isfinite(dist)
+    columns : (X, Y) bool over the grid's x, y cells. Each base looks only at the cells around its own,
+    then measures the exact distance to the marked ones.
+    """
+    M = len(base_xy)
+    if M == 0 or not columns.any():
+        return np.zeros(M, dtype=bool)
+    vs = grid.voxel_size
+    n = int(np.ceil(radius / vs)) + 1
+    d = np.arange(-n, n + 1)
+    off = np.stack(np.meshgrid(d, d, indexing="ij"), axis=-1).reshape(-1, 2)  # (O, 2)
+    cell = np.floor((base_xy - grid.origin[:2]) / vs).astype(np.int64)
+    hit = np.zeros(M, dtype=bool)
+    for s in range(0, M, 2048):
+        idx = cell[s:s + 2048, None, :] + off[None]  # (b, O, 2)
+        inside = np.all((idx >= 0) & (idx < np.asarray(columns.shape)), axis=2)
+        occ = np.zeros(inside.shape, dtype=bool)
+        occ[inside] = columns[idx[inside][:, 0], idx[inside][:, 1]]
+        b, o = np.nonzero(occ)
+        centre = grid.origin[:2] + (idx[b, o] + 0.5) * vs
+        near = np.linalg.norm(centre - base_xy[s + b], axis=1) <= radius * (1 + 1e-12)
+        hit[s + np.unique(b[near])] = True
+    return hit
 
 
 def env_collision(base_xy: np.ndarray, env: ogm.Grid, radius: float, z0: float, z1: float) -> np.ndarray:
@@ -101,9 +121,7 @@ def env_collision(base_xy: np.ndarray, env: ogm.Grid, radius: float, z0: float, 
 
     A voxel counts when its centre lies in the cylinder.
     """
-    cols = np.argwhere(_band_columns(env, z0, z1))
-    centres = env.origin[:2] + (cols + 0.5) * env.voxel_size
-    return _near_any(base_xy, centres, radius)
+    return _disk_hits(base_xy, _band_columns(env, z0, z1), env, radius)
 
 
 def envelope_overlap(base_xy: np.ndarray, radius: float, z0: float, z1: float, envelope: np.ndarray) -> np.ndarray:
@@ -143,10 +161,10 @@ def robot_collision(base_xy: np.ndarray, env: ogm.Grid, box_center: np.ndarray, 
     voxels = [ogm.obb_surface_voxel_indices(env, box_center[k, j], box_rotation[k, j], box_extent[j]) for k, j in kj]
     if not voxels:
         return np.zeros(len(base_xy), dtype=bool)
-    flat = np.unique(np.ravel_multi_index(np.concatenate(voxels).T, env.shape))
-    centres = env.index_to_center(np.column_stack(np.unravel_index(flat, env.shape)))
-    in_band = (centres[:, 2] >= z0) & (centres[:, 2] <= z1)
-    return _near_any(base_xy, centres[in_band, :2], radius)
+    surface = ogm.Grid(np.zeros(env.shape, dtype=bool), env.origin, env.voxel_size)
+    idx = np.concatenate(voxels)
+    surface.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    return _disk_hits(base_xy, _band_columns(surface, z0, z1), env, radius)
 
 
 # --------------------------------------------------------------------------- the stage

@@ -96,16 +96,20 @@ def base_grid(area, spacing: float) -> np.ndarray:
     return np.column_stack([x[inside], y[inside]])
 
 
-def floor_height(run_dir: Path) -> float:
-    """Height of the floor's top face: the highest vertex of the floor-role meshes of the run's scene, metres.
+def floor_height(scene: dict | None, bim_dir: Path) -> float:
+    """Height of the floor's top face: the highest vertex of the scene's floor-role meshes, metres.
 
-    0 where the run has no scene or the scene no floor object (DESIGN §3: floor at z = 0 unless the BIM says otherwise).
+    scene : the content of ``bim/scene.json`` (None where there is none); bim_dir : the folder its mesh paths are
+    relative to. 0 without a floor object (DESIGN §3: floor at z = 0 unless the BIM says otherwise).
     """
-    from .bim.scene import load_scene
+    from .artifacts import read_ply_vertices
 
-    if not (Path(run_dir) / "bim" / "scene.json").exists():
-        return 0.0
-    tops = [float(v[:, 2].max()) for v, _ in (o.mesh_world() for o in load_scene(run_dir).floors) if len(v)]
+    tops = []
+    for obj in (scene or {}).get("objects", []):
+        if obj.get("role") == "floor":
+            v = read_ply_vertices(Path(bim_dir) / obj["mesh"])
+            if len(v):
+                tops.append(float(geometry.transform_points(np.asarray(obj["object2world"]), v)[:, 2].max()))
     return max(tops) if tops else 0.0
 
 
@@ -249,11 +253,11 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     tr = read_npz(op_dir / "trajectory.npz", "trajectory", required=("box_center", "box_rotation", "box_extent"),
                   hint="re-run `viewsel plan`")
     scene_path = run_dir_of_op(op_dir) / "bim" / "scene.json"
-    floor_z = floor_height(run_dir_of_op(op_dir))
-    polygons = None
-    if not sc.operable_area:
-        polygons = read_json(scene_path, "scene", hint="run `viewsel extract-bim` first").get("floor_polygons")
-    area = floor_geometry(polygons, sc.operable_area, str(scene_path))
+    scene = None
+    if scene_path.exists() or not sc.operable_area:
+        scene = read_json(scene_path, "scene", hint="run `viewsel extract-bim` first")
+    floor_z = floor_height(scene, scene_path.parent)
+    area = floor_geometry(None if scene is None else scene.get("floor_polygons"), sc.operable_area, str(scene_path))
     grid = base_grid(area, sc.base_spacing)
     if len(grid) == 0:
         raise ViewselError(f"no base-grid point lies inside the floor area (sample_poses.base_spacing = "

@@ -186,3 +186,19 @@ def test_base_spacing_larger_than_the_area_is_exit_2(tmp_path, cli_runner, cli_a
                                                            "base_spacing": 2.0}})
     res = cli_runner.invoke(cli_app, ["sample-poses", str(op), "--config", str(cfg)])
     assert res.exit_code == 2 and "sample_poses.base_spacing" in res.output
+
+
+def test_floor_height_is_the_top_of_the_floor_mesh(tmp_path):
+    from viewsel.pipeline.artifacts import read_ply, read_ply_vertices, write_ply
+
+    v = geometry.CORNER_SIGNS * [2.0, 2.0, 0.1]
+    f = np.array([[0, 1, 3], [0, 3, 2]])
+    write_ply(tmp_path / "floor.ply", v, f)
+    write_ply(tmp_path / "coloured.ply", v, f, colors=np.full((8, 3), 200, dtype=np.uint8))
+    for name in ("floor.ply", "coloured.ply"):
+        np.testing.assert_allclose(read_ply_vertices(tmp_path / name), read_ply(tmp_path / name)[0])
+    lifted = geometry.make_transform(None, [0.0, 0.0, 0.25])
+    scene = {"objects": [{"name": "slab", "role": "floor", "mesh": "floor.ply", "object2world": lifted.tolist()},
+                         {"name": "wall", "role": "", "mesh": "floor.ply", "object2world": np.eye(4).tolist()}]}
+    assert sample_poses.floor_height(scene, tmp_path) == pytest.approx(0.35)
+    assert sample_poses.floor_height(None, tmp_path) == 0.0

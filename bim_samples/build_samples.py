@@ -258,11 +258,12 @@ SCENES: dict[str, dict] = {
         "fleet": [("sr1", (-1.8, -2.4)), ("sr2", (1.2, -2.6))],
     },
     "L-2": {
-        "title": "Environmental complexity (paper §6.3): L-1 with three more partition frames that occlude",
+        "title": ("Environmental complexity (paper §6.3): L-1 with three more partition frames that occlude, one "
+                  "beside the target in its wall line"),
         "floor": _L_FLOOR,
         "walls": _L_WALLS,
-        "partition_frames": [("partition_frame_1", (-1.7, 2.8), 90.0), ("partition_frame_2", (1.3, 2.85), 90.0),
-                             ("partition_frame_3", (-2.6, -1.8), 90.0)],
+        "partition_frames": [("partition_frame_1", (round(A1[0] + FRAME_LENGTH + GAP, 6), WALL_LINE_Y), 0.0),
+                             ("partition_frame_2", (-1.7, 2.8), 90.0), ("partition_frame_3", (-2.6, -1.8), 90.0)],
         "targets": [target_at("T1")],
         "materials": [{"name": "M1", "xy": polar(30)}],
         "fleet": [("sr1", (-1.8, -2.4)), ("sr2", (1.2, -2.6))],

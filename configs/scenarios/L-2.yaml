@@ -1,4 +1,4 @@
-# viewsel run config: Environmental complexity (paper §6.3): L-1 with three more partition frames that occlude
+# viewsel run config: Environmental complexity (paper §6.3): L-1 with three more partition frames that occlude, one beside the target in its wall line
 # Written by bim_samples/build_samples.py from the scene's description (robot base and fleet
 # fit the scene's layout); edit the description there and rebuild. Keys: `viewsel config-schema`.
 name: L-2

@@ -250,7 +250,7 @@ class AllocateConfig(_Section):
     """`allocate` (paper §3.5.2): 2D grid, shortest paths, Hungarian assignment."""
 
     height_band: tuple[float, float] = (0.02, 0.65)
-    """Occupied voxels between these heights above the floor block the supervising robots, metres."""
+    """Occupied voxels whose lower face lies between these heights above the floor block the supervising robots, metres (the voxel layer holding the floor's own top never does)."""
     connectivity: Literal[4, 8] = 8
     """Grid neighbourhood of the path search."""
     fallback_to_next_solution: bool = True

@@ -13,6 +13,7 @@ finished, the summary's two files atomically together.
 from __future__ import annotations
 
 import importlib
+import inspect
 import time
 from pathlib import Path
 from typing import Callable, Optional
@@ -39,6 +40,14 @@ def default_run_dir(cfg: RunConfig) -> Path:
 
 def _module(name: str):
     return importlib.import_module(f"{__package__}.{name}")
+
+
+def _call(module: str, *args, console=None) -> str:
+    """A stage module's ``run(*args)``, handing it run-all's console where it takes one (its progress bar nests)."""
+    fn = _module(module).run
+    if console is not None and "console" in inspect.signature(fn).parameters:
+        return fn(*args, console=console)
+    return fn(*args)
 
 
 class _Runner:
@@ -83,8 +92,9 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
         task = progress.add_task("extract-bim", total=None)
         runner = _Runner(cfg, force, progress, task)
         runner.stage("", "extract-bim", run_dir / RUN_MANIFESTS["extract-bim"],
-                     lambda: _module("extract_bim").run(cfg.bim_path, run_dir, cfg))
-        runner.stage("", "plan", run_dir / RUN_MANIFESTS["plan"], lambda: _module("plan").run(run_dir, cfg, console=progress.console))
+                     lambda: _call("extract_bim", cfg.bim_path, run_dir, cfg, console=progress.console))
+        runner.stage("", "plan", run_dir / RUN_MANIFESTS["plan"],
+                     lambda: _call("plan", run_dir, cfg, console=progress.console))
         ops = op_dirs(run_dir)
         if not ops:
             raise ViewselError(f"plan: {run_dir / 'ops'} holds no op folders; check the BIM's targets and materials")
@@ -92,7 +102,7 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
         for op_dir in ops:
             for stage, module in OP_STAGES:
                 runner.stage(op_dir.name, stage, op_dir / f"{stage}.manifest.json",
-                             lambda m=module, d=op_dir: _module(m).run(d, cfg))
+                             lambda m=module, d=op_dir: _call(m, d, cfg, console=progress.console))
             progress.advance(task)
         progress.update(task, description="summary")
     summary = summary_mod.write_summary(run_dir, cfg)

@@ -1,4 +1,4 @@
-"""Benchmark of viewpoint selection: sample-poses, filter and optimize per op, NSGA-II against exact, and a scaling table.
+"""Benchmark of viewpoint selection: sample-poses, filter, optimize per op, NSGA-II against exact, a scaling table.
 
 For every op of the case study (configs/case_study.yaml, extracted and planned
 into a temporary run folder) at the paper's settings (800 poses, N = 2, NSGA-II
@@ -154,7 +154,8 @@ def main() -> None:
 
             exact_ok = count_combinations(M, n) <= cfg.optimize.max_exact_combinations
             c = _with(base, robots=_fleet(cfg, n),
-                      optimize={"method": "nsga2", "population": 200, "generations": 70, "compare_with_exact": exact_ok})
+                      optimize={"method": "nsga2", "population": 200, "generations": 70,
+                                "compare_with_exact": exact_ok})
             try:
                 optimize.run(op, c)
             except Exception as e:

@@ -1,4 +1,4 @@
-"""Coverage of camera combinations from bit-packed masks; the viewpoint-selection problem and its exact and NSGA-II solvers.
+"""Coverage of camera combinations from bit-packed masks; the selection problem and its exact and NSGA-II solvers.
 
 A candidate camera's coverage mask says which envelope points of G(s) (Eq. 1)
 lie in its view; it is stored bit-packed (``np.packbits`` along axis 1, DESIGN
@@ -46,7 +46,7 @@ def unpack_masks(packed: np.ndarray, n_points: int) -> np.ndarray:
 
 
 def mask_words(packed: np.ndarray) -> np.ndarray:
-    """Packed masks (M, B) uint8 as (M, ceil(B / 8)) uint64 words, zero-padded, for OR and popcount 64 bits at a time."""
+    """Packed masks (M, B) uint8 as (M, ceil(B / 8)) uint64 words, zero-padded: OR and popcount 64 bits at a time."""
     packed = np.ascontiguousarray(packed, dtype=np.uint8)
     M, B = packed.shape
     W = max(1, -(-B // 8))

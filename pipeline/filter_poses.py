@@ -1,4 +1,4 @@
-"""Stage `filter` (paper §4.3): single-view coverage (Eq. 11), target-object coverage (Eq. 12) and collision; writes candidates.npz.
+"""Stage `filter` (paper §4.3): view coverage (Eq. 11), target coverage (Eq. 12), collision; writes candidates.npz.
 
 Reads the op's ``poses.npz`` (from sample-poses), ``trajectory.npz``,
 ``env_ogm.npz`` and ``op.json``. A pose survives when
@@ -117,7 +117,9 @@ def _disk_hits(base_xy: np.ndarray, columns: np.ndarray, grid: ogm.Grid, radius:
 
 
 def env_collision(base_xy: np.ndarray, env: ogm.Grid, radius: float, z0: float, z1: float) -> np.ndarray:
-    """(M,) bool: the robot's bounding cylinder (radius around base_xy (M, 2), heights [z0, z1]) holds an occupied voxel of M(E).
+    """(M,) bool: the robot's bounding cylinder holds an occupied voxel of M(E).
+
+    The cylinder: ``radius`` around each of base_xy (M, 2), heights [z0, z1].
 
     A voxel counts when its centre lies in the cylinder.
     """
@@ -236,7 +238,8 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
     counts = [n_drawn, M0, int(ok_cov.sum()), int(ok_target.sum()), len(keep)]
     funnel = " -> ".join(f"{n} {c}" for n, c in zip(FUNNEL_NAMES, counts))
     if len(keep) == 0:
-        raise ViewselError(f"{op_dir}: no candidate survives filtering ({funnel}); {_what_to_relax(counts, coverage, target_coverage, fc, has_target)}")
+        relax = _what_to_relax(counts, coverage, target_coverage, fc, has_target)
+        raise ViewselError(f"{op_dir}: no candidate survives filtering ({funnel}); {relax}")
 
     centroid = envelope.mean(axis=0)
     cam_pos = cam2world[keep, :3, 3]

@@ -1,4 +1,6 @@
-"""Stage `optimize` (paper §4.4.1): the Pareto front of coverage C(V) and distance d(V) over combinations of up to N candidates; writes pareto.json.
+"""Stage `optimize` (paper §4.4.1): the Pareto front of coverage C(V) and distance d(V); writes pareto.json.
+
+The front is taken over combinations of up to N candidates.
 
 Reads the op's ``candidates.npz`` (from filter) and ``op.json``. The objectives
 (maximise C(V), Eq. 3; minimise d(V), the mean over the cameras of Eq. 8 for a
@@ -139,7 +141,8 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
                    extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})
 
     top = out["solutions"][0]
-    note = "" if threshold_met else f" (below the threshold {oc.coverage_threshold}: optimize.allow_below_threshold is set)"
+    note = "" if threshold_met else \
+        f" (below the threshold {oc.coverage_threshold}: optimize.allow_below_threshold is set)"
     share = f"; NSGA-II reaches {out['nsga2_hv_share']:.4f} of the exact hypervolume" \
         if out.get("nsga2_hv_share") is not None else ""
     return (f"optimize {op_dir.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "

@@ -1,4 +1,4 @@
-"""Stage `sample-poses` (paper §4.2): configuration-space sampling of camera poses with the Eq. 10 pre-filter; writes poses.npz.
+"""Stage `sample-poses` (paper §4.2): camera poses sampled in configuration space, Eq. 10 pre-filter; writes poses.npz.
 
 Base positions come from an evenly spaced grid (``sample_poses.base_spacing``)
 inside the floor polygons of ``bim/scene.json`` (holes excluded), or inside
@@ -145,7 +145,7 @@ def obb_overlap(c1: np.ndarray, R1: np.ndarray, e1: np.ndarray, c2: np.ndarray, 
 
 
 def _arm_and_body_boxes(robot) -> tuple[np.ndarray, np.ndarray]:
-    """Indices into ``robot.box_names`` of the arm's boxes (two or more joints from the root) and the base body's (fixed to the root)."""
+    """Indices into ``robot.box_names``: the arm's boxes (two or more joints from the root), the base body's (fixed)."""
     groups = robot.rigid_groups()
     near = {b for a, b in robot.adjacent_groups() if a == 0} | {0}
     box_group = [groups[n] for n in robot.box_names]

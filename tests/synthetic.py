@@ -119,7 +119,8 @@ def make_synthetic_op(tmp_path: Path, kind: str = "place", K: int = 30, voxel_si
 
     objects = []
     for name, layer, role, extent, pose, extra in (
-        ("floor", "as_built", "floor", (2 * FLOOR_HALF, 2 * FLOOR_HALF, 0.2), geometry.make_transform(None, [0, 0, -0.1]), {}),
+        ("floor", "as_built", "floor", (2 * FLOOR_HALF, 2 * FLOOR_HALF, 0.2),
+         geometry.make_transform(None, [0, 0, -0.1]), {}),
         ("column", "as_built", "", COLUMN[1], geometry.make_transform(None, COLUMN[0]), {}),
         ("M1", "material", "", ELEMENT_EXTENT, material_pose, {"pick_direction": [0.0, 1.0, 0.0], "offset": 0.0445}),
         ("T1", "target", "", ELEMENT_EXTENT, target_pose,
@@ -129,7 +130,8 @@ def make_synthetic_op(tmp_path: Path, kind: str = "place", K: int = 30, voxel_si
         write_ply(bim / "meshes" / f"{name}.ply", v, f)
         objects.append({"name": name, "layer": layer, "type": "frame" if layer != "as_built" else "",
                         "role": role, "mesh": f"meshes/{name}.ply", "object2world": pose.tolist(), **extra})
-    exterior = [[-FLOOR_HALF, -FLOOR_HALF], [FLOOR_HALF, -FLOOR_HALF], [FLOOR_HALF, FLOOR_HALF], [-FLOOR_HALF, FLOOR_HALF]]
+    h = FLOOR_HALF
+    exterior = [[-h, -h], [h, -h], [h, h], [-h, h]]
     (hx0, hy0), (hx1, hy1) = HOLE
     hole = [[hx0, hy0], [hx0, hy1], [hx1, hy1], [hx1, hy0]]
     write_json(bim / "scene.json", "scene", {

@@ -1,4 +1,4 @@
-"""Tests for the camera view (geometry.in_view), packed-mask coverage, Pareto utilities and the exact / NSGA-II solvers."""
+"""Tests for the camera view (geometry.in_view), packed-mask coverage, Pareto utilities, exact and NSGA-II."""
 
 import itertools
 import math
@@ -15,7 +15,7 @@ FOV_H, FOV_V, NEAR, FAR = math.radians(87.0), math.radians(58.0), 0.28, 10.0
 
 
 def _camera_at_origin_looking_x() -> np.ndarray:
-    """OpenCV camera at the origin, optical axis (+z) along world +x, image right (+x) along world -y, down (+y) along -z."""
+    """OpenCV camera at the origin: optical axis (+z) along world +x, image right (+x) along -y, down (+y) along -z."""
     R = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
     return geometry.make_transform(R, [0.0, 0.0, 0.0])
 
@@ -75,7 +75,8 @@ def test_in_view_matches_the_camera_frame_definition(roll, pitch, yaw, seed):
     pts = rng.normal(0, 5, (200, 3))
     local = geometry.transform_points(geometry.invert_transform(cam), pts)
     x, y, z = local.T
-    expected = (z >= NEAR) & (z <= FAR) & (np.abs(x) <= z * math.tan(FOV_H / 2)) & (np.abs(y) <= z * math.tan(FOV_V / 2))
+    expected = ((z >= NEAR) & (z <= FAR) & (np.abs(x) <= z * math.tan(FOV_H / 2))
+                & (np.abs(y) <= z * math.tan(FOV_V / 2)))
     np.testing.assert_array_equal(geometry.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR), expected)
 
 
@@ -162,7 +163,7 @@ def test_hypervolume_two_points_by_hand_and_against_pymoo():
 
 
 def _arc_masks(M, P, seed):
-    """Cameras that each see one arc of a ring of points; distance grows with the arc's width, so objectives conflict."""
+    """Cameras that each see one arc of a ring of points; distance grows with the arc's width (objectives conflict)."""
     rng = np.random.default_rng(seed)
     start = rng.integers(0, P, M)
     width = rng.integers(P // 4, P - P // 20, M)

@@ -151,7 +151,7 @@ def test_missing_candidates_is_exit_2(tmp_path, cli_runner, cli_app):
 
 @pytest.fixture(scope="module")
 def case_study_ops(tmp_path_factory):
-    """The case study extracted and planned in a temporary run folder, with sample-poses, filter and optimize run on every op."""
+    """The case study extracted and planned in a temporary run folder; sample-poses, filter and optimize on every op."""
     import importlib.util
     from pathlib import Path
 

@@ -1,4 +1,4 @@
-"""Tests for the `sample-poses` stage: the base grid in the floor polygons, FK camera poses, the Eq. 10 pre-filter, errors."""
+"""Tests for the `sample-poses` stage: base grid in the floor polygons, FK camera poses, Eq. 10 pre-filter, errors."""
 
 import json
 import math
@@ -138,7 +138,8 @@ def test_poses_come_from_fk_and_pass_every_check(sampled):
     assert np.all(np.abs(xy) < FLOOR_HALF) and not _in_hole(xy).any()
     assert np.all((yaw >= -np.pi) & (yaw <= np.pi))
     assert robot.within_limits(p["arm"]).all()
-    fk = robot.frame_pose(cfg.robots.supervising.camera_frame, p["arm"], robots.planar_base2world(xy[:, 0], xy[:, 1], yaw))
+    base2world = robots.planar_base2world(xy[:, 0], xy[:, 1], yaw)
+    fk = robot.frame_pose(cfg.robots.supervising.camera_frame, p["arm"], base2world)
     np.testing.assert_allclose(p["cam2world"], fk, atol=1e-12)
     assert np.all(p["cam2world"][:, 2, 3] >= cfg.sample_poses.min_camera_height)
     tr = read_npz(op / "trajectory.npz", "trajectory")
@@ -157,7 +158,8 @@ def test_same_seed_gives_byte_identical_poses(sampled):
     first = (op / "poses.npz").read_bytes()
     sample_poses.run(op, cfg)
     assert (op / "poses.npz").read_bytes() == first
-    other = load_config(write_config(op.parent.parent, {"seed": 8, "sample_poses": {"n_poses": 300, "batch_size": 2048}}))
+    other = load_config(write_config(op.parent.parent,
+                                     {"seed": 8, "sample_poses": {"n_poses": 300, "batch_size": 2048}}))
     sample_poses.run(op, other)
     assert (op / "poses.npz").read_bytes() != first
     sample_poses.run(op, cfg)  # leave the module's op as the fixture made it

@@ -48,7 +48,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 
-from viewsel.pipeline.bim.shapes import box_mesh, boxes_mesh, slab_mesh  # noqa: E402
+from viewsel.pipeline.bim.shapes import boxes_mesh, slab_mesh  # noqa: E402
 from viewsel.pipeline.geometry import frame_from_normal, make_transform, matrix_to_quat, rot_z, transform_points  # noqa: E402
 
 # --------------------------------------------------------------------------- element and robot figures
@@ -69,7 +69,8 @@ MATERIAL_Z = 0.10 + RACK_GAP + FRAME_HEIGHT / 2.0
 ELEMENT_RADIUS = 1.9
 """Element centres (materials and targets) stand on an arc of this radius about A1, metres."""
 ELEMENT_RADII = (1.8, 2.1)
-"""Distances of an element centre from A1 at which every op was checked to plan (plan stage), metres."""
+"""Distances of an element centre from A1 that plan, metres: the case study, P-3 and Se-2 were planned with every
+element at either end; at 1.7 m lifting a frame off its rack already drives link_3 into it."""
 FACING_TOLERANCE_DEG = 0.5
 """A target's normal (a material's reversed picking direction) points at A1 within this, degrees."""
 
@@ -166,13 +167,16 @@ _SE_INNER = round(WALL_LINE_Y - FRAME_THICKNESS / 2, 6)  # the side walls end at
 _SP2_ROOM = (-4.2, -3.8, 3.8, 3.8)
 _L_FLOOR = {"rects": [(-4.2, -3.8, 1.8, 3.8), (1.8, -1.8, 3.8, 3.8)]}
 _L_WALLS = [("wall_west", -4.2, -3.8, -4.05, 3.8, WALL_HEIGHT), ("wall_north", -4.05, 3.65, 3.8, 3.8, WALL_HEIGHT),
-            ("wall_east", 3.65, -1.8, 3.8, 3.65, WALL_HEIGHT), ("wall_notch_north", 1.95, -1.8, 3.65, -1.65, WALL_HEIGHT),
-            ("wall_notch_west", 1.8, -3.8, 1.95, -1.8, WALL_HEIGHT), ("wall_south", -4.05, -3.8, 1.8, -3.65, WALL_HEIGHT),
+            ("wall_east", 3.65, -1.8, 3.8, 3.65, WALL_HEIGHT),
+            ("wall_notch_north", 1.95, -1.8, 3.65, -1.65, WALL_HEIGHT),
+            ("wall_notch_west", 1.8, -3.8, 1.95, -1.8, WALL_HEIGHT),
+            ("wall_south", -4.05, -3.8, 1.8, -3.65, WALL_HEIGHT),
             ("wall_stub", 2.2, 2.0, 2.35, 3.65, WALL_HEIGHT), partition_west()]
 
 SCENES: dict[str, dict] = {
     "case_study": {
-        "title": "Case study (paper §5): three wall frames installed side by side, a faceted wall on an arc about the robot",
+        "title": ("Case study (paper §5): three wall frames installed side by side, a faceted wall on an arc "
+                  "about the robot"),
         "formats": {"3dm": "mm", "ifc": "mm", "yaml": "m"},
         "floor": {"rects": [(-4.5, -4.0, 4.5, 4.0)], "holes": [(3.4, -1.0, 4.2, -0.2)]},
         "walls": [("wall_north", -4.5, 3.85, 4.5, 4.0, WALL_HEIGHT), ("wall_east", 4.35, -4.0, 4.5, 3.85, WALL_HEIGHT)],

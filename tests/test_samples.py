@@ -199,6 +199,7 @@ def test_check_design_accepts_every_sample_and_rejects_layouts_that_do_not_plan(
     assert "in the arm's swing" in _breaks(b, "case_study", columns=[("column_x", 1.6, 1.6)])
     # a partition frame needs floor behind it for the supervising robots; an exterior one must have none
     small = (-3.2, -3.0, 2.8, 3.4)
-    assert "strip behind T1" in _breaks(b, "Sp-3", floor={"rects": [small]}, walls=b.room(*small) + [b.partition_west()])
+    walls = b.room(*small) + [b.partition_west()]
+    assert "strip behind T1" in _breaks(b, "Sp-3", floor={"rects": [small]}, walls=walls)
     assert "floor goes on behind" in _breaks(b, "Se-2", floor={"rects": [(-3.4, -3.3, 3.0, 3.5)]})
     assert "starts" in _breaks(b, "Sp-1", fleet=[("sr1", (0.0, -0.8)), ("sr2", (1.8, -2.2))])

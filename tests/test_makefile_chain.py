@@ -158,6 +158,15 @@ def test_config_stamps_reject_a_missing_bim(tmp_path):
 # --------------------------------------------------------------------------- the real stages
 
 
+def _without_times(data):
+    """A manifest's JSON without its measured times: wall_s and the stages' own extra timings (keys ending in _s)."""
+    if isinstance(data, dict):
+        return {k: (v if k == "config" else _without_times(v)) for k, v in data.items() if not k.endswith("_s")}
+    if isinstance(data, list):
+        return [_without_times(v) for v in data]
+    return data
+
+
 def _artifacts(run_dir: Path) -> dict[str, object]:
     """Every file of a run (not the chain's .make stamps), as bytes, or as JSON without wall times."""
     out = {}
@@ -167,8 +176,8 @@ def _artifacts(run_dir: Path) -> dict[str, object]:
             continue
         if p.name.endswith(".manifest.json"):
             data = json.loads(p.read_text())
-            data.pop("wall_s")
-            out[rel] = data
+            assert "wall_s" in data
+            out[rel] = _without_times(data)
         elif p.name == "summary.json":
             data = json.loads(p.read_text())
             data.pop("stage_wall_s")

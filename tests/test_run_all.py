@@ -293,11 +293,14 @@ def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
 
 
 def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):
-    cfg = make_small_config(tmp_path, {"optimize": {"coverage_threshold": 1.0, "allow_below_threshold": False},
-                                       "filter": {"c_single": 0.99}})
+    # no camera on a TurtleBot's arm reaches 1.5 m: sample-poses of the first op gives up
+    cfg = make_small_config(tmp_path, {"sample_poses": {"min_camera_height": 1.5, "max_draws": 4000}})
     run_dir = tmp_path / "run"
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
     assert res.exit_code == 2, res.output
-    assert "error: 01_pick_T1: " in res.output and "Traceback" not in res.output
-    assert (run_dir / "ops" / "01_pick_T1" / "trajectory.npz").exists()
+    assert "error: 01_pick_T1: sample-poses: " in res.output and "min_camera_height" in res.output
+    assert "Traceback" not in res.output
+    for name in ("01_pick_T1", "02_place_T1"):  # plan's outputs stay
+        assert (run_dir / "ops" / name / "trajectory.npz").exists()
+    assert not (run_dir / "ops" / "01_pick_T1" / "poses.npz").exists()
     assert not (run_dir / "summary.json").exists()

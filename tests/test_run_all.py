@@ -266,6 +266,35 @@ def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
     return path
 
 
+def _check_paths_collision_free(run_dir: Path) -> None:
+    """Every segment of every robot's path lies in free cells of the op's inflated 2D grid, rebuilt here."""
+    from test_allocate import _segment_cells_free
+
+    from viewsel.pipeline.artifacts import read_npz
+    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.pipeline.config import load_config
+    from viewsel.pipeline.ogm import load_grid
+
+    cfg = load_config(run_dir / "run_config.yaml")
+    floor, floor_z = allocate.floor_of_scene(load_scene(run_dir))
+    lo, hi = cfg.allocate.height_band
+    for op in op_dirs(run_dir):
+        traj = read_npz(op / "trajectory.npz", "trajectory")
+        robot = allocate.box_footprints(traj["box_center"][0], traj["box_rotation"][0], traj["box_extent"],
+                                        floor_z + lo, floor_z + hi)
+        nav = allocate.build_nav_grid(load_grid(op / "env_ogm.npz"), floor, floor_z, cfg.allocate.height_band,
+                                      cfg.robots.supervising.footprint_radius, robot)
+        for e in read_json(op / "assignment.json", "assignment")["assignments"]:
+            path = np.asarray(e["path"])
+            # a start or goal in a blocked cell was snapped: only its short connector may leave the free cells
+            a = 0 if nav.is_free(path[:1])[0] else 1
+            b = len(path) if nav.is_free(path[-1:])[0] else len(path) - 1
+            limit = cfg.allocate.snap_radius + nav.cell
+            assert a == 0 or np.linalg.norm(path[1] - path[0]) <= limit
+            assert b == len(path) or np.linalg.norm(path[-1] - path[-2]) <= limit
+            assert _segment_cells_free(nav, path[a:b]), (op.name, e["robot"])
+
+
 def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
     cfg = make_small_config(tmp_path)
     run_dir = tmp_path / "run"
@@ -287,6 +316,7 @@ def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
     for e in second:
         assert e["start"] == first[e["robot"]]["goal"][:2]
     assert "T1" in (run_dir / "summary.md").read_text()
+    _check_paths_collision_free(run_dir)
     # everything is fresh now: a second run runs nothing
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
     assert res.exit_code == 0 and "ran 0 stage(s), 12 up to date" in res.output

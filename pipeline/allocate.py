@@ -541,7 +541,6 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
                         "path": table.paths[r][v].tolist(), "path_length": float(table.cost[r, v])})
     fell_back = vp is not first
     out = {
-        "op": op_dir.name,
         "solution": vp.solution,
         "fallback_from": chosen if fell_back else None,
         "fallback_reason": first_reason if fell_back else None,

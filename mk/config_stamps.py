@@ -34,7 +34,8 @@ def main(argv: list[str]) -> int:
         cfg = load_config(argv[0])
         bim = cfg.bim_path
         if not bim.exists():
-            raise ViewselError(f"{argv[0]}: key 'bim': {bim} not found; give the BIM file's path relative to the config")
+            raise ViewselError(f"{argv[0]}: key 'bim': {bim} not found; give the BIM file's path relative to the "
+                               "config")
         out = Path(argv[1])
         for stage in STAGES:
             section = cfg.section(stage)

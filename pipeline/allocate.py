@@ -20,7 +20,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .artifacts import StagedOutputs, op_dirs, read_json, read_npz, run_dir_of_op, require_op_dir, write_json, write_manifest
+from .artifacts import (StagedOutputs, op_dirs, read_json, read_npz, require_op_dir, run_dir_of_op, write_json,
+                        write_manifest)
 from .bim.scene import Scene, load_scene
 from .config import RunConfig
 from .errors import ViewselError
@@ -78,7 +79,7 @@ class NavGrid:
         return out
 
     def snap(self, xy: Sequence[float], radius: float) -> Optional[np.ndarray]:
-        """The free cell (2,) int that holds xy, else the free cell whose centre is nearest to xy within radius, else None."""
+        """The free cell (2,) int holding xy, else the free cell whose centre is nearest xy within radius, else None."""
         xy = np.asarray(xy, dtype=np.float64).reshape(2)
         ij = self.world_to_cell(xy)[0]
         if self.inside(ij[None])[0] and self.free[ij[0], ij[1]]:
@@ -379,7 +380,8 @@ class Viewpoints:
 def _solution_viewpoints(op_dir: Path, pareto: dict, j: int, cache: dict) -> Viewpoints:
     """The cameras of pareto.json's solution j, from candidates.npz and poses.npz."""
     if "cand" not in cache:
-        cache["cand"] = read_npz(op_dir / "candidates.npz", "candidates", required=("pose_index", "cam2world", "d_envelope"))
+        cache["cand"] = read_npz(op_dir / "candidates.npz", "candidates",
+                                 required=("pose_index", "cam2world", "d_envelope"))
         cache["poses"] = read_npz(op_dir / "poses.npz", "poses", required=("base", "arm"))
     cand, poses = cache["cand"], cache["poses"]
     sol = pareto["solutions"][j]
@@ -411,7 +413,8 @@ def _unreachable_reason(vp: Viewpoints, table: PathTable, robots: list[Robot]) -
             why = "" if table.goal_ok[v] else " (it stands in a blocked cell)"
             parts.append(f"viewpoint {v} at base {_fmt_xy(vp.cameras[v]['base'])}{why}")
         return "; ".join(parts) + " cannot be reached by any supervising robot"
-    reach = ", ".join(f"viewpoint {v}: " + "/".join(robots[r].id for r in range(len(robots)) if np.isfinite(table.cost[r, v]))
+    reach = ", ".join(f"viewpoint {v}: " + "/".join(robots[r].id for r in range(len(robots))
+                                                    if np.isfinite(table.cost[r, v]))
                       for v in range(len(vp.cameras)))
     return f"the viewpoints cannot each get their own robot ({reach})"
 
@@ -448,8 +451,11 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
         ax.plot(gx, gy, "*", color=col, ms=13, mec="k")
         ax.quiver(gx, gy, math.cos(gyaw), math.sin(gyaw), color=col, angles="xy", scale_units="inches", scale=2,
                   width=0.006)
-        label = f"{e['robot']}" + (f" -> v{e['camera']} ({e['path_length']:.2f} m)" if e["camera"] is not None else " (stays)")
-        ax.annotate(label, (e["start"][0], e["start"][1]), textcoords="offset points", xytext=(6, 6), fontsize=8, color=col)
+        # v1, v2, ... as in Table 3 (camera index + 1)
+        label = e["robot"] + (f" -> v{e['camera'] + 1} ({e['path_length']:.2f} m)" if e["camera"] is not None
+                              else " (stays)")
+        ax.annotate(label, (e["start"][0], e["start"][1]), textcoords="offset points", xytext=(6, 6), fontsize=8,
+                    color=col)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")

@@ -77,7 +77,7 @@ class _Runner:
 
 
 def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console=None) -> str:
-    """`viewsel run-all C [--out RUN_DIR] [--force]`: the whole run; prints progress and Table 3; returns a closing line."""
+    """`viewsel run-all C [--out RUN_DIR] [--force]`: the whole run, with progress and Table 3; returns a last line."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 

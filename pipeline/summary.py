@@ -167,7 +167,7 @@ def markdown(summary: dict) -> str:
 
 
 def op_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
-    """Table 3's cells with one row per op (for narrow terminals): Op | C(V) | d(G(s), v_n) | d(obj, v_n) | AvgVis(V)."""
+    """Table 3's cells, one row per op (narrow terminals): Op | C(V) | d(G(s), v_n) | d(obj, v_n) | AvgVis(V)."""
     n = summary["n_cameras"]
     header = (["Op", "C(V)"] + [f"d(G(s),v{k + 1})" for k in range(n)] + [f"d(obj,v{k + 1})" for k in range(n)]
               + ["AvgVis(V)"])

@@ -2,7 +2,6 @@
 
 import itertools
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -201,7 +200,8 @@ def test_picture_is_written(tmp_path):
 def test_more_robots_than_viewpoints_the_nearest_goes(tmp_path):
     run = _run_dir(tmp_path)
     op = _op(run, "01_pick_T1", [_camera(2.5, 2.5)])
-    fleet = [{"id": "far", "start": [-3.0, -3.0]}, {"id": "near", "start": [1.5, 2.0]}, {"id": "mid", "start": [0.0, 0.0]}]
+    fleet = [{"id": "far", "start": [-3.0, -3.0]}, {"id": "near", "start": [1.5, 2.0]},
+             {"id": "mid", "start": [0.0, 0.0]}]
     allocate.run(op, _cfg(tmp_path, fleet=fleet))
     out = read_json(op / "assignment.json", "assignment")
     by = {e["robot"]: e for e in out["assignments"]}

@@ -7,11 +7,9 @@ the real stages are checked by comparing the chain's artifacts with run-all's.
 
 import json
 import os
-import shutil
 import stat
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest

@@ -1,6 +1,5 @@
 """Tests for `run-all` and the summary: stage order, skipping fresh stages, --force, errors, Table 3."""
 
-import json
 import shutil
 import types
 from pathlib import Path
@@ -19,7 +18,8 @@ OPS = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
 
 def _config(tmp_path, extra=None) -> Path:
     data = {"bim": "scene.yaml", "seed": 3, "allocate": {"picture": False},
-            "robots": {"supervising": {"fleet": [{"id": "sr1", "start": [-2.0, -2.0]}, {"id": "sr2", "start": [-2.0, 2.0]}]}}}
+            "robots": {"supervising": {"fleet": [{"id": "sr1", "start": [-2.0, -2.0]},
+                                                 {"id": "sr2", "start": [-2.0, 2.0]}]}}}
     data.update(extra or {})
     (tmp_path / "scene.yaml").write_text("objects: []\n")
     path = tmp_path / "cfg.yaml"
@@ -57,8 +57,10 @@ class FakeStages:
         if name == "plan":
             return types.SimpleNamespace(run=self._plan)
         spec = {
-            "sample_poses": ("sample-poses", "trajectory.npz", "poses.json", lambda d, c: self._touch(d / "poses.json")),
-            "filter_poses": ("filter", "poses.json", "candidates.json", lambda d, c: self._touch(d / "candidates.json")),
+            "sample_poses": ("sample-poses", "trajectory.npz", "poses.json",
+                             lambda d, c: self._touch(d / "poses.json")),
+            "filter_poses": ("filter", "poses.json", "candidates.json",
+                             lambda d, c: self._touch(d / "candidates.json")),
             "optimize": ("optimize", "candidates.json", "pareto.json",
                          lambda d, c: write_json(d / "pareto.json", "pareto", {"solutions": []})),
             "visibility": ("visibility", "pareto.json", "selection.json", self._selection),
@@ -311,7 +313,8 @@ def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
         robots = [c["robot"] for c in row["cameras"]]
         assert None not in robots and len(set(robots)) == len(robots)  # one robot per viewpoint
     # the second op's robots start where the first op left them
-    first = {e["robot"]: e for e in read_json(run_dir / "ops" / names[0] / "assignment.json", "assignment")["assignments"]}
+    first = read_json(run_dir / "ops" / names[0] / "assignment.json", "assignment")["assignments"]
+    first = {e["robot"]: e for e in first}
     second = read_json(run_dir / "ops" / names[1] / "assignment.json", "assignment")["assignments"]
     for e in second:
         assert e["start"] == first[e["robot"]]["goal"][:2]

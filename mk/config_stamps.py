@@ -16,7 +16,7 @@ from viewsel.pipeline.artifacts import atomic_write_bytes, sha256_file
 from viewsel.pipeline.config import load_config
 from viewsel.pipeline.errors import ViewselError
 
-STAGES = ("extract-bim", "plan", "sample-poses", "filter", "optimize", "visibility", "allocate")
+STAGES = ("extract-bim", "plan", "sample-poses", "filter", "optimize", "visibility", "allocate", "simulate")
 
 
 def write_if_changed(path: Path, text: str) -> None:
@@ -42,7 +42,8 @@ def main(argv: list[str]) -> int:
             if stage == "extract-bim":
                 section = {**section, "bim_file": bim.as_posix(), "bim_sha256": sha256_file(bim)}
             write_if_changed(out / f"{stage}.json", json.dumps(section, sort_keys=True, indent=1) + "\n")
-        write_if_changed(out / "vars.mk", f"BIM_FILE := {bim.as_posix()}\n")
+        write_if_changed(out / "vars.mk", f"BIM_FILE := {bim.as_posix()}\n"
+                                          f"SIMULATE := {'yes' if cfg.simulate.enabled else ''}\n")
     except ViewselError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,6 +1,6 @@
 # viewsel's stage chain as file targets; the Makefile's `chain` target runs it in two passes:
 #   make -f mk/run.mk plan   extract-bim and plan (the op folders exist only after plan)
-#   make -f mk/run.mk ops    per op: sample-poses -> filter -> optimize -> visibility -> allocate
+#   make -f mk/run.mk ops    per op: sample-poses -> filter -> optimize -> visibility -> allocate -> simulate
 # Needs CONFIG, RUN_DIR and VIEWSEL, and the config stamps of mk/config_stamps.py in $(RUN_DIR)/.make.
 # Independent ops' selection chains run side by side under -j; allocate waits for the previous op's
 # assignment.json, since the robots start where that op left them.
@@ -37,9 +37,13 @@ $(1)/selection.json: $(1)/pareto.json $(STAMPS)/visibility.json
 	$(RUN) visibility $(1) --config $(CONFIG)
 $(1)/assignment.json: $(1)/selection.json $(2) $(SCENE) $(STAMPS)/allocate.json
 	$(RUN) allocate $(1) --config $(CONFIG)
+$(1)/sim/simulation.json: $(1)/assignment.json $(STAMPS)/simulate.json
+	$(RUN) simulate $(1) --config $(CONFIG)
 endef
 
 $(foreach i,$(shell seq 1 $(words $(OPS))),$(eval $(call op_rules,$(word $(i),$(OPS)),$(if $(filter-out 1,$(i)),$(word $(shell expr $(i) - 1),$(ASGS))))))
 
-ops: $(ASGS)
+SIMS := $(if $(SIMULATE),$(addsuffix /sim/simulation.json,$(OPS)))
+
+ops: $(ASGS) $(SIMS)
 	@test -n "$(OPS)" || { echo "error: $(RUN_DIR)/ops holds no op folders; run the plan pass first" >&2; exit 2; }

@@ -26,7 +26,7 @@ from .bim.scene import Scene, load_scene
 from .config import RunConfig
 from .errors import ViewselError
 from .geometry import obb_corners
-from .ogm import Grid, load_grid
+from .ogm import Grid, band_occupancy, load_grid
 
 STAGE = "allocate"
 
@@ -97,17 +97,6 @@ class NavGrid:
         return window[best] if d[best] <= radius else None
 
 
-def band_layers(grid: Grid, floor_z: float, height_band: tuple[float, float]) -> slice:
-    """The grid's z layers whose lower face lies in [floor_z + lo, floor_z + hi).
-
-    Counting a voxel by its lower face keeps the layer that holds the floor's own
-    top surface (lower face at the floor) out of any band that starts above the floor.
-    """
-    lo, hi = height_band
-    oz = float(grid.origin[2])
-    k0 = int(math.ceil((floor_z + lo - oz) / grid.voxel_size - 1e-9))
-    k1 = int(math.ceil((floor_z + hi - oz) / grid.voxel_size - 1e-9))
-    return slice(max(k0, 0), min(max(k1, 0), grid.shape[2]))
 
 
 def box_footprints(box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray,
@@ -159,7 +148,7 @@ def build_nav_grid(grid: Grid, floor, floor_z: float, height_band: tuple[float, 
     from scipy import ndimage
 
     vs = float(grid.voxel_size)
-    blocked = grid.occupied[:, :, band_layers(grid, floor_z, height_band)].any(axis=2)
+    blocked = band_occupancy(grid, floor_z, height_band)
     origin = np.asarray(grid.origin[:2], dtype=np.float64)
     X, Y = blocked.shape
     cx = origin[0] + (np.arange(X) + 0.5) * vs
@@ -332,8 +321,7 @@ def floor_of_scene(scene: Scene):
 
     polys = [p.buffer(0) for p in scene.floor_polygons]
     floor = shapely.union_all(polys) if polys else None
-    tops = [float(v[:, 2].max()) for v, _ in (o.mesh_world() for o in scene.floors) if len(v)]
-    return floor, (max(tops) if tops else 0.0)
+    return floor, scene.floor_height
 
 
 def _previous_op(op_dir: Path) -> Optional[Path]:

@@ -266,9 +266,9 @@ class AllocateConfig(_Section):
 class SimulateConfig(_Section):
     """`simulate` (paper §5): PyBullet replay, rendered frames and a fused point cloud."""
 
-    every_nth_state: int = Field(5, ge=1)
+    every_nth_state: int = Field(10, ge=1)
     """Render every n-th trajectory state."""
-    max_frames: int = Field(40, ge=1)
+    max_frames: int = Field(20, ge=1)
     """At most this many rendered states per op."""
     scale: float = Field(0.5, gt=0, le=1)
     """Render at this fraction of the camera's resolution (intrinsics scaled alike)."""

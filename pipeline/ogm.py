@@ -8,6 +8,7 @@ origin + (i + 0.5) * voxel_size.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -140,3 +141,20 @@ def state_grid(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_
         idx = obb_surface_voxel_indices(out, c, R, e)
         out.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     return out
+
+def band_layers(grid: Grid, floor_z: float, height_band: tuple[float, float]) -> slice:
+    """The grid's z layers whose lower face lies in [floor_z + lo, floor_z + hi).
+
+    Counting a voxel by its lower face keeps the layer that holds the floor's own
+    top surface (lower face at the floor) out of any band that starts above the floor.
+    """
+    lo, hi = height_band
+    oz = float(grid.origin[2])
+    k0 = int(math.ceil((floor_z + lo - oz) / grid.voxel_size - 1e-9))
+    k1 = int(math.ceil((floor_z + hi - oz) / grid.voxel_size - 1e-9))
+    return slice(max(k0, 0), min(max(k1, 0), grid.shape[2]))
+
+
+def band_occupancy(grid: Grid, floor_z: float, height_band: tuple[float, float]) -> np.ndarray:
+    """(X, Y) bool: the columns with an occupied voxel in the height band above the floor (the 2D projection of §3.5.1)."""
+    return grid.occupied[:, :, band_layers(grid, floor_z, height_band)].any(axis=2)

@@ -15,7 +15,7 @@ import numpy as np
 from . import geometry
 from .artifacts import op_dirs, read_json, read_npz
 from .config import RunConfig
-from .ogm import load_grid
+from .ogm import band_occupancy, load_grid
 
 
 def _mpl():
@@ -53,25 +53,23 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
     traj_p = op_dir / "trajectory.npz"
     if not scene_p.exists() or not traj_p.exists():
         return None
-    scene = read_json(scene_p, "scene")
+    from .bim.scene import load_scene
+
+    scene = load_scene(run_dir)
     traj = read_npz(traj_p, "trajectory")
     fig, ax = plt.subplots(figsize=(8, 7))
-    for poly in scene.get("floor_polygons", []):
-        ext = np.asarray(poly["exterior"])
+    for poly in scene.floor_polygons:
+        ext = np.asarray(poly.exterior.coords)
         ax.fill(ext[:, 0], ext[:, 1], color="#f1efe6", zorder=0)
         ax.plot(ext[:, 0], ext[:, 1], color="#8a8470", lw=1, zorder=1)
-        for hole in poly.get("holes", []):
-            h = np.asarray(hole)
+        for ring in poly.interiors:
+            h = np.asarray(ring.coords)
             ax.fill(h[:, 0], h[:, 1], color="white", zorder=1)
             ax.plot(h[:, 0], h[:, 1], color="#8a8470", lw=1, zorder=1)
     grid_p = op_dir / "env_ogm.npz"
     if grid_p.exists():
         grid = load_grid(grid_p)
-        lo_z, hi_z = cfg.allocate.height_band
-        floor_z = 0.0
-        k0 = max(int(np.floor((floor_z + lo_z - grid.origin[2]) / grid.voxel_size)), 0)
-        k1 = max(int(np.ceil((floor_z + hi_z - grid.origin[2]) / grid.voxel_size)), k0 + 1)
-        occ2d = grid.occupied[:, :, k0:k1].any(axis=2)
+        occ2d = band_occupancy(grid, scene.floor_height, cfg.allocate.height_band)
         extent = (grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1])
         ax.imshow(np.where(occ2d.T, 1.0, np.nan), origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.4,
                   zorder=2, interpolation="nearest")
@@ -87,15 +85,20 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
         ax.scatter(xy[:, 0], xy[:, 1], s=6, c=cand["coverage"], cmap="viridis", vmin=0, vmax=1, zorder=5,
                    label="candidates (colour: C(v))")
     sel_p = op_dir / "selection.json"
-    if sel_p.exists():
-        sel = read_json(sel_p, "selection")
-        for i, cam in enumerate(sel["cameras"]):
+    asg_p = op_dir / "assignment.json"
+    cameras = []
+    if asg_p.exists():
+        # the cameras the robots were sent to: a fall-back in allocate may have replaced the selection's
+        cameras = read_json(asg_p, "assignment").get("viewpoints") or []
+    if not cameras and sel_p.exists():
+        cameras = read_json(sel_p, "selection")["cameras"]
+    if cameras:
+        for i, cam in enumerate(cameras):
             T = np.asarray(cam["cam2world"])
             wedge = _frustum_footprint(T, cfg.camera.fov_h, 2.5)
             ax.fill(wedge[:, 0], wedge[:, 1], color="#edae49", alpha=0.3, zorder=6)
             ax.plot(*T[:2, 3], marker="*", ms=14, color="#edae49", mec="k", zorder=7)
             ax.annotate(f"v{i + 1}", T[:2, 3], xytext=(6, 6), textcoords="offset points", zorder=8)
-    asg_p = op_dir / "assignment.json"
     if asg_p.exists():
         asg = read_json(asg_p, "assignment")
         for a in asg["assignments"]:
@@ -112,7 +115,7 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"{op_dir.name}: plan view")
-    ax.legend(loc="upper right", fontsize=7, markerscale=2)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, markerscale=2)
     path = _save(fig, out)
     plt.close(fig)
     return path

@@ -1,7 +1,8 @@
 """`run-all`: every stage for every op, in-process and in order, then the summary (DESIGN §2.9).
 
 extract-bim and plan run once for the run; then, for each op folder in order,
-sample-poses, filter, optimize, visibility and allocate. Each stage is its own
+sample-poses, filter, optimize, visibility, allocate and (where ``simulate.enabled``)
+simulate. Each stage is its own
 module's ``run``, so run-all writes exactly the files the single stage commands
 write. A stage whose manifest says its config section, inputs and outputs are
 unchanged is skipped, unless ``force``. The first stage error stops the run with
@@ -21,17 +22,7 @@ from typing import Callable, Optional
 from .artifacts import manifest_is_fresh, op_dirs
 from .config import RunConfig
 from .errors import ViewselError
-from .summary import RUN_MANIFESTS
-
-OP_STAGES: tuple[tuple[str, str], ...] = (
-    ("sample-poses", "sample_poses"),
-    ("filter", "filter_poses"),
-    ("optimize", "optimize"),
-    ("visibility", "visibility"),
-    ("allocate", "allocate"),
-)
-"""(CLI stage name, pipeline module) of the per-op stages, in order."""
-
+from .summary import OP_STAGE_MODULES, RUN_MANIFESTS
 
 def default_run_dir(cfg: RunConfig) -> Path:
     """runs/<run name> (the config's `name`, else the config file's stem)."""
@@ -100,7 +91,9 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
             raise ViewselError(f"plan: {run_dir / 'ops'} holds no op folders; check the BIM's targets and materials")
         progress.update(task, total=len(ops), completed=0)
         for op_dir in ops:
-            for stage, module in OP_STAGES:
+            for stage, module in OP_STAGE_MODULES.items():
+                if stage == "simulate" and not cfg.simulate.enabled:
+                    continue
                 runner.stage(op_dir.name, stage, op_dir / f"{stage}.manifest.json",
                              lambda m=module, d=op_dir: _call(m, d, cfg, console=progress.console))
             progress.advance(task)

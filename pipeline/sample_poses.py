@@ -38,6 +38,7 @@ import numpy as np
 from . import geometry
 from .artifacts import (StagedOutputs, read_json, read_npz, require_op_dir, rng_for, run_dir_of_op, write_manifest,
                         write_npz)
+from .bim.scene import load_scene
 from .config import RunConfig
 from .errors import ViewselError
 
@@ -96,21 +97,6 @@ def base_grid(area, spacing: float) -> np.ndarray:
     return np.column_stack([x[inside], y[inside]])
 
 
-def floor_height(scene: dict | None, bim_dir: Path) -> float:
-    """Height of the floor's top face: the highest vertex of the scene's floor-role meshes, metres.
-
-    scene : the content of ``bim/scene.json`` (None where there is none); bim_dir : the folder its mesh paths are
-    relative to. 0 without a floor object (DESIGN §3: floor at z = 0 unless the BIM says otherwise).
-    """
-    from .artifacts import read_ply_vertices
-
-    tops = []
-    for obj in (scene or {}).get("objects", []):
-        if obj.get("role") == "floor":
-            v = read_ply_vertices(Path(bim_dir) / obj["mesh"])
-            if len(v):
-                tops.append(float(geometry.transform_points(np.asarray(obj["object2world"]), v)[:, 2].max()))
-    return max(tops) if tops else 0.0
 
 
 # --------------------------------------------------------------------------- self-collision
@@ -254,9 +240,10 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
                   hint="re-run `viewsel plan`")
     scene_path = run_dir_of_op(op_dir) / "bim" / "scene.json"
     scene = None
+    floor_z = 0.0
     if scene_path.exists() or not sc.operable_area:
         scene = read_json(scene_path, "scene", hint="run `viewsel extract-bim` first")
-    floor_z = floor_height(scene, scene_path.parent)
+        floor_z = load_scene(run_dir_of_op(op_dir)).floor_height
     area = floor_geometry(None if scene is None else scene.get("floor_polygons"), sc.operable_area, str(scene_path))
     grid = base_grid(area, sc.base_spacing)
     if len(grid) == 0:

@@ -116,11 +116,11 @@ def backproject(depth: np.ndarray, rgb: np.ndarray, cam2world: np.ndarray, K, fa
     return geometry.transform_points(cam2world, local), rgb[v, u]
 
 
-def _png(array: np.ndarray, mode: str | None = None) -> bytes:
+def _png(array: np.ndarray) -> bytes:
     from PIL import Image
 
     buf = io.BytesIO()
-    Image.fromarray(array, mode=mode).save(buf, format="PNG")
+    Image.fromarray(array).save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
 
 
@@ -133,7 +133,7 @@ def _gif(frames: list[np.ndarray], fps: float = 8.0) -> bytes:
     return buf.getvalue()
 
 
-def run(op_dir: Path | str, cfg: RunConfig) -> str:
+def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     """Replay one op in PyBullet, render the selected cameras and write ``sim/``; returns a one-line summary."""
     from rich.progress import Progress
 
@@ -201,7 +201,7 @@ def run(op_dir: Path | str, cfg: RunConfig) -> str:
             handle = world.add_robot(sup_model, planar_base2world(x, y, yaw)[0], name=f"supervisor_{a['robot']}")
             handle.set_q(arm)
 
-        with Progress(transient=True) as progress:
+        with Progress(transient=True, console=console) as progress:
             task = progress.add_task(f"simulate {op_dir.name}", total=len(states) * len(cameras))
             for s, i in enumerate(states):
                 robot.set_q(traj["q"][i])
@@ -274,9 +274,9 @@ def run(op_dir: Path | str, cfg: RunConfig) -> str:
             atomic_write_bytes(st / f"cam{n + 1}.gif", _gif(frames[n]))
         write_ply(st / "fused_cloud.ply", cloud_xyz, colors=cloud_col)
         write_json(st / "simulation.json", "simulation", result)
-        outputs = [st / "simulation.json", st / "fused_cloud.ply"]
-        write_manifest(st / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), inputs, outputs,
-                       time.perf_counter() - t0)
+    # Written after sim/ is in place: an interrupted stage leaves an old manifest, which only makes it stale.
+    write_manifest(op_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), inputs,
+                   [sim_dir / "simulation.json", sim_dir / "fused_cloud.ply"], time.perf_counter() - t0)
     vis_txt = ""
     if held:
         vis_txt = f", rendered AvgVis {result['visibility']['rendered_avg']:.3f}"

@@ -18,7 +18,10 @@ from .artifacts import StagedOutputs, atomic_write_bytes, op_dirs, read_json, re
 from .config import RunConfig
 from .errors import ViewselError
 
-OP_STAGES = ("sample-poses", "filter", "optimize", "visibility", "allocate")
+OP_STAGE_MODULES = {"sample-poses": "sample_poses", "filter": "filter_poses", "optimize": "optimize",
+                    "visibility": "visibility", "allocate": "allocate", "simulate": "simulate"}
+"""The per-op stages in order: CLI name -> pipeline module (run-all runs them, the summary reads their manifests)."""
+OP_STAGES = tuple(OP_STAGE_MODULES)
 RUN_STAGES = ("extract-bim", "plan")
 RUN_MANIFESTS = {"extract-bim": Path("bim") / "extract-bim.manifest.json", "plan": Path("ops") / "plan.manifest.json"}
 
@@ -61,6 +64,10 @@ def op_row(op_dir: Path) -> dict:
             "path_length": e["path_length"] if e else None,
         })
     place = op["kind"] == "place"
+    sim_p = op_dir / "sim" / "simulation.json"
+    rendered = None
+    if place and sim_p.exists():
+        rendered = (read_json(sim_p, "simulation").get("visibility") or {}).get("rendered_avg")
     return {
         "op": op_dir.name,
         "kind": op["kind"],
@@ -72,6 +79,7 @@ def op_row(op_dir: Path) -> dict:
         "d_envelope": [c["d_envelope"] for c in cams],
         "d_object": [c["d_object"] for c in cams] if place else None,
         "avg_visibility": avg_vis if place else None,
+        "rendered_avg_visibility": rendered,
         "target_coverage": None if fell_back else metrics.get("target_coverage"),
         "cameras": cams,
         "assignment": [{"robot": e["robot"], "camera": e.get("camera"), "path_length": e["path_length"]}

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from viewsel.pipeline import allocate
+from viewsel.pipeline import allocate, ogm
 from viewsel.pipeline.artifacts import read_json, write_json, write_npz
 from viewsel.pipeline.config import config_from_dict
 from viewsel.pipeline.errors import ViewselError
@@ -305,4 +305,4 @@ def test_floor_height_comes_from_the_floor_mesh_and_shifts_the_band(tmp_path):
     g.mark_points(np.array([[1.0, 1.0, 0.85]]))
     assert not allocate.build_nav_grid(g, floor, floor_z, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
     assert allocate.build_nav_grid(g, floor, 0.0, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
-    assert allocate.band_layers(g, floor_z, (0.02, 0.65)).start == allocate.band_layers(g, 0.0, (0.32, 0.95)).start
+    assert ogm.band_layers(g, floor_z, (0.02, 0.65)).start == ogm.band_layers(g, 0.0, (0.32, 0.95)).start

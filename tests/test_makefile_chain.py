@@ -27,7 +27,8 @@ stage, target = sys.argv[1], Path(sys.argv[2])
 t0 = time.time()
 time.sleep(SLEEP)
 out = {"extract-bim": None, "plan": None, "sample-poses": "poses.npz", "filter": "candidates.npz",
-       "optimize": "pareto.json", "visibility": "selection.json", "allocate": "assignment.json"}[stage]
+       "optimize": "pareto.json", "visibility": "selection.json", "allocate": "assignment.json",
+       "simulate": "sim/simulation.json"}[stage]
 if stage == "extract-bim":
     run = Path(sys.argv[sys.argv.index("--out") + 1])
     (run / "bim").mkdir(parents=True, exist_ok=True)
@@ -41,6 +42,7 @@ elif stage == "plan":
     (target / "ops" / "plan.manifest.json").write_text("{}")
     name = "-"
 else:
+    (target / out).parent.mkdir(parents=True, exist_ok=True)
     (target / out).write_text("x")
     name = target.name
 with open(LOG, "a") as f:
@@ -85,7 +87,7 @@ def test_chain_runs_every_stage_once_in_dependency_order(fake_env):
     _chain(fake_env)
     calls = _calls(fake_env)
     assert calls[:2] == [("extract-bim", "-"), ("plan", "-")]
-    per_op = ["sample-poses", "filter", "optimize", "visibility", "allocate"]
+    per_op = ["sample-poses", "filter", "optimize", "visibility", "allocate", "simulate"]
     assert sorted(calls[2:]) == sorted((s, op) for op in OP_NAMES for s in per_op)
     for op in OP_NAMES:
         mine = [s for s, o in calls if o == op]
@@ -102,19 +104,28 @@ def test_changed_section_reruns_that_stage_and_what_follows(fake_env):
     fake_env["cfg"].write_text(yaml.safe_dump({"bim": "scene.yaml", "optimize": {"generations": 9}}))
     _chain(fake_env)
     calls = _calls(fake_env)
-    assert {s for s, _ in calls} == {"optimize", "visibility", "allocate"}
-    assert len(calls) == 3 * len(OP_NAMES)
+    assert {s for s, _ in calls} == {"optimize", "visibility", "allocate", "simulate"}
+    assert len(calls) == 4 * len(OP_NAMES)
 
-    # a new selection for op 2 re-allocates op 2 and every op after it (their robots start elsewhere)
+    # a new selection for op 2 re-allocates (and re-simulates) op 2 and every op after it (their robots start elsewhere)
     sel = fake_env["run"] / "ops" / "02_place_T1" / "selection.json"
     os.utime(sel, None)
     _chain(fake_env)
-    assert _calls(fake_env) == [("allocate", op) for op in OP_NAMES[1:]]
+    calls = _calls(fake_env)
+    assert [c for c in calls if c[0] == "allocate"] == [("allocate", op) for op in OP_NAMES[1:]]
+    assert sorted(c for c in calls if c[0] == "simulate") == [("simulate", op) for op in OP_NAMES[1:]]
 
     # a changed BIM re-runs everything
     fake_env["bim"].write_text("objects: [] # changed\n")
     _chain(fake_env)
-    assert len(_calls(fake_env)) == 2 + 5 * len(OP_NAMES)
+    assert len(_calls(fake_env)) == 2 + 6 * len(OP_NAMES)
+
+    # with simulate.enabled false the chain ends at allocate
+    fake_env["cfg"].write_text(yaml.safe_dump({"bim": "scene.yaml", "optimize": {"generations": 9},
+                                               "simulate": {"enabled": False}}))
+    (fake_env["run"] / "ops" / "01_pick_T1" / "sim" / "simulation.json").unlink()
+    _chain(fake_env)
+    assert all(s != "simulate" for s, _ in _calls(fake_env))
 
 
 def test_j2_runs_independent_ops_side_by_side(fake_env):

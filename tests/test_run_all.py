@@ -17,13 +17,18 @@ OPS = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
 
 
 def _config(tmp_path, extra=None) -> Path:
-    data = {"bim": "scene.yaml", "seed": 3, "allocate": {"picture": False},
+    data = {"bim": "scene.yaml", "seed": 3, "allocate": {"picture": False}, "simulate": {"enabled": False},
             "robots": {"supervising": {"fleet": [{"id": "sr1", "start": [-2.0, -2.0]},
                                                  {"id": "sr2", "start": [-2.0, 2.0]}]}}}
     data.update(extra or {})
     (tmp_path / "scene.yaml").write_text("objects: []\n")
     path = tmp_path / "cfg.yaml"
     path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _mkdir(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
     return path
 
 
@@ -64,6 +69,8 @@ class FakeStages:
             "optimize": ("optimize", "candidates.json", "pareto.json",
                          lambda d, c: write_json(d / "pareto.json", "pareto", {"solutions": []})),
             "visibility": ("visibility", "pareto.json", "selection.json", self._selection),
+            "simulate": ("simulate", "assignment.json", "sim/simulation.json",
+                         lambda d, c: write_json(_mkdir(d / "sim") / "simulation.json", "simulation", {})),
         }[name]
         return types.SimpleNamespace(run=self._op_stage(*spec))
 
@@ -150,6 +157,21 @@ def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake
     for e in read_json(run_dir / "ops" / "01_pick_T1" / "assignment.json", "assignment")["assignments"]:
         pts = np.asarray(e["path"])
         assert not ((np.abs(pts[:, 0]) < 0.3) & (np.abs(pts[:, 1]) < 0.3)).any()  # around the robot's box
+
+
+def test_run_all_runs_simulate_after_allocate_when_enabled(tmp_path, fake, cli_runner, cli_app):
+    cfg = _config(tmp_path, {"simulate": {"enabled": True}})
+    run_dir = tmp_path / "run"
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 0, res.output
+    order = ["sample-poses", "filter", "optimize", "visibility", "simulate"]
+    assert fake.calls == [("extract-bim", ""), ("plan", "")] + [(s, op) for op in OPS for s in order]
+    for op in OPS:
+        assert (run_dir / "ops" / op / "sim" / "simulation.json").exists()
+    # a second run finds simulate fresh too
+    fake.calls.clear()
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    assert fake.calls == []
 
 
 def test_run_all_skips_fresh_stages_and_force_reruns(tmp_path, fake, cli_runner, cli_app):
@@ -298,7 +320,7 @@ def _check_paths_collision_free(run_dir: Path) -> None:
 
 
 def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
-    cfg = make_small_config(tmp_path)
+    cfg = make_small_config(tmp_path, {"simulate": {"max_frames": 3, "scale": 0.25}})
     run_dir = tmp_path / "run"
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
     assert res.exit_code == 0, res.output
@@ -320,9 +342,29 @@ def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
         assert e["start"] == first[e["robot"]]["goal"][:2]
     assert "T1" in (run_dir / "summary.md").read_text()
     _check_paths_collision_free(run_dir)
+    _check_simulation(run_dir, names, place)
     # everything is fresh now: a second run runs nothing
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
-    assert res.exit_code == 0 and "ran 0 stage(s), 12 up to date" in res.output
+    assert res.exit_code == 0 and "ran 0 stage(s), 14 up to date" in res.output
+
+
+def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:
+    """simulate ran last for both ops: frames, animations, a fused cloud, and the place's rendered AvgVis."""
+    from viewsel.pipeline.artifacts import read_ply_vertices
+
+    for name in names:
+        sim = run_dir / "ops" / name / "sim"
+        data = read_json(sim / "simulation.json", "simulation")
+        assert len(data["states"]) == 3 and data["image"]["width"] == 320  # 1280 x 0.25
+        for n, cam in enumerate(data["cameras"]):
+            assert (sim / cam["animation"]).stat().st_size > 0
+            for state in data["states"]:
+                assert (sim / f"frames/cam{n + 1}_{state:03d}.png").exists(), (name, n, state)
+                assert (sim / f"frames/cam{n + 1}_{state:03d}_depth.png").exists(), (name, n, state)
+        assert len(read_ply_vertices(sim / "fused_cloud.ply")) == data["cloud_points"] > 100
+    vis = read_json(run_dir / "ops" / names[1] / "sim" / "simulation.json", "simulation")["visibility"]
+    assert 0 < vis["rendered_avg"] <= 1 and len(vis["grid_per_state"]) == 3
+    assert place_row["rendered_avg_visibility"] == pytest.approx(vis["rendered_avg"])
 
 
 def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):

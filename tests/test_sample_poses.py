@@ -200,7 +200,10 @@ def test_floor_height_is_the_top_of_the_floor_mesh(tmp_path):
     for name in ("floor.ply", "coloured.ply"):
         np.testing.assert_allclose(read_ply_vertices(tmp_path / name), read_ply(tmp_path / name)[0])
     lifted = geometry.make_transform(None, [0.0, 0.0, 0.25])
-    scene = {"objects": [{"name": "slab", "role": "floor", "mesh": "floor.ply", "object2world": lifted.tolist()},
-                         {"name": "wall", "role": "", "mesh": "floor.ply", "object2world": np.eye(4).tolist()}]}
-    assert sample_poses.floor_height(scene, tmp_path) == pytest.approx(0.35)
-    assert sample_poses.floor_height(None, tmp_path) == 0.0
+    from viewsel.pipeline.bim.scene import Scene, SceneObject
+
+    objects = [{"name": "slab", "layer": "as_built", "role": "floor", "mesh": "floor.ply", "object2world": lifted.tolist()},
+               {"name": "wall", "layer": "as_built", "role": "", "mesh": "floor.ply", "object2world": np.eye(4).tolist()}]
+    scene = Scene([SceneObject.from_json(d, tmp_path) for d in objects], [], {}, bim_dir=tmp_path)
+    assert scene.floor_height == pytest.approx(0.35)
+    assert Scene([SceneObject.from_json(objects[1], tmp_path)], [], {}, bim_dir=tmp_path).floor_height == 0.0

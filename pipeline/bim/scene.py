@@ -123,6 +123,22 @@ class Scene:
     def floors(self) -> list[SceneObject]:
         return [o for o in self.objects if o.is_floor]
 
+    @property
+    def floor_height(self) -> float:
+        """Height of the floor's top face: the highest vertex of the floor-role meshes, metres.
+
+        0 where the scene has no floor object (DESIGN §3: floor at z = 0 unless the BIM says otherwise).
+        Reads only the meshes' vertices (no trimesh), so stages that need just this stay quick.
+        """
+        from ..artifacts import read_ply_vertices
+
+        tops = []
+        for o in self.floors:
+            v = read_ply_vertices(self.bim_dir / o.mesh) if self.bim_dir is not None else o.mesh_local()[0]
+            if len(v):
+                tops.append(float(transform_points(o.object2world, v)[:, 2].max()))
+        return max(tops) if tops else 0.0
+
     def by_name(self, name: str) -> SceneObject:
         for o in self.objects:
             if o.name == name:

@@ -234,7 +234,7 @@ class OptimizeConfig(_Section):
     allow_below_threshold: bool = False
     """If no solution reaches coverage_threshold, use the best one found instead of failing."""
     visibility_objective: bool = False
-    """Add AvgVis as a third objective of `exact` (place ops only); computed by the visibility module."""
+    """Add AvgVis (Eq. 4) as a third objective of the front (place ops only): every candidate is ray-cast once, as in `visibility`."""
 
 
 class VisibilityConfig(_Section):

@@ -23,9 +23,13 @@ coverage above the threshold and every metre of distance saved. The stage's
 times are in ``optimize.manifest.json`` (not in pareto.json, which must be
 byte-identical between runs).
 
-The third objective (``optimize.visibility_objective``, AvgVis) is not computed
-here: ray casting belongs to the visibility stage, which re-solves with
-``ViewSelectionProblem(..., extra_objective=...)``.
+With ``optimize.visibility_objective`` a place op gets AvgVis (Eq. 4) as a third
+objective, minimised as -AvgVis: every candidate's Vis(p_k, v_n) (Eq. 6) is cast
+once with the visibility stage's ray caster (``visibility.candidate_visibility``)
+and a combination's AvgVis is one popcount of the OR of its members' bits. The
+front is then three-dimensional, each solution carries ``avg_visibility``, and
+the hypervolume's reference point gains AvgVis = 0. Pick ops have no element to
+see and keep two objectives.
 """
 
 from __future__ import annotations
@@ -40,14 +44,33 @@ from .config import RunConfig
 from .errors import ViewselError
 
 
-def hv_reference(coverage_threshold: float, far: float) -> list[float]:
-    """The hypervolume reference point in the (-C, d) plane: (-coverage_threshold, far)."""
-    return [-float(coverage_threshold), float(far)]
+def hv_reference(coverage_threshold: float, far: float, visibility: bool = False) -> list[float]:
+    """The hypervolume reference point: (-coverage_threshold, far) in the (-C, d) plane, then -AvgVis = 0."""
+    return [-float(coverage_threshold), float(far)] + ([0.0] if visibility else [])
 
 
 def _solutions(combos, F) -> list[dict]:
-    return [{"candidates": [int(i) for i in c], "coverage": float(-f[0]), "distance": float(f[1])}
-            for c, f in zip(combos, F)]
+    out = []
+    for c, f in zip(combos, F):
+        row = {"candidates": [int(i) for i in c], "coverage": float(-f[0]), "distance": float(f[1])}
+        if len(f) > 2:
+            row["avg_visibility"] = float(-f[2])
+        out.append(row)
+    return out
+
+
+def _visibility_objective(op_dir: Path, cfg: RunConfig, n_candidates: int, console=None):
+    """-AvgVis of combinations from every candidate's cast visibility, with a progress bar over the states."""
+    from rich.progress import Progress
+
+    from . import raycast
+    from .visibility import candidate_visibility
+
+    K = int(read_json(op_dir / "op.json", "op", required=("K",))["K"])
+    with Progress(transient=True, console=console) as progress:
+        task = progress.add_task(f"visibility objective {op_dir.name} ({n_candidates} candidates)", total=K)
+        vis = candidate_visibility(op_dir, cfg, range(n_candidates), on_state=lambda i: progress.advance(task))
+    return raycast.avg_visibility_objective(vis)
 
 
 def _load(op_dir: Path):
@@ -62,7 +85,7 @@ def _load(op_dir: Path):
     return op, cand, n_points
 
 
-def run(op_dir: Path, cfg: RunConfig) -> str:
+def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     """Find the op's Pareto front; write ``pareto.json`` and ``optimize.manifest.json``."""
     from . import coverage as cv
 
@@ -74,8 +97,13 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
     use_object = kind == "place" and "d_object" in cand
     distance = cand["d_object"] if use_object else cand["d_envelope"]
     N = cfg.robots.supervising.n_robots
-    problem = cv.ViewSelectionProblem(cand["coverage_mask"], n_points, distance, N)
-    M = problem.n_candidates
+    M = int(len(cand["coverage_mask"]))
+    with_vis = oc.visibility_objective and kind == "place" and M > 0
+    t_vis = time.perf_counter()
+    extra = _visibility_objective(op_dir, cfg, M, console) if with_vis else None
+    t_vis = time.perf_counter() - t_vis
+    problem = cv.ViewSelectionProblem(cand["coverage_mask"], n_points, distance, N, extra_objective=extra,
+                                      extra_name="-avg_visibility")
     n_comb = cv.count_combinations(M, N)
     exact_ok = n_comb <= oc.max_exact_combinations
     method = oc.method if oc.method != "auto" else ("exact" if exact_ok else "nsga2")
@@ -94,7 +122,7 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
         runs["exact"] = cv.solve_exact(problem, oc.coverage_threshold)
     res = runs[method]
 
-    ref = hv_reference(oc.coverage_threshold, cfg.camera.far)
+    ref = hv_reference(oc.coverage_threshold, cfg.camera.far, visibility=with_vis)
     threshold_met = bool(res.combos)
     if threshold_met:
         combos, F = res.combos, res.F
@@ -136,6 +164,8 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
         write_json(st / "pareto.json", "pareto", out)
     wall = time.perf_counter() - t0
     timings = {name: round(r.wall_s, 6) for name, r in runs.items()}
+    if with_vis:
+        timings["visibility_objective"] = round(t_vis, 6)
     write_manifest(op_dir / "optimize.manifest.json", "optimize", cfg.section("optimize"),
                    [op_dir / "op.json", op_dir / "candidates.npz"], [op_dir / "pareto.json"], wall,
                    extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})
@@ -145,6 +175,8 @@ def run(op_dir: Path, cfg: RunConfig) -> str:
         f" (below the threshold {oc.coverage_threshold}: optimize.allow_below_threshold is set)"
     share = f"; NSGA-II reaches {out['nsga2_hv_share']:.4f} of the exact hypervolume" \
         if out.get("nsga2_hv_share") is not None else ""
+    vis = f", AvgVis {top['avg_visibility']:.3f}" if "avg_visibility" in top else ""
     return (f"optimize {op_dir.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "
-            f"{len(combos)} Pareto solution(s), best C(V) = {top['coverage']:.4f} at d = {top['distance']:.2f} m{note}"
+            f"{len(combos)} Pareto solution(s), best C(V) = {top['coverage']:.4f} at d = {top['distance']:.2f} m"
+            f"{vis}{note}"
             f"{share}; wrote pareto.json ({wall:.2f} s)")

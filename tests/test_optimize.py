@@ -80,6 +80,41 @@ def test_nsga2_with_comparison_records_the_share(ops):
     assert set(manifest["timings_s"]) == {"nsga2", "exact"}
 
 
+def test_visibility_objective_gives_a_three_objective_front(ops):
+    from viewsel.pipeline import raycast
+    from viewsel.pipeline.visibility import candidate_visibility
+
+    op = ops["place"]
+    _, two, _ = _run(op, {"optimize": {"method": "exact"}})
+    msg, p, cfg = _run(op, {"optimize": {"method": "exact", "visibility_objective": True}})
+    assert p["objectives"] == ["-coverage", "distance", "-avg_visibility"] and "AvgVis" in msg
+    assert p["hv_reference"] == [-cfg.optimize.coverage_threshold, cfg.camera.far, 0.0]
+    # recomputed from scratch: each solution's AvgVis (Eq. 4) is the mean over states of the union's Vis (Eq. 7)
+    c = read_npz(op / "candidates.npz", "candidates")
+    vis = candidate_visibility(op, cfg, range(len(c["cam2world"])))
+    F = []
+    for s in p["solutions"]:
+        union = vis[s["candidates"]].any(axis=0)
+        assert s["avg_visibility"] == pytest.approx(union.mean(axis=1).mean())
+        F.append((-s["coverage"], s["distance"], -s["avg_visibility"]))
+    F = np.array(F)
+    assert cv.non_dominated(F).all()
+    # a two-objective solution stays on the front with the third objective added, unless a twin with the same
+    # coverage and distance sees more of the element
+    objective = raycast.avg_visibility_objective(vis)
+    keys = {tuple(s["candidates"]) for s in p["solutions"]}
+    for s in two["solutions"]:
+        if tuple(s["candidates"]) not in keys:
+            own = -objective(np.array([s["candidates"]]))[0]
+            assert any(t["coverage"] == pytest.approx(s["coverage"]) and t["distance"] == pytest.approx(s["distance"])
+                       and t["avg_visibility"] > own for t in p["solutions"])
+    assert p["hypervolume"] == pytest.approx(cv.hypervolume(F, np.array(p["hv_reference"])))
+    assert "visibility_objective" in json.loads((op / "optimize.manifest.json").read_text())["timings_s"]
+    # a pick has no element to see: two objectives whatever the option
+    _, pick, _ = _run(ops["pick"], {"optimize": {"method": "exact", "visibility_objective": True}})
+    assert pick["objectives"] == ["-coverage", "distance"]
+
+
 def test_auto_picks_exact_or_nsga2_by_the_combination_budget(ops):
     op = ops["pick"]
     _, p, _ = _run(op, {"optimize": {"method": "auto"}})

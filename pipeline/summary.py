@@ -157,6 +157,14 @@ def allocation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def simulation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
+    """Per place op that was simulated: the grid estimate AvgVis (Eq. 4) beside the rendered one (simulate)."""
+    header = ["Op", "AvgVis(V), grid (Eq. 4)", "AvgVis(V), rendered"]
+    rows = [[r["op"], _f(r["avg_visibility"], 2), _f(r["rendered_avg_visibility"], 2)]
+            for r in summary["ops"] if r.get("rendered_avg_visibility") is not None]
+    return header, rows
+
+
 def _md_table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
@@ -167,11 +175,17 @@ def markdown(summary: dict) -> str:
     """summary.md: Table 3 and the allocation table (no wall times, so the file depends only on the results)."""
     h, rows = table3(summary)
     ah, arows = allocation_rows(summary)
+    sh, srows = simulation_rows(summary)
+    sim = ""
+    if srows:
+        sim = ("\n## Simulation\n\nThe place ops' AvgVis from the grid (the visibility stage, by which the "
+               "solution was chosen) and from the rendered frames of `simulate` (segmentation and depth, at its "
+               "rendered states).\n\n" + _md_table(sh, srows))
     return (f"# viewsel run `{summary['run']}`\n\n"
             "Distances in metres. d(G(s), v_n): Eq. 8 for camera n alone; d(obj, v_n): Eq. 9 for camera n alone; "
             "C(V): Eq. 3; AvgVis(V): Eq. 4.\n\n"
             "## Distance and coverage / visibility (the paper's Table 3)\n\n" + _md_table(h, rows)
-            + "\n## Allocation\n\n" + _md_table(ah, arows))
+            + "\n## Allocation\n\n" + _md_table(ah, arows) + sim)
 
 
 def op_rows(summary: dict) -> tuple[list[str], list[list[str]]]:

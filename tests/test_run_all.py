@@ -365,6 +365,8 @@ def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:
     vis = read_json(run_dir / "ops" / names[1] / "sim" / "simulation.json", "simulation")["visibility"]
     assert 0 < vis["rendered_avg"] <= 1 and len(vis["grid_per_state"]) == 3
     assert place_row["rendered_avg_visibility"] == pytest.approx(vis["rendered_avg"])
+    md = (run_dir / "summary.md").read_text()
+    assert "## Simulation" in md and f"| {names[1]} | {place_row['avg_visibility']:.2f} | {vis['rendered_avg']:.2f} |" in md
 
 
 def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):

@@ -244,6 +244,8 @@ class VisibilityConfig(_Section):
     """Eq. 6: a point is visible when the first occupied voxel on its ray is within this of it, metres (not given in the paper)."""
     raycaster: Literal["open3d", "voxel", "reference"] = "open3d"
     """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only)."""
+    element_model: Literal["obb", "surface"] = "obb"
+    """How the held element occupies M(theta_i): `obb`, the surface of its oriented bounding box (the paper's Eq. 5); `surface`, the voxels its own mesh surfaces pass through at each state (as M(E) holds the materials), which lets rays through the gaps of an open frame."""
 
 
 class AllocateConfig(_Section):

@@ -119,8 +119,12 @@ def obb_surface_voxel_indices(grid: Grid, center: np.ndarray, rotation: np.ndarr
     The surface is sampled at half the voxel size, fine enough that every voxel
     the surface crosses holds at least one sample.
     """
-    points = obb_surface_points(center, rotation, extent, spacing=grid.voxel_size / 2.0)
-    idx = grid.world_to_index(points)
+    return point_voxel_indices(grid, obb_surface_points(center, rotation, extent, spacing=grid.voxel_size / 2.0))
+
+
+def point_voxel_indices(grid: Grid, points: np.ndarray) -> np.ndarray:
+    """The distinct voxels of ``grid`` that hold at least one of the points (n, 3), world: (m, 3) int64, inside only."""
+    idx = grid.world_to_index(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     idx = idx[grid.inside(idx)]
     # unique on flat indices: much faster than np.unique(axis=0), and C order keeps the lexicographic order
     flat = np.unique(np.ravel_multi_index(idx.T, grid.shape))

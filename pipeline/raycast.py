@@ -47,7 +47,7 @@ import numpy as np
 
 from .errors import ViewselError
 from .geometry import in_view, transform_points
-from .ogm import Grid, obb_surface_voxel_indices
+from .ogm import Grid, obb_surface_voxel_indices, point_voxel_indices
 
 RAYCASTERS = ("open3d", "voxel", "reference")
 """Names accepted by ``make_caster`` (and by the config key ``visibility.raycaster``)."""
@@ -419,14 +419,18 @@ def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray
                      object2world: np.ndarray, object_points_local: np.ndarray, cam2world: np.ndarray,
                      fov_h: float, fov_v: float, near: float, far: float, epsilon: float,
                      raycaster: str = "open3d", caster: Optional[VoxelCaster] = None,
-                     on_state: Optional[Callable[[int], None]] = None) -> np.ndarray:
+                     on_state: Optional[Callable[[int], None]] = None,
+                     element_surface_local: Optional[np.ndarray] = None) -> np.ndarray:
     """Vis(p_k, v_n) (Eq. 6) of every target point at every state from every camera.
 
-    env : M(E); box_center : (K, L, 3), box_rotation : (K, L, 3, 3), box_extent : (L, 3) (the held element is
-    one of the boxes, so it is in M(theta_i), Eq. 5); object2world : (K, 4, 4); object_points_local : (P, 3);
+    env : M(E); box_center : (K, L, 3), box_rotation : (K, L, 3, 3), box_extent : (L, 3) (in Eq. 5 the held
+    element is one of the boxes, so it is in M(theta_i)); object2world : (K, 4, 4); object_points_local : (P, 3);
     cam2world : (C, 4, 4) OpenCV frame; fov_h, fov_v radians; near, far, epsilon metres.
     ``caster`` reuses a caster already built on ``env`` (else one named ``raycaster`` is made);
     ``on_state(i)`` is called after each state (progress).
+    element_surface_local : (Q, 3) points dense on the element's own surfaces in its frame (no farther apart
+    than half a voxel); where given, the voxels holding them, moved by object2world[i], are occupied at state
+    i too (``visibility.element_model: surface``; the caller then leaves the element's box out of the boxes).
     returns : (C, K, P) bool.
     """
     cam2world = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
@@ -446,6 +450,9 @@ def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray
         cam_idx, pt_idx = np.nonzero(view)
         if len(cam_idx):
             extra = state_surface_voxels(env, box_center[i], box_rotation[i], extent)
+            if element_surface_local is not None:
+                extra = np.concatenate([extra, point_voxel_indices(
+                    env, transform_points(object2world[i], element_surface_local))])
             vis = points_visible(caster, centres[cam_idx], points[pt_idx], epsilon, extra)
             visible[cam_idx[vis], i, pt_idx[vis]] = True
         if on_state is not None:

@@ -7,7 +7,9 @@ Reads an op's ``pareto.json``, ``candidates.npz``, ``poses.npz``,
 For a place (the trajectory holds an element: ``object_index`` >= 0 and P > 0),
 every distinct camera of the Pareto front is ray-cast once against each
 per-state grid M(theta_i) (Eq. 5: M(E) plus the surface voxels of every box
-at state i, the held element included), for the target points
+at state i, the held element's box included; with ``visibility.element_model:
+surface`` the element occupies the voxels of its own mesh surfaces at state i
+instead of its box's, read from ``bim/meshes/``), for the target points
 ``object2world[i] @ object_points_local``; Vis(p, v) follows Eq. 6 as defined
 in ``raycast`` (first occupied voxel on the segment camera -> p, its centre
 within ``visibility.epsilon`` of p; a clear segment is measured at p's own
@@ -25,7 +27,7 @@ the objective: mean d_object for a place (Eq. 9), mean d_envelope for a pick
 (Eq. 8); for a place also ``avg_visibility``, ``visibility_per_state`` (K,)
 and ``target_coverage`` of the OR of the target masks; for a pick
 ``avg_visibility`` is null), ``visibility`` (``epsilon``, ``voxel_size``,
-``raycaster``, ``n_points``, ``n_states``, ``n_cameras_cast``), ``ranking``
+``raycaster``, ``element_model``, ``n_points``, ``n_states``, ``n_cameras_cast``), ``ranking``
 (every solution index, best first, so `allocate` can fall back in order) and
 ``ranking_avg_visibility`` (each ranked solution's AvgVis, null for a pick).
 
@@ -47,7 +49,8 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .artifacts import StagedOutputs, read_json, read_npz, require_op_dir, write_json, write_manifest, write_npz
+from .artifacts import (StagedOutputs, read_json, read_npz, require_op_dir, run_dir_of_op, write_json,
+                        write_manifest, write_npz)
 from .config import RunConfig
 from .errors import ViewselError
 from .ogm import Grid, load_grid
@@ -86,6 +89,12 @@ class OpInputs:
                                            "pareto.json", "poses.npz")]
         self._check()
 
+    def element_surface(self, cfg: RunConfig) -> Optional[np.ndarray]:
+        """The held element's surface points for ``visibility.element_model: surface`` (else None); adds its files to ``paths``."""
+        surface, files = element_surface(self.op_dir, self.op, self.trajectory, self.env, cfg)
+        self.paths += [f for f in files if f not in self.paths]
+        return surface
+
     def _check(self) -> None:
         cand, name = self.candidates, self.op_dir.name
         M = len(cand["pose_index"])
@@ -118,6 +127,27 @@ class OpInputs:
 # --------------------------------------------------------------------------- computation
 
 
+def element_surface(op_dir: Path, op: dict, tr: dict, env: Grid, cfg: RunConfig) -> tuple[Optional[np.ndarray], list[Path]]:
+    """Points on the held element's mesh in its own frame, half a voxel apart, and the files they came from.
+
+    (None, []) unless ``visibility.element_model`` is ``surface`` and the op holds an element. The mesh is the
+    op's material (op.json ``material``) in RUN_DIR/bim/meshes/, sampled as extract-bim samples M(E)'s meshes,
+    so the moving element occupies its voxels the way the materials on the rack do.
+    """
+    if cfg.visibility.element_model != "surface" or int(tr["object_index"]) < 0 or len(tr["object_points_local"]) == 0:
+        return None, []
+    from .bim.scene import SCENE_FILE, load_scene, sample_surface
+
+    run_dir = run_dir_of_op(op_dir)
+    name = op.get("material")
+    if not name:
+        raise ViewselError(f"{op_dir / 'op.json'}: no 'material' to take the element's mesh from "
+                           "(visibility.element_model: surface); re-run `viewsel plan`, or set element_model: obb")
+    obj = load_scene(run_dir).by_name(str(name))
+    V, F = obj.mesh_local()
+    return sample_surface(V, F, env.voxel_size / 2.0), [run_dir / "bim" / SCENE_FILE, run_dir / "bim" / obj.mesh]
+
+
 def candidate_visibility(op_dir: Path | str, cfg: RunConfig, candidates: Sequence[int],
                          on_state: Optional[Callable[[int], None]] = None) -> np.ndarray:
     """Vis(p_k, v_n) (Eq. 6) of the op's target points from the given candidates at every state.
@@ -136,16 +166,24 @@ def candidate_visibility(op_dir: Path | str, cfg: RunConfig, candidates: Sequenc
     idx = np.asarray(candidates, dtype=np.int64).reshape(-1)
     if np.any(idx < 0) or np.any(idx >= len(cand["cam2world"])):
         raise ViewselError(f"{op_dir / 'candidates.npz'}: candidate indices {idx.tolist()} outside 0..{len(cand['cam2world']) - 1}")
-    return _masks(load_grid(op_dir / "env_ogm.npz"), tr, cand["cam2world"][idx], cfg, on_state)
+    env = load_grid(op_dir / "env_ogm.npz")
+    op = read_json(op_dir / "op.json", "op", hint="re-run `viewsel plan`")
+    surface, _ = element_surface(op_dir, op, tr, env, cfg)
+    return _masks(env, tr, cand["cam2world"][idx], cfg, on_state, surface)
 
 
 def _masks(env: Grid, tr: dict, cam2world: np.ndarray, cfg: RunConfig,
-           on_state: Optional[Callable[[int], None]]) -> np.ndarray:
+           on_state: Optional[Callable[[int], None]], surface: Optional[np.ndarray] = None) -> np.ndarray:
+    """raycast.visibility_masks on the op's arrays; with ``surface`` the element's box is left out of the boxes."""
     cam = cfg.camera
+    centre, rotation, extent = tr["box_center"], tr["box_rotation"], tr["box_extent"]
+    if surface is not None:
+        keep = np.arange(len(extent)) != int(tr["object_index"])
+        centre, rotation, extent = centre[:, keep], rotation[:, keep], extent[keep]
     return raycast.visibility_masks(
-        env, tr["box_center"], tr["box_rotation"], tr["box_extent"], tr["object2world"], tr["object_points_local"],
+        env, centre, rotation, extent, tr["object2world"], tr["object_points_local"],
         cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far, cfg.visibility.epsilon,
-        raycaster=cfg.visibility.raycaster, on_state=on_state)
+        raycaster=cfg.visibility.raycaster, on_state=on_state, element_surface_local=surface)
 
 
 def _union_share(packed: np.ndarray, rows: Sequence[int], n_bits: int) -> float:
@@ -178,7 +216,8 @@ def select(inputs: OpInputs, cfg: RunConfig, on_state: Optional[Callable[[int], 
 
     K, L, P = inputs.K, inputs.L, inputs.P
     if inputs.is_place:
-        visible = _masks(inputs.env, tr, cand["cam2world"][camera_candidates], cfg, on_state)
+        visible = _masks(inputs.env, tr, cand["cam2world"][camera_candidates], cfg, on_state,
+                         inputs.element_surface(cfg))
         vis_per_state = raycast.combination_visibility(visible, solution_cameras)
         avg_vis = vis_per_state.mean(axis=1)
     else:
@@ -216,7 +255,8 @@ def select(inputs: OpInputs, cfg: RunConfig, on_state: Optional[Callable[[int], 
         "cameras": cameras,
         "metrics": metrics,
         "visibility": {"epsilon": float(cfg.visibility.epsilon), "voxel_size": float(inputs.env.voxel_size),
-                       "raycaster": cfg.visibility.raycaster, "n_points": int(P), "n_states": int(K),
+                       "raycaster": cfg.visibility.raycaster, "element_model": cfg.visibility.element_model,
+                       "n_points": int(P), "n_states": int(K),
                        "n_cameras_cast": int(len(camera_candidates)) if inputs.is_place else 0},
         "ranking": [int(j) for j in ranking],
         "ranking_avg_visibility": [float(avg_vis[j]) if inputs.is_place else None for j in ranking],

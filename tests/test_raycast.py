@@ -206,6 +206,29 @@ def test_box_thicker_than_epsilon_shows_its_front_face_and_hides_its_back_face()
     assert not vis[back].any()
 
 
+def test_surface_element_model_sees_through_the_empty_part_of_the_elements_box():
+    # an element of two plates 0.38 m apart along the optical axis: a small one in front, a large one behind
+    env = site_grid()
+    centre = np.array([3.2, 0.0, 1.2])
+    plates = [(np.array([-0.19, 0.0, 0.0]), np.array([0.02, 0.2, 0.2])),
+              (np.array([0.19, 0.0, 0.0]), np.array([0.02, 1.0, 1.0]))]
+    surface = np.concatenate([geometry.obb_surface_points(c, np.eye(3), e, spacing=env.voxel_size / 2)
+                              for c, e in plates])
+    bc, br, be, o2w = one_state(centre, np.eye(3), [0.4, 1.0, 1.0])  # the element's box (Eq. 5)
+    rng = np.random.default_rng(5)
+    yz = rng.uniform(-0.45, 0.45, (400, 2))
+    local = np.column_stack([np.full(len(yz), 0.18), yz])  # the big plate's face towards the camera
+    clear = np.abs(yz).max(axis=1) > 0.2  # outside the small plate's shadow (it spans |y|, |z| < 0.113 there)
+    shadow = np.abs(yz).max(axis=1) < 0.08
+    cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
+    args = (o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)
+    obb = raycast.visibility_masks(env, bc, br, be, *args)[0, 0]
+    surf = raycast.visibility_masks(env, bc[:, :0], br[:, :0], be[:0], *args, element_surface_local=surface)[0, 0]
+    assert clear.sum() > 100 and shadow.sum() > 5
+    assert not obb.any()  # the box's front face is 0.38 m before every point
+    assert surf[clear].all() and not surf[shadow].any()
+
+
 def test_point_outside_the_frustum_is_invisible_even_with_a_clear_ray():
     env = site_grid()
     cam = camera_looking_along_x([0.0, 0.0, 1.2])

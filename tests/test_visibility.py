@@ -249,6 +249,43 @@ def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(p
         visibility.candidate_visibility(place_op, cfg, [10_000])
 
 
+def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box(place_op):
+    from viewsel.pipeline.bim.scene import load_scene, sample_surface
+
+    cfg = _cfg(place_op, element_model="surface")
+    visibility.run(place_op, _cfg(place_op), show_progress=False)
+    obb = read_npz(place_op / "visibility.npz", "visibility")["visible"]
+    visibility.run(place_op, cfg, show_progress=False)
+    npz = read_npz(place_op / "visibility.npz", "visibility")
+    surf = npz["visible"]
+    assert read_json(place_op / "selection.json", "selection")["visibility"]["element_model"] == "surface"
+    manifest = read_json(place_op / "visibility.manifest.json", "manifest")
+    assert any(i["path"].endswith("meshes/M1.ply") for i in manifest["inputs"])
+    # recomputed: the arm's boxes without the element's, and the material's mesh sampled at half a voxel
+    tr = read_npz(place_op / "trajectory.npz", "trajectory")
+    env = ogm.load_grid(place_op / "env_ogm.npz")
+    V, F = load_scene(place_op.parent.parent).by_name("M1").mesh_local()
+    keep = np.arange(len(tr["box_extent"])) != int(tr["object_index"])
+    cams = read_npz(place_op / "candidates.npz", "candidates")["cam2world"][npz["camera_candidates"]]
+    again = raycast.visibility_masks(env, tr["box_center"][:, keep], tr["box_rotation"][:, keep],
+                                     tr["box_extent"][keep], tr["object2world"], tr["object_points_local"], cams,
+                                     np.radians(87.0), np.radians(58.0), 0.28, 10.0, 0.10,
+                                     element_surface_local=sample_surface(V, F, env.voxel_size / 2))
+    assert np.array_equal(again, surf)
+    assert np.array_equal(visibility.candidate_visibility(place_op, cfg, npz["camera_candidates"]), surf)
+    # the synthetic element's mesh is its box: the two models differ only where a slab 0.089 m thick falls
+    # into one 0.1 m voxel layer or two
+    assert obb.any() and np.mean(obb == surf) > 0.9
+
+
+def test_surface_element_model_without_a_material_is_a_clear_error(place_op):
+    op = read_json(place_op / "op.json", "op")
+    op.pop("material")
+    write_json(place_op / "op.json", "op", op)
+    with pytest.raises(ViewselError, match="element_model"):
+        visibility.run(place_op, _cfg(place_op, element_model="surface"), show_progress=False)
+
+
 @pytest.mark.parametrize("kind", ["place", "pick"])
 def test_after_the_real_filter_and_optimize_through_the_cli(tmp_path, cli_runner, cli_app, kind):
     op = make_synthetic_op(tmp_path, kind=kind, K=16, n_object_points=160)

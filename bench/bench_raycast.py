@@ -86,13 +86,24 @@ def ray_rates(grid, traj, cams) -> None:
     hit, vox = fast.first_hits(origins[:n], targets[:n], extra)
     same = np.mean((hit == ref_hit) & np.all(vox == ref_vox, axis=1))
     print(f"open3d vs reference: {same:.4%} of {n} first hits identical")
-    t0 = time.perf_counter()
-    vis = raycast.visibility_masks(grid, bc, br, be, o2w, local, cams, FOV_H, FOV_V, NEAR, FAR, EPS, caster=fast)
-    dt = time.perf_counter() - t0
     K, P = len(o2w), len(local)
-    print(f"visibility_masks: {len(cams)} cameras x {K} states x {P} points in {dt:.2f} s "
-          f"({len(cams) * K * P / dt / 1e6:.2f} M camera-point pairs/s, {dt / K * 1e3:.1f} ms per state, "
-          f"mean Vis {vis.mean():.3f})")
+    for c2w in (cams, _more_cameras(cams, 64)):
+        t0 = time.perf_counter()
+        vis = raycast.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR, EPS, caster=fast)
+        dt = time.perf_counter() - t0
+        rays = sum(int(geometry.in_view(geometry.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
+                   for k in range(K))
+        print(f"visibility_masks: {len(c2w)} cameras x {K} states x {P} points in {dt:.2f} s: "
+              f"{rays / dt / 1e6:.2f} M rays/s ({rays} in-view rays cast), {dt / K * 1e3:.1f} ms per state, "
+              f"mean Vis {vis.mean():.3f}")
+
+
+def _more_cameras(cams: np.ndarray, n: int) -> np.ndarray:
+    """n cameras: the given ones and copies moved up to 0.5 m sideways, still looking the same way."""
+    rng = np.random.default_rng(1)
+    out = np.repeat(cams, -(-n // len(cams)), axis=0)[:n].copy()
+    out[len(cams):, :3, 3] += rng.uniform(-0.5, 0.5, (n - len(cams), 3)) * np.array([1.0, 1.0, 0.2])
+    return out
 
 
 def _case_study_ops(tmp: Path) -> list[Path]:
@@ -129,7 +140,7 @@ def stage_times() -> None:
         if not ops:
             return
         cfg = load_config(CONFIG)
-        print(f"{'op':<28}{'wall s':>8}{'K':>6}{'P':>6}{'cams':>6}{'AvgVis':>8}")
+        print(f"{'op':<28}{'wall s':>8}{'K':>6}{'P':>6}{'cams':>6}{'rays':>10}{'M rays/s':>10}{'AvgVis':>8}")
         for op in ops:
             t0 = time.perf_counter()
             visibility.run(op, cfg, show_progress=False)
@@ -137,10 +148,26 @@ def stage_times() -> None:
             sel = read_json(op / "selection.json", "selection")
             v = sel["visibility"]
             avg = sel["metrics"]["avg_visibility"]
+            rays = _in_view_rays(op, cfg) if avg is not None else 0
+            rate = f"{rays / dt / 1e6:.2f}" if rays else ""
             print(f"{op.name:<28}{dt:>8.2f}{v['n_states']:>6}{v['n_points']:>6}{v['n_cameras_cast']:>6}"
-                  f"{'' if avg is None else f'{avg:.3f}':>8}")
+                  f"{rays:>10}{rate:>10}{'' if avg is None else f'{avg:.3f}':>8}")
+        print("(wall s: the whole stage, inputs read and files written; rays: camera-point segments in view, each cast)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _in_view_rays(op: Path, cfg) -> int:
+    """How many camera-point segments the visibility stage cast for an op: the in-view pairs of the front's cameras."""
+    from viewsel.pipeline import geometry
+    from viewsel.pipeline.artifacts import read_npz
+
+    tr = read_npz(op / "trajectory.npz", "trajectory")
+    npz = read_npz(op / "visibility.npz", "visibility")
+    cams = read_npz(op / "candidates.npz", "candidates")["cam2world"][npz["camera_candidates"]]
+    c = cfg.camera
+    return sum(int(geometry.in_view(geometry.transform_points(T, tr["object_points_local"]), cams, c.fov_h, c.fov_v,
+                                    c.near, c.far).sum()) for T in tr["object2world"])
 
 
 def main() -> None:

@@ -46,8 +46,8 @@ from typing import Callable, Optional, Protocol
 import numpy as np
 
 from .errors import ViewselError
-from .geometry import in_view, transform_points
-from .ogm import Grid, obb_surface_voxel_indices, point_voxel_indices
+from .geometry import in_view, obb_surface_points, transform_points
+from .ogm import Grid, obb_surface_voxel_indices
 
 RAYCASTERS = ("open3d", "voxel", "reference")
 """Names accepted by ``make_caster`` (and by the config key ``visibility.raycaster``)."""
@@ -260,20 +260,26 @@ def _exposed_faces(occ: np.ndarray, max_run: int = 16) -> tuple[np.ndarray, np.n
     returns : vertices (4Q, 3) float32 in voxel units of the block, triangles (2Q, 3) uint32, and per quad
     run_start (Q, 3) int64 its first voxel, run_axis (Q,) int64 the axis it runs along, run_length (Q,) int64.
     """
-    pad = np.pad(occ, 1)
-    filled = np.argwhere(occ) + 1  # indices into pad
+    occ = np.asarray(occ, dtype=bool)
     quads, starts, axes, lengths = [], [], [], []
     for axis in range(3):
         run = 2 if axis != 2 else 1
         other = 3 - axis - run
         perm = [other, axis, run]
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis], hi[axis] = slice(None, -1), slice(1, None)
         for side in (0, 1):
-            nb = filled.copy()
-            nb[:, axis] += 1 if side else -1
-            faces = (filled[~pad[nb[:, 0], nb[:, 1], nb[:, 2]]] - 1)[:, perm]
+            # occupied voxels whose neighbour on this side is free (outside the block counts as free)
+            exposed = occ.copy()
+            if side:
+                exposed[tuple(lo)] &= ~occ[tuple(hi)]
+            else:
+                exposed[tuple(hi)] &= ~occ[tuple(lo)]
+            # nonzero of the axes in (other, axis, run) order lists the faces sorted by those keys
+            faces = np.column_stack(np.nonzero(exposed.transpose(perm))).astype(np.int64)
             if len(faces) == 0:
                 continue
-            faces = faces[np.lexsort((faces[:, 2], faces[:, 1], faces[:, 0]))]  # by (other, axis, run)
             new = np.ones(len(faces), dtype=bool)
             new[1:] = np.any(faces[1:, :2] != faces[:-1, :2], axis=1) | (faces[1:, 2] != faces[:-1, 2] + 1)
             first = np.flatnonzero(new)
@@ -415,6 +421,29 @@ def state_surface_voxels(grid: Grid, box_center: np.ndarray, box_rotation: np.nd
     return np.concatenate(parts).astype(np.int64) if parts else np.zeros((0, 3), dtype=np.int64)
 
 
+class StateBoxVoxels:
+    """The surface voxels of a trajectory's boxes at one state (the OBB part of Eq. 5), quickly.
+
+    Each box's surface samples (``geometry.obb_surface_points`` at half the voxel size, as
+    ``ogm.obb_surface_voxel_indices`` takes them) are made once in the box's own frame, since the boxes keep
+    their size along the trajectory; a state only moves them. Gives the same voxels as
+    ``state_surface_voxels``, with repeats and voxels outside the grid left in (the casters treat the
+    indices as a set and drop those outside).
+    """
+
+    def __init__(self, grid: Grid, box_extent: np.ndarray):
+        self.grid = grid
+        extent = np.asarray(box_extent, dtype=np.float64).reshape(-1, 3)
+        self.local = [obb_surface_points(np.zeros(3), np.eye(3), e, spacing=grid.voxel_size / 2.0) for e in extent]
+
+    def voxels(self, box_center: np.ndarray, box_rotation: np.ndarray) -> np.ndarray:
+        """(n, 3) int64 voxel indices of every box at one state: box_center (L, 3), box_rotation (L, 3, 3)."""
+        if not self.local:
+            return np.zeros((0, 3), dtype=np.int64)
+        return np.concatenate([self.grid.world_to_index(p @ R.T + c)
+                               for p, R, c in zip(self.local, box_rotation, box_center)]).astype(np.int64)
+
+
 def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray,
                      object2world: np.ndarray, object_points_local: np.ndarray, cam2world: np.ndarray,
                      fov_h: float, fov_v: float, near: float, far: float, epsilon: float,
@@ -443,16 +472,17 @@ def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray
         return visible
     caster = caster if caster is not None else make_caster(raycaster, env)
     centres = cam2world[:, :3, 3]
-    extent = np.asarray(box_extent, dtype=np.float64)
+    boxes = StateBoxVoxels(env, box_extent)
+    box_rotation = np.asarray(box_rotation, dtype=np.float64)
     for i in range(K):
         points = transform_points(object2world[i], object_points_local)
         view = in_view(points, cam2world, fov_h, fov_v, near, far)
         cam_idx, pt_idx = np.nonzero(view)
         if len(cam_idx):
-            extra = state_surface_voxels(env, box_center[i], box_rotation[i], extent)
+            extra = boxes.voxels(box_center[i], box_rotation[i])
             if element_surface_local is not None:
-                extra = np.concatenate([extra, point_voxel_indices(
-                    env, transform_points(object2world[i], element_surface_local))])
+                extra = np.concatenate([extra, env.world_to_index(
+                    transform_points(object2world[i], element_surface_local))])
             vis = points_visible(caster, centres[cam_idx], points[pt_idx], epsilon, extra)
             visible[cam_idx[vis], i, pt_idx[vis]] = True
         if on_state is not None:

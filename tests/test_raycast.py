@@ -206,6 +206,19 @@ def test_box_thicker_than_epsilon_shows_its_front_face_and_hides_its_back_face()
     assert not vis[back].any()
 
 
+def test_state_box_voxels_are_the_state_surface_voxels():
+    grid = site_grid()
+    rng = np.random.default_rng(11)
+    extent = rng.uniform(0.05, 1.5, (6, 3))
+    boxes = raycast.StateBoxVoxels(grid, extent)
+    for _ in range(4):
+        centre = rng.uniform([-1.5, -3.5, -0.8], [5.5, 3.5, 3.8], (6, 3))  # some boxes reach past the grid
+        rot = np.stack([geometry.rot_z(a) @ geometry.rot_x(b) for a, b in rng.uniform(-np.pi, np.pi, (6, 2))])
+        fast = boxes.voxels(centre, rot)
+        fast = {tuple(v) for v in fast[grid.inside(fast)]}
+        assert fast == {tuple(v) for v in raycast.state_surface_voxels(grid, centre, rot, extent)}
+
+
 def test_surface_element_model_sees_through_the_empty_part_of_the_elements_box():
     # an element of two plates 0.38 m apart along the optical axis: a small one in front, a large one behind
     env = site_grid()

@@ -1,8 +1,8 @@
-"""Benchmark of viewpoint selection: sample-poses, filter, optimize per op, NSGA-II against exact, a scaling table.
+"""Benchmark of viewpoint selection: sample-poses, filter, optimize, visibility per op, NSGA-II against exact, scaling.
 
 For every op of the case study (configs/case_study.yaml, extracted and planned
 into a temporary run folder) at the paper's settings (800 poses, N = 2, NSGA-II
-200 x 70, with exact alongside): each stage's own time (from its manifest),
+200 x 70, with exact alongside): each of the four stages' own time (from its manifest),
 the filter funnel, NSGA-II's share of the exact front's hypervolume and both
 solvers' times. Then, on the first place op, a scaling table over 200 to 12,800
 poses and N = 1, 2, 3 (exact only where its combinations fit
@@ -78,12 +78,16 @@ def _case_study_ops(workdir: Path):
 
 
 def _select(op: Path, cfg) -> dict:
-    """Run sample-poses, filter and optimize on one op; the figures from their manifests and pareto.json."""
-    from viewsel.pipeline import filter_poses, optimize, sample_poses
+    """Run sample-poses, filter, optimize and visibility on one op; the figures from their manifests and pareto.json."""
+    from viewsel.pipeline import filter_poses, optimize, sample_poses, visibility
 
     row = {}
-    for stage, mod in (("sample-poses", sample_poses), ("filter", filter_poses), ("optimize", optimize)):
-        mod.run(op, cfg)
+    for stage, mod in (("sample-poses", sample_poses), ("filter", filter_poses), ("optimize", optimize),
+                       ("visibility", visibility)):
+        if mod is visibility:
+            mod.run(op, cfg, show_progress=False)
+        else:
+            mod.run(op, cfg)
         row[stage] = _manifest(op, stage)["wall_s"]
     row["funnel"] = _manifest(op, "filter")["funnel"]
     row["timings"] = _manifest(op, "optimize")["timings_s"]
@@ -105,7 +109,8 @@ def main() -> None:
                   robots=_fleet(cfg, 2))
 
     print(f"\nViewpoint selection per op ({label}; 800 poses, N = 2, NSGA-II 200 x 70 and exact)")
-    head = (f"{'op':<22} {'sample s':>8} {'filter s':>8} {'optim s':>8} {'sum s':>6}  {'funnel':<34} "
+    head = (f"{'op':<22} {'sample s':>8} {'filter s':>8} {'optim s':>8} {'vis s':>6} {'sum s':>6} {'auto s':>6}  "
+            f"{'funnel':<34} "
             f"{'M':>5} {'C(V)':>6} {'nsga2 s':>7} {'exact s':>7} {'HV share':>8}")
     print(head)
     print("-" * len(head))
@@ -119,13 +124,15 @@ def main() -> None:
         funnel = " > ".join(str(f[k]) for k in ("sampled", "pre-filtered", "coverage", "target coverage",
                                                  "collision-free"))
         p = r["pareto"]
-        total = r["sample-poses"] + r["filter"] + r["optimize"]
+        total = r["sample-poses"] + r["filter"] + r["optimize"] + r["visibility"]
+        auto = total - r["timings"].get("nsga2", 0.0)
         best = p["solutions"][0]["coverage"] if p["solutions"] else None
-        print(f"{op.name:<22} {r['sample-poses']:>8.3f} {r['filter']:>8.3f} {r['optimize']:>8.3f} {total:>6.2f}  "
+        print(f"{op.name:<22} {r['sample-poses']:>8.3f} {r['filter']:>8.3f} {r['optimize']:>8.3f} "
+              f"{r['visibility']:>6.2f} {total:>6.2f} {auto:>6.2f}  "
               f"{funnel:<34} {p['n_candidates']:>5} {_fmt(best, '.4f'):>6} {_fmt(r['timings'].get('nsga2'), '.3f'):>7} "
               f"{_fmt(r['timings'].get('exact'), '.3f'):>7} {_fmt(p.get('nsga2_hv_share'), '.5f'):>8}")
-    print("(sample/filter/optim s: the stages' own wall_s; optimize here runs NSGA-II and exact; the default "
-          "method auto runs exact alone at this size)")
+    print("(sample/filter/optim/vis s: the stages' own wall_s; sum s: the four; optimize here runs NSGA-II and "
+          "exact; auto s: the four without NSGA-II's time, as the default method auto runs exact alone at this size)")
 
     places = [op for op in ops if "_place_" in op.name] or ops
     op = places[0]

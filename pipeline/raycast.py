@@ -41,6 +41,7 @@ camera of a combination, AvgVis (Eq. 4) its mean over the states.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable, Optional, Protocol
 
 import numpy as np
@@ -68,10 +69,36 @@ class VoxelCaster(Protocol):
         """
 
 
-def _extra_inside(grid: Grid, extra: Optional[np.ndarray]) -> np.ndarray:
-    """(n, 3) int64 extra occupied voxels, those outside the grid dropped (voxels outside the grid are free)."""
+@dataclass
+class VoxelBlock:
+    """Extra occupied voxels as a dense bool block: voxel (0, 0, 0) of ``block`` is grid index ``lo``.
+
+    What ``StateBoxVoxels.block`` gives; every caster takes it where it takes (n, 3) indices.
+    """
+
+    block: np.ndarray
+    lo: np.ndarray
+
+    def cropped(self, grid: Grid) -> "VoxelBlock":
+        """The part inside the grid (voxels outside it are free)."""
+        lo = np.asarray(self.lo, dtype=np.int64)
+        a = np.clip(lo, 0, grid.shape)
+        b = np.clip(lo + self.block.shape, 0, grid.shape)
+        b = np.maximum(a, b)
+        sub = self.block[a[0] - lo[0]:b[0] - lo[0], a[1] - lo[1]:b[1] - lo[1], a[2] - lo[2]:b[2] - lo[2]]
+        return VoxelBlock(sub, a)
+
+    def indices(self) -> np.ndarray:
+        """(n, 3) int64 grid indices of the occupied voxels, in lexicographic order."""
+        return np.argwhere(self.block).astype(np.int64) + np.asarray(self.lo, dtype=np.int64)
+
+
+def _extra_inside(grid: Grid, extra) -> np.ndarray:
+    """(n, 3) int64 extra occupied voxels (given as indices or a VoxelBlock), those outside the grid dropped."""
     if extra is None:
         return np.zeros((0, 3), dtype=np.int64)
+    if isinstance(extra, VoxelBlock):
+        return extra.cropped(grid).indices()
     extra = np.asarray(extra, dtype=np.int64).reshape(-1, 3)
     return extra[grid.inside(extra)]
 
@@ -363,12 +390,16 @@ class Open3DCaster:
         uo = _to_voxel_units(self.grid, origins)
         d = _to_voxel_units(self.grid, targets) - uo
         t, voxel = self._env.cast(uo, d)
-        extra = _extra_inside(self.grid, extra)
+        if isinstance(extra, VoxelBlock):
+            cropped = extra.cropped(self.grid)
+            block, lo = cropped.block, cropped.lo
+        else:
+            inside = _extra_inside(self.grid, extra)
+            block, lo = _extra_block(inside) if len(inside) else (np.zeros((0, 0, 0), dtype=bool), np.zeros(3, np.int64))
         # A ray that starts inside an occupied voxel never crosses that voxel's exposed face inwards.
         start = np.floor(uo).astype(np.int64)
         in_start = _lookup(self.grid.occupied, np.zeros(3, dtype=np.int64), start)
-        if len(extra):
-            block, lo = _extra_block(extra)
+        if block.any():
             t2, v2 = _FaceScene(block, lo, self.o3d).cast(uo, d)
             nearer = t2 < t
             t[nearer], voxel[nearer] = t2[nearer], v2[nearer]
@@ -426,22 +457,44 @@ class StateBoxVoxels:
 
     Each box's surface samples (``geometry.obb_surface_points`` at half the voxel size, as
     ``ogm.obb_surface_voxel_indices`` takes them) are made once in the box's own frame, since the boxes keep
-    their size along the trajectory; a state only moves them. Gives the same voxels as
-    ``state_surface_voxels``, with repeats and voxels outside the grid left in (the casters treat the
-    indices as a set and drop those outside).
+    their size along the trajectory; a state only moves them. Gives the voxels of ``state_surface_voxels``
+    (and those outside the grid, which the casters drop) as a dense block.
     """
 
     def __init__(self, grid: Grid, box_extent: np.ndarray):
         self.grid = grid
         extent = np.asarray(box_extent, dtype=np.float64).reshape(-1, 3)
         self.local = [obb_surface_points(np.zeros(3), np.eye(3), e, spacing=grid.voxel_size / 2.0) for e in extent]
+        self.half = extent / 2.0
 
-    def voxels(self, box_center: np.ndarray, box_rotation: np.ndarray) -> np.ndarray:
-        """(n, 3) int64 voxel indices of every box at one state: box_center (L, 3), box_rotation (L, 3, 3)."""
-        if not self.local:
-            return np.zeros((0, 3), dtype=np.int64)
-        return np.concatenate([self.grid.world_to_index(p @ R.T + c)
-                               for p, R, c in zip(self.local, box_rotation, box_center)]).astype(np.int64)
+    def block(self, box_center: np.ndarray, box_rotation: np.ndarray,
+              points: Optional[np.ndarray] = None) -> VoxelBlock:
+        """The voxels of every box at one state, and of ``points`` (n, 3) world if given, as one VoxelBlock.
+
+        box_center : (L, 3), box_rotation : (L, 3, 3). The block spans all the samples (it may reach past the
+        grid; casters crop it), so no sample is tested one by one.
+        """
+        g = self.grid
+        parts = [g.world_to_index(p @ R.T + c) for p, R, c in zip(self.local, box_rotation, box_center)]
+        # the block's bounds from the boxes' world bounds (a voxel of slack for rounding), not from the samples
+        bounds = []
+        if len(self.local):
+            centre = np.asarray(box_center, dtype=np.float64).reshape(-1, 3)
+            reach = np.einsum("lij,lj->li", np.abs(np.asarray(box_rotation, dtype=np.float64)), self.half)
+            bounds += [g.world_to_index(centre - reach) - 1, g.world_to_index(centre + reach) + 1]
+        if points is not None and len(points):
+            q = g.world_to_index(points)
+            parts.append(q)
+            bounds += [q.min(axis=0, keepdims=True), q.max(axis=0, keepdims=True)]
+        if not bounds:
+            return VoxelBlock(np.zeros((0, 0, 0), dtype=bool), np.zeros(3, dtype=np.int64))
+        lo = np.min(np.concatenate(bounds), axis=0)
+        hi = np.max(np.concatenate(bounds), axis=0)
+        block = np.zeros(tuple(hi - lo + 1), dtype=bool)
+        for q in parts:
+            q = q - lo
+            block[q[:, 0], q[:, 1], q[:, 2]] = True
+        return VoxelBlock(block, lo)
 
 
 def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray,
@@ -479,10 +532,9 @@ def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray
         view = in_view(points, cam2world, fov_h, fov_v, near, far)
         cam_idx, pt_idx = np.nonzero(view)
         if len(cam_idx):
-            extra = boxes.voxels(box_center[i], box_rotation[i])
-            if element_surface_local is not None:
-                extra = np.concatenate([extra, env.world_to_index(
-                    transform_points(object2world[i], element_surface_local))])
+            element = None if element_surface_local is None else \
+                transform_points(object2world[i], element_surface_local)
+            extra = boxes.block(box_center[i], box_rotation[i], element)
             vis = points_visible(caster, centres[cam_idx], points[pt_idx], epsilon, extra)
             visible[cam_idx[vis], i, pt_idx[vis]] = True
         if on_state is not None:

@@ -214,9 +214,16 @@ def test_state_box_voxels_are_the_state_surface_voxels():
     for _ in range(4):
         centre = rng.uniform([-1.5, -3.5, -0.8], [5.5, 3.5, 3.8], (6, 3))  # some boxes reach past the grid
         rot = np.stack([geometry.rot_z(a) @ geometry.rot_x(b) for a, b in rng.uniform(-np.pi, np.pi, (6, 2))])
-        fast = boxes.voxels(centre, rot)
-        fast = {tuple(v) for v in fast[grid.inside(fast)]}
+        fast = {tuple(v) for v in boxes.block(centre, rot).cropped(grid).indices()}
         assert fast == {tuple(v) for v in raycast.state_surface_voxels(grid, centre, rot, extent)}
+    # the casters take a block where they take indices
+    origins = np.tile([[0.0, 0.0, 1.2]], (300, 1))
+    targets = rng.uniform([-1.0, -3.0, -0.5], [5.0, 3.0, 3.5], (300, 3))
+    block = boxes.block(centre, rot)
+    for name in ("reference", "voxel", "open3d"):
+        caster = raycast.make_caster(name, grid)
+        a, b = caster.first_hits(origins, targets, block), caster.first_hits(origins, targets, block.indices())
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
 
 
 def test_surface_element_model_sees_through_the_empty_part_of_the_elements_box():

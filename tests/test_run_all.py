@@ -220,6 +220,35 @@ def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monke
     assert ("sample-poses", "01_pick_T1") not in stages.calls and ("filter", "02_place_T1") in stages.calls
 
 
+def test_ctrl_c_mid_stage_exits_130_and_leaves_every_file_whole(tmp_path, monkeypatch, cli_runner, cli_app):
+    from viewsel.pipeline.artifacts import StagedOutputs
+
+    stages = FakeStages()
+    monkeypatch.setattr(run_all, "_module", stages.module)
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+
+    def interrupted_filter(op_dir, cfg):
+        with StagedOutputs(Path(op_dir)) as st:
+            (st / "candidates.json").write_text("half of the new candidates")
+            raise KeyboardInterrupt  # Ctrl-C while the stage is writing
+
+    def module(name):
+        return types.SimpleNamespace(run=interrupted_filter) if name == "filter_poses" else stages.module(name)
+
+    monkeypatch.setattr(run_all, "_module", module)
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir), "--force"])
+    assert res.exit_code == 130 and "interrupted" in res.output and "Traceback" not in res.output
+    after = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    assert not [p for p in after if ".tmp" in p.name or ".staging." in str(p)]
+    assert set(after) == set(before)  # nothing lost, nothing new
+    candidates = run_dir / "ops" / "01_pick_T1" / "candidates.json"
+    assert after[candidates] == before[candidates]  # the interrupted stage's old output stands
+    assert not [p for p, data in after.items() if b"half of the new" in data]
+
+
 def test_run_level_error_names_the_stage(tmp_path, monkeypatch, cli_runner, cli_app):
     stages = FakeStages()
 

@@ -110,6 +110,12 @@ def test_visibility_objective_gives_a_three_objective_front(ops):
                        and t["avg_visibility"] > own for t in p["solutions"])
     assert p["hypervolume"] == pytest.approx(cv.hypervolume(F, np.array(p["hv_reference"])))
     assert "visibility_objective" in json.loads((op / "optimize.manifest.json").read_text())["timings_s"]
+    # NSGA-II takes the same three objectives, and its share is measured in the same three dimensions
+    _, ga, _ = _run(op, {"optimize": {"method": "nsga2", "visibility_objective": True, **SMALL_GA}})
+    assert ga["objectives"] == p["objectives"] and ga["exact_hypervolume"] == pytest.approx(p["hypervolume"])
+    assert 0.0 < ga["nsga2_hv_share"] <= 1.0 + 1e-12 and all("avg_visibility" in s for s in ga["solutions"])
+    ga_F = np.array([(-s["coverage"], s["distance"], -s["avg_visibility"]) for s in ga["solutions"]])
+    assert not cv.dominates_any(ga_F, F).any()
     # a pick has no element to see: two objectives whatever the option
     _, pick, _ = _run(ops["pick"], {"optimize": {"method": "exact", "visibility_objective": True}})
     assert pick["objectives"] == ["-coverage", "distance"]

@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.viewsel-installed
 CONFIG ?= configs/case_study.yaml
 RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 
-.PHONY: setup test run chain run-all bench samples clean
+.PHONY: setup test run chain run-all scenarios bench samples clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,11 @@ chain:
 # The same run in one process (viewsel run-all), with progress bars.
 run-all: setup
 	$(BIN)/viewsel run-all $(CONFIG) --out $(RUN_DIR)
+
+# The ten scenarios of the paper's section 6, each through run-all into runs/<scenario>/.
+SCENARIOS := $(sort $(wildcard configs/scenarios/*.yaml))
+scenarios: setup
+	@set -e; for c in $(SCENARIOS); do $(BIN)/viewsel run-all $$c; done
 
 bench: setup
 	$(BIN)/python bench/run_bench.py

@@ -157,25 +157,43 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     return path
 
 
+def rendered_visibility(op_dir: Path, solution: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(states, Vis) that `simulate` rendered for this solution's cameras, or None where it did not."""
+    p = op_dir / "sim" / "simulation.json"
+    if not p.exists():
+        return None
+    sim = read_json(p, "simulation")
+    vis = sim.get("visibility") or {}
+    if sim.get("solution") != solution or "rendered_per_state" not in vis:
+        return None
+    return np.asarray(sim["states"], dtype=np.int64), np.asarray(vis["rendered_per_state"], dtype=np.float64)
+
+
 def plot_visibility(op_dir: Path, out: Path) -> Path | None:
-    """Vis(G_obj, V) (Eq. 7) state by state for the selected solution, with its mean AvgVis (Eq. 4)."""
+    """Vis(G_obj, V) (Eq. 7) state by state for the selected solution, its mean AvgVis (Eq. 4), and where
+    `simulate` ran, the visibility it rendered at its states."""
     plt = _mpl()
     sel_p = op_dir / "selection.json"
     if not sel_p.exists():
         return None
-    m = read_json(sel_p, "selection")["metrics"]
+    sel = read_json(sel_p, "selection")
+    m = sel["metrics"]
     vis = m.get("visibility_per_state")
     if not vis:
         return None
     vis = np.asarray(vis)
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot(np.arange(len(vis)), vis, color="#00798c")
+    ax.plot(np.arange(len(vis)), vis, color="#00798c", label="grid (Eq. 5-7)")
     ax.axhline(m["avg_visibility"], color="#d1495b", ls="--", label=f"AvgVis = {m['avg_visibility']:.3f}")
+    rendered = rendered_visibility(op_dir, sel.get("solution"))
+    if rendered is not None:
+        ax.plot(*rendered, "o", color="#edae49", mec="black", ms=5,
+                label=f"rendered (simulate), mean {rendered[1].mean():.3f}")
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("trajectory state i")
     ax.set_ylabel("Vis(G_obj, V)")
     ax.set_title(f"{op_dir.name}: visibility of the element")
-    ax.legend()
+    ax.legend(fontsize=8, loc="best")
     path = _save(fig, out)
     plt.close(fig)
     return path

@@ -42,3 +42,20 @@ def test_frustum_footprint_points_along_optical_axis():
     wedge = report._frustum_footprint(T, np.radians(90), 2.0)
     assert np.allclose(wedge[0], [0, 0]) and np.allclose(sorted(wedge[1:3, 1]), [-2, 2])
     assert np.allclose(wedge[1:3, 0], 2.0)
+
+
+def test_rendered_visibility_is_drawn_only_for_the_simulated_solution(tmp_path):
+    from viewsel.pipeline.artifacts import write_json
+
+    op = make_synthetic_op(tmp_path, kind="place", K=12)
+    assert report.rendered_visibility(op, 0) is None  # not simulated
+    (op / "sim").mkdir()
+    write_json(op / "sim" / "simulation.json", "simulation",
+               {"solution": 2, "states": [0, 5, 10], "visibility": {"rendered_per_state": [0.5, 0.75, 1.0]}})
+    states, vis = report.rendered_visibility(op, 2)
+    assert states.tolist() == [0, 5, 10] and vis.tolist() == [0.5, 0.75, 1.0]
+    assert report.rendered_visibility(op, 0) is None  # another solution's cameras were rendered
+    write_json(op / "selection.json", "selection",
+               {"solution": 2, "metrics": {"avg_visibility": 0.6, "visibility_per_state": [0.6] * 12}})
+    w, h = _png_size(report.plot_visibility(op, tmp_path / "vis.png"))
+    assert w > 300 and h > 200

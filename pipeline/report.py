@@ -122,7 +122,8 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
 
 
 def plot_pareto(op_dir: Path, out: Path) -> Path | None:
-    """The Pareto front of coverage against distance, the selected solution marked."""
+    """The Pareto front of coverage against distance, the selected solution marked; for a place the
+    solutions are coloured by their AvgVis (Eq. 4), by which the selection ranked them."""
     plt = _mpl()
     par_p = op_dir / "pareto.json"
     if not par_p.exists():
@@ -136,15 +137,25 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     dist = np.array([s["distance"] for s in sols])
     order = np.argsort(dist)
     ax.step(dist[order], cov[order], where="post", color="#3b6fb6", alpha=0.5)
-    ax.scatter(dist, cov, color="#3b6fb6", zorder=3, label=f"front ({par.get('method')})")
+    sel_p = op_dir / "selection.json"
+    sel = read_json(sel_p, "selection") if sel_p.exists() else None
+    avg = None
+    if sel is not None and sel.get("ranking_avg_visibility") and sel["ranking_avg_visibility"][0] is not None \
+            and len(sel.get("ranking", [])) == len(sols):
+        avg = np.full(len(sols), np.nan)
+        avg[np.asarray(sel["ranking"], dtype=np.int64)] = sel["ranking_avg_visibility"]
+    if avg is not None:
+        pts = ax.scatter(dist, cov, c=avg, cmap="viridis", zorder=3, edgecolor="black", lw=0.4,
+                         label=f"front ({par.get('method')})")
+        fig.colorbar(pts, ax=ax, label="AvgVis(V)")
+    else:
+        ax.scatter(dist, cov, color="#3b6fb6", zorder=3, label=f"front ({par.get('method')})")
     for key, colour in (("nsga2_solutions", "#d1495b"), ("exact_solutions", "#30343f")):
         other = par.get(key)
         if other:
             ax.scatter([s["distance"] for s in other], [s["coverage"] for s in other], marker="x", color=colour,
                        label=key.replace("_solutions", ""), zorder=4)
-    sel_p = op_dir / "selection.json"
-    if sel_p.exists():
-        sel = read_json(sel_p, "selection")
+    if sel is not None:
         m = sel["metrics"]
         ax.scatter([m["distance"]], [m["coverage"]], s=160, facecolor="none", edgecolor="#edae49", lw=2.5,
                    zorder=5, label="selected")

@@ -353,6 +353,37 @@ class RunConfig(_Section):
         return data
 
 
+def _model_of(annotation):
+    """The pydantic model inside an annotation (Optional[M], list[M], M), or None."""
+    from typing import get_args
+
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in get_args(annotation):
+        found = _model_of(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def _close_key(loc: tuple) -> Optional[str]:
+    """The key of the same section spelled most like the unknown last part of ``loc``, if one is close."""
+    import difflib
+
+    model = RunConfig
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        field = model.model_fields.get(part)
+        model = _model_of(field.annotation) if field is not None else None
+        if model is None:
+            return None
+    if not loc or isinstance(loc[-1], int):
+        return None
+    match = difflib.get_close_matches(str(loc[-1]), list(model.model_fields), n=1, cutoff=0.6)
+    return match[0] if match else None
+
+
 def _format_loc(loc: tuple) -> str:
     out = ""
     for part in loc:
@@ -367,7 +398,10 @@ def config_error_message(path: Path | str, err: ValidationError) -> str:
     msg = first.get("msg", "invalid value")
     kind = first.get("type", "")
     if kind == "extra_forbidden":
-        return f"{path}: unknown key '{loc}'; remove it or check its spelling (`viewsel config-schema` lists every key)"
+        hint = _close_key(tuple(first.get("loc", ())))
+        hint = f" (did you mean '{hint}'?)" if hint else ""
+        return (f"{path}: unknown key '{loc}'{hint}; remove it or check its spelling "
+                "(`viewsel config-schema` lists every key)")
     if kind == "missing":
         return f"{path}: missing key '{loc}'; add it (`viewsel config-schema` lists every key)"
     got = first.get("input")

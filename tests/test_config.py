@@ -75,3 +75,20 @@ def test_config_errors_name_the_key():
         config_from_dict({"bim": "x.3dm", "extract_bim": {"reach_radus": 2.0}})
     with pytest.raises(ViewselError, match="voxel_size"):
         config_from_dict({"bim": "x.3dm", "extract_bim": {"voxel_size": -1}})
+
+
+@pytest.mark.parametrize("data, hint", [
+    ({"optimize": {"methd": "exact"}}, "'optimize.methd' (did you mean 'method'?)"),
+    ({"robots": {"supervising": {"fleet": [{"id": "a", "strat": [0, 0]}]}}}, "(did you mean 'start'?)"),
+    ({"visiblity": {}}, "(did you mean 'visibility'?)"),
+])
+def test_a_misspelt_key_gets_the_closest_key_of_its_section(data, hint):
+    with pytest.raises(ViewselError) as e:
+        config_from_dict({"bim": "x.3dm", **data})
+    assert hint in str(e.value)
+
+
+def test_a_key_like_nothing_gets_no_guess():
+    with pytest.raises(ViewselError) as e:
+        config_from_dict({"bim": "x.3dm", "filter": {"zzzz": 1}})
+    assert "did you mean" not in str(e.value) and "unknown key 'filter.zzzz'" in str(e.value)

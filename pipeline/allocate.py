@@ -5,7 +5,8 @@ robots' height band, plus the construction robot where it stands at the op's
 first state, with every cell outside the floor blocked, inflated by the robots'
 footprint radius. Shortest paths (Dijkstra, scipy's csgraph) run on the free
 cells, 4- or 8-connected (a diagonal step costs sqrt(2) cells and never cuts a
-blocked corner). The path lengths from every robot's current base to every
+blocked corner), then (``allocate.smooth_paths``) shortened by line of sight over
+the free cells. The path lengths from every robot's current base to every
 viewpoint's base form the cost matrix of a linear assignment problem, solved by
 the Hungarian method (``scipy.optimize.linear_sum_assignment``).
 """
@@ -213,6 +214,46 @@ def _corners(points: np.ndarray) -> np.ndarray:
     return np.asarray(keep)
 
 
+def segment_free(nav: NavGrid, a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether every cell the segment a -> b (world x, y, metres) passes through is free.
+
+    Exact: the segment is cut where it crosses grid lines, and the cell holding the middle of each piece is
+    tested; a piece that only touches a cell at a grid corner does not enter it.
+    """
+    ua = (np.asarray(a, dtype=np.float64) - nav.origin) / nav.cell
+    ub = (np.asarray(b, dtype=np.float64) - nav.origin) / nav.cell
+    d = ub - ua
+    ts = [np.array([0.0, 1.0])]
+    for k in range(2):
+        if d[k] != 0.0:
+            lo, hi = sorted((ua[k], ub[k]))
+            lines = np.arange(math.ceil(lo), math.floor(hi) + 1, dtype=np.float64)
+            ts.append((lines - ua[k]) / d[k])
+    t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
+    mids = (t[:-1] + t[1:]) / 2.0 if len(t) > 1 else np.zeros(1)
+    cells = np.floor(ua + mids[:, None] * d).astype(np.int64)
+    if not nav.inside(cells).all():
+        return False
+    return bool(nav.free[cells[:, 0], cells[:, 1]].all())
+
+
+def pull_string(nav: NavGrid, points: np.ndarray) -> np.ndarray:
+    """Shorten a free polyline (m, 2) by line of sight: from each kept point, go straight to the last point of
+    the rest that it sees over free cells. The ends stay; the result stays in free cells wherever the input did."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) <= 2:
+        return pts
+    keep = [0]
+    i = 0
+    while i < len(pts) - 1:
+        j = i + 1
+        while j + 1 < len(pts) and segment_free(nav, pts[i], pts[j + 1]):
+            j += 1
+        keep.append(j)
+        i = j
+    return pts[keep]
+
+
 def polyline_length(points: np.ndarray) -> float:
     """Length of a polyline (m, 2), metres."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -234,12 +275,14 @@ class PathTable:
 
 
 def shortest_paths(nav: NavGrid, starts: np.ndarray, goals: np.ndarray, connectivity: int = 8,
-                   snap_radius: float = 0.3) -> PathTable:
+                   snap_radius: float = 0.3, smooth: bool = False) -> PathTable:
     """Dijkstra from every start to every goal on the free cells.
 
     starts : (R, 2), goals : (V, 2) world x, y, metres. A path runs from the start
     to its cell's centre, along the cells, to the goal cell's centre and on to the
     goal; it is returned as its turning points, and its cost is its length.
+    ``smooth``: shorten each path by line of sight over the free cells (``pull_string``); a start or goal
+    snapped from a blocked cell keeps its short connector to the free cell it snapped to.
     """
     from scipy.sparse.csgraph import dijkstra
 
@@ -272,6 +315,11 @@ def shortest_paths(nav: NavGrid, starts: np.ndarray, goals: np.ndarray, connecti
             while chain[-1] != src_nodes[row]:
                 chain.append(int(pred[row, chain[-1]]))
             centres = nav.cell_center(cell_of_node[np.asarray(chain[::-1])])
+            if smooth:
+                head = [starts[r]] if nav.is_free(starts[r][None])[0] else []
+                tail = [goals[v]] if nav.is_free(goals[v][None])[0] else []
+                pulled = pull_string(nav, np.vstack(head + [centres] + tail))
+                centres = pulled[1 if head else 0:len(pulled) - (1 if tail else 0)]
             path = _corners(np.vstack([starts[r], centres, goals[v]]))
             table.paths[r][v] = path
             table.cost[r, v] = polyline_length(path)
@@ -499,7 +547,7 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
     while True:
         tried += 1
         goals = np.array([[c["base"][0], c["base"][1]] for c in vp.cameras], dtype=np.float64).reshape(-1, 2)
-        table = shortest_paths(nav, starts, goals, acfg.connectivity, acfg.snap_radius)
+        table = shortest_paths(nav, starts, goals, acfg.connectivity, acfg.snap_radius, acfg.smooth_paths)
         pairs = assign(table.cost)
         if pairs is not None:
             break

@@ -259,6 +259,8 @@ class AllocateConfig(_Section):
     """If a selected viewpoint cannot be reached, use the next-ranked Pareto solution (and say so) instead of failing."""
     snap_radius: float = Field(0.3, ge=0)
     """A robot or viewpoint standing in a blocked cell moves to the nearest free cell within this, else it is unreachable, metres."""
+    smooth_paths: bool = True
+    """Shorten each grid path by line of sight over the free cells (string pulling), so the robots drive straight where they can; the cost matrix takes the shortened lengths."""
     block_construction_robot: bool = True
     """The construction robot's boxes at the op's first state block the 2D grid too (it stands there while the supervising robots drive)."""
     picture: bool = True

@@ -144,6 +144,37 @@ def test_four_connected_path_is_longer_than_eight_connected():
     assert 5.0 - 1e-9 <= d8 < d4
 
 
+def test_segment_free_is_exact_at_cell_boundaries():
+    nav = allocate.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
+    nav.free[:] = True
+    blocked = nav.world_to_cell(np.array([[0.01, 0.01]]))[0]
+    nav.free[blocked[0], blocked[1]] = False
+    lo = nav.cell_center(blocked[None])[0] - VS / 2  # the blocked cell's min corner
+    assert not allocate.segment_free(nav, lo + [-1.0, VS / 2], lo + [1.0, VS / 2])  # straight through it
+    assert not allocate.segment_free(nav, lo + [-1.0, -0.999 * VS], lo + [VS * 0.01, VS * 0.001])  # clips its corner
+    assert allocate.segment_free(nav, lo + [-1.0, -1e-6], lo + [1.0, -1e-6])  # runs just below it
+    assert allocate.segment_free(nav, lo - [1.0, 1.0], lo)  # ends on its corner
+    assert allocate.segment_free(nav, lo + [VS * 1.5, 0.0], lo + [VS * 1.5, 0.0])  # a point
+    assert not allocate.segment_free(nav, np.array([0.0, 0.0]) + 100, np.array([1.0, 1.0]) + 100)  # off the grid
+
+
+def test_smoothed_paths_are_shorter_straight_in_the_open_and_stay_free():
+    nav = allocate.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
+    s, g = np.array([[-2.0, -2.0]]), np.array([[2.0, 1.0]])
+    table = allocate.shortest_paths(nav, s, g, smooth=True)
+    assert len(table.paths[0][0]) == 2 and table.cost[0, 0] == pytest.approx(5.0)  # open floor: one straight line
+    nav = allocate.build_nav_grid(_grid(walls=[((-0.05, -2.0), (0.05, 2.0))]), None, 0.0, (0.02, 0.65), 0.21)
+    start, goal = np.array([[-1.5, 0.3]]), np.array([[1.5, -0.2]])
+    grid_path = allocate.shortest_paths(nav, start, goal)
+    pulled = allocate.shortest_paths(nav, start, goal, smooth=True)
+    path, length = pulled.paths[0][0], pulled.cost[0, 0]
+    assert np.allclose(path[0], start[0]) and np.allclose(path[-1], goal[0])
+    assert _segment_cells_free(nav, path) and math.isclose(length, allocate.polyline_length(path))
+    via = np.array([0.0, 2.0 + 0.21])  # still round the wall's end, and no longer than the grid path
+    assert np.linalg.norm(via - start[0]) + np.linalg.norm(goal[0] - via) - 1e-9 <= length < grid_path.cost[0, 0]
+    assert len(path) < len(grid_path.paths[0][0])  # fewer turns than the staircase
+
+
 def test_cells_outside_the_floor_are_blocked(tmp_path):
     import shapely
 

@@ -352,6 +352,8 @@ class RunConfig(_Section):
                 "robots": self.robots.model_dump(mode="json")}
         if own in type(self).model_fields and own not in ("camera", "robots", "seed"):
             data[own] = getattr(self, own).model_dump(mode="json")
+        if own == "optimize" and self.optimize.visibility_objective:
+            data["visibility"] = self.visibility.model_dump(mode="json")  # optimize casts rays then
         return data
 
 

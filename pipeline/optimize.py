@@ -60,17 +60,20 @@ def _solutions(combos, F) -> list[dict]:
 
 
 def _visibility_objective(op_dir: Path, cfg: RunConfig, n_candidates: int, console=None):
-    """-AvgVis of combinations from every candidate's cast visibility, with a progress bar over the states."""
+    """(-AvgVis of combinations from every candidate's cast visibility, the element files it read beyond the
+    op's own); with a progress bar over the states."""
     from rich.progress import Progress
 
     from . import raycast
-    from .visibility import candidate_visibility
+    from .visibility import candidate_visibility, element_object
 
-    K = int(read_json(op_dir / "op.json", "op", required=("K",))["K"])
+    op = read_json(op_dir / "op.json", "op", required=("K",))
     with Progress(transient=True, console=console) as progress:
-        task = progress.add_task(f"visibility objective {op_dir.name} ({n_candidates} candidates)", total=K)
+        task = progress.add_task(f"visibility objective {op_dir.name} ({n_candidates} candidates)", total=int(op["K"]))
         vis = candidate_visibility(op_dir, cfg, range(n_candidates), on_state=lambda i: progress.advance(task))
-    return raycast.avg_visibility_objective(vis)
+    tr = read_npz(op_dir / "trajectory.npz", "trajectory", required=("object_index", "object_points_local"))
+    _, files = element_object(op_dir, op, tr, cfg)
+    return raycast.avg_visibility_objective(vis), files
 
 
 def _load(op_dir: Path):
@@ -100,7 +103,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     M = int(len(cand["coverage_mask"]))
     with_vis = oc.visibility_objective and kind == "place" and M > 0
     t_vis = time.perf_counter()
-    extra = _visibility_objective(op_dir, cfg, M, console) if with_vis else None
+    extra, vis_files = _visibility_objective(op_dir, cfg, M, console) if with_vis else (None, [])
     t_vis = time.perf_counter() - t_vis
     problem = cv.ViewSelectionProblem(cand["coverage_mask"], n_points, distance, N, extra_objective=extra,
                                       extra_name="-avg_visibility")
@@ -166,8 +169,11 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     timings = {name: round(r.wall_s, 6) for name, r in runs.items()}
     if with_vis:
         timings["visibility_objective"] = round(t_vis, 6)
-    write_manifest(op_dir / "optimize.manifest.json", "optimize", cfg.section("optimize"),
-                   [op_dir / "op.json", op_dir / "candidates.npz"], [op_dir / "pareto.json"], wall,
+    inputs = [op_dir / "op.json", op_dir / "candidates.npz"]
+    if with_vis:
+        inputs += [op_dir / "trajectory.npz", op_dir / "env_ogm.npz"] + vis_files
+    write_manifest(op_dir / "optimize.manifest.json", "optimize", cfg.section("optimize"), inputs,
+                   [op_dir / "pareto.json"], wall,
                    extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})
 
     top = out["solutions"][0]

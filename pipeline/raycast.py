@@ -108,11 +108,17 @@ def _to_voxel_units(grid: Grid, points: np.ndarray) -> np.ndarray:
     return (np.asarray(points, dtype=np.float64).reshape(-1, 3) - grid.origin) / grid.voxel_size
 
 
-def _extra_block(extra: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 3) int voxel indices -> (bool block over their bounding box, (3,) int index of its min corner)."""
-    lo = extra.min(axis=0)
-    block = np.zeros(tuple(extra.max(axis=0) - lo + 1), dtype=bool)
-    local = extra - lo
+def _extra_block(grid: Grid, extra) -> tuple[np.ndarray, np.ndarray]:
+    """Extra voxels (indices or a VoxelBlock) inside the grid -> (bool block, (3,) int grid index of its voxel 0)."""
+    if isinstance(extra, VoxelBlock):
+        cropped = extra.cropped(grid)
+        return cropped.block, cropped.lo
+    inside = _extra_inside(grid, extra)
+    if len(inside) == 0:
+        return np.zeros((0, 0, 0), dtype=bool), np.zeros(3, dtype=np.int64)
+    lo = inside.min(axis=0)
+    block = np.zeros(tuple(inside.max(axis=0) - lo + 1), dtype=bool)
+    local = inside - lo
     block[local[:, 0], local[:, 1], local[:, 2]] = True
     return block, lo
 
@@ -390,12 +396,7 @@ class Open3DCaster:
         uo = _to_voxel_units(self.grid, origins)
         d = _to_voxel_units(self.grid, targets) - uo
         t, voxel = self._env.cast(uo, d)
-        if isinstance(extra, VoxelBlock):
-            cropped = extra.cropped(self.grid)
-            block, lo = cropped.block, cropped.lo
-        else:
-            inside = _extra_inside(self.grid, extra)
-            block, lo = _extra_block(inside) if len(inside) else (np.zeros((0, 0, 0), dtype=bool), np.zeros(3, np.int64))
+        block, lo = _extra_block(self.grid, extra)
         # A ray that starts inside an occupied voxel never crosses that voxel's exposed face inwards.
         start = np.floor(uo).astype(np.int64)
         in_start = _lookup(self.grid.occupied, np.zeros(3, dtype=np.int64), start)

@@ -127,16 +127,15 @@ class OpInputs:
 # --------------------------------------------------------------------------- computation
 
 
-def element_surface(op_dir: Path, op: dict, tr: dict, env: Grid, cfg: RunConfig) -> tuple[Optional[np.ndarray], list[Path]]:
-    """Points on the held element's mesh in its own frame, half a voxel apart, and the files they came from.
+def element_object(op_dir: Path, op: dict, tr: dict, cfg: RunConfig):
+    """The held element's scene object for ``visibility.element_model: surface`` and the files it comes from.
 
-    (None, []) unless ``visibility.element_model`` is ``surface`` and the op holds an element. The mesh is the
-    op's material (op.json ``material``) in RUN_DIR/bim/meshes/, sampled as extract-bim samples M(E)'s meshes,
-    so the moving element occupies its voxels the way the materials on the rack do.
+    (None, []) unless that model is set and the op holds an element; the object is the op's material (op.json
+    ``material``), its mesh in RUN_DIR/bim/meshes/.
     """
     if cfg.visibility.element_model != "surface" or int(tr["object_index"]) < 0 or len(tr["object_points_local"]) == 0:
         return None, []
-    from .bim.scene import SCENE_FILE, load_scene, sample_surface
+    from .bim.scene import SCENE_FILE, load_scene
 
     run_dir = run_dir_of_op(op_dir)
     name = op.get("material")
@@ -144,8 +143,22 @@ def element_surface(op_dir: Path, op: dict, tr: dict, env: Grid, cfg: RunConfig)
         raise ViewselError(f"{op_dir / 'op.json'}: no 'material' to take the element's mesh from "
                            "(visibility.element_model: surface); re-run `viewsel plan`, or set element_model: obb")
     obj = load_scene(run_dir).by_name(str(name))
+    return obj, [run_dir / "bim" / SCENE_FILE, run_dir / "bim" / obj.mesh]
+
+
+def element_surface(op_dir: Path, op: dict, tr: dict, env: Grid, cfg: RunConfig) -> tuple[Optional[np.ndarray], list[Path]]:
+    """Points on the held element's mesh in its own frame, half a voxel apart, and the files they came from.
+
+    (None, []) unless ``element_object`` finds one. The mesh is sampled as extract-bim samples M(E)'s meshes,
+    so the moving element occupies its voxels the way the materials on the rack do.
+    """
+    from .bim.scene import sample_surface
+
+    obj, files = element_object(op_dir, op, tr, cfg)
+    if obj is None:
+        return None, []
     V, F = obj.mesh_local()
-    return sample_surface(V, F, env.voxel_size / 2.0), [run_dir / "bim" / SCENE_FILE, run_dir / "bim" / obj.mesh]
+    return sample_surface(V, F, env.voxel_size / 2.0), files
 
 
 def candidate_visibility(op_dir: Path | str, cfg: RunConfig, candidates: Sequence[int],

@@ -1,6 +1,7 @@
 """Tests for the `optimize` stage: exact / NSGA-II / auto on synthetic ops, pareto.json, thresholds and errors."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,7 +110,11 @@ def test_visibility_objective_gives_a_three_objective_front(ops):
             assert any(t["coverage"] == pytest.approx(s["coverage"]) and t["distance"] == pytest.approx(s["distance"])
                        and t["avg_visibility"] > own for t in p["solutions"])
     assert p["hypervolume"] == pytest.approx(cv.hypervolume(F, np.array(p["hv_reference"])))
-    assert "visibility_objective" in json.loads((op / "optimize.manifest.json").read_text())["timings_s"]
+    manifest = json.loads((op / "optimize.manifest.json").read_text())
+    assert "visibility_objective" in manifest["timings_s"]
+    assert {"trajectory.npz", "env_ogm.npz"} <= {Path(i["path"]).name for i in manifest["inputs"]}
+    # the visibility settings are part of optimize's config then, so changing epsilon makes it stale
+    assert "visibility" in cfg.section("optimize") and "visibility" not in _run(op)[2].section("optimize")
     # NSGA-II takes the same three objectives, and its share is measured in the same three dimensions
     _, ga, _ = _run(op, {"optimize": {"method": "nsga2", "visibility_objective": True, **SMALL_GA}})
     assert ga["objectives"] == p["objectives"] and ga["exact_hypervolume"] == pytest.approx(p["hypervolume"])

@@ -146,6 +146,7 @@ def state_grid(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_
         out.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     return out
 
+
 def band_layers(grid: Grid, floor_z: float, height_band: tuple[float, float]) -> slice:
     """The grid's z layers whose lower face lies in [floor_z + lo, floor_z + hi).
 

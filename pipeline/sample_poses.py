@@ -38,7 +38,7 @@ import numpy as np
 from . import geometry
 from .artifacts import (StagedOutputs, read_json, read_npz, require_op_dir, rng_for, run_dir_of_op, write_manifest,
                         write_npz)
-from .bim.scene import load_scene
+from .bim.scene import scene_from_json
 from .config import RunConfig
 from .errors import ViewselError
 
@@ -95,8 +95,6 @@ def base_grid(area, spacing: float) -> np.ndarray:
     x, y = X.ravel(), Y.ravel()
     inside = shapely.contains_xy(area, x, y)
     return np.column_stack([x[inside], y[inside]])
-
-
 
 
 # --------------------------------------------------------------------------- self-collision
@@ -242,8 +240,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     scene = None
     floor_z = 0.0
     if scene_path.exists() or not sc.operable_area:
-        scene = read_json(scene_path, "scene", hint="run `viewsel extract-bim` first")
-        floor_z = load_scene(run_dir_of_op(op_dir)).floor_height
+        scene = read_json(scene_path, "scene", required=("objects",), hint="run `viewsel extract-bim` first")
+        floor_z = scene_from_json({**scene, "floor_polygons": []}, scene_path.parent).floor_height  # objects only
     area = floor_geometry(None if scene is None else scene.get("floor_polygons"), sc.operable_area, str(scene_path))
     grid = base_grid(area, sc.base_spacing)
     if len(grid) == 0:

@@ -164,6 +164,12 @@ def load_scene(run_dir: Path | str) -> Scene:
     bim_dir = Path(run_dir) / "bim"
     data = read_json(bim_dir / SCENE_FILE, "scene", required=("objects", "floor_polygons"),
                      hint=f"run `viewsel extract-bim BIM_FILE --out {run_dir}` first")
+    return scene_from_json(data, bim_dir)
+
+
+def scene_from_json(data: dict, bim_dir: Path) -> Scene:
+    """The Scene of scene.json's content ``data``, its mesh paths relative to ``bim_dir``."""
+    bim_dir = Path(bim_dir)
     try:
         objects = [SceneObject.from_json(d, bim_dir) for d in data["objects"]]
         polygons = polygons_from_json(data["floor_polygons"])

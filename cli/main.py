@@ -76,15 +76,15 @@ def _guard(fn: Callable) -> Callable:
     return wrapper
 
 
-def _load_config(config: Optional[Path], run_dir: Optional[Path] = None):
-    """The config given, else the one the run folder was made with."""
+def _load_config(config: Optional[Path], run_dir: Optional[Path] = None, overrides: Optional[list[str]] = None):
+    """The config given, else the one the run folder was made with; ``--set`` overrides on top."""
     from viewsel.pipeline.config import load_config
     from viewsel.pipeline.errors import ViewselError
 
     if config is not None:
-        return load_config(config)
+        return load_config(config, overrides or ())
     if run_dir is not None and (run_dir / RUN_CONFIG_NAME).exists():
-        return load_config(run_dir / RUN_CONFIG_NAME)
+        return load_config(run_dir / RUN_CONFIG_NAME, overrides or ())
     raise ViewselError("no config given; pass --config C (for example configs/case_study.yaml)")
 
 
@@ -108,6 +108,8 @@ def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the 
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="The run config (YAML). Default: the run folder's run_config.yaml.",
                          exists=False, dir_okay=False)
+SetOpt = typer.Option(None, "--set", "-s", metavar="KEY=VALUE",
+                      help="Override one config key, the value read as YAML (e.g. visibility.epsilon=0.15); repeatable.")
 
 
 @app.command("extract-bim", epilog=_stage_help("extract_bim"))
@@ -116,28 +118,31 @@ def extract_bim_cmd(
     bim_file: Path = typer.Argument(..., help="The BIM: Rhino .3dm, IFC .ifc or viewsel .yaml scene."),
     out: Path = typer.Option(..., "--out", "-o", help="The run folder; writes OUT/bim/."),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="The run config (YAML); default: DESIGN §5's defaults."),
+    overrides: Optional[list[str]] = SetOpt,
 ):
     """Extract the BIM's as-built, materials and targets into bim/scene.json, bim/meshes/ and the grid M(E)."""
     from viewsel.pipeline.config import default_config, load_config
 
-    cfg = load_config(config) if config is not None else default_config(bim_file)
+    sets = overrides or []
+    cfg = load_config(config, sets) if config is not None else default_config(bim_file, sets)
     _print(_stage("extract_bim").run(bim_file, out, cfg))
 
 
 @app.command("plan", epilog=_stage_help("plan"))
 @_guard
-def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/)."), config: Optional[Path] = ConfigOpt):
+def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/)."), config: Optional[Path] = ConfigOpt,
+             overrides: Optional[list[str]] = SetOpt):
     """Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."""
-    cfg = _load_config(config, run_dir)
+    cfg = _load_config(config, run_dir, overrides)
     _print(_stage("plan").run(run_dir, cfg))
 
 
 def _op_command(name: str, module: str, section: str, doc: str):
     def cmd(op_dir: Path = typer.Argument(..., help="An op folder: RUN_DIR/ops/NN_kind_target."),
-            config: Optional[Path] = ConfigOpt):
+            config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt):
         from viewsel.pipeline.artifacts import run_dir_of_op
 
-        cfg = _load_config(config, run_dir_of_op(op_dir))
+        cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
         _print(_stage(module).run(op_dir, cfg))
 
     cmd.__doc__ = doc
@@ -165,20 +170,21 @@ def run_all_cmd(
     config: Path = typer.Argument(..., help="The run config (YAML)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="The run folder; default runs/<config stem>."),
     force: bool = typer.Option(False, "--force", help="Re-run every stage even where inputs and config are unchanged."),
+    overrides: Optional[list[str]] = SetOpt,
 ):
     """Run every stage for every op in order, then write summary.json and summary.md (the paper's Table 3)."""
     from viewsel.pipeline.config import load_config
 
-    cfg = load_config(config)
+    cfg = load_config(config, overrides or [])
     _print(_stage("run_all").run(cfg, out, force=force, console=console))
 
 
 @app.command("summarize")
 @_guard
 def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),
-                  config: Optional[Path] = ConfigOpt):
+                  config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt):
     """Write RUN_DIR/summary.json, summary.md and the report/ pictures from the ops' files; print the paper's Table 3."""
-    _print(_stage("summary").run(run_dir, _load_config(config, run_dir), console=console))
+    _print(_stage("summary").run(run_dir, _load_config(config, run_dir, overrides), console=console))
 
 
 @app.command("config-schema")

@@ -7,9 +7,10 @@ end in ``_deg`` are in degrees and the models expose the radian value.
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Literal, Optional, Sequence
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -414,8 +415,35 @@ def config_error_message(path: Path | str, err: ValidationError) -> str:
     return f"{path}: key '{loc}': {msg}{got_s}{more}"
 
 
-def load_config(path: Path | str) -> RunConfig:
-    """Read and validate a run config from YAML; raise ViewselError with one clear line on any problem."""
+def apply_overrides(data: dict, overrides: Sequence[str]) -> dict:
+    """A copy of config ``data`` with ``KEY=VALUE`` overrides applied (the CLI's ``--set``).
+
+    KEY is a dotted path of mapping keys (``visibility.epsilon``); VALUE is read as YAML, so numbers, booleans,
+    lists (``[0.0, 1.5]``) and mappings work. The result is validated like the file itself.
+    """
+    out = copy.deepcopy(data)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        parts = [p.strip() for p in key.split(".")]
+        if not sep or not all(parts):
+            raise ViewselError(f"--set '{item}': expected KEY=VALUE with a dotted key, e.g. visibility.epsilon=0.15")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            raise ViewselError(f"--set '{item}': the value is not valid YAML ({getattr(e, 'problem', e)})") from e
+        node = out
+        for depth, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ViewselError(f"--set '{item}': '{'.'.join(parts[:depth + 1])}' is not a section of keys")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def load_config(path: Path | str, overrides: Sequence[str] = ()) -> RunConfig:
+    """Read and validate a run config from YAML, with ``--set`` overrides; raise ViewselError with one clear
+    line on any problem."""
     path = Path(path)
     if not path.exists():
         raise ViewselError(f"{path}: config file not found; pass an existing YAML file (see configs/case_study.yaml)")
@@ -430,25 +458,31 @@ def load_config(path: Path | str) -> RunConfig:
         data = {}
     if not isinstance(data, dict):
         raise ViewselError(f"{path}: a config must be a mapping of keys (bim:, seed:, ...), got {type(data).__name__}")
+    if overrides:
+        return config_from_dict(apply_overrides(data, overrides), base_dir=path.parent, source=path,
+                                label=f"{path} with --set {' '.join(overrides)}")
     return config_from_dict(data, base_dir=path.parent, source=path)
 
 
-def config_from_dict(data: dict, base_dir: Path | str = ".", source: Optional[Path] = None) -> RunConfig:
-    """Validate a config given as a dict (tests, scripts); relative paths resolve against base_dir."""
+def config_from_dict(data: dict, base_dir: Path | str = ".", source: Optional[Path] = None,
+                     label: Optional[str] = None) -> RunConfig:
+    """Validate a config given as a dict (tests, scripts); relative paths resolve against base_dir.
+
+    Errors name ``label``, else the source file, else "config"."""
     try:
         cfg = RunConfig.model_validate(data)
     except ValidationError as e:
-        raise ViewselError(config_error_message(source or "config", e)) from e
+        raise ViewselError(config_error_message(label or source or "config", e)) from e
     cfg._base_dir = Path(base_dir)
     cfg._source = Path(source) if source is not None else None
     return cfg
 
 
-def default_config(bim: Path | str) -> RunConfig:
-    """Defaults (DESIGN §5) for a BIM given on the command line without a config."""
+def default_config(bim: Path | str, overrides: Sequence[str] = ()) -> RunConfig:
+    """Defaults (DESIGN §5) for a BIM given on the command line without a config, with ``--set`` overrides."""
     bim = Path(bim)
-    cfg = config_from_dict({"bim": bim.name}, base_dir=bim.parent)
-    return cfg
+    label = f"--set {' '.join(overrides)}" if overrides else None
+    return config_from_dict(apply_overrides({"bim": bim.name}, overrides), base_dir=bim.parent, label=label)
 
 
 def config_schema() -> dict:

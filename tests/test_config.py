@@ -92,3 +92,19 @@ def test_a_key_like_nothing_gets_no_guess():
     with pytest.raises(ViewselError) as e:
         config_from_dict({"bim": "x.3dm", "filter": {"zzzz": 1}})
     assert "did you mean" not in str(e.value) and "unknown key 'filter.zzzz'" in str(e.value)
+
+
+def test_overrides_set_nested_keys_with_yaml_values():
+    from viewsel.pipeline.config import apply_overrides
+
+    data = {"bim": "x.3dm", "filter": {"c_single": 0.5}}
+    out = apply_overrides(data, ["filter.c_single=0.4", "optimize.method=exact", "seed=7",
+                                 "sample_poses.operable_area=[[[0, 0], [1, 0], [1, 1]]]", "simulate.enabled=false"])
+    assert data == {"bim": "x.3dm", "filter": {"c_single": 0.5}}  # the input is left as it was
+    cfg = config_from_dict(out)
+    assert cfg.filter.c_single == 0.4 and cfg.optimize.method == "exact" and cfg.seed == 7
+    assert cfg.sample_poses.operable_area == [[(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)]] and cfg.simulate.enabled is False
+    with pytest.raises(ViewselError, match="is not a section"):
+        apply_overrides(data, ["bim.file=y.3dm"])
+    with pytest.raises(ViewselError, match="dotted key"):
+        apply_overrides(data, ["filter..c_single=1"])

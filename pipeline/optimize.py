@@ -59,20 +59,19 @@ def _solutions(combos, F) -> list[dict]:
     return out
 
 
-def _visibility_objective(op_dir: Path, cfg: RunConfig, n_candidates: int, console=None):
+def _visibility_objective(op_dir: Path, op: dict, cfg: RunConfig, n_candidates: int, console=None):
     """(-AvgVis of combinations from every candidate's cast visibility, the element files it read beyond the
     op's own); with a progress bar over the states."""
     from rich.progress import Progress
 
     from . import raycast
-    from .visibility import candidate_visibility, element_object
+    from .visibility import candidate_visibility
 
-    op = read_json(op_dir / "op.json", "op", required=("K",))
+    files: list[Path] = []
     with Progress(transient=True, console=console) as progress:
         task = progress.add_task(f"visibility objective {op_dir.name} ({n_candidates} candidates)", total=int(op["K"]))
-        vis = candidate_visibility(op_dir, cfg, range(n_candidates), on_state=lambda i: progress.advance(task))
-    tr = read_npz(op_dir / "trajectory.npz", "trajectory", required=("object_index", "object_points_local"))
-    _, files = element_object(op_dir, op, tr, cfg)
+        vis = candidate_visibility(op_dir, cfg, range(n_candidates), on_state=lambda i: progress.advance(task),
+                                   files_read=files)
     return raycast.avg_visibility_objective(vis), files
 
 
@@ -103,7 +102,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     M = int(len(cand["coverage_mask"]))
     with_vis = oc.visibility_objective and kind == "place" and M > 0
     t_vis = time.perf_counter()
-    extra, vis_files = _visibility_objective(op_dir, cfg, M, console) if with_vis else (None, [])
+    extra, vis_files = _visibility_objective(op_dir, op, cfg, M, console) if with_vis else (None, [])
     t_vis = time.perf_counter() - t_vis
     problem = cv.ViewSelectionProblem(cand["coverage_mask"], n_points, distance, N, extra_objective=extra,
                                       extra_name="-avg_visibility")

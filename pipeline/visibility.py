@@ -162,13 +162,16 @@ def element_surface(op_dir: Path, op: dict, tr: dict, env: Grid, cfg: RunConfig)
 
 
 def candidate_visibility(op_dir: Path | str, cfg: RunConfig, candidates: Sequence[int],
-                         on_state: Optional[Callable[[int], None]] = None) -> np.ndarray:
+                         on_state: Optional[Callable[[int], None]] = None,
+                         files_read: Optional[list[Path]] = None) -> np.ndarray:
     """Vis(p_k, v_n) (Eq. 6) of the op's target points from the given candidates at every state.
 
     candidates : (n,) indices into the op's candidates.npz.
     returns : (n, K, P) bool (P = 0 for a pick).
-    Only trajectory.npz, env_ogm.npz and candidates.npz are read; ``raycast.visibility_masks`` is the same
-    computation on arrays, and ``raycast.avg_visibility_objective`` turns its result into -AvgVis of combinations.
+    The op's op.json, trajectory.npz, env_ogm.npz and candidates.npz are read, and with
+    ``visibility.element_model: surface`` the element's mesh; ``files_read``, where given, gets the files read
+    beyond the op folder (for a manifest). ``raycast.visibility_masks`` is the same computation on arrays, and
+    ``raycast.avg_visibility_objective`` turns its result into -AvgVis of combinations.
     """
     op_dir = require_op_dir(op_dir)
     tr = read_npz(op_dir / "trajectory.npz", "trajectory",
@@ -181,7 +184,9 @@ def candidate_visibility(op_dir: Path | str, cfg: RunConfig, candidates: Sequenc
         raise ViewselError(f"{op_dir / 'candidates.npz'}: candidate indices {idx.tolist()} outside 0..{len(cand['cam2world']) - 1}")
     env = load_grid(op_dir / "env_ogm.npz")
     op = read_json(op_dir / "op.json", "op", hint="re-run `viewsel plan`")
-    surface, _ = element_surface(op_dir, op, tr, env, cfg)
+    surface, files = element_surface(op_dir, op, tr, env, cfg)
+    if files_read is not None:
+        files_read += files
     return _masks(env, tr, cand["cam2world"][idx], cfg, on_state, surface)
 
 

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from viewsel.pipeline import visibility_model
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "case_study.yaml"
@@ -58,7 +59,7 @@ def ray_rates(grid, traj, cams) -> None:
     points = geometry.transform_points(o2w[i], local)
     origins = np.repeat(cams[:, :3, 3], len(points), axis=0)
     targets = np.tile(points, (len(cams), 1))
-    extra = raycast.state_surface_voxels(grid, bc[i], br[i], be)
+    extra = visibility_model.state_box_voxels(grid, bc[i], br[i], be)
     t0 = time.perf_counter()
     fast = raycast.make_caster("open3d", grid)
     fast.first_hits(origins[:10], targets[:10])
@@ -89,7 +90,7 @@ def ray_rates(grid, traj, cams) -> None:
     K, P = len(o2w), len(local)
     for c2w in (cams, _more_cameras(cams, 64)):
         t0 = time.perf_counter()
-        vis = raycast.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR, EPS, caster=fast)
+        vis = visibility_model.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR, EPS, caster=fast)
         dt = time.perf_counter() - t0
         rays = sum(int(geometry.in_view(geometry.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
                    for k in range(K))

@@ -100,7 +100,7 @@ def _fmt(v, spec=".2f"):
 
 
 def main() -> None:
-    from viewsel.pipeline.coverage import count_combinations
+    from viewsel.pipeline.selection.solvers import count_combinations
 
     workdir = Path(tempfile.mkdtemp(prefix="viewsel-bench-selection-"))
     label, cfg, ops = _case_study_ops(workdir)

@@ -14,9 +14,8 @@ Reads the op's ``poses.npz`` (from sample-poses), ``trajectory.npz``,
    M(theta_i) (Eq. 5). Since M(theta_i) is M(E) plus the OBB-surface voxels of
    state i, and M(E) is already clear, only those surface voxels are tested.
 
-Coverage masks are computed in batches of cameras so memory stays bounded
-(about ``MAX_BATCH_ENTRIES`` point-camera pairs at a time) and stored
-bit-packed, so later stages never recompute them.
+Coverage masks (``selection.coverage``) are computed in batches of cameras so
+memory stays bounded and stored bit-packed, so later stages never recompute them.
 """
 
 from __future__ import annotations
@@ -27,54 +26,16 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry, ogm
-from .artifacts import StagedOutputs, read_json, read_npz, require_op_dir, write_manifest, write_npz
+from .artifacts import StagedOutputs, write_manifest
 from .config import RunConfig
 from .errors import ViewselError
-
-MAX_BATCH_ENTRIES = 1 << 21
-"""Camera x envelope-point pairs per in-view batch (each costs about 50 bytes of temporaries)."""
+from .records import Candidates, Op
+from .selection.coverage import (coverage_masks, envelope_distance, object_corner_columns, object_distance,
+                                 single_view_coverage)
+from .visibility_model import state_box_voxels
 
 FUNNEL_NAMES = ("sampled", "pre-filtered", "coverage", "target coverage", "collision-free")
 """The filter funnel (DESIGN §2.4); for a pick, "target coverage" passes every pose."""
-
-
-# --------------------------------------------------------------------------- coverage
-
-
-def coverage_masks(points: np.ndarray, cam2world: np.ndarray, fov_h: float, fov_v: float, near: float,
-                   far: float, columns: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-    """Packed in-view masks of every camera over the points, computed in bounded batches.
-
-    points : (P, 3) world; cam2world : (M, 4, 4); fov_h, fov_v radians; near, far metres;
-    columns : optional (Q,) int, a subset of the points whose mask is also returned.
-    returns : (M, ceil(P / 8)) uint8 packed masks, and (M, ceil(Q / 8)) uint8 for ``columns`` (or None).
-    """
-    from .coverage import pack_masks
-
-    P = len(points)
-    M = len(cam2world)
-    packed = np.zeros((M, -(-P // 8)), dtype=np.uint8)
-    sub = None if columns is None else np.zeros((M, -(-len(columns) // 8)), dtype=np.uint8)
-    # boxes that stand still repeat their corners at every state: test each distinct point once
-    unique, inverse = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    batch = max(1, MAX_BATCH_ENTRIES // max(len(unique), 1))
-    for s in range(0, M, batch):
-        mask = geometry.in_view(unique, cam2world[s:s + batch], fov_h, fov_v, near, far)[:, inverse]
-        packed[s:s + batch] = pack_masks(mask)
-        if sub is not None:
-            sub[s:s + batch] = pack_masks(mask[:, columns])
-    return packed, sub
-
-
-def packed_fraction(packed: np.ndarray, n_points: int) -> np.ndarray:
-    """Share of set bits per row: packed (M, B) uint8 over n_points -> (M,) float."""
-    return np.bitwise_count(packed).sum(axis=1, dtype=np.int64) / max(n_points, 1)
-
-
-def object_corner_columns(K: int, L: int, object_index: int) -> np.ndarray:
-    """(8K,) int: the positions in G(s) (state-major, then box, then corner) of the corners of box ``object_index``."""
-    return ((np.arange(K)[:, None] * L + object_index) * 8 + np.arange(8)[None, :]).reshape(-1)
 
 
 # --------------------------------------------------------------------------- collision (§4.3.2)
@@ -135,7 +96,7 @@ def envelope_overlap(base_xy: np.ndarray, radius: float, z0: float, z1: float, e
 
 def robot_collision(base_xy: np.ndarray, env: ogm.Grid, box_center: np.ndarray, box_rotation: np.ndarray,
                     box_extent: np.ndarray, radius: float, z0: float, z1: float) -> np.ndarray:
-    """(M,) bool: the cylinder holds an OBB-surface voxel of some state's grid M(theta_i) (Eq. 5).
+    """(M,) bool: the cylinder holds an OBB-surface voxel of some state's grid M(theta_i) (Eq. 5, ``state_box_voxels``).
 
     base_xy : (M, 2); box_center : (K, L, 3), box_rotation : (K, L, 3, 3), box_extent : (L, 3).
     Only boxes whose bounding box reaches some cylinder's bounding box are voxelised, and a box
@@ -160,11 +121,10 @@ def robot_collision(base_xy: np.ndarray, env: ogm.Grid, box_center: np.ndarray, 
                                      box_rotation[kj[:, 0], kj[:, 1]].reshape(-1, 9)])
         _, first = np.unique(pose_rows, axis=0, return_index=True)
         kj = kj[np.sort(first)]
-    voxels = [ogm.obb_surface_voxel_indices(env, box_center[k, j], box_rotation[k, j], box_extent[j]) for k, j in kj]
-    if not voxels:
+    if len(kj) == 0:
         return np.zeros(len(base_xy), dtype=bool)
+    idx = state_box_voxels(env, box_center[kj[:, 0], kj[:, 1]], box_rotation[kj[:, 0], kj[:, 1]], box_extent[kj[:, 1]])
     surface = ogm.Grid(np.zeros(env.shape, dtype=bool), env.origin, env.voxel_size)
-    idx = np.concatenate(voxels)
     surface.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     return _disk_hits(base_xy, _band_columns(surface, z0, z1), env, radius)
 
@@ -172,93 +132,66 @@ def robot_collision(base_xy: np.ndarray, env: ogm.Grid, box_center: np.ndarray, 
 # --------------------------------------------------------------------------- the stage
 
 
-def _load(op_dir: Path):
-    op = read_json(op_dir / "op.json", "op", required=("kind",), hint="re-run `viewsel plan`")
-    tr = read_npz(op_dir / "trajectory.npz", "trajectory",
-                  required=("box_center", "box_rotation", "box_extent", "object_index", "object2world",
-                            "object_points_local"), hint="re-run `viewsel plan`")
-    env = ogm.load_grid(op_dir / "env_ogm.npz")
-    poses = read_npz(op_dir / "poses.npz", "poses", required=("cam2world", "base", "arm"),
-                     hint=f"run `viewsel sample-poses {op_dir}` first")
-    return op, tr, env, poses
-
-
-def object_centroids(tr: dict) -> np.ndarray:
-    """(K, 3): Centroid(P_obj, theta_i) for Eq. 9, the object's pose applied to the mean of its local points.
-
-    Without sampled points the element frame's origin (the centre of its box) stands in.
-    """
-    local = np.asarray(tr["object_points_local"], dtype=np.float64).reshape(-1, 3)
-    c_local = local.mean(axis=0) if len(local) else np.zeros(3)
-    T = np.asarray(tr["object2world"], dtype=np.float64)
-    return np.einsum("kij,j->ki", T[:, :3, :3], c_local) + T[:, :3, 3]
-
-
-def run(op_dir: Path, cfg: RunConfig) -> str:
+def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     """Filter the op's poses into candidates; write ``candidates.npz`` and ``filter.manifest.json``."""
     t0 = time.perf_counter()
-    op_dir = require_op_dir(op_dir)
-    op, tr, env, poses = _load(op_dir)
+    op = Op(op_dir)
+    tr, env, poses = op.trajectory, op.grid, op.poses
     fc, sup, cam = cfg.filter, cfg.robots.supervising, cfg.camera
 
-    box_center = np.asarray(tr["box_center"], dtype=np.float64)
-    box_rotation = np.asarray(tr["box_rotation"], dtype=np.float64)
-    box_extent = np.asarray(tr["box_extent"], dtype=np.float64)
-    K, L = box_center.shape[:2]
-    envelope = geometry.envelope_points(box_center, box_rotation, box_extent)  # (8KL, 3)
+    K, L = tr.K, tr.L
+    envelope = tr.envelope  # (8KL, 3), Eq. 1
     n_points = len(envelope)
-    object_index = int(tr["object_index"])
-    has_target = op["kind"] == "place" and 0 <= object_index < L
+    object_index = int(tr.object_index)
+    has_target = op.info.is_place and 0 <= object_index < L
 
-    cam2world = np.asarray(poses["cam2world"], dtype=np.float64)
-    base = np.asarray(poses["base"], dtype=np.float64).reshape(-1, 3)
+    cam2world = np.asarray(poses.cam2world, dtype=np.float64)
+    base = np.asarray(poses.base, dtype=np.float64).reshape(-1, 3)
     M0 = len(cam2world)
-    n_drawn = int(poses["n_drawn"]) if "n_drawn" in poses else M0
+    n_drawn = int(poses.n_drawn)
 
     target_cols = object_corner_columns(K, L, object_index) if has_target else None
     packed, target_packed = coverage_masks(envelope, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far, target_cols)
-    coverage = packed_fraction(packed, n_points)
-    ok_cov = coverage >= fc.c_single
+    coverage = single_view_coverage(packed, n_points)
+    ok_cov = coverage >= fc.c_single  # Eq. 11
     if has_target:
-        target_coverage = packed_fraction(target_packed, len(target_cols))
-        ok_target = ok_cov & (target_coverage >= fc.c_single_target)
+        target_coverage = single_view_coverage(target_packed, len(target_cols))
+        ok_target = ok_cov & (target_coverage >= fc.c_single_target)  # Eq. 12
     else:
         target_coverage = None
         ok_target = ok_cov
 
-    floor_z = float(poses["floor_z"]) if "floor_z" in poses else 0.0
+    floor_z = float(poses.floor_z)
     z0, z1 = floor_z + sup.floor_clearance, floor_z + sup.height
     idx = np.flatnonzero(ok_target)
     xy = base[idx, :2]
     hit = env_collision(xy, env, sup.radius, z0, z1)
     overlap = ~hit & envelope_overlap(xy, sup.radius, z0, z1, envelope)
-    hit[overlap] = robot_collision(xy[overlap], env, box_center, box_rotation, box_extent, sup.radius, z0, z1)
+    hit[overlap] = robot_collision(xy[overlap], env, tr.box_center, tr.box_rotation, tr.box_extent, sup.radius, z0, z1)
     keep = idx[~hit]
 
     counts = [n_drawn, M0, int(ok_cov.sum()), int(ok_target.sum()), len(keep)]
     funnel = " -> ".join(f"{n} {c}" for n, c in zip(FUNNEL_NAMES, counts))
     if len(keep) == 0:
         relax = _what_to_relax(counts, coverage, target_coverage, fc, has_target)
-        raise ViewselError(f"{op_dir}: no candidate survives filtering ({funnel}); {relax}")
+        raise ViewselError(f"{op.dir}: no candidate survives filtering ({funnel}); {relax}")
 
-    centroid = envelope.mean(axis=0)
     cam_pos = cam2world[keep, :3, 3]
-    arrays = dict(
+    candidates = Candidates(
         pose_index=keep.astype(np.int64), cam2world=cam2world[keep], coverage_mask=packed[keep],
-        coverage=coverage[keep], d_envelope=np.linalg.norm(cam_pos - centroid, axis=1),
-        funnel_names=np.array(FUNNEL_NAMES), funnel_counts=np.array(counts, dtype=np.int64),
-    )
+        coverage=coverage[keep], d_envelope=envelope_distance(cam_pos, tr.envelope_centroid),
+        funnel_names=np.array(FUNNEL_NAMES), funnel_counts=np.array(counts, dtype=np.int64))
     if has_target:
-        obj_c = object_centroids(tr)  # (K, 3)
-        arrays.update(target_mask=target_packed[keep], target_coverage=target_coverage[keep],
-                      d_object=np.linalg.norm(cam_pos[:, None, :] - obj_c[None], axis=2).mean(axis=1))
-    with StagedOutputs(op_dir) as st:
-        write_npz(st / "candidates.npz", "candidates", **arrays)
+        candidates.target_mask = target_packed[keep]
+        candidates.target_coverage = target_coverage[keep]
+        candidates.d_object = object_distance(cam_pos, tr.object_centroids)
+    with StagedOutputs(op.dir) as st:
+        candidates.save(st / "candidates.npz")
     wall = time.perf_counter() - t0
-    inputs = [op_dir / n for n in ("op.json", "trajectory.npz", "env_ogm.npz", "poses.npz")]
-    write_manifest(op_dir / "filter.manifest.json", "filter", cfg.section("filter"), inputs,
-                   [op_dir / "candidates.npz"], wall, extra={"funnel": dict(zip(FUNNEL_NAMES, counts))})
-    return f"filter {op_dir.name}: {funnel}; wrote candidates.npz ({wall:.2f} s)"
+    inputs = [op.path(n) for n in ("op.json", "trajectory.npz", "env_ogm.npz", "poses.npz")]
+    write_manifest(op.path("filter.manifest.json"), "filter", cfg.section("filter"), inputs,
+                   [op.path("candidates.npz")], wall, extra={"funnel": dict(zip(FUNNEL_NAMES, counts))})
+    return f"filter {op.name}: {funnel}; wrote candidates.npz ({wall:.2f} s)"
 
 
 def _what_to_relax(counts: list[int], coverage: np.ndarray, target_coverage, fc, has_target: bool) -> str:

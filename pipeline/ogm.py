@@ -131,22 +131,6 @@ def point_voxel_indices(grid: Grid, points: np.ndarray) -> np.ndarray:
     return np.column_stack(np.unravel_index(flat, grid.shape)).astype(np.int64).reshape(-1, 3)
 
 
-def state_grid(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray) -> Grid:
-    """M(theta_i) (Eq. 5): the environment grid M(E) plus the surface voxels of every box at one state.
-
-    env : M(E); box_center : (L, 3), box_rotation : (L, 3, 3), box_extent : (L, 3), metres.
-    returns : a new Grid with the same origin, shape and voxel size as ``env`` (``env`` is not changed).
-    """
-    out = env.copy()
-    box_center = np.asarray(box_center, dtype=np.float64).reshape(-1, 3)
-    box_rotation = np.asarray(box_rotation, dtype=np.float64).reshape(-1, 3, 3)
-    box_extent = np.asarray(box_extent, dtype=np.float64).reshape(-1, 3)
-    for c, R, e in zip(box_center, box_rotation, box_extent):
-        idx = obb_surface_voxel_indices(out, c, R, e)
-        out.occupied[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-    return out
-
-
 def band_layers(grid: Grid, floor_z: float, height_band: tuple[float, float]) -> slice:
     """The grid's z layers whose lower face lies in [floor_z + lo, floor_z + hi).
 

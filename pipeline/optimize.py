@@ -4,8 +4,8 @@ The front is taken over combinations of up to N candidates.
 
 Reads the op's ``candidates.npz`` (from filter) and ``op.json``. The objectives
 (maximise C(V), Eq. 3; minimise d(V), the mean over the cameras of Eq. 8 for a
-pick or Eq. 9 for a place) live in ``coverage.ViewSelectionProblem``; the
-methods are
+pick or Eq. 9 for a place) live in ``selection.problem.ViewSelectionProblem``,
+the solvers in ``selection.solvers``; the methods are
 
 - ``exact``: every combination of 1..N candidates, the true front;
 - ``nsga2``: the paper's NSGA-II (pymoo), population x generations, seeded by
@@ -25,7 +25,7 @@ byte-identical between runs).
 
 With ``optimize.visibility_objective`` a place op gets AvgVis (Eq. 4) as a third
 objective, minimised as -AvgVis: every candidate's Vis(p_k, v_n) (Eq. 6) is cast
-once with the visibility stage's ray caster (``visibility.candidate_visibility``)
+once with the visibility model (``visibility_model.op_visibility``)
 and a combination's AvgVis is one popcount of the OR of its members' bits. The
 front is then three-dimensional, each solution carries ``avg_visibility``, and
 the hypervolume's reference point gains AvgVis = 0. Pick ops have no element to
@@ -39,14 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .artifacts import StagedOutputs, read_json, read_npz, require_op_dir, rng_for, write_json, write_manifest
+from .artifacts import StagedOutputs, rng_for, write_manifest
 from .config import RunConfig
 from .errors import ViewselError
-
-
-def hv_reference(coverage_threshold: float, far: float, visibility: bool = False) -> list[float]:
-    """The hypervolume reference point: (-coverage_threshold, far) in the (-C, d) plane, then -AvgVis = 0."""
-    return [-float(coverage_threshold), float(far)] + ([0.0] if visibility else [])
+from .records import Op, ParetoSet
 
 
 def _solutions(combos, F) -> list[dict]:
@@ -59,69 +55,67 @@ def _solutions(combos, F) -> list[dict]:
     return out
 
 
-def _visibility_objective(op_dir: Path, op: dict, cfg: RunConfig, n_candidates: int, console=None):
+def _visibility_objective(op: Op, cfg: RunConfig, console=None):
     """(-AvgVis of combinations from every candidate's cast visibility, the element files it read beyond the
     op's own); with a progress bar over the states."""
     from rich.progress import Progress
 
-    from . import raycast
-    from .visibility import candidate_visibility
+    from .selection.problem import avg_visibility_objective
+    from .visibility_model import op_visibility
 
-    files: list[Path] = []
+    M = op.candidates.M
     with Progress(transient=True, console=console) as progress:
-        task = progress.add_task(f"visibility objective {op_dir.name} ({n_candidates} candidates)", total=int(op["K"]))
-        vis = candidate_visibility(op_dir, cfg, range(n_candidates), on_state=lambda i: progress.advance(task),
-                                   files_read=files)
-    return raycast.avg_visibility_objective(vis), files
+        task = progress.add_task(f"visibility objective {op.name} ({M} candidates)", total=op.trajectory.K)
+        vis, files = op_visibility(op, cfg, op.candidates.cam2world, on_state=lambda i: progress.advance(task))
+    return avg_visibility_objective(vis), files
 
 
-def _load(op_dir: Path):
-    op = read_json(op_dir / "op.json", "op", required=("kind", "K", "L"), hint="re-run `viewsel plan`")
-    cand = read_npz(op_dir / "candidates.npz", "candidates",
-                    required=("pose_index", "coverage_mask", "coverage", "d_envelope"),
-                    hint=f"run `viewsel filter {op_dir}` first")
-    n_points = 8 * int(op["K"]) * int(op["L"])
-    if cand["coverage_mask"].ndim != 2 or cand["coverage_mask"].shape[1] != -(-n_points // 8):
-        raise ViewselError(f"{op_dir / 'candidates.npz'}: coverage masks do not match op.json's K and L "
-                           f"({n_points} envelope points); re-run `viewsel filter {op_dir}`")
-    return op, cand, n_points
+def _solve(op: Op, cfg: RunConfig, problem, n_comb: int) -> tuple[str, dict]:
+    """Run the configured method (and exact beside NSGA-II where asked and affordable): (method, results by name)."""
+    from .selection import solvers
+
+    oc = cfg.optimize
+    exact_ok = n_comb <= oc.max_exact_combinations
+    method = oc.method if oc.method != "auto" else ("exact" if exact_ok else "nsga2")
+    if method == "exact" and not exact_ok:
+        raise ViewselError(f"{op.dir}: exact would score {n_comb:,} combinations of {problem.n_candidates} candidates "
+                           f"(N = {problem.n_cameras}), more than optimize.max_exact_combinations = "
+                           f"{oc.max_exact_combinations:,}; raise it, or set optimize.method to nsga2 or auto")
+    seed = int(rng_for(cfg.seed, "optimize", op.name).integers(0, 2**31 - 1))
+    runs: dict[str, solvers.SolveResult] = {}
+    if method == "nsga2":
+        runs["nsga2"] = solvers.solve_nsga2(problem, oc.coverage_threshold, oc.population, oc.generations, seed)
+        if oc.compare_with_exact and exact_ok:
+            runs["exact"] = solvers.solve_exact(problem, oc.coverage_threshold)
+    else:
+        runs["exact"] = solvers.solve_exact(problem, oc.coverage_threshold)
+    return method, runs
 
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     """Find the op's Pareto front; write ``pareto.json`` and ``optimize.manifest.json``."""
-    from . import coverage as cv
+    from .selection.pareto import hv_reference, hypervolume
+    from .selection.problem import ViewSelectionProblem
+    from .selection.solvers import count_combinations
 
     t0 = time.perf_counter()
-    op_dir = require_op_dir(op_dir)
-    op, cand, n_points = _load(op_dir)
+    op = Op(op_dir)
+    cand = op.candidates
     oc = cfg.optimize
-    kind = op["kind"]
-    use_object = kind == "place" and "d_object" in cand
-    distance = cand["d_object"] if use_object else cand["d_envelope"]
+    kind = op.info.kind
+    n_points = 8 * op.trajectory.K * op.trajectory.L
+    use_object = kind == "place" and cand.has_target
+    distance = cand.d_object if use_object else cand.d_envelope
     N = cfg.robots.supervising.n_robots
-    M = int(len(cand["coverage_mask"]))
+    M = cand.M
     with_vis = oc.visibility_objective and kind == "place" and M > 0
     t_vis = time.perf_counter()
-    extra, vis_files = _visibility_objective(op_dir, op, cfg, M, console) if with_vis else (None, [])
+    extra, vis_files = _visibility_objective(op, cfg, console) if with_vis else (None, [])
     t_vis = time.perf_counter() - t_vis
-    problem = cv.ViewSelectionProblem(cand["coverage_mask"], n_points, distance, N, extra_objective=extra,
-                                      extra_name="-avg_visibility")
-    n_comb = cv.count_combinations(M, N)
-    exact_ok = n_comb <= oc.max_exact_combinations
-    method = oc.method if oc.method != "auto" else ("exact" if exact_ok else "nsga2")
-    if method == "exact" and not exact_ok:
-        raise ViewselError(f"{op_dir}: exact would score {n_comb:,} combinations of {M} candidates (N = {N}), "
-                           f"more than optimize.max_exact_combinations = {oc.max_exact_combinations:,}; raise it, "
-                           "or set optimize.method to nsga2 or auto")
-    seed = int(rng_for(cfg.seed, "optimize", op_dir.name).integers(0, 2**31 - 1))
-
-    runs: dict[str, cv.SolveResult] = {}
-    if method == "nsga2":
-        runs["nsga2"] = cv.solve_nsga2(problem, oc.coverage_threshold, oc.population, oc.generations, seed)
-        if oc.compare_with_exact and exact_ok:
-            runs["exact"] = cv.solve_exact(problem, oc.coverage_threshold)
-    else:
-        runs["exact"] = cv.solve_exact(problem, oc.coverage_threshold)
+    problem = ViewSelectionProblem(cand.coverage_mask, n_points, distance, N, extra_objective=extra,
+                                   extra_name="-avg_visibility")
+    n_comb = count_combinations(M, N)
+    method, runs = _solve(op, cfg, problem, n_comb)
     res = runs[method]
 
     ref = hv_reference(oc.coverage_threshold, cfg.camera.far, visibility=with_vis)
@@ -132,11 +126,11 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         combos, F = [np.sort(res.best_combo)], res.best_F[None]
     else:
         raise ViewselError(
-            f"{op_dir}: no combination of up to {N} of the {M} candidates reaches optimize.coverage_threshold = "
+            f"{op.dir}: no combination of up to {N} of the {M} candidates reaches optimize.coverage_threshold = "
             f"{oc.coverage_threshold} ({method}); the best found has C(V) = {-res.best_F[0]:.4f} with candidates "
             f"{[int(i) for i in np.sort(res.best_combo)]} at d = {res.best_F[1]:.2f} m; lower the threshold, set "
             "optimize.allow_below_threshold to use it, or sample more poses (sample_poses.n_poses)")
-    hv = cv.hypervolume(F, ref)
+    hv = hypervolume(F, ref)
 
     out = {
         "method": method,
@@ -158,21 +152,21 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         out["nsga2"] = runs["nsga2"].info
     if method == "nsga2" and "exact" in runs:
         ex = runs["exact"]
-        hv_exact = cv.hypervolume(ex.F, ref)
+        hv_exact = hypervolume(ex.F, ref)
         out["exact_hypervolume"] = hv_exact
         out["nsga2_hv_share"] = hv / hv_exact if hv_exact > 0 else None
         out["exact_solutions"] = _solutions(ex.combos, ex.F)
-    with StagedOutputs(op_dir) as st:
-        write_json(st / "pareto.json", "pareto", out)
+    with StagedOutputs(op.dir) as st:
+        ParetoSet(out, st / "pareto.json").save(st / "pareto.json")
     wall = time.perf_counter() - t0
     timings = {name: round(r.wall_s, 6) for name, r in runs.items()}
     if with_vis:
         timings["visibility_objective"] = round(t_vis, 6)
-    inputs = [op_dir / "op.json", op_dir / "candidates.npz"]
+    inputs = [op.path("op.json"), op.path("candidates.npz")]
     if with_vis:
-        inputs += [op_dir / "trajectory.npz", op_dir / "env_ogm.npz"] + vis_files
-    write_manifest(op_dir / "optimize.manifest.json", "optimize", cfg.section("optimize"), inputs,
-                   [op_dir / "pareto.json"], wall,
+        inputs += [op.path("trajectory.npz"), op.path("env_ogm.npz")] + vis_files
+    write_manifest(op.path("optimize.manifest.json"), "optimize", cfg.section("optimize"), inputs,
+                   [op.path("pareto.json")], wall,
                    extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})
 
     top = out["solutions"][0]
@@ -181,7 +175,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     share = f"; NSGA-II reaches {out['nsga2_hv_share']:.4f} of the exact hypervolume" \
         if out.get("nsga2_hv_share") is not None else ""
     vis = f", AvgVis {top['avg_visibility']:.3f}" if "avg_visibility" in top else ""
-    return (f"optimize {op_dir.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "
+    return (f"optimize {op.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "
             f"{len(combos)} Pareto solution(s), best C(V) = {top['coverage']:.4f} at d = {top['distance']:.2f} m"
             f"{vis}{note}"
             f"{share}; wrote pareto.json ({wall:.2f} s)")

@@ -36,11 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry
-from .artifacts import (StagedOutputs, read_json, read_npz, require_op_dir, rng_for, run_dir_of_op, write_manifest,
-                        write_npz)
+from .artifacts import StagedOutputs, read_json, rng_for, write_manifest
 from .bim.scene import scene_from_json
 from .config import RunConfig
 from .errors import ViewselError
+from .records import Op, Poses
 
 
 # --------------------------------------------------------------------------- base grid
@@ -222,40 +222,15 @@ class _LazyProgress:
             self._progress.stop()
 
 
-def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
-    """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``.
+def _draw_poses(robot, cfg: RunConfig, grid: np.ndarray, floor_z: float, centroid: np.ndarray, rng, console):
+    """Draw batches until ``n_poses`` pass or ``max_draws`` are spent: (kept (cam2world, base, arm) per batch,
+    how many kept, draws up to the last kept pose, rejections by reason)."""
+    from .robots import planar_base2world
 
-    A progress bar shows for long sampling on ``console`` (a rich Console; default: stderr); pass run-all's
-    console so the bar nests in its display.
-    """
-    from .robots import load_supervising_robot, planar_base2world
-
-    t0 = time.perf_counter()
-    op_dir = require_op_dir(op_dir)
     sc, sup = cfg.sample_poses, cfg.robots.supervising
-    read_json(op_dir / "op.json", "op", required=("kind",), hint="re-run `viewsel plan`")
-    tr = read_npz(op_dir / "trajectory.npz", "trajectory", required=("box_center", "box_rotation", "box_extent"),
-                  hint="re-run `viewsel plan`")
-    scene_path = run_dir_of_op(op_dir) / "bim" / "scene.json"
-    scene = None
-    floor_z = 0.0
-    if scene_path.exists() or not sc.operable_area:
-        scene = read_json(scene_path, "scene", required=("objects",), hint="run `viewsel extract-bim` first")
-        floor_z = scene_from_json({**scene, "floor_polygons": []}, scene_path.parent).floor_height  # objects only
-    area = floor_geometry(None if scene is None else scene.get("floor_polygons"), sc.operable_area, str(scene_path))
-    grid = base_grid(area, sc.base_spacing)
-    if len(grid) == 0:
-        raise ViewselError(f"no base-grid point lies inside the floor area (sample_poses.base_spacing = "
-                           f"{sc.base_spacing} m over bounds {tuple(round(v, 3) for v in area.bounds)}); lower "
-                           "sample_poses.base_spacing or set sample_poses.operable_area")
-    centroid = geometry.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"]).mean(axis=0)
-
-    robot = load_supervising_robot(cfg)
     lower = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
     upper = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
     alpha = math.radians(sc.alpha_threshold_deg)
-    rng = rng_for(cfg.seed, "sample-poses", op_dir.name)
-
     kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     n_kept = drawn = n_drawn = 0
     rejected = {"too_low": 0, "self": 0, "angle": 0}
@@ -283,28 +258,58 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
             progress.update(n_kept, drawn, sc.max_draws, sc.batch_size)
     finally:
         progress.close()
+    return kept, n_kept, n_drawn, rejected
+
+
+def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
+    """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``.
+
+    A progress bar shows for long sampling on ``console`` (a rich Console; default: stderr); pass run-all's
+    console so the bar nests in its display.
+    """
+    from .robots import load_supervising_robot
+
+    t0 = time.perf_counter()
+    op = Op(op_dir)
+    sc = cfg.sample_poses
+    tr = op.trajectory
+    scene_path = op.scene_path
+    scene = None
+    floor_z = 0.0
+    if scene_path.exists() or not sc.operable_area:
+        scene = read_json(scene_path, "scene", required=("objects",), hint="run `viewsel extract-bim` first")
+        floor_z = scene_from_json({**scene, "floor_polygons": []}, scene_path.parent).floor_height  # objects only
+    area = floor_geometry(None if scene is None else scene.get("floor_polygons"), sc.operable_area, str(scene_path))
+    grid = base_grid(area, sc.base_spacing)
+    if len(grid) == 0:
+        raise ViewselError(f"no base-grid point lies inside the floor area (sample_poses.base_spacing = "
+                           f"{sc.base_spacing} m over bounds {tuple(round(v, 3) for v in area.bounds)}); lower "
+                           "sample_poses.base_spacing or set sample_poses.operable_area")
+
+    robot = load_supervising_robot(cfg)
+    rng = rng_for(cfg.seed, "sample-poses", op.name)
+    kept, n_kept, n_drawn, rejected = _draw_poses(robot, cfg, grid, floor_z, tr.envelope_centroid, rng, console)
 
     why = (f"{n_drawn} drawn: {rejected['too_low']} with the camera below sample_poses.min_camera_height = "
            f"{sc.min_camera_height} m or the arm below the floor, {rejected['self']} with the arm through its base, "
            f"{rejected['angle']} facing more than sample_poses.alpha_threshold_deg = {sc.alpha_threshold_deg} "
            "from the envelope centroid")
     if n_kept == 0:
-        raise ViewselError(f"{op_dir}: no sampled pose passes the pre-filter within the budget ({why}); raise "
+        raise ViewselError(f"{op.dir}: no sampled pose passes the pre-filter within the budget ({why}); raise "
                            "sample_poses.max_draws or sample_poses.alpha_threshold_deg")
-    cam2world = np.concatenate([k[0] for k in kept])
-    base = np.concatenate([k[1] for k in kept])
-    arm = np.concatenate([k[2] for k in kept])
-    with StagedOutputs(op_dir) as st:
-        write_npz(st / "poses.npz", "poses", cam2world=cam2world, base=base, arm=arm, n_drawn=np.int64(n_drawn),
+    poses = Poses(cam2world=np.concatenate([k[0] for k in kept]), base=np.concatenate([k[1] for k in kept]),
+                  arm=np.concatenate([k[2] for k in kept]), n_drawn=np.int64(n_drawn),
                   joint_names=np.array(robot.joint_names), floor_z=np.float64(floor_z))
+    with StagedOutputs(op.dir) as st:
+        poses.save(st / "poses.npz")
     wall = time.perf_counter() - t0
-    inputs = [op_dir / "op.json", op_dir / "trajectory.npz", robot.urdf_path]
+    inputs = [op.path("op.json"), op.path("trajectory.npz"), robot.urdf_path]
     if scene_path.exists():
         inputs.append(scene_path)
-    write_manifest(op_dir / "sample-poses.manifest.json", "sample-poses", cfg.section("sample-poses"), inputs,
-                   [op_dir / "poses.npz"], wall, extra={"n_drawn": n_drawn, "rejected": rejected,
+    write_manifest(op.path("sample-poses.manifest.json"), "sample-poses", cfg.section("sample-poses"), inputs,
+                   [op.path("poses.npz")], wall, extra={"n_drawn": n_drawn, "rejected": rejected,
                                                        "base_grid_points": int(len(grid))})
     short = "" if n_kept >= sc.n_poses else (f" (only {n_kept} of sample_poses.n_poses = {sc.n_poses} passed within "
                                              "sample_poses.max_draws; raise it for more)")
-    return (f"sample-poses {op_dir.name}: {n_kept} poses passed of {n_drawn} drawn from {len(grid)} base-grid "
+    return (f"sample-poses {op.name}: {n_kept} poses passed of {n_drawn} drawn from {len(grid)} base-grid "
             f"points{short}; wrote poses.npz ({wall:.2f} s)")

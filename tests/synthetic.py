@@ -203,7 +203,8 @@ def make_synthetic_poses(op_dir: Path, n: int = 300, seed: int = 1, radius: tupl
     yaw = np.arctan2(aim[:, 1] - eye[:, 1], aim[:, 0] - eye[:, 0])
     base = np.column_stack([xy - 0.15 * np.column_stack([np.cos(yaw), np.sin(yaw)]), yaw])
     return write_npz(Path(op_dir) / "poses.npz", "poses", cam2world=cam2world, base=base, arm=np.zeros((n, 4)),
-                     n_drawn=np.int64(3 * n))
+                     n_drawn=np.int64(3 * n), joint_names=np.array(["joint1", "joint2", "joint3", "joint4"]),
+                     floor_z=np.float64(0.0))
 
 
 def write_config(run_dir: Path, overrides: dict | None = None) -> Path:

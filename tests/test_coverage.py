@@ -8,7 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from viewsel.pipeline import coverage as cv
+from viewsel.pipeline.selection import bits
+from viewsel.pipeline.selection import pareto
+from viewsel.pipeline.selection.problem import ViewSelectionProblem
+from viewsel.pipeline.selection import solvers
 from viewsel.pipeline import geometry
 
 FOV_H, FOV_V, NEAR, FAR = math.radians(87.0), math.radians(58.0), 0.28, 10.0
@@ -90,26 +93,26 @@ def test_or_combination_coverage_equals_pointwise_union(M, P, n, seed):
     mask = rng.random((M, P)) < rng.random()
     n = min(n, M)
     combos = np.array([np.sort(rng.choice(M, n, replace=False)) for _ in range(20)])
-    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), P, rng.random(M), n)
+    problem = ViewSelectionProblem(bits.pack_masks(mask), P, rng.random(M), n)
     expected = np.array([np.mean([mask[list(c), p].any() for p in range(P)]) for c in combos])
     np.testing.assert_allclose(problem.coverage(combos), expected, atol=1e-12)
-    words = cv.mask_words(cv.pack_masks(mask))
-    np.testing.assert_array_equal(cv.union_counts(words, combos, chunk=7), np.round(expected * P).astype(int))
+    words = bits.mask_words(bits.pack_masks(mask))
+    np.testing.assert_array_equal(bits.union_counts(words, combos, chunk=7), np.round(expected * P).astype(int))
 
 
 def test_pack_unpack_round_trip_and_single_coverage():
     rng = np.random.default_rng(3)
     mask = rng.random((5, 77)) < 0.4
-    packed = cv.pack_masks(mask)
+    packed = bits.pack_masks(mask)
     assert packed.shape == (5, 10) and packed.dtype == np.uint8
-    np.testing.assert_array_equal(cv.unpack_masks(packed, 77), mask)
-    problem = cv.ViewSelectionProblem(packed, 77, np.ones(5), 2)
+    np.testing.assert_array_equal(bits.unpack_masks(packed, 77), mask)
+    problem = ViewSelectionProblem(packed, 77, np.ones(5), 2)
     np.testing.assert_allclose(problem.single_coverage, mask.mean(axis=1))
 
 
 def test_distance_is_the_mean_of_the_members():
     mask = np.eye(4, dtype=bool)
-    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 4, np.array([1.0, 2.0, 4.0, 8.0]), 3)
+    problem = ViewSelectionProblem(bits.pack_masks(mask), 4, np.array([1.0, 2.0, 4.0, 8.0]), 3)
     np.testing.assert_allclose(problem.distance(np.array([[0, 1, 3], [2, 3, 1]])), [11 / 3, 14 / 3])
     F = problem.objectives(np.array([[0, 1]]))
     np.testing.assert_allclose(F, [[-0.5, 1.5]])
@@ -117,7 +120,7 @@ def test_distance_is_the_mean_of_the_members():
 
 def test_extra_objective_hook_adds_a_column():
     mask = np.eye(3, dtype=bool)
-    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 3, np.ones(3), 2,
+    problem = ViewSelectionProblem(bits.pack_masks(mask), 3, np.ones(3), 2,
                                       extra_objective=lambda c: -c.sum(axis=1).astype(float), extra_name="neg_vis")
     assert problem.n_obj == 3 and problem.objective_names == ["-coverage", "distance", "neg_vis"]
     np.testing.assert_allclose(problem.objectives(np.array([[0, 2]]))[0], [-2 / 3, 1.0, -2.0])
@@ -128,9 +131,9 @@ def test_extra_objective_hook_adds_a_column():
 
 @pytest.mark.parametrize("M,n", [(1, 1), (5, 1), (5, 2), (6, 3), (7, 4), (4, 4), (3, 5)])
 def test_iter_combinations_is_lexicographic_and_complete(M, n):
-    got = [tuple(r) for block in cv.iter_combinations(M, n, chunk=4) for r in block]
+    got = [tuple(r) for block in solvers.iter_combinations(M, n, chunk=4) for r in block]
     assert got == list(itertools.combinations(range(M), n))
-    assert cv.count_combinations(M, n) == sum(math.comb(M, k) for k in range(1, min(n, M) + 1))
+    assert solvers.count_combinations(M, n) == sum(math.comb(M, k) for k in range(1, min(n, M) + 1))
 
 
 def _brute_non_dominated(F):
@@ -143,20 +146,20 @@ def _brute_non_dominated(F):
 def test_non_dominated_matches_brute_force(n, m, seed):
     rng = np.random.default_rng(seed)
     F = rng.integers(0, 6, (n, m)).astype(float)  # many ties on purpose
-    np.testing.assert_array_equal(cv.non_dominated(F), _brute_non_dominated(F))
+    np.testing.assert_array_equal(pareto.non_dominated(F), _brute_non_dominated(F))
 
 
 def test_hypervolume_two_points_by_hand_and_against_pymoo():
     F = np.array([[-1.0, 3.0], [-0.98, 2.0], [-0.96, 1.0]])  # the last is not better than the reference in -C
     ref = np.array([-0.97, 10.0])
     # rectangles: (-0.98 - -1.0) * (10 - 3) + (-0.97 - -0.98) * (10 - 2)
-    assert cv.hypervolume(F, ref) == pytest.approx(0.02 * 7 + 0.01 * 8)
+    assert pareto.hypervolume(F, ref) == pytest.approx(0.02 * 7 + 0.01 * 8)
     from pymoo.indicators.hv import HV
 
     rng = np.random.default_rng(0)
     G = rng.random((30, 2))
-    assert cv.hypervolume(G, np.array([1.1, 1.1])) == pytest.approx(float(HV(ref_point=np.array([1.1, 1.1]))(G)))
-    assert cv.hypervolume(np.zeros((0, 2)), ref) == 0.0
+    assert pareto.hypervolume(G, np.array([1.1, 1.1])) == pytest.approx(float(HV(ref_point=np.array([1.1, 1.1]))(G)))
+    assert pareto.hypervolume(np.zeros((0, 2)), ref) == 0.0
 
 
 # --------------------------------------------------------------------------- solvers
@@ -184,12 +187,12 @@ def _brute_front(mask, dist, N, threshold):
 @pytest.mark.parametrize("N", [1, 2, 3])
 def test_exact_is_the_true_front(N):
     mask, dist = _arc_masks(24, 240, seed=N)
-    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 240, dist, N)
-    res = cv.solve_exact(problem, 0.8, chunk=50)
+    problem = ViewSelectionProblem(bits.pack_masks(mask), 240, dist, N)
+    res = solvers.solve_exact(problem, 0.8, chunk=50)
     expected, _ = _brute_front(mask, dist, N, 0.8)
     assert {tuple(c) for c in res.combos} == expected
-    assert not cv.non_dominated(res.F).size or cv.non_dominated(res.F).all()
-    assert res.n_evaluations == cv.count_combinations(24, N)
+    assert not pareto.non_dominated(res.F).size or pareto.non_dominated(res.F).all()
+    assert res.n_evaluations == solvers.count_combinations(24, N)
     cov = -res.F[:, 0]
     assert np.all(np.diff(cov) <= 0)  # coverage descending
     assert np.all(cov >= 0.8)
@@ -197,17 +200,17 @@ def test_exact_is_the_true_front(N):
 
 def test_nsga2_never_dominates_exact_and_is_seeded():
     mask, dist = _arc_masks(150, 600, seed=11)
-    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 600, dist, 2)
-    ex = cv.solve_exact(problem, 0.9)
-    a = cv.solve_nsga2(problem, 0.9, population=60, generations=25, seed=5)
-    b = cv.solve_nsga2(problem, 0.9, population=60, generations=25, seed=5)
+    problem = ViewSelectionProblem(bits.pack_masks(mask), 600, dist, 2)
+    ex = solvers.solve_exact(problem, 0.9)
+    a = solvers.solve_nsga2(problem, 0.9, population=60, generations=25, seed=5)
+    b = solvers.solve_nsga2(problem, 0.9, population=60, generations=25, seed=5)
     assert len(ex.combos) > 1 and len(a.combos) >= 1
-    assert not cv.dominates_any(a.F, ex.F).any()
+    assert not pareto.dominates_any(a.F, ex.F).any()
     assert [c.tolist() for c in a.combos] == [c.tolist() for c in b.combos]
     for c in a.combos:
         assert len(set(c.tolist())) == len(c)
     ref = np.array([-0.9, 10.0])
-    assert cv.hypervolume(a.F, ref) <= cv.hypervolume(ex.F, ref) + 1e-12
+    assert pareto.hypervolume(a.F, ref) <= pareto.hypervolume(ex.F, ref) + 1e-12
 
 
 def test_nsga2_keeps_good_single_views_aside():
@@ -218,10 +221,10 @@ def test_nsga2_keeps_good_single_views_aside():
     mask[0] = True
     mask[1:, :10] = True
     dist = np.r_[0.5, np.full(29, 1.0)]
-    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), P, dist, 2)
-    res = cv.solve_nsga2(problem, 0.97, population=20, generations=5, seed=1)
+    problem = ViewSelectionProblem(bits.pack_masks(mask), P, dist, 2)
+    res = solvers.solve_nsga2(problem, 0.97, population=20, generations=5, seed=1)
     assert [c.tolist() for c in res.combos] == [[0]]
-    assert [c.tolist() for c in cv.solve_exact(problem, 0.97).combos] == [[0]]
+    assert [c.tolist() for c in solvers.solve_exact(problem, 0.97).combos] == [[0]]
 
 
 def test_no_solution_above_threshold_reports_the_best():
@@ -229,7 +232,7 @@ def test_no_solution_above_threshold_reports_the_best():
     mask[0, :6] = True
     mask[1, 6:10] = True
     mask[2, :3] = True
-    problem = cv.ViewSelectionProblem(cv.pack_masks(mask), 16, np.array([1.0, 2.0, 3.0, 4.0]), 2)
-    res = cv.solve_exact(problem, 0.97)
+    problem = ViewSelectionProblem(bits.pack_masks(mask), 16, np.array([1.0, 2.0, 3.0, 4.0]), 2)
+    res = solvers.solve_exact(problem, 0.97)
     assert res.combos == []
     assert res.best_combo.tolist() == [0, 1] and -res.best_F[0] == pytest.approx(10 / 16)

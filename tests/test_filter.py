@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 from synthetic import COLUMN, make_synthetic_op, make_synthetic_poses, write_config, look_at
 
-from viewsel.pipeline import coverage as cv
+from viewsel.pipeline.selection import bits
 from viewsel.pipeline import filter_poses, geometry, ogm
 from viewsel.pipeline.artifacts import read_npz, write_npz
 from viewsel.pipeline.config import load_config
+from viewsel.pipeline import visibility_model
+from viewsel.pipeline.selection.coverage import object_corner_columns
 
 
 # --------------------------------------------------------------------------- ogm: OBB surface voxels, M(theta_i)
@@ -42,7 +44,7 @@ def test_state_grid_adds_box_surfaces_to_the_environment():
     env = ogm.empty_grid([0, 0, 0], [2, 2, 2], 0.1)
     env.occupied[0, 0, 0] = True
     centers = np.array([[0.55, 0.55, 0.55], [1.45, 1.45, 1.45]])
-    grid = ogm.state_grid(env, centers, np.stack([np.eye(3)] * 2), np.array([[0.3, 0.3, 0.3], [0.2, 0.2, 0.2]]))
+    grid = visibility_model.state_grid(env, centers, np.stack([np.eye(3)] * 2), np.array([[0.3, 0.3, 0.3], [0.2, 0.2, 0.2]]))
     assert env.occupied.sum() == 1  # the environment is not changed
     assert grid.occupied[0, 0, 0]
     assert grid.occupied[tuple(grid.world_to_index(np.array([[0.41, 0.55, 0.55]]))[0])]
@@ -72,7 +74,7 @@ def _brute_collision(op, base_xy, cfg):
     tr = read_npz(op / "trajectory.npz", "trajectory")
     env = ogm.load_grid(op / "env_ogm.npz")
     sup = cfg.robots.supervising
-    grids = [env] + [ogm.state_grid(env, tr["box_center"][k], tr["box_rotation"][k], tr["box_extent"])
+    grids = [env] + [visibility_model.state_grid(env, tr["box_center"][k], tr["box_rotation"][k], tr["box_extent"])
                      for k in range(len(tr["box_center"]))]
     hit = np.zeros(len(base_xy), dtype=bool)
     for g in grids:
@@ -96,7 +98,7 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
     cam2world = np.concatenate([poses["cam2world"], extra_cam])
     base = np.concatenate([poses["base"], np.column_stack([extra_xy, np.zeros(4)])])
     write_npz(op / "poses.npz", "poses", cam2world=cam2world, base=base, arm=np.zeros((len(base), 4)),
-              n_drawn=np.int64(5000))
+              n_drawn=np.int64(5000), joint_names=poses["joint_names"], floor_z=poses["floor_z"])
     cfg = _cfg(op)
     msg = filter_poses.run(op, cfg)
     assert "collision-free" in msg
@@ -106,7 +108,7 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
     mask = geometry.in_view(G, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far)
     cov = mask.mean(axis=1)
     K, L = tr["box_center"].shape[:2]
-    cols = filter_poses.object_corner_columns(K, L, int(tr["object_index"]))
+    cols = object_corner_columns(K, L, int(tr["object_index"]))
     tcov = mask[:, cols].mean(axis=1)
     assert len(cols) == 8 * K
     ok = (cov >= cfg.filter.c_single) & (tcov >= cfg.filter.c_single_target)
@@ -114,8 +116,8 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
     expected = np.flatnonzero(ok & ~collide)
     np.testing.assert_array_equal(c["pose_index"], expected)
     assert collide[ok].any() and (ok & ~collide).any()  # both outcomes occur
-    np.testing.assert_array_equal(cv.unpack_masks(c["coverage_mask"], len(G)), mask[expected])
-    np.testing.assert_array_equal(cv.unpack_masks(c["target_mask"], len(cols)), mask[expected][:, cols])
+    np.testing.assert_array_equal(bits.unpack_masks(c["coverage_mask"], len(G)), mask[expected])
+    np.testing.assert_array_equal(bits.unpack_masks(c["target_mask"], len(cols)), mask[expected][:, cols])
     np.testing.assert_allclose(c["coverage"], cov[expected])
     np.testing.assert_allclose(c["target_coverage"], tcov[expected])
     np.testing.assert_allclose(c["cam2world"], cam2world[expected])

@@ -7,10 +7,13 @@ import numpy as np
 import pytest
 from synthetic import make_synthetic_op, make_synthetic_poses, write_config
 
-from viewsel.pipeline import coverage as cv
+from viewsel.pipeline.selection import bits
+from viewsel.pipeline.selection import pareto
+from viewsel.pipeline.selection import solvers
 from viewsel.pipeline import filter_poses, optimize
 from viewsel.pipeline.artifacts import read_npz
 from viewsel.pipeline.config import load_config
+from viewsel.pipeline.selection.problem import avg_visibility_objective
 
 SMALL_GA = {"population": 40, "generations": 15}
 
@@ -45,7 +48,7 @@ def test_exact_front_matches_the_candidates(ops, kind):
     c = read_npz(op / "candidates.npz", "candidates")
     tr = read_npz(op / "trajectory.npz", "trajectory")
     n_points = 8 * tr["box_center"].shape[0] * tr["box_center"].shape[1]
-    mask = cv.unpack_masks(c["coverage_mask"], n_points)
+    mask = bits.unpack_masks(c["coverage_mask"], n_points)
     dist = c["d_object"] if kind == "place" else c["d_envelope"]
     assert p["distance"] == ("eq9_object_centroid" if kind == "place" else "eq8_envelope_centroid")
     sols = p["solutions"]
@@ -59,10 +62,10 @@ def test_exact_front_matches_the_candidates(ops, kind):
     keys = [(-s["coverage"], s["distance"]) for s in sols]
     assert keys == sorted(keys)
     F = np.array(keys)
-    assert cv.non_dominated(F).all()
+    assert pareto.non_dominated(F).all()
     assert p["hv_reference"] == [-cfg.optimize.coverage_threshold, cfg.camera.far]
-    assert p["hypervolume"] == pytest.approx(cv.hypervolume(F, np.array(p["hv_reference"])))
-    assert p["n_combinations"] == cv.count_combinations(len(dist), 2) == p["n_evaluations"]
+    assert p["hypervolume"] == pytest.approx(pareto.hypervolume(F, np.array(p["hv_reference"])))
+    assert p["n_combinations"] == solvers.count_combinations(len(dist), 2) == p["n_evaluations"]
     manifest = json.loads((op / "optimize.manifest.json").read_text())
     assert set(manifest["timings_s"]) == {"exact"}
 
@@ -75,15 +78,15 @@ def test_nsga2_with_comparison_records_the_share(ops):
     assert p["exact_hypervolume"] >= p["hypervolume"] - 1e-12
     exact_F = np.array([(-s["coverage"], s["distance"]) for s in p["exact_solutions"]])
     ga_F = np.array([(-s["coverage"], s["distance"]) for s in p["solutions"]])
-    assert not cv.dominates_any(ga_F, exact_F).any()  # no NSGA-II solution dominates an exact one
+    assert not pareto.dominates_any(ga_F, exact_F).any()  # no NSGA-II solution dominates an exact one
     assert "of the exact hypervolume" in msg
     manifest = json.loads((op / "optimize.manifest.json").read_text())
     assert set(manifest["timings_s"]) == {"nsga2", "exact"}
 
 
 def test_visibility_objective_gives_a_three_objective_front(ops):
-    from viewsel.pipeline import raycast
-    from viewsel.pipeline.visibility import candidate_visibility
+    from viewsel.pipeline.records import Op
+    from viewsel.pipeline.visibility_model import op_visibility
 
     op = ops["place"]
     _, two, _ = _run(op, {"optimize": {"method": "exact"}})
@@ -92,24 +95,24 @@ def test_visibility_objective_gives_a_three_objective_front(ops):
     assert p["hv_reference"] == [-cfg.optimize.coverage_threshold, cfg.camera.far, 0.0]
     # recomputed from scratch: each solution's AvgVis (Eq. 4) is the mean over states of the union's Vis (Eq. 7)
     c = read_npz(op / "candidates.npz", "candidates")
-    vis = candidate_visibility(op, cfg, range(len(c["cam2world"])))
+    vis, _ = op_visibility(Op(op), cfg, c["cam2world"])
     F = []
     for s in p["solutions"]:
         union = vis[s["candidates"]].any(axis=0)
         assert s["avg_visibility"] == pytest.approx(union.mean(axis=1).mean())
         F.append((-s["coverage"], s["distance"], -s["avg_visibility"]))
     F = np.array(F)
-    assert cv.non_dominated(F).all()
+    assert pareto.non_dominated(F).all()
     # a two-objective solution stays on the front with the third objective added, unless a twin with the same
     # coverage and distance sees more of the element
-    objective = raycast.avg_visibility_objective(vis)
+    objective = avg_visibility_objective(vis)
     keys = {tuple(s["candidates"]) for s in p["solutions"]}
     for s in two["solutions"]:
         if tuple(s["candidates"]) not in keys:
             own = -objective(np.array([s["candidates"]]))[0]
             assert any(t["coverage"] == pytest.approx(s["coverage"]) and t["distance"] == pytest.approx(s["distance"])
                        and t["avg_visibility"] > own for t in p["solutions"])
-    assert p["hypervolume"] == pytest.approx(cv.hypervolume(F, np.array(p["hv_reference"])))
+    assert p["hypervolume"] == pytest.approx(pareto.hypervolume(F, np.array(p["hv_reference"])))
     manifest = json.loads((op / "optimize.manifest.json").read_text())
     assert "visibility_objective" in manifest["timings_s"]
     assert {"trajectory.npz", "env_ogm.npz"} <= {Path(i["path"]).name for i in manifest["inputs"]}
@@ -120,7 +123,7 @@ def test_visibility_objective_gives_a_three_objective_front(ops):
     assert ga["objectives"] == p["objectives"] and ga["exact_hypervolume"] == pytest.approx(p["hypervolume"])
     assert 0.0 < ga["nsga2_hv_share"] <= 1.0 + 1e-12 and all("avg_visibility" in s for s in ga["solutions"])
     ga_F = np.array([(-s["coverage"], s["distance"], -s["avg_visibility"]) for s in ga["solutions"]])
-    assert not cv.dominates_any(ga_F, F).any()
+    assert not pareto.dominates_any(ga_F, F).any()
     # a pick has no element to see: two objectives whatever the option
     _, pick, _ = _run(ops["pick"], {"optimize": {"method": "exact", "visibility_objective": True}})
     assert pick["objectives"] == ["-coverage", "distance"]

@@ -13,6 +13,9 @@ from viewsel.pipeline import geometry, ogm, raycast, visibility
 from viewsel.pipeline.artifacts import read_json, read_npz, write_json, write_npz
 from viewsel.pipeline.config import config_from_dict, load_config
 from viewsel.pipeline.errors import ViewselError
+from viewsel.pipeline.records import Op
+from viewsel.pipeline import visibility_model
+from viewsel.pipeline.selection.problem import avg_visibility_objective
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -86,7 +89,7 @@ def _cfg(op_dir, **vis):
 def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: int = 120, seed: int = 0) -> None:
     """Recompute selection.json's numbers from the op's files by Eq. 3, 8, 9, 5-7 and 4, without the stage's code paths.
 
-    Coverage, distances and the cameras' poses are recomputed exactly; visibility with ``ogm.state_grid`` (a full
+    Coverage, distances and the cameras' poses are recomputed exactly; visibility with ``visibility_model.state_grid`` (a full
     M(theta_i)) and the plain reference traversal on a subsample of states and points, which must agree with
     the stage's per-point masks up to ties; AvgVis must be the mean of the per-state Vis.
     """
@@ -136,7 +139,7 @@ def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: 
     eps = sel["visibility"]["epsilon"]
     agree = total = 0
     for i in states:
-        grid_i = ogm.state_grid(env, tr["box_center"][i], tr["box_rotation"][i], tr["box_extent"])
+        grid_i = visibility_model.state_grid(env, tr["box_center"][i], tr["box_rotation"][i], tr["box_extent"])
         ref = raycast.ReferenceCaster(grid_i)
         pts = geometry.transform_points(o2w[i], local[pts_idx])
         mine = np.zeros(len(pts), dtype=bool)
@@ -238,15 +241,14 @@ def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(p
     visibility.run(place_op, cfg, show_progress=False)
     npz = read_npz(place_op / "visibility.npz", "visibility")
     cams = npz["camera_candidates"]
-    masks = visibility.candidate_visibility(place_op, cfg, cams)
+    cand = read_npz(place_op / "candidates.npz", "candidates")
+    masks, _ = visibility_model.op_visibility(Op(place_op), cfg, cand["cam2world"][cams])
     assert np.array_equal(masks, npz["visible"])
-    objective = raycast.avg_visibility_objective(masks)
+    objective = avg_visibility_objective(masks)
     combos = npz["solution_cameras"][:, :2].copy()
     single = combos[:, 1] < 0
     combos[single, 1] = combos[single, 0]  # a single view is the pair of itself
     assert objective(combos) == pytest.approx(-npz["solution_avg_visibility"], abs=1e-12)
-    with pytest.raises(ViewselError, match="candidate indices"):
-        visibility.candidate_visibility(place_op, cfg, [10_000])
 
 
 def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box(place_op):
@@ -267,12 +269,14 @@ def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box
     V, F = load_scene(place_op.parent.parent).by_name("M1").mesh_local()
     keep = np.arange(len(tr["box_extent"])) != int(tr["object_index"])
     cams = read_npz(place_op / "candidates.npz", "candidates")["cam2world"][npz["camera_candidates"]]
-    again = raycast.visibility_masks(env, tr["box_center"][:, keep], tr["box_rotation"][:, keep],
+    again = visibility_model.visibility_masks(env, tr["box_center"][:, keep], tr["box_rotation"][:, keep],
                                      tr["box_extent"][keep], tr["object2world"], tr["object_points_local"], cams,
                                      np.radians(87.0), np.radians(58.0), 0.28, 10.0, 0.10,
                                      element_surface_local=sample_surface(V, F, env.voxel_size / 2))
     assert np.array_equal(again, surf)
-    assert np.array_equal(visibility.candidate_visibility(place_op, cfg, npz["camera_candidates"]), surf)
+    cand = read_npz(place_op / "candidates.npz", "candidates")
+    assert np.array_equal(visibility_model.op_visibility(Op(place_op), cfg, cand["cam2world"][npz["camera_candidates"]])[0],
+                          surf)
     # the synthetic element's mesh is its box: the two models differ only where a slab 0.089 m thick falls
     # into one 0.1 m voxel layer or two
     assert obb.any() and np.mean(obb == surf) > 0.9

@@ -1,18 +1,7 @@
-"""Coverage of camera combinations from bit-packed masks; the selection problem and its exact and NSGA-II solvers.
+"""Solvers of the viewpoint-selection problem: the exact front by enumeration, and the paper's NSGA-II (pymoo).
 
-A candidate camera's coverage mask says which envelope points of G(s) (Eq. 1)
-lie in its view; it is stored bit-packed (``np.packbits`` along axis 1, DESIGN
-§4). The coverage of a combination V (Eq. 2, 3) is the popcount of the OR of
-its members' masks over 8KL. ``ViewSelectionProblem`` holds the objectives of
-§4.4.1, (-C(V), d(V)) with d the mean of the members' distances (Eq. 8 for a
-pick, Eq. 9 for a place), and optionally a third objective supplied by the
-caller; ``solve_exact`` enumerates every combination of up to N candidates,
-``solve_nsga2`` runs pymoo's NSGA-II on chromosomes of N distinct candidate
-indices. Both return the non-dominated solutions that reach the coverage
-threshold, and the best solution found in case none does.
-
-This is a shared module (no stage imports another): `optimize` uses it, and
-`visibility` may re-solve with its AvgVis as the extra objective.
+Both take a ``ViewSelectionProblem`` and return the non-dominated combinations
+that reach the coverage threshold, and the best combination found in case none does.
 """
 
 from __future__ import annotations
@@ -20,149 +9,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Optional
+from typing import Iterator, Optional
 
 import numpy as np
-from pymoo.core.problem import Problem
 
-EXACT_CHUNK = 1 << 16
-"""Combinations scored per vectorised block in ``solve_exact`` (bounds memory at about CHUNK x W x 8 bytes)."""
-
-
-# --------------------------------------------------------------------------- packed masks
-
-
-def pack_masks(mask: np.ndarray) -> np.ndarray:
-    """Bit-pack boolean masks along the point axis.
-
-    mask : (M, P) bool  ->  (M, ceil(P / 8)) uint8 (``np.packbits`` along axis 1, big bit order).
-    """
-    return np.packbits(np.asarray(mask, dtype=bool), axis=1)
-
-
-def unpack_masks(packed: np.ndarray, n_points: int) -> np.ndarray:
-    """Inverse of ``pack_masks``: (M, B) uint8 -> (M, n_points) bool."""
-    return np.unpackbits(np.asarray(packed, dtype=np.uint8), axis=1, count=n_points).astype(bool)
-
-
-def mask_words(packed: np.ndarray) -> np.ndarray:
-    """Packed masks (M, B) uint8 as (M, ceil(B / 8)) uint64 words, zero-padded: OR and popcount 64 bits at a time."""
-    packed = np.ascontiguousarray(packed, dtype=np.uint8)
-    M, B = packed.shape
-    W = max(1, -(-B // 8))
-    padded = np.zeros((M, W * 8), dtype=np.uint8)
-    padded[:, :B] = packed
-    return padded.view(np.uint64)
-
-
-def popcount(words: np.ndarray) -> np.ndarray:
-    """Number of set bits per row: (..., W) uint64 -> (...,) int64."""
-    return np.bitwise_count(words).sum(axis=-1, dtype=np.int64)
-
-
-def union_counts(words: np.ndarray, combos: np.ndarray, chunk: int = EXACT_CHUNK) -> np.ndarray:
-    """How many points the union of each combination's masks covers.
-
-    words : (M, W) uint64 (``mask_words``); combos : (C, n) int indices into words, n >= 1.
-    returns : (C,) int64.
-    """
-    combos = np.asarray(combos, dtype=np.int64)
-    out = np.empty(len(combos), dtype=np.int64)
-    for s in range(0, len(combos), chunk):
-        c = combos[s:s + chunk]
-        acc = words[c[:, 0]]  # fancy indexing copies, so OR in place is safe
-        for j in range(1, c.shape[1]):
-            acc |= words[c[:, j]]
-        out[s:s + chunk] = popcount(acc)
-    return out
-
-
-# --------------------------------------------------------------------------- Pareto utilities (minimisation)
-
-
-def non_dominated(F: np.ndarray) -> np.ndarray:
-    """Which rows of F are not dominated by another row (all objectives minimised).
-
-    F : (n, m) float  ->  (n,) bool. Row a dominates row b when a <= b everywhere and a < b somewhere;
-    identical rows do not dominate each other, so both are kept.
-    """
-    F = np.asarray(F, dtype=np.float64)
-    n = len(F)
-    if n == 0:
-        return np.zeros(0, dtype=bool)
-    order = np.lexsort(F.T[::-1])
-    S = F[order]
-    keep_sorted = _nd_sorted_2d(S) if F.shape[1] == 2 else _nd_sorted_general(S)
-    keep = np.zeros(n, dtype=bool)
-    keep[order[keep_sorted]] = True
-    return keep
-
-
-def _nd_sorted_2d(S: np.ndarray) -> np.ndarray:
-    """Non-dominated mask for lexicographically sorted 2-objective rows, by one sweep."""
-    f1, f2 = S[:, 0], S[:, 1]
-    start = np.searchsorted(f1, f1, side="left")  # first row of each row's equal-f1 group
-    cummin = np.minimum.accumulate(f2)
-    best_before = np.where(start > 0, cummin[np.maximum(start - 1, 0)], np.inf)
-    return (f2 == f2[start]) & (f2 < best_before)
-
-
-def _nd_sorted_general(S: np.ndarray, chunk: int = 1024) -> np.ndarray:
-    """Non-dominated mask for lexicographically sorted rows, any number of objectives.
-
-    In lexicographic order no row is dominated by a later one, so each block is
-    checked only against the survivors before it and against itself.
-    """
-    keep = np.zeros(len(S), dtype=bool)
-    front = np.zeros((0, S.shape[1]))
-    for s in range(0, len(S), chunk):
-        B = S[s:s + chunk]
-        ok = ~_dominated_by(B, front)
-        le = np.all(B[None, :, :] <= B[:, None, :], axis=2)  # le[a, b]: B[b] <= B[a]
-        lt = np.any(B[None, :, :] < B[:, None, :], axis=2)
-        ok &= ~np.any(le & lt, axis=1)
-        keep[s:s + chunk] = ok
-        front = np.vstack([front, B[ok]])
-    return keep
-
-
-def _dominated_by(B: np.ndarray, front: np.ndarray) -> np.ndarray:
-    """(b,) bool: which rows of B (b, m) some row of front (f, m) dominates."""
-    if len(front) == 0:
-        return np.zeros(len(B), dtype=bool)
-    le = np.all(front[None, :, :] <= B[:, None, :], axis=2)
-    lt = np.any(front[None, :, :] < B[:, None, :], axis=2)
-    return np.any(le & lt, axis=1)
-
-
-def dominates_any(F_a: np.ndarray, F_b: np.ndarray) -> np.ndarray:
-    """(len(F_b),) bool: which rows of F_b some row of F_a dominates (minimisation)."""
-    return _dominated_by(np.asarray(F_b, dtype=np.float64), np.asarray(F_a, dtype=np.float64))
-
-
-def hypervolume(F: np.ndarray, reference: np.ndarray) -> float:
-    """Hypervolume dominated by the rows of F (minimised) and bounded by ``reference``.
-
-    F : (n, m) float; reference : (m,) float. Rows not strictly better than the
-    reference in every objective add nothing. Two objectives by an exact sweep,
-    more with pymoo's indicator.
-    """
-    F = np.asarray(F, dtype=np.float64).reshape(-1, len(reference))
-    ref = np.asarray(reference, dtype=np.float64)
-    F = F[np.all(F < ref, axis=1)]
-    if len(F) == 0:
-        return 0.0
-    F = F[non_dominated(F)]
-    if F.shape[1] != 2:
-        from pymoo.indicators.hv import HV
-
-        return float(HV(ref_point=ref)(F))
-    F = F[np.lexsort((F[:, 1], F[:, 0]))]
-    next_f1 = np.append(F[1:, 0], ref[0])
-    return float(np.sum((next_f1 - F[:, 0]) * (ref[1] - F[:, 1])))
-
-
-# --------------------------------------------------------------------------- combinations
+from .bits import EXACT_CHUNK
+from .pareto import non_dominated
+from .problem import ViewSelectionProblem
 
 
 def count_combinations(n_candidates: int, n_cameras: int) -> int:
@@ -207,81 +60,6 @@ def iter_combinations(M: int, n: int, chunk: int = EXACT_CHUNK) -> Iterator[np.n
             block, size = [], 0
     if block:
         yield np.concatenate(block)
-
-
-# --------------------------------------------------------------------------- the problem
-
-
-ExtraObjective = Callable[[np.ndarray], np.ndarray]
-"""A per-solution objective to minimise: combos (C, n) int indices into the candidates -> (C,) float."""
-
-
-class ViewSelectionProblem(Problem):
-    """The objectives of §4.4.1 for combinations of candidate cameras; shared by `exact` and `nsga2`.
-
-    coverage_mask : (M, B) uint8, each candidate's packed coverage of the n_points envelope points;
-    camera_distance : (M,) float, each candidate's distance term (Eq. 8 per camera for a pick,
-    Eq. 9 per camera for a place), metres; n_cameras : N, the number of supervising robots;
-    extra_objective : optional third objective (see ``ExtraObjective``), e.g. -AvgVis, minimised.
-
-    ``objectives(combos)`` gives (C, m) with columns (-C(V), d(V)[, extra]):
-    C(V) the union coverage (Eq. 3) and d(V) the mean of the members' distances.
-    As a pymoo problem its decision vector is N distinct candidate indices.
-    Points that every candidate sees, or none does, are dropped from the masks
-    once (they add the same count to every combination), which shortens the OR.
-    """
-
-    def __init__(self, coverage_mask: np.ndarray, n_points: int, camera_distance: np.ndarray, n_cameras: int,
-                 extra_objective: Optional[ExtraObjective] = None, extra_name: str = "extra"):
-        coverage_mask = np.asarray(coverage_mask, dtype=np.uint8)
-        self.n_candidates = int(coverage_mask.shape[0])
-        if self.n_candidates < 1:
-            raise ValueError("ViewSelectionProblem needs at least one candidate")
-        self.n_points = int(n_points)
-        self.n_cameras = int(n_cameras)
-        self.camera_distance = np.asarray(camera_distance, dtype=np.float64).reshape(-1)
-        if len(self.camera_distance) != self.n_candidates:
-            raise ValueError("camera_distance must have one value per candidate")
-        self.extra_objective = extra_objective
-        self.extra_name = extra_name
-        full = unpack_masks(coverage_mask, self.n_points)
-        seen_by = full.sum(axis=0)
-        informative = (seen_by > 0) & (seen_by < self.n_candidates)
-        self._always = int(np.count_nonzero(seen_by == self.n_candidates))
-        self._words = mask_words(pack_masks(full[:, informative]))
-        self.single_coverage = (popcount(self._words) + self._always) / self.n_points
-        n_var = min(self.n_cameras, self.n_candidates)
-        super().__init__(n_var=n_var, n_obj=3 if extra_objective is not None else 2, xl=0,
-                         xu=self.n_candidates - 1, vtype=int)
-
-    @property
-    def objective_names(self) -> list[str]:
-        return ["-coverage", "distance"] + ([self.extra_name] if self.extra_objective is not None else [])
-
-    def coverage(self, combos: np.ndarray) -> np.ndarray:
-        """C(V) (Eq. 3) of each combination: combos (C, n) int -> (C,) float."""
-        combos = np.atleast_2d(np.asarray(combos, dtype=np.int64))
-        return (union_counts(self._words, combos) + self._always) / self.n_points
-
-    def distance(self, combos: np.ndarray) -> np.ndarray:
-        """d(V): the mean of the members' distances (Eq. 8 / Eq. 9), combos (C, n) int -> (C,) float, metres."""
-        combos = np.atleast_2d(np.asarray(combos, dtype=np.int64))
-        return self.camera_distance[combos].mean(axis=1)
-
-    def objectives(self, combos: np.ndarray, coverage: Optional[np.ndarray] = None) -> np.ndarray:
-        """(C, m) objective rows (-C(V), d(V)[, extra]) of combinations (C, n) int; ``coverage`` if already known."""
-        combos = np.atleast_2d(np.asarray(combos, dtype=np.int64))
-        cov = self.coverage(combos) if coverage is None else coverage
-        cols = [-cov, self.distance(combos)]
-        if self.extra_objective is not None:
-            cols.append(np.asarray(self.extra_objective(combos), dtype=np.float64).reshape(-1))
-        return np.column_stack(cols)
-
-    def _evaluate(self, x, out, *args, **kwargs):
-        out["F"] = self.objectives(np.asarray(x).astype(np.int64))
-
-
-# --------------------------------------------------------------------------- results
 
 
 @dataclass

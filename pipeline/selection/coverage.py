@@ -1,0 +1,68 @@
+"""Coverage and distance of single cameras (paper §4.1, §4.3): Eq. 2, Eq. 3 for one view, Eq. 8, Eq. 9, Eq. 11, Eq. 12.
+
+A camera covers an envelope point of G(s) (Eq. 1) when the point lies in its
+view frustum (Eq. 2); its coverage masks are bit-packed (``selection.bits``).
+The filters of Eq. 11 and Eq. 12 compare single-view coverage of G(s) and of
+the element's box corners G(s, obj) with ``filter.c_single`` and
+``filter.c_single_target``. The distance of a camera is Eq. 8 (to the
+centroid of G(s)) for a pick and Eq. 9 (to the element's centroid, averaged
+over the states) for a place.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from ..geometry import in_view
+from .bits import pack_masks, set_fraction
+
+MAX_BATCH_ENTRIES = 1 << 21
+"""Camera x envelope-point pairs per in-view batch (each costs about 50 bytes of temporaries)."""
+
+
+def coverage_masks(points: np.ndarray, cam2world: np.ndarray, fov_h: float, fov_v: float, near: float,
+                   far: float, columns: Optional[np.ndarray] = None) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    """Eq. 2 for every camera and point: packed in-view masks, computed in bounded batches.
+
+    points : (P, 3) world; cam2world : (M, 4, 4); fov_h, fov_v radians; near, far metres;
+    columns : optional (Q,) int, a subset of the points whose mask is also returned.
+    returns : (M, ceil(P / 8)) uint8 packed masks, and (M, ceil(Q / 8)) uint8 for ``columns`` (or None).
+    """
+    P = len(points)
+    M = len(cam2world)
+    packed = np.zeros((M, -(-P // 8)), dtype=np.uint8)
+    sub = None if columns is None else np.zeros((M, -(-len(columns) // 8)), dtype=np.uint8)
+    # boxes that stand still repeat their corners at every state: test each distinct point once
+    unique, inverse = np.unique(np.asarray(points, dtype=np.float64), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    batch = max(1, MAX_BATCH_ENTRIES // max(len(unique), 1))
+    for s in range(0, M, batch):
+        mask = in_view(unique, cam2world[s:s + batch], fov_h, fov_v, near, far)[:, inverse]
+        packed[s:s + batch] = pack_masks(mask)
+        if sub is not None:
+            sub[s:s + batch] = pack_masks(mask[:, columns])
+    return packed, sub
+
+
+def single_view_coverage(packed: np.ndarray, n_points: int) -> np.ndarray:
+    """C(v), Eq. 3 with one view (what Eq. 11 and Eq. 12 threshold): packed (M, B) uint8 -> (M,) float."""
+    return set_fraction(packed, n_points)
+
+
+def object_corner_columns(K: int, L: int, object_index: int) -> np.ndarray:
+    """(8K,) int: the positions in G(s) (state-major, then box, then corner) of the corners of box ``object_index``,
+    that is G(s, obj) of Eq. 12."""
+    return ((np.arange(K)[:, None] * L + object_index) * 8 + np.arange(8)[None, :]).reshape(-1)
+
+
+def envelope_distance(cam_pos: np.ndarray, envelope_centroid: np.ndarray) -> np.ndarray:
+    """Eq. 8 per camera: the distance (m) from each camera centre (M, 3) to the centroid (3,) of G(s): (M,)."""
+    return np.linalg.norm(cam_pos - envelope_centroid, axis=1)
+
+
+def object_distance(cam_pos: np.ndarray, object_centroids: np.ndarray) -> np.ndarray:
+    """Eq. 9 per camera: the mean over the K states of the distance from each camera centre (M, 3) to the
+    element's centroid at that state (K, 3): (M,), metres."""
+    return np.linalg.norm(cam_pos[:, None, :] - object_centroids[None], axis=2).mean(axis=1)

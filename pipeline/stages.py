@@ -1,0 +1,119 @@
+"""The stage registry: every stage's name, config section, files read and written, and how to call it.
+
+The CLI, ``run-all``, the Makefile chain (through ``viewsel stages``), the summary
+and the tests read this one table, so adding a stage is one entry here and one
+module with a ``run(target, cfg, console=None) -> str`` function:
+
+- ``target``: the run folder for the run-level stages (extract-bim takes the BIM
+  file from ``cfg.bim_path``), an op folder (``RUN_DIR/ops/NN_kind_target``) for
+  the per-op stages;
+- ``cfg``: the validated ``RunConfig``;
+- ``console``: a rich Console for progress bars (run-all passes its own, so they nest).
+
+It returns one line for the user (further lines are details). Stage modules never
+import each other; shared code lives in the modules that know nothing of stages.
+This module imports no stage either: a stage is loaded when it runs.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Literal, Optional
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the pipeline (see the module docstring for the ``run`` contract)."""
+
+    name: str
+    """the CLI command, e.g. ``sample-poses``"""
+    module: str
+    """the pipeline module that implements it, e.g. ``sample_poses``"""
+    section: str
+    """its own config section, e.g. ``sample_poses`` (it also reads seed, camera and robots)"""
+    scope: Literal["run", "op"]
+    """``run``: once for the run folder; ``op``: once per op folder"""
+    inputs: tuple[str, ...]
+    """files it reads: relative to its target folder, ``run:`` relative to the run folder, ``prev:`` in the
+    previous op's folder (the Makefile chain makes its prerequisites of them)"""
+    outputs: tuple[str, ...]
+    """files it writes, relative to its target folder; the first is the one the Makefile chain targets"""
+    manifest: str
+    """its manifest, relative to its target folder"""
+    summary: str
+    """one line for ``--help`` and the docs"""
+    optional: bool = False
+    """whether a config key can leave it out of run-all (simulate: ``simulate.enabled``)"""
+
+    def load(self) -> ModuleType:
+        """The stage's module (imported now, with its heavy dependencies)."""
+        return importlib.import_module(f"{__package__}.{self.module}")
+
+    def run(self, target: Path | str, cfg, console=None) -> str:
+        """Run the stage on ``target`` with ``cfg``; returns its summary line(s)."""
+        return self.load().run(Path(target), cfg, console=console)
+
+    def enabled(self, cfg) -> bool:
+        """Whether run-all and the Makefile chain run it under ``cfg``."""
+        return not self.optional or bool(getattr(cfg, self.section).enabled)
+
+    def manifest_path(self, target: Path | str) -> Path:
+        return Path(target) / self.manifest
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("extract-bim", "extract_bim", "extract_bim", "run", ("run:<bim file>",),
+          ("bim/scene.json", "bim/meshes/*.ply", "bim/env_ogm.npz", "run_config.yaml"),
+          "bim/extract-bim.manifest.json",
+          "Extract the BIM's as-built, materials and targets into bim/scene.json, bim/meshes/ and the grid M(E)."),
+    Stage("plan", "plan", "plan", "run", ("bim/scene.json", "bim/meshes/*.ply", "bim/env_ogm.npz"),
+          ("ops/NN_kind_target/op.json", "ops/NN_kind_target/trajectory.npz", "ops/NN_kind_target/env_ogm.npz"),
+          "ops/plan.manifest.json",
+          "Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."),
+    Stage("sample-poses", "sample_poses", "sample_poses", "op", ("op.json", "trajectory.npz", "run:bim/scene.json"),
+          ("poses.npz",), "sample-poses.manifest.json",
+          "Sample camera poses in the supervising robots' configuration space (Eq. 10 pre-filter); writes poses.npz."),
+    Stage("filter", "filter_poses", "filter", "op", ("op.json", "trajectory.npz", "env_ogm.npz", "poses.npz"),
+          ("candidates.npz",), "filter.manifest.json",
+          "Filter poses by coverage (Eq. 11, 12) and collision; writes candidates.npz."),
+    Stage("optimize", "optimize", "optimize", "op", ("op.json", "candidates.npz"), ("pareto.json",),
+          "optimize.manifest.json",
+          "Find the Pareto front of coverage and distance (NSGA-II or exact); writes pareto.json."),
+    Stage("visibility", "visibility", "visibility", "op",
+          ("op.json", "trajectory.npz", "env_ogm.npz", "candidates.npz", "pareto.json", "poses.npz"),
+          ("selection.json", "visibility.npz"), "visibility.manifest.json",
+          "Ray-cast the held element's visibility (Eq. 4-7) and select a solution; writes selection.json."),
+    Stage("allocate", "allocate", "allocate", "op",
+          ("selection.json", "env_ogm.npz", "prev:assignment.json", "run:bim/scene.json", "trajectory.npz"),
+          ("assignment.json", "allocation.png"), "allocate.manifest.json",
+          "Assign the selected viewpoints to supervising robots by path cost; writes assignment.json."),
+    Stage("simulate", "simulate", "simulate", "op",
+          ("op.json", "trajectory.npz", "assignment.json", "run:bim/scene.json"),
+          ("sim/simulation.json", "sim/fused_cloud.ply", "sim/frames/*.png", "sim/cam*.gif"),
+          "simulate.manifest.json",
+          "Replay the op in PyBullet: rendered RGB/depth frames, animations, a fused point cloud; writes sim/.",
+          optional=True),
+)
+"""Every stage, in the order a run goes through them."""
+
+BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
+RUN_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "run")
+OP_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "op")
+STAGE_MODULES: frozenset[str] = frozenset(s.module for s in STAGES) | {"run_all", "summary", "report"}
+"""Modules that are stages (or drive them): none of them may import another (tests/test_architecture.py)."""
+
+
+def stage(name: str) -> Stage:
+    """The stage called ``name`` (its CLI command)."""
+    return BY_NAME[name]
+
+
+def writer_of(filename: str) -> Optional[Stage]:
+    """The per-op stage that writes ``filename`` (a file name in an op folder), for "run it first" hints."""
+    for s in STAGES:
+        if any(Path(o).name == filename for o in s.outputs):
+            return s
+    return None

@@ -17,7 +17,7 @@ def main(config: Path = REPO / "configs" / "case_study.yaml") -> None:
     cfg = load_config(config)
     with tempfile.TemporaryDirectory(prefix="bench_plan_") as tmp:
         run_dir = Path(tmp) / "run"
-        extract_bim.run(cfg.bim_path, run_dir, cfg)
+        extract_bim.run(run_dir, cfg)
         t0 = time.perf_counter()
         try:
             plan.run(run_dir, cfg)

@@ -120,7 +120,7 @@ def _case_study_ops(tmp: Path) -> list[Path]:
 
     cfg = load_config(CONFIG)
     run_dir = tmp / "run"
-    extract_bim.run(cfg.bim_path, run_dir, cfg)
+    extract_bim.run(run_dir, cfg)
     plan.run(run_dir, cfg)
     ops = op_dirs(run_dir)
     for op in ops:

@@ -61,7 +61,7 @@ def _case_study_ops(workdir: Path):
             cfg = load_config(CASE_STUDY)
             run_dir = workdir / "case_study"
             t0 = time.perf_counter()
-            extract_bim.run(cfg.bim_path, run_dir, cfg)
+            extract_bim.run(run_dir, cfg)
             plan.run(run_dir, cfg)
             print(f"case study extracted and planned in {time.perf_counter() - t0:.1f} s")
             ops = op_dirs(run_dir)

@@ -10,7 +10,6 @@ shows the traceback.
 from __future__ import annotations
 
 import functools
-import importlib
 import json
 import sys
 import traceback
@@ -19,6 +18,8 @@ from typing import Callable, Optional
 
 import typer
 from rich.console import Console
+
+from viewsel.pipeline.stages import OP_STAGES, stage
 
 app = typer.Typer(
     add_completion=False,
@@ -88,10 +89,6 @@ def _load_config(config: Optional[Path], run_dir: Optional[Path] = None, overrid
     raise ViewselError("no config given; pass --config C (for example configs/case_study.yaml)")
 
 
-def _stage(module: str):
-    return importlib.import_module(f"viewsel.pipeline.{module}")
-
-
 def _print(result) -> None:
     if result is None:
         return
@@ -117,15 +114,20 @@ SetOpt = typer.Option(None, "--set", "-s", metavar="KEY=VALUE",
 def extract_bim_cmd(
     bim_file: Path = typer.Argument(..., help="The BIM: Rhino .3dm, IFC .ifc or viewsel .yaml scene."),
     out: Path = typer.Option(..., "--out", "-o", help="The run folder; writes OUT/bim/."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="The run config (YAML); default: DESIGN §5's defaults."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c",
+                                          help="The run config (YAML); default: the defaults of every key."),
     overrides: Optional[list[str]] = SetOpt,
 ):
     """Extract the BIM's as-built, materials and targets into bim/scene.json, bim/meshes/ and the grid M(E)."""
     from viewsel.pipeline.config import default_config, load_config
 
     sets = overrides or []
-    cfg = load_config(config, sets) if config is not None else default_config(bim_file, sets)
-    _print(_stage("extract_bim").run(bim_file, out, cfg))
+    if config is not None:
+        # the BIM named on the command line wins over the config's `bim`
+        cfg = load_config(config, sets).model_copy(update={"bim": bim_file.resolve()})
+    else:
+        cfg = default_config(bim_file, sets)
+    _print(stage("extract-bim").run(out, cfg, console=err_console))
 
 
 @app.command("plan", epilog=_stage_help("plan"))
@@ -134,34 +136,25 @@ def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/
              overrides: Optional[list[str]] = SetOpt):
     """Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."""
     cfg = _load_config(config, run_dir, overrides)
-    _print(_stage("plan").run(run_dir, cfg))
+    _print(stage("plan").run(run_dir, cfg, console=err_console))
 
 
-def _op_command(name: str, module: str, section: str, doc: str):
+def _op_command(s) -> None:
+    """One CLI command per op stage of the registry: ``viewsel <stage> OP_DIR [--config C] [--set K=V]``."""
     def cmd(op_dir: Path = typer.Argument(..., help="An op folder: RUN_DIR/ops/NN_kind_target."),
             config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt):
         from viewsel.pipeline.artifacts import run_dir_of_op
 
         cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
-        _print(_stage(module).run(op_dir, cfg))
+        _print(s.run(op_dir, cfg, console=err_console))
 
-    cmd.__doc__ = doc
-    cmd.__name__ = f"{module}_cmd"
-    app.command(name, epilog=_stage_help(section))(_guard(cmd))
+    cmd.__doc__ = s.summary
+    cmd.__name__ = f"{s.module}_cmd"
+    app.command(s.name, epilog=_stage_help(s.section))(_guard(cmd))
 
 
-_op_command("sample-poses", "sample_poses", "sample_poses",
-            "Sample camera poses in the supervising robots' configuration space (Eq. 10 pre-filter); writes poses.npz.")
-_op_command("filter", "filter_poses", "filter",
-            "Filter poses by coverage (Eq. 11, 12) and collision; writes candidates.npz.")
-_op_command("optimize", "optimize", "optimize",
-            "Find the Pareto front of coverage and distance (NSGA-II or exact); writes pareto.json.")
-_op_command("visibility", "visibility", "visibility",
-            "Ray-cast the held element's visibility (Eq. 4-7) and select a solution; writes selection.json.")
-_op_command("allocate", "allocate", "allocate",
-            "Assign the selected viewpoints to supervising robots by path cost; writes assignment.json.")
-_op_command("simulate", "simulate", "simulate",
-            "Replay the op in PyBullet: rendered RGB/depth frames, animations, a fused point cloud; writes sim/.")
+for _s in OP_STAGES:
+    _op_command(_s)
 
 
 @app.command("run-all")
@@ -176,7 +169,9 @@ def run_all_cmd(
     from viewsel.pipeline.config import load_config
 
     cfg = load_config(config, overrides or [])
-    _print(_stage("run_all").run(cfg, out, force=force, console=console))
+    from viewsel.pipeline import run_all
+
+    _print(run_all.run(cfg, out, force=force, console=console))
 
 
 @app.command("summarize")
@@ -184,7 +179,7 @@ def run_all_cmd(
 def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),
                   config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt):
     """Write RUN_DIR/summary.json, summary.md and the report/ pictures from the ops' files; print the paper's Table 3."""
-    _print(_stage("summary").run(run_dir, _load_config(config, run_dir, overrides), console=console))
+    _print(stage("summarize").run(run_dir, _load_config(config, run_dir, overrides), console=console))
 
 
 @app.command("config-schema")

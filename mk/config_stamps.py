@@ -1,9 +1,12 @@
-"""Write the Makefile chain's config stamps: RUN_DIR/.make/<stage>.json and vars.mk, each only when it changes.
+"""Write the Makefile chain's config stamps and stage table: RUN_DIR/.make/<stage>.json and vars.mk.
 
 A stamp holds exactly the config a stage depends on (``cfg.section(stage)``;
 for extract-bim also the BIM file's path and sha256). Stage targets depend on
 their stamp, and a stamp's mtime moves only when its content does, so a change
 to one section re-runs that stage and what follows it, nothing before it.
+vars.mk also carries the per-op stages of the registry (pipeline/stages.py):
+each one's target file and prerequisites, which mk/run.mk turns into rules. Each
+file is rewritten only when its content changes.
 
 usage: python mk/config_stamps.py CONFIG STAMP_DIR
 """
@@ -15,8 +18,7 @@ from pathlib import Path
 from viewsel.pipeline.artifacts import atomic_write_bytes, sha256_file
 from viewsel.pipeline.config import load_config
 from viewsel.pipeline.errors import ViewselError
-
-STAGES = ("extract-bim", "plan", "sample-poses", "filter", "optimize", "visibility", "allocate", "simulate")
+from viewsel.pipeline.stages import OP_STAGES, STAGES
 
 
 def write_if_changed(path: Path, text: str) -> None:
@@ -24,6 +26,20 @@ def write_if_changed(path: Path, text: str) -> None:
     if path.exists() and path.read_bytes() == data:
         return
     atomic_write_bytes(path, data)
+
+
+def make_vars(cfg, bim: Path) -> str:
+    """vars.mk: the BIM file, and per op stage of the registry (enabled by the config) its target and
+    prerequisites: ``DEP.<stage>`` in the op folder, ``RUNDEP.<stage>`` in the run folder, ``PREV.<stage>`` in the
+    previous op's folder."""
+    lines = [f"BIM_FILE := {bim.as_posix()}",
+             "OP_STAGES := " + " ".join(s.name for s in OP_STAGES if s.enabled(cfg))]
+    for s in OP_STAGES:
+        local = [i for i in s.inputs if ":" not in i]
+        lines += [f"OUT.{s.name} := {s.outputs[0]}", f"DEP.{s.name} := {' '.join(local)}",
+                  f"RUNDEP.{s.name} := {' '.join(i[4:] for i in s.inputs if i.startswith('run:'))}",
+                  f"PREV.{s.name} := {' '.join(i[5:] for i in s.inputs if i.startswith('prev:'))}"]
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str]) -> int:
@@ -38,12 +54,11 @@ def main(argv: list[str]) -> int:
                                "config")
         out = Path(argv[1])
         for stage in STAGES:
-            section = cfg.section(stage)
-            if stage == "extract-bim":
+            section = cfg.section(stage.name)
+            if stage.name == "extract-bim":
                 section = {**section, "bim_file": bim.as_posix(), "bim_sha256": sha256_file(bim)}
-            write_if_changed(out / f"{stage}.json", json.dumps(section, sort_keys=True, indent=1) + "\n")
-        write_if_changed(out / "vars.mk", f"BIM_FILE := {bim.as_posix()}\n"
-                                          f"SIMULATE := {'yes' if cfg.simulate.enabled else ''}\n")
+            write_if_changed(out / f"{stage.name}.json", json.dumps(section, sort_keys=True, indent=1) + "\n")
+        write_if_changed(out / "vars.mk", make_vars(cfg, bim))
     except ViewselError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

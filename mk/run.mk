@@ -1,9 +1,10 @@
 # viewsel's stage chain as file targets; the Makefile's `chain` target runs it in two passes:
 #   make -f mk/run.mk plan   extract-bim and plan (the op folders exist only after plan)
-#   make -f mk/run.mk ops    per op: sample-poses -> filter -> optimize -> visibility -> allocate -> simulate
-# Needs CONFIG, RUN_DIR and VIEWSEL, and the config stamps of mk/config_stamps.py in $(RUN_DIR)/.make.
+#   make -f mk/run.mk ops    per op, every per-op stage of the registry (pipeline/stages.py) in order
+# Needs CONFIG, RUN_DIR and VIEWSEL, and the config stamps and stage table that mk/config_stamps.py
+# writes to $(RUN_DIR)/.make (vars.mk: OP_STAGES, and per stage OUT.<s>, DEP.<s>, RUNDEP.<s>, PREV.<s>).
 # Independent ops' selection chains run side by side under -j; allocate waits for the previous op's
-# assignment.json, since the robots start where that op left them.
+# assignment.json, since the robots start where that op left them (its PREV prerequisite).
 
 STAMPS := $(RUN_DIR)/.make
 include $(STAMPS)/vars.mk
@@ -22,28 +23,16 @@ $(SCENE): $(BIM_FILE) $(STAMPS)/extract-bim.json
 $(PLAN): $(SCENE) $(STAMPS)/plan.json
 	$(RUN) plan $(RUN_DIR) --config $(CONFIG)
 
-OPS  := $(patsubst %/op.json,%,$(sort $(wildcard $(RUN_DIR)/ops/[0-9]*/op.json)))
-ASGS := $(addsuffix /assignment.json,$(OPS))
+OPS := $(patsubst %/op.json,%,$(sort $(wildcard $(RUN_DIR)/ops/[0-9]*/op.json)))
 
-# $(1): the op folder; $(2): the previous op's assignment.json (empty for the first op)
-define op_rules
-$(1)/poses.npz: $(1)/trajectory.npz $(STAMPS)/sample-poses.json
-	$(RUN) sample-poses $(1) --config $(CONFIG)
-$(1)/candidates.npz: $(1)/poses.npz $(STAMPS)/filter.json
-	$(RUN) filter $(1) --config $(CONFIG)
-$(1)/pareto.json: $(1)/candidates.npz $(STAMPS)/optimize.json
-	$(RUN) optimize $(1) --config $(CONFIG)
-$(1)/selection.json: $(1)/pareto.json $(STAMPS)/visibility.json
-	$(RUN) visibility $(1) --config $(CONFIG)
-$(1)/assignment.json: $(1)/selection.json $(2) $(SCENE) $(STAMPS)/allocate.json
-	$(RUN) allocate $(1) --config $(CONFIG)
-$(1)/sim/simulation.json: $(1)/assignment.json $(STAMPS)/simulate.json
-	$(RUN) simulate $(1) --config $(CONFIG)
+# $(1): the op folder; $(2): the previous op folder (empty for the first op); $(3): the stage
+define stage_rule
+$(1)/$(OUT.$(3)): $(addprefix $(1)/,$(DEP.$(3))) $(addprefix $(RUN_DIR)/,$(RUNDEP.$(3))) $(if $(2),$(addprefix $(2)/,$(PREV.$(3)))) $(STAMPS)/$(3).json
+	$(RUN) $(3) $(1) --config $(CONFIG)
 endef
 
-$(foreach i,$(shell seq 1 $(words $(OPS))),$(eval $(call op_rules,$(word $(i),$(OPS)),$(if $(filter-out 1,$(i)),$(word $(shell expr $(i) - 1),$(ASGS))))))
+prev_op = $(if $(filter-out 1,$(1)),$(word $(shell expr $(1) - 1),$(OPS)))
+$(foreach i,$(shell seq 1 $(words $(OPS))),$(foreach s,$(OP_STAGES),$(eval $(call stage_rule,$(word $(i),$(OPS)),$(call prev_op,$(i)),$(s)))))
 
-SIMS := $(if $(SIMULATE),$(addsuffix /sim/simulation.json,$(OPS)))
-
-ops: $(ASGS) $(SIMS)
+ops: $(foreach o,$(OPS),$(foreach s,$(OP_STAGES),$(o)/$(OUT.$(s))))
 	@test -n "$(OPS)" || { echo "error: $(RUN_DIR)/ops holds no op folders; run the plan pass first" >&2; exit 2; }

@@ -1,4 +1,4 @@
-"""Reading and writing every artifact (DESIGN §4): schema versions, manifests, atomic writes.
+"""Reading and writing every artifact (docs/formats.md): schema versions, manifests, atomic writes.
 
 Writers add ``schema_version``; readers check it and the required keys and raise
 a ViewselError that names the file and says what to do. All writes go to a

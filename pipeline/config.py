@@ -479,7 +479,7 @@ def config_from_dict(data: dict, base_dir: Path | str = ".", source: Optional[Pa
 
 
 def default_config(bim: Path | str, overrides: Sequence[str] = ()) -> RunConfig:
-    """Defaults (DESIGN §5) for a BIM given on the command line without a config, with ``--set`` overrides."""
+    """Defaults (docs/method.md) for a BIM given on the command line without a config, with ``--set`` overrides."""
     bim = Path(bim)
     label = f"--set {' '.join(overrides)}" if overrides else None
     return config_from_dict(apply_overrides({"bim": bim.name}, overrides), base_dir=bim.parent, label=label)

@@ -89,10 +89,11 @@ def _remove_stale_meshes(mesh_dir: Path, keep: set[str]) -> None:
                 p.unlink()
 
 
-def run(bim_file: Path, run_dir: Path, cfg: RunConfig) -> str:
-    """Extract ``bim_file`` into ``run_dir/bim/`` and write ``run_dir/run_config.yaml``; returns a summary line."""
+def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
+    """Extract the config's BIM (``cfg.bim_path``) into ``run_dir/bim/`` and write ``run_dir/run_config.yaml``;
+    returns a summary line."""
     timer = StageTimer(STAGE)
-    bim_file, run_dir = Path(bim_file), Path(run_dir)
+    bim_file, run_dir = cfg.bim_path, Path(run_dir)
     src = read_bim(bim_file)
     objects = build_objects(src)
     polygons = floor_polygons([o.mesh_world() for o in objects if o.is_floor], cfg.extract_bim.floor_top_tolerance)

@@ -35,7 +35,7 @@ from .selection.coverage import (coverage_masks, envelope_distance, object_corne
 from .visibility_model import state_box_voxels
 
 FUNNEL_NAMES = ("sampled", "pre-filtered", "coverage", "target coverage", "collision-free")
-"""The filter funnel (DESIGN §2.4); for a pick, "target coverage" passes every pose."""
+"""The filter funnel (docs/method.md); for a pick, "target coverage" passes every pose."""
 
 
 # --------------------------------------------------------------------------- collision (§4.3.2)

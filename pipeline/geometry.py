@@ -1,6 +1,6 @@
 """Transforms, the camera view (frustum) test, OBB corners and surfaces.
 
-Conventions (DESIGN §3): a transform is a (4, 4) float64 array ``a2b`` mapping
+Conventions (docs/formats.md, conventions): a transform is a (4, 4) float64 array ``a2b`` mapping
 frame a to frame b; quaternions are (w, x, y, z); the camera frame is OpenCV's
 (+z optical axis, +x right, +y down); an OBB is (center (3,), rotation (3, 3)
 with the box axes as columns, extent (3,) full side lengths).
@@ -15,9 +15,9 @@ from .errors import ViewselError
 TOL = 1e-9
 """Shared numerical tolerance for geometric comparisons."""
 
-# Corner order of a box (DESIGN §4): for sx, for sy, for sz in (-1, +1).
+# Corner order of a box (docs/formats.md): for sx, for sy, for sz in (-1, +1).
 CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-"""(8, 3) float: the signs of the 8 corners of a box, in DESIGN §4's order."""
+"""(8, 3) float: the signs of the 8 corners of a box, in the corner order of docs/formats.md."""
 
 
 def check_transform(T: np.ndarray, name: str = "transform") -> np.ndarray:
@@ -148,7 +148,7 @@ def frame_from_normal(normal, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 
 
 def obb_corners(center: np.ndarray, rotation: np.ndarray, extent: np.ndarray) -> np.ndarray:
-    """The 8 corners of OBBs in DESIGN §4's order.
+    """The 8 corners of OBBs in the corner order of docs/formats.md.
 
     center : (..., 3) float, rotation : (..., 3, 3) float, extent : (..., 3) float (full side lengths)
     returns : (..., 8, 3) float

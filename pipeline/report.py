@@ -1,4 +1,4 @@
-"""Pictures of a run (DESIGN §2.9): per op a top-down plan, the Pareto front and visibility over the trajectory.
+"""Pictures of a run (docs/method.md): per op a top-down plan, the Pareto front and visibility over the trajectory.
 
 ``make_report(run_dir, cfg) -> list[Path]`` writes ``RUN_DIR/report/NN_kind_target_plan.png``,
 ``..._pareto.png`` and, for a place, ``..._visibility.png``, from the files the
@@ -16,6 +16,7 @@ from . import geometry
 from .artifacts import op_dirs, read_json, read_npz
 from .config import RunConfig
 from .ogm import band_occupancy, load_grid
+from .records import Assignment
 
 
 def _mpl():
@@ -84,24 +85,17 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
         xy = cand["cam2world"][:, :2, 3]
         ax.scatter(xy[:, 0], xy[:, 1], s=6, c=cand["coverage"], cmap="viridis", vmin=0, vmax=1, zorder=5,
                    label="candidates (colour: C(v))")
-    sel_p = op_dir / "selection.json"
     asg_p = op_dir / "assignment.json"
-    cameras = []
-    if asg_p.exists():
-        # the cameras the robots were sent to: a fall-back in allocate may have replaced the selection's
-        cameras = read_json(asg_p, "assignment").get("viewpoints") or []
-    if not cameras and sel_p.exists():
-        cameras = read_json(sel_p, "selection")["cameras"]
-    if cameras:
-        for i, cam in enumerate(cameras):
+    asg = Assignment.load(asg_p) if asg_p.exists() else None
+    if asg is not None:
+        for i, cam in enumerate(asg.viewpoints):
             T = np.asarray(cam["cam2world"])
             wedge = _frustum_footprint(T, cfg.camera.fov_h, 2.5)
             ax.fill(wedge[:, 0], wedge[:, 1], color="#edae49", alpha=0.3, zorder=6)
             ax.plot(*T[:2, 3], marker="*", ms=14, color="#edae49", mec="k", zorder=7)
             ax.annotate(f"v{i + 1}", T[:2, 3], xytext=(6, 6), textcoords="offset points", zorder=8)
-    if asg_p.exists():
-        asg = read_json(asg_p, "assignment")
-        for a in asg["assignments"]:
+    if asg is not None:
+        for a in asg.assignments:
             start = np.asarray(a["start"])
             ax.plot(*start, marker="o", color="#00798c", ms=7, zorder=7)
             if a.get("camera") is not None and a.get("path"):
@@ -155,8 +149,9 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
         if other:
             ax.scatter([s["distance"] for s in other], [s["coverage"] for s in other], marker="x", color=colour,
                        label=key.replace("_solutions", ""), zorder=4)
-    if sel is not None:
-        m = sel["metrics"]
+    asg_p = op_dir / "assignment.json"
+    if asg_p.exists():
+        m = Assignment.load(asg_p).metrics
         ax.scatter([m["distance"]], [m["coverage"]], s=160, facecolor="none", edgecolor="#edae49", lw=2.5,
                    zorder=5, label="selected")
     ax.set_xlabel("distance d(V) (m)")
@@ -181,14 +176,14 @@ def rendered_visibility(op_dir: Path, solution: int) -> tuple[np.ndarray, np.nda
 
 
 def plot_visibility(op_dir: Path, out: Path) -> Path | None:
-    """Vis(G_obj, V) (Eq. 7) state by state for the selected solution, its mean AvgVis (Eq. 4), and where
+    """Vis(G_obj, V) (Eq. 7) state by state for the assigned solution, its mean AvgVis (Eq. 4), and where
     `simulate` ran, the visibility it rendered at its states."""
     plt = _mpl()
-    sel_p = op_dir / "selection.json"
-    if not sel_p.exists():
+    asg_p = op_dir / "assignment.json"
+    if not asg_p.exists():
         return None
-    sel = read_json(sel_p, "selection")
-    m = sel["metrics"]
+    asg = Assignment.load(asg_p)
+    m = asg.metrics
     vis = m.get("visibility_per_state")
     if not vis:
         return None
@@ -196,7 +191,7 @@ def plot_visibility(op_dir: Path, out: Path) -> Path | None:
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.plot(np.arange(len(vis)), vis, color="#00798c", label="grid (Eq. 5-7)")
     ax.axhline(m["avg_visibility"], color="#d1495b", ls="--", label=f"AvgVis = {m['avg_visibility']:.3f}")
-    rendered = rendered_visibility(op_dir, sel.get("solution"))
+    rendered = rendered_visibility(op_dir, asg.get("solution"))
     if rendered is not None:
         ax.plot(*rendered, "o", color="#edae49", mec="black", ms=5,
                 label=f"rendered (simulate), mean {rendered[1].mean():.3f}")

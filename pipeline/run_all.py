@@ -1,78 +1,112 @@
-"""`run-all`: every stage for every op, in-process and in order, then the summary (DESIGN §2.9).
+"""`run-all`: every stage of the registry for every op, in-process and in order, then the summary (paper §5, §6).
 
-extract-bim and plan run once for the run; then, for each op folder in order,
-sample-poses, filter, optimize, visibility, allocate and (where ``simulate.enabled``)
-simulate. Each stage is its own
-module's ``run``, so run-all writes exactly the files the single stage commands
-write. A stage whose manifest says its config section, inputs and outputs are
-unchanged is skipped, unless ``force``. The first stage error stops the run with
-one line naming the op and the stage; finished ops stay as they are, and the
-summary (and the report/ pictures) are written only when every op has
-finished, the summary's two files atomically together.
+The run-level stages (extract-bim, plan) run once; then, for each op folder in
+order, the per-op stages of ``pipeline.stages.STAGES`` (those a config key leaves
+out, such as ``simulate.enabled: false``, are skipped). Each stage is its module's
+``run(target, cfg, console)``, so run-all writes exactly the files the single
+stage commands write. A stage whose manifest says its config section, inputs and
+outputs are unchanged is skipped, unless ``force``. The first stage error stops
+the run with one line naming the op and the stage; finished ops stay as they
+are, and the summary (and the report/ pictures) are written only when every op
+has finished, the summary's two files atomically together.
+
+``run_stages`` is that loop without the display and the summary, for scripts,
+the tests and the benchmarks.
 """
 
 from __future__ import annotations
 
 import importlib
-import inspect
 import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Iterable, Optional
 
 from .artifacts import manifest_is_fresh, op_dirs
 from .config import RunConfig
 from .errors import ViewselError
-from .summary import OP_STAGE_MODULES, RUN_MANIFESTS
+from .stages import OP_STAGES, RUN_STAGES, STAGES, SUMMARIZE, Stage
+
 
 def default_run_dir(cfg: RunConfig) -> Path:
     """runs/<run name> (the config's `name`, else the config file's stem)."""
     return Path("runs") / cfg.run_name
 
 
-def _module(name: str):
-    return importlib.import_module(f"{__package__}.{name}")
+def _module(stage: Stage):
+    """The module that implements ``stage`` (the one seam where tests put stand-ins)."""
+    return importlib.import_module(f"{__package__}.{stage.module}")
 
 
-def _call(module: str, *args, console=None) -> str:
-    """A stage module's ``run(*args)``, handing it run-all's console where it takes one (its progress bar nests)."""
-    fn = _module(module).run
-    if console is not None and "console" in inspect.signature(fn).parameters:
-        return fn(*args, console=console)
-    return fn(*args)
+class Runner:
+    """Runs (or skips, when its manifest is fresh) one stage at a time and counts what it did.
 
+    ``report(label, seconds, first_line)`` and ``skip(label)`` tell the caller; ``label`` is
+    "<op>: <stage>" for per-op stages.
+    """
 
-class _Runner:
-    """Runs (or skips) one stage at a time under the progress display and counts what it did."""
-
-    def __init__(self, cfg: RunConfig, force: bool, progress, task):
-        self.cfg, self.force, self.progress, self.task = cfg, force, progress, task
+    def __init__(self, cfg: RunConfig, force: bool = False, console=None,
+                 report: Optional[Callable[[str, float, str], None]] = None,
+                 skip: Optional[Callable[[str], None]] = None, before: Optional[Callable[[str], None]] = None):
+        self.cfg, self.force, self.console = cfg, force, console
+        self._report, self._skip, self._before = report, skip, before
         self.ran: list[str] = []
         self.skipped: list[str] = []
 
-    def stage(self, where: str, stage: str, manifest: Path, call: Callable[[], str]) -> None:
-        label = f"{where}: {stage}" if where else stage
-        self.progress.update(self.task, description=label)
-        if not self.force and manifest_is_fresh(manifest, self.cfg.section(stage)):
+    def stage(self, stage: Stage, target: Path, where: str = "") -> None:
+        label = f"{where}: {stage.name}" if where else stage.name
+        if self._before is not None:
+            self._before(label)
+        if not self.force and manifest_is_fresh(stage.manifest_path(target), self.cfg.section(stage.name)):
             self.skipped.append(label)
-            self.progress.console.print(f"[dim]{label}: up to date, skipped[/dim]")
+            if self._skip is not None:
+                self._skip(label)
             return
         t0 = time.perf_counter()
         try:
-            msg = call()
+            msg = _module(stage).run(target, self.cfg, console=self.console)
         except ViewselError as e:
             raise ViewselError(f"{label}: {e}") from e
         self.ran.append(label)
-        first = (msg or "").strip().splitlines()[0] if msg else ""
-        self.progress.console.print(f"[green]{label}[/green] ({time.perf_counter() - t0:.1f} s) {first}",
-                                    markup=True, highlight=False)
+        if self._report is not None:
+            first = (msg or "").strip().splitlines()[0] if msg else ""
+            self._report(label, time.perf_counter() - t0, first)
+
+
+def run_stages(cfg: RunConfig, run_dir: Path | str, names: Optional[Iterable[str]] = None,
+               runner: Optional[Runner] = None, on_op: Optional[Callable[[int, int], None]] = None) -> Runner:
+    """Run the registry's stages on ``run_dir`` in order: the run-level ones once, then each op's.
+
+    names : only these stages (CLI names; default: every stage the config enables), e.g.
+    ``("extract-bim", "plan", "sample-poses", "filter")``. ``on_op(done, n)`` tells how many of the n ops are
+    done, before each op and after the last.
+    returns : the runner, with the stages it ran and skipped.
+    """
+    run_dir = Path(run_dir)
+    wanted = set(names) if names is not None else {s.name for s in STAGES if s.enabled(cfg)}
+    runner = runner or Runner(cfg)
+    for s in RUN_STAGES:
+        if s.name in wanted:
+            runner.stage(s, run_dir)
+    op_stages = [s for s in OP_STAGES if s.name in wanted]
+    if not op_stages:
+        return runner
+    ops = op_dirs(run_dir)
+    if not ops:
+        raise ViewselError(f"plan: {run_dir / 'ops'} holds no op folders; check the BIM's targets and materials")
+    for i, op_dir in enumerate(ops):
+        if on_op is not None:
+            on_op(i, len(ops))
+        for s in op_stages:
+            runner.stage(s, op_dir, where=op_dir.name)
+    if on_op is not None:
+        on_op(len(ops), len(ops))
+    return runner
 
 
 def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console=None) -> str:
     """`viewsel run-all C [--out RUN_DIR] [--force]`: the whole run, with progress and Table 3; returns a last line."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-    from . import summary as summary_mod
 
     console = console or Console()
     run_dir = Path(out) if out is not None else default_run_dir(cfg)
@@ -81,27 +115,24 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
                TextColumn("ops"), TimeElapsedColumn())
     with Progress(*columns, console=console, transient=False) as progress:
         task = progress.add_task("extract-bim", total=None)
-        runner = _Runner(cfg, force, progress, task)
-        runner.stage("", "extract-bim", run_dir / RUN_MANIFESTS["extract-bim"],
-                     lambda: _call("extract_bim", cfg.bim_path, run_dir, cfg, console=progress.console))
-        runner.stage("", "plan", run_dir / RUN_MANIFESTS["plan"],
-                     lambda: _call("plan", run_dir, cfg, console=progress.console))
-        ops = op_dirs(run_dir)
-        if not ops:
-            raise ViewselError(f"plan: {run_dir / 'ops'} holds no op folders; check the BIM's targets and materials")
-        progress.update(task, total=len(ops), completed=0)
-        for op_dir in ops:
-            for stage, module in OP_STAGE_MODULES.items():
-                if stage == "simulate" and not cfg.simulate.enabled:
-                    continue
-                runner.stage(op_dir.name, stage, op_dir / f"{stage}.manifest.json",
-                             lambda m=module, d=op_dir: _call(m, d, cfg, console=progress.console))
-            progress.advance(task)
+        out_console = progress.console
+
+        def before(label: str) -> None:
+            progress.update(task, description=label)
+
+        def skipped(label: str) -> None:
+            out_console.print(f"[dim]{label}: up to date, skipped[/dim]")
+
+        def report(label: str, seconds: float, first: str) -> None:
+            out_console.print(f"[green]{label}[/green] ({seconds:.1f} s) {first}", markup=True, highlight=False)
+
+        def advanced(done: int, n: int) -> None:
+            progress.update(task, total=n, completed=done)
+
+        runner = Runner(cfg, force, out_console, report=report, skip=skipped, before=before)
+        run_stages(cfg, run_dir, runner=runner, on_op=advanced)
         progress.update(task, description="summary")
-    summary = summary_mod.write_summary(run_dir, cfg)
-    pictures = summary_mod.write_report(run_dir, cfg)
-    console.print(summary_mod.rich_table(summary, console.width))
-    return (f"run-all {run_dir}: {len(ops)} ops; ran {len(runner.ran)} stage(s), {len(runner.skipped)} up to date "
-            f"({time.perf_counter() - t0:.1f} s)\n{summary_mod.stage_times_line(summary)}\n"
-            f"wrote {run_dir / 'summary.json'}, {run_dir / 'summary.md'} and {len(pictures)} picture(s) in "
-            f"{run_dir / 'report'}")
+    elapsed = time.perf_counter() - t0
+    written = _module(SUMMARIZE).run(run_dir, cfg, console=console)
+    return (f"run-all {run_dir}: {len(op_dirs(run_dir))} ops; ran {len(runner.ran)} stage(s), "
+            f"{len(runner.skipped)} up to date ({elapsed:.1f} s)\n{written}")

@@ -99,11 +99,18 @@ STAGES: tuple[Stage, ...] = (
 )
 """Every stage, in the order a run goes through them."""
 
-BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES}
+SUMMARIZE = Stage("summarize", "summary", "summary", "run",
+                  ("ops/*/op.json", "ops/*/selection.json", "ops/*/assignment.json", "ops/*/sim/simulation.json"),
+                  ("summary.json", "summary.md", "report/"), "",
+                  "Write summary.json, summary.md (the paper's Table 3) and report/; print Table 3.")
+"""The last step of a run: it has no manifest and always runs (it only reads what the stages wrote)."""
+
+BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES + (SUMMARIZE,)}
 RUN_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "run")
 OP_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "op")
-STAGE_MODULES: frozenset[str] = frozenset(s.module for s in STAGES) | {"run_all", "summary", "report"}
-"""Modules that are stages (or drive them): none of them may import another (tests/test_architecture.py)."""
+STAGE_MODULES: frozenset[str] = frozenset(s.module for s in STAGES + (SUMMARIZE,))
+"""Modules that implement a stage: none of them imports another, and ``run_all`` imports none of them
+(it reaches them through this registry); tests/test_architecture.py checks both."""
 
 
 def stage(name: str) -> Stage:

@@ -1,12 +1,12 @@
 """The run's summary (paper §5, Table 3): summary.json (one row per op), summary.md and the terminal table.
 
 Everything here is read from the files the stages wrote: ``op.json``,
-``selection.json``, ``assignment.json`` and the stages' manifests. Per camera n,
-d(G(s), v_n) is Eq. 8 for camera n alone (``d_envelope``) and d(obj, v_n) is
-Eq. 9 for camera n alone (``d_object``). Where ``allocate`` fell back to another
-Pareto solution, the row describes the cameras that were actually assigned
-(C(V) and distances of that solution, its AvgVis from selection.json's
-``ranking_avg_visibility``), and the allocation table says so.
+``assignment.json`` (the one record of the final viewpoints and their metrics),
+``sim/simulation.json`` and the stages' manifests. Per camera n, d(G(s), v_n) is
+Eq. 8 for camera n alone (``d_envelope``) and d(obj, v_n) is Eq. 9 for camera n
+alone (``d_object``). Where ``allocate`` fell back to another Pareto solution,
+the row describes the cameras that were actually assigned, and the allocation
+table says so.
 """
 
 from __future__ import annotations
@@ -14,17 +14,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
-from .artifacts import StagedOutputs, atomic_write_bytes, op_dirs, read_json, read_manifest, write_json
+from .artifacts import StagedOutputs, atomic_write_bytes, op_dirs, read_manifest, write_json
 from .config import RunConfig
 from .errors import ViewselError
-
-OP_STAGE_MODULES = {"sample-poses": "sample_poses", "filter": "filter_poses", "optimize": "optimize",
-                    "visibility": "visibility", "allocate": "allocate", "simulate": "simulate"}
-"""The per-op stages in order: CLI name -> pipeline module (run-all runs them, the summary reads their manifests)."""
-OP_STAGES = tuple(OP_STAGE_MODULES)
-RUN_STAGES = ("extract-bim", "plan")
-RUN_MANIFESTS = {"extract-bim": Path("bim") / "extract-bim.manifest.json", "plan": Path("ops") / "plan.manifest.json"}
-
+from .records import Op
+from .stages import OP_STAGES, RUN_STAGES
 
 def _wall(path: Path) -> Optional[float]:
     m = read_manifest(path)
@@ -33,27 +27,12 @@ def _wall(path: Path) -> Optional[float]:
 
 def op_row(op_dir: Path) -> dict:
     """The summary row of one op (see the module docstring)."""
-    op_dir = Path(op_dir)
-    op = read_json(op_dir / "op.json", "op", required=("kind",))
-    sel = read_json(op_dir / "selection.json", "selection", required=("cameras", "metrics"),
-                    hint=f"run `viewsel visibility {op_dir}` first")
-    asg = read_json(op_dir / "assignment.json", "assignment", required=("assignments",),
-                    hint=f"run `viewsel allocate {op_dir}` first")
-    metrics = sel["metrics"]
-    fell_back = asg.get("fallback_from") is not None
-    cameras = asg.get("viewpoints") if fell_back else sel["cameras"]
-    if fell_back:
-        coverage = (asg.get("metrics") or {}).get("coverage")
-        distance = (asg.get("metrics") or {}).get("distance")
-        # visibility ranks every Pareto solution with its AvgVis, so the fall-back's is known where it was ranked
-        ranking, ranked_vis = sel.get("ranking") or [], sel.get("ranking_avg_visibility") or []
-        j = asg.get("solution")
-        avg_vis = ranked_vis[ranking.index(j)] if j in ranking and ranking.index(j) < len(ranked_vis) else None
-    else:
-        coverage, distance, avg_vis = metrics.get("coverage"), metrics.get("distance"), metrics.get("avg_visibility")
-    robot_of = {e["camera"]: e for e in asg["assignments"] if e.get("camera") is not None}
+    op = Op(op_dir)
+    info, asg = op.info, op.assignment
+    metrics = asg.metrics
+    robot_of = {e["camera"]: e for e in asg.assignments if e.get("camera") is not None}
     cams = []
-    for n, c in enumerate(cameras):
+    for n, c in enumerate(asg.viewpoints):
         e = robot_of.get(n)
         cams.append({
             "base": c["base"],
@@ -63,31 +42,30 @@ def op_row(op_dir: Path) -> dict:
             "robot": e["robot"] if e else None,
             "path_length": e["path_length"] if e else None,
         })
-    place = op["kind"] == "place"
-    sim_p = op_dir / "sim" / "simulation.json"
+    place = info.is_place
     rendered = None
-    if place and sim_p.exists():
-        rendered = (read_json(sim_p, "simulation").get("visibility") or {}).get("rendered_avg")
+    if place and op.path("sim/simulation.json").exists():
+        rendered = (op.simulation.get("visibility") or {}).get("rendered_avg")
     return {
-        "op": op_dir.name,
-        "kind": op["kind"],
-        "target": op.get("target"),
-        "material": op.get("material"),
-        "order": op.get("order"),
-        "coverage": coverage,
-        "distance": distance,
+        "op": op.name,
+        "kind": info.kind,
+        "target": info.get("target"),
+        "material": info.get("material"),
+        "order": info.get("order"),
+        "coverage": metrics.get("coverage"),
+        "distance": metrics.get("distance"),
         "d_envelope": [c["d_envelope"] for c in cams],
         "d_object": [c["d_object"] for c in cams] if place else None,
-        "avg_visibility": avg_vis if place else None,
+        "avg_visibility": metrics.get("avg_visibility") if place else None,
         "rendered_avg_visibility": rendered,
-        "target_coverage": None if fell_back else metrics.get("target_coverage"),
+        "target_coverage": metrics.get("target_coverage"),
         "cameras": cams,
         "assignment": [{"robot": e["robot"], "camera": e.get("camera"), "path_length": e["path_length"]}
-                       for e in asg["assignments"]],
+                       for e in asg.assignments],
         "total_path_length": asg.get("total_cost"),
-        "solution": asg.get("solution", sel.get("solution")),
+        "solution": asg.get("solution"),
         "fallback_from": asg.get("fallback_from"),
-        "stage_wall_s": {s: _wall(op_dir / f"{s}.manifest.json") for s in OP_STAGES},
+        "stage_wall_s": {s.name: _wall(s.manifest_path(op.dir)) for s in OP_STAGES},
     }
 
 
@@ -103,7 +81,7 @@ def build_summary(run_dir: Path | str, cfg: Optional[RunConfig] = None) -> dict:
         "run": cfg.run_name if cfg is not None else run_dir.name,
         "n_cameras": n,
         "ops": rows,
-        "stage_wall_s": {s: _wall(run_dir / p) for s, p in RUN_MANIFESTS.items()},
+        "stage_wall_s": {s.name: _wall(s.manifest_path(run_dir)) for s in RUN_STAGES},
     }
 
 
@@ -242,7 +220,7 @@ def write_summary(run_dir: Path | str, cfg: Optional[RunConfig] = None) -> dict:
 
 
 def write_report(run_dir: Path | str, cfg: RunConfig) -> list[Path]:
-    """The run's pictures in RUN_DIR/report/ (DESIGN §2.9, pipeline/report.py); returns the files written."""
+    """The run's pictures in RUN_DIR/report/ (pipeline/report.py); returns the files written."""
     from .report import make_report
 
     return make_report(run_dir, cfg)

@@ -19,7 +19,7 @@ AvgVis; ties go to higher coverage, then smaller distance, then the smaller
 candidate indices. For a pick nothing is cast: the solution with the highest
 coverage wins, ties to smaller distance, then smaller candidate indices.
 
-``selection.json`` (DESIGN §4): ``solution`` (index into pareto.json),
+``selection.json`` (docs/formats.md): ``solution`` (index into pareto.json),
 ``kind``, ``selected_by``, ``cameras`` (each: ``candidate``, ``cam2world``,
 ``base`` [x, y, yaw], ``arm``, ``d_envelope`` and for a place ``d_object``),
 ``metrics`` (``coverage`` C(V) from the OR of the coverage masks, ``distance``

@@ -1,7 +1,7 @@
 """Synthetic run folders for stage tests: a floor with a hole, a column, and a few boxes swinging like a robot arm.
 
-``make_synthetic_op(tmp_path, kind)`` writes a complete run folder in DESIGN
-§4's formats (``bim/scene.json``, ``bim/env_ogm.npz``, and
+``make_synthetic_op(tmp_path, kind)`` writes a complete run folder in the formats of
+docs/formats.md (``bim/scene.json``, ``bim/env_ogm.npz``, and
 ``ops/01_<kind>_T1/{op.json, trajectory.npz, env_ogm.npz}``) without running
 extract-bim or plan, so the viewpoint stages can be tested on their own.
 ``make_synthetic_poses`` adds a ``poses.npz`` of cameras looking at the

@@ -1,4 +1,4 @@
-"""Tests of the extract-bim stage through the CLI: outputs, manifest, determinism, and every bad input of DESIGN §6."""
+"""Tests of the extract-bim stage through the CLI: outputs, manifest, determinism, and every bad input of the error policy (docs/method.md)."""
 
 from pathlib import Path
 

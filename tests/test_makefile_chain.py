@@ -39,6 +39,7 @@ elif stage == "plan":
         (target / "ops" / op).mkdir(parents=True, exist_ok=True)
         (target / "ops" / op / "op.json").write_text("{}")
         (target / "ops" / op / "trajectory.npz").write_text("x")
+        (target / "ops" / op / "env_ogm.npz").write_text("x")
     (target / "ops" / "plan.manifest.json").write_text("{}")
     name = "-"
 else:

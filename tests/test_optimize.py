@@ -213,7 +213,7 @@ def case_study_ops(tmp_path_factory):
 
     cfg = load_config(config)
     run_dir = tmp_path_factory.mktemp("case_study")
-    extract_bim.run(cfg.bim_path, run_dir, cfg)
+    extract_bim.run(run_dir, cfg)
     plan.run(run_dir, cfg)
     ops = op_dirs(run_dir)
     for op in ops:

@@ -45,7 +45,7 @@ def _facing_a1(xy, z):
 
 def write_site(run_dir, wall=True, targets=(("T1", 90.0), ("T2", 55.0)), materials=(("M1", -90.0), ("M2", -45.0)),
                radius=2.0, target_type="frame"):
-    """A run folder with bim/scene.json, bim/meshes/*.ply and bim/env_ogm.npz (DESIGN §4) for a small site.
+    """A run folder with bim/scene.json, bim/meshes/*.ply and bim/env_ogm.npz (docs/formats.md) for a small site.
 
     Elements stand on arcs about A1, facing it; materials on the floor, picked away from A1; an as-built frame
     stands beside the first target; with ``wall`` a 1 m high wall east of A1 blocks the direct swing.

@@ -21,7 +21,7 @@ def case_study_run(tmp_path_factory, repo_root_session):
     if not cfg.bim_path.exists():
         pytest.skip(f"{cfg.bim_path} does not exist yet")
     run_dir = tmp_path_factory.mktemp("case_study") / "run"
-    extract_bim.run(cfg.bim_path, run_dir, cfg)
+    extract_bim.run(run_dir, cfg)
     message = plan.run(run_dir, cfg)
     return run_dir, cfg, message
 

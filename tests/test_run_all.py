@@ -43,7 +43,7 @@ class FakeStages:
         self.fail = fail
 
     def _op_stage(self, stage, inp, outp, write):
-        def run(op_dir, cfg):
+        def run(op_dir, cfg, console=None):
             op_dir = Path(op_dir)
             self.calls.append((stage, op_dir.name))
             if self.fail == (op_dir.name, stage):
@@ -54,7 +54,8 @@ class FakeStages:
             return f"{stage} done"
         return run
 
-    def module(self, name):
+    def module(self, stage):
+        name = stage.module
         if name == "allocate":
             return allocate
         if name == "extract_bim":
@@ -78,7 +79,8 @@ class FakeStages:
     def _touch(path):
         path.write_text("x\n")
 
-    def _extract(self, bim, run_dir, cfg):
+    def _extract(self, run_dir, cfg, console=None):
+        bim = cfg.bim_path
         self.calls.append(("extract-bim", ""))
         bim_dir = Path(run_dir) / "bim"
         write_json(bim_dir / "scene.json", "scene", {"objects": [], "floor_polygons": [
@@ -95,7 +97,7 @@ class FakeStages:
             op = run_dir / "ops" / name
             kind, target = name.split("_")[1:]
             write_json(op / "op.json", "op", {"kind": kind, "target": target, "material": "M" + target[1:],
-                                              "order": int(target[1:])})
+                                              "order": int(target[1:]), "K": 2, "L": 1})
             save_grid(op / "env_ogm.npz", g)
             # the construction robot: one box standing at the origin, still for two states
             write_npz(op / "trajectory.npz", "trajectory", joint_names=np.array(["a1"]), q=np.zeros((2, 1)),
@@ -107,7 +109,7 @@ class FakeStages:
                        [run_dir / "bim" / "scene.json"], [run_dir / "ops" / n / "op.json" for n in OPS], 0.03)
         return "planned"
 
-    def _selection(self, op_dir, cfg):
+    def _selection(self, op_dir, cfg, console=None):
         i = OPS.index(op_dir.name)
         place = "place" in op_dir.name
         cams = []
@@ -230,13 +232,13 @@ def test_ctrl_c_mid_stage_exits_130_and_leaves_every_file_whole(tmp_path, monkey
     assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
     before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
 
-    def interrupted_filter(op_dir, cfg):
+    def interrupted_filter(op_dir, cfg, console=None):
         with StagedOutputs(Path(op_dir)) as st:
             (st / "candidates.json").write_text("half of the new candidates")
             raise KeyboardInterrupt  # Ctrl-C while the stage is writing
 
-    def module(name):
-        return types.SimpleNamespace(run=interrupted_filter) if name == "filter_poses" else stages.module(name)
+    def module(stage):
+        return types.SimpleNamespace(run=interrupted_filter) if stage.name == "filter" else stages.module(stage)
 
     monkeypatch.setattr(run_all, "_module", module)
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir), "--force"])
@@ -255,8 +257,8 @@ def test_run_level_error_names_the_stage(tmp_path, monkeypatch, cli_runner, cli_
     def broken_plan(run_dir, cfg, console=None):
         raise ViewselError("T2: no material of type 'wall_b' left to pick; add one to the Materials layer")
 
-    def module(name):
-        return types.SimpleNamespace(run=broken_plan) if name == "plan" else stages.module(name)
+    def module(stage):
+        return types.SimpleNamespace(run=broken_plan) if stage.name == "plan" else stages.module(stage)
 
     monkeypatch.setattr(run_all, "_module", module)
     res = cli_runner.invoke(cli_app, ["run-all", str(_config(tmp_path)), "--out", str(tmp_path / "run")])
@@ -276,17 +278,14 @@ def test_summary_of_a_fallback_row_uses_the_assigned_cameras(tmp_path, fake, cli
     assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
     op = run_dir / "ops" / "02_place_T1"
     asg = read_json(op / "assignment.json", "assignment")
-    asg.update(fallback_from=0, solution=4, metrics={"coverage": 0.98, "distance": 3.0},
-               viewpoints=[{"base": [0.5, 0.5, 0.0], "candidate": 7, "d_envelope": 2.5, "d_object": 2.7},
-                           {"base": [1.5, 0.5, 0.0], "candidate": 8, "d_envelope": 2.6, "d_object": 2.8}])
+    cam = {"cam2world": np.eye(4).tolist(), "arm": [0, 0, 0, 0]}
+    asg.update(fallback_from=0, solution=4, metrics={"coverage": 0.98, "distance": 3.0, "avg_visibility": 0.64},
+               viewpoints=[{**cam, "base": [0.5, 0.5, 0.0], "candidate": 7, "d_envelope": 2.5, "d_object": 2.7},
+                           {**cam, "base": [1.5, 0.5, 0.0], "candidate": 8, "d_envelope": 2.6, "d_object": 2.8}])
     write_json(op / "assignment.json", "assignment", asg)
     row = summary.op_row(op)
-    assert row["coverage"] == 0.98 and row["d_object"] == [2.7, 2.8] and row["avg_visibility"] is None
-    sel = read_json(op / "selection.json", "selection")
-    sel.update(ranking=[0, 4], ranking_avg_visibility=[0.71, 0.64])
-    write_json(op / "selection.json", "selection", sel)
-    row = summary.op_row(op)
-    assert row["avg_visibility"] == 0.64
+    # assignment.json is the one record of the final cameras: selection.json's choice does not enter the row
+    assert row["coverage"] == 0.98 and row["d_object"] == [2.7, 2.8] and row["avg_visibility"] == 0.64
     assert row["fallback_from"] == 0 and row["solution"] == 4
     text = summary.markdown(summary.build_summary(run_dir))
     assert "fell back from solution 0 to 4" in text

@@ -38,7 +38,7 @@ def case_study_runs(tmp_path_factory):
     runs = {}
     for fmt in ("3dm", "ifc", "yaml"):
         run = tmp_path_factory.mktemp(f"cs_{fmt}")
-        extract_bim.run(SAMPLES / f"case_study.{fmt}", run, cfg)
+        extract_bim.run(run, cfg.model_copy(update={"bim": SAMPLES / f"case_study.{fmt}"}))
         runs[fmt] = load_scene(run)
     return runs
 
@@ -100,7 +100,7 @@ def test_case_study_formats_agree(case_study_runs):
 def test_each_scenario_extracts_with_its_config(name, tmp_path):
     cfg = load_config(_config_of(name))
     assert cfg.bim_path.resolve() == (SAMPLES / f"{name}.3dm").resolve()
-    summary = extract_bim.run(cfg.bim_path, tmp_path, cfg)
+    summary = extract_bim.run(tmp_path, cfg)
     assert "1 materials, 1 targets" in summary
     scene = load_scene(tmp_path)
     assert scene.floor_polygons and load_grid(tmp_path / "bim" / "env_ogm.npz").occupied.any()

@@ -28,7 +28,7 @@ def test_sample_plans_and_every_op_ends_at_its_grasp_or_target(name, tmp_path):
     from viewsel.pipeline.robots import load_construction_robot
 
     cfg = load_config(_config_of(name))
-    extract_bim.run(cfg.bim_path, tmp_path, cfg)
+    extract_bim.run(tmp_path, cfg)
     message = plan.run(tmp_path, cfg)
     scene = load_scene(tmp_path)
     assert f"{2 * len(scene.targets)} ops for {len(scene.targets)} target(s)" in message

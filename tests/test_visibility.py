@@ -356,7 +356,7 @@ def case_study_run(tmp_path_factory):
 
     cfg = load_config(REPO / "configs" / "case_study.yaml")
     run_dir = tmp_path_factory.mktemp("case_study") / "run"
-    extract_bim.run(cfg.bim_path, run_dir, cfg)
+    extract_bim.run(run_dir, cfg)
     plan.run(run_dir, cfg)
     ops = op_dirs(run_dir)
     for op in ops:

@@ -22,15 +22,15 @@ robots:
       - {id: sr1, start: [-1.8, -2.4]}
       - {id: sr2, start: [1.2, -2.6]}
 extract_bim:
-  voxel_size: 0.05         # not given in the paper (DESIGN §5)
+  voxel_size: 0.05         # not given in the paper (docs/method.md)
   grid_margin: 1.0
   reach_radius: 3.0
 plan:
   approach_distance: 0.3
-  object_points: 500       # target points P on the element, not given in the paper (DESIGN §5)
+  object_points: 500       # target points P on the element, not given in the paper (docs/method.md)
 sample_poses:
   n_poses: 800             # paper §5: 800 camera poses per motion plan
-  alpha_threshold_deg: 40.0  # Eq. 10, not given in the paper: about the half-diagonal FOV (DESIGN §5)
+  alpha_threshold_deg: 40.0  # Eq. 10, not given in the paper: about the half-diagonal FOV (docs/method.md)
 filter:
   c_single: 0.5            # paper §5: C_single = 0.5 (Eq. 11)
   c_single_target: 0.4     # paper §5: C_single,target = 0.4 (Eq. 12)
@@ -39,4 +39,4 @@ optimize:
   generations: 70          # paper §5: 70 generations
   coverage_threshold: 0.97 # paper §5: coverage threshold 0.97
 visibility:
-  epsilon: 0.10            # Eq. 6, not given in the paper (DESIGN §5)
+  epsilon: 0.10            # Eq. 6, not given in the paper (docs/method.md)

@@ -28,7 +28,7 @@ GRID_FILE = "env_ogm.npz"
 
 @dataclass
 class SceneObject:
-    """One object of scene.json (DESIGN §4). Meshes are stored in the object's own frame."""
+    """One object of scene.json (docs/formats.md). Meshes are stored in the object's own frame."""
 
     name: str
     layer: str
@@ -127,7 +127,7 @@ class Scene:
     def floor_height(self) -> float:
         """Height of the floor's top face: the highest vertex of the floor-role meshes, metres.
 
-        0 where the scene has no floor object (DESIGN §3: floor at z = 0 unless the BIM says otherwise).
+        0 where the scene has no floor object (docs/formats.md, conventions: floor at z = 0 unless the BIM says otherwise).
         Reads only the meshes' vertices (no trimesh), so stages that need just this stay quick.
         """
         from ..artifacts import read_ply_vertices

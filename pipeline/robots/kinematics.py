@@ -3,7 +3,7 @@
 A RobotModel is read from a URDF's joint chain. Joint values ``q`` are (M, J)
 (or (J,)) in the order of ``joint_names``; the root link's pose is
 ``base2world`` (4, 4) or (M, 4, 4). Every result has a leading M axis.
-Collision boxes follow DESIGN §3: centre, rotation (columns = box axes in
+Collision boxes follow docs/formats.md, conventions: centre, rotation (columns = box axes in
 world), extent (full side lengths); each link with collision geometry has one
 box, the one bounding all of its collision geometry.
 """

@@ -2,7 +2,7 @@
 
 PyBullet takes positions and (x, y, z, w) quaternions and numbers links by
 index; everything that leaves this module is a (4, 4) transform, a link name
-or a body name (DESIGN §3). The world runs in DIRECT mode (no window). It
+or a body name (docs/formats.md, conventions). The world runs in DIRECT mode (no window). It
 holds robots loaded from their URDFs, static bodies (meshes, boxes) and
 movable bodies (a held element), answers distance queries, and solves
 inverse kinematics. Which pairs count as a collision is decided by

@@ -9,7 +9,6 @@ temporary folder). Prints figures only.
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import sys
 import tempfile
@@ -108,26 +107,14 @@ def _more_cameras(cams: np.ndarray, n: int) -> np.ndarray:
 
 
 def _case_study_ops(tmp: Path) -> list[Path]:
-    """The case study's op folders, after running extract-bim .. optimize in ``tmp``; empty if the pipeline is missing."""
-    stages = ("extract_bim", "plan", "sample_poses", "filter_poses", "optimize")
-    missing = [s for s in stages if importlib.util.find_spec(f"viewsel.pipeline.{s}") is None]
-    if missing or not CONFIG.exists():
-        print(f"case study: skipped (missing {', '.join(missing + ([] if CONFIG.exists() else ['configs/case_study.yaml']))})")
-        return []
-    from viewsel.pipeline import extract_bim, filter_poses, optimize, plan, sample_poses
+    """The case study's op folders, after running extract-bim .. optimize in ``tmp``."""
     from viewsel.pipeline.artifacts import op_dirs
     from viewsel.pipeline.config import load_config
+    from viewsel.pipeline.run_all import run_stages
 
-    cfg = load_config(CONFIG)
     run_dir = tmp / "run"
-    extract_bim.run(run_dir, cfg)
-    plan.run(run_dir, cfg)
-    ops = op_dirs(run_dir)
-    for op in ops:
-        sample_poses.run(op, cfg)
-        filter_poses.run(op, cfg)
-        optimize.run(op, cfg)
-    return ops
+    run_stages(load_config(CONFIG), run_dir, ("extract-bim", "plan", "sample-poses", "filter", "optimize"))
+    return op_dirs(run_dir)
 
 
 def stage_times() -> None:

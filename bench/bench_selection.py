@@ -56,13 +56,12 @@ def _case_study_ops(workdir: Path):
 
     if CASE_STUDY.exists():
         try:
-            from viewsel.pipeline import extract_bim, plan
+            from viewsel.pipeline.run_all import run_stages
 
             cfg = load_config(CASE_STUDY)
             run_dir = workdir / "case_study"
             t0 = time.perf_counter()
-            extract_bim.run(run_dir, cfg)
-            plan.run(run_dir, cfg)
+            run_stages(cfg, run_dir, ("extract-bim", "plan"))
             print(f"case study extracted and planned in {time.perf_counter() - t0:.1f} s")
             ops = op_dirs(run_dir)
             if ops:
@@ -79,15 +78,11 @@ def _case_study_ops(workdir: Path):
 
 def _select(op: Path, cfg) -> dict:
     """Run sample-poses, filter, optimize and visibility on one op; the figures from their manifests and pareto.json."""
-    from viewsel.pipeline import filter_poses, optimize, sample_poses, visibility
+    from viewsel.pipeline.stages import stage as stage_named
 
     row = {}
-    for stage, mod in (("sample-poses", sample_poses), ("filter", filter_poses), ("optimize", optimize),
-                       ("visibility", visibility)):
-        if mod is visibility:
-            mod.run(op, cfg, show_progress=False)
-        else:
-            mod.run(op, cfg)
+    for stage in ("sample-poses", "filter", "optimize", "visibility"):
+        stage_named(stage).run(op, cfg)
         row[stage] = _manifest(op, stage)["wall_s"]
     row["funnel"] = _manifest(op, "filter")["funnel"]
     row["timings"] = _manifest(op, "optimize")["timings_s"]

@@ -1,6 +1,12 @@
-"""Shared fixtures: the repository root, a typer CliRunner, the CLI app."""
+"""Shared fixtures: the repository root, a typer CliRunner, the CLI app, and the two runs the suite shares.
+
+``case_study`` runs the case study through every stage but simulate once per
+session; ``small_run`` runs a one-frame version of it through run-all, simulate
+included. Tests read them and never write into them (copy a run first to change it).
+"""
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -24,3 +30,46 @@ def cli_app():
     from viewsel.cli.main import app
 
     return app
+
+
+@pytest.fixture(scope="session")
+def case_study(tmp_path_factory):
+    """configs/case_study.yaml through extract-bim .. allocate (every stage but simulate) in one run folder.
+
+    Attributes: ``cfg``, ``run_dir``, ``ops`` (the op folders in order) and ``messages`` (each stage's first
+    line, by "<op>: <stage>" or the run-level stage's name).
+    """
+    from viewsel.pipeline.artifacts import op_dirs
+    from viewsel.pipeline.config import load_config
+    from viewsel.pipeline.run_all import Runner, run_stages
+    from viewsel.pipeline.stages import STAGES
+
+    cfg = load_config(REPO / "configs" / "case_study.yaml")
+    run_dir = tmp_path_factory.mktemp("case_study") / "run"
+    messages: dict[str, str] = {}
+    runner = Runner(cfg, report=lambda label, seconds, first: messages.__setitem__(label, first))
+    run_stages(cfg, run_dir, [s.name for s in STAGES if s.name != "simulate"], runner=runner)
+    return SimpleNamespace(cfg=cfg, run_dir=run_dir, ops=op_dirs(run_dir), messages=messages)
+
+
+SMALL_SIMULATE = {"max_frames": 3, "scale": 0.25}
+"""simulate's settings in the small run: three rendered states at 320 x 180."""
+
+
+@pytest.fixture(scope="session")
+def small_run(tmp_path_factory):
+    """The small scene (synthetic.make_small_config: T1 from M1, two ops) through `viewsel run-all`.
+
+    Attributes: ``config`` (its path), ``run_dir``, ``output`` (what run-all printed).
+    """
+    from typer.testing import CliRunner
+
+    from synthetic import make_small_config
+    from viewsel.cli.main import app
+
+    tmp = tmp_path_factory.mktemp("small")
+    config = make_small_config(tmp, {"simulate": SMALL_SIMULATE})
+    run_dir = tmp / "run"
+    res = CliRunner().invoke(app, ["run-all", str(config), "--out", str(run_dir)])
+    assert res.exit_code == 0, res.output
+    return SimpleNamespace(config=config, run_dir=run_dir, output=res.output)

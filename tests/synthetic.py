@@ -16,6 +16,7 @@ the arm turns from ``yaw_start`` to ``yaw_end``.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -217,4 +218,29 @@ def write_config(run_dir: Path, overrides: dict | None = None) -> Path:
             data[key] = value
     path = Path(run_dir) / "config.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL_DROP = {"T2", "T3", "M2", "M3", "rack_M2", "rack_M3"}
+
+
+def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
+    """A one-frame version of the case study (T1 from M1: two ops) with fewer poses, as a YAML scene in tmp_path.
+
+    Returns the config's path; its run name is ``small``.
+    """
+    scene_dir = tmp_path / "scene"
+    shutil.copytree(REPO / "bim_samples" / "meshes", scene_dir / "meshes")
+    scene = yaml.safe_load((REPO / "bim_samples" / "case_study.yaml").read_text())
+    scene["objects"] = [o for o in scene["objects"] if o["name"] not in SMALL_DROP]
+    (scene_dir / "small.yaml").write_text(yaml.safe_dump(scene, sort_keys=False))
+    cfg = yaml.safe_load((REPO / "configs" / "case_study.yaml").read_text())
+    cfg.update(name="small", bim="scene/small.yaml")
+    cfg["sample_poses"] = {**cfg.get("sample_poses", {}), "n_poses": 200}
+    cfg["optimize"] = {**cfg.get("optimize", {}), "population": 40, "generations": 10}
+    for key, value in (extra or {}).items():
+        cfg[key] = {**cfg.get(key, {}), **value} if isinstance(value, dict) else value
+    path = tmp_path / "small.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
     return path

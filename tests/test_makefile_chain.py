@@ -199,19 +199,14 @@ def _artifacts(run_dir: Path) -> dict[str, object]:
     return out
 
 
-def test_chain_and_run_all_give_identical_artifacts(tmp_path):
-    from test_run_all import make_small_config
-
-    cfg = make_small_config(tmp_path)
-    chain, in_process = tmp_path / "chain", tmp_path / "run_all"
+def test_chain_and_run_all_give_identical_artifacts(tmp_path, small_run):
+    cfg, in_process = small_run.config, small_run.run_dir  # the small scene through run-all (conftest)
+    chain = tmp_path / "chain"
     bin_dir = Path(PY).parent
     res = subprocess.run(["make", "--no-print-directory", "-j2", "chain", f"CONFIG={cfg}", f"RUN_DIR={chain}",
                           f"BIN={bin_dir}"], cwd=REPO, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     assert "Table 3" in res.stdout
-    res = subprocess.run([str(bin_dir / "viewsel"), "run-all", str(cfg), "--out", str(in_process)],
-                         capture_output=True, text=True)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     a, b = _artifacts(chain), _artifacts(in_process)
     assert sorted(a) == sorted(b)
     assert "ops/02_place_T1/assignment.json" in a and "summary.md" in a

@@ -198,33 +198,8 @@ def test_missing_candidates_is_exit_2(tmp_path, cli_runner, cli_app):
 # --------------------------------------------------------------------------- the case study
 
 
-@pytest.fixture(scope="module")
-def case_study_ops(tmp_path_factory):
-    """The case study extracted and planned in a temporary run folder; sample-poses, filter and optimize on every op."""
-    import importlib.util
-    from pathlib import Path
-
-    repo = Path(__file__).resolve().parents[1]
-    config = repo / "configs" / "case_study.yaml"
-    if importlib.util.find_spec("viewsel.pipeline.plan") is None or not config.exists():
-        pytest.skip("the plan stage (pipeline/plan.py) or configs/case_study.yaml does not exist yet")
-    from viewsel.pipeline import extract_bim, plan, sample_poses
-    from viewsel.pipeline.artifacts import op_dirs
-
-    cfg = load_config(config)
-    run_dir = tmp_path_factory.mktemp("case_study")
-    extract_bim.run(run_dir, cfg)
-    plan.run(run_dir, cfg)
-    ops = op_dirs(run_dir)
-    for op in ops:
-        sample_poses.run(op, cfg)
-        filter_poses.run(op, cfg)
-        optimize.run(op, cfg)
-    return cfg, ops
-
-
-def test_case_study_ops_all_reach_the_coverage_threshold(case_study_ops):
-    cfg, ops = case_study_ops
+def test_case_study_ops_all_reach_the_coverage_threshold(case_study):
+    cfg, ops = case_study.cfg, case_study.ops
     assert len(ops) == 6  # three frames, a pick and a place each
     for op in ops:
         p = json.loads((op / "pareto.json").read_text())

@@ -1,6 +1,5 @@
 """Tests for `run-all` and the summary: stage order, skipping fresh stages, --force, errors, Table 3."""
 
-import shutil
 import types
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import yaml
 from viewsel.pipeline import allocate, run_all, summary
 from viewsel.pipeline.artifacts import op_dirs, read_json, write_json, write_manifest, write_npz
 from viewsel.pipeline.errors import ViewselError
+from synthetic import make_small_config
 from viewsel.pipeline.ogm import empty_grid, save_grid
 
 OPS = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
@@ -293,31 +293,6 @@ def test_summary_of_a_fallback_row_uses_the_assigned_cameras(tmp_path, fake, cli
 
 # --------------------------------------------------------------------------- end to end, real stages
 
-REPO = Path(__file__).resolve().parents[1]
-SMALL_DROP = {"T2", "T3", "M2", "M3", "rack_M2", "rack_M3"}
-
-
-def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
-    """A one-frame version of the case study (T1 from M1: two ops) with fewer poses, as a YAML scene in tmp_path.
-
-    Returns the config's path; its run name is ``small``.
-    """
-    scene_dir = tmp_path / "scene"
-    shutil.copytree(REPO / "bim_samples" / "meshes", scene_dir / "meshes")
-    scene = yaml.safe_load((REPO / "bim_samples" / "case_study.yaml").read_text())
-    scene["objects"] = [o for o in scene["objects"] if o["name"] not in SMALL_DROP]
-    (scene_dir / "small.yaml").write_text(yaml.safe_dump(scene, sort_keys=False))
-    cfg = yaml.safe_load((REPO / "configs" / "case_study.yaml").read_text())
-    cfg.update(name="small", bim="scene/small.yaml")
-    cfg["sample_poses"] = {**cfg.get("sample_poses", {}), "n_poses": 200}
-    cfg["optimize"] = {**cfg.get("optimize", {}), "population": 40, "generations": 10}
-    for key, value in (extra or {}).items():
-        cfg[key] = {**cfg.get(key, {}), **value} if isinstance(value, dict) else value
-    path = tmp_path / "small.yaml"
-    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
-    return path
-
-
 def _check_paths_collision_free(run_dir: Path) -> None:
     """Every segment of every robot's path lies in free cells of the op's inflated 2D grid, rebuilt here."""
     from test_allocate import _segment_cells_free
@@ -347,11 +322,8 @@ def _check_paths_collision_free(run_dir: Path) -> None:
             assert _segment_cells_free(nav, path[a:b]), (op.name, e["robot"])
 
 
-def test_run_all_end_to_end_on_a_small_scene(tmp_path, cli_runner, cli_app):
-    cfg = make_small_config(tmp_path, {"simulate": {"max_frames": 3, "scale": 0.25}})
-    run_dir = tmp_path / "run"
-    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
-    assert res.exit_code == 0, res.output
+def test_run_all_end_to_end_on_a_small_scene(small_run, cli_runner, cli_app):
+    cfg, run_dir = small_run.config, small_run.run_dir
     names = [p.name for p in op_dirs(run_dir)]
     assert names == ["01_pick_T1", "02_place_T1"]
     data = read_json(run_dir / "summary.json", "summary")

@@ -1,6 +1,5 @@
 """Stage `visibility`: selection by AvgVis / coverage, the files it writes, its errors, and an independent recomputation."""
 
-import importlib.util
 import itertools
 import shutil
 from pathlib import Path
@@ -336,39 +335,8 @@ def test_a_front_naming_unknown_candidates_is_a_clear_error(place_op):
 # --------------------------------------------------------------------------- the case study, end to end
 
 
-STAGE_MODULES = ("extract_bim", "plan", "sample_poses", "filter_poses", "optimize")
-
-
-def _missing_pipeline() -> list[str]:
-    missing = [m for m in STAGE_MODULES if importlib.util.find_spec(f"viewsel.pipeline.{m}") is None]
-    if not (REPO / "configs" / "case_study.yaml").exists():
-        missing.append("configs/case_study.yaml")
-    return missing
-
-
-@pytest.fixture(scope="module")
-def case_study_run(tmp_path_factory):
-    missing = _missing_pipeline()
-    if missing:
-        pytest.skip(f"the case-study pipeline is not complete yet: missing {', '.join(missing)}")
-    from viewsel.pipeline import extract_bim, filter_poses, optimize, plan, sample_poses
-    from viewsel.pipeline.artifacts import op_dirs
-
-    cfg = load_config(REPO / "configs" / "case_study.yaml")
-    run_dir = tmp_path_factory.mktemp("case_study") / "run"
-    extract_bim.run(run_dir, cfg)
-    plan.run(run_dir, cfg)
-    ops = op_dirs(run_dir)
-    for op in ops:
-        sample_poses.run(op, cfg)
-        filter_poses.run(op, cfg)
-        optimize.run(op, cfg)
-        visibility.run(op, cfg, show_progress=False)
-    return cfg, ops
-
-
-def test_case_study_selections_agree_with_an_independent_recomputation(case_study_run):
-    cfg, ops = case_study_run
+def test_case_study_selections_agree_with_an_independent_recomputation(case_study):
+    cfg, ops = case_study.cfg, case_study.ops
     assert ops, "the case study should have ops"
     kinds = set()
     for op in ops:

@@ -42,7 +42,7 @@ from __future__ import annotations
 import re
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
@@ -50,63 +50,18 @@ import numpy as np
 
 from . import motion
 from .artifacts import StagedOutputs, op_dirs, rng_for, write_json, write_manifest, write_npz
-from .bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, grid_from_meshes, load_scene
+from .bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, load_scene
 from .config import RunConfig
 from .errors import ViewselError
 from .geometry import invert_transform, make_transform, rot_z, transform_points
 from .ogm import Grid, save_grid
+from .site import Site
 
 STAGE = "plan"
 UP = np.array([0.0, 0.0, 1.0])
 
 Pairs = frozenset
 """Allowed contacts: (robot link or held element, static body) name pairs."""
-
-
-# --------------------------------------------------------------------------- the site as an op sees it
-
-
-@dataclass
-class Site:
-    """What stands where when an op starts: the materials still stored and the elements installed so far."""
-
-    remaining: list[SceneObject]
-    installed: list[tuple[SceneObject, SceneObject]] = field(default_factory=list)
-    """(target, material) pairs, in installation order; the element is the material's mesh at the target's pose."""
-
-    def static_objects(self, scene: Scene,
-                       without: Optional[str] = None) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
-        """(name, vertices (n, 3) local, faces (m, 3), object2world) of everything standing, less ``without``."""
-        out = []
-        for o in scene.as_built:
-            V, F = o.mesh_local()
-            out.append((o.name, V, F, o.object2world))
-        for m in self.remaining:
-            if m.name != without:
-                V, F = m.mesh_local()
-                out.append((m.name, V, F, m.object2world))
-        for t, m in self.installed:
-            V, F = m.mesh_local()
-            out.append((t.name, V, F, t.object2world))
-        return out
-
-    def grid(self, scene: Scene, like: Grid, spacing: Optional[float]) -> Grid:
-        """The op's M(E): surface points of everything standing, on like's lattice (DESIGN §4)."""
-        meshes = [(transform_points(T, V), F) for _, V, F, T in self.static_objects(scene)]
-        return grid_from_meshes(meshes, like=like, spacing=spacing)
-
-
-def site_before(scene: Scene, ops: list[dict]) -> list[Site]:
-    """The site at the start of each op, from the ops' kind / target / material records (op.json content)."""
-    site = Site(list(scene.materials))
-    out = []
-    for op in ops:
-        out.append(Site(list(site.remaining), list(site.installed)))
-        if op["kind"] == "pick":
-            site.remaining = [m for m in site.remaining if m.name != op["material"]]
-        else:
-            site.installed.append((scene.by_name(op["target"]), scene.by_name(op["material"])))
-    return out
 
 
 # --------------------------------------------------------------------------- worlds
@@ -632,7 +587,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     planner = Planner(cfg, scene)
     model, pc = planner.model, cfg.plan
     ops_dir = run_dir / "ops"
-    site = Site(list(scene.materials))
+    site = Site.initial(scene)
     planner.base_check(site)
     q_now = planner.home.copy()
     last: Optional[tuple[SceneObject, Contacts]] = None
@@ -702,7 +657,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
             stats.append({"op": pick_name, "K": int(len(q)), "ik_s": round(ik_s, 3), "plan_s": round(plan_s, 3),
                           "checks": int(checks), "clearance": round(planner.clear_pick.pad, 4)})
             prog.update(pick_name, f"IK {ik_s:.2f} s, planning {plan_s:.2f} s, {len(q)} states", done=True)
-            site = Site([m for m in site.remaining if m.name != material.name], list(site.installed))
+            site = site.after("pick", target, material)
 
             # ---- place
             prog.update(place_name, "planning ...")
@@ -724,7 +679,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
             stats.append({"op": place_name, "K": int(len(q)), "ik_s": 0.0, "plan_s": round(plan_s, 3),
                           "checks": int(checks), "clearance": round(c.carry.pad, 4)})
             prog.update(place_name, f"planning {plan_s:.2f} s, {len(q)} states", done=True)
-            site = Site(site.remaining, site.installed + [(target, material)])
+            site = site.after("place", target, material)
             q_now = q[-1]
             last = (target, c)
 

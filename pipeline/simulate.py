@@ -28,14 +28,18 @@ from __future__ import annotations
 
 import io
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
 from . import geometry
-from .artifacts import (StagedOutputs, atomic_write_bytes, op_dirs, read_json, read_npz, require_op_dir,
-                        run_dir_of_op, write_json, write_manifest, write_ply)
+from .artifacts import (StagedOutputs, atomic_write_bytes, read_json, read_npz, require_op_dir, run_dir_of_op,
+                        write_json, write_manifest, write_ply)
+from .bim.scene import Scene, load_scene
 from .config import RunConfig
+from .site import Site, op_records, site_before
 
 STAGE = "simulate"
 
@@ -68,24 +72,6 @@ def rendered_states(K: int, every: int, max_frames: int) -> np.ndarray:
     if len(idx) > max_frames:
         idx = idx[np.unique(np.round(np.linspace(0, len(idx) - 1, max_frames)).astype(int))]
     return idx
-
-
-def site_state(run_dir: Path, op_dir: Path) -> tuple[set[str], list[tuple[str, str]]]:
-    """Which materials are gone and which (target, material) pairs stand installed when ``op_dir`` starts.
-
-    Read from the op folders before it: a pick removes its material from the
-    rack, a place installs it at its target.
-    """
-    gone: set[str] = set()
-    installed: list[tuple[str, str]] = []
-    for other in op_dirs(run_dir):
-        if other.name == op_dir.name:
-            break
-        op = read_json(other / "op.json", "op", required=("kind", "target", "material"))
-        gone.add(op["material"])
-        if op["kind"] == "place":
-            installed.append((op["target"], op["material"]))
-    return gone, installed
 
 
 def render_visibility(points_world: np.ndarray, cam2world: np.ndarray, depth: np.ndarray, body: np.ndarray,
@@ -133,14 +119,168 @@ def _gif(frames: list[np.ndarray], fps: float = 8.0) -> bytes:
     return buf.getvalue()
 
 
-def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
-    """Replay one op in PyBullet, render the selected cameras and write ``sim/``; returns a one-line summary."""
+@dataclass
+class _Renders:
+    """What the cameras saw over the rendered states."""
+
+    frames: dict[int, list[np.ndarray]]
+    """camera n -> its RGB frames (H, W, 3) uint8, in state order"""
+    files: dict[str, bytes]
+    """sim/-relative path -> PNG bytes of every RGB and 16-bit depth frame"""
+    visibility: np.ndarray
+    """(S, max(P, 1), N) bool: target point p shown by camera n at rendered state s (all False for a pick)"""
+    cloud_points: list[np.ndarray]
+    """per camera, (n, 3) float world points, metres, of its depth at the cloud state"""
+    cloud_colors: list[np.ndarray]
+    """per camera, (n, 3) uint8 colours of those points"""
+
+
+def _add_site(world, scene: Scene, site: Site, op: dict, traj: dict, held: bool) -> Optional[int]:
+    """The site's bodies as the op finds it, less the material in the gripper; returns the held element's body."""
+    from .robots.pybullet_render import add_visual_mesh
+
+    for obj in scene.as_built:
+        add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world,
+                        COLORS["floor" if obj.is_floor else "as_built"])
+    for obj in site.remaining:
+        if obj.name == op["material"] and held:
+            continue
+        add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world, COLORS["material"])
+    for target, material in site.installed:
+        add_visual_mesh(world, f"installed_{target.name}", *material.mesh_local(), target.object2world,
+                        COLORS["installed"])
+    if not held:
+        return None
+    return add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(), traj["object2world"][0],
+                           COLORS["element"])
+
+
+def _add_robots(world, cfg: RunConfig, traj: dict, asg: dict, viewpoints: list[dict]):
+    """The construction robot at its trajectory's base and the supervising robots where the assignment puts them
+    (at their viewpoint, or left where they stand); returns the construction robot's handle."""
+    from .robots import load_construction_robot, load_supervising_robot, planar_base2world
+
+    robot = world.add_robot(load_construction_robot(cfg), traj["base2world"], name="construction_robot")
+    sup_model = load_supervising_robot(cfg)
+    for a in asg["assignments"]:
+        if a.get("camera") is not None:
+            c = viewpoints[a["camera"]]
+            x, y, yaw = c["base"]
+            arm = np.asarray(c["arm"], dtype=np.float64)
+        else:
+            x, y, yaw = a["goal"]
+            arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
+        handle = world.add_robot(sup_model, planar_base2world(x, y, yaw)[0], name=f"supervisor_{a['robot']}")
+        handle.set_q(arm)
+    return robot
+
+
+def _render_states(world, robot, element: Optional[int], traj: dict, states: np.ndarray, cameras: list[np.ndarray],
+                   cloud_pick: int, K, cfg: RunConfig, label: str, console) -> _Renders:
+    """Step the construction robot (and the element) through the rendered states and render every camera there."""
     from rich.progress import Progress
 
+    from .robots.pybullet_render import render_view
+
+    cam = cfg.camera
+    held = element is not None
+    points_local = np.asarray(traj["object_points_local"], dtype=np.float64)
+    out = _Renders(frames={n: [] for n in range(len(cameras))}, files={},
+                   visibility=np.zeros((len(states), max(len(points_local), 1), len(cameras)), dtype=bool),
+                   cloud_points=[], cloud_colors=[])
+    with Progress(transient=True, console=console) as progress:
+        task = progress.add_task(label, total=len(states) * len(cameras))
+        for s, i in enumerate(states):
+            robot.set_q(traj["q"][i])
+            if held:
+                world.set_body_pose(element, traj["object2world"][i])
+            pts_world = geometry.transform_points(traj["object2world"][i], points_local) if held else None
+            for n, T in enumerate(cameras):
+                r = render_view(world, T, K, cam.near, cam.far)
+                out.frames[n].append(r.rgb)
+                stem = f"frames/cam{n + 1}_{int(i):03d}"
+                out.files[f"{stem}.png"] = _png(r.rgb)
+                depth_mm = np.where(np.isfinite(r.depth), np.clip(r.depth * 1000.0, 0, 65535), 0).astype(np.uint16)
+                out.files[f"{stem}_depth.png"] = _png(depth_mm)
+                if held:
+                    out.visibility[s, :, n] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
+                if s == cloud_pick:
+                    p, c = backproject(r.depth, r.rgb, T, K, cam.far)
+                    out.cloud_points.append(p)
+                    out.cloud_colors.append(c)
+                progress.advance(task)
+    return out
+
+
+def _fuse_cloud(points: list[np.ndarray], colors: list[np.ndarray], voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    """The cameras' points (n, 3) float metres and colours (n, 3) uint8 as one cloud, down-sampled to ``voxel``
+    metres with Open3D: ((m, 3) float64, (m, 3) uint8)."""
     from ._open3d import import_open3d
-    from .bim.scene import load_scene
-    from .robots import load_construction_robot, load_supervising_robot, planar_base2world
-    from .robots.pybullet_render import add_visual_mesh, render_view
+
+    o3d = import_open3d()
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(np.concatenate(points) if points else np.zeros((0, 3)))
+    pcd.colors = o3d.utility.Vector3dVector((np.concatenate(colors) / 255.0) if colors else np.zeros((0, 3)))
+    pcd = pcd.voxel_down_sample(voxel)
+    return np.asarray(pcd.points), np.clip(np.round(np.asarray(pcd.colors) * 255), 0, 255).astype(np.uint8)
+
+
+def _grid_visibility(op_dir: Path, sel: dict, solution) -> Optional[list]:
+    """The visibility stage's per-state estimate (K,) for the solution the robots went to, or None."""
+    grid_vis = sel["metrics"].get("visibility_per_state")
+    if solution != sel.get("solution") and (op_dir / "visibility.npz").exists():
+        per_solution = read_npz(op_dir / "visibility.npz", "visibility", required=("solution_vis_per_state",))
+        grid_vis = per_solution["solution_vis_per_state"][int(solution)]
+    return grid_vis
+
+
+def _result(op_dir: Path, op: dict, cfg: RunConfig, K, solution, states: np.ndarray, cameras: list[np.ndarray],
+            cloud_state: int, n_cloud: int, rendered_vis: Optional[np.ndarray], grid_vis) -> dict:
+    """simulation.json's content; rendered_vis (S, P, N) bool is None for a pick, which holds no element."""
+    cam = cfg.camera
+    result = {
+        "op": op_dir.name,
+        "kind": op["kind"],
+        "image": {"width": K.width, "height": K.height, "fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy,
+                  "near": cam.near, "far": cam.far},
+        "solution": solution,
+        "states": states.tolist(),
+        "cameras": [{"index": n, "cam2world": T.tolist(), "animation": f"cam{n + 1}.gif"} for n, T in enumerate(cameras)],
+        "cloud_state": int(cloud_state),
+        "cloud_points": int(n_cloud),
+        "cloud_voxel": cfg.simulate.cloud_voxel,
+    }
+    if rendered_vis is None:
+        return result
+    per_state = rendered_vis.any(axis=2).mean(axis=1)
+    result["visibility"] = {
+        "epsilon": cfg.visibility.epsilon,
+        "rendered_per_state": per_state.round(6).tolist(),
+        "rendered_per_camera": rendered_vis.mean(axis=1).T.round(6).tolist(),
+        "rendered_avg": round(float(per_state.mean()), 6),
+    }
+    if grid_vis is not None:
+        g = np.asarray(grid_vis, dtype=np.float64)[states]
+        result["visibility"].update({
+            "grid_per_state": g.round(6).tolist(),
+            "grid_avg_at_rendered_states": round(float(g.mean()), 6),
+            "mean_abs_difference": round(float(np.abs(g - per_state).mean()), 6),
+        })
+    return result
+
+
+def _write_sim(sim_dir: Path, renders: _Renders, cloud_xyz: np.ndarray, cloud_col: np.ndarray, result: dict) -> None:
+    with StagedOutputs(sim_dir) as st:
+        for rel, data in renders.files.items():
+            atomic_write_bytes(st / rel, data)
+        for n in renders.frames:
+            atomic_write_bytes(st / f"cam{n + 1}.gif", _gif(renders.frames[n]))
+        write_ply(st / "fused_cloud.ply", cloud_xyz, colors=cloud_col)
+        write_json(st / "simulation.json", "simulation", result)
+
+
+def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
+    """Replay one op in PyBullet, render the selected cameras and write ``sim/``; returns a one-line summary."""
     from .robots.pybullet_world import World
 
     t0 = time.perf_counter()
@@ -154,126 +294,32 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     asg_path = op_dir / "assignment.json"
     asg = read_json(asg_path, "assignment", required=("assignments",), hint="run `viewsel allocate` on this op first")
     scene = load_scene(run_dir)
-    gone, installed = site_state(run_dir, op_dir)
+    earlier = op_records(run_dir, before=op_dir.name)
+    site = site_before(scene, earlier, len(earlier))
     held = int(traj["object_index"]) >= 0 and op["kind"] == "place"
 
     K = intrinsics_for(cfg)
-    cam = cfg.camera
     states = rendered_states(len(traj["q"]), cfg.simulate.every_nth_state, cfg.simulate.max_frames)
     # The assignment's viewpoints are the solution the robots actually go to (a fall-back may have replaced the selection).
     viewpoints = asg.get("viewpoints") or sel["cameras"]
     solution = asg.get("solution", sel.get("solution"))
     cameras = [np.asarray(c["cam2world"], dtype=np.float64) for c in viewpoints]
-    points_local = np.asarray(traj["object_points_local"], dtype=np.float64)
-
-    frames: dict[int, list[np.ndarray]] = {n: [] for n in range(len(cameras))}
-    files: dict[str, bytes] = {}
-    rendered_vis = np.zeros((len(states), max(len(points_local), 1), len(cameras)), dtype=bool)
     cloud_pick = len(states) // 2 if cfg.simulate.cloud_state is None else int(
         np.argmin(np.abs(states - cfg.simulate.cloud_state)))
-    cloud_pts, cloud_rgb = [], []
 
     with World() as world:
-        for obj in scene.as_built:
-            add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world,
-                            COLORS["floor" if obj.is_floor else "as_built"])
-        for obj in scene.materials:
-            if obj.name in gone or (obj.name == op["material"] and held):
-                continue
-            add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world, COLORS["material"])
-        for target, material in installed:
-            add_visual_mesh(world, f"installed_{target}", *scene.by_name(material).mesh_local(),
-                            scene.by_name(target).object2world, COLORS["installed"])
-        element = None
-        if held:
-            element = add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(),
-                                      traj["object2world"][0], COLORS["element"])
-        robot = world.add_robot(load_construction_robot(cfg), traj["base2world"], name="construction_robot")
-        sup_model = load_supervising_robot(cfg)
-        for a in asg["assignments"]:
-            if a.get("camera") is not None:
-                c = viewpoints[a["camera"]]
-                x, y, yaw = c["base"]
-                arm = np.asarray(c["arm"], dtype=np.float64)
-            else:
-                x, y, yaw = a["goal"]
-                arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
-            handle = world.add_robot(sup_model, planar_base2world(x, y, yaw)[0], name=f"supervisor_{a['robot']}")
-            handle.set_q(arm)
-
-        with Progress(transient=True, console=console) as progress:
-            task = progress.add_task(f"simulate {op_dir.name}", total=len(states) * len(cameras))
-            for s, i in enumerate(states):
-                robot.set_q(traj["q"][i])
-                if element is not None:
-                    world.set_body_pose(element, traj["object2world"][i])
-                pts_world = geometry.transform_points(traj["object2world"][i], points_local) if held else None
-                for n, T in enumerate(cameras):
-                    r = render_view(world, T, K, cam.near, cam.far)
-                    frames[n].append(r.rgb)
-                    stem = f"frames/cam{n + 1}_{int(i):03d}"
-                    files[f"{stem}.png"] = _png(r.rgb)
-                    depth_mm = np.where(np.isfinite(r.depth), np.clip(r.depth * 1000.0, 0, 65535), 0).astype(np.uint16)
-                    files[f"{stem}_depth.png"] = _png(depth_mm)
-                    if held:
-                        rendered_vis[s, :, n] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
-                    if s == cloud_pick:
-                        p, c = backproject(r.depth, r.rgb, T, K, cam.far)
-                        cloud_pts.append(p)
-                        cloud_rgb.append(c)
-                    progress.advance(task)
-
-    o3d = import_open3d()
-    pcd = o3d.geometry.PointCloud()
-    pcd.points = o3d.utility.Vector3dVector(np.concatenate(cloud_pts) if cloud_pts else np.zeros((0, 3)))
-    pcd.colors = o3d.utility.Vector3dVector((np.concatenate(cloud_rgb) / 255.0) if cloud_rgb else np.zeros((0, 3)))
-    pcd = pcd.voxel_down_sample(cfg.simulate.cloud_voxel)
-    cloud_xyz = np.asarray(pcd.points)
-    cloud_col = np.clip(np.round(np.asarray(pcd.colors) * 255), 0, 255).astype(np.uint8)
-
-    grid_vis = sel["metrics"].get("visibility_per_state")
-    if solution != sel.get("solution") and (op_dir / "visibility.npz").exists():
-        per_solution = read_npz(op_dir / "visibility.npz", "visibility", required=("solution_vis_per_state",))
-        grid_vis = per_solution["solution_vis_per_state"][int(solution)]
-    result = {
-        "op": op_dir.name,
-        "kind": op["kind"],
-        "image": {"width": K.width, "height": K.height, "fx": K.fx, "fy": K.fy, "cx": K.cx, "cy": K.cy,
-                  "near": cam.near, "far": cam.far},
-        "solution": solution,
-        "states": states.tolist(),
-        "cameras": [{"index": n, "cam2world": T.tolist(), "animation": f"cam{n + 1}.gif"} for n, T in enumerate(cameras)],
-        "cloud_state": int(states[cloud_pick]),
-        "cloud_points": int(len(cloud_xyz)),
-        "cloud_voxel": cfg.simulate.cloud_voxel,
-    }
-    if held:
-        any_cam = rendered_vis.any(axis=2)
-        per_state = any_cam.mean(axis=1)
-        result["visibility"] = {
-            "epsilon": cfg.visibility.epsilon,
-            "rendered_per_state": per_state.round(6).tolist(),
-            "rendered_per_camera": rendered_vis.mean(axis=1).T.round(6).tolist(),
-            "rendered_avg": round(float(per_state.mean()), 6),
-        }
-        if grid_vis is not None:
-            g = np.asarray(grid_vis, dtype=np.float64)[states]
-            result["visibility"].update({
-                "grid_per_state": g.round(6).tolist(),
-                "grid_avg_at_rendered_states": round(float(g.mean()), 6),
-                "mean_abs_difference": round(float(np.abs(g - per_state).mean()), 6),
-            })
+        element = _add_site(world, scene, site, op, traj, held)
+        robot = _add_robots(world, cfg, traj, asg, viewpoints)
+        renders = _render_states(world, robot, element, traj, states, cameras, cloud_pick, K, cfg,
+                                 f"simulate {op_dir.name}", console)
+    cloud_xyz, cloud_col = _fuse_cloud(renders.cloud_points, renders.cloud_colors, cfg.simulate.cloud_voxel)
+    result = _result(op_dir, op, cfg, K, solution, states, cameras, states[cloud_pick], len(cloud_xyz),
+                     renders.visibility if held else None, _grid_visibility(op_dir, sel, solution))
 
     inputs = [op_dir / "op.json", op_dir / "trajectory.npz", op_dir / "selection.json", asg_path,
               run_dir / "bim" / "scene.json"]
     sim_dir = op_dir / "sim"
-    with StagedOutputs(sim_dir) as st:
-        for rel, data in files.items():
-            atomic_write_bytes(st / rel, data)
-        for n in frames:
-            atomic_write_bytes(st / f"cam{n + 1}.gif", _gif(frames[n]))
-        write_ply(st / "fused_cloud.ply", cloud_xyz, colors=cloud_col)
-        write_json(st / "simulation.json", "simulation", result)
+    _write_sim(sim_dir, renders, cloud_xyz, cloud_col, result)
     # Written after sim/ is in place: an interrupted stage leaves an old manifest, which only makes it stale.
     write_manifest(op_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), inputs,
                    [sim_dir / "simulation.json", sim_dir / "fused_cloud.ply"], time.perf_counter() - t0)

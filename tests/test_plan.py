@@ -233,10 +233,11 @@ def _exact_world(run_dir, cfg, k, ops, tr, margin):
     """The exact collision world of op k, rebuilt from the files, its element carried as the trajectory says."""
     from viewsel.pipeline import plan
     from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.pipeline.site import site_before
 
     scene = load_scene(run_dir)
     model = _model(cfg)
-    site = plan.site_before(scene, ops)[k]
+    site = site_before(scene, [(o["kind"], o["target"], o["material"]) for o in ops], k)
     tool = cfg.robots.construction.tool_frame
     held = object_in_tool = None
     if ops[k]["kind"] == "place":

@@ -78,3 +78,30 @@ def test_intrinsics_match_the_configured_frustum():
     assert (K2.width, K2.height) == (640, 360)
     assert 2 * np.arctan(K2.width / 2 / K2.fx) == pytest.approx(cfg.camera.fov_h)
     assert 2 * np.arctan(K2.height / 2 / K2.fy) == pytest.approx(cfg.camera.fov_v)
+
+
+def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
+    """A pick takes its material off the rack, a place installs it at its target; simulate reads the ops' records
+    from the op folders ahead of its own, plan follows the same records as it plans them."""
+    from types import SimpleNamespace
+
+    from viewsel.pipeline.artifacts import write_json
+    from viewsel.pipeline.site import op_records, site_before
+
+    objs = {n: SimpleNamespace(name=n) for n in ("M1", "M2", "T1", "T2")}
+    scene = SimpleNamespace(materials=[objs["M1"], objs["M2"]], by_name=objs.__getitem__)
+    ops = [("pick", "T1", "M2"), ("place", "T1", "M2"), ("pick", "T2", "M1"), ("place", "T2", "M1")]
+
+    def names(site):
+        return [m.name for m in site.remaining], [(t.name, m.name) for t, m in site.installed]
+
+    assert names(site_before(scene, ops, 0)) == (["M1", "M2"], [])
+    assert names(site_before(scene, ops, 1)) == (["M1"], [])
+    assert names(site_before(scene, ops, 2)) == (["M1"], [("T1", "M2")])
+    assert names(site_before(scene, ops, 4)) == ([], [("T1", "M2"), ("T2", "M1")])
+    for k, (kind, target, material) in enumerate(ops):
+        op_dir = tmp_path / "ops" / f"{k + 1:02d}_{kind}_{target}"
+        op_dir.mkdir(parents=True)
+        write_json(op_dir / "op.json", "op", {"kind": kind, "target": target, "material": material})
+    assert op_records(tmp_path) == ops
+    assert op_records(tmp_path, before="03_pick_T2") == ops[:2]

@@ -1,0 +1,81 @@
+"""The site as an op finds it: the materials still stored and the elements the ops before it installed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from .artifacts import op_dirs, read_json
+from .bim.scene import Scene, SceneObject, grid_from_meshes
+from .geometry import transform_points
+from .ogm import Grid
+
+OpRecord = tuple[str, str, str]
+"""An op's (kind, target name, material name), as its op.json gives them; kind is ``pick`` or ``place``."""
+
+
+@dataclass
+class Site:
+    """What stands where when an op starts: the materials still stored and the elements installed so far."""
+
+    remaining: list[SceneObject]
+    """The materials still on their racks, in the scene's order."""
+    installed: list[tuple[SceneObject, SceneObject]] = field(default_factory=list)
+    """(target, material) pairs, in installation order; the element is the material's mesh at the target's pose."""
+
+    @classmethod
+    def initial(cls, scene: Scene) -> Site:
+        """Before the first op: every material stored, nothing installed."""
+        return cls(list(scene.materials))
+
+    def after(self, kind: str, target: SceneObject, material: SceneObject) -> Site:
+        """The site once an op has run: either kind has the material off its rack (a pick lifts it, a place
+        carries it), and a place leaves it installed at its target."""
+        remaining = [m for m in self.remaining if m.name != material.name]
+        installed = self.installed + [(target, material)] if kind == "place" else list(self.installed)
+        return Site(remaining, installed)
+
+    def static_objects(self, scene: Scene,
+                       without: Optional[str] = None) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+        """(name, vertices (n, 3) float local metres, faces (m, 3) int, object2world (4, 4) float) of everything
+        standing, less the object named ``without``."""
+        out = []
+        for o in scene.as_built:
+            V, F = o.mesh_local()
+            out.append((o.name, V, F, o.object2world))
+        for m in self.remaining:
+            if m.name != without:
+                V, F = m.mesh_local()
+                out.append((m.name, V, F, m.object2world))
+        for t, m in self.installed:
+            V, F = m.mesh_local()
+            out.append((t.name, V, F, t.object2world))
+        return out
+
+    def grid(self, scene: Scene, like: Grid, spacing: Optional[float]) -> Grid:
+        """The op's M(E): surface points of everything standing, on like's lattice (DESIGN §4); spacing in metres."""
+        meshes = [(transform_points(T, V), F) for _, V, F, T in self.static_objects(scene)]
+        return grid_from_meshes(meshes, like=like, spacing=spacing)
+
+
+def site_before(scene: Scene, records: list[OpRecord], i: int) -> Site:
+    """The site when op i of the run's ordered op records starts (only records[:i] are used)."""
+    site = Site.initial(scene)
+    for kind, target, material in records[:i]:
+        site = site.after(kind, scene.by_name(target), scene.by_name(material))
+    return site
+
+
+def op_records(run_dir: Path, before: Optional[str] = None) -> list[OpRecord]:
+    """The run's op records in op order, read from the op folders' op.json files; with ``before``, only those of
+    the ops ahead of the op folder of that name."""
+    out = []
+    for op_dir in op_dirs(run_dir):
+        if op_dir.name == before:
+            break
+        op = read_json(op_dir / "op.json", "op", required=("kind", "target", "material"))
+        out.append((op["kind"], op["target"], op["material"]))
+    return out

@@ -209,6 +209,21 @@ class Contacts:
     """How shapes are grown while the element is carried."""
 
 
+@dataclass
+class _GraspOption:
+    """The tool poses (4, 4) around one grasp, and the contacts the element may make along its straight lines."""
+
+    T_grasp: np.ndarray
+    T_pre_grasp: np.ndarray
+    T_leave: np.ndarray
+    """backed off from the grasp with the element"""
+    T_install: np.ndarray
+    T_pre_place: np.ndarray
+    object_in_tool: np.ndarray
+    allowed_leave: Pairs
+    allowed_install: Pairs
+
+
 class Planner:
     """Plans the ops of one run (see the module docstring)."""
 
@@ -334,20 +349,11 @@ class Planner:
     def contacts(self, name: str, target: SceneObject, material: SceneObject, site: Site, q_now: np.ndarray,
                  rng: np.random.Generator) -> Contacts:
         """Choose grasp and install configurations that work together: reachable, collision-free, with clear approaches."""
-        pc = self.pc
-        d = np.asarray(material.pick_direction, dtype=np.float64)
-        d = d / np.linalg.norm(d)
-        n = np.asarray(target.normal, dtype=np.float64)
-        n = n / np.linalg.norm(n)
         options = grasp_poses(material)
         self._check_reach(name, f"the grasp of material '{material.name}'", options[0])
         self._check_reach(name, f"target '{target.name}'",
                           target.object2world @ invert_transform(material.object2world) @ options[0])
-        object_in_tool = invert_transform(options[0]) @ material.object2world
-        V, _ = material.mesh_local()
-        radius = float(np.max(np.linalg.norm(transform_points(object_in_tool, V), axis=1)))
-        carry = Clearance(*self._clearances(self.model, pc.collision_margin, pc.collision_check_sweep, self.tool,
-                                            radius))
+        carry = self._carry_clearance(material, options[0])
         pick = build_world(self.model, self.base2world, self.scene, site, clearance=self.clear_pick)
         place = None
         failures: list[tuple[int, str]] = []  # (how far the attempt got, why it stopped)
@@ -355,81 +361,117 @@ class Planner:
             allowed_pick = frozenset((link, material.name) for link in self.tool_links)
             for T_grasp in options:
                 object_in_tool = invert_transform(T_grasp) @ material.object2world
-                T_install = target.object2world @ invert_transform(material.object2world) @ T_grasp
                 if place is not None:
                     place.close()
                 place = build_world(self.model, self.base2world, self.scene, site, held=material,
                                     object_in_tool=object_in_tool, tool_frame=self.tool, clearance=carry)
-                held = place.checker
-                allowed_leave = frozenset((material.name, b) for b in held.held_contacts(material.object2world))
-                allowed_install = frozenset((material.name, b) for b in held.held_contacts(target.object2world))
-                back_grasp = -pc.approach_distance * d
-                if held.held_contacts(shifted(material.object2world, back_grasp)):
-                    back_grasp = back_grasp + pc.approach_lift * UP
-                back_place = pc.approach_distance * n
-                if held.held_contacts(shifted(target.object2world, back_place)):
-                    back_place = back_place + pc.approach_lift * UP
-                T_pre_grasp = shifted(T_grasp, -pc.approach_distance * d)
-                T_leave = shifted(T_grasp, back_grasp)
-                T_pre_place = shifted(T_install, back_place)
-
-                grasps, best = self.ik_solutions(pick.checker.robot, T_grasp, q_now, rng)
-                if not grasps:
-                    failures.append((0, f"no IK solution for the grasp within the joint limits ({pc.ik_seeds} "
-                                        f"seeds; closest {best[0] * 1000:.0f} mm / {np.degrees(best[1]):.1f} deg)"))
-                installs: Optional[list] = None
-                install_lines: dict[int, tuple] = {}
-                for q_g in grasps:
-                    if not pick.checker.is_free(q_g, allowed_pick):
-                        failures.append((1, f"the gripper at the grasp collides: "
-                                            f"{self._describe_free(pick, q_g, allowed_pick)}"))
-                        continue
-                    back, msg = self._line(pick, q_g, T_grasp, T_pre_grasp, allowed_pick)
-                    if back is None:
-                        failures.append((2, f"the approach to the grasp is {msg}"))
-                        continue
-                    if not pick.checker.is_free(back[-1]):
-                        failures.append((3, f"the pre-grasp pose collides: {self._describe_free(pick, back[-1])}"))
-                        continue
-                    leave, msg = self._line(place, q_g, T_grasp, T_leave, allowed_leave)
-                    if leave is None:
-                        failures.append((4, f"lifting the element off its support is {msg}"))
-                        continue
-                    if not held.is_free(leave[-1]):
-                        failures.append((5, f"backed off with the element, it collides: "
-                                            f"{self._describe_free(place, leave[-1])}"))
-                        continue
-                    if installs is None:
-                        installs, best = self.ik_solutions(place.checker.robot, T_install, q_g, rng)
-                        if not installs:
-                            failures.append((6, f"no IK solution for the install pose within the joint limits "
-                                                f"({pc.ik_seeds} seeds; closest {best[0] * 1000:.0f} mm / "
-                                                f"{np.degrees(best[1]):.1f} deg)"))
-                    order = sorted(range(len(installs)),
-                                   key=lambda k: self.travel(q_g, installs[k]))
-                    for k in order:
-                        if k not in install_lines:
-                            install_lines[k] = self._install_line(place, installs[k], T_install, T_pre_place,
-                                                                  allowed_install)
-                        back_i, rank, msg = install_lines[k]
-                        if back_i is None:
-                            failures.append((rank, msg))
-                            continue
-                        return Contacts(q_g, back[::-1], leave, installs[k], back_i[::-1], T_grasp, T_install,
-                                        T_pre_place, object_in_tool, allowed_pick, allowed_leave, allowed_install,
-                                        carry)
+                g = self._grasp_option(place, target, material, T_grasp, object_in_tool)
+                found = self._contacts_with(pick, place, g, allowed_pick, carry, q_now, rng, failures)
+                if found is not None:
+                    return found
         finally:
             pick.close()
             if place is not None:
                 place.close()
+        raise self._contacts_error(name, target, material, carry, failures)
+
+    def _carry_clearance(self, material: SceneObject, T_grasp: np.ndarray) -> Clearance:
+        """How shapes are grown while the material is carried as the tool pose T_grasp (4, 4) holds it."""
+        pc = self.pc
+        object_in_tool = invert_transform(T_grasp) @ material.object2world
+        V, _ = material.mesh_local()
+        radius = float(np.max(np.linalg.norm(transform_points(object_in_tool, V), axis=1)))
+        return Clearance(*self._clearances(self.model, pc.collision_margin, pc.collision_check_sweep, self.tool,
+                                           radius))
+
+    def _grasp_option(self, place: OpWorld, target: SceneObject, material: SceneObject, T_grasp: np.ndarray,
+                      object_in_tool: np.ndarray) -> _GraspOption:
+        """The poses around grasp T_grasp and the contacts the element may make where it is lifted and set down."""
+        pc = self.pc
+        d = np.asarray(material.pick_direction, dtype=np.float64)
+        d = d / np.linalg.norm(d)
+        n = np.asarray(target.normal, dtype=np.float64)
+        n = n / np.linalg.norm(n)
+        T_install = target.object2world @ invert_transform(material.object2world) @ T_grasp
+        held = place.checker
+        allowed_leave = frozenset((material.name, b) for b in held.held_contacts(material.object2world))
+        allowed_install = frozenset((material.name, b) for b in held.held_contacts(target.object2world))
+        # an element still touching something once backed off straight would scrape along it: lift it clear too
+        back_grasp = -pc.approach_distance * d
+        if held.held_contacts(shifted(material.object2world, back_grasp)):
+            back_grasp = back_grasp + pc.approach_lift * UP
+        back_place = pc.approach_distance * n
+        if held.held_contacts(shifted(target.object2world, back_place)):
+            back_place = back_place + pc.approach_lift * UP
+        return _GraspOption(T_grasp, shifted(T_grasp, -pc.approach_distance * d), shifted(T_grasp, back_grasp),
+                            T_install, shifted(T_install, back_place), object_in_tool, allowed_leave,
+                            allowed_install)
+
+    def _contacts_with(self, pick: OpWorld, place: OpWorld, g: _GraspOption, allowed_pick: Pairs, carry: Clearance,
+                       q_now: np.ndarray, rng: np.random.Generator,
+                       failures: list[tuple[int, str]]) -> Optional[Contacts]:
+        """The first grasp and install configurations of grasp option g that work together, else None (with why
+        each attempt stopped added to failures)."""
+        pc = self.pc
+        grasps, best = self.ik_solutions(pick.checker.robot, g.T_grasp, q_now, rng)
+        if not grasps:
+            failures.append((0, f"no IK solution for the grasp within the joint limits ({pc.ik_seeds} "
+                                f"seeds; closest {best[0] * 1000:.0f} mm / {np.degrees(best[1]):.1f} deg)"))
+        installs: Optional[list] = None
+        install_lines: dict[int, tuple] = {}
+        for q_g in grasps:
+            back, leave, rank, msg = self._grasp_lines(pick, place, q_g, g, allowed_pick)
+            if back is None:
+                failures.append((rank, msg))
+                continue
+            if installs is None:
+                installs, best = self.ik_solutions(place.checker.robot, g.T_install, q_g, rng)
+                if not installs:
+                    failures.append((6, f"no IK solution for the install pose within the joint limits "
+                                        f"({pc.ik_seeds} seeds; closest {best[0] * 1000:.0f} mm / "
+                                        f"{np.degrees(best[1]):.1f} deg)"))
+            for k in sorted(range(len(installs)), key=lambda k: self.travel(q_g, installs[k])):
+                if k not in install_lines:
+                    install_lines[k] = self._install_line(place, installs[k], g.T_install, g.T_pre_place,
+                                                          g.allowed_install)
+                back_i, rank, msg = install_lines[k]
+                if back_i is None:
+                    failures.append((rank, msg))
+                    continue
+                return Contacts(q_g, back[::-1], leave, installs[k], back_i[::-1], g.T_grasp, g.T_install,
+                                g.T_pre_place, g.object_in_tool, allowed_pick, g.allowed_leave, g.allowed_install,
+                                carry)
+        return None
+
+    def _grasp_lines(self, pick: OpWorld, place: OpWorld, q_g: np.ndarray, g: _GraspOption,
+                     allowed: Pairs) -> tuple[Optional[np.ndarray], Optional[np.ndarray], int, str]:
+        """The checked lines grasp -> pre-grasp (empty-handed) and grasp -> backed off (with the element) from q_g:
+        (states, states, rank, '') or (None, None, how far it got, why)."""
+        if not pick.checker.is_free(q_g, allowed):
+            return None, None, 1, f"the gripper at the grasp collides: {self._describe_free(pick, q_g, allowed)}"
+        back, msg = self._line(pick, q_g, g.T_grasp, g.T_pre_grasp, allowed)
+        if back is None:
+            return None, None, 2, f"the approach to the grasp is {msg}"
+        if not pick.checker.is_free(back[-1]):
+            return None, None, 3, f"the pre-grasp pose collides: {self._describe_free(pick, back[-1])}"
+        leave, msg = self._line(place, q_g, g.T_grasp, g.T_leave, g.allowed_leave)
+        if leave is None:
+            return None, None, 4, f"lifting the element off its support is {msg}"
+        if not place.checker.is_free(leave[-1]):
+            return None, None, 5, f"backed off with the element, it collides: {self._describe_free(place, leave[-1])}"
+        return back, leave, 10, ""
+
+    def _contacts_error(self, name: str, target: SceneObject, material: SceneObject, carry: Clearance,
+                        failures: list[tuple[int, str]]) -> ViewselError:
+        """Why no grasp worked: the attempt that got farthest, with a hint where the arm folds into itself."""
         reason = max(failures, key=lambda f: f[0])[1] if failures else "no grasp pose"
         # the robot's body is named "robot" in these worlds (build_world)
         folded = "robot/" in reason and ("and robot/" in reason or f" and {material.name} " in reason
                                          or f"{material.name} and robot/" in reason)
         hint = ("; the arm folds into itself or the element: it stands too close to the robot, move it (or the "
                 "base) farther away") if folded else ""
-        raise ViewselError(f"op {name}: cannot pick material '{material.name}' and install it at target "
-                           f"'{target.name}': {reason} (clearance {carry.pad * 100:.1f} cm){hint}")
+        return ViewselError(f"op {name}: cannot pick material '{material.name}' and install it at target "
+                            f"'{target.name}': {reason} (clearance {carry.pad * 100:.1f} cm){hint}")
 
     def _install_line(self, ow: OpWorld, q_i: np.ndarray, T_install: np.ndarray, T_pre_place: np.ndarray,
                       allowed: Pairs) -> tuple[Optional[np.ndarray], int, str]:
@@ -574,6 +616,136 @@ class _OpProgress:
         self.progress.update(self.tasks[name], description=f"plan {name}: {text}", completed=1 if done else 0)
 
 
+@dataclass
+class _Planned:
+    """One planned op, ready to write."""
+
+    q: np.ndarray
+    """(K, J) joint states (radians, metres for prismatic joints)."""
+    segments: list[dict]
+    """op.json's segment records."""
+    checks: int
+    """Collision checks of the free motion."""
+    ik_s: float
+    plan_s: float
+
+    def stats(self, name: str, clearance: float) -> dict:
+        """The op's record in plan.manifest.json (clearance in metres)."""
+        return {"op": name, "K": int(len(self.q)), "ik_s": round(self.ik_s, 3), "plan_s": round(self.plan_s, 3),
+                "checks": int(self.checks), "clearance": round(clearance, 4)}
+
+
+class _OpWriter:
+    """Writes the op folders of a run (op.json, trajectory.npz, the op's M(E)) and keeps the list of files written."""
+
+    def __init__(self, planner: Planner, scene: Scene, bim_grid: Grid, cfg: RunConfig, ops_dir: Path):
+        self.planner, self.scene, self.bim_grid, self.ops_dir = planner, scene, bim_grid, ops_dir
+        self.spacing = cfg.extract_bim.sample_spacing
+        self.camera = {"fov_h": cfg.camera.fov_h, "fov_v": cfg.camera.fov_v, "near": cfg.camera.near,
+                       "far": cfg.camera.far}
+        self.written: list[Path] = []
+
+    def write(self, name: str, kind: str, target: SceneObject, material: SceneObject, planned: _Planned, site: Site,
+              object_in_tool: Optional[np.ndarray] = None, points: Optional[np.ndarray] = None) -> None:
+        """Write op ``name``; site is the site the op starts from, points (P, 3) the target points of a place."""
+        planner, q = self.planner, planned.q
+        model = planner.model
+        grid = site.grid(self.scene, self.bim_grid, self.spacing)
+        arrays = trajectory_arrays(model, planner.base2world, planner.tool, q, material, kind == "place",
+                                   object_in_tool, points)
+        op = {"kind": kind, "target": target.name, "material": material.name, "order": int(target.order),
+              "K": int(len(q)), "L": int(len(arrays["box_names"])), "camera": self.camera,
+              "files": {"trajectory": "trajectory.npz", "env_ogm": GRID_FILE},
+              "robot": {"urdf": model.urdf_path.name, "tool_frame": planner.tool},
+              "segments": planned.segments}
+        out = self.ops_dir / name
+        with StagedOutputs(out) as st:
+            write_json(st / "op.json", "op", op)
+            write_npz(st / "trajectory.npz", "trajectory", **arrays)
+            save_grid(st / GRID_FILE, grid)
+        self.written.extend(out / f for f in ("op.json", "trajectory.npz", GRID_FILE))
+
+
+def _plan_pick(planner: Planner, name: str, target: SceneObject, material: SceneObject, site: Site,
+               q_now: np.ndarray, last: Optional[tuple[SceneObject, Contacts]], rng: np.random.Generator,
+               prog: _OpProgress) -> tuple[_Planned, Contacts]:
+    """The pick: back off the last install (if any), free motion to the pre-grasp, approach to the grasp; with
+    the contacts its place goes on from."""
+    prog.update(name, "IK ...")
+    t_ik = time.perf_counter()
+    pick = build_world(planner.model, planner.base2world, planner.scene, site, clearance=planner.clear_pick)
+    try:
+        segments: list[Segment] = []
+        q_free = q_now
+        if last is not None:
+            prev_target, prev = last
+            # the gripper has just let go of the previous element: it may touch it while it backs off
+            allowed = frozenset((link, prev_target.name) for link in planner.tool_links)
+            planner.start_check(name, pick, q_now, allowed)
+            back, msg = planner._line(pick, q_now, prev.T_install, prev.T_pre_place, allowed)
+            if back is None:
+                raise ViewselError(f"op {name}: backing off target '{prev_target.name}' {msg}")
+            segments.append(Segment("retreat", back, allowed))
+            q_free = back[-1]
+        else:
+            planner.start_check(name, pick, q_now, frozenset())
+        c = planner.contacts(name, target, material, site, q_free, rng)
+        ik_s = time.perf_counter() - t_ik
+        prog.update(name, f"IK {ik_s:.2f} s, planning ...")
+        t_plan = time.perf_counter()
+        free, checks = planner.free_motion(name, pick, q_free, c.approach_pick[0], rng)
+        segments += [Segment("free", free, frozenset()), Segment("approach", c.approach_pick, c.allowed_pick)]
+    finally:
+        pick.close()
+    q, segs = _concat(segments)
+    return _Planned(q, segs, checks, ik_s, time.perf_counter() - t_plan), c
+
+
+def _plan_place(planner: Planner, name: str, material: SceneObject, site: Site, c: Contacts,
+                rng: np.random.Generator, prog: _OpProgress) -> _Planned:
+    """The place: lift the element off its rack, free motion to the pre-place, approach to the install pose."""
+    prog.update(name, "planning ...")
+    t_plan = time.perf_counter()
+    place = build_world(planner.model, planner.base2world, planner.scene, site, held=material,
+                        object_in_tool=c.object_in_tool, tool_frame=planner.tool, clearance=c.carry)
+    try:
+        free, checks = planner.free_motion(name, place, c.retreat_place[-1], c.approach_place[0], rng)
+    finally:
+        place.close()
+    segments = [Segment("retreat", c.retreat_place, c.allowed_leave), Segment("free", free, frozenset()),
+                Segment("approach", c.approach_place, c.allowed_install)]
+    q, segs = _concat(segments)
+    return _Planned(q, segs, checks, 0.0, time.perf_counter() - t_plan)
+
+
+def _plan_target(planner: Planner, writer: _OpWriter, prog: _OpProgress, seed: int, i: int, target: SceneObject,
+                 site: Site, q_now: np.ndarray,
+                 last: Optional[tuple[SceneObject, Contacts]]) -> tuple[Site, np.ndarray, Contacts, list[dict]]:
+    """Plan and write target i's pick and place from the site before them and the robot's state q_now (J,);
+    returns (the site after them, the robot's state (J,) at the install, their contacts, their records for
+    plan.manifest.json)."""
+    pick_name = op_name(2 * i + 1, "pick", target.name)
+    place_name = op_name(2 * i + 2, "place", target.name)
+    material = nearest_material(target, site.remaining)
+    if material is None:
+        raise ViewselError(f"op {pick_name}: no material of type '{target.type}' left for target "
+                           f"'{target.name}'; add one to the BIM's Materials layer")
+    rng_pick = rng_for(seed, STAGE, pick_name)
+    rng_place = rng_for(seed, STAGE, place_name)
+
+    pick, c = _plan_pick(planner, pick_name, target, material, site, q_now, last, rng_pick, prog)
+    writer.write(pick_name, "pick", target, material, pick, site)
+    prog.update(pick_name, f"IK {pick.ik_s:.2f} s, planning {pick.plan_s:.2f} s, {len(pick.q)} states", done=True)
+    site = site.after("pick", target, material)
+
+    place = _plan_place(planner, place_name, material, site, c, rng_place, prog)
+    points = sample_points_on_mesh(*material.mesh_local(), planner.pc.object_points, rng_place)
+    writer.write(place_name, "place", target, material, place, site, c.object_in_tool, points)
+    prog.update(place_name, f"planning {place.plan_s:.2f} s, {len(place.q)} states", done=True)
+    stats = [pick.stats(pick_name, planner.clear_pick.pad), place.stats(place_name, c.carry.pad)]
+    return site.after("place", target, material), place.q[-1], c, stats
+
+
 def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     """Plan every op of the run: ``ops/NN_kind_target/{op.json, trajectory.npz, env_ogm.npz}`` and ops/plan.manifest.json."""
     t0 = time.perf_counter()
@@ -585,105 +757,21 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
                            "BIM's Targets layer")
     bim_grid = scene.env_grid()
     planner = Planner(cfg, scene)
-    model, pc = planner.model, cfg.plan
     ops_dir = run_dir / "ops"
+    writer = _OpWriter(planner, scene, bim_grid, cfg, ops_dir)
     site = Site.initial(scene)
     planner.base_check(site)
     q_now = planner.home.copy()
     last: Optional[tuple[SceneObject, Contacts]] = None
-    written: list[Path] = []
     stats: list[dict] = []
-    camera = {"fov_h": cfg.camera.fov_h, "fov_v": cfg.camera.fov_v, "near": cfg.camera.near, "far": cfg.camera.far}
-    spacing = cfg.extract_bim.sample_spacing
-
-    def write_op(name: str, kind: str, target: SceneObject, material: SceneObject, q: np.ndarray,
-                 segs: list[dict], grid: Grid, object_in_tool, points) -> Path:
-        arrays = trajectory_arrays(model, planner.base2world, planner.tool, q, material, kind == "place",
-                                   object_in_tool, points)
-        op = {"kind": kind, "target": target.name, "material": material.name, "order": int(target.order),
-              "K": int(len(q)), "L": int(len(arrays["box_names"])), "camera": camera,
-              "files": {"trajectory": "trajectory.npz", "env_ogm": GRID_FILE},
-              "robot": {"urdf": model.urdf_path.name, "tool_frame": planner.tool},
-              "segments": segs}
-        out = ops_dir / name
-        with StagedOutputs(out) as st:
-            write_json(st / "op.json", "op", op)
-            write_npz(st / "trajectory.npz", "trajectory", **arrays)
-            save_grid(st / GRID_FILE, grid)
-        written.extend(out / f for f in ("op.json", "trajectory.npz", GRID_FILE))
-        return out
-
     with _OpProgress(console) as prog:
         for i, target in enumerate(targets):
-            pick_name = op_name(2 * i + 1, "pick", target.name)
-            place_name = op_name(2 * i + 2, "place", target.name)
-            material = nearest_material(target, site.remaining)
-            if material is None:
-                raise ViewselError(f"op {pick_name}: no material of type '{target.type}' left for target "
-                                   f"'{target.name}'; add one to the BIM's Materials layer")
-            rng_pick = rng_for(cfg.seed, STAGE, pick_name)
-            rng_place = rng_for(cfg.seed, STAGE, place_name)
-
-            # ---- pick
-            prog.update(pick_name, "IK ...")
-            t_ik = time.perf_counter()
-            pick = build_world(model, planner.base2world, scene, site, clearance=planner.clear_pick)
-            try:
-                segments: list[Segment] = []
-                q_free = q_now
-                if last is not None:
-                    prev_target, prev = last
-                    allowed = frozenset((link, prev_target.name) for link in planner.tool_links)
-                    planner.start_check(pick_name, pick, q_now, allowed)
-                    back, msg = planner._line(pick, q_now, prev.T_install, prev.T_pre_place, allowed)
-                    if back is None:
-                        raise ViewselError(f"op {pick_name}: backing off target '{prev_target.name}' {msg}")
-                    segments.append(Segment("retreat", back, allowed))
-                    q_free = back[-1]
-                else:
-                    planner.start_check(pick_name, pick, q_now, frozenset())
-                c = planner.contacts(pick_name, target, material, site, q_free, rng_pick)
-                ik_s = time.perf_counter() - t_ik
-                prog.update(pick_name, f"IK {ik_s:.2f} s, planning ...")
-                t_plan = time.perf_counter()
-                free, checks = planner.free_motion(pick_name, pick, q_free, c.approach_pick[0], rng_pick)
-                segments += [Segment("free", free, frozenset()), Segment("approach", c.approach_pick, c.allowed_pick)]
-            finally:
-                pick.close()
-            q, segs = _concat(segments)
-            plan_s = time.perf_counter() - t_plan
-            grid = site.grid(scene, bim_grid, spacing)
-            write_op(pick_name, "pick", target, material, q, segs, grid, None, None)
-            stats.append({"op": pick_name, "K": int(len(q)), "ik_s": round(ik_s, 3), "plan_s": round(plan_s, 3),
-                          "checks": int(checks), "clearance": round(planner.clear_pick.pad, 4)})
-            prog.update(pick_name, f"IK {ik_s:.2f} s, planning {plan_s:.2f} s, {len(q)} states", done=True)
-            site = site.after("pick", target, material)
-
-            # ---- place
-            prog.update(place_name, "planning ...")
-            t_plan = time.perf_counter()
-            place = build_world(model, planner.base2world, scene, site, held=material,
-                                object_in_tool=c.object_in_tool, tool_frame=planner.tool, clearance=c.carry)
-            try:
-                free, checks = planner.free_motion(place_name, place, c.retreat_place[-1], c.approach_place[0],
-                                                   rng_place)
-            finally:
-                place.close()
-            segments = [Segment("retreat", c.retreat_place, c.allowed_leave), Segment("free", free, frozenset()),
-                        Segment("approach", c.approach_place, c.allowed_install)]
-            q, segs = _concat(segments)
-            plan_s = time.perf_counter() - t_plan
-            points = sample_points_on_mesh(*material.mesh_local(), pc.object_points, rng_place)
-            grid = site.grid(scene, bim_grid, spacing)
-            write_op(place_name, "place", target, material, q, segs, grid, c.object_in_tool, points)
-            stats.append({"op": place_name, "K": int(len(q)), "ik_s": 0.0, "plan_s": round(plan_s, 3),
-                          "checks": int(checks), "clearance": round(c.carry.pad, 4)})
-            prog.update(place_name, f"planning {plan_s:.2f} s, {len(q)} states", done=True)
-            site = site.after("place", target, material)
-            q_now = q[-1]
+            site, q_now, c, target_stats = _plan_target(planner, writer, prog, cfg.seed, i, target, site, q_now,
+                                                        last)
+            stats += target_stats
             last = (target, c)
 
-    produced = {p.parent.name for p in written}
+    produced = {p.parent.name for p in writer.written}
     for old in op_dirs(run_dir):
         if old.name not in produced:
             shutil.rmtree(old)
@@ -691,9 +779,8 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     bim = run_dir / "bim"
     meshes = sorted({bim / o.mesh for o in scene.objects})
     write_manifest(ops_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE),
-                   [bim / SCENE_FILE, bim / GRID_FILE, *meshes, model.urdf_path], written, wall,
+                   [bim / SCENE_FILE, bim / GRID_FILE, *meshes, planner.model.urdf_path], writer.written, wall,
                    extra={"ops": stats})
     ks = ", ".join(str(s["K"]) for s in stats)
     return (f"plan: {len(stats)} ops for {len(targets)} target(s) -> {ops_dir} (K = {ks}; "
             f"{wall:.1f} s)")
-

@@ -23,13 +23,13 @@ from typing import Optional
 
 import numpy as np
 
-from .artifacts import (StagedOutputs, op_dirs, read_json, read_npz, require_op_dir, run_dir_of_op, write_json,
-                        write_manifest)
-from .bim.scene import Scene, load_scene
+from .artifacts import StagedOutputs, write_manifest
+from .bim.scene import Scene
 from .config import RunConfig
 from .errors import ViewselError
 from .navigation import NavGrid, PathTable, assign, box_footprints, build_nav_grid, shortest_paths
-from .ogm import load_grid
+from .records import Assignment, Op, camera_entries
+from .selection.bits import union_fraction
 
 STAGE = "allocate"
 
@@ -50,7 +50,7 @@ def floor_of_scene(scene: Scene):
     """(floor polygons as one shapely geometry or None, floor height in metres) of a scene.
 
     The floor height is the highest vertex of the floor-role meshes (their top
-    face), 0 where the scene has no floor object (DESIGN §3).
+    face), 0 where the scene has no floor object (docs/formats.md, conventions).
     """
     import shapely
 
@@ -59,25 +59,17 @@ def floor_of_scene(scene: Scene):
     return floor, scene.floor_height
 
 
-def _previous_op(op_dir: Path) -> Optional[Path]:
-    ops = op_dirs(run_dir_of_op(op_dir))
-    names = [p.name for p in ops]
-    if op_dir.name not in names:
-        return None
-    i = names.index(op_dir.name)
-    return ops[i - 1] if i > 0 else None
-
-
-def current_robots(op_dir: Path, cfg: RunConfig) -> tuple[list[Robot], Optional[Path]]:
+def current_robots(op: Op, cfg: RunConfig) -> tuple[list[Robot], Optional[Path]]:
     """Where the supervising robots stand before this op, and the assignment.json that says so (None: the config)."""
     fleet = cfg.robots.supervising.fleet
-    prev = _previous_op(op_dir)
+    prev = op.previous
     if prev is None:
         return [Robot(r.id, float(r.start[0]), float(r.start[1]), math.radians(r.yaw_deg)) for r in fleet], None
-    path = prev / "assignment.json"
-    data = read_json(path, "assignment", required=("assignments",),
-                     hint=f"the previous op leaves the robots there; run `viewsel allocate {prev}` first")
-    by_id = {a["robot"]: a for a in data["assignments"]}
+    path = prev.path("assignment.json")
+    if not path.exists():
+        raise ViewselError(f"{path}: assignment file not found; the previous op leaves the robots there; run "
+                           f"`viewsel allocate {prev.dir}` first")
+    by_id = {a["robot"]: a for a in prev.assignment.assignments}
     ids = [r.id for r in fleet]
     if sorted(by_id) != sorted(ids):
         raise ViewselError(f"{path}: robots {sorted(by_id)} differ from robots.supervising.fleet {ids}; "
@@ -91,33 +83,30 @@ def current_robots(op_dir: Path, cfg: RunConfig) -> tuple[list[Robot], Optional[
 
 @dataclass
 class Viewpoints:
-    """The cameras of one Pareto solution, as allocate needs them."""
+    """The cameras of one Pareto solution and their metrics, as allocate needs them."""
 
     solution: Optional[int]
     cameras: list
     """each: dict with base [x, y, yaw], arm, cam2world, candidate, d_envelope and (place) d_object"""
-    coverage: Optional[float] = None
-    distance: Optional[float] = None
+    metrics: dict
+    """coverage, distance and, for a place, avg_visibility, visibility_per_state, target_coverage"""
 
 
-def _solution_viewpoints(op_dir: Path, pareto: dict, j: int, cache: dict) -> Viewpoints:
-    """The cameras of pareto.json's solution j, from candidates.npz and poses.npz."""
-    if "cand" not in cache:
-        cache["cand"] = read_npz(op_dir / "candidates.npz", "candidates",
-                                 required=("pose_index", "cam2world", "d_envelope"))
-        cache["poses"] = read_npz(op_dir / "poses.npz", "poses", required=("base", "arm"))
-    cand, poses = cache["cand"], cache["poses"]
-    sol = pareto["solutions"][j]
-    cams = []
-    for c in sol["candidates"]:
-        c = int(c)
-        pi = int(cand["pose_index"][c])
-        cam = {"candidate": c, "cam2world": cand["cam2world"][c].tolist(), "base": poses["base"][pi].tolist(),
-               "arm": poses["arm"][pi].tolist(), "d_envelope": float(cand["d_envelope"][c])}
-        if "d_object" in cand:
-            cam["d_object"] = float(cand["d_object"][c])
-        cams.append(cam)
-    return Viewpoints(solution=j, cameras=cams, coverage=sol.get("coverage"), distance=sol.get("distance"))
+def _solution_viewpoints(op: Op, j: int) -> Viewpoints:
+    """The cameras of pareto.json's solution j (candidates.npz, poses.npz) and their metrics (pareto.json, and
+    for a place visibility.npz and the target masks)."""
+    combo = op.pareto.combos[j]
+    sol = op.pareto["solutions"][j]
+    cand = op.candidates
+    metrics: dict = {"coverage": sol.get("coverage"), "distance": sol.get("distance")}
+    if cand.has_target:
+        vis = op.visibility
+        metrics["avg_visibility"] = float(vis.solution_avg_visibility[j])
+        metrics["visibility_per_state"] = vis.solution_vis_per_state[j].tolist()
+        metrics["target_coverage"] = union_fraction(cand.target_mask, combo, 8 * int(op.info["K"]))
+    else:
+        metrics["avg_visibility"] = None
+    return Viewpoints(solution=j, cameras=camera_entries(cand, op.poses, combo), metrics=metrics)
 
 
 # --------------------------------------------------------------------------- the stage
@@ -188,28 +177,23 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
     plt.close(fig)
 
 
-def _op_nav_grid(op_dir: Path, cfg: RunConfig) -> tuple[NavGrid, object, float, list[Path]]:
+def _op_nav_grid(op: Op, cfg: RunConfig) -> tuple[NavGrid, object, float, list[Path]]:
     """The op's inflated 2D grid: (grid, floor geometry or None, floor height in metres, the files it read)."""
     acfg = cfg.allocate
-    run_dir = run_dir_of_op(op_dir)
-    floor, floor_z = floor_of_scene(load_scene(run_dir))
-    read = [run_dir / "bim" / "scene.json"]
-    grid = load_grid(op_dir / "env_ogm.npz")
+    floor, floor_z = floor_of_scene(op.scene)
+    read = [op.scene_path]
     obstacles = []
-    traj_path = op_dir / "trajectory.npz"
-    if acfg.block_construction_robot and traj_path.exists():
-        traj = read_npz(traj_path, "trajectory", required=("box_center", "box_rotation", "box_extent"))
-        if len(traj["box_center"]):
-            lo, hi = acfg.height_band
-            obstacles = box_footprints(traj["box_center"][0], traj["box_rotation"][0], traj["box_extent"],
-                                       floor_z + lo, floor_z + hi)
-        read.append(traj_path)
-    nav = build_nav_grid(grid, floor, floor_z, acfg.height_band, cfg.robots.supervising.footprint_radius, obstacles)
+    if acfg.block_construction_robot and op.path("trajectory.npz").exists():
+        tr = op.trajectory
+        lo, hi = acfg.height_band
+        obstacles = box_footprints(tr.box_center[0], tr.box_rotation[0], tr.box_extent, floor_z + lo, floor_z + hi)
+        read.append(op.path("trajectory.npz"))
+    nav = build_nav_grid(op.grid, floor, floor_z, acfg.height_band, cfg.robots.supervising.footprint_radius,
+                         obstacles)
     return nav, floor, floor_z, read
 
 
-def _reachable_solution(op_dir: Path, cfg: RunConfig, nav: NavGrid, robots: list[Robot], selection: dict,
-                        first: Viewpoints) -> tuple[Viewpoints, PathTable, list[tuple[int, int]], Optional[str],
+def _reachable_solution(op: Op, cfg: RunConfig, nav: NavGrid, robots: list[Robot], first: Viewpoints) -> tuple[Viewpoints, PathTable, list[tuple[int, int]], Optional[str],
                                                     list[Path]]:
     """The selected solution, or (``allocate.fallback_to_next_solution``) the next-ranked one every viewpoint of
     which gets its own robot: (its viewpoints, their paths, (robot, viewpoint) pairs, why the selection could not
@@ -217,10 +201,8 @@ def _reachable_solution(op_dir: Path, cfg: RunConfig, nav: NavGrid, robots: list
     acfg = cfg.allocate
     starts = np.array([[r.x, r.y] for r in robots], dtype=np.float64)
     chosen = first.solution
-    ranking = [int(j) for j in selection.get("ranking") or []]
+    ranking = op.selection.ranking
     later = ranking[ranking.index(chosen) + 1:] if chosen in ranking else [j for j in ranking if j != chosen]
-    cache: dict = {}
-    pareto = None
     read: list[Path] = []
     vp = first
     first_reason = None
@@ -236,18 +218,19 @@ def _reachable_solution(op_dir: Path, cfg: RunConfig, nav: NavGrid, robots: list
         if first_reason is None:
             first_reason = reason
         if not acfg.fallback_to_next_solution:
-            raise ViewselError(f"{op_dir.name}: {reason}; set allocate.fallback_to_next_solution: true to use the "
+            raise ViewselError(f"{op.name}: {reason}; set allocate.fallback_to_next_solution: true to use the "
                                f"next-ranked Pareto solution, or move the robots' starts (robots.supervising.fleet)")
-        if pareto is None and later:
-            pareto = read_json(op_dir / "pareto.json", "pareto", required=("solutions",))
-            read += [op_dir / "pareto.json", op_dir / "candidates.npz", op_dir / "poses.npz"]
+        if not read and later:
+            read += [op.path(f) for f in ("pareto.json", "candidates.npz", "poses.npz")]
+            if op.candidates.has_target:
+                read.append(op.path("visibility.npz"))
         vp = None
         while later and vp is None:
-            nxt = _solution_viewpoints(op_dir, pareto, later.pop(0), cache)
+            nxt = _solution_viewpoints(op, later.pop(0))
             vp = nxt if len(nxt.cameras) <= len(robots) else None
         if vp is None:
             why = "selection.json has no ranking" if not ranking else f"tried {tried} ranked Pareto solution(s)"
-            raise ViewselError(f"{op_dir.name}: {first_reason}, and no other Pareto solution can be reached ({why}); "
+            raise ViewselError(f"{op.name}: {first_reason}, and no other Pareto solution can be reached ({why}); "
                                f"free the way or move the robots' starts (robots.supervising.fleet)")
 
 
@@ -270,25 +253,23 @@ def _moves(robots: list[Robot], vp: Viewpoints, table: PathTable, pairs: list[tu
 
 def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
     """Compute an op's assignment: (assignment.json content, details: nav grid, floor, robots, inputs, note)."""
-    op_dir = require_op_dir(Path(op_dir))
+    op = Op(op_dir)
     acfg = cfg.allocate
-    sel_path = op_dir / "selection.json"
-    selection = read_json(sel_path, "selection", required=("cameras",), hint=f"run `viewsel visibility {op_dir}` first")
-    robots, prev_path = current_robots(op_dir, cfg)
-    inputs = [sel_path, op_dir / "env_ogm.npz"]
+    selection = op.selection
+    robots, prev_path = current_robots(op, cfg)
+    inputs = [op.path("selection.json"), op.path("env_ogm.npz")]
     if prev_path is not None:
         inputs.append(prev_path)
-    nav, floor, floor_z, read = _op_nav_grid(op_dir, cfg)
+    nav, floor, floor_z, read = _op_nav_grid(op, cfg)
     inputs += read
 
-    chosen = selection.get("solution")
-    first = Viewpoints(solution=chosen, cameras=list(selection["cameras"]),
-                       coverage=(selection.get("metrics") or {}).get("coverage"),
-                       distance=(selection.get("metrics") or {}).get("distance"))
+    chosen = selection["solution"]
+    first = Viewpoints(solution=chosen, cameras=list(selection.cameras), metrics=dict(selection["metrics"]))
     if len(first.cameras) > len(robots):
-        raise ViewselError(f"{sel_path}: {len(first.cameras)} viewpoints but only {len(robots)} supervising robots in "
-                           f"robots.supervising.fleet; add robots or re-run optimize with this config")
-    vp, table, pairs, first_reason, read = _reachable_solution(op_dir, cfg, nav, robots, selection, first)
+        raise ViewselError(f"{op.path('selection.json')}: {len(first.cameras)} viewpoints but only {len(robots)} "
+                           "supervising robots in robots.supervising.fleet; add robots or re-run optimize with this "
+                           "config")
+    vp, table, pairs, first_reason, read = _reachable_solution(op, cfg, nav, robots, first)
     inputs += read
 
     entries = _moves(robots, vp, table, pairs)
@@ -305,22 +286,21 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
         "grid": {"cell": nav.cell, "origin": nav.origin.tolist(), "shape": list(nav.shape), "floor_z": floor_z,
                  "height_band": list(acfg.height_band), "footprint_radius": cfg.robots.supervising.footprint_radius,
                  "connectivity": acfg.connectivity},
+        "metrics": vp.metrics,
     }
-    if fell_back:
-        out["metrics"] = {"coverage": vp.coverage, "distance": vp.distance}
     details = {"nav": nav, "floor": floor, "robots": robots, "inputs": inputs, "fell_back": fell_back,
                "reason": first_reason}
     return out, details
 
 
-def run(op_dir: Path, cfg: RunConfig) -> str:
+def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     """`viewsel allocate OP_DIR`: write assignment.json (and allocation.png) and allocate.manifest.json."""
     t0 = time.perf_counter()
     op_dir = Path(op_dir)
     out, det = allocate_op(op_dir, cfg)
     outputs = ["assignment.json"] + (["allocation.png"] if cfg.allocate.picture else [])
     with StagedOutputs(op_dir) as st:
-        write_json(st / "assignment.json", "assignment", out)
+        Assignment(out, st / "assignment.json").save(st / "assignment.json")
         if cfg.allocate.picture:
             note = f", fallback to solution {out['solution']}" if det["fell_back"] else ""
             _draw(st / "allocation.png", det["nav"], det["floor"], det["robots"], out["assignments"],

@@ -37,7 +37,7 @@ SCHEMA_VERSIONS: dict[str, int] = {
     "pareto": 1,
     "selection": 1,
     "visibility": 1,
-    "assignment": 1,
+    "assignment": 2,
     "simulation": 1,
     "summary": 1,
     "manifest": 1,

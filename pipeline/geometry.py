@@ -206,7 +206,7 @@ def aabb_of_points(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def in_view(points: np.ndarray, cam2world: np.ndarray, fov_h: float, fov_v: float, near: float, far: float) -> np.ndarray:
-    """Which points lie in the view frustum of each camera.
+    """Which points lie in the view frustum of each camera (the view of §4.1.1 that Eq. 2 tests).
 
     points : (P, 3) world points; cam2world : (4, 4) or (M, 4, 4) camera poses (OpenCV frame);
     fov_h, fov_v : full horizontal / vertical FOV, radians; near, far : metres along +z.

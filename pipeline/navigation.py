@@ -11,7 +11,7 @@ import numpy as np
 from .geometry import obb_corners
 from .ogm import Grid, band_occupancy
 
-# Box edges as pairs of corner indices: DESIGN §4's corner order numbers a corner 4 sx + 2 sy + sz (bits).
+# Box edges as pairs of corner indices: the corner order of docs/formats.md numbers a corner 4 sx + 2 sy + sz (bits).
 _BOX_EDGES = np.array([(i, i ^ b) for i in range(8) for b in (1, 2, 4) if i < i ^ b])
 
 

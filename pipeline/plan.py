@@ -25,7 +25,7 @@ of the flat gripper about the picking direction; the first that works).
 The element keeps its pose in the gripper, so the install pose of the tool is
 target2world @ inv(material2world) @ grasp2world.
 
-trajectory.npz (DESIGN §4): for a place the held element is the last box and
+trajectory.npz (docs/formats.md): for a place the held element is the last box and
 object2world follows the tool; for a pick nothing is held (object_index -1,
 object_points_local (0, 3)) and object2world is the material's stored pose at
 every state. op.json adds ``robot`` (URDF, tool frame) and ``segments``.
@@ -49,12 +49,13 @@ from typing import Optional
 import numpy as np
 
 from . import motion
-from .artifacts import StagedOutputs, op_dirs, rng_for, write_json, write_manifest, write_npz
+from .artifacts import StagedOutputs, op_dirs, rng_for, write_manifest
 from .bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, load_scene
 from .config import RunConfig
 from .errors import ViewselError
 from .geometry import invert_transform, make_transform, rot_z, transform_points
 from .ogm import Grid, save_grid
+from .records import OpInfo, Trajectory
 from .site import Site
 
 STAGE = "plan"
@@ -556,7 +557,7 @@ def sample_points_on_mesh(V: np.ndarray, F: np.ndarray, n: int, rng: np.random.G
 
 def trajectory_arrays(model, base2world: np.ndarray, tool: str, q: np.ndarray, material: SceneObject,
                       held: bool, object_in_tool: Optional[np.ndarray], points: np.ndarray) -> dict:
-    """trajectory.npz's arrays (DESIGN §4); the held element is the last box during a place."""
+    """trajectory.npz's arrays (docs/formats.md), in the order of ``records.Trajectory``; the held element is the last box during a place."""
     t = motion.time_stamps(q, model.max_velocity)
     names, center, rotation, extent = model.collision_boxes(q, base2world)
     names = list(names)
@@ -660,8 +661,8 @@ class _OpWriter:
               "segments": planned.segments}
         out = self.ops_dir / name
         with StagedOutputs(out) as st:
-            write_json(st / "op.json", "op", op)
-            write_npz(st / "trajectory.npz", "trajectory", **arrays)
+            OpInfo(op, st / "op.json").save(st / "op.json")
+            Trajectory(**arrays).save(st / "trajectory.npz")
             save_grid(st / GRID_FILE, grid)
         self.written.extend(out / f for f in ("op.json", "trajectory.npz", GRID_FILE))
 

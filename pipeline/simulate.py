@@ -1,4 +1,4 @@
-"""Stage `simulate` (paper §5, DESIGN §2.8): replay an op in PyBullet and render what the selected cameras see.
+"""Stage `simulate` (paper §5): replay an op in PyBullet and render what the selected cameras see.
 
 The site is rebuilt as it stands during the op (as-built, the materials still
 on the rack, the elements installed by earlier ops at their targets), the
@@ -35,10 +35,10 @@ from typing import Optional
 import numpy as np
 
 from . import geometry
-from .artifacts import (StagedOutputs, atomic_write_bytes, read_json, read_npz, require_op_dir, run_dir_of_op,
-                        write_json, write_manifest, write_ply)
-from .bim.scene import Scene, load_scene
+from .artifacts import StagedOutputs, atomic_write_bytes, write_json, write_manifest, write_ply
+from .bim.scene import Scene
 from .config import RunConfig
+from .records import Assignment, Op, OpInfo, Trajectory
 from .site import Site, op_records, site_before
 
 STAGE = "simulate"
@@ -135,7 +135,7 @@ class _Renders:
     """per camera, (n, 3) uint8 colours of those points"""
 
 
-def _add_site(world, scene: Scene, site: Site, op: dict, traj: dict, held: bool) -> Optional[int]:
+def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, held: bool) -> Optional[int]:
     """The site's bodies as the op finds it, less the material in the gripper; returns the held element's body."""
     from .robots.pybullet_render import add_visual_mesh
 
@@ -151,18 +151,18 @@ def _add_site(world, scene: Scene, site: Site, op: dict, traj: dict, held: bool)
                         COLORS["installed"])
     if not held:
         return None
-    return add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(), traj["object2world"][0],
+    return add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(), traj.object2world[0],
                            COLORS["element"])
 
 
-def _add_robots(world, cfg: RunConfig, traj: dict, asg: dict, viewpoints: list[dict]):
+def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpoints: list[dict]):
     """The construction robot at its trajectory's base and the supervising robots where the assignment puts them
     (at their viewpoint, or left where they stand); returns the construction robot's handle."""
     from .robots import load_construction_robot, load_supervising_robot, planar_base2world
 
-    robot = world.add_robot(load_construction_robot(cfg), traj["base2world"], name="construction_robot")
+    robot = world.add_robot(load_construction_robot(cfg), traj.base2world, name="construction_robot")
     sup_model = load_supervising_robot(cfg)
-    for a in asg["assignments"]:
+    for a in asg.assignments:
         if a.get("camera") is not None:
             c = viewpoints[a["camera"]]
             x, y, yaw = c["base"]
@@ -175,7 +175,7 @@ def _add_robots(world, cfg: RunConfig, traj: dict, asg: dict, viewpoints: list[d
     return robot
 
 
-def _render_states(world, robot, element: Optional[int], traj: dict, states: np.ndarray, cameras: list[np.ndarray],
+def _render_states(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, cameras: list[np.ndarray],
                    cloud_pick: int, K, cfg: RunConfig, label: str, console) -> _Renders:
     """Step the construction robot (and the element) through the rendered states and render every camera there."""
     from rich.progress import Progress
@@ -184,17 +184,17 @@ def _render_states(world, robot, element: Optional[int], traj: dict, states: np.
 
     cam = cfg.camera
     held = element is not None
-    points_local = np.asarray(traj["object_points_local"], dtype=np.float64)
+    points_local = np.asarray(traj.object_points_local, dtype=np.float64)
     out = _Renders(frames={n: [] for n in range(len(cameras))}, files={},
                    visibility=np.zeros((len(states), max(len(points_local), 1), len(cameras)), dtype=bool),
                    cloud_points=[], cloud_colors=[])
     with Progress(transient=True, console=console) as progress:
         task = progress.add_task(label, total=len(states) * len(cameras))
         for s, i in enumerate(states):
-            robot.set_q(traj["q"][i])
+            robot.set_q(traj.q[i])
             if held:
-                world.set_body_pose(element, traj["object2world"][i])
-            pts_world = geometry.transform_points(traj["object2world"][i], points_local) if held else None
+                world.set_body_pose(element, traj.object2world[i])
+            pts_world = geometry.transform_points(traj.object2world[i], points_local) if held else None
             for n, T in enumerate(cameras):
                 r = render_view(world, T, K, cam.near, cam.far)
                 out.frames[n].append(r.rgb)
@@ -223,15 +223,6 @@ def _fuse_cloud(points: list[np.ndarray], colors: list[np.ndarray], voxel: float
     pcd.colors = o3d.utility.Vector3dVector((np.concatenate(colors) / 255.0) if colors else np.zeros((0, 3)))
     pcd = pcd.voxel_down_sample(voxel)
     return np.asarray(pcd.points), np.clip(np.round(np.asarray(pcd.colors) * 255), 0, 255).astype(np.uint8)
-
-
-def _grid_visibility(op_dir: Path, sel: dict, solution) -> Optional[list]:
-    """The visibility stage's per-state estimate (K,) for the solution the robots went to, or None."""
-    grid_vis = sel["metrics"].get("visibility_per_state")
-    if solution != sel.get("solution") and (op_dir / "visibility.npz").exists():
-        per_solution = read_npz(op_dir / "visibility.npz", "visibility", required=("solution_vis_per_state",))
-        grid_vis = per_solution["solution_vis_per_state"][int(solution)]
-    return grid_vis
 
 
 def _result(op_dir: Path, op: dict, cfg: RunConfig, K, solution, states: np.ndarray, cameras: list[np.ndarray],
@@ -284,25 +275,17 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     from .robots.pybullet_world import World
 
     t0 = time.perf_counter()
-    op_dir = require_op_dir(op_dir)
-    run_dir = run_dir_of_op(op_dir)
-    op = read_json(op_dir / "op.json", "op", required=("kind", "target", "material"))
-    traj = read_npz(op_dir / "trajectory.npz", "trajectory",
-                    required=("q", "base2world", "object_index", "object2world", "object_points_local"))
-    sel = read_json(op_dir / "selection.json", "selection", required=("cameras", "metrics"),
-                    hint="run `viewsel visibility` on this op first")
-    asg_path = op_dir / "assignment.json"
-    asg = read_json(asg_path, "assignment", required=("assignments",), hint="run `viewsel allocate` on this op first")
-    scene = load_scene(run_dir)
+    handle = Op(op_dir)
+    op_dir, run_dir = handle.dir, handle.run_dir
+    op, traj, asg, scene = handle.info, handle.trajectory, handle.assignment, handle.scene
     earlier = op_records(run_dir, before=op_dir.name)
     site = site_before(scene, earlier, len(earlier))
-    held = int(traj["object_index"]) >= 0 and op["kind"] == "place"
+    held = int(traj.object_index) >= 0 and op.is_place
 
     K = intrinsics_for(cfg)
-    states = rendered_states(len(traj["q"]), cfg.simulate.every_nth_state, cfg.simulate.max_frames)
-    # The assignment's viewpoints are the solution the robots actually go to (a fall-back may have replaced the selection).
-    viewpoints = asg.get("viewpoints") or sel["cameras"]
-    solution = asg.get("solution", sel.get("solution"))
+    states = rendered_states(len(traj.q), cfg.simulate.every_nth_state, cfg.simulate.max_frames)
+    # assignment.json is the one record of the cameras the robots actually went to
+    viewpoints, solution = asg.viewpoints, asg["solution"]
     cameras = [np.asarray(c["cam2world"], dtype=np.float64) for c in viewpoints]
     cloud_pick = len(states) // 2 if cfg.simulate.cloud_state is None else int(
         np.argmin(np.abs(states - cfg.simulate.cloud_state)))
@@ -314,10 +297,9 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
                                  f"simulate {op_dir.name}", console)
     cloud_xyz, cloud_col = _fuse_cloud(renders.cloud_points, renders.cloud_colors, cfg.simulate.cloud_voxel)
     result = _result(op_dir, op, cfg, K, solution, states, cameras, states[cloud_pick], len(cloud_xyz),
-                     renders.visibility if held else None, _grid_visibility(op_dir, sel, solution))
+                     renders.visibility if held else None, asg.metrics.get("visibility_per_state"))
 
-    inputs = [op_dir / "op.json", op_dir / "trajectory.npz", op_dir / "selection.json", asg_path,
-              run_dir / "bim" / "scene.json"]
+    inputs = [op_dir / "op.json", op_dir / "trajectory.npz", handle.path("assignment.json"), handle.scene_path]
     sim_dir = op_dir / "sim"
     _write_sim(sim_dir, renders, cloud_xyz, cloud_col, result)
     # Written after sim/ is in place: an interrupted stage leaves an old manifest, which only makes it stale.

@@ -8,7 +8,8 @@ from typing import Optional
 
 import numpy as np
 
-from .artifacts import op_dirs, read_json
+from .artifacts import op_dirs
+from .records import OpInfo
 from .bim.scene import Scene, SceneObject, grid_from_meshes
 from .geometry import transform_points
 from .ogm import Grid
@@ -56,7 +57,7 @@ class Site:
         return out
 
     def grid(self, scene: Scene, like: Grid, spacing: Optional[float]) -> Grid:
-        """The op's M(E): surface points of everything standing, on like's lattice (DESIGN §4); spacing in metres."""
+        """The op's M(E): surface points of everything standing, on like's lattice (docs/formats.md); spacing in metres."""
         meshes = [(transform_points(T, V), F) for _, V, F, T in self.static_objects(scene)]
         return grid_from_meshes(meshes, like=like, spacing=spacing)
 
@@ -76,6 +77,6 @@ def op_records(run_dir: Path, before: Optional[str] = None) -> list[OpRecord]:
     for op_dir in op_dirs(run_dir):
         if op_dir.name == before:
             break
-        op = read_json(op_dir / "op.json", "op", required=("kind", "target", "material"))
+        op = OpInfo.load(op_dir / "op.json")
         out.append((op["kind"], op["target"], op["material"]))
     return out

@@ -70,9 +70,13 @@ def _op(run, name, cameras, walls=(), ranking=None, pareto_cameras=None):
             k += len(sol)
         write_json(op / "pareto.json", "pareto", {"method": "exact", "solutions": sols})
         write_npz(op / "poses.npz", "poses", cam2world=np.array([c["cam2world"] for c in flat]),
-                  base=np.array([c["base"] for c in flat]), arm=np.array([c["arm"] for c in flat]))
+                  base=np.array([c["base"] for c in flat]), arm=np.array([c["arm"] for c in flat]),
+                  n_drawn=np.int64(len(flat)), joint_names=np.array(["j1", "j2", "j3", "j4"]),
+                  floor_z=np.float64(0.0))
         write_npz(op / "candidates.npz", "candidates", pose_index=np.arange(len(flat)),
-                  cam2world=np.array([c["cam2world"] for c in flat]), d_envelope=np.full(len(flat), 2.5))
+                  cam2world=np.array([c["cam2world"] for c in flat]), coverage_mask=np.zeros((len(flat), 2), np.uint8),
+                  coverage=np.ones(len(flat)), d_envelope=np.full(len(flat), 2.5),
+                  funnel_names=np.array(["sampled"]), funnel_counts=np.array([len(flat)]))
     return op
 
 

@@ -4,8 +4,9 @@ The session's case-study run (extract-bim .. allocate) is hashed file by file an
 compared with the hashes recorded when the architecture of viewsel last changed;
 any change to a number, a key, its order or its formatting fails here. What may
 differ between two correct runs is left out: the measured times and the code
-version in manifests, and paths that leave the run folder (the BIM file, the
-URDFs), which depend on where the run folder lies.
+version in manifests, and what depends on where the run folder lies: paths that
+leave it (the BIM file, the URDFs), scene.json's ``source.file`` and the
+manifests' hashes of scene.json and run_config.yaml, which hold that path.
 
 After a change that is meant to change the artifacts, write the new hashes with
 ``VIEWSEL_WRITE_GOLDEN=1 pytest tests/test_golden.py`` and say why in the commit.
@@ -17,17 +18,22 @@ import os
 from pathlib import Path
 
 GOLDEN = Path(__file__).with_name("golden") / "case_study.json"
-TIMING_KEYS = {"wall_s", "timings_s", "package_version", "ik_s", "plan_s"}
+LOCATED = ("scene.json", "run_config.yaml")
+"""Files that hold the BIM's path relative to the run folder (scene.json's source.file, run_config.yaml's bim)."""
+TIMING_KEYS = {"wall_s", "timings_s", "package_version", "ik_s", "plan_s", "stage_wall_s"}
 
 
 def _canonical(value, key: str = ""):
     """JSON content with measured times and the code version dropped, and paths that climb out of their folder
     cut to their last two parts."""
     if isinstance(value, dict):
-        return {k: _canonical(v, k) for k, v in value.items() if k not in TIMING_KEYS}
+        out = {k: _canonical(v, k) for k, v in value.items() if k not in TIMING_KEYS}
+        if str(value.get("path", "")).endswith(LOCATED):
+            out.pop("sha256", None)  # hashed on their own above, without the path
+        return out
     if isinstance(value, list):
         return [_canonical(v, key) for v in value]
-    if key in ("path", "file") and isinstance(value, str) and ".." in Path(value).parts:
+    if key == "path" and isinstance(value, str) and ".." in Path(value).parts:
         return "/".join(Path(value).parts[-2:])  # its depth depends on where the run folder lies
     return value
 
@@ -39,8 +45,11 @@ def artifact_hashes(run_dir: Path) -> dict[str, str]:
         if not p.is_file() or ".make" in p.parts:
             continue
         rel = p.relative_to(run_dir).as_posix()
-        if p.suffix == ".json" and (p.name.endswith(".manifest.json") or p.name == "scene.json"):
-            data = json.dumps(_canonical(json.loads(p.read_text())), sort_keys=True).encode()
+        if p.suffix == ".json" and (p.name.endswith(".manifest.json") or p.name in ("scene.json", "summary.json")):
+            content = _canonical(json.loads(p.read_text()))
+            if p.name == "scene.json":
+                content["source"].pop("file", None)
+            data = json.dumps(content, sort_keys=True).encode()
         elif p.name == "run_config.yaml":
             continue  # holds the BIM's path relative to the run folder
         else:
@@ -66,6 +75,6 @@ def test_the_canonical_form_drops_only_times_and_outside_paths():
                            {"path": "../../../../repo/pipeline/robots/urdf/kr60.urdf", "sha256": "b"}],
                 "ops": [{"op": "01_pick_T1", "K": 76, "ik_s": 3.8, "plan_s": 0.1, "checks": 645}]}
     assert _canonical(manifest) == {"stage": "plan", "seed": 0,
-                                    "inputs": [{"path": "bim/scene.json", "sha256": "a"},
+                                    "inputs": [{"path": "bim/scene.json"},
                                                {"path": "urdf/kr60.urdf", "sha256": "b"}],
                                     "ops": [{"op": "01_pick_T1", "K": 76, "checks": 645}]}

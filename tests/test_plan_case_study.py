@@ -1,42 +1,17 @@
-"""The case study (bim_samples/case_study.3dm, configs/case_study.yaml): extract-bim, then plan its six ops."""
+"""The case study (bim_samples/case_study.3dm, configs/case_study.yaml): its six planned ops (conftest's case_study)."""
 
 import math
 
 import numpy as np
-import pytest
 
 from viewsel.pipeline.artifacts import op_dirs, read_json, read_npz
 from viewsel.pipeline.geometry import rotation_angle
 
 
-@pytest.fixture(scope="session")
-def case_study_run(tmp_path_factory, repo_root_session):
-    from viewsel.pipeline import extract_bim, plan
-    from viewsel.pipeline.config import load_config
-
-    config = repo_root_session / "configs" / "case_study.yaml"
-    if not config.exists():
-        pytest.skip("configs/case_study.yaml does not exist yet")
-    cfg = load_config(config)
-    if not cfg.bim_path.exists():
-        pytest.skip(f"{cfg.bim_path} does not exist yet")
-    run_dir = tmp_path_factory.mktemp("case_study") / "run"
-    extract_bim.run(run_dir, cfg)
-    message = plan.run(run_dir, cfg)
-    return run_dir, cfg, message
-
-
-@pytest.fixture(scope="session")
-def repo_root_session():
-    from pathlib import Path
-
-    return Path(__file__).resolve().parents[1]
-
-
-def test_case_study_plans_six_ops(case_study_run):
+def test_case_study_plans_six_ops(case_study):
     from viewsel.pipeline.bim.scene import load_scene
 
-    run_dir, cfg, message = case_study_run
+    run_dir, message = case_study.run_dir, case_study.messages["plan"]
     dirs = op_dirs(run_dir)
     scene = load_scene(run_dir)
     targets = scene.targets

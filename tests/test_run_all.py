@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel.pipeline import allocate, run_all, summary
+from viewsel.pipeline import allocate, navigation, run_all, summary
 from viewsel.pipeline.artifacts import op_dirs, read_json, write_json, write_manifest, write_npz
 from viewsel.pipeline.errors import ViewselError
 from synthetic import make_small_config
@@ -307,9 +307,9 @@ def _check_paths_collision_free(run_dir: Path) -> None:
     lo, hi = cfg.allocate.height_band
     for op in op_dirs(run_dir):
         traj = read_npz(op / "trajectory.npz", "trajectory")
-        robot = allocate.box_footprints(traj["box_center"][0], traj["box_rotation"][0], traj["box_extent"],
+        robot = navigation.box_footprints(traj["box_center"][0], traj["box_rotation"][0], traj["box_extent"],
                                         floor_z + lo, floor_z + hi)
-        nav = allocate.build_nav_grid(load_grid(op / "env_ogm.npz"), floor, floor_z, cfg.allocate.height_band,
+        nav = navigation.build_nav_grid(load_grid(op / "env_ogm.npz"), floor, floor_z, cfg.allocate.height_band,
                                       cfg.robots.supervising.footprint_radius, robot)
         for e in read_json(op / "assignment.json", "assignment")["assignments"]:
             path = np.asarray(e["path"])

@@ -20,14 +20,16 @@ from pathlib import Path
 GOLDEN = Path(__file__).with_name("golden") / "case_study.json"
 LOCATED = ("scene.json", "run_config.yaml")
 """Files that hold the BIM's path relative to the run folder (scene.json's source.file, run_config.yaml's bim)."""
-TIMING_KEYS = {"wall_s", "timings_s", "package_version", "ik_s", "plan_s", "stage_wall_s"}
+def _timing(key: str) -> bool:
+    """Measured seconds (every such key ends in ``_s``: wall_s, timings_s, ik_s, ...) and the code version."""
+    return key.endswith("_s") or key == "package_version"
 
 
 def _canonical(value, key: str = ""):
     """JSON content with measured times and the code version dropped, and paths that climb out of their folder
     cut to their last two parts."""
     if isinstance(value, dict):
-        out = {k: _canonical(v, k) for k, v in value.items() if k not in TIMING_KEYS}
+        out = {k: (v if k == "config" else _canonical(v, k)) for k, v in value.items() if not _timing(k)}
         if str(value.get("path", "")).endswith(LOCATED):
             out.pop("sha256", None)  # hashed on their own above, without the path
         return out

@@ -168,37 +168,6 @@ def test_config_stamps_reject_a_missing_bim(tmp_path):
 # --------------------------------------------------------------------------- the real stages
 
 
-def _without_times(data):
-    """A manifest's JSON without its measured times: wall_s and the stages' own extra timings (keys ending in _s)."""
-    if isinstance(data, dict):
-        return {k: (v if k == "config" else _without_times(v)) for k, v in data.items() if not k.endswith("_s")}
-    if isinstance(data, list):
-        return [_without_times(v) for v in data]
-    return data
-
-
-def _artifacts(run_dir: Path) -> dict[str, object]:
-    """Every file of a run (not the chain's .make stamps), as bytes, or as JSON without wall times."""
-    out = {}
-    for p in sorted(run_dir.rglob("*")):
-        rel = p.relative_to(run_dir).as_posix()
-        if not p.is_file() or rel.startswith(".make/"):
-            continue
-        if p.name.endswith(".manifest.json"):
-            data = json.loads(p.read_text())
-            assert "wall_s" in data
-            out[rel] = _without_times(data)
-        elif p.name == "summary.json":
-            data = json.loads(p.read_text())
-            data.pop("stage_wall_s")
-            for row in data["ops"]:
-                row.pop("stage_wall_s")
-            out[rel] = data
-        else:
-            out[rel] = p.read_bytes()
-    return out
-
-
 def test_chain_and_run_all_give_identical_artifacts(tmp_path, small_run):
     cfg, in_process = small_run.config, small_run.run_dir  # the small scene through run-all (conftest)
     chain = tmp_path / "chain"
@@ -207,7 +176,10 @@ def test_chain_and_run_all_give_identical_artifacts(tmp_path, small_run):
                           f"BIN={bin_dir}"], cwd=REPO, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     assert "Table 3" in res.stdout
-    a, b = _artifacts(chain), _artifacts(in_process)
+    # the two run folders lie in different places: compare what does not depend on that (test_golden)
+    from test_golden import artifact_hashes
+
+    a, b = artifact_hashes(chain), artifact_hashes(in_process)
     assert sorted(a) == sorted(b)
     assert "ops/02_place_T1/assignment.json" in a and "summary.md" in a
     different = [k for k in a if a[k] != b[k]]

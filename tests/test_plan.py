@@ -354,8 +354,6 @@ def test_op_grids_follow_the_site(planned):
 
 
 def test_manifest_and_stale_ops(planned, tmp_path):
-    from viewsel.pipeline import plan
-
     run_dir, cfg, _, _ = planned
     m = read_json(run_dir / "ops" / "plan.manifest.json", "manifest")
     assert m["stage"] == "plan" and m["wall_s"] > 0 and len(m["ops"]) == 4

@@ -58,6 +58,8 @@ class FakeStages:
         name = stage.module
         if name == "allocate":
             return allocate
+        if name == "summary":
+            return summary
         if name == "extract_bim":
             return types.SimpleNamespace(run=self._extract)
         if name == "plan":
@@ -71,7 +73,8 @@ class FakeStages:
                          lambda d, c: write_json(d / "pareto.json", "pareto", {"solutions": []})),
             "visibility": ("visibility", "pareto.json", "selection.json", self._selection),
             "simulate": ("simulate", "assignment.json", "sim/simulation.json",
-                         lambda d, c: write_json(_mkdir(d / "sim") / "simulation.json", "simulation", {})),
+                         lambda d, c: write_json(_mkdir(d / "sim") / "simulation.json", "simulation",
+                                                  {"states": [], "cameras": []})),
         }[name]
         return types.SimpleNamespace(run=self._op_stage(*spec))
 

@@ -102,6 +102,6 @@ def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
     for k, (kind, target, material) in enumerate(ops):
         op_dir = tmp_path / "ops" / f"{k + 1:02d}_{kind}_{target}"
         op_dir.mkdir(parents=True)
-        write_json(op_dir / "op.json", "op", {"kind": kind, "target": target, "material": material})
+        write_json(op_dir / "op.json", "op", {"kind": kind, "target": target, "material": material, "K": 2, "L": 1})
     assert op_records(tmp_path) == ops
     assert op_records(tmp_path, before="03_pick_T2") == ops[:2]

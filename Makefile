@@ -17,8 +17,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
 	@touch $@
 
+# Two workers on the two cores; the tests of one shared run (tests/conftest.py) stay on one worker.
+PYTEST_FLAGS ?= -n 2 --dist loadgroup
 test: setup
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(PYTEST_FLAGS)
 
 # `make run` builds the run from the single stage commands as file targets (mk/run.mk), so
 # `make -j2 run` runs independent ops side by side and re-runs only what is stale.

@@ -29,7 +29,7 @@ from .config import RunConfig
 from .errors import ViewselError
 from .navigation import NavGrid, PathTable, assign, box_footprints, build_nav_grid, shortest_paths
 from .records import Assignment, Op, camera_entries
-from .selection.bits import union_fraction
+from .selection.coverage import combination_coverage
 
 STAGE = "allocate"
 
@@ -103,7 +103,7 @@ def _solution_viewpoints(op: Op, j: int) -> Viewpoints:
         vis = op.visibility
         metrics["avg_visibility"] = float(vis.solution_avg_visibility[j])
         metrics["visibility_per_state"] = vis.solution_vis_per_state[j].tolist()
-        metrics["target_coverage"] = union_fraction(cand.target_mask, combo, 8 * int(op.info["K"]))
+        metrics["target_coverage"] = combination_coverage(cand.target_mask, combo, 8 * int(op.info["K"]))
     else:
         metrics["avg_visibility"] = None
     return Viewpoints(solution=j, cameras=camera_entries(cand, op.poses, combo), metrics=metrics)

@@ -56,6 +56,7 @@ from .errors import ViewselError
 from .geometry import invert_transform, make_transform, rot_z, transform_points
 from .ogm import Grid, save_grid
 from .records import OpInfo, Trajectory
+from .sampling import sample_uniform
 from .site import Site
 
 STAGE = "plan"
@@ -541,20 +542,6 @@ def _concat(segments: list[Segment]) -> tuple[np.ndarray, list[dict]]:
     return np.concatenate(qs), recs
 
 
-def sample_points_on_mesh(V: np.ndarray, F: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
-    """n points uniformly on a triangle mesh's surface (area-weighted triangles, uniform barycentrics): (n, 3)."""
-    if n == 0:
-        return np.zeros((0, 3))
-    tri = np.asarray(V, dtype=np.float64)[np.asarray(F, dtype=np.int64)]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    idx = rng.choice(len(tri), size=n, p=area / area.sum())
-    u, v = rng.random(n), rng.random(n)
-    flip = u + v > 1
-    u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-    t = tri[idx]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-
-
 def trajectory_arrays(model, base2world: np.ndarray, tool: str, q: np.ndarray, material: SceneObject,
                       held: bool, object_in_tool: Optional[np.ndarray], points: np.ndarray) -> dict:
     """trajectory.npz's arrays (docs/formats.md), in the order of ``records.Trajectory``; the held element is the last box during a place."""
@@ -740,7 +727,7 @@ def _plan_target(planner: Planner, writer: _OpWriter, prog: _OpProgress, seed: i
     site = site.after("pick", target, material)
 
     place = _plan_place(planner, place_name, material, site, c, rng_place, prog)
-    points = sample_points_on_mesh(*material.mesh_local(), planner.pc.object_points, rng_place)
+    points = sample_uniform(*material.mesh_local(), planner.pc.object_points, rng_place)
     writer.write(place_name, "place", target, material, place, site, c.object_in_tool, points)
     prog.update(place_name, f"planning {place.plan_s:.2f} s, {len(place.q)} states", done=True)
     stats = [pick.stats(pick_name, planner.clear_pick.pad), place.stats(place_name, c.carry.pad)]

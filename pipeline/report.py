@@ -1,4 +1,4 @@
-"""Pictures of a run (docs/method.md): per op a top-down plan, the Pareto front and visibility over the trajectory.
+"""Pictures of a run: per op a top-down plan, the Pareto front and visibility over the trajectory.
 
 ``make_report(run_dir, cfg) -> list[Path]`` writes ``RUN_DIR/report/NN_kind_target_plan.png``,
 ``..._pareto.png`` and, for a place, ``..._visibility.png``, from the files the
@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry
-from .artifacts import op_dirs, read_json, read_npz
+from .artifacts import op_dirs
 from .config import RunConfig
 from .ogm import band_occupancy, load_grid
-from .records import Assignment
+from .records import Assignment, Candidates, ParetoSet, Selection, Simulation, Trajectory
 
 
 def _mpl():
@@ -57,7 +57,7 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
     from .bim.scene import load_scene
 
     scene = load_scene(run_dir)
-    traj = read_npz(traj_p, "trajectory")
+    traj = Trajectory.load(traj_p)
     fig, ax = plt.subplots(figsize=(8, 7))
     for poly in scene.floor_polygons:
         ext = np.asarray(poly.exterior.coords)
@@ -74,16 +74,16 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
         extent = (grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1])
         ax.imshow(np.where(occ2d.T, 1.0, np.nan), origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.4,
                   zorder=2, interpolation="nearest")
-    env = geometry.envelope_points(traj["box_center"], traj["box_rotation"], traj["box_extent"])
+    env = traj.envelope
     ax.scatter(env[:, 0], env[:, 1], s=1, color="#3b6fb6", alpha=0.25, zorder=3, label="motion envelope G(s)")
-    if int(traj["object_index"]) >= 0 and traj["object_points_local"].shape[0] > 0:
-        c = np.einsum("kij,j->ki", traj["object2world"][:, :3, :3], traj["object_points_local"].mean(0)) + traj["object2world"][:, :3, 3]
+    if traj.holds_element:
+        c = traj.object_centroids
         ax.plot(c[:, 0], c[:, 1], color="#d1495b", lw=2, zorder=4, label="element centroid path")
     cand_p = op_dir / "candidates.npz"
     if cand_p.exists():
-        cand = read_npz(cand_p, "candidates")
-        xy = cand["cam2world"][:, :2, 3]
-        ax.scatter(xy[:, 0], xy[:, 1], s=6, c=cand["coverage"], cmap="viridis", vmin=0, vmax=1, zorder=5,
+        cand = Candidates.load(cand_p)
+        xy = cand.cam2world[:, :2, 3]
+        ax.scatter(xy[:, 0], xy[:, 1], s=6, c=cand.coverage, cmap="viridis", vmin=0, vmax=1, zorder=5,
                    label="candidates (colour: C(v))")
     asg_p = op_dir / "assignment.json"
     asg = Assignment.load(asg_p) if asg_p.exists() else None
@@ -103,7 +103,7 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
                 ax.plot(path[:, 0], path[:, 1], color="#00798c", lw=1.8, zorder=7)
                 ax.annotate(f"{a['robot']} ({a['path_length']:.2f} m)", start, xytext=(6, -12),
                             textcoords="offset points", color="#00798c", zorder=8)
-    base = traj["base2world"]
+    base = traj.base2world
     ax.plot(*base[:2, 3], marker="s", ms=10, color="#30343f", zorder=7, label="construction robot base")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
@@ -122,7 +122,7 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     par_p = op_dir / "pareto.json"
     if not par_p.exists():
         return None
-    par = read_json(par_p, "pareto")
+    par = ParetoSet.load(par_p)
     sols = par.get("solutions", [])
     if not sols:
         return None
@@ -132,7 +132,7 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     order = np.argsort(dist)
     ax.step(dist[order], cov[order], where="post", color="#3b6fb6", alpha=0.5)
     sel_p = op_dir / "selection.json"
-    sel = read_json(sel_p, "selection") if sel_p.exists() else None
+    sel = Selection.load(sel_p) if sel_p.exists() else None
     avg = None
     if sel is not None and sel.get("ranking_avg_visibility") and sel["ranking_avg_visibility"][0] is not None \
             and len(sel.get("ranking", [])) == len(sols):
@@ -168,7 +168,7 @@ def rendered_visibility(op_dir: Path, solution: int) -> tuple[np.ndarray, np.nda
     p = op_dir / "sim" / "simulation.json"
     if not p.exists():
         return None
-    sim = read_json(p, "simulation")
+    sim = Simulation.load(p)
     vis = sim.get("visibility") or {}
     if sim.get("solution") != solution or "rendered_per_state" not in vis:
         return None

@@ -53,7 +53,7 @@ from .artifacts import StagedOutputs, write_manifest
 from .config import RunConfig
 from .errors import ViewselError
 from .records import Op, Selection, VisibilityArrays, camera_entries
-from .selection.bits import union_fraction
+from .selection.coverage import combination_coverage
 from .selection.ranking import rank_solutions
 from .visibility_model import combination_visibility, op_visibility
 
@@ -93,7 +93,7 @@ def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = N
         vis_per_state = np.full((S, K), np.nan)
         avg_vis = np.full(S, np.nan)
 
-    coverage = np.array([union_fraction(cand.coverage_mask, s, 8 * K * tr.L) for s in solutions])  # Eq. 3
+    coverage = np.array([combination_coverage(cand.coverage_mask, s, 8 * K * tr.L) for s in solutions])  # Eq. 3
     distance = np.array([float(np.mean(cand.distance[s])) for s in solutions])
     ranking = rank_solutions(is_place, coverage, distance, avg_vis, solutions)
     best = ranking[0]
@@ -102,7 +102,7 @@ def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = N
     if is_place:
         metrics["avg_visibility"] = float(avg_vis[best])
         metrics["visibility_per_state"] = vis_per_state[best].tolist()
-        metrics["target_coverage"] = union_fraction(cand.target_mask, solutions[best], 8 * K)
+        metrics["target_coverage"] = combination_coverage(cand.target_mask, solutions[best], 8 * K)
     else:
         metrics["avg_visibility"] = None
     selection = {

@@ -209,7 +209,7 @@ def element_surface(op: "Op", cfg: "RunConfig") -> tuple[Optional[np.ndarray], l
     op's material (op.json ``material``), its mesh in RUN_DIR/bim/meshes/, sampled as extract-bim samples M(E)'s
     meshes, so the moving element occupies its voxels the way the materials on the rack do.
     """
-    from .bim.scene import sample_surface
+    from .sampling import sample_surface
 
     if cfg.visibility.element_model != "surface" or not op.trajectory.holds_element:
         return None, []

@@ -8,7 +8,8 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from viewsel.pipeline.artifacts import write_json
-from viewsel.pipeline.bim.scene import Scene, SceneObject, grid_from_meshes, load_scene, sample_surface
+from viewsel.pipeline.bim.scene import Scene, SceneObject, grid_from_meshes, load_scene
+from viewsel.pipeline.sampling import sample_surface
 from viewsel.pipeline.bim.shapes import box_mesh, boxes_mesh, slab_mesh
 from viewsel.pipeline.errors import ViewselError
 from viewsel.pipeline.geometry import make_transform, rot_z

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from viewsel.pipeline.selection import bits
+from viewsel.pipeline.selection.coverage import combination_coverage
 from viewsel.pipeline.selection import pareto
 from viewsel.pipeline.selection.problem import ViewSelectionProblem
 from viewsel.pipeline.selection import solvers
@@ -98,6 +99,8 @@ def test_or_combination_coverage_equals_pointwise_union(M, P, n, seed):
     np.testing.assert_allclose(problem.coverage(combos), expected, atol=1e-12)
     words = bits.mask_words(bits.pack_masks(mask))
     np.testing.assert_array_equal(bits.union_counts(words, combos, chunk=7), np.round(expected * P).astype(int))
+    # Eq. 3's one-combination form (visibility, allocate) gives the problem's fast path bit for bit
+    assert [combination_coverage(bits.pack_masks(mask), c, P) for c in combos] == problem.coverage(combos).tolist()
 
 
 def test_pack_unpack_round_trip_and_single_coverage():

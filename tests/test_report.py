@@ -51,7 +51,8 @@ def test_rendered_visibility_is_drawn_only_for_the_simulated_solution(tmp_path):
     assert report.rendered_visibility(op, 0) is None  # not simulated
     (op / "sim").mkdir()
     write_json(op / "sim" / "simulation.json", "simulation",
-               {"solution": 2, "states": [0, 5, 10], "visibility": {"rendered_per_state": [0.5, 0.75, 1.0]}})
+               {"solution": 2, "states": [0, 5, 10], "cameras": [],
+                "visibility": {"rendered_per_state": [0.5, 0.75, 1.0]}})
     states, vis = report.rendered_visibility(op, 2)
     assert states.tolist() == [0, 5, 10] and vis.tolist() == [0.5, 0.75, 1.0]
     assert report.rendered_visibility(op, 0) is None  # another solution's cameras were rendered

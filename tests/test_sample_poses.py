@@ -9,11 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from synthetic import FLOOR_HALF, HOLE, make_synthetic_op, write_config
 
-from viewsel.pipeline import geometry, sample_poses
+from viewsel.pipeline import geometry, robots, sample_poses
 from viewsel.pipeline.artifacts import read_npz
 from viewsel.pipeline.config import load_config
-
-robots = pytest.importorskip("viewsel.pipeline.robots", reason="the robots module (FK) is not there yet")
 
 
 def _in_hole(xy):

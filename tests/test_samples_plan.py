@@ -10,31 +10,35 @@ from viewsel.pipeline.artifacts import op_dirs, read_json, read_npz
 from viewsel.pipeline.geometry import invert_transform, rotation_angle
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLES = ["case_study", "Sp-1", "Sp-2", "Sp-3", "Se-1", "Se-2", "P-1", "P-2", "P-3", "L-1", "L-2"]
+SCENARIOS = ["Sp-1", "Sp-2", "Sp-3", "Se-1", "Se-2", "P-1", "P-2", "P-3", "L-1", "L-2"]
 POSITION_TOL = 5e-3
 """Metres: the plan stage's IK tolerance is 2 mm."""
 ANGLE_TOL = math.radians(1.0)
 
 
-def _config_of(name):
-    return REPO / "configs" / ("case_study.yaml" if name == "case_study" else f"scenarios/{name}.yaml")
-
-
-@pytest.mark.parametrize("name", SAMPLES)
-def test_sample_plans_and_every_op_ends_at_its_grasp_or_target(name, tmp_path):
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_plans_and_every_op_ends_at_its_grasp_or_target(name, tmp_path):
     from viewsel.pipeline import extract_bim, plan
-    from viewsel.pipeline.bim.scene import load_scene
     from viewsel.pipeline.config import load_config
+
+    cfg = load_config(REPO / "configs" / "scenarios" / f"{name}.yaml")
+    extract_bim.run(tmp_path, cfg)
+    _check_every_op_ends_at_its_grasp_or_target(tmp_path, cfg, plan.run(tmp_path, cfg))
+
+
+def test_case_study_every_op_ends_at_its_grasp_or_target(case_study):
+    _check_every_op_ends_at_its_grasp_or_target(case_study.run_dir, case_study.cfg, case_study.messages["plan"])
+
+
+def _check_every_op_ends_at_its_grasp_or_target(run_dir: Path, cfg, message: str) -> None:
+    from viewsel.pipeline.bim.scene import load_scene
     from viewsel.pipeline.robots import load_construction_robot
 
-    cfg = load_config(_config_of(name))
-    extract_bim.run(tmp_path, cfg)
-    message = plan.run(tmp_path, cfg)
-    scene = load_scene(tmp_path)
+    scene = load_scene(run_dir)
     assert f"{2 * len(scene.targets)} ops for {len(scene.targets)} target(s)" in message
     model = load_construction_robot(cfg)
     tool = cfg.robots.construction.tool_frame
-    dirs = op_dirs(tmp_path)
+    dirs = op_dirs(run_dir)
     assert [d.name for d in dirs] == [f"{2 * i + k + 1:02d}_{kind}_{t.name}" for i, t in enumerate(scene.targets)
                                       for k, kind in enumerate(("pick", "place"))]
     used, last_q, tool2element = set(), None, None

@@ -251,7 +251,8 @@ def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(p
 
 
 def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box(place_op):
-    from viewsel.pipeline.bim.scene import load_scene, sample_surface
+    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.pipeline.sampling import sample_surface
 
     cfg = _cfg(place_op, element_model="surface")
     visibility.run(place_op, _cfg(place_op), show_progress=False)

@@ -1,7 +1,7 @@
 """The scene: the BIM's as-built, material and target objects as later stages read them from bim/scene.json.
 
 Also the two helpers that turn meshes into the environment grid M(E) (§3.3):
-``sample_surface`` (deterministic points on triangles) and ``grid_from_meshes``.
+``grid_from_meshes`` (points from ``sampling.sample_surface``).
 M(E) is surface-only: a voxel is occupied when a point sampled on some mesh
 surface lies in it; the inside of a thick solid stays free.
 """
@@ -19,6 +19,7 @@ from ..artifacts import read_json, read_ply
 from ..errors import ViewselError
 from ..geometry import transform_points
 from ..ogm import Grid, empty_grid
+from ..sampling import sample_surface
 from .floor import polygons_from_json
 
 SCENE_FILE = "scene.json"
@@ -179,44 +180,6 @@ def scene_from_json(data: dict, bim_dir: Path) -> Scene:
 
 
 # --------------------------------------------------------------------------- surface points and grids
-
-
-def _barycentric_grid(n: int) -> np.ndarray:
-    """(p, 2) weights (a, b) = (i / n, j / n) with i + j <= n: the points of a triangle's n-fold subdivision."""
-    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-    keep = (i + j) <= n
-    return np.stack([i[keep], j[keep]], axis=1).astype(np.float64) / n
-
-
-def sample_surface(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
-    """Points on every triangle, no two neighbours farther apart than ``spacing``; no randomness.
-
-    vertices : (n, 3) float, faces : (m, 3) int, spacing : metres.
-    Each triangle is subdivided n-fold, n = ceil(longest edge / spacing), and
-    the grid points v0 + a (v1 - v0) + b (v2 - v0) are returned, so the steps
-    along all three edge directions are at most ``spacing`` and every point of
-    the surface is within ``spacing`` of a sample. Points on shared edges repeat.
-    returns : (p, 3) float
-    """
-    if spacing <= 0:
-        raise ViewselError(f"sample spacing must be positive, got {spacing}")
-    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    if len(f) == 0:
-        return np.zeros((0, 3))
-    tri = v[f]
-    e1 = tri[:, 1] - tri[:, 0]
-    e2 = tri[:, 2] - tri[:, 0]
-    longest = np.max(np.stack([np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1),
-                               np.linalg.norm(e2 - e1, axis=1)]), axis=0)
-    n = np.maximum(np.ceil(longest / spacing - 1e-9).astype(np.int64), 1)
-    out = []
-    for k in np.unique(n):
-        sel = n == k
-        w = _barycentric_grid(int(k))  # (p, 2)
-        pts = tri[sel, None, 0] + w[None, :, :1] * e1[sel, None] + w[None, :, 1:] * e2[sel, None]
-        out.append(pts.reshape(-1, 3))
-    return np.concatenate(out)
 
 
 def grid_from_meshes(meshes_world: Iterable[tuple[np.ndarray, np.ndarray]], like: Optional[Grid] = None,

@@ -48,12 +48,6 @@ def set_fraction(packed: np.ndarray, n_points: int) -> np.ndarray:
     return popcount(packed) / max(int(n_points), 1)
 
 
-def union_fraction(packed: np.ndarray, rows, n_points: int) -> float:
-    """Share of the n_points bits set in the OR of the packed masks (M, B) uint8 of the given rows."""
-    union = np.bitwise_or.reduce(packed[np.asarray(rows, dtype=np.int64)], axis=0)
-    return int(popcount(union)) / n_points
-
-
 def union_counts(words: np.ndarray, combos: np.ndarray, chunk: int = EXACT_CHUNK) -> np.ndarray:
     """How many points the union of each combination's masks covers.
 

@@ -16,7 +16,7 @@ from typing import Optional
 import numpy as np
 
 from ..geometry import in_view
-from .bits import pack_masks, set_fraction
+from .bits import mask_words, pack_masks, set_fraction, union_counts
 
 MAX_BATCH_ENTRIES = 1 << 21
 """Camera x envelope-point pairs per in-view batch (each costs about 50 bytes of temporaries)."""
@@ -49,6 +49,18 @@ def coverage_masks(points: np.ndarray, cam2world: np.ndarray, fov_h: float, fov_
 def single_view_coverage(packed: np.ndarray, n_points: int) -> np.ndarray:
     """C(v), Eq. 3 with one view (what Eq. 11 and Eq. 12 threshold): packed (M, B) uint8 -> (M,) float."""
     return set_fraction(packed, n_points)
+
+
+def combination_coverage(packed: np.ndarray, combo, n_points: int) -> float:
+    """C(V), Eq. 3: the share of the n_points covered by any camera of the combination.
+
+    packed : (M, B) uint8 coverage masks of the candidates (or their target masks, for the target coverage of
+    Eq. 12 over a combination); combo : the combination's candidate indices. ``ViewSelectionProblem.coverage``
+    is the same count for blocks of equal-size combinations, with the points every candidate covers counted
+    once (tested equal to this).
+    """
+    combo = np.asarray(combo, dtype=np.int64).reshape(1, -1)
+    return float(union_counts(mask_words(packed), combo)[0] / n_points)
 
 
 def object_corner_columns(K: int, L: int, object_index: int) -> np.ndarray:

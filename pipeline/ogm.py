@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .artifacts import read_npz, write_npz
+from .errors import ViewselError
 from .geometry import obb_surface_points
 
 
@@ -107,7 +108,17 @@ def save_grid(path: Path | str, grid: Grid) -> Path:
 def load_grid(path: Path | str) -> Grid:
     """Read an ``env_ogm.npz`` artifact."""
     d = read_npz(path, "ogm", required=("occupied", "origin", "voxel_size"), hint="re-run extract-bim or plan")
-    return Grid(d["occupied"].astype(bool), d["origin"].astype(np.float64), float(d["voxel_size"]))
+    occ, origin, vs = d["occupied"], d["origin"], d["voxel_size"]
+    problem = None
+    if occ.ndim != 3 or occ.dtype != bool:
+        problem = f"occupied has shape {occ.shape} and dtype {occ.dtype}, expected an (X, Y, Z) bool array"
+    elif origin.shape != (3,) or not np.all(np.isfinite(origin)):
+        problem = f"origin is {origin.tolist()}, expected 3 finite numbers"
+    elif vs.shape != () or not np.isfinite(vs) or float(vs) <= 0:
+        problem = f"voxel_size is {vs.tolist()}, expected one positive number"
+    if problem:
+        raise ViewselError(f"{path}: {problem}; re-run extract-bim (bim/env_ogm.npz) or plan (an op's env_ogm.npz)")
+    return Grid(occ, origin.astype(np.float64), float(vs))
 
 
 def obb_surface_voxel_indices(grid: Grid, center: np.ndarray, rotation: np.ndarray, extent: np.ndarray) -> np.ndarray:

@@ -92,9 +92,44 @@ def _solve(op: Op, cfg: RunConfig, problem, n_comb: int) -> tuple[str, dict]:
     return method, runs
 
 
+def _pareto_json(cfg: RunConfig, kind: str, use_object: bool, problem, method: str, runs: dict, n_comb: int,
+                 threshold_met: bool, combos, F: np.ndarray, ref: list[float]) -> dict:
+    """pareto.json's content: the method, the front, its hypervolume and, where both ran, NSGA-II's share of exact's."""
+    from .selection.pareto import hypervolume
+
+    oc = cfg.optimize
+    res = runs[method]
+    hv = hypervolume(F, ref)
+    out = {
+        "method": method,
+        "method_requested": oc.method,
+        "kind": kind,
+        "distance": "eq9_object_centroid" if use_object else "eq8_envelope_centroid",
+        "objectives": problem.objective_names,
+        "n_cameras": problem.n_cameras,
+        "n_candidates": problem.n_candidates,
+        "n_combinations": n_comb,
+        "n_evaluations": res.n_evaluations,
+        "coverage_threshold": oc.coverage_threshold,
+        "threshold_met": threshold_met,
+        "solutions": _solutions(combos, F),
+        "hypervolume": hv,
+        "hv_reference": ref,
+    }
+    if "nsga2" in runs:
+        out["nsga2"] = runs["nsga2"].info
+    if method == "nsga2" and "exact" in runs:
+        ex = runs["exact"]
+        hv_exact = hypervolume(ex.F, ref)
+        out["exact_hypervolume"] = hv_exact
+        out["nsga2_hv_share"] = hv / hv_exact if hv_exact > 0 else None
+        out["exact_solutions"] = _solutions(ex.combos, ex.F)
+    return out
+
+
 def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     """Find the op's Pareto front; write ``pareto.json`` and ``optimize.manifest.json``."""
-    from .selection.pareto import hv_reference, hypervolume
+    from .selection.pareto import hv_reference
     from .selection.problem import ViewSelectionProblem
     from .selection.solvers import count_combinations
 
@@ -130,32 +165,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
             f"{oc.coverage_threshold} ({method}); the best found has C(V) = {-res.best_F[0]:.4f} with candidates "
             f"{[int(i) for i in np.sort(res.best_combo)]} at d = {res.best_F[1]:.2f} m; lower the threshold, set "
             "optimize.allow_below_threshold to use it, or sample more poses (sample_poses.n_poses)")
-    hv = hypervolume(F, ref)
-
-    out = {
-        "method": method,
-        "method_requested": oc.method,
-        "kind": kind,
-        "distance": "eq9_object_centroid" if use_object else "eq8_envelope_centroid",
-        "objectives": problem.objective_names,
-        "n_cameras": N,
-        "n_candidates": M,
-        "n_combinations": n_comb,
-        "n_evaluations": res.n_evaluations,
-        "coverage_threshold": oc.coverage_threshold,
-        "threshold_met": threshold_met,
-        "solutions": _solutions(combos, F),
-        "hypervolume": hv,
-        "hv_reference": ref,
-    }
-    if "nsga2" in runs:
-        out["nsga2"] = runs["nsga2"].info
-    if method == "nsga2" and "exact" in runs:
-        ex = runs["exact"]
-        hv_exact = hypervolume(ex.F, ref)
-        out["exact_hypervolume"] = hv_exact
-        out["nsga2_hv_share"] = hv / hv_exact if hv_exact > 0 else None
-        out["exact_solutions"] = _solutions(ex.combos, ex.F)
+    out = _pareto_json(cfg, kind, use_object, problem, method, runs, n_comb, threshold_met, combos, F, ref)
     with StagedOutputs(op.dir) as st:
         ParetoSet(out, st / "pareto.json").save(st / "pareto.json")
     wall = time.perf_counter() - t0

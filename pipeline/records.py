@@ -31,6 +31,10 @@ ROTATION_TOL = 1e-5
 # --------------------------------------------------------------------------- checks at the boundary
 
 
+_KINDS = {"f": ("f", "float"), "i": ("iu", "integer"), "b": ("b", "bool"), "u": ("u", "uint8"), "U": ("U", "text")}
+"""dtype kinds ``_Checker.array`` accepts: code -> (numpy dtype kinds, what a message calls it)."""
+
+
 class _Checker:
     """Shape, dtype and value checks of one file's arrays, each failure one line naming the file and the fix."""
 
@@ -52,10 +56,9 @@ class _Checker:
                 want = self.dims.setdefault(want, n)
             if n != want:
                 raise self.fail(f"{name} has shape {a.shape}, expected {self._shape_text(shape)}")
-        ok = {"f": a.dtype.kind == "f", "i": a.dtype.kind in "iu", "b": a.dtype.kind == "b",
-              "u": a.dtype.kind == "u", "U": a.dtype.kind == "U"}[kind]
-        if not ok:
-            raise self.fail(f"{name} has dtype {a.dtype}, expected {dict(f='float', i='integer', b='bool', u='uint8', U='text')[kind]}")
+        accepted, name_of_kind = _KINDS[kind]
+        if a.dtype.kind not in accepted:
+            raise self.fail(f"{name} has dtype {a.dtype}, expected {name_of_kind}")
         if finite and kind == "f" and not np.all(np.isfinite(a)):
             raise self.fail(f"{name} holds NaN or infinite values")
         return a

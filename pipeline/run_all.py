@@ -16,7 +16,6 @@ the tests and the benchmarks.
 
 from __future__ import annotations
 
-import importlib
 import time
 from pathlib import Path
 from typing import Callable, Iterable, Optional
@@ -34,7 +33,7 @@ def default_run_dir(cfg: RunConfig) -> Path:
 
 def _module(stage: Stage):
     """The module that implements ``stage`` (the one seam where tests put stand-ins)."""
-    return importlib.import_module(f"{__package__}.{stage.module}")
+    return stage.load()
 
 
 class Runner:

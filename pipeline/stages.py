@@ -1,7 +1,7 @@
 """The stage registry: every stage's name, config section, files read and written, and how to call it.
 
-The CLI, ``run-all``, the Makefile chain (through ``viewsel stages``), the summary
-and the tests read this one table, so adding a stage is one entry here and one
+The CLI, ``run-all``, the Makefile chain (mk/config_stamps.py writes its per-op
+rules' table from it), the summary and the tests read this one table, so adding a stage is one entry here and one
 module with a ``run(target, cfg, console=None) -> str`` function:
 
 - ``target``: the run folder for the run-level stages (extract-bim takes the BIM

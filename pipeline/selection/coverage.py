@@ -6,7 +6,9 @@ The filters of Eq. 11 and Eq. 12 compare single-view coverage of G(s) and of
 the element's box corners G(s, obj) with ``filter.c_single`` and
 ``filter.c_single_target``. The distance of a camera is Eq. 8 (to the
 centroid of G(s)) for a pick and Eq. 9 (to the element's centroid, averaged
-over the states) for a place.
+over the states) for a place; the spread of Eq. 9's per-state distances about
+that mean (their variance over the states, the paper's §6) is
+``object_distance_variance``.
 """
 
 from __future__ import annotations
@@ -78,3 +80,30 @@ def object_distance(cam_pos: np.ndarray, object_centroids: np.ndarray) -> np.nda
     """Eq. 9 per camera: the mean over the K states of the distance from each camera centre (M, 3) to the
     element's centroid at that state (K, 3): (M,), metres."""
     return np.linalg.norm(cam_pos[:, None, :] - object_centroids[None], axis=2).mean(axis=1)
+
+
+def object_state_distances(cam_pos: np.ndarray, object_centroids: np.ndarray) -> np.ndarray:
+    """Eq. 9's terms before its mean over the states: d_n,i = ||Centroid(P_obj, theta_i) - (x_n, y_n, z_n)||.
+
+    cam_pos : (M, 3) camera centres, world, metres; object_centroids : (K, 3) the element's centroid at every
+    state (``records.Trajectory.object_centroids``), world, metres.
+    returns : (M, K) float64, metres; its mean over axis 1 is ``object_distance`` (Eq. 9 per camera).
+    """
+    cam_pos = np.asarray(cam_pos, dtype=np.float64).reshape(-1, 3)
+    object_centroids = np.asarray(object_centroids, dtype=np.float64).reshape(-1, 3)
+    return np.linalg.norm(cam_pos[:, None, :] - object_centroids[None], axis=2)
+
+
+def object_distance_variance(cam_pos: np.ndarray, object_centroids: np.ndarray) -> np.ndarray:
+    """The spread over the states of each camera's Eq. 9 distance (the paper's §6 "distance variance").
+
+    For camera n with per-state distances d_n,i (``object_state_distances``, i = 1..K) and their mean
+    dbar_n (Eq. 9 for camera n alone): Var_n = (1/K) sum_i (d_n,i - dbar_n)^2, the population variance
+    (ddof 0: the K states are the whole trajectory, not a sample of it), so a camera whose distance to the
+    element never changes has 0. Its square root is the standard deviation the boxplots of §6 show.
+    cam_pos : (M, 3) camera centres, world, metres; object_centroids : (K, 3), world, metres.
+    returns : (M,) float64, square metres. A combination's distance variance is the mean of its members'
+    values (``selection.problem.distance_variance_objective``), so it is computed once per candidate here.
+    """
+    d = object_state_distances(cam_pos, object_centroids)
+    return np.mean((d - d.mean(axis=1, keepdims=True)) ** 2, axis=1)

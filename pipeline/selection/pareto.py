@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 
@@ -32,22 +34,31 @@ def _nd_sorted_2d(S: np.ndarray) -> np.ndarray:
     return (f2 == f2[start]) & (f2 < best_before)
 
 
-def _nd_sorted_general(S: np.ndarray, chunk: int = 1024) -> np.ndarray:
+def _nd_sorted_general(S: np.ndarray, max_chunk: int = 1024, min_chunk: int = 64) -> np.ndarray:
     """Non-dominated mask for lexicographically sorted rows, any number of objectives.
 
-    In lexicographic order no row is dominated by a later one, so each block is
-    checked only against the survivors before it and against itself.
+    S : (n, m) float, sorted by ``np.lexsort(S.T[::-1])``  ->  (n,) bool. In lexicographic order no row is
+    dominated by a later one, so each block is checked only against the survivors before it and against
+    itself. A row costs about (block + survivors) comparisons, so the block grows with the survivors (from
+    ``min_chunk`` to ``max_chunk`` rows): small while the front is small, as it is for fronts of a few
+    objectives over many combinations.
     """
     keep = np.zeros(len(S), dtype=bool)
     front = np.zeros((0, S.shape[1]))
-    for s in range(0, len(S), chunk):
+    s = 0
+    while s < len(S):
+        chunk = int(min(max_chunk, max(min_chunk, len(front))))
         B = S[s:s + chunk]
         ok = ~_dominated_by(B, front)
-        le = np.all(B[None, :, :] <= B[:, None, :], axis=2)  # le[a, b]: B[b] <= B[a]
-        lt = np.any(B[None, :, :] < B[:, None, :], axis=2)
-        ok &= ~np.any(le & lt, axis=1)
+        if ok.any():
+            C = B[ok]
+            le = np.all(C[None, :, :] <= C[:, None, :], axis=2)  # le[a, b]: C[b] <= C[a]
+            lt = np.any(C[None, :, :] < C[:, None, :], axis=2)
+            idx = np.flatnonzero(ok)
+            ok[idx[np.any(le & lt, axis=1)]] = False
         keep[s:s + chunk] = ok
         front = np.vstack([front, B[ok]])
+        s += chunk
     return keep
 
 
@@ -87,10 +98,28 @@ def hypervolume(F: np.ndarray, reference: np.ndarray) -> float:
     return float(np.sum((next_f1 - F[:, 0]) * (ref[1] - F[:, 1])))
 
 
-def hv_reference(coverage_threshold: float, far: float, visibility: bool = False) -> list[float]:
-    """The hypervolume reference point: (-coverage_threshold, far) in the (-C, d) plane, then -AvgVis = 0.
+def hv_reference(coverage_threshold: float, far: float, visibility: bool = False,
+                 extra: Sequence[str] = ()) -> list[float]:
+    """The hypervolume reference point: (-coverage_threshold, far) in the (-C, d) plane, then one coordinate per
+    extra objective, in the front's column order (``extra``: pareto.json's objective names after the first two;
+    ``visibility`` alone stands for ``extra=["-avg_visibility"]``).
 
     It is the corner "just meets the threshold, at the camera's far distance", so the
-    hypervolume grows with every gain in coverage above the threshold and every metre saved.
+    hypervolume grows with every gain in coverage above the threshold and every metre saved. The extras:
+    -AvgVis (Eq. 4) at 0, "sees nothing"; the distance variance (§6, m^2) at far^2: distances that stay within
+    [0, 2 far] have a variance of at most far^2 (Popoviciu's inequality), and a candidate sees corners of the
+    element within far (Eq. 12) while the element's centroid moves within the construction robot's reach
+    (about 2 m for the KR60-3), so its distances stay far inside that range and no solution lies beyond the
+    reference.
     """
-    return [-float(coverage_threshold), float(far)] + ([0.0] if visibility else [])
+    names = list(extra) if extra else (["-avg_visibility"] if visibility else [])
+    ref = [-float(coverage_threshold), float(far)]
+    for name in names:
+        if name == "-avg_visibility":
+            ref.append(0.0)
+        elif name == "distance_variance":
+            ref.append(float(far) ** 2)
+        else:
+            raise ValueError(f"no hypervolume reference for objective {name!r}; known: -avg_visibility, "
+                             "distance_variance")
+    return ref

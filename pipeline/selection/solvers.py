@@ -233,33 +233,60 @@ def _make_operators():
     return DistinctSampling(), UnionCrossover(), ReplaceMutation()
 
 
+def nsga3_partitions(n_obj: int, population: int) -> int:
+    """The most Das-Dennis partitions p whose C(p + m - 1, m - 1) reference directions fit in ``population``
+    (NSGA-III wants at least one member per direction); at least 1."""
+    p = 1
+    while math.comb(p + 1 + n_obj - 1, n_obj - 1) <= population:
+        p += 1
+    return p
+
+
 def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, population: int, generations: int,
-                seed: int) -> SolveResult:
+                seed: int, algorithm: str = "nsga2") -> SolveResult:
     """The paper's NSGA-II (§4.4.1) with pymoo: population x generations, chromosomes of N distinct indices.
 
-    Single candidates whose own coverage reaches the threshold are kept aside and
-    merged with NSGA-II's final non-dominated set before the last non-dominated
-    sort; the result is then filtered by the threshold. Where there are no more
-    distinct chromosomes than NSGA-II would evaluate (population x generations),
-    every chromosome is scored instead and ``info['enumerated']`` says so: that
-    is cheaper and exact, and NSGA-II's duplicate elimination would spend most of
-    its time failing to fill a population from so small a space.
+    ``algorithm`` "nsga3" runs pymoo's NSGA-III instead (Deb and Jain 2014: the same non-dominated sorting,
+    with the crowding distance replaced by niching around Das-Dennis reference directions, ``nsga3_partitions``
+    of them fitting in the population), on the same chromosomes and operators; the stage uses it for fronts
+    of four objectives. Single candidates whose own coverage reaches the threshold are kept aside and
+    merged with the final population before the last non-dominated sort; the result is then filtered by the
+    threshold. Where there are no more distinct chromosomes than NSGA-II would evaluate (population x
+    generations), every chromosome is scored instead and ``info['enumerated']`` says so: that is cheaper and
+    exact, and NSGA-II's duplicate elimination would spend most of its time failing to fill a population
+    from so small a space. ``info['algorithm']`` names the algorithm where the problem has more than two
+    objectives (with two it is always NSGA-II, as before), with ``info['ref_dirs']`` for NSGA-III.
     """
-    from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.optimize import minimize
 
+    if algorithm not in ("nsga2", "nsga3"):
+        raise ValueError(f"algorithm must be nsga2 or nsga3, got {algorithm!r}")
     t0 = time.perf_counter()
     n_var, M = problem.n_var, problem.n_candidates
     info: dict = {"population": int(population), "generations": int(generations), "seed": int(seed)}
+    if problem.n_obj > 2:
+        info["algorithm"] = algorithm
     if math.comb(M, n_var) <= population * generations:
         X = np.concatenate(list(iter_combinations(M, n_var)))
         info["enumerated"] = True
         n_eval = len(X)
     else:
         sampling, crossover, mutation = _make_operators()
-        algorithm = NSGA2(pop_size=population, sampling=sampling, crossover=crossover, mutation=mutation,
-                          eliminate_duplicates=True)
-        res = minimize(problem, algorithm, ("n_gen", generations), seed=seed, verbose=False)
+        if algorithm == "nsga3":
+            from pymoo.algorithms.moo.nsga3 import NSGA3
+            from pymoo.util.ref_dirs import get_reference_directions
+
+            partitions = nsga3_partitions(problem.n_obj, population)
+            ref_dirs = get_reference_directions("das-dennis", problem.n_obj, n_partitions=partitions)
+            info["ref_dirs"] = {"method": "das-dennis", "n_partitions": int(partitions), "n": int(len(ref_dirs))}
+            solver = NSGA3(ref_dirs=ref_dirs, pop_size=population, sampling=sampling, crossover=crossover,
+                           mutation=mutation, eliminate_duplicates=True)
+        else:
+            from pymoo.algorithms.moo.nsga2 import NSGA2
+
+            solver = NSGA2(pop_size=population, sampling=sampling, crossover=crossover, mutation=mutation,
+                           eliminate_duplicates=True)
+        res = minimize(problem, solver, ("n_gen", generations), seed=seed, verbose=False)
         # the whole final population, not only res.opt: its non-dominated rows are res.opt, and the
         # threshold filter below must see the same rows whichever way they are taken
         X = np.asarray(res.pop.get("X"), dtype=np.int64)

@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any, Literal, Optional, Sequence
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator, model_serializer,
+                      model_validator)
 
 from .errors import ViewselError
 
@@ -217,8 +218,12 @@ class FilterConfig(_Section):
     """Eq. 12: for a place, drop a pose whose coverage of the target object's envelope is below this (paper: 0.4)."""
 
 
+DEFAULT_OBJECTIVES = ("coverage", "distance")
+"""The objectives of the paper's front (§4.4.1), always the first two of `optimize.objectives`."""
+
+
 class OptimizeConfig(_Section):
-    """`optimize` (paper §4.4.1): maximise coverage C(V), minimise distance d."""
+    """`optimize` (paper §4.4.1): maximise coverage C(V), minimise distance d; optionally more objectives."""
 
     method: Literal["auto", "nsga2", "exact"] = "auto"
     """`nsga2` (the paper's), `exact` (every combination, the true front) or `auto` (exact under max_exact_combinations)."""
@@ -234,8 +239,37 @@ class OptimizeConfig(_Section):
     """When NSGA-II runs and exact is affordable, also run exact and record NSGA-II's hypervolume share."""
     allow_below_threshold: bool = False
     """If no solution reaches coverage_threshold, use the best one found instead of failing."""
+    objectives: list[Literal["coverage", "distance", "visibility", "distance_variance"]] = Field(
+        default_factory=lambda: list(DEFAULT_OBJECTIVES))
+    """The objectives of the front, in column order: `coverage` (maximised, C(V), Eq. 3) and `distance` (minimised, d(V), Eq. 8 / Eq. 9) always first, then any of `visibility` (-AvgVis, Eq. 4: every candidate is ray-cast once, as in `visibility`) and `distance_variance` (the variance over the states of each camera's Eq. 9 distance, averaged over the cameras; the paper's §6), both for place ops only (a pick keeps coverage and distance)."""
     visibility_objective: bool = False
-    """Add AvgVis (Eq. 4) as a third objective of the front (place ops only): every candidate is ray-cast once, as in `visibility`."""
+    """Deprecated, use `objectives`: `true` adds `visibility` to `objectives` (as `objectives: [coverage, distance, visibility]`); once loaded it says whether `visibility` is among them."""
+
+    @field_validator("objectives")
+    @classmethod
+    def _coverage_and_distance_first(cls, v: list[str]) -> list[str]:
+        if list(v[:2]) != list(DEFAULT_OBJECTIVES):
+            raise ValueError(f"must start with coverage, distance (they are always objectives), then any of "
+                             f"visibility, distance_variance; got {list(v)}")
+        if len(set(v)) != len(v):
+            raise ValueError(f"names an objective twice: {list(v)}")
+        return list(v)
+
+    @model_validator(mode="after")
+    def _deprecated_visibility_objective(self):
+        if self.visibility_objective and "visibility" not in self.objectives:
+            self.objectives = [*self.objectives, "visibility"]
+        self.visibility_objective = "visibility" in self.objectives
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump_objectives_when_set(self, handler):
+        # `objectives` is written only when it is not the default, so the config of a default run (run_config.yaml,
+        # every optimize manifest) stays what it was before the key existed and those manifests stay fresh
+        data = handler(self)
+        if list(self.objectives) == list(DEFAULT_OBJECTIVES):
+            data.pop("objectives", None)
+        return data
 
 
 class VisibilityConfig(_Section):

@@ -23,13 +23,26 @@ coverage above the threshold and every metre of distance saved. The stage's
 times are in ``optimize.manifest.json`` (not in pareto.json, which must be
 byte-identical between runs).
 
-With ``optimize.visibility_objective`` a place op gets AvgVis (Eq. 4) as a third
-objective, minimised as -AvgVis: every candidate's Vis(p_k, v_n) (Eq. 6) is cast
-once with the visibility model (``visibility_model.op_visibility``)
-and a combination's AvgVis is one popcount of the OR of its members' bits. The
-front is then three-dimensional, each solution carries ``avg_visibility``, and
-the hypervolume's reference point gains AvgVis = 0. Pick ops have no element to
-see and keep two objectives.
+``optimize.objectives`` (default ``[coverage, distance]``) may add, for a place
+op and in the order listed, up to two more columns of the front:
+
+- ``visibility``: AvgVis (Eq. 4), minimised as -AvgVis ("-avg_visibility"): every
+  candidate's Vis(p_k, v_n) (Eq. 6) is cast once with the visibility model
+  (``visibility_model.op_visibility``) and a combination's AvgVis is one popcount
+  of the OR of its members' bits; each solution carries ``avg_visibility`` and the
+  hypervolume's reference point gains AvgVis = 0. The deprecated
+  ``optimize.visibility_objective: true`` means the same.
+- ``distance_variance``: the variance over the K states of each camera's distance
+  to the element's centroid (Eq. 9's terms before their mean), averaged over the
+  combination's cameras (the paper's §6; ``selection.coverage.object_distance_variance``
+  once per candidate, ``selection.problem.distance_variance_objective`` per
+  combination), m^2; each solution carries ``distance_variance`` and the reference
+  point gains camera.far^2. It reads ``trajectory.npz`` for the centroids.
+
+Pick ops have no element and keep two objectives. Both methods take any of these
+fronts; NSGA-II stays NSGA-II with three or four objectives (pymoo's NSGA-III was
+measured no better on four, README "Choices"), and pareto.json's ``nsga2`` says
+which algorithm ran whenever there are more than two objectives.
 """
 
 from __future__ import annotations
@@ -45,12 +58,21 @@ from .errors import ViewselError
 from .records import Op, ParetoSet
 
 
-def _solutions(combos, F) -> list[dict]:
+OBJECTIVE_NAMES = {"visibility": "-avg_visibility", "distance_variance": "distance_variance"}
+"""The extra objectives of ``optimize.objectives`` as pareto.json's ``objectives`` (and the problem's columns) name them."""
+
+
+def _solutions(combos, F, names: list[str]) -> list[dict]:
+    """pareto.json's solution rows: candidates, coverage, distance, then each extra objective in column order
+    (``avg_visibility`` from "-avg_visibility", ``distance_variance``); F (S, m) minimised objective rows."""
     out = []
     for c, f in zip(combos, F):
         row = {"candidates": [int(i) for i in c], "coverage": float(-f[0]), "distance": float(f[1])}
-        if len(f) > 2:
-            row["avg_visibility"] = float(-f[2])
+        for name, value in zip(names[2:], f[2:]):
+            if name.startswith("-"):
+                row[name[1:]] = float(-value)
+            else:
+                row[name] = float(value)
         out.append(row)
     return out
 
@@ -112,7 +134,7 @@ def _pareto_json(cfg: RunConfig, kind: str, use_object: bool, problem, method: s
         "n_evaluations": res.n_evaluations,
         "coverage_threshold": oc.coverage_threshold,
         "threshold_met": threshold_met,
-        "solutions": _solutions(combos, F),
+        "solutions": _solutions(combos, F, problem.objective_names),
         "hypervolume": hv,
         "hv_reference": ref,
     }
@@ -123,8 +145,19 @@ def _pareto_json(cfg: RunConfig, kind: str, use_object: bool, problem, method: s
         hv_exact = hypervolume(ex.F, ref)
         out["exact_hypervolume"] = hv_exact
         out["nsga2_hv_share"] = hv / hv_exact if hv_exact > 0 else None
-        out["exact_solutions"] = _solutions(ex.combos, ex.F)
+        out["exact_solutions"] = _solutions(ex.combos, ex.F, problem.objective_names)
     return out
+
+
+def _distance_variance_objective(op: Op):
+    """The distance variance (§6) of combinations from each candidate's variance over the states of its distance
+    to the element's centroid (``records.Trajectory.object_centroids``)."""
+    from .selection.coverage import object_distance_variance
+    from .selection.problem import distance_variance_objective
+
+    cand = op.candidates
+    return distance_variance_objective(object_distance_variance(cand.cam2world[:, :3, 3],
+                                                                op.trajectory.object_centroids))
 
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
@@ -143,17 +176,20 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     distance = cand.d_object if use_object else cand.d_envelope
     N = cfg.robots.supervising.n_robots
     M = cand.M
-    with_vis = oc.visibility_objective and kind == "place" and M > 0
+    wanted = list(oc.objectives[2:]) if kind == "place" and M > 0 else []
+    with_vis = "visibility" in wanted
+    with_var = "distance_variance" in wanted
     t_vis = time.perf_counter()
-    extra, vis_files = _visibility_objective(op, cfg, console) if with_vis else (None, [])
+    vis_objective, vis_files = _visibility_objective(op, cfg, console) if with_vis else (None, [])
     t_vis = time.perf_counter() - t_vis
-    problem = ViewSelectionProblem(cand.coverage_mask, n_points, distance, N, extra_objective=extra,
-                                   extra_name="-avg_visibility")
+    var_objective = _distance_variance_objective(op) if with_var else None
+    extras = [(OBJECTIVE_NAMES[name], vis_objective if name == "visibility" else var_objective) for name in wanted]
+    problem = ViewSelectionProblem(cand.coverage_mask, n_points, distance, N, extra_objectives=extras)
     n_comb = count_combinations(M, N)
     method, runs = _solve(op, cfg, problem, n_comb)
     res = runs[method]
 
-    ref = hv_reference(oc.coverage_threshold, cfg.camera.far, visibility=with_vis)
+    ref = hv_reference(oc.coverage_threshold, cfg.camera.far, extra=problem.objective_names[2:])
     threshold_met = bool(res.combos)
     if threshold_met:
         combos, F = res.combos, res.F
@@ -175,6 +211,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     inputs = [op.path("op.json"), op.path("candidates.npz")]
     if with_vis:
         inputs += [op.path("trajectory.npz"), op.path("env_ogm.npz")] + vis_files
+    elif with_var:
+        inputs.append(op.path("trajectory.npz"))
     write_manifest(op.path("optimize.manifest.json"), "optimize", cfg.section("optimize"), inputs,
                    [op.path("pareto.json")], wall,
                    extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})
@@ -185,6 +223,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     share = f"; NSGA-II reaches {out['nsga2_hv_share']:.4f} of the exact hypervolume" \
         if out.get("nsga2_hv_share") is not None else ""
     vis = f", AvgVis {top['avg_visibility']:.3f}" if "avg_visibility" in top else ""
+    if "distance_variance" in top:
+        vis += f", distance variance {top['distance_variance']:.3f} m^2"
     return (f"optimize {op.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "
             f"{len(combos)} Pareto solution(s), best C(V) = {top['coverage']:.4f} at d = {top['distance']:.2f} m"
             f"{vis}{note}"

@@ -21,12 +21,15 @@ coverage wins, ties to smaller distance, then smaller candidate indices.
 
 ``selection.json`` (docs/formats.md): ``solution`` (index into pareto.json),
 ``kind``, ``selected_by``, ``cameras`` (each: ``candidate``, ``cam2world``,
-``base`` [x, y, yaw], ``arm``, ``d_envelope`` and for a place ``d_object``),
-``metrics`` (``coverage`` C(V) from the OR of the coverage masks, ``distance``
-the objective: mean d_object for a place (Eq. 9), mean d_envelope for a pick
-(Eq. 8); for a place also ``avg_visibility``, ``visibility_per_state`` (K,)
-and ``target_coverage`` of the OR of the target masks; for a pick
-``avg_visibility`` is null), ``visibility`` (``epsilon``, ``voxel_size``,
+``base`` [x, y, yaw], ``arm``, ``d_envelope``, for a place ``d_object``, and
+where pareto.json's objectives hold ``distance_variance``, ``d_object_std`` and
+``d_object_variance``: the spread of the camera's distance to the element's
+centroid over the states), ``metrics`` (``coverage`` C(V) from the OR of the
+coverage masks, ``distance`` the objective: mean d_object for a place (Eq. 9),
+mean d_envelope for a pick (Eq. 8); for a place also ``avg_visibility``,
+``visibility_per_state`` (K,), ``target_coverage`` of the OR of the target
+masks and, with the ``distance_variance`` objective, ``distance_variance``;
+for a pick ``avg_visibility`` is null), ``visibility`` (``epsilon``, ``voxel_size``,
 ``raycaster``, ``element_model``, ``n_points``, ``n_states``, ``n_cameras_cast``), ``ranking``
 (every solution index, best first, so `allocate` can fall back in order) and
 ``ranking_avg_visibility`` (each ranked solution's AvgVis, null for a pick).
@@ -53,7 +56,7 @@ from .artifacts import StagedOutputs, write_manifest
 from .config import RunConfig
 from .errors import ViewselError
 from .records import Op, Selection, VisibilityArrays, camera_entries
-from .selection.coverage import combination_coverage
+from .selection.coverage import combination_coverage, object_distance_variance
 from .selection.ranking import rank_solutions
 from .visibility_model import combination_visibility, op_visibility
 
@@ -105,12 +108,20 @@ def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = N
         metrics["target_coverage"] = combination_coverage(cand.target_mask, solutions[best], 8 * K)
     else:
         metrics["avg_visibility"] = None
+    cameras = camera_entries(cand, op.poses, solutions[best])
+    if is_place and "distance_variance" in (op.pareto.get("objectives") or []):
+        # the front was taken over the distance variance (§6): report it, and each camera's spread behind it
+        var = object_distance_variance(cand.cam2world[solutions[best]][:, :3, 3], tr.object_centroids)
+        for cam, v in zip(cameras, var):
+            cam["d_object_std"] = float(np.sqrt(v))
+            cam["d_object_variance"] = float(v)
+        metrics["distance_variance"] = float(var.mean())
     selection = {
         "op": op.name,
         "kind": op.info.get("kind"),
         "solution": int(best),
         "selected_by": "avg_visibility" if is_place else "coverage",
-        "cameras": camera_entries(cand, op.poses, solutions[best]),
+        "cameras": cameras,
         "metrics": metrics,
         "visibility": {"epsilon": float(cfg.visibility.epsilon), "voxel_size": float(op.grid.voxel_size),
                        "raycaster": cfg.visibility.raycaster, "element_model": cfg.visibility.element_model,

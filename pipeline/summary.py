@@ -7,6 +7,15 @@ Eq. 8 for camera n alone (``d_envelope``) and d(obj, v_n) is Eq. 9 for camera n
 alone (``d_object``). Where ``allocate`` fell back to another Pareto solution,
 the row describes the cameras that were actually assigned, and the allocation
 table says so.
+
+For a place, each camera's distance spread (the paper's §6: the standard
+deviation and variance over the K states of its distance to the element's
+centroid, whose mean is ``d_object``) and the combination's distance variance
+(the mean of its cameras' variances, as the ``distance_variance`` objective
+defines it) are computed here from ``trajectory.npz`` (the centroids,
+``records.Trajectory.object_centroids``) and the assigned cameras' positions,
+with ``selection.coverage.object_distance_variance``, so they are reported
+whether or not the front was taken over them.
 """
 
 from __future__ import annotations
@@ -14,15 +23,31 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
+
 from .artifacts import StagedOutputs, atomic_write_bytes, op_dirs, read_manifest, write_json
 from .config import RunConfig
 from .errors import ViewselError
 from .records import Op
+from .selection.coverage import object_distance_variance
 from .stages import OP_STAGES, RUN_STAGES
+
 
 def _wall(path: Path) -> Optional[float]:
     m = read_manifest(path)
     return None if m is None else m.get("wall_s")
+
+
+def distance_spread(op: Op, viewpoints: list[dict]) -> Optional[list[float]]:
+    """Each camera's variance over the K states of its distance to the element's centroid (§6), m^2, or None
+    where the op has no trajectory.npz or its trajectory holds no element (as the visibility stage decides a
+    place); viewpoints : assignment.json's cameras (their ``cam2world``, world, metres)."""
+    if not op.path("trajectory.npz").exists() or not op.trajectory.holds_element:
+        return None
+    if not viewpoints:
+        return []
+    pos = np.array([np.asarray(c["cam2world"], dtype=np.float64)[:3, 3] for c in viewpoints])
+    return [float(v) for v in object_distance_variance(pos, op.trajectory.object_centroids)]
 
 
 def op_row(op_dir: Path) -> dict:
@@ -30,6 +55,8 @@ def op_row(op_dir: Path) -> dict:
     op = Op(op_dir)
     info, asg = op.info, op.assignment
     metrics = asg.metrics
+    place = info.is_place
+    variance = distance_spread(op, asg.viewpoints) if place else None
     robot_of = {e["camera"]: e for e in asg.assignments if e.get("camera") is not None}
     cams = []
     for n, c in enumerate(asg.viewpoints):
@@ -39,10 +66,11 @@ def op_row(op_dir: Path) -> dict:
             "candidate": c.get("candidate"),
             "d_envelope": c.get("d_envelope"),
             "d_object": c.get("d_object"),
+            "d_object_std": variance[n] ** 0.5 if variance is not None else None,
+            "d_object_variance": variance[n] if variance is not None else None,
             "robot": e["robot"] if e else None,
             "path_length": e["path_length"] if e else None,
         })
-    place = info.is_place
     rendered = None
     if place and op.path("sim/simulation.json").exists():
         rendered = (op.simulation.get("visibility") or {}).get("rendered_avg")
@@ -57,6 +85,7 @@ def op_row(op_dir: Path) -> dict:
         "d_envelope": [c["d_envelope"] for c in cams],
         "d_object": [c["d_object"] for c in cams] if place else None,
         "avg_visibility": metrics.get("avg_visibility") if place else None,
+        "distance_variance": float(np.mean(variance)) if variance else None,
         "rendered_avg_visibility": rendered,
         "target_coverage": metrics.get("target_coverage"),
         "cameras": cams,
@@ -143,6 +172,20 @@ def simulation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def spread_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
+    """Per place op: each camera's standard deviation of d(obj, v_n) over the states, m, and the combination's
+    distance variance (the mean of its cameras' variances), m^2 (§6)."""
+    n = summary["n_cameras"]
+    header = ["Op"] + [f"sd d(obj,v{k + 1})" for k in range(n)] + ["Var(V) (m²)"]
+    rows = []
+    for r in summary["ops"]:
+        if r["kind"] != "place" or r.get("distance_variance") is None:
+            continue
+        rows.append([r["op"]] + _cols([c.get("d_object_std") for c in r["cameras"]], n, 2)
+                    + [_f(r["distance_variance"], 3)])
+    return header, rows
+
+
 def _md_table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
@@ -150,7 +193,8 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 def markdown(summary: dict) -> str:
-    """summary.md: Table 3 and the allocation table (no wall times, so the file depends only on the results)."""
+    """summary.md: Table 3, the allocation table, the simulation's visibility where it ran and the place ops'
+    distance spread per camera (no wall times, so the file depends only on the results)."""
     h, rows = table3(summary)
     ah, arows = allocation_rows(summary)
     sh, srows = simulation_rows(summary)
@@ -159,6 +203,12 @@ def markdown(summary: dict) -> str:
         sim = ("\n## Simulation\n\nThe place ops' AvgVis from the grid (the visibility stage, by which the "
                "solution was chosen) and from the rendered frames of `simulate` (segmentation and depth, at its "
                "rendered states).\n\n" + _md_table(sh, srows))
+    dh, drows = spread_rows(summary)
+    if drows:
+        sim += ("\n## Distance spread per camera\n\nThe place ops' cameras: the standard deviation over the "
+                "trajectory's states of each camera's distance to the element's centroid (whose mean is "
+                "d(obj, v_n), Eq. 9), and Var(V), the mean of the cameras' variances (the paper's §6; the "
+                "`distance_variance` objective). Metres, square metres.\n\n" + _md_table(dh, drows))
     return (f"# viewsel run `{summary['run']}`\n\n"
             "Distances in metres. d(G(s), v_n): Eq. 8 for camera n alone; d(obj, v_n): Eq. 9 for camera n alone; "
             "C(V): Eq. 3; AvgVis(V): Eq. 4.\n\n"

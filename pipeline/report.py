@@ -1,9 +1,12 @@
-"""Pictures of a run: per op a top-down plan, the Pareto front and visibility over the trajectory.
+"""Pictures of a run: per op a top-down plan, the Pareto front, visibility over the trajectory and distances.
 
 ``make_report(run_dir, cfg) -> list[Path]`` writes ``RUN_DIR/report/NN_kind_target_plan.png``,
-``..._pareto.png`` and, for a place, ``..._visibility.png``, from the files the
-stages wrote (it computes nothing the stages did not already write). Panels
-whose input is missing are left out, so it can be run on a partial run.
+``..._pareto.png`` and, for a place, ``..._visibility.png`` and ``..._distances.png``,
+from the files the stages wrote: it computes nothing the stages did not already
+write, except the distances picture's per-state distances, which are Eq. 9's
+terms recomputed from ``trajectory.npz`` and the assigned cameras
+(``selection.coverage.object_state_distances``). Panels whose input is missing
+are left out, so it can be run on a partial run.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from .artifacts import op_dirs
 from .config import RunConfig
 from .ogm import band_occupancy, load_grid
 from .records import Assignment, Candidates, ParetoSet, Selection, Simulation, Trajectory
+from .selection.coverage import object_state_distances
 
 
 def _mpl():
@@ -205,6 +209,38 @@ def plot_visibility(op_dir: Path, out: Path) -> Path | None:
     return path
 
 
+def plot_distances(op_dir: Path, out: Path) -> Path | None:
+    """Place only: boxplots of the distance from each assigned camera to the element's centroid at every state
+    (the paper's §6 figure "Box plot of distances to target object during each operation").
+
+    Camera n's box holds d_n,i = ||Centroid(P_obj, theta_i) - (x_n, y_n, z_n)||, i = 1..K (Eq. 9's terms,
+    metres), its mean marked (d(obj, v_n), Eq. 9 for camera n alone) and its standard deviation in the label.
+    """
+    plt = _mpl()
+    traj_p, asg_p = op_dir / "trajectory.npz", op_dir / "assignment.json"
+    if not traj_p.exists() or not asg_p.exists():
+        return None
+    traj = Trajectory.load(traj_p)
+    cams = Assignment.load(asg_p).viewpoints
+    if not traj.holds_element or not cams:
+        return None
+    pos = np.array([np.asarray(c["cam2world"], dtype=np.float64)[:3, 3] for c in cams])
+    d = object_state_distances(pos, traj.object_centroids)  # (N, K)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(cams), 4.2))
+    labels = [f"v{n + 1}\nsd {row.std():.2f} m" for n, row in enumerate(d)]
+    ax.boxplot(list(d), showmeans=True, widths=0.5,
+               meanprops={"marker": "D", "markerfacecolor": "#d1495b", "markeredgecolor": "black"},
+               medianprops={"color": "#00798c"})
+    ax.set_xticks(np.arange(1, len(cams) + 1), labels)
+    ax.set_ylabel("distance to the element's centroid (m)")
+    ax.set_title(f"{op_dir.name}: distances over {traj.K} states\n(diamond: mean, d(obj, v_n) of Eq. 9)",
+                 fontsize=10)
+    ax.grid(axis="y", alpha=0.3)
+    path = _save(fig, out)
+    plt.close(fig)
+    return path
+
+
 def make_report(run_dir: Path | str, cfg: RunConfig) -> list[Path]:
     """Write every picture of the run into RUN_DIR/report/; returns the files written."""
     run_dir = Path(run_dir)
@@ -212,7 +248,7 @@ def make_report(run_dir: Path | str, cfg: RunConfig) -> list[Path]:
     written: list[Path] = []
     for op in op_dirs(run_dir):
         for fn, suffix in ((lambda o, p: plot_plan(o, cfg, p), "plan"), (plot_pareto, "pareto"),
-                           (plot_visibility, "visibility")):
+                           (plot_visibility, "visibility"), (plot_distances, "distances")):
             p = fn(op, out_dir / f"{op.name}_{suffix}.png")
             if p is not None:
                 written.append(p)

@@ -108,3 +108,52 @@ def test_overrides_set_nested_keys_with_yaml_values():
         apply_overrides(data, ["bim.file=y.3dm"])
     with pytest.raises(ViewselError, match="dotted key"):
         apply_overrides(data, ["filter..c_single=1"])
+
+
+def test_optimize_objectives_default_to_the_papers_two_and_extend_in_order():
+    cfg = config_from_dict({"bim": "x.3dm"})
+    assert cfg.optimize.objectives == ["coverage", "distance"] and cfg.optimize.visibility_objective is False
+    # left out of the dump when default, so a default run's optimize manifest is what it was before the key
+    assert "objectives" not in cfg.model_dump(mode="json")["optimize"]
+    assert "objectives" not in cfg.section("optimize")["optimize"]
+    cfg = config_from_dict({"bim": "x.3dm", "optimize": {"objectives": ["coverage", "distance", "distance_variance",
+                                                                        "visibility"]}})
+    assert cfg.optimize.objectives == ["coverage", "distance", "distance_variance", "visibility"]
+    assert cfg.optimize.visibility_objective is True  # it says whether visibility is among them
+    assert cfg.section("optimize")["optimize"]["objectives"] == cfg.optimize.objectives
+    assert "visibility" in cfg.section("optimize")  # optimize casts rays then
+
+
+def test_the_deprecated_visibility_objective_adds_visibility():
+    cfg = config_from_dict({"bim": "x.3dm", "optimize": {"visibility_objective": True}})
+    assert cfg.optimize.objectives == ["coverage", "distance", "visibility"]
+    cfg = config_from_dict({"bim": "x.3dm", "optimize": {"visibility_objective": True,
+                                                         "objectives": ["coverage", "distance", "distance_variance"]}})
+    assert cfg.optimize.objectives == ["coverage", "distance", "distance_variance", "visibility"]
+    from viewsel.pipeline.config import config_schema
+
+    props = config_schema()["$defs"]["OptimizeConfig"]["properties"]
+    assert "Deprecated" in props["visibility_objective"]["description"]
+    assert "distance_variance" in props["objectives"]["description"]
+
+
+def test_non_default_objectives_dump_and_load_back(tmp_path):
+    cfg = load_config(CASE, ["optimize.objectives=[coverage, distance, distance_variance]"])
+    dump_config(cfg, tmp_path / "run_config.yaml")
+    back = load_config(tmp_path / "run_config.yaml")
+    assert back.optimize.objectives == ["coverage", "distance", "distance_variance"]
+    assert back.section("optimize") == cfg.section("optimize")
+
+
+@pytest.mark.parametrize("objectives, says", [
+    (["coverage", "distance", "sharpness"], "key 'optimize.objectives[2]': Input should be 'coverage', 'distance', "
+                                            "'visibility' or 'distance_variance' (got 'sharpness')"),
+    (["coverage"], "must start with coverage, distance"),
+    (["distance", "coverage", "visibility"], "must start with coverage, distance"),
+    (["coverage", "distance", "distance_variance", "distance_variance"], "names an objective twice"),
+    ("coverage", "key 'optimize.objectives': Input should be a valid list"),
+])
+def test_a_bad_objective_list_is_one_clear_line(objectives, says):
+    with pytest.raises(ViewselError) as e:
+        config_from_dict({"bim": "x.3dm", "optimize": {"objectives": objectives}})
+    assert says in str(e.value) and "\n" not in str(e.value)

@@ -9,9 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from viewsel.pipeline.selection import bits
-from viewsel.pipeline.selection.coverage import combination_coverage
+from viewsel.pipeline.selection.coverage import (combination_coverage, object_distance, object_distance_variance,
+                                                 object_state_distances)
 from viewsel.pipeline.selection import pareto
-from viewsel.pipeline.selection.problem import ViewSelectionProblem
+from viewsel.pipeline.selection.problem import (ViewSelectionProblem, avg_visibility_objective,
+                                                distance_variance_objective)
 from viewsel.pipeline.selection import solvers
 from viewsel.pipeline import geometry
 
@@ -129,6 +131,60 @@ def test_extra_objective_hook_adds_a_column():
     np.testing.assert_allclose(problem.objectives(np.array([[0, 2]]))[0], [-2 / 3, 1.0, -2.0])
 
 
+def test_extra_objectives_are_columns_in_the_given_order():
+    mask = np.eye(3, dtype=bool)
+    var = np.array([0.5, 1.0, 4.0])
+    extras = [("distance_variance", distance_variance_objective(var)), ("neg", lambda c: -c.sum(axis=1) * 1.0)]
+    problem = ViewSelectionProblem(bits.pack_masks(mask), 3, np.ones(3), 2, extra_objectives=extras)
+    assert problem.n_obj == 4 and problem.objective_names == ["-coverage", "distance", "distance_variance", "neg"]
+    np.testing.assert_allclose(problem.objectives(np.array([[0, 2], [1, 2]])),
+                               [[-2 / 3, 1.0, 2.25, -2.0], [-2 / 3, 1.0, 2.5, -3.0]])
+    with pytest.raises(ValueError, match="not both"):
+        ViewSelectionProblem(bits.pack_masks(mask), 3, np.ones(3), 2, extra_objective=extras[1][1],
+                             extra_objectives=extras)
+    with pytest.raises(ValueError, match="distinct"):
+        ViewSelectionProblem(bits.pack_masks(mask), 3, np.ones(3), 2, extra_objectives=[extras[0], extras[0]])
+
+
+# --------------------------------------------------------------------------- distance variance (§6)
+
+
+def test_distance_variance_of_one_camera_by_hand():
+    # the element's centroid at 1 m and at 3 m from the camera, then back at 1 m and at 3 m: mean 2, variance 1
+    cam = np.zeros((1, 3))
+    centroids = np.array([[1.0, 0, 0], [0, 3.0, 0], [0, 0, -1.0], [3.0, 0, 0]])
+    np.testing.assert_allclose(object_state_distances(cam, centroids), [[1.0, 3.0, 1.0, 3.0]])
+    assert object_distance(cam, centroids)[0] == pytest.approx(2.0)
+    assert object_distance_variance(cam, centroids)[0] == pytest.approx(1.0)
+    # a camera on the axis the element turns about keeps its distance: no spread at all
+    ring = np.column_stack([np.cos(np.linspace(0, 3, 9)), np.sin(np.linspace(0, 3, 9)), np.zeros(9)])
+    assert object_distance_variance(np.array([[0.0, 0.0, 2.0]]), ring)[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_distance_variance_objective_is_the_mean_of_the_members_variances():
+    rng = np.random.default_rng(2)
+    cams, centroids = rng.normal(0, 3, (9, 3)), rng.normal(0, 1, (25, 3))
+    objective = distance_variance_objective(object_distance_variance(cams, centroids))
+    combos = np.array(list(itertools.combinations(range(9), 3)))
+    expected = []
+    for combo in combos:  # per state, per camera, from the definition
+        per_cam = []
+        for n in combo:
+            d = [math.dist(cams[n], c) for c in centroids]
+            mean = sum(d) / len(d)
+            per_cam.append(sum((x - mean) ** 2 for x in d) / len(d))
+        expected.append(sum(per_cam) / len(per_cam))
+    np.testing.assert_allclose(objective(combos), expected, rtol=1e-10)
+
+
+def test_hv_reference_has_a_coordinate_per_extra_objective():
+    assert pareto.hv_reference(0.97, 10.0) == [-0.97, 10.0]
+    assert pareto.hv_reference(0.97, 10.0, visibility=True) == [-0.97, 10.0, 0.0]
+    assert pareto.hv_reference(0.97, 10.0, extra=["distance_variance", "-avg_visibility"]) == [-0.97, 10.0, 100.0, 0.0]
+    with pytest.raises(ValueError, match="no hypervolume reference"):
+        pareto.hv_reference(0.97, 10.0, extra=["speed"])
+
+
 # --------------------------------------------------------------------------- combinations and Pareto utilities
 
 
@@ -145,11 +201,23 @@ def _brute_non_dominated(F):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(1, 60), st.sampled_from([2, 3]), st.integers(0, 2**31 - 1))
+@given(st.integers(1, 60), st.sampled_from([2, 3, 4]), st.integers(0, 2**31 - 1))
 def test_non_dominated_matches_brute_force(n, m, seed):
     rng = np.random.default_rng(seed)
     F = rng.integers(0, 6, (n, m)).astype(float)  # many ties on purpose
     np.testing.assert_array_equal(pareto.non_dominated(F), _brute_non_dominated(F))
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(100, 700), st.sampled_from([3, 4]), st.integers(2, 12), st.integers(0, 2**31 - 1))
+def test_non_dominated_in_blocks_matches_brute_force(n, m, levels, seed):
+    # many rows, so the sort runs block by block, the blocks growing with the front
+    rng = np.random.default_rng(seed)
+    F = rng.integers(0, levels, (n, m)).astype(float)
+    S = F[np.lexsort(F.T[::-1])]
+    expected = _brute_non_dominated(S)
+    np.testing.assert_array_equal(pareto._nd_sorted_general(S, max_chunk=64, min_chunk=8), expected)
+    np.testing.assert_array_equal(pareto._nd_sorted_general(S), expected)
 
 
 def test_hypervolume_two_points_by_hand_and_against_pymoo():
@@ -214,6 +282,55 @@ def test_nsga2_never_dominates_exact_and_is_seeded():
         assert len(set(c.tolist())) == len(c)
     ref = np.array([-0.9, 10.0])
     assert pareto.hypervolume(a.F, ref) <= pareto.hypervolume(ex.F, ref) + 1e-12
+
+
+def _many_objective_problem(M, P, N, seed, n_extra):
+    """Arc cameras with a distance variance from random cameras and element centroids, and -AvgVis from random
+    visibility bits: 2 + n_extra objectives (n_extra 1: distance variance; 2: that and -AvgVis)."""
+    rng = np.random.default_rng(seed)
+    mask, dist = _arc_masks(M, P, seed)
+    var = object_distance_variance(rng.normal(0, 3, (M, 3)), rng.normal(0, 1, (20, 3)))
+    visible = rng.random((M, 6, 30)) < rng.uniform(0.05, 0.6, (M, 1, 1))
+    extras = [("distance_variance", distance_variance_objective(var)),
+              ("-avg_visibility", avg_visibility_objective(visible))][:n_extra]
+    return mask, dist, var, visible, ViewSelectionProblem(bits.pack_masks(mask), P, dist, N, extra_objectives=extras)
+
+
+@pytest.mark.parametrize("N", [2, 3])
+def test_exact_with_the_distance_variance_is_the_true_three_objective_front(N):
+    mask, dist, var, _, problem = _many_objective_problem(18, 160, N, seed=N + 20, n_extra=1)
+    res = solvers.solve_exact(problem, 0.8, chunk=40)
+    # brute force: every combination, its three objectives from the definitions, then non-dominated filtering
+    combos = [c for n in range(1, N + 1) for c in itertools.combinations(range(18), n)]
+    F = np.array([[-mask[list(c)].any(axis=0).mean(), dist[list(c)].mean(), var[list(c)].mean()] for c in combos])
+    ok = -F[:, 0] >= 0.8
+    F, combos = F[ok], [c for c, k in zip(combos, ok) if k]
+    nd = _brute_non_dominated(F)
+    assert {tuple(c) for c in res.combos} == {c for c, k in zip(combos, nd) if k}
+    assert len(res.combos) > 3 and res.F.shape[1] == 3
+    by_combo = {c: f for c, f in zip(combos, F)}
+    for c, f in zip(res.combos, res.F):
+        np.testing.assert_allclose(f, by_combo[tuple(c)], atol=1e-12)
+
+
+@pytest.mark.parametrize("algorithm", ["nsga2", "nsga3"])
+def test_nsga_with_four_objectives_is_seeded_and_never_dominates_exact(algorithm):
+    _, _, _, _, problem = _many_objective_problem(120, 400, 2, seed=7, n_extra=2)
+    assert problem.n_obj == 4
+    ex = solvers.solve_exact(problem, 0.85)
+    a = solvers.solve_nsga2(problem, 0.85, population=60, generations=20, seed=3, algorithm=algorithm)
+    b = solvers.solve_nsga2(problem, 0.85, population=60, generations=20, seed=3, algorithm=algorithm)
+    assert len(ex.combos) > 5 and len(a.combos) >= 1 and a.F.shape[1] == 4
+    assert [c.tolist() for c in a.combos] == [c.tolist() for c in b.combos]
+    np.testing.assert_array_equal(a.F, b.F)
+    assert not pareto.dominates_any(a.F, ex.F).any()
+    assert a.info["algorithm"] == algorithm and ("ref_dirs" in a.info) == (algorithm == "nsga3")
+    ref = np.array(pareto.hv_reference(0.85, 10.0, extra=problem.objective_names[2:]))
+    assert 0 < pareto.hypervolume(a.F, ref) <= pareto.hypervolume(ex.F, ref) + 1e-12
+    if algorithm == "nsga3":
+        # the Das-Dennis directions fit in the population: C(p + 3, 3) <= 60 < C(p + 4, 3)
+        p = a.info["ref_dirs"]["n_partitions"]
+        assert math.comb(p + 3, 3) == a.info["ref_dirs"]["n"] <= 60 < math.comb(p + 4, 3)
 
 
 def test_nsga2_keeps_good_single_views_aside():

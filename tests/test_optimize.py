@@ -129,6 +129,128 @@ def test_visibility_objective_gives_a_three_objective_front(ops):
     assert pick["objectives"] == ["-coverage", "distance"]
 
 
+VARIANCE = ["coverage", "distance", "distance_variance"]
+ALL_FOUR = ["coverage", "distance", "distance_variance", "visibility"]
+
+
+def _per_state_variance(op, combo):
+    """The distance variance of a combination recomputed state by state from the files: for each camera the
+    distance to Centroid(P_obj, theta_i) at every state, their population variance, the mean over the cameras."""
+    c = read_npz(op / "candidates.npz", "candidates")
+    tr = read_npz(op / "trajectory.npz", "trajectory")
+    centre_local = tr["object_points_local"].mean(axis=0)
+    per_camera = []
+    for n in combo:
+        eye = c["cam2world"][n][:3, 3]
+        d = [float(np.linalg.norm(T[:3, :3] @ centre_local + T[:3, 3] - eye)) for T in tr["object2world"]]
+        mean = sum(d) / len(d)
+        per_camera.append(sum((x - mean) ** 2 for x in d) / len(d))
+    return sum(per_camera) / len(per_camera)
+
+
+def test_distance_variance_gives_a_three_objective_front(ops):
+    op = ops["place"]
+    _, two, _ = _run(op, {"optimize": {"method": "exact"}})
+    msg, p, cfg = _run(op, {"optimize": {"method": "exact", "objectives": VARIANCE}})
+    assert p["objectives"] == ["-coverage", "distance", "distance_variance"] and "distance variance" in msg
+    far = cfg.camera.far
+    assert p["hv_reference"] == [-cfg.optimize.coverage_threshold, far, far ** 2]
+    F = []
+    for s in p["solutions"]:
+        assert list(s) == ["candidates", "coverage", "distance", "distance_variance"]
+        assert s["distance_variance"] == pytest.approx(_per_state_variance(op, s["candidates"]), rel=1e-9)
+        F.append((-s["coverage"], s["distance"], s["distance_variance"]))
+    F = np.array(F)
+    assert len(F) > len(two["solutions"]) and pareto.non_dominated(F).all()
+    assert p["hypervolume"] == pytest.approx(pareto.hypervolume(F, np.array(p["hv_reference"])))
+    # a two-objective solution stays on the front, unless a twin with the same coverage and distance varies less
+    keys = {tuple(s["candidates"]) for s in p["solutions"]}
+    for s in two["solutions"]:
+        if tuple(s["candidates"]) not in keys:
+            own = _per_state_variance(op, s["candidates"])
+            assert any(t["coverage"] == pytest.approx(s["coverage"]) and t["distance"] == pytest.approx(s["distance"])
+                       and t["distance_variance"] < own for t in p["solutions"])
+    # it reads the trajectory (the centroids), casts nothing, and adds no visibility settings to the config
+    manifest = json.loads((op / "optimize.manifest.json").read_text())
+    names = {Path(i["path"]).name for i in manifest["inputs"]}
+    assert "trajectory.npz" in names and "env_ogm.npz" not in names
+    assert set(manifest["timings_s"]) == {"exact"} and "visibility" not in cfg.section("optimize")
+    # a pick has no element: two objectives whatever the list
+    _, pick, _ = _run(ops["pick"], {"optimize": {"method": "exact", "objectives": ALL_FOUR}})
+    assert pick["objectives"] == ["-coverage", "distance"] and "distance_variance" not in pick["solutions"][0]
+
+
+def test_four_objectives_with_nsga2_in_the_configured_order(ops):
+    op = ops["place"]
+    overrides = {"optimize": {"method": "nsga2", "objectives": ALL_FOUR, **SMALL_GA}}
+    _, p, cfg = _run(op, overrides)
+    first = (op / "pareto.json").read_bytes()
+    assert p["objectives"] == ["-coverage", "distance", "distance_variance", "-avg_visibility"]
+    assert p["hv_reference"] == [-cfg.optimize.coverage_threshold, cfg.camera.far, cfg.camera.far ** 2, 0.0]
+    assert p["nsga2"]["algorithm"] == "nsga2" and "enumerated" not in p["nsga2"]
+    assert all(list(s)[3:] == ["distance_variance", "avg_visibility"] for s in p["solutions"])
+    # exact ran beside it (compare_with_exact): no NSGA-II solution dominates an exact one, the share is <= 1
+    def F(rows):
+        return np.array([(-s["coverage"], s["distance"], s["distance_variance"], -s["avg_visibility"]) for s in rows])
+    assert not pareto.dominates_any(F(p["solutions"]), F(p["exact_solutions"])).any()
+    assert 0.0 < p["nsga2_hv_share"] <= 1.0 + 1e-12
+    assert "visibility" in cfg.section("optimize")  # it casts rays, so the visibility settings make it stale
+    _run(op, overrides)
+    assert (op / "pareto.json").read_bytes() == first  # seeded
+    # the two-objective NSGA-II record is what it was: no algorithm key
+    _, two, _ = _run(op, {"optimize": {"method": "nsga2", **SMALL_GA}})
+    assert "algorithm" not in two["nsga2"]
+
+
+def test_the_deprecated_visibility_objective_means_objectives_with_visibility(ops):
+    op = ops["place"]
+    _, _, cfg = _run(op, {"optimize": {"method": "exact", "visibility_objective": True}})
+    alias = (op / "pareto.json").read_bytes()
+    assert cfg.optimize.objectives == ["coverage", "distance", "visibility"]
+    _, _, cfg2 = _run(op, {"optimize": {"method": "exact", "objectives": ["coverage", "distance", "visibility"]}})
+    assert (op / "pareto.json").read_bytes() == alias and cfg2.optimize.visibility_objective
+    assert cfg.section("optimize") == cfg2.section("optimize")
+
+
+def test_selection_reports_the_spread_only_with_the_distance_variance_objective(ops):
+    from viewsel.pipeline import visibility
+
+    op = ops["place"]
+    _, p, cfg = _run(op, {"optimize": {"method": "exact", "objectives": VARIANCE}})
+    visibility.run(op, cfg, show_progress=False)
+    sel = json.loads((op / "selection.json").read_text())
+    chosen = p["solutions"][sel["solution"]]
+    assert sel["metrics"]["distance_variance"] == pytest.approx(chosen["distance_variance"], rel=1e-12)
+    var = []
+    for cam in sel["cameras"]:
+        v = _per_state_variance(op, [cam["candidate"]])
+        assert cam["d_object_variance"] == pytest.approx(v, rel=1e-9)
+        assert cam["d_object_std"] == pytest.approx(v ** 0.5, rel=1e-9)
+        var.append(cam["d_object_variance"])
+    assert sel["metrics"]["distance_variance"] == pytest.approx(np.mean(var))
+    # with the default objectives selection.json keeps its keys (the golden case study depends on it)
+    _, _, cfg = _run(op, {"optimize": {"method": "exact"}})
+    visibility.run(op, cfg, show_progress=False)
+    sel = json.loads((op / "selection.json").read_text())
+    assert "distance_variance" not in sel["metrics"]
+    assert not any({"d_object_std", "d_object_variance"} & set(cam) for cam in sel["cameras"])
+
+
+@pytest.mark.parametrize("objectives, says", [
+    ("[coverage, distance, speed]", "optimize.objectives[2]': Input should be 'coverage', 'distance', 'visibility' or "
+                                    "'distance_variance' (got 'speed')"),
+    ("[distance, coverage]", "must start with coverage, distance"),
+    ("[coverage, distance, visibility, visibility]", "names an objective twice"),
+])
+def test_a_bad_objective_list_is_one_line_and_exit_2(ops, cli_runner, cli_app, objectives, says):
+    op = ops["pick"]
+    res = cli_runner.invoke(cli_app, ["optimize", str(op), "--config", str(write_config(op.parent.parent)),
+                                      "--set", f"optimize.objectives={objectives}"])
+    assert res.exit_code == 2, res.output
+    assert says in res.output and "Traceback" not in res.output
+    assert len(res.output.strip().splitlines()) == 1
+
+
 def test_auto_picks_exact_or_nsga2_by_the_combination_budget(ops):
     op = ops["pick"]
     _, p, _ = _run(op, {"optimize": {"method": "auto"}})

@@ -61,3 +61,32 @@ def test_rendered_visibility_is_drawn_only_for_the_simulated_solution(tmp_path):
                 "metrics": {"avg_visibility": 0.6, "visibility_per_state": [0.6] * 12}})
     w, h = _png_size(report.plot_visibility(op, tmp_path / "vis.png"))
     assert w > 300 and h > 200
+
+
+def _write_assignment(op, cam2world):
+    from viewsel.pipeline.artifacts import write_json
+
+    cams = [{"candidate": n, "cam2world": T.tolist(), "base": [float(T[0, 3]), float(T[1, 3]), 0.0],
+             "arm": [0.0] * 4, "d_envelope": 2.0} for n, T in enumerate(cam2world)]
+    write_json(op / "assignment.json", "assignment",
+               {"solution": 0, "viewpoints": cams, "assignments": [], "total_cost": 0.0,
+                "metrics": {"coverage": 1.0, "distance": 2.0}})
+
+
+def test_distances_picture_for_a_place_and_not_for_a_pick(tmp_path):
+    from synthetic import look_at
+
+    eyes = np.array([[3.0, -2.0, 0.4], [-2.5, 2.5, 0.5]])
+    written = {}
+    for kind in ("place", "pick"):
+        op = make_synthetic_op(tmp_path / kind, kind=kind, K=12)
+        _write_assignment(op, look_at(eyes, np.zeros(3)))
+        cfg = load_config(write_config(op.parent.parent))
+        written[kind] = sorted(p.name for p in report.make_report(op.parent.parent, cfg))
+    assert "01_place_T1_distances.png" in written["place"]
+    assert not any(name.endswith("_distances.png") for name in written["pick"])
+    w, h = _png_size(tmp_path / "place" / "run" / "report" / "01_place_T1_distances.png")
+    assert w > 200 and h > 200
+    # without assigned cameras there is nothing to draw
+    op = make_synthetic_op(tmp_path / "bare", kind="place", K=12)
+    assert report.plot_distances(op, tmp_path / "d.png") is None

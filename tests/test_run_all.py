@@ -159,6 +159,9 @@ def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake
     assert "Place d(G(s),v2)" in md and "d(obj,v1)" in md
     assert "Table 3" in res.output and "AvgVis" in res.output
     assert (run_dir / "report" / "02_place_T1_plan.png").exists()
+    # these stand-in places hold no element: no distance spread, no section for it, no distances picture
+    assert place["distance_variance"] is None and place["cameras"][0]["d_object_std"] is None
+    assert "Distance spread" not in md and not (run_dir / "report" / "02_place_T1_distances.png").exists()
     for e in read_json(run_dir / "ops" / "01_pick_T1" / "assignment.json", "assignment")["assignments"]:
         pts = np.asarray(e["path"])
         assert not ((np.abs(pts[:, 0]) < 0.3) & (np.abs(pts[:, 1]) < 0.3)).any()  # around the robot's box
@@ -344,11 +347,39 @@ def test_run_all_end_to_end_on_a_small_scene(small_run, cli_runner, cli_app):
     for e in second:
         assert e["start"] == first[e["robot"]]["goal"][:2]
     assert "T1" in (run_dir / "summary.md").read_text()
+    _check_distance_spread(run_dir, names, data)
     _check_paths_collision_free(run_dir)
     _check_simulation(run_dir, names, place)
     # everything is fresh now: a second run runs nothing
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
     assert res.exit_code == 0 and "ran 0 stage(s), 14 up to date" in res.output
+
+
+def _check_distance_spread(run_dir: Path, names: list[str], data: dict) -> None:
+    """The place's cameras' distance spread (§6) in summary.json, recomputed state by state; summary.md's last
+    section; the distances picture for the place only."""
+    from viewsel.pipeline.artifacts import read_npz
+
+    pick, place = data["ops"]
+    assert pick["distance_variance"] is None and all(c["d_object_std"] is None for c in pick["cameras"])
+    tr = read_npz(run_dir / "ops" / names[1] / "trajectory.npz", "trajectory")
+    centroids = tr["object2world"][:, :3, :3] @ tr["object_points_local"].mean(axis=0) + tr["object2world"][:, :3, 3]
+    viewpoints = read_json(run_dir / "ops" / names[1] / "assignment.json", "assignment")["viewpoints"]
+    variances = []
+    for cam, vp in zip(place["cameras"], viewpoints):
+        d = np.linalg.norm(centroids - np.asarray(vp["cam2world"])[:3, 3], axis=1)
+        assert cam["d_object"] == pytest.approx(d.mean()) and cam["d_object_std"] == pytest.approx(d.std())
+        assert cam["d_object_variance"] == pytest.approx(d.var())
+        variances.append(d.var())
+    assert place["distance_variance"] == pytest.approx(np.mean(variances)) and place["distance_variance"] > 0
+    md = (run_dir / "summary.md").read_text()
+    section = md[md.index("## Distance spread per camera"):]
+    assert "## " not in section[3:]  # the last section
+    sds = " | ".join([f"{c['d_object_std']:.2f}" for c in place["cameras"]]
+                     + ["–"] * (data["n_cameras"] - len(place["cameras"])))
+    assert f"| {names[1]} | {sds} | {place['distance_variance']:.3f} |" in section and names[0] not in section
+    assert (run_dir / "report" / f"{names[1]}_distances.png").exists()
+    assert not (run_dir / "report" / f"{names[0]}_distances.png").exists()
 
 
 def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:

@@ -59,7 +59,7 @@ from .records import Op, ParetoSet
 
 
 OBJECTIVE_NAMES = {"visibility": "-avg_visibility", "distance_variance": "distance_variance"}
-"""The extra objectives of ``optimize.objectives`` as pareto.json's ``objectives`` (and the problem's columns) name them."""
+"""The extra objectives of ``optimize.objectives`` as pareto.json's ``objectives`` (the problem's columns) name them."""
 
 
 def _solutions(combos, F, names: list[str]) -> list[dict]:
@@ -150,8 +150,9 @@ def _pareto_json(cfg: RunConfig, kind: str, use_object: bool, problem, method: s
 
 
 def _distance_variance_objective(op: Op):
-    """The distance variance (§6) of combinations from each candidate's variance over the states of its distance
-    to the element's centroid (``records.Trajectory.object_centroids``)."""
+    """The distance variance (§6) of combinations, a function combos (S, n) int -> (S,) float, m^2: the mean of
+    the members' variances over the K states of their distance to the element's centroid, computed once per
+    candidate from candidates.npz's camera centres and ``records.Trajectory.object_centroids``."""
     from .selection.coverage import object_distance_variance
     from .selection.problem import distance_variance_objective
 

@@ -243,7 +243,7 @@ class OptimizeConfig(_Section):
         default_factory=lambda: list(DEFAULT_OBJECTIVES))
     """The objectives of the front, in column order: `coverage` (maximised, C(V), Eq. 3) and `distance` (minimised, d(V), Eq. 8 / Eq. 9) always first, then any of `visibility` (-AvgVis, Eq. 4: every candidate is ray-cast once, as in `visibility`) and `distance_variance` (the variance over the states of each camera's Eq. 9 distance, averaged over the cameras; the paper's §6), both for place ops only (a pick keeps coverage and distance)."""
     visibility_objective: bool = False
-    """Deprecated, use `objectives`: `true` adds `visibility` to `objectives` (as `objectives: [coverage, distance, visibility]`); once loaded it says whether `visibility` is among them."""
+    """Deprecated, use `objectives`: `true` adds `visibility` to `objectives` (the same as listing it there); once loaded it says whether `visibility` is among them."""
 
     @field_validator("objectives")
     @classmethod

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Literal, Optional, Sequence
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_serializer, model_validator
 
 from .errors import ViewselError
 
@@ -242,11 +242,32 @@ class VisibilityConfig(_Section):
     """`visibility` (paper §4.1.4, §4.4.2): ray-cast visibility of the held element; the final selection."""
 
     epsilon: float = Field(0.10, gt=0)
-    """Eq. 6: a point is visible when the first occupied voxel on its ray is within this of it, metres (not given in the paper)."""
+    """Eq. 6: a point is visible when the first occupied voxel on its ray (`model: voxel`), or the first surface (`model: mesh`), is within this of it, metres (not given in the paper)."""
     raycaster: Literal["open3d", "voxel", "reference"] = "open3d"
     """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only)."""
     element_model: Literal["obb", "surface"] = "obb"
-    """How the held element occupies M(theta_i): `obb`, the surface of its oriented bounding box (the paper's Eq. 5); `surface`, the voxels its own mesh surfaces pass through at each state (as M(E) holds the materials), which lets rays through the gaps of an open frame."""
+    """How the held element occupies M(theta_i): `obb`, the surface of its oriented bounding box (the paper's Eq. 5); `surface`, the voxels its own mesh surfaces pass through at each state (as M(E) holds the materials), which lets rays through the gaps of an open frame. Used by `model: voxel` only."""
+    model: Literal["voxel", "mesh"] = "voxel"
+    """The geometry Eq. 6 casts against. `voxel` (the paper's): the occupancy grid M(theta_i) of Eq. 5, with `element_model` and `raycaster`; `mesh`: the true geometry at each state, exact in distance: the as-built and material meshes standing during the op, the construction robot's link boxes (not the element's box) and the held element's own mesh; a point is visible when the first surface on its ray lies within `epsilon` of it (`element_model` and `raycaster` are then unused)."""
+    occluding_robots: bool = False
+    """With `model: mesh`, the supervising robots standing at a solution's other viewpoints also hide points (their URDF collision boxes at their base and arm), as in the rendered views; a camera's share then depends on the solution it is in. Only the visibility stage's ranking uses it: `optimize.visibility_objective` scores each candidate with its own robot alone."""
+
+    @model_validator(mode="after")
+    def _robots_need_the_mesh_model(self):
+        if self.occluding_robots and self.model != "mesh":
+            raise ValueError("occluding_robots needs model: mesh (the voxel model has no robots at viewpoints); "
+                             "set visibility.model: mesh or occluding_robots: false")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _omit_unset_later_keys(self, handler):
+        # Keys added after the case study's golden artifacts are written out only when they leave their default, so
+        # a default run's manifests, stamps and run_config.yaml keep their bytes (tests/test_golden.py).
+        data = handler(self)
+        for key, default in (("model", "voxel"), ("occluding_robots", False)):
+            if isinstance(data, dict) and data.get(key) == default:
+                data.pop(key)
+        return data
 
 
 class AllocateConfig(_Section):

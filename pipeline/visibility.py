@@ -19,6 +19,15 @@ AvgVis; ties go to higher coverage, then smaller distance, then the smaller
 candidate indices. For a pick nothing is cast: the solution with the highest
 coverage wins, ties to smaller distance, then smaller candidate indices.
 
+With ``visibility.model: mesh`` Eq. 6 is judged on the true geometry instead
+(``visibility_model.mesh_visibility_masks``: the meshes standing during the op,
+the robot's link boxes and the element's own mesh at state i, the first surface
+on the segment within ``visibility.epsilon`` of p); with
+``visibility.occluding_robots`` too, a solution's Vis per state also lets the
+supervising robots at its other viewpoints hide points
+(``visibility_model.combination_visibility_with_robots``), while
+``visibility.npz``'s ``visible`` stays each camera's own.
+
 ``selection.json`` (docs/formats.md): ``solution`` (index into pareto.json),
 ``kind``, ``selected_by``, ``cameras`` (each: ``candidate``, ``cam2world``,
 ``base`` [x, y, yaw], ``arm``, ``d_envelope`` and for a place ``d_object``),
@@ -27,7 +36,8 @@ the objective: mean d_object for a place (Eq. 9), mean d_envelope for a pick
 (Eq. 8); for a place also ``avg_visibility``, ``visibility_per_state`` (K,)
 and ``target_coverage`` of the OR of the target masks; for a pick
 ``avg_visibility`` is null), ``visibility`` (``epsilon``, ``voxel_size``,
-``raycaster``, ``element_model``, ``n_points``, ``n_states``, ``n_cameras_cast``), ``ranking``
+``raycaster``, ``element_model``, for the mesh model ``model`` (and ``occluding_robots`` when set),
+``n_points``, ``n_states``, ``n_cameras_cast``), ``ranking``
 (every solution index, best first, so `allocate` can fall back in order) and
 ``ranking_avg_visibility`` (each ranked solution's AvgVis, null for a pick).
 
@@ -55,7 +65,8 @@ from .errors import ViewselError
 from .records import Op, Selection, VisibilityArrays, camera_entries
 from .selection.coverage import combination_coverage
 from .selection.ranking import rank_solutions
-from .visibility_model import combination_visibility, op_visibility
+from .visibility_model import (combination_visibility, combination_visibility_with_robots, op_robot_boxes,
+                               op_visibility)
 
 STAGE = "visibility"
 INPUTS = ("op.json", "trajectory.npz", "env_ogm.npz", "candidates.npz", "pareto.json", "poses.npz")
@@ -76,6 +87,20 @@ def _front(op: Op) -> tuple[list[list[int]], np.ndarray, np.ndarray]:
     return solutions, camera_candidates, solution_cameras
 
 
+def _visibility_record(op: Op, cfg: RunConfig, P: int, K: int, n_cast: int) -> dict:
+    """selection.json's ``visibility``: the model's settings and sizes. ``model`` (and ``occluding_robots``) are
+    written only for the mesh model, so the default's selection.json keeps its bytes."""
+    vc = cfg.visibility
+    out = {"epsilon": float(vc.epsilon), "voxel_size": float(op.grid.voxel_size), "raycaster": vc.raycaster,
+           "element_model": vc.element_model}
+    if vc.model == "mesh":
+        out["model"] = "mesh"
+        if vc.occluding_robots:
+            out["occluding_robots"] = True
+    out.update({"n_points": int(P), "n_states": int(K), "n_cameras_cast": int(n_cast)})
+    return out
+
+
 def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = None) -> tuple[dict, dict, list[Path]]:
     """Compute visibility of the front and pick the solution: (selection.json data, visibility.npz arrays, the
     files read beyond the op folder)."""
@@ -86,7 +111,14 @@ def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = N
     files: list[Path] = []
     if is_place:
         visible, files = op_visibility(op, cfg, cand.cam2world[camera_candidates], on_state)
-        vis_per_state = combination_visibility(visible, solution_cameras)  # Eq. 7
+        if cfg.visibility.model == "mesh" and cfg.visibility.occluding_robots:
+            boxes, urdf = op_robot_boxes(op, cfg, camera_candidates)
+            vis_per_state = combination_visibility_with_robots(
+                visible, solution_cameras, cand.cam2world[camera_candidates], tr.object2world,
+                tr.object_points_local, cfg.visibility.epsilon, boxes)  # Eq. 7, the other robots hiding points too
+            files += urdf
+        else:
+            vis_per_state = combination_visibility(visible, solution_cameras)  # Eq. 7
         avg_vis = vis_per_state.mean(axis=1)  # Eq. 4
     else:
         visible = np.zeros((len(camera_candidates), K, 0), dtype=bool)
@@ -112,10 +144,7 @@ def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = N
         "selected_by": "avg_visibility" if is_place else "coverage",
         "cameras": camera_entries(cand, op.poses, solutions[best]),
         "metrics": metrics,
-        "visibility": {"epsilon": float(cfg.visibility.epsilon), "voxel_size": float(op.grid.voxel_size),
-                       "raycaster": cfg.visibility.raycaster, "element_model": cfg.visibility.element_model,
-                       "n_points": int(P), "n_states": int(K),
-                       "n_cameras_cast": int(len(camera_candidates)) if is_place else 0},
+        "visibility": _visibility_record(op, cfg, P, K, len(camera_candidates) if is_place else 0),
         "ranking": [int(j) for j in ranking],
         "ranking_avg_visibility": [float(avg_vis[j]) if is_place else None for j in ranking],
     }

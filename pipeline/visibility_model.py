@@ -17,6 +17,16 @@ from a camera does not depend on the other cameras, so each camera is cast once
 (``visibility_masks``) and combinations are ORs of bits.
 
 The first occupied voxel on a segment is the ray casters' job (``raycast``).
+
+``visibility.model: mesh`` judges Eq. 6 on the true geometry instead of a grid
+(``mesh_visibility_masks``, ``points_visible_exact``): M(theta_i) is then the
+as-built and material meshes standing during the op (one Open3D scene, built
+once per op), the construction robot's link boxes at state i (solid OBBs, an
+exact slab test) and the held element's own mesh at its pose (one scene in the
+element's frame, built once; the rays are moved into it). A point is visible
+when it is in view and the first surface on the segment from the camera centre
+lies at a distance of at least |segment| - epsilon (within epsilon before the
+point); a segment that meets nothing is visible. The mechanism is ``meshcast``.
 """
 
 from __future__ import annotations
@@ -26,7 +36,8 @@ from typing import TYPE_CHECKING, Callable, Optional
 
 import numpy as np
 
-from .geometry import in_view, obb_surface_points, transform_points
+from .geometry import in_view, invert_transform, obb_surface_points, transform_points
+from .meshcast import FanBoxes, TriangleScene, move_rays, obb_occluded, segment_rays, slab_hits
 from .ogm import Grid, obb_surface_voxel_indices
 from .raycast import VoxelBlock, VoxelCaster, make_caster
 from .errors import ViewselError
@@ -175,6 +186,213 @@ def visibility_masks(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray
     return visible
 
 
+# --------------------------------------------------------------------------- Eq. 6 on the true geometry
+
+
+BoxSet = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""Solid boxes standing still: (center (B, 3), rotation (B, 3, 3) axes as columns, extent (B, 3) full sides), metres."""
+
+
+def points_visible_exact(static: TriangleScene, origins: np.ndarray, points: np.ndarray, epsilon: float,
+                         box_center: Optional[np.ndarray] = None, box_rotation: Optional[np.ndarray] = None,
+                         box_extent: Optional[np.ndarray] = None, element: Optional[TriangleScene] = None,
+                         element_pose: Optional[np.ndarray] = None) -> np.ndarray:
+    """Eq. 6 without the view test, on the true geometry of one state: is the first surface on the segment from
+    origin to point at a distance of at least |segment| - epsilon?
+
+    static : the world triangles standing during the op; origins, points : (R, 3) world, metres; epsilon : metres;
+    box_center (L, 3), box_rotation (L, 3, 3), box_extent (L, 3): solid boxes at this state (the robot's links);
+    element, element_pose (4, 4) object2world: the held element's mesh in its own frame and where it is.
+    returns : (R,) bool; a segment that meets nothing is visible.
+    """
+    origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+    dirs, clear = segment_rays(origins, points, epsilon)
+    hidden = static.occluded(origins, dirs)
+    if element is not None and element_pose is not None:
+        hidden |= element.occluded(*move_rays(invert_transform(element_pose), origins, dirs))
+    if box_center is not None and len(box_center):
+        hidden |= obb_occluded(origins, dirs, box_center, box_rotation, box_extent)
+    return ~hidden | clear
+
+
+def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rotation: np.ndarray,
+                          box_extent: np.ndarray, object2world: np.ndarray, object_points_local: np.ndarray,
+                          cam2world: np.ndarray, fov_h: float, fov_v: float, near: float, far: float, epsilon: float,
+                          element: Optional[TriangleScene] = None,
+                          camera_boxes: Optional[list[Optional[BoxSet]]] = None,
+                          on_state: Optional[Callable[[int], None]] = None, batch_rays: int = 1 << 16) -> np.ndarray:
+    """Vis(p_k, v_n) (Eq. 6) of every target point at every state from every camera, on the true geometry
+    (``visibility.model: mesh``).
+
+    static : TriangleScene of the world triangles standing during the op (the held element not among them);
+    box_center : (K, L, 3), box_rotation : (K, L, 3, 3), box_extent : (L, 3): the robot's solid link boxes at each
+    state (the held element's box not among them); object2world : (K, 4, 4); object_points_local : (P, 3) metres in
+    the element's frame; cam2world : (C, 4, 4) OpenCV frame; fov_h, fov_v radians; near, far, epsilon metres;
+    element : TriangleScene of the held element's mesh in its own frame (rays are moved into it by
+    inverse(object2world[i])); camera_boxes : per camera, solid boxes standing still that hide points from that
+    camera only (the other supervising robots of its solution), or None; ``on_state(i)`` is called after each state.
+    returns : (C, K, P) bool: p_k in view of camera n (``geometry.in_view``) and no surface on the segment from
+    the camera centre to p_k more than epsilon before p_k (a segment no longer than epsilon is visible).
+
+    States go in blocks of about ``batch_rays`` camera-point pairs. In a block the in-view segments meet the robot's
+    boxes first (``meshcast.FanBoxes``: the exact slab test on the ray-box pairs whose images overlap); the rest go
+    in one any-hit query to the element's scene (each ray moved into the element's frame at its own state; only
+    rays whose shortened segment enters the element's bounding box) and those still clear in one query to the
+    static scene. No scene is built per state.
+    """
+    cam2world = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
+    object2world = np.asarray(object2world, dtype=np.float64)
+    box_center = np.asarray(box_center, dtype=np.float64)
+    box_rotation = np.asarray(box_rotation, dtype=np.float64)
+    box_extent = np.asarray(box_extent, dtype=np.float64).reshape(-1, 3)
+    local = np.asarray(object_points_local, dtype=np.float64).reshape(-1, 3)
+    K, P, C = len(object2world), len(local), len(cam2world)
+    visible = np.zeros((C, K, P), dtype=bool)
+    if C == 0 or P == 0 or K == 0:
+        return visible
+    centres = cam2world[:, :3, 3]
+    cam_rotation = cam2world[:, :3, :3]
+    inverse = invert_transform(object2world)
+    fan = FanBoxes()
+    use_element = element is not None and element.n_triangles > 0
+    if use_element:
+        # the element's bounding box in its frame, a hair larger than its float32 triangles
+        el_lo, el_hi = element.bounds
+        el_c = (el_lo + el_hi) / 2.0
+        el_half = list((el_hi - el_lo) / 2.0 + 1e-5)
+    step = max(1, batch_rays // (C * P))
+    span = (-np.tan([fov_h / 2.0, fov_v / 2.0]), np.tan([fov_h / 2.0, fov_v / 2.0]))  # in-view image coordinates
+    for k0 in range(0, K, step):
+        ks = np.arange(k0, min(K, k0 + step))
+        S = len(ks)
+        T = object2world[ks]
+        points = np.matmul(local[None], np.swapaxes(T[:, :3, :3], 1, 2)) + T[:, None, :3, 3]  # (S, P, 3) world
+        view = in_view(points.reshape(-1, 3), cam2world, fov_h, fov_v, near, far).reshape(C, S, P).transpose(1, 0, 2)
+        cam_local = np.matmul(points[:, None] - centres[None, :, None], cam_rotation[None])  # (S, C, P, 3)
+        length = np.sqrt(np.einsum("scpi,scpi->scp", cam_local, cam_local))
+        clear = view & (length <= epsilon)  # nothing on these can lie more than epsilon before the point
+        active = view & ~clear
+        with np.errstate(divide="ignore"):
+            limit = 1.0 - epsilon / length  # t of |segment| - epsilon along camera -> point
+        hidden = np.zeros((S, C, P), dtype=bool)
+        if box_center.shape[1]:
+            hidden = fan.occluded(centres, cam_rotation, points, cam_local, active, limit, box_center[ks],
+                                  box_rotation[ks], box_extent, span=span)
+        rays = np.flatnonzero(active & ~hidden)  # flat (s C + c) P + p
+        view = rays // P
+        s_, c_, p_ = view // C, view % C, rays - view * P
+        lim = np.take(limit.reshape(-1), rays)
+        if use_element and len(s_):
+            # the shortened segments in the element's frame; only those entering its bounding box can meet it
+            inv = inverse[ks]
+            o_el = (np.matmul(centres[None], np.swapaxes(inv[:, :3, :3], 1, 2)) + inv[:, None, :3, 3]).reshape(-1, 3)
+            o = np.take(o_el, view, axis=0)  # (n, 3) camera centres in the element's frame
+            d = (np.take(local, p_, axis=0) - o) * lim[:, None]
+            meets = np.flatnonzero(slab_hits([o[:, 0] - el_c[0], o[:, 1] - el_c[1], o[:, 2] - el_c[2]],
+                                             [d[:, 0], d[:, 1], d[:, 2]], el_half, 1.0))
+            rays = np.empty((len(meets), 6), dtype=np.float32)
+            rays[:, :3] = o[meets] - element.offset
+            rays[:, 3:] = d[meets]
+            hit = meets[element.occluded_rays(rays)]
+            keep = np.ones(len(s_), dtype=bool)
+            keep[hit] = False
+            s_, c_, p_, lim = s_[keep], c_[keep], p_[keep], lim[keep]
+        o = np.take(centres, c_, axis=0)
+        d = (np.take(points.reshape(-1, 3), s_ * P + p_, axis=0) - o) * lim[:, None]
+        rays = np.empty((len(s_), 6), dtype=np.float32)
+        rays[:, :3] = o - static.offset
+        rays[:, 3:] = d
+        keep = ~static.occluded_rays(rays)
+        if camera_boxes is not None:
+            for n, boxes in enumerate(camera_boxes):
+                rows = np.flatnonzero((c_ == n) & keep)
+                if boxes is not None and len(boxes[0]) and len(rows):
+                    keep[rows] = ~obb_occluded(np.broadcast_to(centres[n], (len(rows), 3)), d[rows], *boxes)
+        s_, c_, p_ = s_[keep], c_[keep], p_[keep]
+        visible[c_, ks[s_], p_] = True
+        cs, ss, ps = np.nonzero(clear.transpose(1, 0, 2))
+        visible[cs, ks[ss], ps] = True
+        if on_state is not None:
+            for i in ks:
+                on_state(int(i))
+    return visible
+
+
+def robot_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.ndarray,
+                 object_points_local: np.ndarray, epsilon: float, boxes: BoxSet,
+                 batch_rays: int = 1 << 16) -> np.ndarray:
+    """Which of a camera's visible points a supervising robot standing elsewhere hides (Eq. 6 with that robot's
+    boxes in M(theta_i) too).
+
+    visible : (K, P) bool, the camera's Vis(p_k, v_n) without that robot; cam2world : (4, 4); object2world :
+    (K, 4, 4); object_points_local : (P, 3) metres; epsilon : metres; boxes : the robot's solid collision boxes
+    (center (B, 3), rotation (B, 3, 3), extent (B, 3)), standing still.
+    returns : (K, P) bool, True where a box meets the segment from the camera centre more than epsilon before the
+    point (only where ``visible``).
+    """
+    visible = np.asarray(visible, dtype=bool)
+    K, P = visible.shape
+    out = np.zeros((K, P), dtype=bool)
+    center, rotation, extent = (np.asarray(b, dtype=np.float64) for b in boxes)
+    if len(center) == 0 or not visible.any():
+        return out
+    T = np.asarray(cam2world, dtype=np.float64).reshape(4, 4)
+    o, R = T[:3, 3], T[:3, :3]
+    local = np.asarray(object_points_local, dtype=np.float64).reshape(-1, 3)
+    fan = FanBoxes()
+    step = max(1, batch_rays // max(P, 1))
+    for k0 in range(0, K, step):
+        ks = np.arange(k0, min(K, k0 + step))
+        S = len(ks)
+        W = object2world[ks]
+        points = np.matmul(local[None], np.swapaxes(W[:, :3, :3], 1, 2)) + W[:, None, :3, 3]  # (S, P, 3)
+        cam_local = ((points - o) @ R)[:, None]  # (S, 1, P, 3)
+        length = np.sqrt(np.einsum("scpi,scpi->scp", cam_local, cam_local))
+        active = visible[ks][:, None] & (length > epsilon)
+        with np.errstate(divide="ignore"):
+            limit = 1.0 - epsilon / length
+        out[ks] = fan.occluded(o[None], R[None], points, cam_local, active, limit,
+                               np.broadcast_to(center, (S,) + center.shape), np.broadcast_to(rotation, (S,) + rotation.shape),
+                               extent)[:, 0]
+    return out
+
+
+def combination_visibility_with_robots(visible: np.ndarray, combos: np.ndarray, cam2world: np.ndarray,
+                                       object2world: np.ndarray, object_points_local: np.ndarray, epsilon: float,
+                                       robot_boxes: list[BoxSet]) -> np.ndarray:
+    """Vis (Eq. 7) of each combination at each state when the supervising robots standing at its other cameras'
+    viewpoints hide points too (``visibility.occluding_robots``).
+
+    visible : (C, K, P) bool per camera, each without the other robots; combos : (S, N) int rows of camera indices,
+    -1 padding; cam2world : (C, 4, 4); object2world : (K, 4, 4); object_points_local : (P, 3) metres; epsilon :
+    metres; robot_boxes : per camera, the collision boxes of the robot that carries it, at its viewpoint.
+    returns : (S, K) float64: the share of points that some camera of the combination sees past the construction
+    robot, the site and the combination's other robots. A camera's own robot never hides its points.
+    """
+    visible = np.asarray(visible, dtype=bool)
+    combos = np.atleast_2d(np.asarray(combos, dtype=np.int64))
+    C, K, P = visible.shape
+    if P == 0:
+        return np.full((len(combos), K), np.nan)
+    hidden: dict[tuple[int, int], np.ndarray] = {}
+    out = np.empty((len(combos), K))
+    for j, row in enumerate(combos):
+        members = [int(c) for c in row if c >= 0]
+        union = np.zeros((K, P), dtype=bool)
+        for c in members:
+            seen = visible[c].copy()
+            for m in members:
+                if m == c:
+                    continue
+                if (c, m) not in hidden:
+                    hidden[(c, m)] = robot_hidden(visible[c], cam2world[c], object2world, object_points_local,
+                                                  epsilon, robot_boxes[m])
+                seen &= ~hidden[(c, m)]
+            union |= seen
+        out[j] = union.mean(axis=1)
+    return out
+
+
 def combination_visibility(visible: np.ndarray, combos: np.ndarray) -> np.ndarray:
     """Vis (Eq. 7) of each combination at each state: the share of points visible from any of its cameras.
 
@@ -222,14 +440,111 @@ def element_surface(op: "Op", cfg: "RunConfig") -> tuple[Optional[np.ndarray], l
     return sample_surface(V, F, op.grid.voxel_size / 2.0), [op.scene_path, op.run_dir / "bim" / obj.mesh]
 
 
+def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
+    """The world triangles standing during an op, as its M(E) holds them, and the files they came from.
+
+    The as-built objects, the materials still on their racks and the elements earlier ops installed (``site``:
+    the site before the op, from the earlier ops' op.json files), less the op's own material when it holds it
+    (a place: the element being carried is not static).
+    returns : vertices (n, 3) float64 world metres, triangles (m, 3) int64, files read beyond the op folder.
+    """
+    from .site import op_records, site_before
+
+    scene = op.scene
+    earlier = op_records(op.run_dir, before=op.name)
+    site = site_before(scene, earlier, len(earlier))
+    material = op.info.get("material")
+    held = str(material) if op.trajectory.holds_element and material else None
+    V, F, n = [], [], 0
+    for _, v, f, T in site.static_objects(scene, without=held):
+        V.append(transform_points(T, v))
+        F.append(np.asarray(f, dtype=np.int64).reshape(-1, 3) + n)
+        n += len(v)
+    names = {o.name for o in scene.as_built} | {m.name for m in site.remaining if m.name != held} | \
+        {m.name for _, m in site.installed}
+    files = [op.scene_path] + sorted({op.run_dir / "bim" / o.mesh for o in scene.objects if o.name in names}) + \
+        [d / "op.json" for d in _earlier_op_dirs(op)]
+    if not V:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), files
+    return np.concatenate(V), np.concatenate(F), files
+
+
+def _earlier_op_dirs(op: "Op") -> list[Path]:
+    """The op folders of the run ahead of this op's (whose op.json files say what stands during it)."""
+    from .artifacts import op_dirs
+
+    out = []
+    for d in op_dirs(op.run_dir):
+        if d.name == op.name:
+            break
+        out.append(d)
+    return out
+
+
+def op_element_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
+    """The held element's own mesh in its own frame (the op's material, op.json ``material``) and its files.
+
+    returns : vertices (n, 3) float64 metres in the element's frame, triangles (m, 3) int64, files read.
+    """
+    name = op.info.get("material")
+    if not name:
+        raise ViewselError(f"{op.path('op.json')}: no 'material' to take the held element's mesh from "
+                           "(visibility.model: mesh); re-run `viewsel plan`, or set visibility.model: voxel")
+    obj = op.scene.by_name(str(name))
+    V, F = obj.mesh_local()
+    return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64), [op.scene_path, op.run_dir / "bim" / obj.mesh]
+
+
+def _op_mesh_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,
+                        on_state: Optional[Callable[[int], None]],
+                        camera_boxes: Optional[list[Optional[BoxSet]]] = None) -> tuple[np.ndarray, list[Path]]:
+    """``op_visibility`` under ``visibility.model: mesh`` (Eq. 6 on the true geometry): (C, K, P) bool, files read."""
+    tr, cam = op.trajectory, cfg.camera
+    sV, sF, files = op_static_mesh(op)
+    element = None
+    if tr.holds_element:
+        eV, eF, efiles = op_element_mesh(op)
+        element = TriangleScene(eV, eF)
+        files += [f for f in efiles if f not in files]
+    centre, rotation, extent = tr.boxes(without_element=True)
+    visible = mesh_visibility_masks(TriangleScene(sV, sF), centre, rotation, extent, tr.object2world,
+                                    tr.object_points_local, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far,
+                                    cfg.visibility.epsilon, element=element, camera_boxes=camera_boxes,
+                                    on_state=on_state)
+    return visible, files
+
+
+def op_robot_boxes(op: "Op", cfg: "RunConfig", candidates: np.ndarray) -> tuple[list[BoxSet], list[Path]]:
+    """The collision boxes of the supervising robot standing at each candidate's viewpoint (its base and arm from
+    poses.npz, forward kinematics of ``robots.supervising.urdf``), and the URDF read.
+
+    candidates : (C,) int indices into candidates.npz. returns : per candidate (center (B, 3), rotation (B, 3, 3),
+    extent (B, 3)) world metres; the URDF's path.
+    """
+    from .robots import load_supervising_robot, planar_base2world
+
+    robot = load_supervising_robot(cfg)
+    poses, cand = op.poses, op.candidates
+    cand.check_poses(poses)
+    pi = cand.pose_index[np.asarray(candidates, dtype=np.int64)]
+    base = poses.base[pi]
+    base2world = planar_base2world(base[:, 0], base[:, 1], base[:, 2])
+    base2world[:, 2, 3] = float(poses.floor_z)
+    _, center, rotation, extent = robot.collision_boxes(poses.arm[pi], base2world)
+    return [(center[n], rotation[n], extent) for n in range(len(pi))], [robot.urdf_path]
+
+
 def op_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,
                   on_state: Optional[Callable[[int], None]] = None) -> tuple[np.ndarray, list[Path]]:
     """Vis(p_k, v_n) (Eq. 6) of the op's target points from the given cameras at every state, under the
     config's visibility model; and the files read beyond the op folder (for a manifest).
 
     cam2world : (C, 4, 4).  returns : (C, K, P) bool (P = 0 for a pick).
-    With ``visibility.element_model: surface`` the element's own mesh voxels stand in M(theta_i) for its box.
+    With ``visibility.element_model: surface`` the element's own mesh voxels stand in M(theta_i) for its box; with
+    ``visibility.model: mesh`` the true geometry stands in for the grid (``mesh_visibility_masks``).
     """
+    if cfg.visibility.model == "mesh":
+        return _op_mesh_visibility(op, cfg, cam2world, on_state)
     cam = cfg.camera
     tr = op.trajectory
     surface, files = element_surface(op, cfg)

@@ -1,0 +1,385 @@
+"""The exact visibility model (`visibility.model: mesh`, Eq. 6 on the true geometry), on scenes whose answers are
+known by hand, against brute-force per-ray references, and through the visibility stage."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synthetic import look_at, make_synthetic_op, make_synthetic_poses
+from test_visibility import write_candidates_and_front
+from viewsel.pipeline import geometry, meshcast, visibility, visibility_model
+from viewsel.pipeline.artifacts import read_json, read_npz
+from viewsel.pipeline.config import config_from_dict
+from viewsel.pipeline.errors import ViewselError
+from viewsel.pipeline.records import Op
+from viewsel.pipeline.selection.problem import avg_visibility_objective
+
+FOV_H, FOV_V, NEAR, FAR = np.radians(87.0), np.radians(58.0), 0.28, 10.0
+EPS = 0.10
+NO_BOXES = (np.zeros((1, 0, 3)), np.zeros((1, 0, 3, 3)), np.zeros((0, 3)))
+"""One state of a robot with no boxes: box_center, box_rotation, box_extent."""
+
+
+# --------------------------------------------------------------------------- hand-made geometry and references
+
+
+def box_mesh(center, extent, rotation=None) -> tuple[np.ndarray, np.ndarray]:
+    """The 8 vertices (world) and 12 outward triangles of a box."""
+    R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
+    v = geometry.CORNER_SIGNS * (np.asarray(extent, dtype=float) / 2.0)
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    f = np.array([[a, b, c] for a, b, c, d in quads] + [[a, c, d] for a, b, c, d in quads])
+    return v @ R.T + np.asarray(center, dtype=float), f
+
+
+def merge(*meshes) -> tuple[np.ndarray, np.ndarray]:
+    """One mesh of several (vertices, triangles)."""
+    V, F, n = [], [], 0
+    for v, f in meshes:
+        V.append(v)
+        F.append(f + n)
+        n += len(v)
+    return np.concatenate(V), np.concatenate(F)
+
+
+def moller_trumbore(o: np.ndarray, d: np.ndarray, V: np.ndarray, F: np.ndarray) -> float:
+    """Plain numpy Moller-Trumbore, one ray against every triangle: the smallest t >= 0 of o + t d on a triangle
+    (inf where none)."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    e1, e2 = b - a, c - a
+    p = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-15
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = o - a
+    u = np.einsum("ij,ij->i", s, p) * inv
+    q = np.cross(s, e1)
+    v = (q @ d) * inv
+    t = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0)
+    return float(t[hit].min()) if hit.any() else np.inf
+
+
+def slab_reference(o: np.ndarray, d: np.ndarray, center, rotation, extent) -> float:
+    """One ray against one solid box, coordinate by coordinate in plain Python: its entry t >= 0 (inf if none)."""
+    x = (o - center) @ rotation
+    dd = d @ rotation
+    lo, hi = -np.inf, np.inf
+    for a in range(3):
+        h = extent[a] / 2.0
+        if dd[a] == 0.0:
+            if abs(x[a]) > h:
+                return np.inf
+            continue
+        t1, t2 = (-h - x[a]) / dd[a], (h - x[a]) / dd[a]
+        lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
+    lo = max(lo, 0.0)
+    return lo if lo <= hi else np.inf
+
+
+def visible_by_hand(origin, point, eps, meshes=(), boxes=()) -> bool:
+    """Eq. 6 on exact distances for one segment: the first hit over the meshes and boxes at >= |segment| - eps."""
+    d = np.asarray(point, float) - np.asarray(origin, float)
+    t = min([moller_trumbore(np.asarray(origin, float), d, V, F) for V, F in meshes] +
+            [slab_reference(np.asarray(origin, float), d, c, R, e) for c, R, e in boxes] + [np.inf])
+    return bool(t * np.linalg.norm(d) >= np.linalg.norm(d) - eps)
+
+
+def cast(points, cam, static=None, boxes=NO_BOXES, element=None, pose=None, eps=EPS) -> np.ndarray:
+    """mesh_visibility_masks of world points (or element-frame points with ``pose``) from one camera, one state."""
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    scene = meshcast.TriangleScene(*(static if static is not None else (np.zeros((0, 3)), np.zeros((0, 3), int))))
+    T = np.eye(4) if pose is None else pose
+    vis = visibility_model.mesh_visibility_masks(
+        scene, *boxes, T[None], points, np.asarray(cam)[None], FOV_H, FOV_V, NEAR, FAR, eps,
+        element=None if element is None else meshcast.TriangleScene(*element))
+    return vis[0, 0]
+
+
+CAMERA = look_at(np.array([[0.0, -3.0, 0.0]]), np.array([0.0, 0.0, 0.0]))[0]
+"""A camera 3 m in front of the origin, looking along world +y."""
+
+
+# --------------------------------------------------------------------------- analytic scenes
+
+
+def test_a_point_behind_a_thin_plate_is_hidden_and_a_point_beside_it_is_seen():
+    plate = box_mesh([0.0, 0.0, 0.0], [1.0, 0.01, 1.0])  # 1 x 1 m, 1 cm thick, across the view
+    points = [[0.0, 1.0, 0.0],     # 1 m behind the plate's centre
+              [1.5, 1.0, 0.0],     # beside it, nothing between
+              [0.0, -0.2, 0.0],    # in front of it
+              [0.0, -0.005, 0.3],  # on its near face
+              [0.2, 0.005, 0.2]]   # on its far face, 1 cm behind the near face: within epsilon
+    vis = cast(points, CAMERA, static=plate)
+    assert vis.tolist() == [False, True, True, True, True]
+    # the same plate as a robot link box gives the same answer
+    boxes = (np.zeros((1, 1, 3)), np.eye(3)[None, None], np.array([[1.0, 0.01, 1.0]]))
+    assert cast(points, CAMERA, boxes=boxes).tolist() == [False, True, True, True, True]
+
+
+def test_the_far_face_of_a_plate_thicker_than_epsilon_is_hidden_and_a_clear_segment_is_seen():
+    slab = box_mesh([0.0, 0.0, 0.0], [1.0, 0.3, 1.0])
+    assert cast([[0.0, 0.15, 0.0], [0.0, -0.15, 0.0]], CAMERA, static=slab).tolist() == [False, True]
+    # epsilon larger than the slab: the near face is within it of the far face
+    assert cast([[0.0, 0.15, 0.0]], CAMERA, static=slab, eps=0.35).tolist() == [True]
+    # nothing at all on the segment: visible; outside the frustum: not
+    assert cast([[0.0, 2.0, 0.0], [0.0, -4.0, 0.0]], CAMERA).tolist() == [True, False]
+
+
+@pytest.mark.parametrize("delta, seen", [(1e-6, True), (-1e-6, False)])
+def test_a_ray_grazing_a_box_corner_just_misses_or_just_hits(delta, seen):
+    # the line x + y = 1 (plus a z slope) touches the unit box only at its corner (0.5, 0.5, 0.5); moved
+    # outwards by delta it misses, inwards it cuts a sliver off the corner
+    corner = np.array([0.5, 0.5, 0.5])
+    u = np.array([1.0, -1.0, 0.3]) / np.linalg.norm([1.0, -1.0, 0.3])
+    n = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    eye, point = corner + delta * n - 3.0 * u, corner + delta * n + 3.0 * u
+    cam = look_at(eye[None], point)[0]
+    boxes = (np.zeros((1, 1, 3)), np.eye(3)[None, None], np.ones((1, 3)))
+    assert cast([point], cam, boxes=boxes).tolist() == [seen]
+    assert visible_by_hand(eye, point, EPS, boxes=[(np.zeros(3), np.eye(3), np.ones(3))]) == seen
+    # the exact slab test itself: an entry at the corner's t (0.5 of the segment) or none
+    t = meshcast.obb_entry(eye[None], (point - eye)[None], np.zeros((1, 3)), np.eye(3)[None], np.ones((1, 3)))
+    assert (t[0, 0] == np.inf) == seen
+    if not seen:
+        assert t[0, 0] == pytest.approx(0.5, abs=1e-5)
+
+
+@pytest.mark.parametrize("delta, seen", [(2e-4, True), (-2e-4, False)])
+def test_a_ray_grazing_a_mesh_corner_in_the_static_scene(delta, seen):
+    # the same graze against triangles in Open3D (float32: a tenth of a millimetre resolves it)
+    corner = np.array([0.5, 0.5, 0.5])
+    u = np.array([1.0, -1.0, 0.3]) / np.linalg.norm([1.0, -1.0, 0.3])
+    n = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    eye, point = corner + delta * n - 3.0 * u, corner + delta * n + 3.0 * u
+    cam = look_at(eye[None], point)[0]
+    assert cast([point], cam, static=box_mesh(np.zeros(3), np.ones(3))).tolist() == [seen]
+
+
+def hollow_frame() -> tuple[np.ndarray, np.ndarray]:
+    """A wall frame's bay in its own frame (x along, y thickness, z up): two studs 38 x 89 mm, 2.4 m tall, 1.2 m
+    apart outside to outside, and a 12 mm sheathing board behind them (y from 0.0445 to 0.0565)."""
+    return merge(box_mesh([-0.581, 0.0, 0.0], [0.038, 0.089, 2.4]), box_mesh([0.581, 0.0, 0.0], [0.038, 0.089, 2.4]),
+                 box_mesh([0.0, 0.0505, 0.0], [1.2, 0.012, 2.4]))
+
+
+def test_the_far_face_of_a_hollow_frame_is_seen_through_the_bay_and_hidden_behind_a_stud():
+    # the frame stands 3 m in front of the camera, turned and moved as a held element is (its own frame -> world)
+    pose = geometry.make_transform(geometry.rot_z(np.radians(10.0)), [0.3, 0.0, 0.2])
+    cam = look_at((pose[:3, 3] - 3.0 * pose[:3, 1])[None], pose[:3, 3])[0]  # 3 m in front of the frame's face
+    points = [[0.0, 0.0445, 0.1],     # the board's front face, in the middle of the bay
+              [-0.59, 0.0445, 0.1],   # the board's front face, right behind a stud (89 mm behind its front)
+              [0.581, -0.0445, -0.3],  # a stud's front face
+              [-0.562, -0.02, 0.0]]   # a stud's side face, inside the bay, seen at a slant
+    vis = cast(points, cam, element=hollow_frame(), pose=pose, eps=0.05)
+    assert vis.tolist() == [True, False, True, True]
+    # epsilon 0.10 > 89 mm: what lies behind a stud counts as seen through its front face (the README's choice)
+    assert cast(points, cam, element=hollow_frame(), pose=pose, eps=0.10).tolist() == [True, True, True, True]
+    # and the reference agrees, point by point
+    V, F = hollow_frame()
+    world = geometry.transform_points(pose, np.array(points))
+    Vw = geometry.transform_points(pose, V)
+    assert [visible_by_hand(cam[:3, 3], p, 0.05, meshes=[(Vw, F)]) for p in world] == [True, False, True, True]
+
+
+def test_a_box_rotated_30_degrees_hides_exactly_its_true_outline():
+    R = geometry.rot_z(np.radians(30.0)) @ geometry.rot_x(np.radians(12.0))
+    center, extent = np.array([0.1, 0.0, 0.05]), np.array([0.8, 0.3, 0.5])
+    V, F = box_mesh(center, extent, R)
+    # a wall of points 1.5 m behind the box, densely over and around its shadow
+    xs, zs = np.meshgrid(np.linspace(-1.2, 1.2, 61), np.linspace(-0.9, 0.9, 47))
+    points = np.column_stack([xs.ravel(), np.full(xs.size, 1.5), zs.ravel()])
+    eye = CAMERA[:3, 3]
+    truth = np.array([np.isinf(moller_trumbore(eye, p - eye, V, F)) for p in points])
+    assert 0.1 < truth.mean() < 0.9  # the outline runs through the wall of points
+    as_box = cast(points, CAMERA, boxes=(center[None, None], R[None, None], extent[None]))
+    assert np.array_equal(as_box, truth)
+    # the mesh in the static scene (float32): the same, except for rays within 0.1 mm of the outline
+    as_mesh = cast(points, CAMERA, static=(V, F))
+    grown = box_mesh(center, extent + 2e-4, R)
+    shrunk = box_mesh(center, extent - 2e-4, R)
+    robust = np.array([np.isinf(moller_trumbore(eye, p - eye, *grown)) == np.isinf(moller_trumbore(eye, p - eye, *shrunk))
+                       for p in points])
+    assert robust.mean() > 0.95
+    assert np.array_equal(as_mesh[robust], truth[robust])
+
+
+def test_the_fan_cull_drops_no_hit_of_the_dense_slab_test():
+    # random boxes near, around and behind random cameras, some straddling the image plane
+    rng = np.random.default_rng(3)
+    S, C, P, L = 3, 5, 200, 9
+    cams = look_at(rng.uniform(-2, 2, (C, 3)), rng.uniform(-0.3, 0.3, 3))
+    points = rng.uniform(-1.0, 1.0, (S, P, 3))
+    center = rng.uniform(-2, 2, (S, L, 3))
+    rotation = np.stack([[geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))] for _ in range(S)])
+    extent = rng.uniform(0.05, 0.9, (L, 3))
+    origin, Rc = cams[:, :3, 3], cams[:, :3, :3]
+    local = np.matmul(points[:, None] - origin[None, :, None], Rc[None])
+    active = rng.random((S, C, P)) < 0.8
+    limit = rng.uniform(0.3, 1.0, (S, C, P))
+    for tiles in (4, 32):
+        got = meshcast.FanBoxes(tiles).occluded(origin, Rc, points, local, active, limit, center, rotation, extent)
+        for s in range(S):
+            for c in range(C):
+                t = meshcast.obb_entry(np.repeat(origin[c][None], P, 0), points[s] - origin[c], center[s],
+                                       rotation[s], extent)
+                want = active[s, c] & (t <= limit[s, c][:, None]).any(axis=1)
+                assert np.array_equal(got[s, c], want), (tiles, s, c)
+    assert got.any() and not got.all()
+
+
+def test_segment_rays_turn_eq6_into_an_occlusion_query():
+    o = np.zeros((3, 3))
+    p = np.array([[0.0, 0.0, 1.0], [0.0, 2.0, 0.0], [0.05, 0.0, 0.0]])
+    d, clear = meshcast.segment_rays(o, p, 0.1)
+    assert np.allclose(np.linalg.norm(d, axis=1), [0.9, 1.9, 0.0]) and clear.tolist() == [False, False, True]
+    plate = meshcast.TriangleScene(*box_mesh([0.0, 0.0, 0.95], [1.0, 1.0, 0.01]))
+    # the plate 5 cm before the first point: within epsilon, not an occluder; its first hit is at 0.945 m
+    assert plate.occluded(o[:1], d[:1]).tolist() == [False]
+    assert plate.first_hits(o[:1], p[:1])[0] == pytest.approx(0.945, abs=1e-5)
+
+
+# --------------------------------------------------------------------------- a real op against a per-ray reference
+
+
+@pytest.fixture
+def place_op(tmp_path):
+    op = make_synthetic_op(tmp_path, kind="place", K=10, n_object_points=120)
+    make_synthetic_poses(op, n=200)
+    write_candidates_and_front(op)
+    return op
+
+
+def _cfg(op_dir, **vis):
+    return config_from_dict({"bim": "scene.yaml", "seed": 7, "visibility": {"model": "mesh", **vis}},
+                            base_dir=op_dir.parent.parent)
+
+
+def test_the_mesh_model_matches_a_plain_per_ray_reference_on_a_real_op(place_op):
+    op = Op(place_op)
+    tr = op.trajectory
+    cams = op.candidates.cam2world[:6]
+    vis, files = visibility_model.op_visibility(op, _cfg(place_op), cams)
+    assert vis.shape == (6, tr.K, tr.P) and 0.05 < vis.mean() < 0.95
+    assert any(str(f).endswith("M1.ply") for f in files) and any(str(f).endswith("column.ply") for f in files)
+    # the reference: the as-built meshes (floor and column; the held M1 is not static, T1 is not built), the arm's
+    # four boxes and M1's own mesh at the element's pose, every one tested on every ray
+    scene = op.scene
+    static = [scene.by_name(n).mesh_world() for n in ("floor", "column")]
+    eV, eF = scene.by_name("M1").mesh_local()
+    centre, rotation, extent = tr.boxes(without_element=True)
+    assert extent.shape[0] == 4
+    checked = hidden = 0
+    for i in (0, 4, 9):
+        pts = tr.object_points(i)
+        element = (geometry.transform_points(tr.object2world[i], eV), eF)
+        boxes = list(zip(centre[i], rotation[i], extent))
+        for n, T in enumerate(cams):
+            view = geometry.in_view(pts, T, FOV_H, FOV_V, NEAR, FAR)
+            for k in np.flatnonzero(view)[::3]:
+                want = visible_by_hand(T[:3, 3], pts[k], EPS, meshes=static + [element], boxes=boxes)
+                assert vis[n, i, k] == want, (i, n, k)
+                checked += 1
+                hidden += not want
+            assert not vis[n, i, ~view].any()
+    assert checked > 200 and 0 < hidden < checked
+
+
+def test_points_visible_exact_is_the_same_test_for_one_state(place_op):
+    op = Op(place_op)
+    tr = op.trajectory
+    cams = op.candidates.cam2world[:4]
+    vis, _ = visibility_model.op_visibility(op, _cfg(place_op), cams)
+    sV, sF, _ = visibility_model.op_static_mesh(op)
+    eV, eF, _ = visibility_model.op_element_mesh(op)
+    static, element = meshcast.TriangleScene(sV, sF), meshcast.TriangleScene(eV, eF)
+    centre, rotation, extent = tr.boxes(without_element=True)
+    i = 5
+    pts = tr.object_points(i)
+    for n, T in enumerate(cams):
+        view = geometry.in_view(pts, T, FOV_H, FOV_V, NEAR, FAR)
+        got = visibility_model.points_visible_exact(static, np.repeat(T[None, :3, 3], len(pts), 0), pts, EPS,
+                                                    centre[i], rotation[i], extent, element, tr.object2world[i])
+        assert np.array_equal(got & view, vis[n, i])
+
+
+# --------------------------------------------------------------------------- the stage and the config
+
+
+def test_the_stage_with_the_mesh_model_records_it_and_the_objective_agrees(place_op):
+    cfg = _cfg(place_op)
+    visibility.run(place_op, cfg, show_progress=False)
+    sel = read_json(place_op / "selection.json", "selection")
+    assert sel["visibility"]["model"] == "mesh" and "occluding_robots" not in sel["visibility"]
+    manifest = read_json(place_op / "visibility.manifest.json", "manifest")
+    assert manifest["config"]["visibility"]["model"] == "mesh"
+    assert any(i["path"].endswith("meshes/M1.ply") for i in manifest["inputs"])
+    npz = read_npz(place_op / "visibility.npz", "visibility")
+    cand = read_npz(place_op / "candidates.npz", "candidates")
+    masks, _ = visibility_model.op_visibility(Op(place_op), cfg, cand["cam2world"][npz["camera_candidates"]])
+    assert np.array_equal(masks, npz["visible"])
+    combos = npz["solution_cameras"][:, :2].copy()
+    single = combos[:, 1] < 0
+    combos[single, 1] = combos[single, 0]
+    assert avg_visibility_objective(masks)(combos) == pytest.approx(-npz["solution_avg_visibility"], abs=1e-12)
+    # the voxel default writes neither key
+    visibility.run(place_op, config_from_dict({"bim": "scene.yaml", "seed": 7}, base_dir=place_op.parent.parent),
+                   show_progress=False)
+    assert "model" not in read_json(place_op / "selection.json", "selection")["visibility"]
+    assert "model" not in read_json(place_op / "visibility.manifest.json", "manifest")["config"]["visibility"]
+
+
+def test_robots_at_the_other_viewpoints_hide_what_is_behind_them():
+    # camera a looks at a plate of points; the robot of camera b stands halfway between as one box
+    cams = look_at(np.array([[0.0, -3.0, 0.0], [2.0, -3.0, 0.0]]), np.zeros(3))
+    local = np.column_stack([np.linspace(-0.4, 0.4, 9), np.zeros(9), np.zeros(9)])
+    T = np.eye(4)[None]
+    visible = np.ones((2, 1, 9), dtype=bool)
+    robot_b = (np.array([[0.0, -1.5, 0.0]]), np.eye(3)[None], np.array([[0.3, 0.3, 0.3]]))
+    robot_a = (np.array([[0.0, -3.0, -0.5]]), np.eye(3)[None], np.array([[0.4, 0.4, 0.4]]))  # under camera a
+    hidden = visibility_model.robot_hidden(visible[0, :, :], cams[0], T, local, EPS, robot_b)
+    # the box 0.3 m wide halfway along hides the points within 0.3 m of the centre line (|x| <= 0.3 at the plate)
+    assert hidden[0].tolist() == [abs(x) <= 0.3 + 1e-9 for x in local[:, 0]]
+    vis = visibility_model.combination_visibility_with_robots(
+        np.array([[[True] * 9], [[False] * 9]]), np.array([[0, 1], [0, -1]]), cams, T, local, EPS, [robot_a, robot_b])
+    # with b's robot in the pair, a sees the outermost point on each side; alone (b not placed) it sees all 9
+    assert vis[:, 0].tolist() == pytest.approx([2 / 9, 1.0])
+
+
+def test_occluding_robots_through_the_stage(place_op):
+    visibility.run(place_op, _cfg(place_op), show_progress=False)
+    alone = read_npz(place_op / "visibility.npz", "visibility")
+    visibility.run(place_op, _cfg(place_op, occluding_robots=True), show_progress=False)
+    npz = read_npz(place_op / "visibility.npz", "visibility")
+    sel = read_json(place_op / "selection.json", "selection")
+    assert sel["visibility"]["occluding_robots"] is True
+    assert np.array_equal(alone["visible"], npz["visible"])  # each camera's own masks are unchanged
+    # other robots can only hide points: no solution sees more than with its cameras alone
+    assert np.all(npz["solution_vis_per_state"] <= alone["solution_vis_per_state"] + 1e-12)
+    manifest = read_json(place_op / "visibility.manifest.json", "manifest")
+    assert any(i["path"].endswith(".urdf") for i in manifest["inputs"])
+
+
+def test_config_errors_name_the_key_and_the_fix(place_op):
+    with pytest.raises(ViewselError, match=r"visibility.*occluding_robots needs model: mesh"):
+        config_from_dict({"bim": "x.yaml", "visibility": {"occluding_robots": True}}, base_dir=place_op)
+    with pytest.raises(ViewselError, match=r"visibility.model"):
+        config_from_dict({"bim": "x.yaml", "visibility": {"model": "triangles"}}, base_dir=place_op)
+    # a place whose op.json names no material cannot find the element's mesh
+    from viewsel.pipeline.artifacts import write_json
+
+    op = read_json(place_op / "op.json", "op")
+    op["material"] = ""
+    write_json(place_op / "op.json", "op", op)
+    with pytest.raises(ViewselError, match="visibility.model"):
+        visibility.run(place_op, _cfg(place_op), show_progress=False)
+
+
+def test_the_default_config_dumps_without_the_new_keys():
+    cfg = config_from_dict({"bim": "x.yaml"}, base_dir=Path("."))
+    assert "model" not in cfg.section("visibility")["visibility"]
+    assert "occluding_robots" not in cfg.model_dump(mode="json")["visibility"]
+    mesh = config_from_dict({"bim": "x.yaml", "visibility": {"model": "mesh"}}, base_dir=Path("."))
+    assert mesh.model_dump(mode="json")["visibility"]["model"] == "mesh"
+    assert config_from_dict(mesh.model_dump(mode="json"), base_dir=Path(".")).visibility.model == "mesh"

@@ -258,7 +258,8 @@ class FanBoxes:
         word_at = [view_row + np.clip((uv[k] - lo[:, :, k, None]) * scale[:, :, k, None], 0, T - 1).astype(np.int64)
                    for k in range(2)]  # (S, C, P): the row of each ray's tile column / row in the coverage words
         # the boxes' rectangles in each view's image, in tiles: (S, C, L, 2)
-        corners = np.einsum("kd,ld,sljd->slkj", _CORNERS, half, box_rotation) + box_center[:, :, None]  # (S, L, 8, 3)
+        corners = np.matmul(_CORNERS[None, None] * half[None, :, None], np.swapaxes(box_rotation, 2, 3)) + \
+            box_center[:, :, None]  # (S, L, 8, 3) world
         cl = np.matmul(corners.reshape(S, 1, L * 8, 3) - cam_origin[None, :, None], cam_rotation[None])
         cz = cl[..., 2].reshape(S, C, L, 8)
         ahead = (cz > 0).all(axis=3)
@@ -268,11 +269,13 @@ class FanBoxes:
         t1 = np.floor((cuv.max(axis=3) - lo[:, :, None]) * scale[:, :, None] + 1e-6)
         t0 = np.where(ahead[..., None], np.clip(t0, 0, T), 0).astype(np.int64)
         t1 = np.where(ahead[..., None], np.clip(t1, -1, T - 1), T - 1).astype(np.int64)
-        # camera centres and targets in every box's frame: rows (s C + c) L + l and (s P + p) L + l
+        # camera centres and targets in every box's frame: rows (s C + c) L + l and (s P + p) L + l; the slab limits
+        # of a ray from camera c are (-+half - x_cam) / d, so their numerators are tabled per view and box
         axes = np.ascontiguousarray(box_rotation.transpose(0, 2, 1, 3)).reshape(S, 3, 3 * L)  # [s, j, 3 l + a]
         shift = np.einsum("sli,slia->sla", box_center, box_rotation).reshape(S, 1, 3 * L)
-        x_cam = (np.matmul(cam_origin[None], axes) - shift).reshape(-1, 3)
+        x_cam = (np.matmul(cam_origin[None], axes) - shift).reshape(-1, L, 3)
         x_pt = (np.matmul(points, axes) - shift).reshape(-1, 3)
+        per_view_box = np.concatenate([x_cam, -half[None] - x_cam, half[None] - x_cam], axis=2).reshape(-1, 9)
         tiles = np.arange(T)
         flat_front = front.reshape(-1)
         flat_active = active.reshape(-1)
@@ -293,11 +296,15 @@ class FanBoxes:
             k = np.arange(len(rep)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
             box = w0 + self._bit[np.repeat(self._start[mr], cnt) + k]
             view = rep // P
-            x = np.take(x_cam, view * L + box, axis=0)
-            d = np.take(x_pt, ((view // C) * P + (rep - view * P)) * L + box, axis=0) - x
-            h = np.take(half, box, axis=0)
-            hit = slab_hits([x[:, 0], x[:, 1], x[:, 2]], [d[:, 0], d[:, 1], d[:, 2]], [h[:, 0], h[:, 1], h[:, 2]],
-                            np.take(limit.reshape(-1), rep))
+            vb = np.take(per_view_box, view * L + box, axis=0)  # (n, 9): x_cam, -half - x_cam, half - x_cam
+            d = np.take(x_pt, ((view // C) * P + (rep - view * P)) * L + box, axis=0) - vb[:, :3]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / d
+                t1, t2 = vb[:, 3:6] * inv, vb[:, 6:] * inv
+                tn, tf = np.minimum(t1, t2), np.maximum(t1, t2)
+            near = np.maximum(np.maximum(tn[:, 0], tn[:, 1]), np.maximum(tn[:, 2], 0.0))
+            far = np.minimum(np.minimum(tf[:, 0], tf[:, 1]), tf[:, 2])
+            hit = (near <= far) & (near <= np.take(limit.reshape(-1), rep))
             out[rep[hit]] = True
         return out.reshape(S, C, P)
 

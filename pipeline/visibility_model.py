@@ -219,7 +219,6 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
                           box_extent: np.ndarray, object2world: np.ndarray, object_points_local: np.ndarray,
                           cam2world: np.ndarray, fov_h: float, fov_v: float, near: float, far: float, epsilon: float,
                           element: Optional[TriangleScene] = None,
-                          camera_boxes: Optional[list[Optional[BoxSet]]] = None,
                           on_state: Optional[Callable[[int], None]] = None, batch_rays: int = 1 << 16) -> np.ndarray:
     """Vis(p_k, v_n) (Eq. 6) of every target point at every state from every camera, on the true geometry
     (``visibility.model: mesh``).
@@ -229,8 +228,7 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     state (the held element's box not among them); object2world : (K, 4, 4); object_points_local : (P, 3) metres in
     the element's frame; cam2world : (C, 4, 4) OpenCV frame; fov_h, fov_v radians; near, far, epsilon metres;
     element : TriangleScene of the held element's mesh in its own frame (rays are moved into it by
-    inverse(object2world[i])); camera_boxes : per camera, solid boxes standing still that hide points from that
-    camera only (the other supervising robots of its solution), or None; ``on_state(i)`` is called after each state.
+    inverse(object2world[i])); ``on_state(i)`` is called after each state.
     returns : (C, K, P) bool: p_k in view of camera n (``geometry.in_view``) and no surface on the segment from
     the camera centre to p_k more than epsilon before p_k (a segment no longer than epsilon is visible).
 
@@ -262,8 +260,9 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
         el_half = list((el_hi - el_lo) / 2.0 + 1e-5)
     step = max(1, batch_rays // (C * P))
     span = (-np.tan([fov_h / 2.0, fov_v / 2.0]), np.tan([fov_h / 2.0, fov_v / 2.0]))  # in-view image coordinates
-    for k0 in range(0, K, step):
-        ks = np.arange(k0, min(K, k0 + step))
+
+    def block(ks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The visible (camera, state, point) triples of the states ks."""
         S = len(ks)
         T = object2world[ks]
         points = np.matmul(local[None], np.swapaxes(T[:, :3, :3], 1, 2)) + T[:, None, :3, 3]  # (S, P, 3) world
@@ -274,44 +273,40 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
         active = view & ~clear
         with np.errstate(divide="ignore"):
             limit = 1.0 - epsilon / length  # t of |segment| - epsilon along camera -> point
-        hidden = np.zeros((S, C, P), dtype=bool)
         if box_center.shape[1]:
-            hidden = fan.occluded(centres, cam_rotation, points, cam_local, active, limit, box_center[ks],
-                                  box_rotation[ks], box_extent, span=span)
-        rays = np.flatnonzero(active & ~hidden)  # flat (s C + c) P + p
-        view = rays // P
-        s_, c_, p_ = view // C, view % C, rays - view * P
+            active &= ~fan.occluded(centres, cam_rotation, points, cam_local, active, limit, box_center[ks],
+                                    box_rotation[ks], box_extent, span=span)
+        rays = np.flatnonzero(active)  # flat (s C + c) P + p
+        view_of = rays // P
+        s_, c_, p_ = view_of // C, view_of % C, rays - view_of * P
         lim = np.take(limit.reshape(-1), rays)
         if use_element and len(s_):
             # the shortened segments in the element's frame; only those entering its bounding box can meet it
             inv = inverse[ks]
             o_el = (np.matmul(centres[None], np.swapaxes(inv[:, :3, :3], 1, 2)) + inv[:, None, :3, 3]).reshape(-1, 3)
-            o = np.take(o_el, view, axis=0)  # (n, 3) camera centres in the element's frame
+            o = np.take(o_el, view_of, axis=0)  # (n, 3) camera centres in the element's frame
             d = (np.take(local, p_, axis=0) - o) * lim[:, None]
             meets = np.flatnonzero(slab_hits([o[:, 0] - el_c[0], o[:, 1] - el_c[1], o[:, 2] - el_c[2]],
                                              [d[:, 0], d[:, 1], d[:, 2]], el_half, 1.0))
-            rays = np.empty((len(meets), 6), dtype=np.float32)
-            rays[:, :3] = o[meets] - element.offset
-            rays[:, 3:] = d[meets]
-            hit = meets[element.occluded_rays(rays)]
+            el_rays = np.empty((len(meets), 6), dtype=np.float32)
+            el_rays[:, :3] = o[meets] - element.offset
+            el_rays[:, 3:] = d[meets]
             keep = np.ones(len(s_), dtype=bool)
-            keep[hit] = False
+            keep[meets[element.occluded_rays(el_rays)]] = False
             s_, c_, p_, lim = s_[keep], c_[keep], p_[keep], lim[keep]
         o = np.take(centres, c_, axis=0)
-        d = (np.take(points.reshape(-1, 3), s_ * P + p_, axis=0) - o) * lim[:, None]
-        rays = np.empty((len(s_), 6), dtype=np.float32)
-        rays[:, :3] = o - static.offset
-        rays[:, 3:] = d
-        keep = ~static.occluded_rays(rays)
-        if camera_boxes is not None:
-            for n, boxes in enumerate(camera_boxes):
-                rows = np.flatnonzero((c_ == n) & keep)
-                if boxes is not None and len(boxes[0]) and len(rows):
-                    keep[rows] = ~obb_occluded(np.broadcast_to(centres[n], (len(rows), 3)), d[rows], *boxes)
-        s_, c_, p_ = s_[keep], c_[keep], p_[keep]
-        visible[c_, ks[s_], p_] = True
+        st_rays = np.empty((len(s_), 6), dtype=np.float32)
+        st_rays[:, :3] = o - static.offset
+        st_rays[:, 3:] = (np.take(points.reshape(-1, 3), s_ * P + p_, axis=0) - o) * lim[:, None]
+        keep = ~static.occluded_rays(st_rays)
         cs, ss, ps = np.nonzero(clear.transpose(1, 0, 2))
-        visible[cs, ks[ss], ps] = True
+        return (np.concatenate([c_[keep], cs]), np.concatenate([ks[s_[keep]], ks[ss]]),
+                np.concatenate([p_[keep], ps]))
+
+    for k0 in range(0, K, step):
+        ks = np.arange(k0, min(K, k0 + step))
+        c_, k_, p_ = block(ks)
+        visible[c_, k_, p_] = True
         if on_state is not None:
             for i in ks:
                 on_state(int(i))
@@ -496,8 +491,7 @@ def op_element_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
 
 
 def _op_mesh_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,
-                        on_state: Optional[Callable[[int], None]],
-                        camera_boxes: Optional[list[Optional[BoxSet]]] = None) -> tuple[np.ndarray, list[Path]]:
+                        on_state: Optional[Callable[[int], None]]) -> tuple[np.ndarray, list[Path]]:
     """``op_visibility`` under ``visibility.model: mesh`` (Eq. 6 on the true geometry): (C, K, P) bool, files read."""
     tr, cam = op.trajectory, cfg.camera
     sV, sF, files = op_static_mesh(op)
@@ -509,8 +503,7 @@ def _op_mesh_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,
     centre, rotation, extent = tr.boxes(without_element=True)
     visible = mesh_visibility_masks(TriangleScene(sV, sF), centre, rotation, extent, tr.object2world,
                                     tr.object_points_local, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far,
-                                    cfg.visibility.epsilon, element=element, camera_boxes=camera_boxes,
-                                    on_state=on_state)
+                                    cfg.visibility.epsilon, element=element, on_state=on_state)
     return visible, files
 
 

@@ -2,9 +2,12 @@
 
 The grid is case-study sized (12 x 10 x 4 m at 0.05 m: a floor slab, walls
 around, stacked frames, a column); rays go from cameras 2-5 m away to points
-on a wall frame held by a moving arm, as in the visibility stage. The stage
-times come from the case study's ops (the pipeline is run up to optimize in a
-temporary folder). Prints figures only.
+on a wall frame held by a moving arm, as in the visibility stage. The mesh
+model (`visibility.model: mesh`) casts the same rays at the same site as
+triangles (the boxes the grid was sampled from), the arm's boxes by the slab
+test and the frame's own mesh. The stage times come from the case study's ops
+(the pipeline is run up to optimize in a temporary folder), with each model.
+Prints figures only.
 """
 
 from __future__ import annotations
@@ -23,6 +26,12 @@ CONFIG = REPO / "configs" / "case_study.yaml"
 FOV_H, FOV_V, NEAR, FAR, EPS = np.radians(87.0), np.radians(58.0), 0.28, 10.0, 0.10
 
 
+SITE_BOXES = (((0.0, 4.8, 1.5), (12.0, 0.2, 3.0)), ((0.0, -4.8, 1.5), (12.0, 0.2, 3.0)),
+              ((5.8, 0.0, 1.5), (0.2, 9.4, 3.0)), ((-3.0, -3.0, 0.6), (1.3, 0.5, 1.2)),
+              ((3.0, -3.0, 1.25), (0.6, 0.6, 2.5)), ((-2.0, 3.0, 1.2), (0.09, 1.2, 2.4)))
+"""(centre, extent) of the site's walls, stacked frames, column and a stored frame, metres (the floor apart)."""
+
+
 def site():
     """The grid, a K-state trajectory of an arm holding a frame, P points on the frame, C cameras."""
     from viewsel.pipeline import geometry, ogm
@@ -33,9 +42,7 @@ def site():
     rng = np.random.default_rng(0)
     grid = ogm.empty_grid(np.array([-6.0, -5.0, -0.2]), np.array([6.0, 5.0, 3.8]), 0.05)
     grid.occupied[:, :, 2:4] = True  # floor slab, 0.1 m
-    pts = [geometry.obb_surface_points(np.array(c, float), np.eye(3), np.array(e, float), 0.025) for c, e in (
-        ((0.0, 4.8, 1.5), (12.0, 0.2, 3.0)), ((0.0, -4.8, 1.5), (12.0, 0.2, 3.0)), ((5.8, 0.0, 1.5), (0.2, 9.4, 3.0)),
-        ((-3.0, -3.0, 0.6), (1.3, 0.5, 1.2)), ((3.0, -3.0, 1.25), (0.6, 0.6, 2.5)), ((-2.0, 3.0, 1.2), (0.09, 1.2, 2.4)))]
+    pts = [geometry.obb_surface_points(np.array(c, float), np.eye(3), np.array(e, float), 0.025) for c, e in SITE_BOXES]
     grid.mark_points(np.concatenate(pts))
     K, C, P = 150, 8, 500
     bc, br, be = arm_boxes(np.linspace(-0.6, 0.9, K), held=True)
@@ -98,6 +105,50 @@ def ray_rates(grid, traj, cams) -> None:
               f"mean Vis {vis.mean():.3f}")
 
 
+def _box_mesh(center, extent) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (8, 3) and triangles (12, 3) of an axis-aligned box, metres."""
+    from viewsel.pipeline import geometry
+
+    v = geometry.CORNER_SIGNS * (np.asarray(extent, dtype=float) / 2.0) + np.asarray(center, dtype=float)
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    return v, np.array([[a, b, c] for a, b, c, d in quads] + [[a, c, d] for a, b, c, d in quads])
+
+
+def mesh_rates(grid, traj, cams) -> None:
+    """The mesh model's ray rate on the same site, trajectory and cameras, beside the voxel model's (one Open3D
+    caster built on M(E) for both runs of visibility_masks, as the stage builds it)."""
+    from viewsel.pipeline import geometry, meshcast, raycast
+
+    bc, br, be, o2w, local = traj
+    parts = [_box_mesh((0.0, 0.0, -0.05), (12.0, 10.0, 0.1))] + [_box_mesh(c, e) for c, e in SITE_BOXES]
+    V = np.concatenate([v for v, _ in parts])
+    F = np.concatenate([f + 8 * n for n, (_, f) in enumerate(parts)])
+    t0 = time.perf_counter()
+    static = meshcast.TriangleScene(V, F)
+    element = meshcast.TriangleScene(*_box_mesh(np.zeros(3), (1.2, 0.089, 2.4)))
+    print(f"mesh: static scene ({len(F)} triangles) and element scene built in {time.perf_counter() - t0:.3f} s")
+    caster = raycast.make_caster("open3d", grid)
+    K, P = len(o2w), len(local)
+    links = (bc[:, :4], br[:, :4], be[:4])  # the arm's boxes; the frame (box 4) is the element's own mesh
+    for c2w in (cams, _more_cameras(cams, 64)):
+        rays = sum(int(geometry.in_view(geometry.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
+                   for k in range(K))
+        runs = {}
+        for name in ("voxel", "mesh", "voxel", "mesh"):  # interleaved, best of two, so load falls on both alike
+            t0 = time.perf_counter()
+            if name == "voxel":
+                vis = visibility_model.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR,
+                                                        EPS, caster=caster)
+            else:
+                vis = visibility_model.mesh_visibility_masks(static, *links, o2w, local, c2w, FOV_H, FOV_V, NEAR,
+                                                             FAR, EPS, element=element)
+            dt = time.perf_counter() - t0
+            runs[name] = (min(dt, runs.get(name, (np.inf,))[0]), float(vis.mean()))
+        print(f"{len(c2w)} cameras x {K} states x {P} points, {rays} in-view rays: voxel model "
+              f"{rays / runs['voxel'][0] / 1e6:.2f} M rays/s (mean Vis {runs['voxel'][1]:.3f}), mesh model "
+              f"{rays / runs['mesh'][0] / 1e6:.2f} M rays/s (mean Vis {runs['mesh'][1]:.3f})")
+
+
 def _more_cameras(cams: np.ndarray, n: int) -> np.ndarray:
     """n cameras: the given ones and copies moved up to 0.5 m sideways, still looking the same way."""
     rng = np.random.default_rng(1)
@@ -128,18 +179,23 @@ def stage_times() -> None:
         if not ops:
             return
         cfg = load_config(CONFIG)
-        print(f"{'op':<28}{'wall s':>8}{'K':>6}{'P':>6}{'cams':>6}{'rays':>10}{'M rays/s':>10}{'AvgVis':>8}")
+        mesh = cfg.model_copy(update={"visibility": cfg.visibility.model_copy(update={"model": "mesh"})})
+        print(f"{'op':<28}{'model':>7}{'wall s':>8}{'K':>6}{'P':>6}{'cams':>6}{'rays':>10}{'M rays/s':>10}"
+              f"{'AvgVis':>8}")
         for op in ops:
-            t0 = time.perf_counter()
-            visibility.run(op, cfg, show_progress=False)
-            dt = time.perf_counter() - t0
-            sel = read_json(op / "selection.json", "selection")
-            v = sel["visibility"]
-            avg = sel["metrics"]["avg_visibility"]
-            rays = _in_view_rays(op, cfg) if avg is not None else 0
-            rate = f"{rays / dt / 1e6:.2f}" if rays else ""
-            print(f"{op.name:<28}{dt:>8.2f}{v['n_states']:>6}{v['n_points']:>6}{v['n_cameras_cast']:>6}"
-                  f"{rays:>10}{rate:>10}{'' if avg is None else f'{avg:.3f}':>8}")
+            for label, c in (("voxel", cfg), ("mesh", mesh)):
+                t0 = time.perf_counter()
+                visibility.run(op, c, show_progress=False)
+                dt = time.perf_counter() - t0
+                sel = read_json(op / "selection.json", "selection")
+                v = sel["visibility"]
+                avg = sel["metrics"]["avg_visibility"]
+                rays = _in_view_rays(op, cfg) if avg is not None else 0
+                rate = f"{rays / dt / 1e6:.2f}" if rays else ""
+                print(f"{op.name:<28}{label:>7}{dt:>8.2f}{v['n_states']:>6}{v['n_points']:>6}{v['n_cameras_cast']:>6}"
+                      f"{rays:>10}{rate:>10}{'' if avg is None else f'{avg:.3f}':>8}")
+                if avg is None:
+                    break  # a pick casts nothing under either model
         print("(wall s: the whole stage, inputs read and files written; rays: camera-point segments in view, each cast)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -161,6 +217,7 @@ def _in_view_rays(op: Path, cfg) -> int:
 def main() -> None:
     grid, traj, cams = site()
     ray_rates(grid, traj, cams)
+    mesh_rates(grid, traj, cams)
     stage_times()
 
 

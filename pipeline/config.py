@@ -244,13 +244,13 @@ class VisibilityConfig(_Section):
     epsilon: float = Field(0.10, gt=0)
     """Eq. 6: a point is visible when the first occupied voxel on its ray (`model: voxel`), or the first surface (`model: mesh`), is within this of it, metres (not given in the paper)."""
     raycaster: Literal["open3d", "voxel", "reference"] = "open3d"
-    """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only)."""
+    """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only). Used by `model: voxel` only."""
     element_model: Literal["obb", "surface"] = "obb"
     """How the held element occupies M(theta_i): `obb`, the surface of its oriented bounding box (the paper's Eq. 5); `surface`, the voxels its own mesh surfaces pass through at each state (as M(E) holds the materials), which lets rays through the gaps of an open frame. Used by `model: voxel` only."""
     model: Literal["voxel", "mesh"] = "voxel"
     """The geometry Eq. 6 casts against. `voxel` (the paper's): the occupancy grid M(theta_i) of Eq. 5, with `element_model` and `raycaster`; `mesh`: the true geometry at each state, exact in distance: the as-built and material meshes standing during the op, the construction robot's link boxes (not the element's box) and the held element's own mesh; a point is visible when the first surface on its ray lies within `epsilon` of it (`element_model` and `raycaster` are then unused)."""
     occluding_robots: bool = False
-    """With `model: mesh`, the supervising robots standing at a solution's other viewpoints also hide points (their URDF collision boxes at their base and arm), as in the rendered views; a camera's share then depends on the solution it is in. Only the visibility stage's ranking uses it: `optimize.visibility_objective` scores each candidate with its own robot alone."""
+    """With `model: mesh`, the supervising robots standing at a solution's other viewpoints also hide points (their URDF collision boxes at their base and arm), as in the rendered views; a camera's share then depends on the solution it is in. Only the visibility stage's ranking uses it: `optimize.visibility_objective` scores every candidate without the other robots."""
 
     @model_validator(mode="after")
     def _robots_need_the_mesh_model(self):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import math
 from pathlib import Path
-from typing import Any, Literal, Optional, Sequence
+from typing import Any, ClassVar, Literal, Optional, Sequence
 
 import yaml
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator, model_serializer,
@@ -21,6 +21,21 @@ from .errors import ViewselError
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, validate_default=True)
+
+    LATER_KEYS: ClassVar[tuple[str, ...]] = ()
+    """Keys added after the formats were fixed: a dump (run_config.yaml, every manifest's config, the Makefile
+    chain's stamps) holds them only when they leave their default, so a run made before they existed, or with
+    their defaults, keeps its config hashes: its stages stay fresh and its files keep their bytes
+    (tests/test_golden.py)."""
+
+    @model_serializer(mode="wrap")
+    def _omit_later_keys_at_their_default(self, handler):
+        data = handler(self)
+        for key in self.LATER_KEYS:
+            if isinstance(data, dict) and getattr(self, key) == type(self).model_fields[key].get_default(
+                    call_default_factory=True):
+                data.pop(key, None)
+        return data
 
 
 # --------------------------------------------------------------------------- shared sections
@@ -225,6 +240,8 @@ DEFAULT_OBJECTIVES = ("coverage", "distance")
 class OptimizeConfig(_Section):
     """`optimize` (paper §4.4.1): maximise coverage C(V), minimise distance d; optionally more objectives."""
 
+    LATER_KEYS = ("objectives",)
+
     method: Literal["auto", "nsga2", "exact"] = "auto"
     """`nsga2` (the paper's), `exact` (every combination, the true front) or `auto` (exact under max_exact_combinations)."""
     population: int = Field(200, ge=4)
@@ -262,25 +279,31 @@ class OptimizeConfig(_Section):
         self.visibility_objective = "visibility" in self.objectives
         return self
 
-    @model_serializer(mode="wrap")
-    def _dump_objectives_when_set(self, handler):
-        # `objectives` is written only when it is not the default, so the config of a default run (run_config.yaml,
-        # every optimize manifest) stays what it was before the key existed and those manifests stay fresh
-        data = handler(self)
-        if list(self.objectives) == list(DEFAULT_OBJECTIVES):
-            data.pop("objectives", None)
-        return data
 
 
 class VisibilityConfig(_Section):
     """`visibility` (paper §4.1.4, §4.4.2): ray-cast visibility of the held element; the final selection."""
 
+    LATER_KEYS = ("model", "occluding_robots")
+
     epsilon: float = Field(0.10, gt=0)
-    """Eq. 6: a point is visible when the first occupied voxel on its ray is within this of it, metres (not given in the paper)."""
+    """Eq. 6: a point is visible when the first occupied voxel on its ray (`model: voxel`), or the first surface (`model: mesh`), is within this of it, metres (not given in the paper)."""
     raycaster: Literal["open3d", "voxel", "reference"] = "open3d"
-    """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only)."""
+    """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only). Used by `model: voxel` only."""
     element_model: Literal["obb", "surface"] = "obb"
-    """How the held element occupies M(theta_i): `obb`, the surface of its oriented bounding box (the paper's Eq. 5); `surface`, the voxels its own mesh surfaces pass through at each state (as M(E) holds the materials), which lets rays through the gaps of an open frame."""
+    """How the held element occupies M(theta_i): `obb`, the surface of its oriented bounding box (the paper's Eq. 5); `surface`, the voxels its own mesh surfaces pass through at each state (as M(E) holds the materials), which lets rays through the gaps of an open frame. Used by `model: voxel` only."""
+    model: Literal["voxel", "mesh"] = "voxel"
+    """The geometry Eq. 6 casts against. `voxel` (the paper's): the occupancy grid M(theta_i) of Eq. 5, with `element_model` and `raycaster`; `mesh`: the true geometry at each state, exact in distance: the as-built and material meshes standing during the op, the construction robot's link boxes (not the element's box) and the held element's own mesh; a point is visible when the first surface on its ray lies within `epsilon` of it (`element_model` and `raycaster` are then unused)."""
+    occluding_robots: bool = False
+    """With `model: mesh`, the supervising robots standing at a solution's other viewpoints also hide points (their URDF collision boxes at their base and arm), as in the rendered views; a camera's share then depends on the solution it is in. Only the visibility stage's ranking uses it: `optimize.visibility_objective` scores every candidate without the other robots."""
+
+    @model_validator(mode="after")
+    def _robots_need_the_mesh_model(self):
+        if self.occluding_robots and self.model != "mesh":
+            raise ValueError("occluding_robots needs model: mesh (the voxel model has no robots at viewpoints); "
+                             "set visibility.model: mesh or occluding_robots: false")
+        return self
+
 
 
 class AllocateConfig(_Section):

@@ -8,11 +8,13 @@ in one place.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
 from .pybullet_world import World, _pb
+
+
 @dataclass(frozen=True)
 class Intrinsics:
     """A pinhole camera: image size in pixels, focal lengths and principal point in pixels (OpenCV)."""
@@ -33,21 +35,29 @@ class Intrinsics:
 
 @dataclass
 class Rendered:
-    """One rendered view: rgb (H, W, 3) uint8, depth (H, W) float metres along the optical axis
-    (inf where nothing was hit), body (H, W) int body id (-1: background), link (H, W) int."""
+    """One rendered view, (H, W) images in OpenCV pixel order (row v, column u).
 
-    rgb: np.ndarray
+    rgb (H, W, 3) uint8, or None where it was not asked for; depth (H, W) float64 metres along the optical
+    axis (inf where nothing was hit); body (H, W) int32 body id (-1: background); link (H, W) int32 link index
+    (-1: the base or background), or None where it was not asked for.
+    """
+
+    rgb: Optional[np.ndarray]
     depth: np.ndarray
     body: np.ndarray
-    link: np.ndarray
+    link: Optional[np.ndarray]
 
 
 def _projection_matrix(K: Intrinsics, near: float, far: float) -> list[float]:
     """OpenGL projection (column-major, 16 floats) of a pinhole camera with OpenCV intrinsics.
 
-    PyBullet's own ``computeProjectionMatrixFOV`` assumes square pixels and a
-    centred principal point; building the matrix from fx, fy, cx, cy keeps the
-    rendered image registered with the OpenCV model the rest of viewsel uses.
+    near, far : metres. For square pixels and a centred principal point this is
+    PyBullet's ``computeProjectionMatrixFOV`` (vertical FOV 2 atan(H / 2 fy),
+    aspect W / H) but for one term, ``P[1, 2] = 2 / H``: the tiny renderer
+    samples pixel rows at integer window coordinates and flips the image, so
+    without it every rendered row would lie one pixel above the OpenCV model's
+    (tests/test_simulate.py checks both). Built from fx, fy, cx, cy it keeps
+    any intrinsics registered with the OpenCV model the rest of viewsel uses.
     """
     w, h = K.width, K.height
     P = np.zeros((4, 4))
@@ -73,23 +83,35 @@ def _view_matrix(cam2world: np.ndarray) -> list[float]:
     return V.T.reshape(-1).tolist()
 
 
-def render_view(world: World, cam2world: np.ndarray, K: Intrinsics, near: float, far: float) -> Rendered:
-    """Render RGB, metric depth and segmentation from an OpenCV camera pose with PyBullet's tiny renderer."""
+def render_view(world: World, cam2world: np.ndarray, K: Intrinsics, near: float, far: float,
+                rgb: bool = True, link: bool = True) -> Rendered:
+    """Render metric depth and segmentation (and RGB) from an OpenCV camera pose with PyBullet's tiny renderer.
+
+    cam2world : (4, 4) OpenCV camera pose (x right, y down, z forward) in world; near, far : metres.
+    rgb, link : whether to return the colour image and the link indices (the tiny renderer draws colour
+    either way; leaving them out saves their copies and the link decoding, e.g. for a visibility check that
+    needs only depth and the body ids).
+    returns : see ``Rendered``.
+    """
     p = _pb()
+    flags = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if link else 0
     _, _, rgba, zbuf, seg = p.getCameraImage(
         K.width, K.height, viewMatrix=_view_matrix(cam2world), projectionMatrix=_projection_matrix(K, near, far),
-        renderer=p.ER_TINY_RENDERER, flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-        physicsClientId=world.client)
-    rgba = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)
-    zbuf = np.asarray(zbuf, dtype=np.float64).reshape(K.height, K.width)
-    seg = np.asarray(seg, dtype=np.int64).reshape(K.height, K.width)
+        renderer=p.ER_TINY_RENDERER, shadow=0, flags=flags, physicsClientId=world.client)
+    zbuf = np.asarray(zbuf, dtype=np.float32).reshape(K.height, K.width)
+    seg = np.asarray(seg, dtype=np.int32).reshape(K.height, K.width)
     # zbuf is OpenGL's non-linear depth in [0, 1]; ROBOTS.md's conversion gives metres along the optical axis.
-    depth = far * near / (far - (far - near) * zbuf)
+    depth = (far * near) / (far - (far - near) * zbuf.astype(np.float64))
     background = seg < 0
     depth[background | (zbuf >= 1.0)] = np.inf
-    body = np.where(background, -1, seg & ((1 << 24) - 1))
-    link = np.where(background, -1, (seg >> 24) - 1)
-    return Rendered(rgba[..., :3].copy(), depth, body, link)
+    if link:
+        # seg = body + ((link + 1) << 24), -1 for the background
+        body = np.where(background, -1, seg & ((1 << 24) - 1))
+        links = np.where(background, -1, (seg >> 24) - 1)
+    else:
+        body, links = seg, None  # without the link flag PyBullet writes the body id alone
+    colour = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)[..., :3].copy() if rgb else None
+    return Rendered(colour, depth, body, links)
 
 
 def set_color(world: World, body: int, rgba: Sequence[float], link: int = -1) -> None:

@@ -276,11 +276,14 @@ class SimulateConfig(_Section):
     max_frames: int = Field(20, ge=1)
     """At most this many rendered states per op."""
     scale: float = Field(0.5, gt=0, le=1)
-    """Render at this fraction of the camera's resolution (intrinsics scaled alike)."""
+    """Render at this fraction of the camera's width, square pixels: the height follows from the FOV (fx = fy)."""
     cloud_state: Optional[int] = Field(None, ge=0)
     """Trajectory state whose depth images are fused into sim/fused_cloud.ply (the nearest rendered one); empty for the middle."""
     cloud_voxel: float = Field(0.02, gt=0)
     """Voxel size of the fused point cloud's down-sampling (Open3D), metres."""
+    all_solutions: bool = False
+    """In a place op also render every Pareto solution's cameras (depth and segmentation only) and compare each
+    solution's rendered AvgVis with its grid estimate (sim/simulation.json's `solutions`)."""
     enabled: bool = True
     """Whether `run-all` runs this stage (it is the slowest; the viewpoint results do not depend on it)."""
 

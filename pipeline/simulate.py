@@ -19,15 +19,27 @@ and segmentation. Writes into ``OP_DIR/sim/``:
   ``visibility.epsilon`` in front of it: Eq. 6 with the renderer as the ray
   caster), next to the grid estimate of the visibility stage (§2.6).
 
-The renderer uses the intrinsics of the configured frustum (fx = (W/2) /
-tan(fov_h/2), fy = (H/2) / tan(fov_v/2), principal point at the image centre),
-so the rendered views and the grid estimate judge the same view.
+With ``simulate.all_solutions`` a place op also renders the cameras of every
+other Pareto solution (pareto.json) at the same states, depth and segmentation
+only (no frames, GIFs or cloud), each distinct camera once per state, and
+simulation.json's ``solutions`` compares each solution's rendered AvgVis with
+its grid estimate: the Spearman correlation of the two rankings and whether
+the solution the grid ranking chose is the one the render ranks first.
+
+The renderer has square pixels, as the real sensor: the image keeps
+``simulate.scale`` of the camera's width, f = (W/2) / tan(fov_h/2) = fx = fy,
+and the height follows from the vertical FOV, H = round(2 f tan(fov_v/2)),
+principal point at the image centre; so the rendered views and the grid
+estimate judge the same view.
 """
 
 from __future__ import annotations
 
 import io
+import struct
 import time
+import warnings
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -38,7 +50,7 @@ from . import geometry
 from .artifacts import StagedOutputs, atomic_write_bytes, write_json, write_manifest, write_ply
 from .bim.scene import Scene
 from .config import RunConfig
-from .records import Assignment, Op, OpInfo, Trajectory
+from .records import Assignment, Op, OpInfo, Trajectory, camera_entries
 from .site import Site, op_records, site_before
 
 STAGE = "simulate"
@@ -54,14 +66,20 @@ COLORS = {
 
 
 def intrinsics_for(cfg: RunConfig):
-    """The render intrinsics of the configured camera at ``simulate.scale`` of its resolution."""
+    """The render intrinsics of the configured camera at ``simulate.scale`` of its width, with square pixels.
+
+    returns : Intrinsics, pixels: width W = round(scale x camera width) (at least 8), focal length
+    f = (W/2) / tan(fov_h/2) = fx = fy, height H = round(2 f tan(fov_v/2)) (at least 8), principal point
+    (W/2, H/2). The image then spans fov_h exactly and fov_v to within half a pixel; the camera's
+    configured height is not used (its aspect would make fx != fy).
+    """
     from .robots.pybullet_render import Intrinsics
 
-    w, h = cfg.camera.image_size
-    w, h = max(int(round(w * cfg.simulate.scale)), 8), max(int(round(h * cfg.simulate.scale)), 8)
-    fx = (w / 2.0) / np.tan(cfg.camera.fov_h / 2.0)
-    fy = (h / 2.0) / np.tan(cfg.camera.fov_v / 2.0)
-    return Intrinsics(w, h, fx, fy, w / 2.0, h / 2.0)
+    w0, _ = cfg.camera.image_size
+    w = max(int(round(w0 * cfg.simulate.scale)), 8)
+    f = (w / 2.0) / np.tan(cfg.camera.fov_h / 2.0)
+    h = max(int(round(2.0 * f * np.tan(cfg.camera.fov_v / 2.0))), 8)
+    return Intrinsics(w, h, f, f, w / 2.0, h / 2.0)
 
 
 def rendered_states(K: int, every: int, max_frames: int) -> np.ndarray:
@@ -78,7 +96,9 @@ def render_visibility(points_world: np.ndarray, cam2world: np.ndarray, depth: np
                       element_body: int, K, cfg: RunConfig) -> np.ndarray:
     """Which target points a rendered view shows (see the module docstring).
 
-    points_world : (P, 3); cam2world : (4, 4); depth, body : (H, W) from ``render_view``.
+    points_world : (P, 3) world, metres; cam2world : (4, 4) OpenCV camera pose; depth : (H, W) metres along
+    the optical axis, body : (H, W) body ids, both from ``render_view``; element_body : the element's body id;
+    K : the render's Intrinsics (pixels).
     returns : (P,) bool
     """
     cam = cfg.camera
@@ -95,25 +115,61 @@ def render_visibility(points_world: np.ndarray, cam2world: np.ndarray, depth: np
 
 
 def backproject(depth: np.ndarray, rgb: np.ndarray, cam2world: np.ndarray, K, far: float) -> tuple[np.ndarray, np.ndarray]:
-    """World points (n, 3) and colours (n, 3) uint8 of every pixel with a depth return closer than ``far``."""
+    """World points (n, 3) metres and colours (n, 3) uint8 of every pixel with a depth return closer than ``far``.
+
+    depth : (H, W) metres along the optical axis (inf: no return); rgb : (H, W, 3) uint8; cam2world : (4, 4);
+    K : Intrinsics (pixels); far : metres.
+    """
     v, u = np.nonzero(np.isfinite(depth) & (depth < far))
     z = depth[v, u]
     local = np.column_stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z])
     return geometry.transform_points(cam2world, local), rgb[v, u]
 
 
-def _png(array: np.ndarray) -> bytes:
-    from PIL import Image
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
 
-    buf = io.BytesIO()
-    Image.fromarray(array).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
+
+def _png(array: np.ndarray) -> bytes:
+    """PNG bytes of an RGB image (H, W, 3) uint8 or a 16-bit grayscale image (H, W) uint16.
+
+    zlib at level 1, RGB rows unfiltered and 16-bit rows with PNG's 'Up' filter (the smaller files for these
+    flat-shaded frames and smooth depth maps). PIL's encoder tries every filter on every row, which made it
+    3-4 times slower here for files of about the same size.
+    """
+    a = np.ascontiguousarray(array)
+    h, w = a.shape[:2]
+    if a.dtype == np.uint16 and a.ndim == 2:
+        rows, depth_bits, colour_type, filt = a.astype(">u2").view(np.uint8).reshape(h, 2 * w), 16, 0, 2
+    elif a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3:
+        rows, depth_bits, colour_type, filt = a.reshape(h, 3 * w), 8, 2, 0
+    else:
+        raise ValueError(f"_png takes (H, W, 3) uint8 or (H, W) uint16, not {a.shape} {a.dtype}")
+    data = np.empty((h, rows.shape[1] + 1), dtype=np.uint8)
+    data[:, 0] = filt
+    data[:, 1:] = rows
+    if filt == 2:
+        data[1:, 1:] -= rows[:-1]  # Up: each byte minus the byte above it, modulo 256
+    header = struct.pack(">IIBBBBB", w, h, depth_bits, colour_type, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header)
+            + _png_chunk(b"IDAT", zlib.compress(data.tobytes(), 1)) + _png_chunk(b"IEND", b""))
+
+
+def _depth_png(depth: np.ndarray) -> bytes:
+    """A RealSense-style depth PNG of depth (H, W) metres along the optical axis: 16-bit millimetres, 0 where
+    there is no return (inf), truncated to the millimetre, at most 65535."""
+    mm = depth * 1000.0
+    mm[~np.isfinite(mm)] = 0.0
+    np.minimum(mm, 65535.0, out=mm)
+    return _png(mm.astype(np.uint16))
 
 
 def _gif(frames: list[np.ndarray], fps: float = 8.0) -> bytes:
+    """A looping GIF of RGB frames (H, W, 3) uint8 at ``fps`` frames per second, each frame quantised to its
+    own 256 colours by PIL's fast octree (the default median cut took most of the stage's encoding time)."""
     from PIL import Image
 
-    imgs = [Image.fromarray(f) for f in frames]
+    imgs = [Image.fromarray(f).quantize(256, method=Image.Quantize.FASTOCTREE) for f in frames]
     buf = io.BytesIO()
     imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
     return buf.getvalue()
@@ -124,35 +180,84 @@ class _Renders:
     """What the cameras saw over the rendered states."""
 
     frames: dict[int, list[np.ndarray]]
-    """camera n -> its RGB frames (H, W, 3) uint8, in state order"""
+    """assigned camera n -> its RGB frames (H, W, 3) uint8, in state order"""
     files: dict[str, bytes]
     """sim/-relative path -> PNG bytes of every RGB and 16-bit depth frame"""
     visibility: np.ndarray
-    """(S, max(P, 1), N) bool: target point p shown by camera n at rendered state s (all False for a pick)"""
+    """(S, max(P, 1), C) bool: target point p shown by camera c at rendered state s (all False for a pick);
+    columns 0 .. N-1 are the assigned cameras, the rest the other cameras of the Pareto front"""
     cloud_points: list[np.ndarray]
-    """per camera, (n, 3) float world points, metres, of its depth at the cloud state"""
+    """per assigned camera, (n, 3) float world points, metres, of its depth at the cloud state"""
     cloud_colors: list[np.ndarray]
-    """per camera, (n, 3) uint8 colours of those points"""
+    """per assigned camera, (n, 3) uint8 colours of those points"""
+    n_renders: int = 0
+    """render_view calls made"""
+
+
+@dataclass
+class FrontCameras:
+    """The cameras of every Pareto solution, each distinct camera once (``simulate.all_solutions``)."""
+
+    candidates: list[list[int]]
+    """per Pareto solution j, its candidates (indices into candidates.npz)"""
+    columns: list[list[int]]
+    """per solution j, its cameras' columns in ``_Renders.visibility``: the assigned cameras are columns
+    0 .. N-1 (in assignment.json's ``viewpoints`` order), the others N, N+1, ... in order of first use"""
+    extra: list[np.ndarray]
+    """(4, 4) cam2world of the cameras of the front that are not among the assigned ones, column N onwards"""
+
+
+def front_cameras(combos: list[list[int]], entries: list[list[dict]], viewpoints: list[dict]) -> FrontCameras:
+    """Map every Pareto solution's cameras to render columns, sharing the assigned cameras and each other's.
+
+    combos : per solution its candidates; entries : per solution ``records.camera_entries`` of them (each with
+    ``candidate`` and ``cam2world`` (4, 4), metres); viewpoints : assignment.json's. A viewpoint is shared
+    with a solution's camera when it names the same candidate at the same pose.
+    """
+    column: dict[int, int] = {}
+    for n, v in enumerate(viewpoints):
+        if v.get("candidate") is not None:
+            column.setdefault(int(v["candidate"]), n)
+    poses = {c: np.asarray(viewpoints[n]["cam2world"], dtype=np.float64) for c, n in column.items()}
+    extra: list[np.ndarray] = []
+    columns = []
+    for combo, cams in zip(combos, entries):
+        cols = []
+        for cam in cams:
+            c, T = int(cam["candidate"]), np.asarray(cam["cam2world"], dtype=np.float64)
+            if c not in column or not np.allclose(poses[c], T, atol=1e-9):
+                column[c], poses[c] = len(viewpoints) + len(extra), T
+                extra.append(T)
+            cols.append(column[c])
+        columns.append(cols)
+    return FrontCameras([list(map(int, c)) for c in combos], columns, extra)
 
 
 def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, held: bool) -> Optional[int]:
-    """The site's bodies as the op finds it, less the material in the gripper; returns the held element's body."""
+    """The site's bodies as the op finds it, less the material in the gripper; returns the held element's body.
+
+    Added roughly front to back as the cameras see them (the element, the installed elements, the materials,
+    the as-built, the floor last): the tiny renderer draws bodies in the order they were made and shades a
+    pixel only when it passes the depth test, so nearer bodies first shade fewer hidden pixels. Depth and
+    segmentation are the same in any order but where two faces coincide.
+    """
     from .robots.pybullet_render import add_visual_mesh
 
-    for obj in scene.as_built:
-        add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world,
-                        COLORS["floor" if obj.is_floor else "as_built"])
+    element = None
+    if held:
+        element = add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(),
+                                  traj.object2world[0], COLORS["element"])
+    for target, material in site.installed:
+        add_visual_mesh(world, f"installed_{target.name}", *material.mesh_local(), target.object2world,
+                        COLORS["installed"])
     for obj in site.remaining:
         if obj.name == op["material"] and held:
             continue
         add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world, COLORS["material"])
-    for target, material in site.installed:
-        add_visual_mesh(world, f"installed_{target.name}", *material.mesh_local(), target.object2world,
-                        COLORS["installed"])
-    if not held:
-        return None
-    return add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(), traj.object2world[0],
-                           COLORS["element"])
+    for obj in sorted(scene.as_built, key=lambda o: o.is_floor):
+        add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world,
+                        COLORS["floor" if obj.is_floor else "as_built"])
+    return element
 
 
 def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpoints: list[dict]):
@@ -176,38 +281,52 @@ def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpo
 
 
 def _render_states(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, cameras: list[np.ndarray],
-                   cloud_pick: int, K, cfg: RunConfig, label: str, console) -> _Renders:
-    """Step the construction robot (and the element) through the rendered states and render every camera there."""
+                   extra: list[np.ndarray], cloud_pick: int, K, cfg: RunConfig, label: str, console) -> _Renders:
+    """Step the construction robot (and the element) through the rendered states and render every camera there.
+
+    states : (S,) trajectory indices; cameras : the assigned cameras' (4, 4) cam2world (frames, GIFs, cloud);
+    extra : more (4, 4) cameras rendered for the visibility check alone (depth and segmentation, no files);
+    cloud_pick : the index into ``states`` whose depth makes the fused cloud; K : Intrinsics (pixels).
+    """
     from rich.progress import Progress
 
-    from .robots.pybullet_render import render_view
+    from .robots import pybullet_render
 
     cam = cfg.camera
     held = element is not None
     points_local = np.asarray(traj.object_points_local, dtype=np.float64)
+    n_cols = len(cameras) + (len(extra) if held else 0)
     out = _Renders(frames={n: [] for n in range(len(cameras))}, files={},
-                   visibility=np.zeros((len(states), max(len(points_local), 1), len(cameras)), dtype=bool),
+                   visibility=np.zeros((len(states), max(len(points_local), 1), n_cols), dtype=bool),
                    cloud_points=[], cloud_colors=[])
     with Progress(transient=True, console=console) as progress:
-        task = progress.add_task(label, total=len(states) * len(cameras))
+        task = progress.add_task(label, total=len(states) * n_cols)
         for s, i in enumerate(states):
             robot.set_q(traj.q[i])
             if held:
                 world.set_body_pose(element, traj.object2world[i])
             pts_world = geometry.transform_points(traj.object2world[i], points_local) if held else None
             for n, T in enumerate(cameras):
-                r = render_view(world, T, K, cam.near, cam.far)
+                r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=True, link=False)
+                out.n_renders += 1
                 out.frames[n].append(r.rgb)
                 stem = f"frames/cam{n + 1}_{int(i):03d}"
                 out.files[f"{stem}.png"] = _png(r.rgb)
-                depth_mm = np.where(np.isfinite(r.depth), np.clip(r.depth * 1000.0, 0, 65535), 0).astype(np.uint16)
-                out.files[f"{stem}_depth.png"] = _png(depth_mm)
+                out.files[f"{stem}_depth.png"] = _depth_png(r.depth)
                 if held:
                     out.visibility[s, :, n] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
                 if s == cloud_pick:
                     p, c = backproject(r.depth, r.rgb, T, K, cam.far)
                     out.cloud_points.append(p)
                     out.cloud_colors.append(c)
+                progress.advance(task)
+            if not held:
+                continue
+            for e, T in enumerate(extra):
+                r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=False, link=False)
+                out.n_renders += 1
+                out.visibility[s, :, len(cameras) + e] = render_visibility(pts_world, T, r.depth, r.body, element,
+                                                                           K, cfg)
                 progress.advance(task)
     return out
 
@@ -225,9 +344,65 @@ def _fuse_cloud(points: list[np.ndarray], colors: list[np.ndarray], voxel: float
     return np.asarray(pcd.points), np.clip(np.round(np.asarray(pcd.colors) * 255), 0, 255).astype(np.uint8)
 
 
+def spearman(grid: np.ndarray, rendered: np.ndarray) -> Optional[float]:
+    """Spearman's rank correlation of two scores of the same solutions (scipy.stats.spearmanr, ties ranked by
+    their mean rank); None for fewer than two solutions or where either score is constant (no ranking).
+
+    grid, rendered : (J,) the solutions' AvgVis, shares of points in [0, 1].
+    """
+    from scipy.stats import spearmanr
+
+    grid, rendered = np.asarray(grid, dtype=np.float64), np.asarray(rendered, dtype=np.float64)
+    if len(grid) < 2 or np.ptp(grid) == 0 or np.ptp(rendered) == 0:
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rho = float(spearmanr(grid, rendered).statistic)
+    return rho if np.isfinite(rho) else None
+
+
+def compare_solutions(front: FrontCameras, rendered_vis: np.ndarray, grid_per_state: np.ndarray,
+                      states: np.ndarray, ranking: list[int], chosen: int) -> dict:
+    """simulation.json's ``solutions``: every Pareto solution's rendered AvgVis beside its grid estimate.
+
+    rendered_vis : (S, P, C) bool, target point p shown by render column c at rendered state s;
+    grid_per_state : (J, K) float, visibility.npz's ``solution_vis_per_state`` (Eq. 7, shares in [0, 1]);
+    states : (S,) the rendered trajectory states; ranking : selection.json's ranking (best first);
+    chosen : selection.json's ``solution``, the one the grid ranking chose.
+    Each row has the grid AvgVis at the rendered states (like for like with the render) and over all K states
+    (Eq. 4, what the visibility stage ranked by); ``spearman_rho`` correlates the first with the rendered
+    AvgVis, ``spearman_rho_all_states`` the second. The render's best is the solution with the highest
+    rendered AvgVis, ties going to the earliest in ``ranking``; ``gap`` is its rendered AvgVis minus the
+    chosen solution's (0 when they are the same).
+    """
+    grid_all = np.asarray(grid_per_state, dtype=np.float64)
+    grid, full = grid_all[:, states].mean(axis=1), grid_all.mean(axis=1)
+    rendered = np.array([rendered_vis[:, :, cols].any(axis=2).mean(axis=1).mean() for cols in front.columns])
+    rows = [{"solution": j, "candidates": front.candidates[j], "grid_avg": round(float(grid[j]), 6),
+             "grid_avg_all_states": round(float(full[j]), 6), "rendered_avg": round(float(rendered[j]), 6),
+             "difference": round(float(rendered[j] - grid[j]), 6)}
+            for j in range(len(front.columns))]
+    order = [j for j in ranking if 0 <= j < len(rows)] + [j for j in range(len(rows)) if j not in ranking]
+    best = max(order, key=lambda j: (rows[j]["rendered_avg"], -order.index(j)))
+    rho, rho_all = spearman(grid, rendered), spearman(full, rendered)
+    return {
+        "n_solutions": len(rows),
+        "n_cameras": int(rendered_vis.shape[2]),
+        "rows": rows,
+        "spearman_rho": None if rho is None else round(rho, 6),
+        "spearman_rho_all_states": None if rho_all is None else round(rho_all, 6),
+        "grid_choice": int(chosen),
+        "grid_choice_rendered_avg": rows[chosen]["rendered_avg"],
+        "render_best": int(best),
+        "render_best_rendered_avg": rows[best]["rendered_avg"],
+        "gap": round(rows[best]["rendered_avg"] - rows[chosen]["rendered_avg"], 6),
+    }
+
+
 def _result(op_dir: Path, op: dict, cfg: RunConfig, K, solution, states: np.ndarray, cameras: list[np.ndarray],
             cloud_state: int, n_cloud: int, rendered_vis: Optional[np.ndarray], grid_vis) -> dict:
-    """simulation.json's content; rendered_vis (S, P, N) bool is None for a pick, which holds no element."""
+    """simulation.json's content; rendered_vis (S, P, N) bool of the assigned cameras is None for a pick, which
+    holds no element; grid_vis (K,) the assigned solution's Vis per state (Eq. 7) or None."""
     cam = cfg.camera
     result = {
         "op": op_dir.name,
@@ -289,17 +464,29 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     cameras = [np.asarray(c["cam2world"], dtype=np.float64) for c in viewpoints]
     cloud_pick = len(states) // 2 if cfg.simulate.cloud_state is None else int(
         np.argmin(np.abs(states - cfg.simulate.cloud_state)))
+    inputs = [op_dir / "op.json", op_dir / "trajectory.npz", handle.path("assignment.json"), handle.scene_path]
+    front = None
+    if cfg.simulate.all_solutions and held:
+        pareto, candidates, poses = handle.pareto, handle.candidates, handle.poses
+        front = front_cameras(pareto.combos, [camera_entries(candidates, poses, c) for c in pareto.combos],
+                              viewpoints)
+        inputs += [handle.path(n) for n in ("pareto.json", "candidates.npz", "poses.npz", "selection.json",
+                                             "visibility.npz")]
 
     with World() as world:
+        robot = _add_robots(world, cfg, traj, asg, viewpoints)  # the robots first: nearest the cameras
         element = _add_site(world, scene, site, op, traj, held)
-        robot = _add_robots(world, cfg, traj, asg, viewpoints)
-        renders = _render_states(world, robot, element, traj, states, cameras, cloud_pick, K, cfg,
-                                 f"simulate {op_dir.name}", console)
+        renders = _render_states(world, robot, element, traj, states, cameras, front.extra if front else [],
+                                 cloud_pick, K, cfg, f"simulate {op_dir.name}", console)
     cloud_xyz, cloud_col = _fuse_cloud(renders.cloud_points, renders.cloud_colors, cfg.simulate.cloud_voxel)
     result = _result(op_dir, op, cfg, K, solution, states, cameras, states[cloud_pick], len(cloud_xyz),
-                     renders.visibility if held else None, asg.metrics.get("visibility_per_state"))
+                     renders.visibility[:, :, :len(cameras)] if held else None,
+                     asg.metrics.get("visibility_per_state"))
+    if front is not None:
+        sel = handle.selection
+        result["solutions"] = compare_solutions(front, renders.visibility, handle.visibility.solution_vis_per_state,
+                                                states, sel.ranking, int(sel["solution"]))
 
-    inputs = [op_dir / "op.json", op_dir / "trajectory.npz", handle.path("assignment.json"), handle.scene_path]
     sim_dir = op_dir / "sim"
     _write_sim(sim_dir, renders, cloud_xyz, cloud_col, result)
     # Written after sim/ is in place: an interrupted stage leaves an old manifest, which only makes it stale.
@@ -310,5 +497,11 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
         vis_txt = f", rendered AvgVis {result['visibility']['rendered_avg']:.3f}"
         if "grid_avg_at_rendered_states" in result["visibility"]:
             vis_txt += f" (grid estimate {result['visibility']['grid_avg_at_rendered_states']:.3f})"
+    if front is not None:
+        sol = result["solutions"]
+        rho = "–" if sol["spearman_rho"] is None else f"{sol['spearman_rho']:.2f}"
+        vis_txt += (f"; {sol['n_solutions']} solutions over {sol['n_cameras']} cameras: Spearman rho {rho}, "
+                    f"chosen {sol['grid_choice']} renders {sol['grid_choice_rendered_avg']:.3f}, "
+                    f"render's best {sol['render_best']} {sol['render_best_rendered_avg']:.3f}")
     return (f"simulate {op_dir.name}: {len(states)} states x {len(cameras)} camera(s) at {K.width}x{K.height}"
             f"{vis_txt}, fused cloud {len(cloud_xyz)} points; wrote sim/ ({time.perf_counter() - t0:.1f} s)")

@@ -1,4 +1,9 @@
-"""simulate: the renderer agrees with viewsel's OpenCV camera model; rendered visibility follows Eq. 6."""
+"""simulate: the renderer agrees with viewsel's OpenCV camera model; rendered visibility follows Eq. 6; with
+all_solutions every Pareto solution's rendered AvgVis is compared with its grid estimate."""
+
+import io
+import shutil
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -72,12 +77,230 @@ def test_rendered_states_always_end_on_the_last_and_respect_the_cap():
     assert len(s) == 40 and s[0] == 0 and s[-1] == 999 and np.all(np.diff(s) > 0)
 
 
-def test_intrinsics_match_the_configured_frustum():
+@pytest.mark.parametrize("camera, size", [({}, (640, 374)), ({"sensor": "color"}, (960, 539)),
+                                          ({"fov_h_deg": 90.0, "fov_v_deg": 59.0, "width": 1000}, (500, 283))])
+def test_intrinsics_have_square_pixels_and_span_the_frustum(camera, size):
+    cfg = _cfg(**camera)
+    K2 = simulate.intrinsics_for(cfg)
+    assert (K2.width, K2.height) == size
+    assert K2.fx == K2.fy and (K2.cx, K2.cy) == (K2.width / 2, K2.height / 2)
+    assert 2 * np.arctan(K2.width / 2 / K2.fx) == pytest.approx(cfg.camera.fov_h)
+    # the frustum's four corners (at any depth) project to the image's corners: exactly across, within half a
+    # pixel (the height's rounding) down
+    tx, ty = np.tan(cfg.camera.fov_h / 2), np.tan(cfg.camera.fov_v / 2)
+    for sx, sy in ((-1, -1), (1, -1), (-1, 1), (1, 1)):
+        u, v = K2.fx * sx * tx + K2.cx, K2.fy * sy * ty + K2.cy
+        assert u == pytest.approx((sx + 1) / 2 * K2.width, abs=1e-9)
+        assert abs(v - (sy + 1) / 2 * K2.height) <= 0.5
+
+
+def test_rendered_image_corners_see_the_frustum_corners():
+    """Small balls just inside the frustum's four corners show in the four corners of the rendered image."""
     cfg = _cfg()
     K2 = simulate.intrinsics_for(cfg)
-    assert (K2.width, K2.height) == (640, 360)
-    assert 2 * np.arctan(K2.width / 2 / K2.fx) == pytest.approx(cfg.camera.fov_h)
-    assert 2 * np.arctan(K2.height / 2 / K2.fy) == pytest.approx(cfg.camera.fov_v)
+    tx, ty = np.tan(cfg.camera.fov_h / 2), np.tan(cfg.camera.fov_v / 2)
+    with World() as w:
+        balls = {}
+        for sx, sy in ((-1, -1), (1, -1), (-1, 1), (1, 1)):
+            p_cam = 3.0 * np.array([0.97 * sx * tx, 0.95 * sy * ty, 1.0])
+            balls[(sx, sy)] = _box(w, f"ball{sx}{sy}", np.full(3, 0.06),
+                                   geometry.make_transform(None, geometry.transform_points(CAM, p_cam)))
+        r = render_view(w, CAM, K2, 0.28, 10.0)
+    for (sx, sy), body in balls.items():
+        v, u = np.nonzero(r.body == body)
+        assert len(u) > 4
+        corner_u, corner_v = (sx + 1) / 2 * K2.width, (sy + 1) / 2 * K2.height
+        # the ball's centre lies 3 % of the half-width across and 5 % of the half-height down from the corner
+        assert abs(u.mean() - (corner_u - sx * 0.03 * K2.width / 2)) < 1.0
+        assert abs(v.mean() - (corner_v - sy * 0.05 * K2.fy * ty)) < 1.0
+
+
+def test_projection_matrix_is_pybullets_fov_matrix_but_for_the_row_flip():
+    """For square pixels the render's projection is PyBullet's computeProjectionMatrixFOV (vertical FOV, aspect)
+    except P[1, 2] = 2 / H, the one-row offset of the tiny renderer's flip, without which a point on the optical
+    axis would render one row above the principal point."""
+    import pybullet
+
+    from viewsel.pipeline.robots.pybullet_render import _projection_matrix
+
+    K2 = simulate.intrinsics_for(_cfg())
+    fov_v = np.degrees(2 * np.arctan(K2.height / 2 / K2.fy))
+    fov = np.array(pybullet.computeProjectionMatrixFOV(fov_v, K2.width / K2.height, 0.28, 10.0)).reshape(4, 4).T
+    own = np.array(_projection_matrix(K2, 0.28, 10.0)).reshape(4, 4).T
+    diff = np.argwhere(~np.isclose(own, fov, rtol=1e-6, atol=1e-9))
+    assert diff.tolist() == [[1, 2]] and own[1, 2] == pytest.approx(2 / K2.height)
+    with World() as w:
+        body = _box(w, "ball", np.full(3, 0.05), geometry.make_transform(None, geometry.transform_points(CAM, [0, 0, 3])))
+        r = render_view(w, CAM, K2, 0.28, 10.0)
+    v, u = np.nonzero(r.body == body)
+    assert abs(u.mean() - K2.cx) < 0.1 and abs(v.mean() - K2.cy) < 0.1
+
+
+def test_render_view_without_rgb_and_links_gives_the_same_depth_and_bodies():
+    with World() as w:
+        body = _box(w, "wall", np.array([0.1, 2.0, 1.0]), geometry.make_transform(None, [4.05, 2.0, 0.5]))
+        full = render_view(w, CAM, K, 0.28, 10.0)
+        lean = render_view(w, CAM, K, 0.28, 10.0, rgb=False, link=False)
+    assert lean.rgb is None and lean.link is None and full.rgb.shape == (K.height, K.width, 3)
+    assert np.array_equal(full.depth, lean.depth) and np.array_equal(full.body, lean.body)
+    assert set(np.unique(lean.body).tolist()) == {-1, body} and (full.link[full.body == body] == -1).all()
+
+
+def test_png_writer_round_trips_rgb_and_16_bit_depth():
+    from PIL import Image
+
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    depth = np.full((37, 53), np.inf)
+    depth[5:30, 10:50] = rng.uniform(0.28, 10.0, (25, 40))
+    for data, expect, mode in ((simulate._png(rgb), rgb, "RGB"),
+                               (simulate._depth_png(depth), np.where(np.isfinite(depth), depth * 1000, 0).astype(np.uint16), "I;16")):
+        img = Image.open(io.BytesIO(data))
+        assert img.mode == mode and np.array_equal(np.asarray(img), expect)
+
+
+# --------------------------------------------------------------------------- every Pareto solution rendered
+
+
+def test_spearman_against_hand_made_rankings():
+    # ranks 3 1 2 against 2 1 3: d = 1 0 -1, rho = 1 - 6 * 2 / (3 * 8)
+    assert simulate.spearman([0.5, 0.3, 0.4], [0.6, 0.2, 0.7]) == pytest.approx(0.5)
+    # a tie: ranks 2.5 2.5 1 against 3 2 1, Pearson of the ranks: 1.5 / sqrt(1.5 * 2)
+    assert simulate.spearman([0.5, 0.5, 0.1], [0.9, 0.3, 0.1]) == pytest.approx(1.5 / np.sqrt(3.0))
+    assert simulate.spearman([0.1, 0.2, 0.3, 0.4], [0.4, 0.3, 0.2, 0.1]) == pytest.approx(-1.0)
+    assert simulate.spearman([0.4], [0.7]) is None  # one solution: no ranking to compare
+    assert simulate.spearman([0.4, 0.4], [0.1, 0.7]) is None  # the grid cannot tell them apart
+
+
+def test_front_cameras_share_the_assigned_cameras_and_each_other():
+    def cam(c):
+        return {"candidate": c, "cam2world": geometry.make_transform(None, [float(c), 0.0, 1.0]).tolist()}
+
+    combos = [[5, 7], [5, 9], [9, 11], [7]]
+    front = simulate.front_cameras(combos, [[cam(c) for c in combo] for combo in combos], [cam(5), cam(7)])
+    assert front.columns == [[0, 1], [0, 2], [2, 3], [1]]
+    assert [T[0, 3] for T in front.extra] == [9.0, 11.0]
+
+
+def test_compare_solutions_by_hand():
+    # 2 rendered states, 4 points, columns: 0 assigned (sees points 0, 1), 1 extra (point 2), 2 extra (all at s 1)
+    vis = np.zeros((2, 4, 3), dtype=bool)
+    vis[:, [0, 1], 0] = True
+    vis[:, 2, 1] = True
+    vis[1, :, 2] = True
+    front = simulate.FrontCameras([[4], [4, 6], [8]], [[0], [0, 1], [2]], [np.eye(4), np.eye(4)])
+    grid = np.array([[0.9, 0.5, 0.5], [0.2, 0.6, 0.6], [0.3, 0.4, 0.0]])  # (J, K) over K = 3 states
+    out = simulate.compare_solutions(front, vis, grid, np.array([0, 2]), ranking=[0, 2, 1], chosen=0)
+    assert [r["rendered_avg"] for r in out["rows"]] == [0.5, 0.75, 0.5]
+    assert [r["grid_avg"] for r in out["rows"]] == [0.7, 0.4, 0.15]
+    assert [r["grid_avg_all_states"] for r in out["rows"]] == pytest.approx([1.9 / 3, 1.4 / 3, 0.7 / 3], abs=1e-6)
+    assert out["spearman_rho_all_states"] == pytest.approx(out["spearman_rho"])  # the same order here
+    assert [r["difference"] for r in out["rows"]] == [-0.2, 0.35, 0.35]
+    assert out["spearman_rho"] == pytest.approx(simulate.spearman([0.7, 0.4, 0.15], [0.5, 0.75, 0.5]))
+    assert (out["grid_choice"], out["render_best"], out["gap"]) == (0, 1, 0.25)
+    assert out["grid_choice_rendered_avg"] == 0.5 and out["render_best_rendered_avg"] == 0.75
+    # a tie for the best goes to the solution ranked first: here the chosen one
+    vis[:, 2, 1] = False
+    out = simulate.compare_solutions(front, vis, grid, np.array([0, 2]), ranking=[0, 2, 1], chosen=0)
+    assert (out["render_best"], out["gap"]) == (0, 0.0)
+
+
+@pytest.fixture(scope="module")
+def all_solutions_run(small_run, tmp_path_factory):
+    """A copy of the small run, simulated again with ``simulate.all_solutions``, counting the render calls."""
+    from viewsel.pipeline.artifacts import op_dirs
+    from viewsel.pipeline.config import load_config
+    from viewsel.pipeline.robots import pybullet_render
+
+    run_dir = tmp_path_factory.mktemp("all_solutions") / "run"
+    shutil.copytree(small_run.run_dir, run_dir)
+    cfg = load_config(small_run.run_dir / "run_config.yaml")
+    cfg = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"all_solutions": True})})
+    calls: dict[str, list] = {}
+    real = pybullet_render.render_view
+    mp = pytest.MonkeyPatch()
+    current = [""]
+
+    def counting(world, cam2world, K, near, far, rgb=True, link=True):
+        calls[current[0]].append((tuple(np.round(np.asarray(cam2world), 9).reshape(-1)), rgb))
+        return real(world, cam2world, K, near, far, rgb=rgb, link=link)
+
+    mp.setattr(pybullet_render, "render_view", counting)
+    try:
+        for op in op_dirs(run_dir):
+            current[0] = op.name
+            calls[op.name] = []
+            simulate.run(op, cfg)
+    finally:
+        mp.undo()
+    return run_dir, cfg, calls
+
+
+def test_default_simulation_json_has_no_solutions_key(small_run):
+    from viewsel.pipeline.artifacts import op_dirs, read_json
+
+    for op in op_dirs(small_run.run_dir):
+        assert "solutions" not in read_json(op / "sim" / "simulation.json", "simulation")
+
+
+def test_all_solutions_renders_each_distinct_camera_once_per_state(all_solutions_run):
+    from viewsel.pipeline.artifacts import read_json
+    from viewsel.pipeline.records import Op, camera_entries
+
+    run_dir, cfg, calls = all_solutions_run
+    pick, place = sorted(calls)
+    for name in (pick, place):
+        op = Op(run_dir / "ops" / name)
+        sim = read_json(op.dir / "sim" / "simulation.json", "simulation")
+        S, assigned = len(sim["states"]), [tuple(np.round(np.asarray(c["cam2world"]), 9).reshape(-1))
+                                           for c in op.assignment.viewpoints]
+        if name == pick:  # a pick holds no element: only its own cameras, and no comparison
+            assert "solutions" not in sim and len(calls[name]) == S * len(assigned)
+            continue
+        front = {tuple(np.round(np.asarray(c["cam2world"]), 9).reshape(-1))
+                 for combo in op.pareto.combos for c in camera_entries(op.candidates, op.poses, combo)}
+        distinct = set(assigned) | front
+        count = Counter(pose for pose, _ in calls[name])
+        assert set(count) == distinct and set(count.values()) == {S}, "each distinct camera once per state"
+        assert sim["solutions"]["n_cameras"] == len(distinct)
+        # colour only for the assigned cameras; frames and GIFs only of them
+        assert {pose for pose, rgb in calls[name] if rgb} == set(assigned)
+        frames = sorted(p.name for p in (op.dir / "sim" / "frames").iterdir())
+        assert len(frames) == 2 * S * len(assigned) and len(list((op.dir / "sim").glob("*.gif"))) == len(assigned)
+
+
+def test_all_solutions_gives_one_row_per_pareto_solution(all_solutions_run):
+    from scipy.stats import spearmanr
+
+    from viewsel.pipeline.artifacts import read_json
+    from viewsel.pipeline.records import Op
+
+    run_dir, cfg, calls = all_solutions_run
+    op = Op(run_dir / "ops" / sorted(calls)[1])
+    sim = read_json(op.dir / "sim" / "simulation.json", "simulation")
+    sol, states = sim["solutions"], np.array(sim["states"])
+    assert [r["solution"] for r in sol["rows"]] == list(range(len(op.pareto.combos)))
+    assert [r["candidates"] for r in sol["rows"]] == op.pareto.combos
+    g = op.visibility.solution_vis_per_state[:, states].mean(axis=1)
+    assert [r["grid_avg"] for r in sol["rows"]] == pytest.approx(g, abs=1e-6)
+    assert [r["grid_avg_all_states"] for r in sol["rows"]] == pytest.approx(op.visibility.solution_avg_visibility,
+                                                                            abs=1e-6)
+    for r in sol["rows"]:
+        assert r["difference"] == pytest.approx(r["rendered_avg"] - r["grid_avg"], abs=2e-6)
+    # the assigned solution's row is the assigned cameras' rendered and grid visibility
+    mine = sol["rows"][sim["solution"]]
+    assert mine["rendered_avg"] == pytest.approx(sim["visibility"]["rendered_avg"], abs=1e-6)
+    assert mine["grid_avg"] == pytest.approx(sim["visibility"]["grid_avg_at_rendered_states"], abs=1e-6)
+    grid, rendered = [r["grid_avg"] for r in sol["rows"]], [r["rendered_avg"] for r in sol["rows"]]
+    if len(grid) < 2 or len(set(grid)) < 2 or len(set(rendered)) < 2:
+        assert sol["spearman_rho"] is None
+    else:
+        assert sol["spearman_rho"] == pytest.approx(spearmanr(grid, rendered).statistic, abs=1e-6)
+    assert sol["grid_choice"] == op.selection["solution"]
+    assert sol["render_best_rendered_avg"] == max(rendered)
+    assert sol["gap"] == pytest.approx(max(rendered) - rendered[sol["grid_choice"]], abs=1e-6)
+    inputs = {e["path"] for e in read_json(op.dir / "simulate.manifest.json", "manifest")["inputs"]}
+    assert {"pareto.json", "candidates.npz", "poses.npz", "selection.json", "visibility.npz"} <= inputs
 
 
 def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):

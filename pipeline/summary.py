@@ -20,6 +20,10 @@ from .errors import ViewselError
 from .records import Op
 from .stages import OP_STAGES, RUN_STAGES
 
+CHOSEN_TOLERANCE = 0.02
+"""The chosen solution counts as the render's best when its rendered AvgVis is within this of the best's."""
+
+
 def _wall(path: Path) -> Optional[float]:
     m = read_manifest(path)
     return None if m is None else m.get("wall_s")
@@ -43,9 +47,7 @@ def op_row(op_dir: Path) -> dict:
             "path_length": e["path_length"] if e else None,
         })
     place = info.is_place
-    rendered = None
-    if place and op.path("sim/simulation.json").exists():
-        rendered = (op.simulation.get("visibility") or {}).get("rendered_avg")
+    sim = simulation_fields(op.simulation.data if place and op.path("sim/simulation.json").exists() else None)
     return {
         "op": op.name,
         "kind": info.kind,
@@ -57,7 +59,7 @@ def op_row(op_dir: Path) -> dict:
         "d_envelope": [c["d_envelope"] for c in cams],
         "d_object": [c["d_object"] for c in cams] if place else None,
         "avg_visibility": metrics.get("avg_visibility") if place else None,
-        "rendered_avg_visibility": rendered,
+        **sim,
         "target_coverage": metrics.get("target_coverage"),
         "cameras": cams,
         "assignment": [{"robot": e["robot"], "camera": e.get("camera"), "path_length": e["path_length"]}
@@ -66,6 +68,30 @@ def op_row(op_dir: Path) -> dict:
         "solution": asg.get("solution"),
         "fallback_from": asg.get("fallback_from"),
         "stage_wall_s": {s.name: _wall(s.manifest_path(op.dir)) for s in OP_STAGES},
+    }
+
+
+def simulation_fields(simulation: Optional[dict]) -> dict:
+    """A place op's row fields from its sim/simulation.json content (None: not simulated, or a pick).
+
+    rendered_avg_visibility, grid_avg_visibility_at_rendered_states and their absolute difference
+    (shares of the target points in [0, 1]); where ``simulate.all_solutions`` ran: the Spearman rho of the
+    grid and rendered rankings of the Pareto solutions, the render's best solution, ``render_best_gap`` (its
+    rendered AvgVis minus that of the solution the grid ranking chose) and ``chosen_is_render_best`` (the
+    gap at most ``CHOSEN_TOLERANCE``); None where a value does not apply.
+    """
+    vis = (simulation or {}).get("visibility") or {}
+    sols = (simulation or {}).get("solutions")
+    rendered, grid = vis.get("rendered_avg"), vis.get("grid_avg_at_rendered_states")
+    return {
+        "rendered_avg_visibility": rendered,
+        "grid_avg_visibility_at_rendered_states": grid,
+        "rendered_visibility_abs_difference": (round(abs(rendered - grid), 6)
+                                               if rendered is not None and grid is not None else None),
+        "solutions_spearman_rho": sols.get("spearman_rho") if sols else None,
+        "render_best_solution": sols.get("render_best") if sols else None,
+        "render_best_gap": sols.get("gap") if sols else None,
+        "chosen_is_render_best": bool(sols["gap"] <= CHOSEN_TOLERANCE) if sols else None,
     }
 
 
@@ -135,11 +161,32 @@ def allocation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def _chosen_cell(r: dict) -> str:
+    """Whether the solution the grid ranking chose is the render's best, within CHOSEN_TOLERANCE, or not."""
+    gap = r.get("render_best_gap")
+    if gap is None:
+        return "–"
+    if gap <= 0:
+        return "yes"
+    verdict = f"within {CHOSEN_TOLERANCE:g}" if gap <= CHOSEN_TOLERANCE else "no"
+    return f"{verdict} (best: solution {r['render_best_solution']}, +{gap:.3f})"
+
+
 def simulation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
-    """Per place op that was simulated: the grid estimate AvgVis (Eq. 4) beside the rendered one (simulate)."""
-    header = ["Op", "AvgVis(V), grid (Eq. 4)", "AvgVis(V), rendered"]
-    rows = [[r["op"], _f(r["avg_visibility"], 2), _f(r["rendered_avg_visibility"], 2)]
-            for r in summary["ops"] if r.get("rendered_avg_visibility") is not None]
+    """Per place op that was simulated: the grid estimate AvgVis (Eq. 4, all states) beside the rendered one,
+    the grid estimate at the rendered states and its absolute difference from the rendered one; where
+    ``simulate.all_solutions`` ran on some op, also the Spearman rho of the grid and rendered rankings of the
+    Pareto solutions and whether the chosen solution is the render's best (or within CHOSEN_TOLERANCE)."""
+    sim = [r for r in summary["ops"] if r.get("rendered_avg_visibility") is not None]
+    header = ["Op", "AvgVis(V), grid (Eq. 4)", "AvgVis(V), rendered", "grid at the rendered states",
+              "abs. difference"]
+    rows = [[r["op"], _f(r["avg_visibility"], 2), _f(r["rendered_avg_visibility"], 2),
+             _f(r.get("grid_avg_visibility_at_rendered_states"), 2), _f(r.get("rendered_visibility_abs_difference"), 2)]
+            for r in sim]
+    if any(r.get("render_best_gap") is not None for r in sim):
+        header += ["Spearman rho (solutions)", "chosen = render's best"]
+        for row, r in zip(rows, sim):
+            row += [_f(r.get("solutions_spearman_rho"), 2), _chosen_cell(r)]
     return header, rows
 
 
@@ -155,10 +202,16 @@ def markdown(summary: dict) -> str:
     ah, arows = allocation_rows(summary)
     sh, srows = simulation_rows(summary)
     sim = ""
+    all_solutions = any(r.get("render_best_gap") is not None for r in summary["ops"])
     if srows:
         sim = ("\n## Simulation\n\nThe place ops' AvgVis from the grid (the visibility stage, by which the "
                "solution was chosen) and from the rendered frames of `simulate` (segmentation and depth, at its "
-               "rendered states).\n\n" + _md_table(sh, srows))
+               "rendered states), with the grid estimate at those same states and its absolute difference from "
+               "the rendered one"
+               + ("; where `simulate.all_solutions` ran, Spearman's rho between the grid and the rendered "
+                  "rankings of all Pareto solutions and whether the solution the grid chose is the render's best "
+                  f"(or within {CHOSEN_TOLERANCE:g} of it)" if all_solutions else "")
+               + ".\n\n" + _md_table(sh, srows))
     return (f"# viewsel run `{summary['run']}`\n\n"
             "Distances in metres. d(G(s), v_n): Eq. 8 for camera n alone; d(obj, v_n): Eq. 9 for camera n alone; "
             "C(V): Eq. 3; AvgVis(V): Eq. 4.\n\n"

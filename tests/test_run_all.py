@@ -368,8 +368,16 @@ def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:
     vis = read_json(run_dir / "ops" / names[1] / "sim" / "simulation.json", "simulation")["visibility"]
     assert 0 < vis["rendered_avg"] <= 1 and len(vis["grid_per_state"]) == 3
     assert place_row["rendered_avg_visibility"] == pytest.approx(vis["rendered_avg"])
+    assert place_row["grid_avg_visibility_at_rendered_states"] == vis["grid_avg_at_rendered_states"]
+    diff = abs(vis["rendered_avg"] - vis["grid_avg_at_rendered_states"])
+    assert place_row["rendered_visibility_abs_difference"] == pytest.approx(diff, abs=1e-6)
+    assert place_row["solutions_spearman_rho"] is None and place_row["chosen_is_render_best"] is None
     md = (run_dir / "summary.md").read_text()
-    assert "## Simulation" in md and f"| {names[1]} | {place_row['avg_visibility']:.2f} | {vis['rendered_avg']:.2f} |" in md
+    assert "## Simulation" in md
+    assert ("| Op | AvgVis(V), grid (Eq. 4) | AvgVis(V), rendered | grid at the rendered states | abs. difference |"
+            in md)  # without simulate.all_solutions no Spearman or best-solution columns
+    assert (f"| {names[1]} | {place_row['avg_visibility']:.2f} | {vis['rendered_avg']:.2f} | "
+            f"{vis['grid_avg_at_rendered_states']:.2f} | {diff:.2f} |") in md
 
 
 def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):

@@ -303,6 +303,30 @@ def test_all_solutions_gives_one_row_per_pareto_solution(all_solutions_run):
     assert {"pareto.json", "candidates.npz", "poses.npz", "selection.json", "visibility.npz"} <= inputs
 
 
+def test_summary_shows_the_comparison_where_all_solutions_ran(all_solutions_run):
+    from viewsel.pipeline import summary
+    from viewsel.pipeline.artifacts import read_json
+
+    run_dir, cfg, calls = all_solutions_run
+    data = summary.build_summary(run_dir, cfg)
+    pick, place = data["ops"]
+    sim = read_json(run_dir / "ops" / place["op"] / "sim" / "simulation.json", "simulation")
+    sol, vis = sim["solutions"], sim["visibility"]
+    assert place["grid_avg_visibility_at_rendered_states"] == vis["grid_avg_at_rendered_states"]
+    assert place["rendered_visibility_abs_difference"] == pytest.approx(
+        abs(vis["rendered_avg"] - vis["grid_avg_at_rendered_states"]), abs=1e-6)
+    assert place["solutions_spearman_rho"] == sol["spearman_rho"] and place["render_best_gap"] == sol["gap"]
+    assert place["chosen_is_render_best"] == (sol["gap"] <= summary.CHOSEN_TOLERANCE)
+    assert pick["solutions_spearman_rho"] is None and pick["chosen_is_render_best"] is None
+    header, rows = summary.simulation_rows(data)
+    assert header[-2:] == ["Spearman rho (solutions)", "chosen = render's best"] and len(rows) == 1
+    assert rows[0][:5] == [place["op"], f"{place['avg_visibility']:.2f}", f"{vis['rendered_avg']:.2f}",
+                           f"{vis['grid_avg_at_rendered_states']:.2f}",
+                           f"{place['rendered_visibility_abs_difference']:.2f}"]
+    assert rows[0][6] == "yes" if sol["gap"] == 0 else rows[0][6].startswith(("within 0.02 (best: solution", "no ("))
+    assert "`simulate.all_solutions` ran" in summary.markdown(data)
+
+
 def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
     """A pick takes its material off the rack, a place installs it at its target; simulate reads the ops' records
     from the op folders ahead of its own, plan follows the same records as it plans them."""

@@ -233,9 +233,13 @@ def front_cameras(combos: list[list[int]], entries: list[list[dict]], viewpoints
     return FrontCameras([list(map(int, c)) for c in combos], columns, extra)
 
 
-def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, held: bool) -> Optional[int]:
+def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, held: bool, states: np.ndarray,
+              clip_boxes: np.ndarray) -> Optional[int]:
     """The site's bodies as the op finds it, less the material in the gripper; returns the held element's body.
 
+    states : (S,) the rendered states (the element's poses there); clip_boxes : (E, 2, 3) world boxes, metres,
+    of every rendering camera's near-plane region (``pybullet_render.near_clip_box``): closed parts out of
+    their reach are drawn single-sided (``pybullet_render.render_faces``), the same images for less work.
     Added roughly front to back as the cameras see them (the element, the installed elements, the materials,
     the as-built, the floor last): the tiny renderer draws bodies in the order they were made and shades a
     pixel only when it passes the depth test, so nearer bodies first shade fewer hidden pixels. Depth and
@@ -246,17 +250,17 @@ def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, hel
     element = None
     if held:
         element = add_visual_mesh(world, "element", *scene.by_name(op["material"]).mesh_local(),
-                                  traj.object2world[0], COLORS["element"])
+                                  traj.object2world[0], COLORS["element"], clip_boxes, traj.object2world[states])
     for target, material in site.installed:
         add_visual_mesh(world, f"installed_{target.name}", *material.mesh_local(), target.object2world,
-                        COLORS["installed"])
+                        COLORS["installed"], clip_boxes)
     for obj in site.remaining:
         if obj.name == op["material"] and held:
             continue
-        add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world, COLORS["material"])
+        add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world, COLORS["material"], clip_boxes)
     for obj in sorted(scene.as_built, key=lambda o: o.is_floor):
         add_visual_mesh(world, obj.name, *obj.mesh_local(), obj.object2world,
-                        COLORS["floor" if obj.is_floor else "as_built"])
+                        COLORS["floor" if obj.is_floor else "as_built"], clip_boxes)
     return element
 
 
@@ -447,6 +451,7 @@ def _write_sim(sim_dir: Path, renders: _Renders, cloud_xyz: np.ndarray, cloud_co
 
 def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     """Replay one op in PyBullet, render the selected cameras and write ``sim/``; returns a one-line summary."""
+    from .robots.pybullet_render import near_clip_box
     from .robots.pybullet_world import World
 
     t0 = time.perf_counter()
@@ -473,11 +478,13 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
         inputs += [handle.path(n) for n in ("pareto.json", "candidates.npz", "poses.npz", "selection.json",
                                              "visibility.npz")]
 
+    extra = front.extra if front else []
+    clip_boxes = np.array([near_clip_box(T, K, cfg.camera.near) for T in cameras + extra]).reshape(-1, 2, 3)
     with World() as world:
         robot = _add_robots(world, cfg, traj, asg, viewpoints)  # the robots first: nearest the cameras
-        element = _add_site(world, scene, site, op, traj, held)
-        renders = _render_states(world, robot, element, traj, states, cameras, front.extra if front else [],
-                                 cloud_pick, K, cfg, f"simulate {op_dir.name}", console)
+        element = _add_site(world, scene, site, op, traj, held, states, clip_boxes)
+        renders = _render_states(world, robot, element, traj, states, cameras, extra, cloud_pick, K, cfg,
+                                 f"simulate {op_dir.name}", console)
     cloud_xyz, cloud_col = _fuse_cloud(renders.cloud_points, renders.cloud_colors, cfg.simulate.cloud_voxel)
     result = _result(op_dir, op, cfg, K, solution, states, cameras, states[cloud_pick], len(cloud_xyz),
                      renders.visibility[:, :, :len(cameras)] if held else None,

@@ -146,6 +146,46 @@ def test_render_view_without_rgb_and_links_gives_the_same_depth_and_bodies():
     assert set(np.unique(lean.body).tolist()) == {-1, body} and (full.link[full.body == body] == -1).all()
 
 
+def test_closed_parts_out_of_the_near_plane_render_single_sided_with_the_same_images():
+    """render_faces gives a closed part beyond every camera's near-plane region once, wound outward (whichever
+    way its mesh winds), an open surface or a part the near plane cuts in both windings; the images are the
+    same as with every face in both windings."""
+    import trimesh
+
+    from viewsel.pipeline.robots.pybullet_render import near_clip_box, render_faces
+
+    box = trimesh.creation.box(extents=[0.6, 0.6, 0.6])
+    plane_v = np.array([[0.0, -1, -1], [0, 1, -1], [0, 1, 1], [0, -1, 1]])
+    plane_f = np.array([[0, 1, 2], [0, 2, 3]])
+    clip = near_clip_box(CAM, K, 0.28)[None]
+    # the near-plane region: around the camera at (1, 2, 0.5), reaching 0.28 m along world +x
+    assert clip[0, 0, 0] < 1.0 < 1.28 < clip[0, 1, 0]
+    far_pose = geometry.make_transform(None, [4.0, 2.3, 0.6])
+    V, F = render_faces(box.vertices, box.faces[:, ::-1], far_pose, clip)  # wound inward: turned outward
+    assert len(F) == 12 and trimesh.Trimesh(V, F).volume > 0
+    assert len(render_faces(plane_v, plane_f, far_pose, clip)[1]) == 4  # open: both windings
+    cut_pose = geometry.make_transform(None, [1.35, 2.0, 0.5])  # its near face 0.05 m from the camera
+    assert len(render_faces(box.vertices, box.faces, cut_pose, clip)[1]) == 24
+    assert len(render_faces(box.vertices, box.faces, far_pose, None)[1]) == 24
+
+    images = []
+    for boxes in (None, clip):
+        with World() as w:
+            add_visual_mesh(w, "far", box.vertices, box.faces[:, ::-1], far_pose, (0.8, 0.3, 0.2, 1), clip_boxes=boxes)
+            add_visual_mesh(w, "plane", plane_v, plane_f, geometry.make_transform(None, [5.0, 1.5, 0.5]),
+                            (0.3, 0.8, 0.2, 1), clip_boxes=boxes)
+            r1 = render_view(w, CAM, K, 0.28, 10.0)
+            cut = add_visual_mesh(w, "cut", box.vertices, box.faces, cut_pose, (0.2, 0.3, 0.8, 1), clip_boxes=boxes)
+            r2 = render_view(w, CAM, K, 0.28, 10.0)
+        images.append((r1, r2))
+    (a1, a2), (b1, b2) = images
+    assert (a1.body >= 0).sum() > 1000
+    for a, b in ((a1, b1), (a2, b2)):
+        assert np.array_equal(a.depth, b.depth) and np.array_equal(a.body, b.body) and np.array_equal(a.rgb, b.rgb)
+    # the box the near plane cuts still hides what is behind it: its inside fills the view, at most 0.65 m away
+    assert (b2.body == cut).all() and b2.depth.max() <= 0.651
+
+
 def test_png_writer_round_trips_rgb_and_16_bit_depth():
     from PIL import Image
 

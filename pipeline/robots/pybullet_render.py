@@ -119,21 +119,83 @@ def set_color(world: World, body: int, rgba: Sequence[float], link: int = -1) ->
     _pb().changeVisualShape(body, link, rgbaColor=list(map(float, rgba)), physicsClientId=world.client)
 
 
+def near_clip_box(cam2world: np.ndarray, K: Intrinsics, near: float, margin: float = 0.01) -> np.ndarray:
+    """(2, 3) [min, max] world box, metres, around the part of a camera's view that its near plane clips away:
+    the pyramid from the optical centre to the near plane's four corners, grown by ``margin`` metres.
+
+    cam2world : (4, 4) OpenCV camera pose; K : Intrinsics (pixels); near : metres.
+    """
+    x0, x1 = -K.cx / K.fx * near, (K.width - K.cx) / K.fx * near
+    y0, y1 = -K.cy / K.fy * near, (K.height - K.cy) / K.fy * near
+    local = np.array([[0.0, 0.0, 0.0], [x0, y0, near], [x1, y0, near], [x0, y1, near], [x1, y1, near]])
+    T = np.asarray(cam2world, dtype=np.float64)
+    pts = local @ T[:3, :3].T + T[:3, 3]
+    return np.stack([pts.min(axis=0) - margin, pts.max(axis=0) + margin])
+
+
+def render_faces(vertices: np.ndarray, faces: np.ndarray, poses: np.ndarray,
+                 clip_boxes: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The triangles to give the tiny renderer so a mesh looks as it is from every side.
+
+    vertices (n, 3) metres in the body frame; faces (m, 3); poses (Q, 4, 4) every body2world the body takes
+    while it is rendered; clip_boxes (E, 2, 3) ``near_clip_box`` of every camera that renders it, or None.
+    returns : vertices (n', 3) (duplicates merged) and faces (m', 3).
+
+    The renderer culls the faces wound away from the camera, yet a mesh given in both windings took about 1.5
+    times as long to draw as the same mesh given once (measured on the case study's frames). A closed part (watertight, consistently wound) whose box stays out of every camera's
+    clip box is seen from outside only, so it is given once, wound outward: culling then skips exactly its far
+    side. Every other part is given in both windings, so it is drawn whichever way its faces point, and a part
+    the near plane cuts shows its inside instead of what lies behind it (as with clip_boxes None: all parts).
+    The shading is the same either way (PyBullet shades a vertex by its normalised position).
+    """
+    import trimesh
+
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64).reshape(-1, 3),
+                           np.asarray(faces, dtype=np.int64).reshape(-1, 3), process=True)
+    V, F = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    if len(F) == 0:
+        return V, F
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(F))
+    out = []
+    for label in np.unique(labels):
+        f = F[labels == label]
+        single = False
+        if clip_boxes is not None and len(clip_boxes):
+            part = trimesh.Trimesh(V, f, process=False)
+            if part.is_watertight and part.is_winding_consistent:
+                local = V[np.unique(f)]
+                world = np.einsum("qij,nj->qni", poses[:, :3, :3], local) + poses[:, None, :3, 3]
+                lo, hi = world.min(axis=1), world.max(axis=1)  # (Q, 3) the part's box at each pose
+                boxes = np.asarray(clip_boxes, dtype=np.float64)
+                overlap = np.all((lo[:, None] <= boxes[None, :, 1]) & (hi[:, None] >= boxes[None, :, 0]), axis=2)
+                mirrored = np.linalg.det(poses[:, :3, :3]) < 0
+                if not overlap.any() and (mirrored.all() or not mirrored.any()):
+                    single = True
+                    if (part.volume < 0) != bool(mirrored[0]):  # outward in world: a mirror turns the winding
+                        f = f[:, ::-1]
+        out.append(f if single else np.concatenate([f, f[:, ::-1]]))
+    return V, np.concatenate(out)
+
+
 def add_visual_mesh(world: World, name: str, vertices: np.ndarray, faces: np.ndarray, body2world: np.ndarray,
-                    rgba: Sequence[float]) -> int:
-    """A body that is only seen, never collides: a coloured triangle mesh (vertices (n, 3), faces (m, 3)) at body2world.
+                    rgba: Sequence[float], clip_boxes: Optional[np.ndarray] = None,
+                    poses: Optional[np.ndarray] = None) -> int:
+    """A body that is only seen, never collides: a coloured triangle mesh (vertices (n, 3) metres, faces (m, 3))
+    at body2world (4, 4).
 
     Bodies made for collision queries may be convex hulls, which the tiny
-    renderer does not draw; the simulation shows each mesh as it is.
+    renderer does not draw; the simulation shows each mesh as it is. The faces
+    are given as ``render_faces`` says: with the cameras' ``clip_boxes``
+    (E, 2, 3) and every pose the body will take (``poses`` (Q, 4, 4), default
+    body2world), its closed parts out of their reach once, wound outward (a
+    third less drawing); without, every face in both windings.
     """
     from .pybullet_world import pose_to_pb
 
     p = _pb()
-    V = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
-    F = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
-    # Both windings, so a mesh is drawn whichever way its faces point.
-    both = np.concatenate([F, F[:, ::-1]]).reshape(-1)
-    shape = p.createVisualShape(p.GEOM_MESH, vertices=V.tolist(), indices=both.tolist(),
+    V, F = render_faces(vertices, faces, body2world if poses is None else poses, clip_boxes)
+    shape = p.createVisualShape(p.GEOM_MESH, vertices=V.tolist(), indices=F.reshape(-1).tolist(),
                                 rgbaColor=list(map(float, rgba)), physicsClientId=world.client)
     pos, orn = pose_to_pb(body2world)
     body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=shape,

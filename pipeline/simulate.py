@@ -50,6 +50,7 @@ from . import geometry
 from .artifacts import StagedOutputs, atomic_write_bytes, write_json, write_manifest, write_ply
 from .bim.scene import Scene
 from .config import RunConfig
+from .errors import ViewselError
 from .records import Assignment, Op, OpInfo, Trajectory, camera_entries
 from .site import Site, op_records, site_before
 
@@ -190,8 +191,6 @@ class _Renders:
     """per assigned camera, (n, 3) float world points, metres, of its depth at the cloud state"""
     cloud_colors: list[np.ndarray]
     """per assigned camera, (n, 3) uint8 colours of those points"""
-    n_renders: int = 0
-    """render_view calls made"""
 
 
 @dataclass
@@ -312,7 +311,6 @@ def _render_states(world, robot, element: Optional[int], traj: Trajectory, state
             pts_world = geometry.transform_points(traj.object2world[i], points_local) if held else None
             for n, T in enumerate(cameras):
                 r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=True, link=False)
-                out.n_renders += 1
                 out.frames[n].append(r.rgb)
                 stem = f"frames/cam{n + 1}_{int(i):03d}"
                 out.files[f"{stem}.png"] = _png(r.rgb)
@@ -328,7 +326,6 @@ def _render_states(world, robot, element: Optional[int], traj: Trajectory, state
                 continue
             for e, T in enumerate(extra):
                 r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=False, link=False)
-                out.n_renders += 1
                 out.visibility[s, :, len(cameras) + e] = render_visibility(pts_world, T, r.depth, r.body, element,
                                                                            K, cfg)
                 progress.advance(task)
@@ -475,6 +472,13 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
         pareto, candidates, poses = handle.pareto, handle.candidates, handle.poses
         front = front_cameras(pareto.combos, [camera_entries(candidates, poses, c) for c in pareto.combos],
                               viewpoints)
+        grid_per_state = handle.visibility.solution_vis_per_state
+        chosen = int(handle.selection["solution"])
+        if grid_per_state.shape != (len(pareto.combos), len(traj.q)) or not 0 <= chosen < len(pareto.combos):
+            raise ViewselError(f"{handle.path('visibility.npz')}: {grid_per_state.shape[0]} solution(s) over "
+                               f"{grid_per_state.shape[1]} states and selection.json's solution {chosen}, but "
+                               f"pareto.json has {len(pareto.combos)} solution(s) and the trajectory {len(traj.q)} "
+                               f"states; re-run `viewsel visibility {op_dir}`")
         inputs += [handle.path(n) for n in ("pareto.json", "candidates.npz", "poses.npz", "selection.json",
                                              "visibility.npz")]
 
@@ -490,9 +494,8 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
                      renders.visibility[:, :, :len(cameras)] if held else None,
                      asg.metrics.get("visibility_per_state"))
     if front is not None:
-        sel = handle.selection
-        result["solutions"] = compare_solutions(front, renders.visibility, handle.visibility.solution_vis_per_state,
-                                                states, sel.ranking, int(sel["solution"]))
+        result["solutions"] = compare_solutions(front, renders.visibility, grid_per_state, states,
+                                                handle.selection.ranking, chosen)
 
     sim_dir = op_dir / "sim"
     _write_sim(sim_dir, renders, cloud_xyz, cloud_col, result)

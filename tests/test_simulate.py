@@ -343,6 +343,21 @@ def test_all_solutions_gives_one_row_per_pareto_solution(all_solutions_run):
     assert {"pareto.json", "candidates.npz", "poses.npz", "selection.json", "visibility.npz"} <= inputs
 
 
+def test_all_solutions_refuses_a_visibility_npz_of_another_front(all_solutions_run, tmp_path):
+    from viewsel.pipeline.artifacts import read_json, write_json
+    from viewsel.pipeline.errors import ViewselError
+
+    run_dir, cfg, calls = all_solutions_run
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    op = copy / "ops" / sorted(calls)[1]
+    pareto = read_json(op / "pareto.json", "pareto")
+    pareto["solutions"].append(pareto["solutions"][0])  # a front visibility.npz was not made from
+    write_json(op / "pareto.json", "pareto", pareto)
+    with pytest.raises(ViewselError, match="re-run `viewsel visibility"):
+        simulate.run(op, cfg)
+
+
 def test_summary_shows_the_comparison_where_all_solutions_ran(all_solutions_run):
     from viewsel.pipeline import summary
     from viewsel.pipeline.artifacts import read_json

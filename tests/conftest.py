@@ -66,7 +66,7 @@ def case_study(tmp_path_factory):
 
 
 SMALL_SIMULATE = {"max_frames": 3, "scale": 0.25}
-"""simulate's settings in the small run: three rendered states at 320 x 180."""
+"""simulate's settings in the small run: three rendered states, 320 pixels wide."""
 
 
 @pytest.fixture(scope="session")

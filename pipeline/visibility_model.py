@@ -426,13 +426,8 @@ def element_surface(op: "Op", cfg: "RunConfig") -> tuple[Optional[np.ndarray], l
 
     if cfg.visibility.element_model != "surface" or not op.trajectory.holds_element:
         return None, []
-    name = op.info.get("material")
-    if not name:
-        raise ViewselError(f"{op.path('op.json')}: no 'material' to take the element's mesh from "
-                           "(visibility.element_model: surface); re-run `viewsel plan`, or set element_model: obb")
-    obj = op.scene.by_name(str(name))
-    V, F = obj.mesh_local()
-    return sample_surface(V, F, op.grid.voxel_size / 2.0), [op.scene_path, op.run_dir / "bim" / obj.mesh]
+    V, F, files = op_element_mesh(op, "visibility.element_model: surface", "set element_model: obb")
+    return sample_surface(V, F, op.grid.voxel_size / 2.0), files
 
 
 def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
@@ -476,15 +471,17 @@ def _earlier_op_dirs(op: "Op") -> list[Path]:
     return out
 
 
-def op_element_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
+def op_element_mesh(op: "Op", needed_by: str = "visibility.model: mesh",
+                    alternative: str = "set visibility.model: voxel") -> tuple[np.ndarray, np.ndarray, list[Path]]:
     """The held element's own mesh in its own frame (the op's material, op.json ``material``) and its files.
 
+    needed_by, alternative : the setting that needs the mesh and the other way out, for the error message.
     returns : vertices (n, 3) float64 metres in the element's frame, triangles (m, 3) int64, files read.
     """
     name = op.info.get("material")
     if not name:
         raise ViewselError(f"{op.path('op.json')}: no 'material' to take the held element's mesh from "
-                           "(visibility.model: mesh); re-run `viewsel plan`, or set visibility.model: voxel")
+                           f"({needed_by}); re-run `viewsel plan`, or {alternative}")
     obj = op.scene.by_name(str(name))
     V, F = obj.mesh_local()
     return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64), [op.scene_path, op.run_dir / "bim" / obj.mesh]

@@ -52,7 +52,7 @@ from .bim.scene import Scene
 from .config import RunConfig
 from .errors import ViewselError
 from .records import Assignment, Op, OpInfo, Trajectory, camera_entries
-from .site import Site, op_records, site_before
+from .site import Site, site_during
 
 STAGE = "simulate"
 
@@ -455,8 +455,7 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     handle = Op(op_dir)
     op_dir, run_dir = handle.dir, handle.run_dir
     op, traj, asg, scene = handle.info, handle.trajectory, handle.assignment, handle.scene
-    earlier = op_records(run_dir, before=op_dir.name)
-    site = site_before(scene, earlier, len(earlier))
+    site = site_during(scene, run_dir, op_dir.name)
     held = int(traj.object_index) >= 0 and op.is_place
 
     K = intrinsics_for(cfg)

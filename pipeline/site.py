@@ -70,13 +70,27 @@ def site_before(scene: Scene, records: list[OpRecord], i: int) -> Site:
     return site
 
 
-def op_records(run_dir: Path, before: Optional[str] = None) -> list[OpRecord]:
-    """The run's op records in op order, read from the op folders' op.json files; with ``before``, only those of
-    the ops ahead of the op folder of that name."""
+def earlier_op_dirs(run_dir: Path, before: Optional[str] = None) -> list[Path]:
+    """The run's op folders in order; with ``before``, only those ahead of the op folder of that name."""
     out = []
     for op_dir in op_dirs(run_dir):
         if op_dir.name == before:
             break
+        out.append(op_dir)
+    return out
+
+
+def op_records(run_dir: Path, before: Optional[str] = None) -> list[OpRecord]:
+    """The run's op records in op order, read from the op folders' op.json files; with ``before``, only those of
+    the ops ahead of the op folder of that name."""
+    out = []
+    for op_dir in earlier_op_dirs(run_dir, before):
         op = OpInfo.load(op_dir / "op.json")
         out.append((op["kind"], op["target"], op["material"]))
     return out
+
+
+def site_during(scene: Scene, run_dir: Path, op_name: str) -> Site:
+    """The site while the op folder ``op_name`` of the run runs: the earlier ops' op.json files applied in order."""
+    earlier = op_records(run_dir, before=op_name)
+    return site_before(scene, earlier, len(earlier))

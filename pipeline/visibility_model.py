@@ -438,11 +438,10 @@ def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
     (a place: the element being carried is not static).
     returns : vertices (n, 3) float64 world metres, triangles (m, 3) int64, files read beyond the op folder.
     """
-    from .site import op_records, site_before
+    from .site import earlier_op_dirs, site_during
 
     scene = op.scene
-    earlier = op_records(op.run_dir, before=op.name)
-    site = site_before(scene, earlier, len(earlier))
+    site = site_during(scene, op.run_dir, op.name)
     material = op.info.get("material")
     held = str(material) if op.trajectory.holds_element and material else None
     V, F, n = [], [], 0
@@ -453,22 +452,10 @@ def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
     names = {o.name for o in scene.as_built} | {m.name for m in site.remaining if m.name != held} | \
         {m.name for _, m in site.installed}
     files = [op.scene_path] + sorted({op.run_dir / "bim" / o.mesh for o in scene.objects if o.name in names}) + \
-        [d / "op.json" for d in _earlier_op_dirs(op)]
+        [d / "op.json" for d in earlier_op_dirs(op.run_dir, op.name)]
     if not V:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), files
     return np.concatenate(V), np.concatenate(F), files
-
-
-def _earlier_op_dirs(op: "Op") -> list[Path]:
-    """The op folders of the run ahead of this op's (whose op.json files say what stands during it)."""
-    from .artifacts import op_dirs
-
-    out = []
-    for d in op_dirs(op.run_dir):
-        if d.name == op.name:
-            break
-        out.append(d)
-    return out
 
 
 def op_element_mesh(op: "Op", needed_by: str = "visibility.model: mesh",

@@ -388,7 +388,7 @@ def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
     from types import SimpleNamespace
 
     from viewsel.pipeline.artifacts import write_json
-    from viewsel.pipeline.site import op_records, site_before
+    from viewsel.pipeline.site import op_records, site_before, site_during
 
     objs = {n: SimpleNamespace(name=n) for n in ("M1", "M2", "T1", "T2")}
     scene = SimpleNamespace(materials=[objs["M1"], objs["M2"]], by_name=objs.__getitem__)
@@ -407,3 +407,4 @@ def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
         write_json(op_dir / "op.json", "op", {"kind": kind, "target": target, "material": material, "K": 2, "L": 1})
     assert op_records(tmp_path) == ops
     assert op_records(tmp_path, before="03_pick_T2") == ops[:2]
+    assert names(site_during(scene, tmp_path, "03_pick_T2")) == names(site_before(scene, ops, 2))

@@ -15,6 +15,8 @@ $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip
 	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
+	@echo "compiling the mesh visibility model's kernels (once per machine, about 30 s; cached in pipeline/__pycache__)"
+	$(BIN)/python -c "from viewsel.pipeline import fancast; fancast.warm()"
 	@touch $@
 
 # Two workers on the two cores; the tests of one shared run (tests/conftest.py) stay on one worker.

@@ -10,7 +10,12 @@ import ctypes.util
 
 
 def import_open3d():
-    """Return the open3d module, preloading libusb from libusb-package if the system has none."""
+    """Return the open3d module, preloading libusb from libusb-package if the system has none (looked up once:
+    ``find_library`` runs a compiler)."""
+    import sys
+
+    if "open3d" in sys.modules:
+        return sys.modules["open3d"]
     if ctypes.util.find_library("usb-1.0") is None:
         try:
             import libusb_package

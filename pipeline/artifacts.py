@@ -190,12 +190,16 @@ def write_ply(path: Path | str, vertices: np.ndarray, faces: Optional[np.ndarray
 
 
 def read_ply(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
-    """Read a triangle mesh written by ``write_ply`` (or any PLY trimesh reads): (vertices (n, 3), faces (m, 3))."""
+    """Read a triangle mesh written by ``write_ply`` (or any PLY trimesh reads): (vertices (n, 3), faces (m, 3)).
+
+    A binary little-endian PLY laid out as ``write_ply`` writes it (vertex element first, then triangles as
+    ``list uchar int``) is read with numpy alone; any other goes through trimesh."""
+    path = Path(path)
+    fast = _read_plain_ply(path, faces=True)
+    if fast is not None:
+        return fast
     import trimesh
 
-    path = Path(path)
-    if not path.exists():
-        raise _missing(path, "mesh", "re-run extract-bim")
     mesh = trimesh.load(path, force="mesh", process=False)
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
@@ -208,32 +212,59 @@ _PLY_TYPES = {"char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1", "short":
 def read_ply_vertices(path: Path | str) -> np.ndarray:
     """The vertices (n, 3) float64 of a PLY, without importing trimesh where it is binary little-endian with the
     vertex element first (as ``write_ply`` writes it); any other PLY goes through ``read_ply``."""
-    path = Path(path)
+    fast = _read_plain_ply(Path(path), faces=False)
+    return fast[0] if fast is not None else read_ply(path)[0]
+
+
+def _read_plain_ply(path: Path, faces: bool) -> Optional[tuple[np.ndarray, np.ndarray]]:
+    """(vertices (n, 3) float64, faces (m, 3) int64) of a binary little-endian PLY whose first element is the
+    vertices (scalar properties with x, y, z) and, where ``faces``, whose second and last is a face element of
+    triangles as ``list uchar int|uint``; None for any other layout (the caller's trimesh reads those)."""
     if not path.exists():
         raise _missing(path, "mesh", "re-run extract-bim")
     data = path.read_bytes()
     end = data.find(b"end_header\n")
     lines = data[:max(end, 0)].decode("ascii", "replace").splitlines()
     if end < 0 or "format binary_little_endian 1.0" not in lines:
-        return read_ply(path)[0]
-    fields, n, in_vertex = [], None, False
+        return None
+    elements: list[list] = []  # [name, count, properties]
     for line in lines:
         words = line.split()
-        if words[:1] == ["element"]:
-            if n is not None:
-                break
-            if words[1:2] != ["vertex"]:
-                return read_ply(path)[0]
-            n, in_vertex = int(words[2]), True
-        elif in_vertex and words[:1] == ["property"]:
-            if words[1] == "list" or words[1] not in _PLY_TYPES:
-                return read_ply(path)[0]
-            fields.append((words[2], _PLY_TYPES[words[1]]))
-    names = [f for f, _ in fields]
-    if n is None or not {"x", "y", "z"} <= set(names):
-        return read_ply(path)[0]
-    rec = np.frombuffer(data, dtype=np.dtype(fields), count=n, offset=end + len(b"end_header\n"))
-    return np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
+        if words[:1] == ["element"] and len(words) == 3:
+            elements.append([words[1], int(words[2]), []])
+        elif words[:1] == ["property"] and elements:
+            elements[-1][2].append(words[1:])
+    if not elements or elements[0][0] != "vertex":
+        return None
+    props = elements[0][2]
+    if any(p[0] == "list" or p[0] not in _PLY_TYPES or len(p) != 2 for p in props):
+        return None
+    fields = [(p[1], _PLY_TYPES[p[0]]) for p in props]
+    if not {"x", "y", "z"} <= {f for f, _ in fields}:
+        return None
+    n = elements[0][1]
+    offset = end + len(b"end_header\n")
+    vdtype = np.dtype(fields)
+    if len(data) < offset + n * vdtype.itemsize:
+        return None
+    rec = np.frombuffer(data, dtype=vdtype, count=n, offset=offset)
+    V = np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
+    if not faces:
+        return V, np.zeros((0, 3), dtype=np.int64)
+    if len(elements) == 1:
+        return V, np.zeros((0, 3), dtype=np.int64)
+    if len(elements) != 2 or elements[1][0] != "face" or len(elements[1][2]) != 1 or \
+            elements[1][2][0][:3] not in (["list", "uchar", "int"], ["list", "uchar", "uint"]):
+        return None
+    m = elements[1][1]
+    offset += n * vdtype.itemsize
+    fdtype = np.dtype([("n", "u1"), ("i", "<i4", 3)])
+    if len(data) != offset + m * fdtype.itemsize:
+        return None  # polygons other than triangles
+    frec = np.frombuffer(data, dtype=fdtype, count=m, offset=offset)
+    if m and not np.all(frec["n"] == 3):
+        return None
+    return V, frec["i"].astype(np.int64)
 
 
 # --------------------------------------------------------------------------- staged, all-or-nothing outputs

@@ -8,9 +8,9 @@ the first surface of the true geometry on a ray ``origin + t * direction``:
   element's own mesh in its own frame, where rays are moved into that frame);
 - ``obb_entry`` / ``obb_occluded``: solid oriented boxes (the construction
   robot's links at one state), an exact slab test in float64 vectorised over
-  rays x boxes with numpy, each ray moved into each box's frame; ``FanBoxes``
-  the same test for the fans of rays Eq. 6 casts (camera centres to target
-  points), run only on the ray-box pairs whose images overlap;
+  rays x boxes with numpy, each ray moved into each box's frame (the fans of
+  rays Eq. 6 casts over a whole trajectory go through the same test compiled,
+  in ``fancast``);
 - ``segment_rays``: Eq. 6's question "is the first hit on the segment camera ->
   p at distance >= |segment| - epsilon?" turned into an occlusion query: the
   segment shortened by epsilon becomes the ray with t in [0, 1], and the point is
@@ -191,122 +191,6 @@ def obb_occluded(origins: np.ndarray, directions: np.ndarray, box_center: np.nda
         out[s:s + chunk] = (obb_entry(o[s:s + chunk], dirs[s:s + chunk], box_center, box_rotation,
                                       box_extent) <= 1.0).any(axis=1)
     return out
-
-
-_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
-
-
-class FanBoxes:
-    """Solid boxes against fans of rays (from a few camera centres to many points, state after state, as Eq. 6
-    casts them): the exact slab test, run only on the (ray, box) pairs whose images overlap.
-
-    Each view (a camera at a state) has its image plane (x / z, y / z in the camera's frame) cut into ``tiles`` x
-    ``tiles`` tiles over the span of its active targets; a box whose 8 corners lie in front of the camera covers
-    the tiles of its projected corners' bounding rectangle (every tile where a corner does not), and a ray is tested
-    against a box only where the ray's tile is covered. The cull drops no hit: a point of the segment from the
-    camera to a target projects where the target does, and a box's projection lies in the rectangle of its
-    projected corners. Coverage is kept as bit masks over the boxes (16 to a word), one per tile column and one per
-    tile row of each view, so a ray's candidate boxes are the AND of two looked-up words.
-    """
-
-    WORD = 16
-    """Boxes per coverage word."""
-
-    def __init__(self, tiles: int = 32):
-        self.tiles = int(tiles)
-        m = np.arange(1 << self.WORD, dtype=np.uint32)
-        bits = ((m[:, None] >> np.arange(self.WORD, dtype=np.uint32)) & 1).astype(bool)
-        self._count = bits.sum(axis=1)
-        self._start = np.concatenate([[0], np.cumsum(self._count)[:-1]])
-        self._bit = np.nonzero(bits)[1].astype(np.int64)  # the set bits of every mask, mask by mask
-
-    def occluded(self, cam_origin: np.ndarray, cam_rotation: np.ndarray, points: np.ndarray, local: np.ndarray,
-                 active: np.ndarray, limit: np.ndarray, box_center: np.ndarray, box_rotation: np.ndarray,
-                 box_extent: np.ndarray, span: Optional[tuple[np.ndarray, np.ndarray]] = None) -> np.ndarray:
-        """Whether some box of its state meets the ray from camera c to point p of state s at some t in
-        [0, limit[s, c, p]] (t = 1 at the point): (S, C, P) bool, False where not ``active``.
-
-        cam_origin : (C, 3) world camera centres; cam_rotation : (C, 3, 3) camera axes as columns (world, +z
-        forward); points : (S, P, 3) world targets at each of S states, metres; local : (S, C, P, 3) the same
-        targets in each camera's frame, (points - origin) @ rotation; active : (S, C, P) bool rays to test;
-        limit : (S, C, P) float; box_center : (S, L, 3), box_rotation : (S, L, 3, 3) axes as columns at each
-        state, box_extent : (L, 3) full sides, metres; span : (lo (2,), hi (2,)) the image coordinates (x / z,
-        y / z) the tiles cover in every view (a frustum's +-tan(fov / 2)); by default each view's span of its
-        active targets. Targets outside the span fall into the edge tiles, so the cull stays conservative.
-        """
-        S, C, P = active.shape
-        out = np.zeros(S * C * P, dtype=bool)
-        L = box_center.shape[1]
-        if L == 0 or not active.any():
-            return out.reshape(S, C, P)
-        T = self.tiles
-        half = np.asarray(box_extent, dtype=np.float64) / 2.0
-        # the rays' tiles in image coordinates
-        z = local[..., 2]
-        front = active & (z > 0)
-        zs = np.where(front, z, 1.0)
-        uv = [local[..., 0] / zs, local[..., 1] / zs]  # (S, C, P) each
-        if span is None:
-            lo = np.stack([a.min(axis=2, where=front, initial=np.inf) for a in uv], -1)  # (S, C, 2)
-            hi = np.stack([a.max(axis=2, where=front, initial=-np.inf) for a in uv], -1)
-            lo = np.where(np.isfinite(lo), lo, 0.0)
-        else:
-            lo = np.broadcast_to(np.asarray(span[0], dtype=np.float64), (S, C, 2))
-            hi = np.broadcast_to(np.asarray(span[1], dtype=np.float64), (S, C, 2))
-        scale = T / np.where(hi > lo, hi - lo, 1.0)
-        view_row = (np.arange(S * C).reshape(S, C, 1) * T)
-        word_at = [view_row + np.clip((uv[k] - lo[:, :, k, None]) * scale[:, :, k, None], 0, T - 1).astype(np.int64)
-                   for k in range(2)]  # (S, C, P): the row of each ray's tile column / row in the coverage words
-        # the boxes' rectangles in each view's image, in tiles: (S, C, L, 2)
-        corners = np.matmul(_CORNERS[None, None] * half[None, :, None], np.swapaxes(box_rotation, 2, 3)) + \
-            box_center[:, :, None]  # (S, L, 8, 3) world
-        cl = np.matmul(corners.reshape(S, 1, L * 8, 3) - cam_origin[None, :, None], cam_rotation[None])
-        cz = cl[..., 2].reshape(S, C, L, 8)
-        ahead = (cz > 0).all(axis=3)
-        cuv = cl[..., :2].reshape(S, C, L, 8, 2) / np.where(cz > 0, cz, 1.0)[..., None]
-        # a hair of slack, so a ray through a box's corner falls into a covered tile whatever the rounding
-        t0 = np.floor((cuv.min(axis=3) - lo[:, :, None]) * scale[:, :, None] - 1e-6)
-        t1 = np.floor((cuv.max(axis=3) - lo[:, :, None]) * scale[:, :, None] + 1e-6)
-        t0 = np.where(ahead[..., None], np.clip(t0, 0, T), 0).astype(np.int64)
-        t1 = np.where(ahead[..., None], np.clip(t1, -1, T - 1), T - 1).astype(np.int64)
-        # camera centres and targets in every box's frame: rows (s C + c) L + l and (s P + p) L + l; the slab limits
-        # of a ray from camera c are (-+half - x_cam) / d, so their numerators are tabled per view and box
-        axes = np.ascontiguousarray(box_rotation.transpose(0, 2, 1, 3)).reshape(S, 3, 3 * L)  # [s, j, 3 l + a]
-        shift = np.einsum("sli,slia->sla", box_center, box_rotation).reshape(S, 1, 3 * L)
-        x_cam = (np.matmul(cam_origin[None], axes) - shift).reshape(-1, L, 3)
-        x_pt = (np.matmul(points, axes) - shift).reshape(-1, 3)
-        per_view_box = np.concatenate([x_cam, -half[None] - x_cam, half[None] - x_cam], axis=2).reshape(-1, 9)
-        tiles = np.arange(T)
-        flat_front = front.reshape(-1)
-        flat_active = active.reshape(-1)
-        for w0 in range(0, L, self.WORD):
-            w1 = min(L, w0 + self.WORD)
-            weight = np.uint32(1) << np.arange(w1 - w0, dtype=np.uint32)
-            words = [((tiles >= t0[:, :, w0:w1, k, None]) & (tiles <= t1[:, :, w0:w1, k, None])
-                      ).astype(np.uint32).transpose(0, 1, 3, 2).dot(weight).reshape(-1) for k in range(2)]
-            m = (words[0][word_at[0]] & words[1][word_at[1]]).reshape(-1)
-            m[~flat_front] = (1 << (w1 - w0)) - 1  # a target behind its camera: every box
-            m[~flat_active] = 0
-            cand = np.flatnonzero(m)  # flat (s C + c) P + p
-            if len(cand) == 0:
-                continue
-            mr = m[cand]
-            cnt = self._count[mr]
-            rep = np.repeat(cand, cnt)
-            k = np.arange(len(rep)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-            box = w0 + self._bit[np.repeat(self._start[mr], cnt) + k]
-            view = rep // P
-            vb = np.take(per_view_box, view * L + box, axis=0)  # (n, 9): x_cam, -half - x_cam, half - x_cam
-            d = np.take(x_pt, ((view // C) * P + (rep - view * P)) * L + box, axis=0) - vb[:, :3]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                inv = 1.0 / d
-                t1, t2 = vb[:, 3:6] * inv, vb[:, 6:] * inv
-                tn, tf = np.minimum(t1, t2), np.maximum(t1, t2)
-            near = np.maximum(np.maximum(tn[:, 0], tn[:, 1]), np.maximum(tn[:, 2], 0.0))
-            far = np.minimum(np.minimum(tf[:, 0], tf[:, 1]), tf[:, 2])
-            hit = (near <= far) & (near <= np.take(limit.reshape(-1), rep))
-            out[rep[hit]] = True
-        return out.reshape(S, C, P)
 
 
 def move_rays(T_inverse: np.ndarray, origins: np.ndarray, directions: Optional[np.ndarray] = None):

@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Callable, Optional
 import numpy as np
 
 from .geometry import in_view, invert_transform, obb_surface_points, transform_points
-from .meshcast import FanBoxes, TriangleScene, move_rays, obb_occluded, segment_rays, slab_hits
+from .meshcast import TriangleScene, move_rays, obb_occluded, segment_rays
 from .ogm import Grid, obb_surface_voxel_indices
 from .raycast import VoxelBlock, VoxelCaster, make_caster
 from .errors import ViewselError
@@ -219,7 +219,7 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
                           box_extent: np.ndarray, object2world: np.ndarray, object_points_local: np.ndarray,
                           cam2world: np.ndarray, fov_h: float, fov_v: float, near: float, far: float, epsilon: float,
                           element: Optional[TriangleScene] = None,
-                          on_state: Optional[Callable[[int], None]] = None, batch_rays: int = 1 << 16) -> np.ndarray:
+                          on_state: Optional[Callable[[int], None]] = None, batch_rays: int = 1 << 22) -> np.ndarray:
     """Vis(p_k, v_n) (Eq. 6) of every target point at every state from every camera, on the true geometry
     (``visibility.model: mesh``).
 
@@ -229,93 +229,67 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     the element's frame; cam2world : (C, 4, 4) OpenCV frame; fov_h, fov_v radians; near, far, epsilon metres;
     element : TriangleScene of the held element's mesh in its own frame (rays are moved into it by
     inverse(object2world[i])); ``on_state(i)`` is called after each state.
-    returns : (C, K, P) bool: p_k in view of camera n (``geometry.in_view``) and no surface on the segment from
-    the camera centre to p_k more than epsilon before p_k (a segment no longer than epsilon is visible).
+    returns : (C, K, P) bool: p_k in view of camera n (the frustum of ``geometry.in_view``) and no surface on the
+    segment from the camera centre to p_k more than epsilon before p_k (a segment no longer than epsilon is visible).
 
-    States go in blocks of about ``batch_rays`` camera-point pairs. In a block the in-view segments meet the robot's
-    boxes first (``meshcast.FanBoxes``: the exact slab test on the ray-box pairs whose images overlap); the rest go
-    in one any-hit query to the element's scene (each ray moved into the element's frame at its own state; only
-    rays whose shortened segment enters the element's bounding box) and those still clear in one query to the
-    static scene. No scene is built per state.
+    States go in blocks of about ``batch_rays`` camera-point pairs. In a block one compiled pass
+    (``fancast.classify``) tests the view, the short segments and the robot's boxes (the exact slab test); the
+    segments still open go as rays shortened by epsilon in one any-hit query to the element's scene (each ray moved
+    into the element's frame at its own state; only those entering the element's bounding box) and those still
+    clear in one query to the static scene (``fancast.element_rays``, ``fancast.world_rays``). No scene is built per
+    state.
     """
+    from . import fancast
+
     cam2world = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
     object2world = np.asarray(object2world, dtype=np.float64)
-    box_center = np.asarray(box_center, dtype=np.float64)
-    box_rotation = np.asarray(box_rotation, dtype=np.float64)
-    box_extent = np.asarray(box_extent, dtype=np.float64).reshape(-1, 3)
-    local = np.asarray(object_points_local, dtype=np.float64).reshape(-1, 3)
+    box_center = fancast.arr(box_center)
+    box_rotation = fancast.arr(box_rotation)
+    half = fancast.arr(np.asarray(box_extent, dtype=np.float64).reshape(-1, 3) / 2.0)
+    local = fancast.arr(np.asarray(object_points_local, dtype=np.float64).reshape(-1, 3))
     K, P, C = len(object2world), len(local), len(cam2world)
     visible = np.zeros((C, K, P), dtype=bool)
     if C == 0 or P == 0 or K == 0:
         return visible
-    centres = cam2world[:, :3, 3]
-    cam_rotation = cam2world[:, :3, :3]
-    inverse = invert_transform(object2world)
-    fan = FanBoxes()
+    centres = fancast.arr(cam2world[:, :3, 3])
+    cam_rotation = fancast.arr(cam2world[:, :3, :3])
+    inverse = fancast.arr(invert_transform(object2world))
     use_element = element is not None and element.n_triangles > 0
-    if use_element:
-        # the element's bounding box in its frame, a hair larger than its float32 triangles
-        el_lo, el_hi = element.bounds
-        el_c = (el_lo + el_hi) / 2.0
-        el_half = list((el_hi - el_lo) / 2.0 + 1e-5)
+    if use_element:  # the element's bounding box, a hair larger than its float32 triangles
+        element_box = (element.bounds[0] - 1e-5, element.bounds[1] + 1e-5)
+    eps = float(epsilon)
+    tan_h, tan_v = float(np.tan(fov_h / 2.0)), float(np.tan(fov_v / 2.0))
     step = max(1, batch_rays // (C * P))
-    span = (-np.tan([fov_h / 2.0, fov_v / 2.0]), np.tan([fov_h / 2.0, fov_v / 2.0]))  # in-view image coordinates
-
-    def block(ks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The visible (camera, state, point) triples of the states ks."""
-        S = len(ks)
-        T = object2world[ks]
-        points = np.matmul(local[None], np.swapaxes(T[:, :3, :3], 1, 2)) + T[:, None, :3, 3]  # (S, P, 3) world
-        view = in_view(points.reshape(-1, 3), cam2world, fov_h, fov_v, near, far).reshape(C, S, P).transpose(1, 0, 2)
-        cam_local = np.matmul(points[:, None] - centres[None, :, None], cam_rotation[None])  # (S, C, P, 3)
-        length = np.sqrt(np.einsum("scpi,scpi->scp", cam_local, cam_local))
-        clear = view & (length <= epsilon)  # nothing on these can lie more than epsilon before the point
-        active = view & ~clear
-        with np.errstate(divide="ignore"):
-            limit = 1.0 - epsilon / length  # t of |segment| - epsilon along camera -> point
-        if box_center.shape[1]:
-            active &= ~fan.occluded(centres, cam_rotation, points, cam_local, active, limit, box_center[ks],
-                                    box_rotation[ks], box_extent, span=span)
-        rays = np.flatnonzero(active)  # flat (s C + c) P + p
-        view_of = rays // P
-        s_, c_, p_ = view_of // C, view_of % C, rays - view_of * P
-        lim = np.take(limit.reshape(-1), rays)
-        if use_element and len(s_):
-            # the shortened segments in the element's frame; only those entering its bounding box can meet it
-            inv = inverse[ks]
-            o_el = (np.matmul(centres[None], np.swapaxes(inv[:, :3, :3], 1, 2)) + inv[:, None, :3, 3]).reshape(-1, 3)
-            o = np.take(o_el, view_of, axis=0)  # (n, 3) camera centres in the element's frame
-            d = (np.take(local, p_, axis=0) - o) * lim[:, None]
-            meets = np.flatnonzero(slab_hits([o[:, 0] - el_c[0], o[:, 1] - el_c[1], o[:, 2] - el_c[2]],
-                                             [d[:, 0], d[:, 1], d[:, 2]], el_half, 1.0))
-            el_rays = np.empty((len(meets), 6), dtype=np.float32)
-            el_rays[:, :3] = o[meets] - element.offset
-            el_rays[:, 3:] = d[meets]
-            keep = np.ones(len(s_), dtype=bool)
-            keep[meets[element.occluded_rays(el_rays)]] = False
-            s_, c_, p_, lim = s_[keep], c_[keep], p_[keep], lim[keep]
-        o = np.take(centres, c_, axis=0)
-        st_rays = np.empty((len(s_), 6), dtype=np.float32)
-        st_rays[:, :3] = o - static.offset
-        st_rays[:, 3:] = (np.take(points.reshape(-1, 3), s_ * P + p_, axis=0) - o) * lim[:, None]
-        keep = ~static.occluded_rays(st_rays)
-        cs, ss, ps = np.nonzero(clear.transpose(1, 0, 2))
-        return (np.concatenate([c_[keep], cs]), np.concatenate([ks[s_[keep]], ks[ss]]),
-                np.concatenate([p_[keep], ps]))
-
     for k0 in range(0, K, step):
-        ks = np.arange(k0, min(K, k0 + step))
-        c_, k_, p_ = block(ks)
-        visible[c_, k_, p_] = True
+        ks = slice(k0, min(K, k0 + step))
+        T = object2world[ks]
+        points = fancast.arr(np.matmul(local[None], np.swapaxes(T[:, :3, :3], 1, 2)) + T[:, None, :3, 3])  # (S, P, 3)
+        code = fancast.classify(points, centres, cam_rotation, tan_h, tan_v, float(near), float(far), eps,
+                                box_center[ks], box_rotation[ks], half)
+        seen = code == fancast.CLEAR
+        flat = np.flatnonzero(code == fancast.TO_CAST)
+        S = len(points)
+        if len(flat) and use_element:  # segments that meet the element's own mesh are hidden
+            starts = fancast.row_starts(flat, C, S, P)
+            inside = np.flatnonzero(fancast.enters_box(flat, starts, S, P, local, inverse[ks], centres, eps,
+                                                       *element_box))
+            near_flat = flat[inside]
+            meets = element.occluded_rays(fancast.element_rays(near_flat, fancast.row_starts(near_flat, C, S, P), S,
+                                                               P, local, inverse[ks], centres, eps, element.offset))
+            flat = np.delete(flat, inside[meets])
+        if len(flat):  # and those that meet the static meshes
+            flat = flat[~static.occluded_rays(fancast.world_rays(flat, fancast.row_starts(flat, C, S, P), S, P,
+                                                                 points, centres, eps, static.offset))]
+            seen.reshape(-1)[flat] = True
+        visible[:, ks] = seen
         if on_state is not None:
-            for i in ks:
-                on_state(int(i))
+            for i in range(ks.start, ks.stop):
+                on_state(i)
     return visible
 
 
 def robot_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.ndarray,
-                 object_points_local: np.ndarray, epsilon: float, boxes: BoxSet,
-                 batch_rays: int = 1 << 16) -> np.ndarray:
+                 object_points_local: np.ndarray, epsilon: float, boxes: BoxSet) -> np.ndarray:
     """Which of a camera's visible points a supervising robot standing elsewhere hides (Eq. 6 with that robot's
     boxes in M(theta_i) too).
 
@@ -325,31 +299,26 @@ def robot_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.nd
     returns : (K, P) bool, True where a box meets the segment from the camera centre more than epsilon before the
     point (only where ``visible``).
     """
+    from . import fancast
+
     visible = np.asarray(visible, dtype=bool)
     K, P = visible.shape
-    out = np.zeros((K, P), dtype=bool)
     center, rotation, extent = (np.asarray(b, dtype=np.float64) for b in boxes)
     if len(center) == 0 or not visible.any():
-        return out
+        return np.zeros((K, P), dtype=bool)
     T = np.asarray(cam2world, dtype=np.float64).reshape(4, 4)
-    o, R = T[:3, 3], T[:3, :3]
+    o = T[:3, 3]
     local = np.asarray(object_points_local, dtype=np.float64).reshape(-1, 3)
-    fan = FanBoxes()
-    step = max(1, batch_rays // max(P, 1))
-    for k0 in range(0, K, step):
-        ks = np.arange(k0, min(K, k0 + step))
-        S = len(ks)
-        W = object2world[ks]
-        points = np.matmul(local[None], np.swapaxes(W[:, :3, :3], 1, 2)) + W[:, None, :3, 3]  # (S, P, 3)
-        cam_local = ((points - o) @ R)[:, None]  # (S, 1, P, 3)
-        length = np.sqrt(np.einsum("scpi,scpi->scp", cam_local, cam_local))
-        active = visible[ks][:, None] & (length > epsilon)
-        with np.errstate(divide="ignore"):
-            limit = 1.0 - epsilon / length
-        out[ks] = fan.occluded(o[None], R[None], points, cam_local, active, limit,
-                               np.broadcast_to(center, (S,) + center.shape), np.broadcast_to(rotation, (S,) + rotation.shape),
-                               extent)[:, 0]
-    return out
+    W = np.asarray(object2world, dtype=np.float64)
+    points = np.matmul(local[None], np.swapaxes(W[:, :3, :3], 1, 2)) + W[:, None, :3, 3]  # (K, P, 3)
+    length = np.linalg.norm(points - o, axis=2)
+    active = visible & (length > epsilon)
+    with np.errstate(divide="ignore"):
+        limit = 1.0 - epsilon / length
+    a = fancast.arr
+    return fancast.fan_occluded(a(o[None]), a(T[None, :3, :3]), a(points), a(active[:, None], bool), a(limit[:, None]),
+                                a(np.repeat(center[None], K, axis=0)), a(np.repeat(rotation[None], K, axis=0)),
+                                a(extent / 2.0))[:, 0]
 
 
 def combination_visibility_with_robots(visible: np.ndarray, combos: np.ndarray, cam2world: np.ndarray,

@@ -205,28 +205,56 @@ def test_a_box_rotated_30_degrees_hides_exactly_its_true_outline():
     assert np.array_equal(as_mesh[robust], truth[robust])
 
 
-def test_the_fan_cull_drops_no_hit_of_the_dense_slab_test():
-    # random boxes near, around and behind random cameras, some straddling the image plane
+def test_the_compiled_fan_test_is_the_dense_slab_test():
+    # random boxes near, around and behind random cameras, some straddling the image plane, some holding a camera;
+    # targets in front of and behind the cameras
+    from viewsel.pipeline import fancast
+
     rng = np.random.default_rng(3)
-    S, C, P, L = 3, 5, 200, 9
+    S, C, P, L = 3, 5, 300, 70  # more than 64 boxes: two coverage words
     cams = look_at(rng.uniform(-2, 2, (C, 3)), rng.uniform(-0.3, 0.3, 3))
-    points = rng.uniform(-1.0, 1.0, (S, P, 3))
+    points = rng.uniform(-2.5, 2.5, (S, P, 3))
     center = rng.uniform(-2, 2, (S, L, 3))
+    center[0, 0] = cams[0, :3, 3]
     rotation = np.stack([[geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))] for _ in range(S)])
-    extent = rng.uniform(0.05, 0.9, (L, 3))
-    origin, Rc = cams[:, :3, 3], cams[:, :3, :3]
-    local = np.matmul(points[:, None] - origin[None, :, None], Rc[None])
+    extent = rng.uniform(0.02, 0.6, (L, 3))
+    origin, Rc = cams[:, :3, 3].copy(), cams[:, :3, :3].copy()
     active = rng.random((S, C, P)) < 0.8
     limit = rng.uniform(0.3, 1.0, (S, C, P))
-    for tiles in (4, 32):
-        got = meshcast.FanBoxes(tiles).occluded(origin, Rc, points, local, active, limit, center, rotation, extent)
-        for s in range(S):
-            for c in range(C):
-                t = meshcast.obb_entry(np.repeat(origin[c][None], P, 0), points[s] - origin[c], center[s],
-                                       rotation[s], extent)
-                want = active[s, c] & (t <= limit[s, c][:, None]).any(axis=1)
-                assert np.array_equal(got[s, c], want), (tiles, s, c)
-    assert got.any() and not got.all()
+    got = fancast.fan_occluded(origin, Rc, points, active, limit, center, rotation, extent / 2.0)
+    behind = np.zeros((S, C, P), dtype=bool)
+    for s in range(S):
+        for c in range(C):
+            t = meshcast.obb_entry(np.repeat(origin[c][None], P, 0), points[s] - origin[c], center[s],
+                                   rotation[s], extent)
+            want = active[s, c] & (t <= limit[s, c][:, None]).any(axis=1)
+            assert np.array_equal(got[s, c], want), (s, c)
+            behind[s, c] = (points[s] - origin[c]) @ Rc[c][:, 2] < 0
+    assert got.any() and not got.all() and (got & behind).any()
+
+
+def test_classify_is_the_view_test_then_the_dense_slab_test():
+    from viewsel.pipeline import fancast
+
+    rng = np.random.default_rng(4)
+    S, C, P, L = 4, 6, 400, 9
+    cams = look_at(rng.uniform(-3, 3, (C, 3)), np.zeros(3))
+    points = rng.uniform(-1.0, 1.0, (S, P, 3))
+    center = rng.uniform(-1.5, 1.5, (S, L, 3))
+    rotation = np.stack([[geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))] for _ in range(S)])
+    extent = rng.uniform(0.05, 0.7, (L, 3))
+    code = fancast.classify(points, cams[:, :3, 3].copy(), cams[:, :3, :3].copy(), np.tan(FOV_H / 2),
+                            np.tan(FOV_V / 2), NEAR, FAR, EPS, center, rotation, extent / 2.0)
+    for s in range(S):
+        view = geometry.in_view(points[s], cams, FOV_H, FOV_V, NEAR, FAR)  # (C, P)
+        for c in range(C):
+            o = cams[c, :3, 3]
+            d, clear = meshcast.segment_rays(np.repeat(o[None], P, 0), points[s], EPS)
+            boxed = (meshcast.obb_entry(np.repeat(o[None], P, 0), d, center[s], rotation[s], extent) <= 1.0).any(1)
+            want = np.where(~view[c], fancast.OUT_OF_VIEW, np.where(clear, fancast.CLEAR,
+                            np.where(boxed, fancast.BOX_HIDDEN, fancast.TO_CAST)))
+            assert np.array_equal(code[c, s], want), (s, c)
+    assert set(np.unique(code)) == {fancast.OUT_OF_VIEW, fancast.BOX_HIDDEN, fancast.TO_CAST}
 
 
 def test_segment_rays_turn_eq6_into_an_occlusion_query():

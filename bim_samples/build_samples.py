@@ -5,7 +5,7 @@
 Each scene is one Python description in SCENES below. ``expand`` turns it into
 objects (as-built floor, walls, columns, racks, partition frames; materials;
 targets), ``check_design`` proves the layout fits the KUKA KR60-3 on its
-tracked base (ROBOTS.md) and the supervising robots, and the writers put it in
+tracked base (docs/robots.md) and the supervising robots, and the writers put it in
 a Rhino ``.3dm`` (every scene), an ``.ifc`` and a viewsel ``.yaml`` (the case
 study), plus ``configs/case_study.yaml`` and ``configs/scenarios/<name>.yaml``.
 
@@ -75,7 +75,7 @@ FACING_TOLERANCE_DEG = 0.5
 """A target's normal (a material's reversed picking direction) points at A1 within this, degrees."""
 
 A1_OFFSET = -0.2
-"""ROBOTS.md: the arm's A1 axis stands about 0.2 m behind the tracked base's centre."""
+"""docs/robots.md: the arm's A1 axis stands about 0.2 m behind the tracked base's centre."""
 BASE_FOOTPRINT = (1.8, 1.2)
 """Tracked base outline (x, y) incl. the tracks at y = +-0.46 of width 0.28, metres."""
 SUPERVISOR_CLEARANCE = 0.5
@@ -719,7 +719,7 @@ camera:
   sensor: depth          # the D435's depth camera (paper Table 2)
   fov_h_deg: 87.0        # paper Table 2: depth FOV 87 x 58 deg
   fov_v_deg: 58.0        # paper Table 2
-  near: 0.28             # D435 min-Z at 1280 x 720 (ROBOTS.md)
+  near: 0.28             # D435 min-Z at 1280 x 720 (docs/robots.md)
   far: 10.0              # paper Table 2: maximum depth range 10 m
 robots:
   construction:

@@ -85,7 +85,7 @@ class CameraConfig(_Section):
 
 
 class ConstructionRobotConfig(_Section):
-    """The construction robot: a KUKA KR60-3 on a tracked base (ROBOTS.md)."""
+    """The construction robot: a KUKA KR60-3 on a tracked base (docs/robots.md)."""
 
     urdf: str = "kr60_3_tracked"
     """A built-in robot name (`kr60_3_tracked`) or a path to your own URDF, relative to the config file."""
@@ -111,7 +111,7 @@ class SupervisorStart(_Section):
 
 
 class SupervisingRobotConfig(_Section):
-    """The supervising robots: TurtleBot3 Waffle Pi + OpenManipulator-X + RealSense D435 (ROBOTS.md)."""
+    """The supervising robots: TurtleBot3 Waffle Pi + OpenManipulator-X + RealSense D435 (docs/robots.md)."""
 
     urdf: str = "turtlebot3_omx_d435"
     """A built-in robot name (`turtlebot3_omx_d435`) or a path to your own URDF, relative to the config file."""

@@ -1,5 +1,6 @@
 """The structure the code keeps: stages never import each other, one registry drives the CLI, run-all and make,
-every equation of the paper has one home whose docstring names it (the README's table)."""
+every equation of the paper has one home whose docstring names it (the README's table), and the repository
+explains itself: nothing points outside it, every Markdown file its text names is in it."""
 
 import ast
 import importlib
@@ -151,3 +152,78 @@ def test_nothing_points_outside_the_repository(path):
     for f in files:
         text = f.read_text(errors="replace")
         assert not re.search(r"\.\./shared|shared/|DESIGN", text), f"{f.relative_to(REPO)} points outside the repo"
+
+
+DOC_ROOTS = ("README.md", "docs", "configs", "cli", "pipeline", "bim_samples", "tests", "bench", "mk", "Makefile")
+"""The repository's own text: every file under these that is not binary, generated or an environment's."""
+NOT_THE_REPO = {".git", ".venv", "runs", "__pycache__"}
+MD_MENTION = re.compile(r"(?<![\w.-])(/?(?:[\w.-]+/)*[\w-]+\.md)\b")
+"""A Markdown file's name in text: `method.md`, `docs/robots.md`, a relative or absolute path."""
+
+
+def _repo_files(root: Path, roots=None) -> list[Path]:
+    """The files under ``roots`` (all of ``root`` when None), without VCS, environments, runs and build leftovers."""
+    tops = [root / r for r in roots] if roots is not None else [root]
+    files = []
+    for top in tops:
+        for p in [top] if top.is_file() else sorted(top.rglob("*")):
+            parts = p.relative_to(root).parts
+            if p.is_file() and not (NOT_THE_REPO & set(parts)) and not any(x.endswith(".egg-info") for x in parts):
+                files.append(p)
+    return files
+
+
+def _missing_md_mentions(root: Path, roots=DOC_ROOTS, written=()) -> list[str]:
+    """``file: name`` for every Markdown file a text file under ``roots`` names that is not in the repository.
+
+    A bare name must be some file's basename in the repository, or one of ``written`` (the names viewsel writes
+    into a run folder); a name with a folder must resolve inside the repository from its root or from the
+    mentioning file's folder (a Markdown link).
+    """
+    root = root.resolve()
+    every = _repo_files(root)
+    basenames = {p.name for p in every}
+    missing = []
+    for f in _repo_files(root, roots):
+        data = f.read_bytes()
+        if b"\0" in data:
+            continue
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError:
+            continue
+        for name in sorted(set(MD_MENTION.findall(text))):
+            if "/" not in name:
+                ok = name in basenames or name in written
+            else:
+                ok = any(c.is_file() and c.is_relative_to(root) and not (NOT_THE_REPO & set(c.relative_to(root).parts))
+                         for c in ((root / name.lstrip("/")).resolve() if not name.startswith("/") else Path(name),
+                                   (f.parent / name).resolve()))
+            if not ok:
+                missing.append(f"{f.relative_to(root)}: {name}")
+    return missing
+
+
+def test_every_markdown_file_the_repository_names_is_in_it():
+    written = {Path(o).name for s in stages.STAGES + (stages.SUMMARIZE,) for o in s.outputs}
+    missing = _missing_md_mentions(REPO, written=written)
+    assert not missing, "these files name a Markdown file the repository does not have:\n" + "\n".join(missing)
+
+
+def test_the_markdown_mention_checker_resolves_names_as_the_repository_uses_them(tmp_path):
+    # the test above is only as good as this reader of mentions
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "method.md").write_text("see [the formats](formats.md) and [the top](../README.md)\n")
+    (tmp_path / "docs" / "formats.md").write_text("the run writes summary" ".md\n")
+    (tmp_path / "README.md").write_text("docs/method.md, method.md's section, `docs/formats.md#3`\n")
+    (tmp_path / "pipeline").mkdir()
+    (tmp_path / "pipeline" / "a.py").write_text('"""Figures from GONE' '.md and ../elsewhere/notes' '.md."""\n')
+    (tmp_path / "pipeline" / "b.yaml").write_text("near: 0.28  # (docs/gone" ".md), /abs/x" ".md\n")
+    (tmp_path / "pipeline" / "c.bin").write_bytes(b"\0NOTHERE" b".md")
+    (tmp_path / ".venv").mkdir()
+    (tmp_path / ".venv" / ("only_here" ".md")).write_text("")
+    (tmp_path / "pipeline" / "d.py").write_text("# only_here" ".md\n")
+    missing = _missing_md_mentions(tmp_path, roots=("README.md", "docs", "pipeline"), written={"summary" ".md"})
+    assert missing == ["pipeline/a.py: ../elsewhere/notes" ".md", "pipeline/a.py: GONE" ".md",
+                       "pipeline/b.yaml: /abs/x" ".md", "pipeline/b.yaml: docs/gone" ".md",
+                       "pipeline/d.py: only_here" ".md"]

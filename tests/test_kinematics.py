@@ -1,4 +1,4 @@
-"""Forward kinematics against ROBOTS.md's figures and PyBullet's own FK; boxes, sweeps, helpers."""
+"""Forward kinematics against docs/robots.md's figures and PyBullet's own FK; boxes, sweeps, helpers."""
 
 import numpy as np
 import pytest

@@ -12,7 +12,7 @@ from viewsel.pipeline.errors import ViewselError
 from viewsel.pipeline.geometry import frame_from_normal, make_transform, rotation_angle, transform_points
 
 A1 = np.array([-0.2, 0.0])
-"""The KR60's A1 axis for the tracked base at the origin (ROBOTS.md: 0.2 m behind the base centre)."""
+"""The KR60's A1 axis for the tracked base at the origin (docs/robots.md: 0.2 m behind the base centre)."""
 FRAME = (1.2, 0.089, 2.4)
 
 

@@ -8,7 +8,7 @@ camera:
   sensor: depth          # the D435's depth camera (paper Table 2)
   fov_h_deg: 87.0        # paper Table 2: depth FOV 87 x 58 deg
   fov_v_deg: 58.0        # paper Table 2
-  near: 0.28             # D435 min-Z at 1280 x 720 (ROBOTS.md)
+  near: 0.28             # D435 min-Z at 1280 x 720 (docs/robots.md)
   far: 10.0              # paper Table 2: maximum depth range 10 m
 robots:
   construction:

@@ -100,7 +100,7 @@ def render_view(world: World, cam2world: np.ndarray, K: Intrinsics, near: float,
         renderer=p.ER_TINY_RENDERER, shadow=0, flags=flags, physicsClientId=world.client)
     zbuf = np.asarray(zbuf, dtype=np.float32).reshape(K.height, K.width)
     seg = np.asarray(seg, dtype=np.int32).reshape(K.height, K.width)
-    # zbuf is OpenGL's non-linear depth in [0, 1]; ROBOTS.md's conversion gives metres along the optical axis.
+    # zbuf is OpenGL's non-linear depth in [0, 1]; docs/robots.md's conversion gives metres along the optical axis.
     depth = (far * near) / (far - (far - near) * zbuf.astype(np.float64))
     background = seg < 0
     depth[background | (zbuf >= 1.0)] = np.inf

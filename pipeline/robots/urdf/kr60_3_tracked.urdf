@@ -1,14 +1,14 @@
 <?xml version="1.0"?>
 <!--
   KUKA KR60-3 on a tracked base, with a flat wall-frame gripper on tool0.
-  Written for viewsel from the figures in ROBOTS.md (box and cylinder geometry).
+  Written for viewsel from the figures in docs/robots.md (box and cylinder geometry).
   Frames: base_footprint on the floor at the tracked base's footprint centre,
   +x forward; base_link is the arm base (A1 axis), 0.2 m behind the centre on
   a 0.2 m pedestal on top of the 0.6 m body. Joint origins and limits are
   KUKA's; at zero pose the arm points along +x, flange at (2.19, 0, 0.96) in
   base_link. gripper_tcp is the gripper's contact point, its +z the approach
   direction (tool0's +z, 0.15 m out from the flange).
-  ROBOTS.md gives the collision boxes' sizes and, for some, where they sit;
+  docs/robots.md gives the collision boxes' sizes and, for some, where they sit;
   the others are placed here: link_1 about the A1 axis under the shoulder;
   link_3 (the A3 gear housing with the wrist motors behind it) from 0.35 m
   behind the elbow to just short of A4, from 0.2 m below the A3 axis to

@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!--
   Supervising robot: TurtleBot3 Waffle Pi + OpenManipulator-X + Intel RealSense D435.
-  Written for viewsel from the figures in ROBOTS.md (box and cylinder geometry).
+  Written for viewsel from the figures in docs/robots.md (box and cylinder geometry).
   base_footprint is on the floor; base_link 0.010 above it. The arm mounts on
   base_link at (-0.092, 0, 0.091); its end effector is at (0.194, 0, 0.3055)
   in base_footprint at zero pose. The D435 sits on link5 at (0.06, 0, 0.05),

@@ -130,11 +130,14 @@ def mesh_rates(grid, traj, cams) -> None:
     caster = raycast.make_caster("open3d", grid)
     K, P = len(o2w), len(local)
     links = (bc[:, :4], br[:, :4], be[:4])  # the arm's boxes; the frame (box 4) is the element's own mesh
-    for c2w in (cams, _more_cameras(cams, 64)):
+    from viewsel.pipeline import fancast
+
+    fancast.warm()  # compiled (or loaded from the cache) before the clock starts
+    for c2w in (cams[:5], cams, _more_cameras(cams, 12), _more_cameras(cams, 64)):
         rays = sum(int(geometry.in_view(geometry.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
                    for k in range(K))
         runs = {}
-        for name in ("voxel", "mesh", "voxel", "mesh"):  # interleaved, best of two, so load falls on both alike
+        for name in ("voxel", "mesh", "mesh", "voxel", "mesh"):  # interleaved, best of each, so load falls on both
             t0 = time.perf_counter()
             if name == "voxel":
                 vis = visibility_model.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR,
@@ -178,40 +181,47 @@ def stage_times() -> None:
         ops = _case_study_ops(tmp)
         if not ops:
             return
-        cfg = load_config(CONFIG)
-        mesh = cfg.model_copy(update={"visibility": cfg.visibility.model_copy(update={"model": "mesh"})})
-        print(f"{'op':<28}{'model':>7}{'wall s':>8}{'K':>6}{'P':>6}{'cams':>6}{'rays':>10}{'M rays/s':>10}"
-              f"{'AvgVis':>8}")
+        base = load_config(CONFIG)
+        models = {m: base.model_copy(update={"visibility": base.visibility.model_copy(update={"model": m})})
+                  for m in ("voxel", "mesh")}
+        print(f"{'op':<28}{'model':>7}{'stage s':>9}{'cast s':>8}{'K':>6}{'P':>6}{'cams':>6}{'rays':>10}"
+              f"{'M rays/s':>10}{'AvgVis':>8}")
         for op in ops:
-            for label, c in (("voxel", cfg), ("mesh", mesh)):
+            for label, c in models.items():
                 t0 = time.perf_counter()
                 visibility.run(op, c, show_progress=False)
                 dt = time.perf_counter() - t0
                 sel = read_json(op / "selection.json", "selection")
                 v = sel["visibility"]
                 avg = sel["metrics"]["avg_visibility"]
-                rays = _in_view_rays(op, cfg) if avg is not None else 0
-                rate = f"{rays / dt / 1e6:.2f}" if rays else ""
-                print(f"{op.name:<28}{label:>7}{dt:>8.2f}{v['n_states']:>6}{v['n_points']:>6}{v['n_cameras_cast']:>6}"
-                      f"{rays:>10}{rate:>10}{'' if avg is None else f'{avg:.3f}':>8}")
                 if avg is None:
+                    print(f"{op.name:<28}{'both':>7}{dt:>9.2f}")
                     break  # a pick casts nothing under either model
-        print("(wall s: the whole stage, inputs read and files written; rays: camera-point segments in view, each cast)")
+                rays, cast = _cast_time(op, c)
+                print(f"{op.name:<28}{label:>7}{dt:>9.2f}{cast:>8.3f}{v['n_states']:>6}{v['n_points']:>6}"
+                      f"{v['n_cameras_cast']:>6}{rays:>10}{rays / cast / 1e6:>10.2f}{avg:>8.3f}")
+        print("(stage s: the whole stage, inputs read and files written; cast s: op_visibility alone, the scenes "
+              "built and every in-view camera-point segment cast, best of 3; rays: those segments)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _in_view_rays(op: Path, cfg) -> int:
-    """How many camera-point segments the visibility stage cast for an op: the in-view pairs of the front's cameras."""
+def _cast_time(op_dir: Path, cfg) -> tuple[int, float]:
+    """(in-view camera-point segments, best of 3 seconds) of the visibility model casting an op's front cameras."""
     from viewsel.pipeline import geometry
-    from viewsel.pipeline.artifacts import read_npz
+    from viewsel.pipeline.records import Op
 
-    tr = read_npz(op / "trajectory.npz", "trajectory")
-    npz = read_npz(op / "visibility.npz", "visibility")
-    cams = read_npz(op / "candidates.npz", "candidates")["cam2world"][npz["camera_candidates"]]
-    c = cfg.camera
-    return sum(int(geometry.in_view(geometry.transform_points(T, tr["object_points_local"]), cams, c.fov_h, c.fov_v,
-                                    c.near, c.far).sum()) for T in tr["object2world"])
+    op = Op(op_dir)
+    tr, c = op.trajectory, cfg.camera
+    cams = op.candidates.cam2world[op.visibility.camera_candidates]
+    rays = sum(int(geometry.in_view(geometry.transform_points(T, tr.object_points_local), cams, c.fov_h, c.fov_v,
+                                    c.near, c.far).sum()) for T in tr.object2world)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        visibility_model.op_visibility(op, cfg, cams)
+        best = min(best, time.perf_counter() - t0)
+    return rays, best
 
 
 def main() -> None:

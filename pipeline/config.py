@@ -328,7 +328,7 @@ class AllocateConfig(_Section):
 class SimulateConfig(_Section):
     """`simulate` (paper §5): PyBullet replay, rendered frames and a fused point cloud."""
 
-    LATER_KEYS = ("all_solutions",)
+    LATER_KEYS = ("all_solutions", "workers")
 
     every_nth_state: int = Field(10, ge=1)
     """Render every n-th trajectory state."""
@@ -345,6 +345,9 @@ class SimulateConfig(_Section):
     solution's rendered AvgVis with its grid estimate (sim/simulation.json's `solutions`)."""
     enabled: bool = True
     """Whether `run-all` runs this stage (it is the slowest; the viewpoint results do not depend on it)."""
+    workers: int = Field(2, ge=1)
+    """Processes that render side by side (forked, each a share of the states; no more than the cores); the
+    files are the same for any number."""
 
 
 class RunConfig(_Section):

@@ -283,6 +283,56 @@ def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpo
     return robot
 
 
+def _render_some(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, picks: list[int],
+                 cameras: list[np.ndarray], extra: list[np.ndarray], cloud_pick: int, K, cfg: RunConfig,
+                 tick) -> list[dict]:
+    """Render the rendered states ``picks`` (indices into ``states``): per state a dict of its RGB frames, PNG
+    files, visibility columns (P, C) and, at ``cloud_pick``, the back-projected cloud. ``tick()`` after each view."""
+    from .robots import pybullet_render
+
+    cam = cfg.camera
+    held = element is not None
+    points_local = np.asarray(traj.object_points_local, dtype=np.float64)
+    n_cols = len(cameras) + (len(extra) if held else 0)
+    out = []
+    for s in picks:
+        i = states[s]
+        robot.set_q(traj.q[i])
+        if held:
+            world.set_body_pose(element, traj.object2world[i])
+        pts_world = geometry.transform_points(traj.object2world[i], points_local) if held else None
+        got = {"s": s, "frames": [], "files": {}, "cloud": [],
+               "visibility": np.zeros((max(len(points_local), 1), n_cols), dtype=bool)}
+        for n, T in enumerate(cameras):
+            r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=True, link=False)
+            got["frames"].append(r.rgb)
+            stem = f"frames/cam{n + 1}_{int(i):03d}"
+            got["files"][f"{stem}.png"] = _png(r.rgb)
+            got["files"][f"{stem}_depth.png"] = _depth_png(r.depth)
+            if held:
+                got["visibility"][:, n] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
+            if s == cloud_pick:
+                got["cloud"].append(backproject(r.depth, r.rgb, T, K, cam.far))
+            tick()
+        if held:
+            for e, T in enumerate(extra):
+                r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=False, link=False)
+                got["visibility"][:, len(cameras) + e] = render_visibility(pts_world, T, r.depth, r.body, element,
+                                                                           K, cfg)
+                tick()
+        out.append(got)
+    return out
+
+
+def render_workers(cfg: RunConfig, n_states: int) -> int:
+    """How many processes render: ``simulate.workers``, no more than the cores this process may use or the
+    states to render."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cfg.simulate.workers, cores, n_states))
+
+
 def _render_states(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, cameras: list[np.ndarray],
                    extra: list[np.ndarray], cloud_pick: int, K, cfg: RunConfig, label: str, console) -> _Renders:
     """Step the construction robot (and the element) through the rendered states and render every camera there.
@@ -290,46 +340,76 @@ def _render_states(world, robot, element: Optional[int], traj: Trajectory, state
     states : (S,) trajectory indices; cameras : the assigned cameras' (4, 4) cam2world (frames, GIFs, cloud);
     extra : more (4, 4) cameras rendered for the visibility check alone (depth and segmentation, no files);
     cloud_pick : the index into ``states`` whose depth makes the fused cloud; K : Intrinsics (pixels).
+
+    The states are dealt out to ``render_workers`` processes (``simulate.workers``): each forked from this one
+    after the world is built, so it holds the same bodies, renders every W-th state and sends its images back.
+    The renderer is deterministic, so the files are the same for any number of workers. A worker that fails or
+    dies leaves its states to this process.
     """
+    import multiprocessing
+
     from rich.progress import Progress
 
-    from .robots import pybullet_render
-
-    cam = cfg.camera
     held = element is not None
-    points_local = np.asarray(traj.object_points_local, dtype=np.float64)
     n_cols = len(cameras) + (len(extra) if held else 0)
-    out = _Renders(frames={n: [] for n in range(len(cameras))}, files={},
-                   visibility=np.zeros((len(states), max(len(points_local), 1), n_cols), dtype=bool),
-                   cloud_points=[], cloud_colors=[])
+    P = max(len(traj.object_points_local), 1)
+    W = render_workers(cfg, len(states))
+    deal = [list(range(w, len(states), W)) for w in range(W)]
+    args = (world, robot, element, traj, states)
+    tail = (cameras, extra, cloud_pick, K, cfg)
+    results: list[dict] = []
     with Progress(transient=True, console=console) as progress:
         task = progress.add_task(label, total=len(states) * n_cols)
-        for s, i in enumerate(states):
-            robot.set_q(traj.q[i])
-            if held:
-                world.set_body_pose(element, traj.object2world[i])
-            pts_world = geometry.transform_points(traj.object2world[i], points_local) if held else None
-            for n, T in enumerate(cameras):
-                r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=True, link=False)
-                out.frames[n].append(r.rgb)
-                stem = f"frames/cam{n + 1}_{int(i):03d}"
-                out.files[f"{stem}.png"] = _png(r.rgb)
-                out.files[f"{stem}_depth.png"] = _depth_png(r.depth)
-                if held:
-                    out.visibility[s, :, n] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
-                if s == cloud_pick:
-                    p, c = backproject(r.depth, r.rgb, T, K, cam.far)
-                    out.cloud_points.append(p)
-                    out.cloud_colors.append(c)
-                progress.advance(task)
-            if not held:
-                continue
-            for e, T in enumerate(extra):
-                r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=False, link=False)
-                out.visibility[s, :, len(cameras) + e] = render_visibility(pts_world, T, r.depth, r.body, element,
-                                                                           K, cfg)
-                progress.advance(task)
+        ctx = multiprocessing.get_context("fork") if W > 1 else None
+        children = []
+        for w in range(1, W):
+            ticks = ctx.Queue()
+            recv, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_render_child, args=(send, ticks, args, deal[w], tail), daemon=True)
+            proc.start()
+            send.close()
+            children.append((w, proc, recv, ticks))
+
+        def tick():
+            progress.advance(task)
+            for _, _, _, q in children:
+                while not q.empty():
+                    progress.advance(task, q.get_nowait())
+
+        results += _render_some(*args, deal[0], *tail, tick)
+        for w, proc, recv, ticks in children:
+            try:
+                kind, payload = recv.recv()
+            except EOFError:
+                kind, payload = "died", None
+            proc.join()
+            if kind != "ok":  # the states of a worker that failed are rendered here
+                results += _render_some(*args, deal[w], *tail, tick)
+            else:
+                results += payload
+    results.sort(key=lambda r: r["s"])
+    out = _Renders(frames={n: [] for n in range(len(cameras))}, files={},
+                   visibility=np.zeros((len(states), P, n_cols), dtype=bool), cloud_points=[], cloud_colors=[])
+    for r in results:
+        for n, rgb in enumerate(r["frames"]):
+            out.frames[n].append(rgb)
+        out.files.update(r["files"])
+        out.visibility[r["s"]] = r["visibility"]
+        for p, c in r["cloud"]:
+            out.cloud_points.append(p)
+            out.cloud_colors.append(c)
     return out
+
+
+def _render_child(send, ticks, args, picks, tail) -> None:
+    """A render worker: render ``picks`` in the world inherited from the parent, send ("ok", results) or
+    ("error", message), counting views on ``ticks``."""
+    try:
+        send.send(("ok", _render_some(*args, picks, *tail, lambda: ticks.put(1))))
+    except Exception as e:  # the parent renders these states itself
+        send.send(("error", f"{type(e).__name__}: {e}"))
+    finally:
+        send.close()
 
 
 def _fuse_cloud(points: list[np.ndarray], colors: list[np.ndarray], voxel: float) -> tuple[np.ndarray, np.ndarray]:

@@ -255,7 +255,8 @@ def all_solutions_run(small_run, tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("all_solutions") / "run"
     shutil.copytree(small_run.run_dir, run_dir)
     cfg = load_config(small_run.run_dir / "run_config.yaml")
-    cfg = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"all_solutions": True})})
+    # one render process, so every render call is counted here
+    cfg = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"all_solutions": True, "workers": 1})})
     calls: dict[str, list] = {}
     real = pybullet_render.render_view
     mp = pytest.MonkeyPatch()
@@ -274,6 +275,34 @@ def all_solutions_run(small_run, tmp_path_factory):
     finally:
         mp.undo()
     return run_dir, cfg, calls
+
+
+def _sim_files(sim_dir) -> dict:
+    return {str(p.relative_to(sim_dir)): p.read_bytes() for p in sorted(sim_dir.rglob("*")) if p.is_file()}
+
+
+def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path, monkeypatch):
+    from viewsel.pipeline.artifacts import op_dirs
+    from viewsel.pipeline.config import load_config
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run_dir)
+    cfg = load_config(small_run.run_dir / "run_config.yaml")
+    place = [op for op in op_dirs(run_dir) if "place" in op.name][0]
+    got = {}
+    for workers in (1, 2):
+        c = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"workers": workers, "max_frames": 3})})
+        simulate.run(place, c)
+        got[workers] = _sim_files(place / "sim")
+    assert simulate.render_workers(c, 3) == min(2, len(__import__("os").sched_getaffinity(0)))
+    assert len([f for f in got[1] if f.startswith("frames/")]) >= 6
+    assert got[1] == got[2]
+    # a worker that dies without a word leaves its states to the parent: the same files again
+    import os
+
+    monkeypatch.setattr(simulate, "_render_child", lambda *a: os._exit(3))
+    simulate.run(place, c)
+    assert _sim_files(place / "sim") == got[1]
 
 
 def test_default_simulation_json_has_no_solutions_key(small_run):

@@ -22,18 +22,17 @@ from .errors import ViewselError
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, validate_default=True)
 
-    LATER_KEYS: ClassVar[tuple[str, ...]] = ()
-    """Keys added after the formats were fixed: a dump (run_config.yaml, every manifest's config, the Makefile
-    chain's stamps) holds them only when they leave their default, so a run made before they existed, or with
-    their defaults, keeps its config hashes: its stages stay fresh and its files keep their bytes
-    (tests/test_golden.py)."""
+    LATER_KEYS: ClassVar[dict[str, Any]] = {}
+    """Keys added after the formats were fixed, each with the value a run made before it existed had: a dump
+    (run_config.yaml, every manifest's config, the Makefile chain's stamps) holds such a key only when it leaves
+    that value, so a run made before the key existed keeps its config hashes where its meaning is unchanged (its
+    stages stay fresh, its files keep their bytes) and turns stale where a new default changes it."""
 
     @model_serializer(mode="wrap")
-    def _omit_later_keys_at_their_default(self, handler):
+    def _omit_later_keys_at_their_old_value(self, handler):
         data = handler(self)
-        for key in self.LATER_KEYS:
-            if isinstance(data, dict) and getattr(self, key) == type(self).model_fields[key].get_default(
-                    call_default_factory=True):
+        for key, old in self.LATER_KEYS.items():
+            if isinstance(data, dict) and getattr(self, key) == old:
                 data.pop(key, None)
         return data
 
@@ -240,7 +239,7 @@ DEFAULT_OBJECTIVES = ("coverage", "distance")
 class OptimizeConfig(_Section):
     """`optimize` (paper §4.4.1): maximise coverage C(V), minimise distance d; optionally more objectives."""
 
-    LATER_KEYS = ("objectives",)
+    LATER_KEYS = {"objectives": list(DEFAULT_OBJECTIVES)}
 
     method: Literal["auto", "nsga2", "exact"] = "auto"
     """`nsga2` (the paper's), `exact` (every combination, the true front) or `auto` (exact under max_exact_combinations)."""
@@ -284,7 +283,7 @@ class OptimizeConfig(_Section):
 class VisibilityConfig(_Section):
     """`visibility` (paper §4.1.4, §4.4.2): ray-cast visibility of the held element; the final selection."""
 
-    LATER_KEYS = ("model", "occluding_robots")
+    LATER_KEYS = {"model": "voxel", "occluding_robots": False}
 
     epsilon: float = Field(0.10, gt=0)
     """Eq. 6: a point is visible when the first occupied voxel on its ray (`model: voxel`), or the first surface (`model: mesh`), is within this of it, metres (not given in the paper)."""
@@ -292,16 +291,18 @@ class VisibilityConfig(_Section):
     """`open3d` (fast): RaycastingScene on the occupied voxels' exposed faces; `voxel`: numpy Amanatides-Woo traversal (exact, slower, no Open3D); `reference`: the same one ray at a time in Python (tests only). Used by `model: voxel` only."""
     element_model: Literal["obb", "surface"] = "obb"
     """How the held element occupies M(theta_i): `obb`, the surface of its oriented bounding box (the paper's Eq. 5); `surface`, the voxels its own mesh surfaces pass through at each state (as M(E) holds the materials), which lets rays through the gaps of an open frame. Used by `model: voxel` only."""
-    model: Literal["voxel", "mesh"] = "voxel"
+    model: Literal["voxel", "mesh"] = "mesh"
     """The geometry Eq. 6 casts against. `voxel` (the paper's): the occupancy grid M(theta_i) of Eq. 5, with `element_model` and `raycaster`; `mesh`: the true geometry at each state, exact in distance: the as-built and material meshes standing during the op, the construction robot's link boxes (not the element's box) and the held element's own mesh; a point is visible when the first surface on its ray lies within `epsilon` of it (`element_model` and `raycaster` are then unused)."""
-    occluding_robots: bool = False
-    """With `model: mesh`, the supervising robots standing at a solution's other viewpoints also hide points (their URDF collision boxes at their base and arm), as in the rendered views; a camera's share then depends on the solution it is in. Only the visibility stage's ranking uses it: `optimize.visibility_objective` scores every candidate without the other robots."""
+    occluding_robots: bool = True
+    """With `model: mesh` (the default there; off with `model: voxel`), the supervising robots standing at a solution's other viewpoints also hide points (their URDF collision boxes at their base and arm), as in the rendered views; a camera's share then depends on the solution it is in. Only the visibility stage's ranking uses it: `optimize.visibility_objective` scores every candidate without the other robots."""
 
     @model_validator(mode="after")
     def _robots_need_the_mesh_model(self):
         if self.occluding_robots and self.model != "mesh":
-            raise ValueError("occluding_robots needs model: mesh (the voxel model has no robots at viewpoints); "
-                             "set visibility.model: mesh or occluding_robots: false")
+            if "occluding_robots" in self.model_fields_set:
+                raise ValueError("occluding_robots needs model: mesh (the voxel model has no robots at viewpoints); "
+                                 "set visibility.model: mesh or occluding_robots: false")
+            self.occluding_robots = False  # its default follows the model: the voxel models have no robots
         return self
 
 
@@ -328,7 +329,7 @@ class AllocateConfig(_Section):
 class SimulateConfig(_Section):
     """`simulate` (paper §5): PyBullet replay, rendered frames and a fused point cloud."""
 
-    LATER_KEYS = ("all_solutions", "workers")
+    LATER_KEYS = {"all_solutions": False, "workers": 2}
 
     every_nth_state: int = Field(10, ge=1)
     """Render every n-th trajectory state."""

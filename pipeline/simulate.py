@@ -21,7 +21,8 @@ and segmentation. Writes into ``OP_DIR/sim/``:
 
 With ``simulate.all_solutions`` a place op also renders the cameras of every
 other Pareto solution (pareto.json) at the same states, depth and segmentation
-only (no frames, GIFs or cloud), each distinct camera once per state, and
+only (no frames, GIFs or cloud), each solution with the supervising robots
+moved to its own viewpoints (they hide what they would hide there), and
 simulation.json's ``solutions`` compares each solution's rendered AvgVis with
 its grid estimate: the Spearman correlation of the two rankings and whether
 the solution the grid ranking chose is the one the render ranks first.
@@ -195,41 +196,55 @@ class _Renders:
 
 @dataclass
 class FrontCameras:
-    """The cameras of every Pareto solution, each distinct camera once (``simulate.all_solutions``)."""
+    """The cameras of every Pareto solution as ``simulate.all_solutions`` renders them: the assigned solution's
+    with the frames, every other solution's on their own, its supervising robots standing at its viewpoints."""
 
     candidates: list[list[int]]
     """per Pareto solution j, its candidates (indices into candidates.npz)"""
     columns: list[list[int]]
-    """per solution j, its cameras' columns in ``_Renders.visibility``: the assigned cameras are columns
-    0 .. N-1 (in assignment.json's ``viewpoints`` order), the others N, N+1, ... in order of first use"""
-    extra: list[np.ndarray]
-    """(4, 4) cam2world of the cameras of the front that are not among the assigned ones, column N onwards"""
+    """per solution j, its cameras' columns in ``_Renders.visibility``: the assigned solution's are the assigned
+    cameras' columns 0 .. N-1 (assignment.json's ``viewpoints`` order), every other solution's its own columns
+    N, N+1, ... in solution order"""
+    groups: list[list[dict]]
+    """per solution other than the assigned one, in column order, its cameras (``records.camera_entries``: each
+    with ``cam2world``, ``base`` (x, y, yaw) and ``arm``): rendered together, the supervising robots moved to
+    these viewpoints first"""
+
+    @property
+    def extra(self) -> list[np.ndarray]:
+        """(4, 4) cam2world of every group's cameras, column N onwards."""
+        return [np.asarray(c["cam2world"], dtype=np.float64) for g in self.groups for c in g]
 
 
 def front_cameras(combos: list[list[int]], entries: list[list[dict]], viewpoints: list[dict]) -> FrontCameras:
-    """Map every Pareto solution's cameras to render columns, sharing the assigned cameras and each other's.
+    """Map every Pareto solution's cameras to render columns.
 
     combos : per solution its candidates; entries : per solution ``records.camera_entries`` of them (each with
-    ``candidate`` and ``cam2world`` (4, 4), metres); viewpoints : assignment.json's. A viewpoint is shared
-    with a solution's camera when it names the same candidate at the same pose.
+    ``candidate``, ``cam2world`` (4, 4) metres, ``base``, ``arm``); viewpoints : assignment.json's. The assigned
+    solution is the one whose cameras are exactly the viewpoints (the same candidates at the same poses); its
+    cameras are the assigned ones, rendered once with the frames. Every other solution's cameras get columns of
+    their own, since its robots stand elsewhere and hide other things.
     """
     column: dict[int, int] = {}
     for n, v in enumerate(viewpoints):
         if v.get("candidate") is not None:
             column.setdefault(int(v["candidate"]), n)
     poses = {c: np.asarray(viewpoints[n]["cam2world"], dtype=np.float64) for c, n in column.items()}
-    extra: list[np.ndarray] = []
-    columns = []
-    for combo, cams in zip(combos, entries):
-        cols = []
-        for cam in cams:
-            c, T = int(cam["candidate"]), np.asarray(cam["cam2world"], dtype=np.float64)
-            if c not in column or not np.allclose(poses[c], T, atol=1e-9):
-                column[c], poses[c] = len(viewpoints) + len(extra), T
-                extra.append(T)
-            cols.append(column[c])
-        columns.append(cols)
-    return FrontCameras([list(map(int, c)) for c in combos], columns, extra)
+
+    def assigned(cams: list[dict]) -> bool:
+        return len(cams) == len(viewpoints) and len({int(c["candidate"]) for c in cams}) == len(cams) and all(
+            int(c["candidate"]) in column and np.allclose(poses[int(c["candidate"])], c["cam2world"], atol=1e-9)
+            for c in cams)
+
+    columns, groups, nxt = [], [], len(viewpoints)
+    for cams in entries:
+        if assigned(cams):
+            columns.append([column[int(c["candidate"])] for c in cams])
+            continue
+        columns.append(list(range(nxt, nxt + len(cams))))
+        groups.append(list(cams))
+        nxt += len(cams)
+    return FrontCameras([list(map(int, c)) for c in combos], columns, groups)
 
 
 def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, held: bool, states: np.ndarray,
@@ -265,11 +280,13 @@ def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, hel
 
 def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpoints: list[dict]):
     """The construction robot at its trajectory's base and the supervising robots where the assignment puts them
-    (at their viewpoint, or left where they stand); returns the construction robot's handle."""
+    (at their viewpoint, or left where they stand); returns the construction robot's handle and the handles of
+    the robots with a viewpoint with the viewpoints they stand at (in the assignment's order)."""
     from .robots import load_construction_robot, load_supervising_robot, planar_base2world
 
     robot = world.add_robot(load_construction_robot(cfg), traj.base2world, name="construction_robot")
     sup_model = load_supervising_robot(cfg)
+    placed = []
     for a in asg.assignments:
         if a.get("camera") is not None:
             c = viewpoints[a["camera"]]
@@ -280,20 +297,36 @@ def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpo
             arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
         handle = world.add_robot(sup_model, planar_base2world(x, y, yaw)[0], name=f"supervisor_{a['robot']}")
         handle.set_q(arm)
-    return robot
+        if a.get("camera") is not None:
+            placed.append((handle, viewpoints[a["camera"]]))
+    return robot, [h for h, _ in placed], [v for _, v in placed]
+
+
+def _stand(robots: list, cams: list[dict]) -> None:
+    """Move the robots to the viewpoints of ``cams`` (each with ``base`` (x, y, yaw) and ``arm``), one each, in
+    order; robots beyond them stay where they are."""
+    from .robots import planar_base2world
+
+    for handle, c in zip(robots, cams):
+        x, y, yaw = c["base"]
+        handle.set_base_pose(planar_base2world(x, y, yaw)[0])
+        handle.set_q(np.asarray(c["arm"], dtype=np.float64))
 
 
 def _render_some(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, picks: list[int],
-                 cameras: list[np.ndarray], extra: list[np.ndarray], cloud_pick: int, K, cfg: RunConfig,
+                 cameras: list[np.ndarray], front: Optional[FrontCameras], cloud_pick: int, K, cfg: RunConfig,
                  tick) -> list[dict]:
     """Render the rendered states ``picks`` (indices into ``states``): per state a dict of its RGB frames, PNG
-    files, visibility columns (P, C) and, at ``cloud_pick``, the back-projected cloud. ``tick()`` after each view."""
+    files, visibility columns (P, C) and, at ``cloud_pick``, the back-projected cloud. ``tick()`` after each view.
+    ``robot`` is (the construction robot's handle, the placed supervising robots' handles, their viewpoints)."""
     from .robots import pybullet_render
 
     cam = cfg.camera
     held = element is not None
     points_local = np.asarray(traj.object_points_local, dtype=np.float64)
-    n_cols = len(cameras) + (len(extra) if held else 0)
+    robot, supervisors, viewpoints = robot
+    groups = front.groups if (front is not None and held) else []
+    n_cols = len(cameras) + sum(len(g) for g in groups)
     out = []
     for s in picks:
         i = states[s]
@@ -314,12 +347,17 @@ def _render_some(world, robot, element: Optional[int], traj: Trajectory, states:
             if s == cloud_pick:
                 got["cloud"].append(backproject(r.depth, r.rgb, T, K, cam.far))
             tick()
-        if held:
-            for e, T in enumerate(extra):
+        col = len(cameras)
+        for group in groups:  # another solution: its robots at its viewpoints, depth and segmentation only
+            _stand(supervisors, group)
+            for c in group:
+                T = np.asarray(c["cam2world"], dtype=np.float64)
                 r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=False, link=False)
-                got["visibility"][:, len(cameras) + e] = render_visibility(pts_world, T, r.depth, r.body, element,
-                                                                           K, cfg)
+                got["visibility"][:, col] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
+                col += 1
                 tick()
+        if groups:
+            _stand(supervisors, viewpoints)
         out.append(got)
     return out
 
@@ -334,11 +372,13 @@ def render_workers(cfg: RunConfig, n_states: int) -> int:
 
 
 def _render_states(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, cameras: list[np.ndarray],
-                   extra: list[np.ndarray], cloud_pick: int, K, cfg: RunConfig, label: str, console) -> _Renders:
+                   front: Optional[FrontCameras], cloud_pick: int, K, cfg: RunConfig, label: str, console) -> _Renders:
     """Step the construction robot (and the element) through the rendered states and render every camera there.
 
     states : (S,) trajectory indices; cameras : the assigned cameras' (4, 4) cam2world (frames, GIFs, cloud);
-    extra : more (4, 4) cameras rendered for the visibility check alone (depth and segmentation, no files);
+    robot : (the construction robot's handle, the placed supervising robots' handles, their viewpoints);
+    front : with ``simulate.all_solutions``, the other solutions' cameras, rendered for the visibility check alone
+    (depth and segmentation, no files), each solution with its robots at its viewpoints;
     cloud_pick : the index into ``states`` whose depth makes the fused cloud; K : Intrinsics (pixels).
 
     The states are dealt out to ``render_workers`` processes (``simulate.workers``): each forked from this one
@@ -351,12 +391,12 @@ def _render_states(world, robot, element: Optional[int], traj: Trajectory, state
     from rich.progress import Progress
 
     held = element is not None
-    n_cols = len(cameras) + (len(extra) if held else 0)
+    n_cols = len(cameras) + (sum(len(g) for g in front.groups) if (front is not None and held) else 0)
     P = max(len(traj.object_points_local), 1)
     W = render_workers(cfg, len(states))
     deal = [list(range(w, len(states), W)) for w in range(W)]
     args = (world, robot, element, traj, states)
-    tail = (cameras, extra, cloud_pick, K, cfg)
+    tail = (cameras, front, cloud_pick, K, cfg)
     results: list[dict] = []
     with Progress(transient=True, console=console) as progress:
         task = progress.add_task(label, total=len(states) * n_cols)
@@ -564,9 +604,9 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     extra = front.extra if front else []
     clip_boxes = np.array([near_clip_box(T, K, cfg.camera.near) for T in cameras + extra]).reshape(-1, 2, 3)
     with World() as world:
-        robot = _add_robots(world, cfg, traj, asg, viewpoints)  # the robots first: nearest the cameras
+        robots = _add_robots(world, cfg, traj, asg, viewpoints)  # the robots first: nearest the cameras
         element = _add_site(world, scene, site, op, traj, held, states, clip_boxes)
-        renders = _render_states(world, robot, element, traj, states, cameras, extra, cloud_pick, K, cfg,
+        renders = _render_states(world, robots, element, traj, states, cameras, front, cloud_pick, K, cfg,
                                  f"simulate {op_dir.name}", console)
     cloud_xyz, cloud_col = _fuse_cloud(renders.cloud_points, renders.cloud_colors, cfg.simulate.cloud_voxel)
     result = _result(op_dir, op, cfg, K, solution, states, cameras, states[cloud_pick], len(cloud_xyz),

@@ -212,14 +212,23 @@ def test_spearman_against_hand_made_rankings():
     assert simulate.spearman([0.4, 0.4], [0.1, 0.7]) is None  # the grid cannot tell them apart
 
 
-def test_front_cameras_share_the_assigned_cameras_and_each_other():
+def test_front_cameras_reuse_only_the_assigned_solution():
     def cam(c):
-        return {"candidate": c, "cam2world": geometry.make_transform(None, [float(c), 0.0, 1.0]).tolist()}
+        return {"candidate": c, "cam2world": geometry.make_transform(None, [float(c), 0.0, 1.0]).tolist(),
+                "base": [float(c), 0.0, 0.0], "arm": [0.0] * 4}
 
-    combos = [[5, 7], [5, 9], [9, 11], [7]]
+    combos = [[5, 9], [7, 5], [9, 11], [7]]
     front = simulate.front_cameras(combos, [[cam(c) for c in combo] for combo in combos], [cam(5), cam(7)])
-    assert front.columns == [[0, 1], [0, 2], [2, 3], [1]]
-    assert [T[0, 3] for T in front.extra] == [9.0, 11.0]
+    # [7, 5] is the assigned pair (in another order): the assigned columns; every other solution its own,
+    # camera 5 and 9 again where they stand beside other robots
+    assert front.columns == [[2, 3], [1, 0], [4, 5], [6]]
+    assert [[c["candidate"] for c in g] for g in front.groups] == [[5, 9], [9, 11], [7]]
+    assert [T[0, 3] for T in front.extra] == [5.0, 9.0, 9.0, 11.0, 7.0]
+    # a camera at another pose than the assigned one of the same candidate is not the assigned solution
+    moved = cam(5)
+    moved["cam2world"] = geometry.make_transform(None, [5.0, 1.0, 1.0]).tolist()
+    front = simulate.front_cameras([[5, 7]], [[moved, cam(7)]], [cam(5), cam(7)])
+    assert front.columns == [[2, 3]]
 
 
 def test_compare_solutions_by_hand():
@@ -228,7 +237,7 @@ def test_compare_solutions_by_hand():
     vis[:, [0, 1], 0] = True
     vis[:, 2, 1] = True
     vis[1, :, 2] = True
-    front = simulate.FrontCameras([[4], [4, 6], [8]], [[0], [0, 1], [2]], [np.eye(4), np.eye(4)])
+    front = simulate.FrontCameras([[4], [4, 6], [8]], [[0], [0, 1], [2]], [])
     grid = np.array([[0.9, 0.5, 0.5], [0.2, 0.6, 0.6], [0.3, 0.4, 0.0]])  # (J, K) over K = 3 states
     out = simulate.compare_solutions(front, vis, grid, np.array([0, 2]), ranking=[0, 2, 1], chosen=0)
     assert [r["rendered_avg"] for r in out["rows"]] == [0.5, 0.75, 0.5]
@@ -263,7 +272,10 @@ def all_solutions_run(small_run, tmp_path_factory):
     current = [""]
 
     def counting(world, cam2world, K, near, far, rgb=True, link=True):
-        calls[current[0]].append((tuple(np.round(np.asarray(cam2world), 9).reshape(-1)), rgb))
+        # the camera, whether it renders colour, and where the supervising robots stand (x, y, sorted)
+        bases = sorted(tuple(np.round(world.body_pose(world.body(n))[:2, 3], 6))
+                       for n in world.names if n.startswith("supervisor_"))
+        calls[current[0]].append((tuple(np.round(np.asarray(cam2world), 9).reshape(-1)), rgb, bases))
         return real(world, cam2world, K, near, far, rgb=rgb, link=link)
 
     mp.setattr(pybullet_render, "render_view", counting)
@@ -312,7 +324,7 @@ def test_default_simulation_json_has_no_solutions_key(small_run):
         assert "solutions" not in read_json(op / "sim" / "simulation.json", "simulation")
 
 
-def test_all_solutions_renders_each_distinct_camera_once_per_state(all_solutions_run):
+def test_all_solutions_renders_each_solution_with_its_robots_at_its_viewpoints(all_solutions_run):
     from viewsel.pipeline.artifacts import read_json
     from viewsel.pipeline.records import Op, camera_entries
 
@@ -326,14 +338,30 @@ def test_all_solutions_renders_each_distinct_camera_once_per_state(all_solutions
         if name == pick:  # a pick holds no element: only its own cameras, and no comparison
             assert "solutions" not in sim and len(calls[name]) == S * len(assigned)
             continue
-        front = {tuple(np.round(np.asarray(c["cam2world"]), 9).reshape(-1))
-                 for combo in op.pareto.combos for c in camera_entries(op.candidates, op.poses, combo)}
-        distinct = set(assigned) | front
-        count = Counter(pose for pose, _ in calls[name])
-        assert set(count) == distinct and set(count.values()) == {S}, "each distinct camera once per state"
-        assert sim["solutions"]["n_cameras"] == len(distinct)
-        # colour only for the assigned cameras; frames and GIFs only of them
-        assert {pose for pose, rgb in calls[name] if rgb} == set(assigned)
+        combos = op.pareto.combos
+        entries = [camera_entries(op.candidates, op.poses, combo) for combo in combos]
+        others = [e for e in entries if sorted(c["candidate"] for c in e) !=
+                  sorted(v["candidate"] for v in op.assignment.viewpoints)]
+        assert len(others) == len(combos) - 1 >= 1
+        # every render of another solution's camera saw the robots standing at that solution's viewpoints
+        expected = Counter(assigned)
+        for e in others:
+            for c in e:
+                expected[tuple(np.round(np.asarray(c["cam2world"]), 9).reshape(-1))] += 1
+        count = Counter(pose for pose, _, _ in calls[name])
+        assert count == Counter({k: v * S for k, v in expected.items()})
+        stands_of = {}
+        for e in others:
+            bases = sorted(tuple(np.round(c["base"][:2], 6)) for c in e)
+            for c in e:
+                stands_of.setdefault(tuple(np.round(np.asarray(c["cam2world"]), 9).reshape(-1)), []).append(bases)
+        assigned_bases = sorted(tuple(np.round(v["base"][:2], 6)) for v in op.assignment.viewpoints)
+        for pose, rgb, bases in calls[name]:
+            if rgb:  # the assigned cameras, with the frames: the robots at the assigned viewpoints
+                assert pose in assigned and bases == assigned_bases
+            else:
+                assert bases in stands_of[pose]
+        assert sim["solutions"]["n_cameras"] == sum(expected.values())
         frames = sorted(p.name for p in (op.dir / "sim" / "frames").iterdir())
         assert len(frames) == 2 * S * len(assigned) and len(list((op.dir / "sim").glob("*.gif"))) == len(assigned)
 

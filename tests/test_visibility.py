@@ -128,8 +128,11 @@ def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: 
     vps = np.array(sel["metrics"]["visibility_per_state"])
     assert len(vps) == len(o2w)
     assert sel["metrics"]["avg_visibility"] == pytest.approx(vps.mean(), abs=1e-12)
-    # Eq. 5-7 on a subsample, with a full per-state grid and the reference traversal
     npz = read_npz(op_dir / "visibility.npz", "visibility")
+    if cfg.visibility.model == "mesh":
+        _check_mesh_visibility(op_dir, cfg, sel, npz, cams, c2w, vps, n_states, n_points, seed)
+        return
+    # Eq. 5-7 on a subsample, with a full per-state grid and the reference traversal
     rows = [int(np.flatnonzero(npz["camera_candidates"] == c["candidate"])[0]) for c in cams]
     stage_vis = npz["visible"][rows].any(axis=0)  # (K, P)
     rng = np.random.default_rng(seed)
@@ -152,6 +155,52 @@ def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: 
         total += len(pts)
         assert vps[i] == pytest.approx(stage_vis[i].mean(), abs=1e-12)
     assert agree >= 0.99 * total, f"only {agree} of {total} points agree with the reference"
+
+
+def _check_mesh_visibility(op_dir: Path, cfg, sel: dict, npz: dict, cams: list, c2w: np.ndarray, vps: np.ndarray,
+                           n_states: int, n_points: int, seed: int) -> None:
+    """Eq. 6-7 on the true geometry (``visibility.model: mesh``), one segment at a time: every standing triangle
+    and the held element's triangles by Moller-Trumbore, the robot's link boxes and, with ``occluding_robots``,
+    the other selected robots' collision boxes by the slab test. The stage's per-camera masks must match on a
+    subsample of states and points, and its per-state Vis of the chosen solution on every point of those states."""
+    from references import slab_reference, visible_by_hand
+
+    op = Op(op_dir)
+    tr, cam, eps = op.trajectory, cfg.camera, cfg.visibility.epsilon
+    sV, sF, _ = visibility_model.op_static_mesh(op)
+    eV, eF, _ = visibility_model.op_element_mesh(op)
+    centre, rotation, extent = tr.boxes(without_element=True)
+    rows = [int(np.flatnonzero(npz["camera_candidates"] == c["candidate"])[0]) for c in cams]
+    robots = [[]] * len(cams)
+    if sel["visibility"].get("occluding_robots"):
+        robots, _ = visibility_model.op_robot_boxes(op, cfg, [c["candidate"] for c in cams])
+    rng = np.random.default_rng(seed)
+    states = rng.choice(tr.K, size=min(n_states, tr.K), replace=False)
+    checked = 0
+    for i in states:
+        pts = tr.object_points(i)
+        element = (geometry.transform_points(tr.object2world[i], eV), eF)
+        boxes = list(zip(centre[i], rotation[i], extent))
+        union = np.zeros(len(pts), dtype=bool)
+        for n, T in enumerate(c2w):
+            o = T[:3, 3]
+            view = geometry.in_view(pts, T, cam.fov_h, cam.fov_v, cam.near, cam.far)
+            stage = npz["visible"][rows[n], i]
+            assert not stage[~view].any()
+            for k in rng.choice(np.flatnonzero(view), size=min(n_points, int(view.sum())), replace=False):
+                assert stage[k] == visible_by_hand(o, pts[k], eps, meshes=[(sV, sF), element], boxes=boxes), (i, n, k)
+                checked += 1
+            seen = stage.copy()
+            for m, other in enumerate(robots):  # the other robots standing at their viewpoints
+                if m == n or not len(other[0]):
+                    continue
+                for k in np.flatnonzero(seen):
+                    d = pts[k] - o
+                    t = min(slab_reference(o, d, c, R, e) for c, R, e in zip(*other))
+                    seen[k] = t * np.linalg.norm(d) >= np.linalg.norm(d) - eps
+            union |= seen
+        assert vps[i] == pytest.approx(union.mean(), abs=1e-12), i
+    assert checked > 0
 
 
 # --------------------------------------------------------------------------- the stage
@@ -228,15 +277,15 @@ def test_same_seed_gives_byte_identical_selection(place_op, tmp_path):
 
 
 def test_casters_agree_on_the_selection(place_op):
-    visibility.run(place_op, _cfg(place_op, raycaster="open3d"), show_progress=False)
+    visibility.run(place_op, _cfg(place_op, model="voxel", raycaster="open3d"), show_progress=False)
     fast = read_npz(place_op / "visibility.npz", "visibility")["visible"]
-    visibility.run(place_op, _cfg(place_op, raycaster="voxel"), show_progress=False)
+    visibility.run(place_op, _cfg(place_op, model="voxel", raycaster="voxel"), show_progress=False)
     exact = read_npz(place_op / "visibility.npz", "visibility")["visible"]
     assert np.mean(fast == exact) > 0.999
 
 
 def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(place_op):
-    cfg = _cfg(place_op)
+    cfg = _cfg(place_op, occluding_robots=False)  # the objective scores the cameras alone
     visibility.run(place_op, cfg, show_progress=False)
     npz = read_npz(place_op / "visibility.npz", "visibility")
     cams = npz["camera_candidates"]
@@ -254,8 +303,8 @@ def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box
     from viewsel.pipeline.bim.scene import load_scene
     from viewsel.pipeline.sampling import sample_surface
 
-    cfg = _cfg(place_op, element_model="surface")
-    visibility.run(place_op, _cfg(place_op), show_progress=False)
+    cfg = _cfg(place_op, model="voxel", element_model="surface")
+    visibility.run(place_op, _cfg(place_op, model="voxel"), show_progress=False)
     obb = read_npz(place_op / "visibility.npz", "visibility")["visible"]
     visibility.run(place_op, cfg, show_progress=False)
     npz = read_npz(place_op / "visibility.npz", "visibility")
@@ -287,7 +336,7 @@ def test_surface_element_model_without_a_material_is_a_clear_error(place_op):
     op.pop("material")
     write_json(place_op / "op.json", "op", op)
     with pytest.raises(ViewselError, match="element_model"):
-        visibility.run(place_op, _cfg(place_op, element_model="surface"), show_progress=False)
+        visibility.run(place_op, _cfg(place_op, model="voxel", element_model="surface"), show_progress=False)
 
 
 @pytest.mark.parametrize("kind", ["place", "pick"])

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from references import box_mesh, merge, moller_trumbore, slab_reference, visible_by_hand
 from synthetic import look_at, make_synthetic_op, make_synthetic_poses
 from test_visibility import write_candidates_and_front
 from viewsel.pipeline import geometry, meshcast, visibility, visibility_model
@@ -21,69 +22,7 @@ NO_BOXES = (np.zeros((1, 0, 3)), np.zeros((1, 0, 3, 3)), np.zeros((0, 3)))
 """One state of a robot with no boxes: box_center, box_rotation, box_extent."""
 
 
-# --------------------------------------------------------------------------- hand-made geometry and references
-
-
-def box_mesh(center, extent, rotation=None) -> tuple[np.ndarray, np.ndarray]:
-    """The 8 vertices (world) and 12 outward triangles of a box."""
-    R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
-    v = geometry.CORNER_SIGNS * (np.asarray(extent, dtype=float) / 2.0)
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    f = np.array([[a, b, c] for a, b, c, d in quads] + [[a, c, d] for a, b, c, d in quads])
-    return v @ R.T + np.asarray(center, dtype=float), f
-
-
-def merge(*meshes) -> tuple[np.ndarray, np.ndarray]:
-    """One mesh of several (vertices, triangles)."""
-    V, F, n = [], [], 0
-    for v, f in meshes:
-        V.append(v)
-        F.append(f + n)
-        n += len(v)
-    return np.concatenate(V), np.concatenate(F)
-
-
-def moller_trumbore(o: np.ndarray, d: np.ndarray, V: np.ndarray, F: np.ndarray) -> float:
-    """Plain numpy Moller-Trumbore, one ray against every triangle: the smallest t >= 0 of o + t d on a triangle
-    (inf where none)."""
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    e1, e2 = b - a, c - a
-    p = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    ok = np.abs(det) > 1e-15
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = o - a
-    u = np.einsum("ij,ij->i", s, p) * inv
-    q = np.cross(s, e1)
-    v = (q @ d) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0)
-    return float(t[hit].min()) if hit.any() else np.inf
-
-
-def slab_reference(o: np.ndarray, d: np.ndarray, center, rotation, extent) -> float:
-    """One ray against one solid box, coordinate by coordinate in plain Python: its entry t >= 0 (inf if none)."""
-    x = (o - center) @ rotation
-    dd = d @ rotation
-    lo, hi = -np.inf, np.inf
-    for a in range(3):
-        h = extent[a] / 2.0
-        if dd[a] == 0.0:
-            if abs(x[a]) > h:
-                return np.inf
-            continue
-        t1, t2 = (-h - x[a]) / dd[a], (h - x[a]) / dd[a]
-        lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
-    lo = max(lo, 0.0)
-    return lo if lo <= hi else np.inf
-
-
-def visible_by_hand(origin, point, eps, meshes=(), boxes=()) -> bool:
-    """Eq. 6 on exact distances for one segment: the first hit over the meshes and boxes at >= |segment| - eps."""
-    d = np.asarray(point, float) - np.asarray(origin, float)
-    t = min([moller_trumbore(np.asarray(origin, float), d, V, F) for V, F in meshes] +
-            [slab_reference(np.asarray(origin, float), d, c, R, e) for c, R, e in boxes] + [np.inf])
-    return bool(t * np.linalg.norm(d) >= np.linalg.norm(d) - eps)
+# --------------------------------------------------------------------------- casting one state
 
 
 def cast(points, cam, static=None, boxes=NO_BOXES, element=None, pose=None, eps=EPS) -> np.ndarray:
@@ -336,7 +275,7 @@ def test_points_visible_exact_is_the_same_test_for_one_state(place_op):
 
 
 def test_the_stage_with_the_mesh_model_records_it_and_the_objective_agrees(place_op):
-    cfg = _cfg(place_op)
+    cfg = _cfg(place_op, occluding_robots=False)  # the cameras alone, as the visibility objective scores them
     visibility.run(place_op, cfg, show_progress=False)
     sel = read_json(place_op / "selection.json", "selection")
     assert sel["visibility"]["model"] == "mesh" and "occluding_robots" not in sel["visibility"]
@@ -351,9 +290,9 @@ def test_the_stage_with_the_mesh_model_records_it_and_the_objective_agrees(place
     single = combos[:, 1] < 0
     combos[single, 1] = combos[single, 0]
     assert avg_visibility_objective(masks)(combos) == pytest.approx(-npz["solution_avg_visibility"], abs=1e-12)
-    # the voxel default writes neither key
-    visibility.run(place_op, config_from_dict({"bim": "scene.yaml", "seed": 7}, base_dir=place_op.parent.parent),
-                   show_progress=False)
+    # the voxel model writes neither key
+    visibility.run(place_op, config_from_dict({"bim": "scene.yaml", "seed": 7, "visibility": {"model": "voxel"}},
+                                              base_dir=place_op.parent.parent), show_progress=False)
     assert "model" not in read_json(place_op / "selection.json", "selection")["visibility"]
     assert "model" not in read_json(place_op / "visibility.manifest.json", "manifest")["config"]["visibility"]
 
@@ -376,7 +315,7 @@ def test_robots_at_the_other_viewpoints_hide_what_is_behind_them():
 
 
 def test_occluding_robots_through_the_stage(place_op):
-    visibility.run(place_op, _cfg(place_op), show_progress=False)
+    visibility.run(place_op, _cfg(place_op, occluding_robots=False), show_progress=False)
     alone = read_npz(place_op / "visibility.npz", "visibility")
     visibility.run(place_op, _cfg(place_op, occluding_robots=True), show_progress=False)
     npz = read_npz(place_op / "visibility.npz", "visibility")
@@ -391,7 +330,11 @@ def test_occluding_robots_through_the_stage(place_op):
 
 def test_config_errors_name_the_key_and_the_fix(place_op):
     with pytest.raises(ViewselError, match=r"visibility.*occluding_robots needs model: mesh"):
-        config_from_dict({"bim": "x.yaml", "visibility": {"occluding_robots": True}}, base_dir=place_op)
+        config_from_dict({"bim": "x.yaml", "visibility": {"model": "voxel", "occluding_robots": True}},
+                         base_dir=place_op)
+    # left at its default, occluding_robots follows the model: off with the voxel model
+    assert not config_from_dict({"bim": "x.yaml", "visibility": {"model": "voxel"}},
+                                base_dir=place_op).visibility.occluding_robots
     with pytest.raises(ViewselError, match=r"visibility.model"):
         config_from_dict({"bim": "x.yaml", "visibility": {"model": "triangles"}}, base_dir=place_op)
     # a place whose op.json names no material cannot find the element's mesh
@@ -404,10 +347,16 @@ def test_config_errors_name_the_key_and_the_fix(place_op):
         visibility.run(place_op, _cfg(place_op), show_progress=False)
 
 
-def test_the_default_config_dumps_without_the_new_keys():
-    cfg = config_from_dict({"bim": "x.yaml"}, base_dir=Path("."))
+def test_the_voxel_config_dumps_without_the_new_keys_and_the_default_with_them():
+    # a config of the voxel model dumps as one made before the keys existed (its runs stay fresh) ...
+    cfg = config_from_dict({"bim": "x.yaml", "visibility": {"model": "voxel"}}, base_dir=Path("."))
     assert "model" not in cfg.section("visibility")["visibility"]
     assert "occluding_robots" not in cfg.model_dump(mode="json")["visibility"]
-    mesh = config_from_dict({"bim": "x.yaml", "visibility": {"model": "mesh"}}, base_dir=Path("."))
+    assert config_from_dict(cfg.model_dump(mode="json"), base_dir=Path(".")).visibility.model == "mesh", \
+        "a dump without the key is read with today's default"
+    # ... and the default (mesh, robots hiding points) writes both, so a run made under the old default is stale
+    mesh = config_from_dict({"bim": "x.yaml"}, base_dir=Path("."))
     assert mesh.model_dump(mode="json")["visibility"]["model"] == "mesh"
-    assert config_from_dict(mesh.model_dump(mode="json"), base_dir=Path(".")).visibility.model == "mesh"
+    assert mesh.model_dump(mode="json")["visibility"]["occluding_robots"] is True
+    again = config_from_dict(mesh.model_dump(mode="json"), base_dir=Path("."))
+    assert again.visibility.model == "mesh" and again.visibility.occluding_robots

@@ -225,6 +225,11 @@ class World:
     def body(self, name: str) -> int:
         return self._by_name[name]
 
+    @property
+    def names(self) -> list[str]:
+        """The named bodies, in the order they were added."""
+        return list(self._by_name)
+
     def add_robot(self, model: RobotModel, base2world: np.ndarray, name: str = "robot",
                   inflate: Optional[float] = None, carried: Optional["Carried"] = None) -> RobotHandle:
         """Load a robot with a fixed base at ``base2world``.

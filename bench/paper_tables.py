@@ -1,0 +1,86 @@
+"""Set runs beside the paper's Tables 3-6: `python bench/paper_tables.py RUN_DIR [RUN_DIR ...]`.
+
+Each RUN_DIR is a finished run of the case study or of one of the ten scenarios (its summary.json); the run's
+name (`name` in its config) picks the paper's row(s). Prints a markdown table in Table 3's columns, ours above
+the paper's for each scenario, and the mean differences (ours - paper) of the pick distances, the place
+distances to the envelope, the place distances to the element, all of those together and AvgVis, with their
+mean absolute values.
+The distances of each op's two cameras are compared sorted, as the paper's own v1 / v2 order is arbitrary.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+PAPER = {
+    # scenario/target: (pick C, pick d1, pick d2, place C, place dG1, dG2, dobj1, dobj2, AvgVis)
+    "case_study/T1": (1.00, 1.74, 2.32, 0.998, 2.36, 3.56, 3.19, 3.52, 0.76),
+    "case_study/T2": (1.00, 1.75, 2.69, 0.999, 2.29, 3.51, 3.28, 3.18, 0.70),
+    "case_study/T3": (1.00, 1.97, 2.47, 1.00, 2.89, 3.29, 3.09, 3.39, 0.80),
+    "Sp-1": (1.00, 1.99, 2.37, 1.00, 3.34, 3.61, 2.68, 2.72, 0.86),
+    "Sp-2": (1.00, 1.69, 2.45, 1.00, 3.20, 3.53, 2.75, 3.26, 0.73),
+    "Sp-3": (1.00, 1.92, 2.46, 0.998, 3.29, 4.12, 2.66, 3.47, 0.91),
+    "Se-1": (1.00, 2.07, 2.51, 0.986, 2.23, 3.28, 2.46, 2.99, 0.80),
+    "Se-2": (1.00, 1.75, 2.57, 0.995, 2.82, 3.11, 3.73, 4.23, 0.76),
+    "P-1": (1.00, 1.69, 2.45, 1.00, 3.20, 3.53, 2.75, 3.26, 0.73),
+    "P-2": (1.00, 2.02, 2.51, 1.00, 3.15, 3.35, 3.39, 3.38, 0.72),
+    "P-3": (1.00, 1.79, 2.41, 1.00, 2.59, 3.32, 2.59, 3.46, 0.74),
+    "L-1": (1.00, 2.28, 2.09, 1.00, 2.79, 3.32, 2.11, 2.70, 0.86),
+    "L-2": (1.00, 2.08, 2.17, 0.996, 2.78, 3.57, 2.31, 2.72, 0.81),
+}
+"""The paper's Table 3 (case study, per target) and Tables 4-6 (the scenarios), metres."""
+
+
+def rows_of(run_dir: Path) -> list[tuple[str, tuple]]:
+    """(paper key, our 9 values) per target of a run, from its summary.json."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    name = summary["run"] if isinstance(summary["run"], str) else summary["run"].get("name", run_dir.name)
+    by_target: dict[str, dict] = {}
+    for op in summary["ops"]:
+        by_target.setdefault(op["target"], {})[op["kind"]] = op
+    out = []
+    for target, ops in sorted(by_target.items(), key=lambda kv: min(o["order"] for o in kv[1].values())):
+        key = f"case_study/{target}" if f"case_study/{target}" in PAPER and name.startswith("case") else name
+        pick, place = ops.get("pick"), ops.get("place")
+        if key not in PAPER or pick is None or place is None:
+            continue
+        out.append((key, (pick["coverage"], *sorted(pick["d_envelope"]), place["coverage"],
+                          *sorted(place["d_envelope"]), *sorted(place["d_object"]), place["avg_visibility"])))
+    return out
+
+
+def main(argv: list[str]) -> int:
+    runs = [Path(a) for a in argv]
+    if not runs:
+        print(__doc__.strip().splitlines()[0])
+        return 2
+    head = ("| Run | Pick C(V) | d(G(s),v1) | d(G(s),v2) | Place C(V) | d(G(s),v1) | d(G(s),v2) | d(obj,v1) | "
+            "d(obj,v2) | AvgVis(V) |")
+    print(head)
+    print("|" + "---|" * 10)
+    diffs: dict[str, list[float]] = {"pick d": [], "place d(G(s))": [], "place d(obj)": [], "AvgVis": []}
+    for run in runs:
+        for key, ours in rows_of(run):
+            paper = PAPER[key]
+            paper_sorted = (paper[0], *sorted(paper[1:3]), paper[3], *sorted(paper[4:6]), *sorted(paper[6:8]), paper[8])
+            fmt = lambda v: " | ".join(f"{x:.3f}" if i in (0, 3) else f"{x:.2f}" for i, x in enumerate(v))
+            print(f"| {key} ({run.name}) | {fmt(ours)} |")
+            print(f"| paper {key} | {fmt(paper_sorted)} |")
+            diffs["pick d"] += [ours[i] - paper_sorted[i] for i in (1, 2)]
+            diffs["place d(G(s))"] += [ours[i] - paper_sorted[i] for i in (4, 5)]
+            diffs["place d(obj)"] += [ours[i] - paper_sorted[i] for i in (6, 7)]
+            diffs["AvgVis"].append(ours[8] - paper_sorted[8])
+    print()
+    print("| ours - paper | mean | mean absolute |")
+    print("|---|---|---|")
+    diffs["every distance"] = diffs["pick d"] + diffs["place d(G(s))"] + diffs["place d(obj)"]
+    for name, d in diffs.items():
+        if d:
+            print(f"| {name} | {sum(d) / len(d):+.2f} | {sum(abs(x) for x in d) / len(d):.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -716,9 +716,9 @@ name: {name}
 bim: {bim}    # relative to this file
 seed: 0
 camera:
-  sensor: depth          # the D435's depth camera (paper Table 2)
-  fov_h_deg: 87.0        # paper Table 2: depth FOV 87 x 58 deg
-  fov_v_deg: 58.0        # paper Table 2
+  sensor: color          # the D435's colour camera's view is the coverage frustum (README: "The camera model")
+  fov_h_deg: 69.4        # paper Table 2: colour FOV 69.4 x 42.5 deg (the depth camera's is 87 x 58)
+  fov_v_deg: 42.5        # paper Table 2
   near: 0.28             # D435 min-Z at 1280 x 720 (docs/robots.md)
   far: 10.0              # paper Table 2: maximum depth range 10 m
 robots:

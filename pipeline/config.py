@@ -43,8 +43,8 @@ class _Section(BaseModel):
 class CameraConfig(_Section):
     """The supervising robots' camera (Intel RealSense D435, Table 2)."""
 
-    sensor: Literal["depth", "color"] = "depth"
-    """Which D435 sensor defines the view: `depth` (87 x 58 deg, the default) or `color` (69.4 x 42.5 deg)."""
+    sensor: Literal["depth", "color"] = "color"
+    """Which D435 sensor defines the view: `color` (69.4 x 42.5 deg, the default: it matches the paper's tables better, README "The camera model") or `depth` (87 x 58 deg)."""
     fov_h_deg: Optional[float] = Field(None, gt=0, lt=180)
     """Horizontal field of view in degrees; empty to take the chosen sensor's."""
     fov_v_deg: Optional[float] = Field(None, gt=0, lt=180)
@@ -335,8 +335,8 @@ class SimulateConfig(_Section):
     """Render every n-th trajectory state."""
     max_frames: int = Field(20, ge=1)
     """At most this many rendered states per op."""
-    scale: float = Field(0.5, gt=0, le=1)
-    """Render at this fraction of the camera's width, square pixels: the height follows from the FOV (fx = fy)."""
+    scale: float = Field(1.0 / 3.0, gt=0, le=1)
+    """Render at this fraction of the camera's width, square pixels: the height follows from the FOV (fx = fy); the default a third, 640 x 359 for the colour camera's 1920 x 1080 (427 x 249 for the depth camera's 1280 x 720)."""
     cloud_state: Optional[int] = Field(None, ge=0)
     """Trajectory state whose depth images are fused into sim/fused_cloud.ply (the nearest rendered one); empty for the middle."""
     cloud_voxel: float = Field(0.02, gt=0)

@@ -20,8 +20,8 @@ PAPER_VALUES = {
     ("optimize", "population"): 200,
     ("optimize", "generations"): 70,
     ("optimize", "coverage_threshold"): 0.97,
-    ("camera", "fov_h_deg"): 87.0,
-    ("camera", "fov_v_deg"): 58.0,
+    ("camera", "fov_h_deg"): 69.4,  # the colour camera's view (README: "The camera model")
+    ("camera", "fov_v_deg"): 42.5,
     ("camera", "far"): 10.0,
 }
 DESIGN_DEFAULTS = {

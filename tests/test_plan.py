@@ -154,8 +154,8 @@ def test_writes_a_pick_and_a_place_per_target(planned):
         assert op["K"] == K and op["L"] == L and op["files"] == {"trajectory": "trajectory.npz",
                                                                   "env_ogm": "env_ogm.npz"}
         assert op["target"] == d.name.split("_", 2)[2] and op["order"] == int(op["target"][1])
-        assert op["camera"] == pytest.approx({"fov_h": math.radians(87), "fov_v": math.radians(58), "near": 0.28,
-                                              "far": 10.0})
+        assert op["camera"] == pytest.approx({"fov_h": math.radians(69.4), "fov_v": math.radians(42.5),
+                                              "near": 0.28, "far": 10.0})  # the default: the colour camera
         assert list(tr["joint_names"]) == list(model.joint_names) and J == model.n_joints
         assert tr["t"].shape == (K,) and tr["t"][0] == 0 and np.all(np.diff(tr["t"]) >= 0)
         assert tr["box_center"].shape == (K, L, 3) and tr["box_rotation"].shape == (K, L, 3, 3)

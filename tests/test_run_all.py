@@ -389,7 +389,7 @@ def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:
     for name in names:
         sim = run_dir / "ops" / name / "sim"
         data = read_json(sim / "simulation.json", "simulation")
-        assert len(data["states"]) == 3 and data["image"]["width"] == 320  # 1280 x 0.25
+        assert len(data["states"]) == 3 and data["image"]["width"] == 480  # 1920 (colour) x 0.25
         for n, cam in enumerate(data["cameras"]):
             assert (sim / cam["animation"]).stat().st_size > 0
             for state in data["states"]:

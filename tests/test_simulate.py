@@ -77,8 +77,9 @@ def test_rendered_states_always_end_on_the_last_and_respect_the_cap():
     assert len(s) == 40 and s[0] == 0 and s[-1] == 999 and np.all(np.diff(s) > 0)
 
 
-@pytest.mark.parametrize("camera, size", [({}, (640, 374)), ({"sensor": "color"}, (960, 539)),
-                                          ({"fov_h_deg": 90.0, "fov_v_deg": 59.0, "width": 1000}, (500, 283))])
+@pytest.mark.parametrize("camera, size", [({}, (640, 359)), ({"sensor": "depth"}, (427, 249)),
+                                          ({"sensor": "depth", "fov_h_deg": 90.0, "fov_v_deg": 59.0, "width": 1000},
+                                           (333, 188))])
 def test_intrinsics_have_square_pixels_and_span_the_frustum(camera, size):
     cfg = _cfg(**camera)
     K2 = simulate.intrinsics_for(cfg)

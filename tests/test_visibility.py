@@ -79,7 +79,9 @@ def pick_op(tmp_path):
 
 
 def _cfg(op_dir, **vis):
-    return config_from_dict({"bim": "scene.yaml", "seed": 7, "visibility": vis}, base_dir=op_dir.parent.parent)
+    """The config of the synthetic ops: their candidates were chosen in the depth camera's view."""
+    return config_from_dict({"bim": "scene.yaml", "seed": 7, "camera": {"sensor": "depth"}, "visibility": vis},
+                            base_dir=op_dir.parent.parent)
 
 
 # --------------------------------------------------------------------------- independent recomputation

@@ -219,8 +219,9 @@ def place_op(tmp_path):
 
 
 def _cfg(op_dir, **vis):
-    return config_from_dict({"bim": "scene.yaml", "seed": 7, "visibility": {"model": "mesh", **vis}},
-                            base_dir=op_dir.parent.parent)
+    """The mesh model on the synthetic ops (their candidates were chosen in the depth camera's view)."""
+    return config_from_dict({"bim": "scene.yaml", "seed": 7, "camera": {"sensor": "depth"},
+                             "visibility": {"model": "mesh", **vis}}, base_dir=op_dir.parent.parent)
 
 
 def test_the_mesh_model_matches_a_plain_per_ray_reference_on_a_real_op(place_op):

@@ -278,11 +278,12 @@ def _add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, hel
     return element
 
 
-def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpoints: list[dict]):
+def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpoints: list[dict], floor_z: float):
     """The construction robot at its trajectory's base and the supervising robots where the assignment puts them
-    (at their viewpoint, or left where they stand); returns the construction robot's handle and the handles of
-    the robots with a viewpoint with the viewpoints they stand at (in the assignment's order)."""
-    from .robots import load_construction_robot, load_supervising_robot, planar_base2world
+    (at their viewpoint, or left where they stand), on the floor at height ``floor_z`` metres; returns the
+    construction robot's handle, the handles of the robots with a viewpoint, the viewpoints they stand at (in the
+    assignment's order) and ``floor_z``."""
+    from .robots import load_construction_robot, load_supervising_robot
 
     robot = world.add_robot(load_construction_robot(cfg), traj.base2world, name="construction_robot")
     sup_model = load_supervising_robot(cfg)
@@ -295,21 +296,28 @@ def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpo
         else:
             x, y, yaw = a["goal"]
             arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
-        handle = world.add_robot(sup_model, planar_base2world(x, y, yaw)[0], name=f"supervisor_{a['robot']}")
+        handle = world.add_robot(sup_model, _on_floor(x, y, yaw, floor_z), name=f"supervisor_{a['robot']}")
         handle.set_q(arm)
         if a.get("camera") is not None:
             placed.append((handle, viewpoints[a["camera"]]))
-    return robot, [h for h, _ in placed], [v for _, v in placed]
+    return robot, [h for h, _ in placed], [v for _, v in placed], float(floor_z)
 
 
-def _stand(robots: list, cams: list[dict]) -> None:
-    """Move the robots to the viewpoints of ``cams`` (each with ``base`` (x, y, yaw) and ``arm``), one each, in
-    order; robots beyond them stay where they are."""
+def _on_floor(x: float, y: float, yaw: float, floor_z: float) -> np.ndarray:
+    """(4, 4) base2world of a supervising robot at (x, y, yaw) on the floor at height floor_z, metres, radians."""
     from .robots import planar_base2world
 
+    T = planar_base2world(x, y, yaw)[0]
+    T[2, 3] = floor_z
+    return T
+
+
+def _stand(robots: list, cams: list[dict], floor_z: float) -> None:
+    """Move the robots to the viewpoints of ``cams`` (each with ``base`` (x, y, yaw) and ``arm``), one each, in
+    order, on the floor at height floor_z; robots beyond them stay where they are."""
     for handle, c in zip(robots, cams):
         x, y, yaw = c["base"]
-        handle.set_base_pose(planar_base2world(x, y, yaw)[0])
+        handle.set_base_pose(_on_floor(x, y, yaw, floor_z))
         handle.set_q(np.asarray(c["arm"], dtype=np.float64))
 
 
@@ -324,7 +332,7 @@ def _render_some(world, robot, element: Optional[int], traj: Trajectory, states:
     cam = cfg.camera
     held = element is not None
     points_local = np.asarray(traj.object_points_local, dtype=np.float64)
-    robot, supervisors, viewpoints = robot
+    robot, supervisors, viewpoints, floor_z = robot
     groups = front.groups if (front is not None and held) else []
     n_cols = len(cameras) + sum(len(g) for g in groups)
     out = []
@@ -349,7 +357,7 @@ def _render_some(world, robot, element: Optional[int], traj: Trajectory, states:
             tick()
         col = len(cameras)
         for group in groups:  # another solution: its robots at its viewpoints, depth and segmentation only
-            _stand(supervisors, group)
+            _stand(supervisors, group, floor_z)
             for c in group:
                 T = np.asarray(c["cam2world"], dtype=np.float64)
                 r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=False, link=False)
@@ -357,7 +365,7 @@ def _render_some(world, robot, element: Optional[int], traj: Trajectory, states:
                 col += 1
                 tick()
         if groups:
-            _stand(supervisors, viewpoints)
+            _stand(supervisors, viewpoints, floor_z)
         out.append(got)
     return out
 
@@ -376,7 +384,8 @@ def _render_states(world, robot, element: Optional[int], traj: Trajectory, state
     """Step the construction robot (and the element) through the rendered states and render every camera there.
 
     states : (S,) trajectory indices; cameras : the assigned cameras' (4, 4) cam2world (frames, GIFs, cloud);
-    robot : (the construction robot's handle, the placed supervising robots' handles, their viewpoints);
+    robot : (the construction robot's handle, the placed supervising robots' handles, their viewpoints, the
+    floor's height);
     front : with ``simulate.all_solutions``, the other solutions' cameras, rendered for the visibility check alone
     (depth and segmentation, no files), each solution with its robots at its viewpoints;
     cloud_pick : the index into ``states`` whose depth makes the fused cloud; K : Intrinsics (pixels).
@@ -604,7 +613,8 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     extra = front.extra if front else []
     clip_boxes = np.array([near_clip_box(T, K, cfg.camera.near) for T in cameras + extra]).reshape(-1, 2, 3)
     with World() as world:
-        robots = _add_robots(world, cfg, traj, asg, viewpoints)  # the robots first: nearest the cameras
+        # the robots first: nearest the cameras
+        robots = _add_robots(world, cfg, traj, asg, viewpoints, scene.floor_height)
         element = _add_site(world, scene, site, op, traj, held, states, clip_boxes)
         renders = _render_states(world, robots, element, traj, states, cameras, front, cloud_pick, K, cfg,
                                  f"simulate {op_dir.name}", console)

@@ -466,3 +466,16 @@ def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
     assert op_records(tmp_path) == ops
     assert op_records(tmp_path, before="03_pick_T2") == ops[:2]
     assert names(site_during(scene, tmp_path, "03_pick_T2")) == names(site_before(scene, ops, 2))
+
+
+def test_supervising_robots_stand_on_the_floor_at_its_height():
+    from viewsel.pipeline.robots import load_supervising_robot
+    from viewsel.pipeline.robots.pybullet_world import World
+
+    cfg = _cfg()
+    with World() as world:
+        handle = world.add_robot(load_supervising_robot(cfg), simulate._on_floor(1.0, 2.0, 0.5, 0.3), name="sr")
+        assert np.allclose(handle.base2world[:3, 3], [1.0, 2.0, 0.3])
+        arm = np.zeros(handle.model.n_joints)
+        simulate._stand([handle], [{"base": [-1.0, 0.5, 0.0], "arm": arm.tolist()}], floor_z=0.75)
+        assert np.allclose(world.body_pose(world.body("sr"))[:3, 3], [-1.0, 0.5, 0.75])

@@ -166,12 +166,19 @@ def _depth_png(depth: np.ndarray) -> bytes:
     return _png(mm.astype(np.uint16))
 
 
-def _gif(frames: list[np.ndarray], fps: float = 8.0) -> bytes:
-    """A looping GIF of RGB frames (H, W, 3) uint8 at ``fps`` frames per second, each frame quantised to its
-    own 256 colours by PIL's fast octree (the default median cut took most of the stage's encoding time)."""
+def _gif_frame(rgb: np.ndarray):
+    """An RGB frame (H, W, 3) uint8 as a GIF frame: a PIL palette image of its own 256 colours, by PIL's fast
+    octree (the default median cut took most of the stage's encoding time). Made where the frame is rendered, so
+    render workers quantise their own frames and send a third of the bytes."""
     from PIL import Image
 
-    imgs = [Image.fromarray(f).quantize(256, method=Image.Quantize.FASTOCTREE) for f in frames]
+    return Image.fromarray(rgb).quantize(256, method=Image.Quantize.FASTOCTREE)
+
+
+def _gif(frames: list, fps: float = 8.0) -> bytes:
+    """A looping GIF of frames (RGB arrays (H, W, 3) uint8, or ``_gif_frame`` images) at ``fps`` frames per
+    second."""
+    imgs = [f if hasattr(f, "palette") else _gif_frame(f) for f in frames]
     buf = io.BytesIO()
     imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
     return buf.getvalue()
@@ -181,8 +188,8 @@ def _gif(frames: list[np.ndarray], fps: float = 8.0) -> bytes:
 class _Renders:
     """What the cameras saw over the rendered states."""
 
-    frames: dict[int, list[np.ndarray]]
-    """assigned camera n -> its RGB frames (H, W, 3) uint8, in state order"""
+    frames: dict[int, list]
+    """assigned camera n -> its frames as GIF frames (``_gif_frame``), in state order"""
     files: dict[str, bytes]
     """sim/-relative path -> PNG bytes of every RGB and 16-bit depth frame"""
     visibility: np.ndarray
@@ -346,7 +353,7 @@ def _render_some(world, robot, element: Optional[int], traj: Trajectory, states:
                "visibility": np.zeros((max(len(points_local), 1), n_cols), dtype=bool)}
         for n, T in enumerate(cameras):
             r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=True, link=False)
-            got["frames"].append(r.rgb)
+            got["frames"].append(_gif_frame(r.rgb))
             stem = f"frames/cam{n + 1}_{int(i):03d}"
             got["files"][f"{stem}.png"] = _png(r.rgb)
             got["files"][f"{stem}_depth.png"] = _depth_png(r.depth)

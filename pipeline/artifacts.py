@@ -249,9 +249,7 @@ def _read_plain_ply(path: Path, faces: bool) -> Optional[tuple[np.ndarray, np.nd
         return None
     rec = np.frombuffer(data, dtype=vdtype, count=n, offset=offset)
     V = np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
-    if not faces:
-        return V, np.zeros((0, 3), dtype=np.int64)
-    if len(elements) == 1:
+    if not faces or len(elements) == 1:
         return V, np.zeros((0, 3), dtype=np.int64)
     if len(elements) != 2 or elements[1][0] != "face" or len(elements[1][2]) != 1 or \
             elements[1][2][0][:3] not in (["list", "uchar", "int"], ["list", "uchar", "uint"]):

@@ -8,9 +8,9 @@ component included) in one pass over every (camera, state, point), on all cores,
 - ``classify``: the view test (``geometry.in_view``'s frustum), the segments no longer than epsilon (visible
   whatever they meet) and the segments a box meets more than epsilon before the point (hidden), leaving the rest
   for the triangle scenes;
-- ``enters_box``, ``element_rays``, ``world_rays``: those rest as Open3D rays in the held element's own frame
-  (element scene; only the segments that enter its bounding box) and in the world (static scene), each shortened
-  by epsilon so an any-hit query on t in [0, 1] answers Eq. 6;
+- ``enters_box``, ``segment_rays``: those rest as Open3D rays in the held element's own frame (element scene;
+  only the segments that enter its bounding box) and in the world (static scene), each shortened by epsilon so an
+  any-hit query on t in [0, 1] answers Eq. 6;
 - ``fan_occluded``: boxes against given segments (a supervising robot standing still,
   ``visibility.occluding_robots``).
 
@@ -217,27 +217,27 @@ def row_starts(flat: np.ndarray, C: int, S: int, P: int) -> np.ndarray:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _to_element(T, o):
-    """A world point o in the element's frame at a state (T : (4, 4) world -> element)."""
-    return (T[0, 0] * o[0] + T[0, 1] * o[1] + T[0, 2] * o[2] + T[0, 3],
-            T[1, 0] * o[0] + T[1, 1] * o[1] + T[1, 2] * o[2] + T[1, 3],
-            T[2, 0] * o[0] + T[2, 1] * o[1] + T[2, 2] * o[2] + T[2, 3])
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _shortened(d0, d1, d2, epsilon):
-    """The factor that shortens a segment (d0, d1, d2), longer than epsilon, by epsilon."""
-    return 1.0 - epsilon / np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+def _segment(T, o, targets, s, p, epsilon):
+    """The segment from the world point o to target p of state s, in the frame T : (4, 4) world -> that frame
+    moves o into, shortened by epsilon (it is longer than epsilon): (origin x, y, z, direction x, y, z).
+    targets : (S, P, 3) in that frame, or (1, P, 3) the same at every state."""
+    e0 = T[0, 0] * o[0] + T[0, 1] * o[1] + T[0, 2] * o[2] + T[0, 3]
+    e1 = T[1, 0] * o[0] + T[1, 1] * o[1] + T[1, 2] * o[2] + T[1, 3]
+    e2 = T[2, 0] * o[0] + T[2, 1] * o[1] + T[2, 2] * o[2] + T[2, 3]
+    q = s if targets.shape[0] > 1 else 0
+    d0, d1, d2 = targets[q, p, 0] - e0, targets[q, p, 1] - e1, targets[q, p, 2] - e2
+    k = 1.0 - epsilon / np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return e0, e1, e2, d0 * k, d1 * k, d2 * k
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def enters_box(flat, starts, S, P, local, inverse, cam_o, epsilon, lo, hi):
+def enters_box(flat, starts, S, P, frames, targets, cam_o, epsilon, lo, hi):
     """Whether each segment ``flat`` (sorted indices into a (C, S, P) array, rows at ``starts``), shortened by
-    epsilon, enters the box [lo, hi] of the element's frame: (n,) bool. The element's mesh lies in its bounding
-    box, so a segment that stays out of it cannot meet the mesh.
+    epsilon and moved into the frame of ``frames``, enters the box [lo, hi] of that frame: (n,) bool. The
+    element's mesh lies in its bounding box, so a segment that stays out of it cannot meet the mesh.
 
-    local : (P, 3) targets in the element's frame; inverse : (S, 4, 4) world -> element frame at each state;
-    cam_o : (C, 3) world camera centres; lo, hi : (3,) the box's corners, metres.
+    frames : (S, 4, 4) world -> the box's frame at each state; targets : (S, P, 3) or (1, P, 3) the targets in that
+    frame; cam_o : (C, 3) world camera centres; lo, hi : (3,) the box's corners, metres.
     """
     out = np.empty(flat.shape[0], dtype=np.bool_)
     c0, c1, c2 = (lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0
@@ -245,55 +245,33 @@ def enters_box(flat, starts, S, P, local, inverse, cam_o, epsilon, lo, hi):
     for row in prange(starts.shape[0] - 1):
         c = row // S
         s = row - c * S
-        e0, e1, e2 = _to_element(inverse[s], cam_o[c])
         for r in range(starts[row], starts[row + 1]):
-            p = flat[r] - row * P
-            d0, d1, d2 = local[p, 0] - e0, local[p, 1] - e1, local[p, 2] - e2
-            k = _shortened(d0, d1, d2, epsilon)
-            near, far = _slab_axis(e0 - c0, d0 * k, h0, 0.0, np.inf)
-            near, far = _slab_axis(e1 - c1, d1 * k, h1, near, far)
-            near, far = _slab_axis(e2 - c2, d2 * k, h2, near, far)
+            e0, e1, e2, d0, d1, d2 = _segment(frames[s], cam_o[c], targets, s, flat[r] - row * P, epsilon)
+            near, far = _slab_axis(e0 - c0, d0, h0, 0.0, np.inf)
+            near, far = _slab_axis(e1 - c1, d1, h1, near, far)
+            near, far = _slab_axis(e2 - c2, d2, h2, near, far)
             out[r] = near <= far and near <= 1.0
     return out
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def element_rays(flat, starts, S, P, local, inverse, cam_o, epsilon, offset):
+def segment_rays(flat, starts, S, P, frames, targets, cam_o, epsilon, offset):
     """The segments ``flat`` (sorted indices into a (C, S, P) array, rows at ``starts``, each longer than epsilon)
-    in the element's frame as Open3D rays shortened by epsilon: (n, 6) float32 rows [origin - offset, direction],
-    t = 1 epsilon before the target. local : (P, 3) targets in the element's frame; inverse : (S, 4, 4) world ->
-    element frame at each state; cam_o : (C, 3) world camera centres; offset : (3,) the element scene's centre."""
+    as Open3D rays shortened by epsilon in the frame of ``frames``: (n, 6) float32 rows [origin - offset,
+    direction], t = 1 epsilon before the target.
+
+    frames : (S, 4, 4) world -> the scene's frame at each state (the element's inverse pose; identity for the
+    world); targets : (S, P, 3) or (1, P, 3) the targets in that frame; cam_o : (C, 3) world camera centres;
+    offset : (3,) the scene's centre.
+    """
     out = np.empty((flat.shape[0], 6), dtype=np.float32)
     for row in prange(starts.shape[0] - 1):
         c = row // S
         s = row - c * S
-        e0, e1, e2 = _to_element(inverse[s], cam_o[c])
         for r in range(starts[row], starts[row + 1]):
-            p = flat[r] - row * P
-            d0, d1, d2 = local[p, 0] - e0, local[p, 1] - e1, local[p, 2] - e2
-            k = _shortened(d0, d1, d2, epsilon)
+            e0, e1, e2, d0, d1, d2 = _segment(frames[s], cam_o[c], targets, s, flat[r] - row * P, epsilon)
             out[r, 0], out[r, 1], out[r, 2] = e0 - offset[0], e1 - offset[1], e2 - offset[2]
-            out[r, 3], out[r, 4], out[r, 5] = d0 * k, d1 * k, d2 * k
-    return out
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def world_rays(flat, starts, S, P, points, cam_o, epsilon, offset):
-    """The segments ``flat`` (sorted indices into a (C, S, P) array, rows at ``starts``, each longer than epsilon)
-    as world Open3D rays shortened by epsilon: (n, 6) float32 rows [origin - offset, direction], t = 1 epsilon
-    before the target. points : (S, P, 3) world targets; cam_o : (C, 3) world camera centres; offset : (3,) the
-    static scene's centre."""
-    out = np.empty((flat.shape[0], 6), dtype=np.float32)
-    for row in prange(starts.shape[0] - 1):
-        c = row // S
-        s = row - c * S
-        o0, o1, o2 = cam_o[c, 0], cam_o[c, 1], cam_o[c, 2]
-        for r in range(starts[row], starts[row + 1]):
-            p = flat[r] - row * P
-            d0, d1, d2 = points[s, p, 0] - o0, points[s, p, 1] - o1, points[s, p, 2] - o2
-            k = _shortened(d0, d1, d2, epsilon)
-            out[r, 0], out[r, 1], out[r, 2] = o0 - offset[0], o1 - offset[1], o2 - offset[2]
-            out[r, 3], out[r, 4], out[r, 5] = d0 * k, d1 * k, d2 * k
+            out[r, 3], out[r, 4], out[r, 5] = d0, d1, d2
     return out
 
 
@@ -345,7 +323,7 @@ def warm() -> None:
     starts = row_starts(flat, C, S, P)
     local = rng.random((P, 3))
     inverse = np.ascontiguousarray(np.broadcast_to(np.eye(4), (S, 4, 4)))
-    enters_box(flat, starts, S, P, local, inverse, cam_o, 0.05, np.zeros(3), np.ones(3))
-    element_rays(flat, starts, S, P, local, inverse, cam_o, 0.05, np.zeros(3))
-    world_rays(flat, starts, S, P, points, cam_o, 0.05, np.zeros(3))
+    enters_box(flat, starts, S, P, inverse, local[None], cam_o, 0.05, np.zeros(3), np.ones(3))
+    segment_rays(flat, starts, S, P, inverse, local[None], cam_o, 0.05, np.zeros(3))
+    segment_rays(flat, starts, S, P, inverse, points, cam_o, 0.05, np.zeros(3))
     fan_occluded(cam_o[:1], cam_R[:1], points, np.ones((S, 1, P), dtype=bool), np.ones((S, 1, P)), box_c, box_R, half)

@@ -236,7 +236,7 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     (``fancast.classify``) tests the view, the short segments and the robot's boxes (the exact slab test); the
     segments still open go as rays shortened by epsilon in one any-hit query to the element's scene (each ray moved
     into the element's frame at its own state; only those entering the element's bounding box) and those still
-    clear in one query to the static scene (``fancast.element_rays``, ``fancast.world_rays``). No scene is built per
+    clear in one query to the static scene (``fancast.segment_rays`` in either frame). No scene is built per
     state.
     """
     from . import fancast
@@ -260,6 +260,7 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     eps = float(epsilon)
     tan_h, tan_v = float(np.tan(fov_h / 2.0)), float(np.tan(fov_v / 2.0))
     step = max(1, batch_rays // (C * P))
+    identity = fancast.arr(np.broadcast_to(np.eye(4), (min(K, step), 4, 4)))  # world -> world, for the static rays
     for k0 in range(0, K, step):
         ks = slice(k0, min(K, k0 + step))
         T = object2world[ks]
@@ -270,16 +271,18 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
         flat = np.flatnonzero(code == fancast.TO_CAST)
         S = len(points)
         if len(flat) and use_element:  # segments that meet the element's own mesh are hidden
-            starts = fancast.row_starts(flat, C, S, P)
-            inside = np.flatnonzero(fancast.enters_box(flat, starts, S, P, local, inverse[ks], centres, eps,
-                                                       *element_box))
+            to_element = inverse[ks]
+            inside = np.flatnonzero(fancast.enters_box(flat, fancast.row_starts(flat, C, S, P), S, P, to_element,
+                                                       local[None], centres, eps, *element_box))
             near_flat = flat[inside]
-            meets = element.occluded_rays(fancast.element_rays(near_flat, fancast.row_starts(near_flat, C, S, P), S,
-                                                               P, local, inverse[ks], centres, eps, element.offset))
+            meets = element.occluded_rays(fancast.segment_rays(near_flat, fancast.row_starts(near_flat, C, S, P), S,
+                                                               P, to_element, local[None], centres, eps,
+                                                               element.offset))
             flat = np.delete(flat, inside[meets])
         if len(flat):  # and those that meet the static meshes
-            flat = flat[~static.occluded_rays(fancast.world_rays(flat, fancast.row_starts(flat, C, S, P), S, P,
-                                                                 points, centres, eps, static.offset))]
+            flat = flat[~static.occluded_rays(fancast.segment_rays(flat, fancast.row_starts(flat, C, S, P), S, P,
+                                                                   identity[:S], points, centres, eps,
+                                                                   static.offset))]
             seen.reshape(-1)[flat] = True
         visible[:, ks] = seen
         if on_state is not None:

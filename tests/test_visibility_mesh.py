@@ -8,6 +8,7 @@ import pytest
 
 from references import box_mesh, merge, moller_trumbore, slab_reference, visible_by_hand
 from synthetic import look_at, make_synthetic_op, make_synthetic_poses
+from test_visibility import _cfg as visibility_cfg
 from test_visibility import write_candidates_and_front
 from viewsel.pipeline import geometry, meshcast, visibility, visibility_model
 from viewsel.pipeline.artifacts import read_json, read_npz
@@ -66,15 +67,20 @@ def test_the_far_face_of_a_plate_thicker_than_epsilon_is_hidden_and_a_clear_segm
     assert cast([[0.0, 2.0, 0.0], [0.0, -4.0, 0.0]], CAMERA).tolist() == [True, False]
 
 
-@pytest.mark.parametrize("delta, seen", [(1e-6, True), (-1e-6, False)])
-def test_a_ray_grazing_a_box_corner_just_misses_or_just_hits(delta, seen):
-    # the line x + y = 1 (plus a z slope) touches the unit box only at its corner (0.5, 0.5, 0.5); moved
-    # outwards by delta it misses, inwards it cuts a sliver off the corner
+def grazing_segment(delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(eye, point, cam2world) of a segment 6 m long along the line x + y = 1 (plus a z slope), which touches the
+    unit box at the origin only at its corner (0.5, 0.5, 0.5), moved by delta along the corner's outward normal:
+    outwards it misses, inwards it cuts a sliver off the corner. The camera at eye looks at point."""
     corner = np.array([0.5, 0.5, 0.5])
     u = np.array([1.0, -1.0, 0.3]) / np.linalg.norm([1.0, -1.0, 0.3])
     n = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
     eye, point = corner + delta * n - 3.0 * u, corner + delta * n + 3.0 * u
-    cam = look_at(eye[None], point)[0]
+    return eye, point, look_at(eye[None], point)[0]
+
+
+@pytest.mark.parametrize("delta, seen", [(1e-6, True), (-1e-6, False)])
+def test_a_ray_grazing_a_box_corner_just_misses_or_just_hits(delta, seen):
+    eye, point, cam = grazing_segment(delta)
     boxes = (np.zeros((1, 1, 3)), np.eye(3)[None, None], np.ones((1, 3)))
     assert cast([point], cam, boxes=boxes).tolist() == [seen]
     assert visible_by_hand(eye, point, EPS, boxes=[(np.zeros(3), np.eye(3), np.ones(3))]) == seen
@@ -88,11 +94,7 @@ def test_a_ray_grazing_a_box_corner_just_misses_or_just_hits(delta, seen):
 @pytest.mark.parametrize("delta, seen", [(2e-4, True), (-2e-4, False)])
 def test_a_ray_grazing_a_mesh_corner_in_the_static_scene(delta, seen):
     # the same graze against triangles in Open3D (float32: a tenth of a millimetre resolves it)
-    corner = np.array([0.5, 0.5, 0.5])
-    u = np.array([1.0, -1.0, 0.3]) / np.linalg.norm([1.0, -1.0, 0.3])
-    n = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
-    eye, point = corner + delta * n - 3.0 * u, corner + delta * n + 3.0 * u
-    cam = look_at(eye[None], point)[0]
+    _, point, cam = grazing_segment(delta)
     assert cast([point], cam, static=box_mesh(np.zeros(3), np.ones(3))).tolist() == [seen]
 
 
@@ -219,9 +221,8 @@ def place_op(tmp_path):
 
 
 def _cfg(op_dir, **vis):
-    """The mesh model on the synthetic ops (their candidates were chosen in the depth camera's view)."""
-    return config_from_dict({"bim": "scene.yaml", "seed": 7, "camera": {"sensor": "depth"},
-                             "visibility": {"model": "mesh", **vis}}, base_dir=op_dir.parent.parent)
+    """The mesh model on the synthetic ops (test_visibility's config of them)."""
+    return visibility_cfg(op_dir, **{"model": "mesh", **vis})
 
 
 def test_the_mesh_model_matches_a_plain_per_ray_reference_on_a_real_op(place_op):

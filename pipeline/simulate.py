@@ -175,10 +175,8 @@ def _gif_frame(rgb: np.ndarray):
     return Image.fromarray(rgb).quantize(256, method=Image.Quantize.FASTOCTREE)
 
 
-def _gif(frames: list, fps: float = 8.0) -> bytes:
-    """A looping GIF of frames (RGB arrays (H, W, 3) uint8, or ``_gif_frame`` images) at ``fps`` frames per
-    second."""
-    imgs = [f if hasattr(f, "palette") else _gif_frame(f) for f in frames]
+def _gif(imgs: list, fps: float = 8.0) -> bytes:
+    """A looping GIF of ``_gif_frame`` images at ``fps`` frames per second."""
     buf = io.BytesIO()
     imgs[0].save(buf, format="GIF", save_all=True, append_images=imgs[1:], duration=int(1000 / fps), loop=0)
     return buf.getvalue()
@@ -333,14 +331,15 @@ def _render_some(world, robot, element: Optional[int], traj: Trajectory, states:
                  tick) -> list[dict]:
     """Render the rendered states ``picks`` (indices into ``states``): per state a dict of its RGB frames, PNG
     files, visibility columns (P, C) and, at ``cloud_pick``, the back-projected cloud. ``tick()`` after each view.
-    ``robot`` is (the construction robot's handle, the placed supervising robots' handles, their viewpoints)."""
+    ``robot`` is (the construction robot's handle, the placed supervising robots' handles, their viewpoints, the
+    floor's height)."""
     from .robots import pybullet_render
 
     cam = cfg.camera
     held = element is not None
     points_local = np.asarray(traj.object_points_local, dtype=np.float64)
     robot, supervisors, viewpoints, floor_z = robot
-    groups = front.groups if (front is not None and held) else []
+    groups = _groups(front, held)
     n_cols = len(cameras) + sum(len(g) for g in groups)
     out = []
     for s in picks:
@@ -377,6 +376,11 @@ def _render_some(world, robot, element: Optional[int], traj: Trajectory, states:
     return out
 
 
+def _groups(front: Optional[FrontCameras], held: bool) -> list[list[dict]]:
+    """The other solutions' camera groups rendered at each state: none without ``all_solutions`` or in a pick."""
+    return front.groups if (front is not None and held) else []
+
+
 def render_workers(cfg: RunConfig, n_states: int) -> int:
     """How many processes render: ``simulate.workers``, no more than the cores this process may use or the
     states to render."""
@@ -407,7 +411,7 @@ def _render_states(world, robot, element: Optional[int], traj: Trajectory, state
     from rich.progress import Progress
 
     held = element is not None
-    n_cols = len(cameras) + (sum(len(g) for g in front.groups) if (front is not None and held) else 0)
+    n_cols = len(cameras) + sum(len(g) for g in _groups(front, held))
     P = max(len(traj.object_points_local), 1)
     W = render_workers(cfg, len(states))
     deal = [list(range(w, len(states), W)) for w in range(W)]

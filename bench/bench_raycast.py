@@ -124,7 +124,7 @@ def mesh_rates(grid, traj, cams) -> None:
     V = np.concatenate([v for v, _ in parts])
     F = np.concatenate([f + 8 * n for n, (_, f) in enumerate(parts)])
     t0 = time.perf_counter()
-    static = meshcast.TriangleScene(V, F)
+    static = meshcast.TriangleScene(V, F, np.arange(0, len(F) + 1, 12))  # one part per box, as objects are
     element = meshcast.TriangleScene(*_box_mesh(np.zeros(3), (1.2, 0.089, 2.4)))
     print(f"mesh: static scene ({len(F)} triangles) and element scene built in {time.perf_counter() - t0:.3f} s")
     caster = raycast.make_caster("open3d", grid)

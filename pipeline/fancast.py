@@ -6,13 +6,14 @@ numba kernels run the same exact float64 slab test (``meshcast.slab_interval``'s
 component included) in one pass over every (camera, state, point), on all cores, with no pair arrays:
 
 - ``classify``: the view test (``geometry.in_view``'s frustum), the segments no longer than epsilon (visible
-  whatever they meet) and the segments a box meets more than epsilon before the point (hidden), leaving the rest
-  for the triangle scenes;
-- ``enters_box``, ``segment_rays``: those rest as Open3D rays in the held element's own frame (element scene;
-  only the segments that enter its bounding box) and in the world (static scene), each shortened by epsilon so an
-  any-hit query on t in [0, 1] answers Eq. 6;
-- ``fan_occluded``: boxes against given segments (a supervising robot standing still,
-  ``visibility.occluding_robots``).
+  whatever they meet), the segments a box meets more than epsilon before the point (hidden), and of the rest the
+  bounding-box tests that say which triangle scenes could hide them: the held element's (the segment enters its
+  mesh's box in its own frame) and the static one's (it meets the box of a static part); a segment with neither
+  is visible without a cast;
+- ``segment_rays``: the segments left as Open3D rays in the element's own frame or in the world, each shortened
+  by epsilon so an any-hit query on t in [0, 1] answers Eq. 6;
+- ``pairs_occluded``: still box sets against the segments each camera sees (the other supervising robots standing
+  at their viewpoints, ``visibility.occluding_robots``), many (camera, robot) pairs in one pass.
 
 The kernels compile on first use and are cached beside this file (numba's ``cache=True``), so only the first run
 on a machine pays the compile (a few seconds). This module is imported only by the mesh model, never at the CLI's
@@ -29,9 +30,11 @@ from numba import njit, prange
 # too old), OpenMP needs a libgomp the machine may lack
 numba.config.THREADING_LAYER = "workqueue"
 
-OUT_OF_VIEW, CLEAR, BOX_HIDDEN, TO_CAST = 0, 1, 2, 3
-"""``classify``'s codes per (camera, state, point): not in view; in view and no longer than epsilon (visible);
-in view and hidden by a box; in view and left for the triangle scenes."""
+OUT_OF_VIEW, CLEAR, HIDDEN, TO_ELEMENT, TO_STATIC = 0, 1, 2, 4, 8
+"""``classify``'s codes per (camera, state, point): not in view; in view and nothing can hide it (no longer than
+epsilon, or meeting no box and entering neither the element's nor any static part's bounding box: visible);
+in view and hidden (by a box, in ``classify``); and the flags of a segment left for the element's scene and for
+the static scene (either or both, 4 | 8)."""
 
 _VIEW_EPS = 1e-12
 """The frustum test's slack, as ``geometry.in_view`` has it."""
@@ -65,31 +68,75 @@ def _slab(xc, w0, w1, w2, bc, bR, half, l, limit):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _meets_boxes(xc, view, u, v, z, w0, w1, w2, bc, bR, half, limit, last):
+def _tile(view, u, v, z):
+    """The tile (column, row) of a view (``_boxes_from``) that holds the image point (u, v) at depth z, or (-1, -1)
+    where z <= 0 (not in front of the camera: every box is a candidate). Points past the span fall into the edge
+    tiles (clipped as floats: u may be huge)."""
+    if z <= 0.0:
+        return -1, -1
+    cols, rows, zmin, lo_u, lo_v, scale_u, scale_v = view
+    T = cols.shape[1]
+    return int(min(T - 1.0, max(0.0, (u - lo_u) * scale_u))), int(min(T - 1.0, max(0.0, (v - lo_v) * scale_v)))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _meets_boxes(xc, view, tu, tv, z, w0, w1, w2, bc, bR, half, limit, last):
     """The first box found to meet the segment from the camera to w at some t in [0, limit] (t = 1 at w), or -1.
 
-    xc, view : the camera's view of the boxes (``_boxes_from``); u, v, z : w in the camera's image (x / z, y / z)
-    and depth; (w0, w1, w2) : the world target; bc : (L, 3) centres, bR : (L, 3, 3) axes as columns, half : (L, 3)
+    xc, view : the camera's view of the boxes (``_boxes_from``); tu, tv : w's tile in it (``_tile``), z : w's
+    depth; (w0, w1, w2) : the world target; bc : (L, 3) centres, bR : (L, 3, 3) axes as columns, half : (L, 3)
     half sides, metres; last : the box that hid the previous target (tried first), or -1.
     A box is slab-tested only where it covers the tile of the target's image and reaches the segment's depth (every
     box where the target is not in front of the camera, z <= 0).
     """
     if last >= 0 and _slab(xc, w0, w1, w2, bc, bR, half, last, limit):
         return last
-    cols, rows, zmin, lo_u, lo_v, scale_u, scale_v = view
-    T = cols.shape[1]
+    cols, rows, zmin = view[0], view[1], view[2]
     reach = z * limit
     for word in range(cols.shape[0]):
-        if z > 0.0:
-            tu = int(min(T - 1.0, max(0.0, (u - lo_u) * scale_u)))  # clipped as floats: u may be huge
-            tv = int(min(T - 1.0, max(0.0, (v - lo_v) * scale_v)))
-            m = cols[word, tu] & rows[word, tv]
-        else:
-            m = np.uint64(0xFFFFFFFFFFFFFFFF)
+        m = cols[word, tu] & rows[word, tv] if tu >= 0 else np.uint64(0xFFFFFFFFFFFFFFFF)
         l = word * 64
         while m != np.uint64(0) and l < bc.shape[0]:
             if m & np.uint64(1) and l != last and (z <= 0.0 or reach >= zmin[l]) and \
                     _slab(xc, w0, w1, w2, bc, bR, half, l, limit):
+                return l
+            m = m >> np.uint64(1)
+            l += 1
+    return -1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _aabb(x, d0, d1, d2, h):
+    """Whether the segment x + t d, t in [0, 1], meets the box |y| <= h (x : (3,) relative to the box's centre,
+    h : (3,) half sides): the bounds of the segment against the box first (most boxes lie apart from the segment:
+    six comparisons, no division), then the slab test."""
+    x0, x1, x2 = x[0], x[1], x[2]
+    if min(x0, x0 + d0) > h[0] or max(x0, x0 + d0) < -h[0] or min(x1, x1 + d1) > h[1] or \
+            max(x1, x1 + d1) < -h[1] or min(x2, x2 + d2) > h[2] or max(x2, x2 + d2) < -h[2]:
+        return False
+    near, far = _slab_axis(x0, d0, h[0], 0.0, 1.0)
+    near, far = _slab_axis(x1, d1, h[1], near, far)
+    near, far = _slab_axis(x2, d2, h[2], near, far)
+    return near <= far
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _meets_aabbs(xo, view, tu, tv, z, d0, d1, d2, half, last):
+    """The first axis-aligned box found to meet the segment from the camera along (d0, d1, d2) at some t in
+    [0, 1], or -1: ``_meets_boxes`` for boxes without rotation, the segment already scaled to its limit.
+
+    xo : (M, 3) the camera's position relative to each box's centre; view : the boxes' ``_boxes_from`` view;
+    tu, tv : the target's tile in it (``_tile``), z : its depth; half : (M, 3) half sides, metres; last : the box
+    found for the previous target (tried first), or -1.
+    """
+    if last >= 0 and _aabb(xo[last], d0, d1, d2, half[last]):
+        return last
+    cols, rows, zmin = view[0], view[1], view[2]
+    for word in range(cols.shape[0]):
+        m = cols[word, tu] & rows[word, tv] if tu >= 0 else np.uint64(0xFFFFFFFFFFFFFFFF)
+        l = word * 64
+        while m != np.uint64(0) and l < xo.shape[0]:
+            if m & np.uint64(1) and l != last and (z <= 0.0 or z >= zmin[l]) and _aabb(xo[l], d0, d1, d2, half[l]):
                 return l
             m = m >> np.uint64(1)
             l += 1
@@ -162,24 +209,51 @@ def _boxes_from(o, R, bc, bR, half, tan_h, tan_v):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def classify(points, cam_o, cam_R, tan_h, tan_v, near, far, epsilon, box_c, box_R, half):
+def classify(points, cam_o, cam_R, tan_h, tan_v, near, far, epsilon, box_c, box_R, half, to_element, local,
+             element_lo, element_hi, use_element, static_c, static_R, static_half):
     """Eq. 6 up to the triangles, for every (camera, state, point): (C, S, P) int8 codes (module constants).
 
     points : (S, P, 3) world targets at each state; cam_o : (C, 3) camera centres, cam_R : (C, 3, 3) camera axes as
     columns (OpenCV, +z forward); tan_h, tan_v : tangents of the half fields of view; near, far, epsilon : metres;
-    box_c : (S, L, 3), box_R : (S, L, 3, 3), half : (L, 3): the solid boxes at each state.
+    box_c : (S, L, 3), box_R : (S, L, 3, 3), half : (L, 3): the solid boxes at each state;
+    to_element : (S, 4, 4) world -> the held element's frame at each state, local : (P, 3) the targets in that
+    frame, element_lo, element_hi : (3,) the element mesh's bounding box there (tested only if use_element);
+    static_c : (M, 3), static_R : (M, 3, 3), static_half : (M, 3): boxes that hold every static triangle (the
+    static parts' bounding boxes), metres.
+    A segment in view that no box meets is flagged TO_ELEMENT where, shortened by epsilon, it enters the element's
+    box, and TO_STATIC where it meets a static part's box; with neither it is CLEAR.
     """
     S, P = points.shape[0], points.shape[1]
     C = cam_o.shape[0]
+    M = static_c.shape[0]
     out = np.zeros((C, S, P), dtype=np.int8)
+    # the static boxes as each camera sees them, the same at every state
+    Ws = max(1, (M + 63) // 64)
+    xs = np.empty((C, M, 3))
+    cols_s = np.empty((C, Ws, TILES), dtype=np.uint64)
+    rows_s = np.empty((C, Ws, TILES), dtype=np.uint64)
+    zmin_s = np.empty((C, M))
+    for c in prange(C):
+        xc, view = _boxes_from(cam_o[c], cam_R[c], static_c, static_R, static_half, tan_h, tan_v)
+        xs[c], cols_s[c], rows_s[c], zmin_s[c] = xc, view[0], view[1], view[2]
+    lo_u, lo_v, scale_u, scale_v = -tan_h, -tan_v, TILES / (2.0 * tan_h), TILES / (2.0 * tan_v)
+    ec0, ec1, ec2 = (element_lo[0] + element_hi[0]) / 2.0, (element_lo[1] + element_hi[1]) / 2.0, \
+        (element_lo[2] + element_hi[2]) / 2.0
+    eh0, eh1, eh2 = (element_hi[0] - element_lo[0]) / 2.0, (element_hi[1] - element_lo[1]) / 2.0, \
+        (element_hi[2] - element_lo[2]) / 2.0
     for row in prange(C * S):
         c = row // S
         s = row - c * S
         o = cam_o[c]
         xc, view = _boxes_from(o, cam_R[c], box_c[s], box_R[s], half, tan_h, tan_v)
-        last = -1
+        static_view = (cols_s[c], rows_s[c], zmin_s[c], lo_u, lo_v, scale_u, scale_v)
+        last, last_s = -1, -1
         bc, bR = box_c[s], box_R[s]
         o0, o1, o2 = o[0], o[1], o[2]
+        T = to_element[s]
+        e0 = T[0, 0] * o0 + T[0, 1] * o1 + T[0, 2] * o2 + T[0, 3] - ec0  # the camera in the element's box frame
+        e1 = T[1, 0] * o0 + T[1, 1] * o1 + T[1, 2] * o2 + T[1, 3] - ec1
+        e2 = T[2, 0] * o0 + T[2, 1] * o1 + T[2, 2] * o2 + T[2, 3] - ec2
         for p in range(P):
             w0, w1, w2 = points[s, p, 0], points[s, p, 1], points[s, p, 2]
             v0, v1, v2 = w0 - o0, w1 - o1, w2 - o2
@@ -193,13 +267,25 @@ def classify(points, cam_o, cam_R, tan_h, tan_v, near, far, epsilon, box_c, box_
             if length <= epsilon:
                 out[c, s, p] = CLEAR
                 continue
-            hit = _meets_boxes(xc, view, x / z, y / z, z, w0, w1, w2, bc, bR, half, 1.0 - epsilon / length,
-                               last)
+            limit = 1.0 - epsilon / length
+            tu, tv = _tile(view, x / z, y / z, z)  # the robot's and the static views share their tiles
+            hit = _meets_boxes(xc, view, tu, tv, z, w0, w1, w2, bc, bR, half, limit, last)
             if hit >= 0:
                 last = hit
-                out[c, s, p] = BOX_HIDDEN
-            else:
-                out[c, s, p] = TO_CAST
+                out[c, s, p] = HIDDEN
+                continue
+            code = 0
+            if use_element:  # the shortened segment in the element's frame (as long as in the world), t in [0, 1]
+                near_t, far_t = _slab_axis(e0, (local[p, 0] - ec0 - e0) * limit, eh0, 0.0, 1.0)
+                near_t, far_t = _slab_axis(e1, (local[p, 1] - ec1 - e1) * limit, eh1, near_t, far_t)
+                near_t, far_t = _slab_axis(e2, (local[p, 2] - ec2 - e2) * limit, eh2, near_t, far_t)
+                if near_t <= far_t:
+                    code |= TO_ELEMENT
+            hit = _meets_aabbs(xs[c], static_view, tu, tv, z, v0 * limit, v1 * limit, v2 * limit, static_half, last_s)
+            if hit >= 0:
+                last_s = hit
+                code |= TO_STATIC
+            out[c, s, p] = code if code else CLEAR
     return out
 
 
@@ -231,30 +317,6 @@ def _segment(T, o, targets, s, p, epsilon):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def enters_box(flat, starts, S, P, frames, targets, cam_o, epsilon, lo, hi):
-    """Whether each segment ``flat`` (sorted indices into a (C, S, P) array, rows at ``starts``), shortened by
-    epsilon and moved into the frame of ``frames``, enters the box [lo, hi] of that frame: (n,) bool. The
-    element's mesh lies in its bounding box, so a segment that stays out of it cannot meet the mesh.
-
-    frames : (S, 4, 4) world -> the box's frame at each state; targets : (S, P, 3) or (1, P, 3) the targets in that
-    frame; cam_o : (C, 3) world camera centres; lo, hi : (3,) the box's corners, metres.
-    """
-    out = np.empty(flat.shape[0], dtype=np.bool_)
-    c0, c1, c2 = (lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0
-    h0, h1, h2 = (hi[0] - lo[0]) / 2.0, (hi[1] - lo[1]) / 2.0, (hi[2] - lo[2]) / 2.0
-    for row in prange(starts.shape[0] - 1):
-        c = row // S
-        s = row - c * S
-        for r in range(starts[row], starts[row + 1]):
-            e0, e1, e2, d0, d1, d2 = _segment(frames[s], cam_o[c], targets, s, flat[r] - row * P, epsilon)
-            near, far = _slab_axis(e0 - c0, d0, h0, 0.0, np.inf)
-            near, far = _slab_axis(e1 - c1, d1, h1, near, far)
-            near, far = _slab_axis(e2 - c2, d2, h2, near, far)
-            out[r] = near <= far and near <= 1.0
-    return out
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
 def segment_rays(flat, starts, S, P, frames, targets, cam_o, epsilon, offset):
     """The segments ``flat`` (sorted indices into a (C, S, P) array, rows at ``starts``, each longer than epsilon)
     as Open3D rays shortened by epsilon in the frame of ``frames``: (n, 6) float32 rows [origin - offset,
@@ -276,33 +338,46 @@ def segment_rays(flat, starts, S, P, frames, targets, cam_o, epsilon, offset):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def fan_occluded(cam_o, cam_R, points, active, limit, box_c, box_R, half):
-    """Whether some box of its state meets the segment from camera c to point p of state s at some t in
-    [0, limit[s, c, p]] (t = 1 at the point): (S, C, P) bool, False where not ``active``.
+def pairs_occluded(cam_o, cam_R, points, visible, epsilon, pair_cam, pair_boxes, box_start, box_c, box_R, half):
+    """Whether a still box set hides each point a camera sees: (Q, K, P) bool, pair q being camera pair_cam[q]
+    against box set pair_boxes[q] (boxes box_start[b] .. box_start[b + 1] - 1), True where some box of the set
+    meets the segment from the camera to point p of state k more than epsilon before the point.
 
-    cam_o : (C, 3) world camera centres, cam_R : (C, 3, 3) camera axes as columns (any frame with +z forward
-    serves; it only orders the cull); points : (S, P, 3) world targets; active : (S, C, P) bool; limit :
-    (S, C, P) float; box_c : (S, L, 3), box_R : (S, L, 3, 3) axes as columns, half : (L, 3) half sides, metres.
+    cam_o : (C, 3) world camera centres, cam_R : (C, 3, 3) camera axes as columns (they only order the cull);
+    points : (K, P, 3) world targets; visible : (C, K, P) bool, only these points are tested (a segment no longer
+    than epsilon never is); epsilon : metres; box_c : (B, 3), box_R : (B, 3, 3) axes as columns, half : (B, 3)
+    half sides, metres, every set's boxes one after the other.
     """
-    S, C, P = active.shape
-    out = np.zeros((S, C, P), dtype=np.bool_)
-    for row in prange(S * C):
-        s = row // C
-        c = row - s * C
-        xc, view = _boxes_from(cam_o[c], cam_R[c], box_c[s], box_R[s], half, 1.0, 1.0)
+    K, P = points.shape[0], points.shape[1]
+    Q = pair_cam.shape[0]
+    out = np.zeros((Q, K, P), dtype=np.bool_)
+    for row in prange(Q * K):
+        q = row // K
+        k = row - q * K
+        c, b = pair_cam[q], pair_boxes[q]
+        b0, b1 = box_start[b], box_start[b + 1]
+        if b1 == b0:
+            continue
+        bc, bR, hf = box_c[b0:b1], box_R[b0:b1], half[b0:b1]
+        xc, view = _boxes_from(cam_o[c], cam_R[c], bc, bR, hf, 1.0, 1.0)
         last = -1
         for p in range(P):
-            if active[s, c, p]:
-                w0, w1, w2 = points[s, p, 0], points[s, p, 1], points[s, p, 2]
-                q0, q1, q2 = w0 - cam_o[c, 0], w1 - cam_o[c, 1], w2 - cam_o[c, 2]
-                z = q0 * cam_R[c, 0, 2] + q1 * cam_R[c, 1, 2] + q2 * cam_R[c, 2, 2]
-                zs = z if z > 0.0 else 1.0
-                u = (q0 * cam_R[c, 0, 0] + q1 * cam_R[c, 1, 0] + q2 * cam_R[c, 2, 0]) / zs
-                v = (q0 * cam_R[c, 0, 1] + q1 * cam_R[c, 1, 1] + q2 * cam_R[c, 2, 1]) / zs
-                hit = _meets_boxes(xc, view, u, v, z, w0, w1, w2, box_c[s], box_R[s], half, limit[s, c, p], last)
-                if hit >= 0:
-                    last = hit
-                    out[s, c, p] = True
+            if not visible[c, k, p]:
+                continue
+            w0, w1, w2 = points[k, p, 0], points[k, p, 1], points[k, p, 2]
+            q0, q1, q2 = w0 - cam_o[c, 0], w1 - cam_o[c, 1], w2 - cam_o[c, 2]
+            length = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+            if length <= epsilon:
+                continue
+            z = q0 * cam_R[c, 0, 2] + q1 * cam_R[c, 1, 2] + q2 * cam_R[c, 2, 2]
+            zs = z if z > 0.0 else 1.0
+            u = (q0 * cam_R[c, 0, 0] + q1 * cam_R[c, 1, 0] + q2 * cam_R[c, 2, 0]) / zs
+            v = (q0 * cam_R[c, 0, 1] + q1 * cam_R[c, 1, 1] + q2 * cam_R[c, 2, 1]) / zs
+            tu, tv = _tile(view, u, v, z)
+            hit = _meets_boxes(xc, view, tu, tv, z, w0, w1, w2, bc, bR, hf, 1.0 - epsilon / length, last)
+            if hit >= 0:
+                last = hit
+                out[q, k, p] = True
     return out
 
 
@@ -318,12 +393,14 @@ def warm() -> None:
     box_c = rng.random((S, L, 3)) + np.array([0.0, 0.0, 1.0])
     box_R = np.ascontiguousarray(np.broadcast_to(np.eye(3), (S, L, 3, 3)))
     half = np.full((L, 3), 0.1)
-    code = classify(points, cam_o, cam_R, 1.0, 1.0, 0.1, 10.0, 0.05, box_c, box_R, half)
-    flat = np.flatnonzero(code >= 0)
-    starts = row_starts(flat, C, S, P)
     local = rng.random((P, 3))
     inverse = np.ascontiguousarray(np.broadcast_to(np.eye(4), (S, 4, 4)))
-    enters_box(flat, starts, S, P, inverse, local[None], cam_o, 0.05, np.zeros(3), np.ones(3))
+    static_R = np.ascontiguousarray(np.broadcast_to(np.eye(3), (L, 3, 3)))
+    code = classify(points, cam_o, cam_R, 1.0, 1.0, 0.1, 10.0, 0.05, box_c, box_R, half, inverse, local,
+                    np.zeros(3), np.ones(3), True, box_c[0], static_R, half)
+    flat = np.flatnonzero(code >= 0)
+    starts = row_starts(flat, C, S, P)
     segment_rays(flat, starts, S, P, inverse, local[None], cam_o, 0.05, np.zeros(3))
     segment_rays(flat, starts, S, P, inverse, points, cam_o, 0.05, np.zeros(3))
-    fan_occluded(cam_o[:1], cam_R[:1], points, np.ones((S, 1, P), dtype=bool), np.ones((S, 1, P)), box_c, box_R, half)
+    pairs_occluded(cam_o, cam_R, points, np.ones((C, S, P), dtype=bool), 0.05, np.zeros(1, dtype=np.int64),
+                   np.zeros(1, dtype=np.int64), np.array([0, L], dtype=np.int64), box_c[0], box_R[0], half)

@@ -57,18 +57,35 @@ def segment_rays(origins: np.ndarray, targets: np.ndarray, epsilon: float) -> tu
 class TriangleScene:
     """Triangles in one frame in an Open3D RaycastingScene, built once and cast against many times.
 
-    vertices : (n, 3) float, metres, in the scene's frame; triangles : (m, 3) int indices into ``vertices``.
+    vertices : (n, 3) float, metres, in the scene's frame; triangles : (m, 3) int indices into ``vertices``;
+    parts : (q + 1,) int, where each part's triangles start (part j is triangles parts[j] .. parts[j + 1] - 1:
+    the objects the scene was made of), default one part.
     An empty mesh makes a scene that nothing hits. ``bounds`` is (lo (3,), hi (3,)), the axis-aligned bounds of
-    the triangles' vertices in metres; ``offset`` their centre, which Open3D's float32 coordinates are taken from.
+    the triangles' vertices in metres; ``offset`` their centre, which Open3D's float32 coordinates are taken from;
+    ``part_bounds`` (lo (q, 3), hi (q, 3)) each non-empty part's bounds, grown by ``PART_MARGIN``: nothing in
+    the scene is hit outside them.
     """
 
-    def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
+    PART_MARGIN = 1e-4
+    """Metres each part's box is grown by: far above the error of a float32 hit over a site (about 1e-5 m)."""
+
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, parts: Optional[np.ndarray] = None):
         V = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
         F = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
         self.n_triangles = int(len(F))
         used = V[np.unique(F)] if len(F) else np.zeros((0, 3))
         self.bounds = (used.min(axis=0), used.max(axis=0)) if len(used) else (np.zeros(3), np.zeros(3))
         self.offset = (self.bounds[0] + self.bounds[1]) / 2.0
+        starts = np.array([0, len(F)], dtype=np.int64) if parts is None else np.asarray(parts, dtype=np.int64)
+        if len(starts) < 1 or starts[0] != 0 or starts[-1] != len(F) or np.any(np.diff(starts) < 0):
+            raise ValueError(f"parts must run from 0 to the {len(F)} triangles, not decreasing: {starts.tolist()}")
+        lo, hi = [], []
+        for a, b in zip(starts[:-1], starts[1:]):
+            if b > a:
+                corners = V[F[a:b].reshape(-1)]
+                lo.append(corners.min(axis=0) - self.PART_MARGIN)
+                hi.append(corners.max(axis=0) + self.PART_MARGIN)
+        self.part_bounds = (np.array(lo).reshape(-1, 3), np.array(hi).reshape(-1, 3))
         self.scene = None
         if len(F):
             from ._open3d import import_open3d
@@ -78,11 +95,12 @@ class TriangleScene:
             self.scene.add_triangles(self.o3d.core.Tensor(np.ascontiguousarray(V - self.offset, dtype=np.float32)),
                                      self.o3d.core.Tensor(np.ascontiguousarray(F, dtype=np.uint32)))
 
-    def _rays(self, origins: np.ndarray, directions: np.ndarray):
+    def _rays(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(R, 6) float32 rows [origin - offset, direction], as Open3D takes them."""
         rays = np.empty((len(origins), 6), dtype=np.float32)
         rays[:, :3] = np.asarray(origins, dtype=np.float64) - self.offset
         rays[:, 3:] = directions
-        return self.o3d.core.Tensor(rays)
+        return rays
 
     def first_hits(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """The first surface on each ray origin + t * direction, t >= 0.
@@ -93,7 +111,8 @@ class TriangleScene:
         origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         if self.scene is None or len(origins) == 0:
             return np.full(len(origins), np.inf)
-        res = self.scene.cast_rays(self._rays(origins, np.asarray(directions).reshape(-1, 3)))
+        res = self.scene.cast_rays(self.o3d.core.Tensor.from_numpy(self._rays(origins,
+                                                                              np.asarray(directions).reshape(-1, 3))))
         return res["t_hit"].numpy().astype(np.float64)
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
@@ -104,15 +123,15 @@ class TriangleScene:
         origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         if self.scene is None or len(origins) == 0:
             return np.zeros(len(origins), dtype=bool)
-        return self.occluded_rays(self._rays(origins, np.asarray(directions).reshape(-1, 3)).numpy())
+        return self.occluded_rays(self._rays(origins, np.asarray(directions).reshape(-1, 3)))
 
     def occluded_rays(self, rays: np.ndarray) -> np.ndarray:
         """``occluded`` for rays already laid out as Open3D takes them: (R, 6) float32 rows [origin - offset,
         direction], the origin taken relative to ``offset`` (the scene's centre). returns : (R,) bool."""
         if self.scene is None or len(rays) == 0:
             return np.zeros(len(rays), dtype=bool)
-        res = self.scene.test_occlusions(self.o3d.core.Tensor(np.ascontiguousarray(rays, dtype=np.float32)),
-                                         tnear=0.0, tfar=1.0)
+        rays = np.ascontiguousarray(rays, dtype=np.float32)  # shared with Open3D, not copied
+        res = self.scene.test_occlusions(self.o3d.core.Tensor.from_numpy(rays), tnear=0.0, tfar=1.0)
         return res.numpy().astype(bool)
 
 

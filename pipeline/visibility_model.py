@@ -233,11 +233,13 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     segment from the camera centre to p_k more than epsilon before p_k (a segment no longer than epsilon is visible).
 
     States go in blocks of about ``batch_rays`` camera-point pairs. In a block one compiled pass
-    (``fancast.classify``) tests the view, the short segments and the robot's boxes (the exact slab test); the
-    segments still open go as rays shortened by epsilon in one any-hit query to the element's scene (each ray moved
-    into the element's frame at its own state; only those entering the element's bounding box) and those still
-    clear in one query to the static scene (``fancast.segment_rays`` in either frame). No scene is built per
-    state.
+    (``fancast.classify``) tests the view, the short segments and the robot's boxes (the exact slab test), and
+    which triangle scenes could hide each segment still open: the element's, where the segment enters the
+    element's bounding box in its own frame, and the static one, where it meets a static part's bounding box
+    (``TriangleScene.part_bounds``). A segment that could meet neither is visible. The others go as rays
+    shortened by epsilon in one any-hit query to the element's scene (each ray moved into the element's frame at
+    its own state), and those still clear in one query to the static scene (``fancast.segment_rays`` in either
+    frame). No scene is built per state.
     """
     from . import fancast
 
@@ -255,8 +257,11 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     cam_rotation = fancast.arr(cam2world[:, :3, :3])
     inverse = fancast.arr(invert_transform(object2world))
     use_element = element is not None and element.n_triangles > 0
-    if use_element:  # the element's bounding box, a hair larger than its float32 triangles
-        element_box = (element.bounds[0] - 1e-5, element.bounds[1] + 1e-5)
+    # the element's bounding box, a hair larger than its float32 triangles
+    element_box = (element.bounds[0] - 1e-5, element.bounds[1] + 1e-5) if use_element else (np.zeros(3),) * 2
+    lo, hi = static.part_bounds
+    parts = (fancast.arr((lo + hi) / 2.0), fancast.arr(np.broadcast_to(np.eye(3), (len(lo), 3, 3))),
+             fancast.arr((hi - lo) / 2.0))
     eps = float(epsilon)
     tan_h, tan_v = float(np.tan(fov_h / 2.0)), float(np.tan(fov_v / 2.0))
     step = max(1, batch_rays // (C * P))
@@ -266,62 +271,74 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
         T = object2world[ks]
         points = fancast.arr(np.matmul(local[None], np.swapaxes(T[:, :3, :3], 1, 2)) + T[:, None, :3, 3])  # (S, P, 3)
         code = fancast.classify(points, centres, cam_rotation, tan_h, tan_v, float(near), float(far), eps,
-                                box_center[ks], box_rotation[ks], half)
-        seen = code == fancast.CLEAR
-        flat = np.flatnonzero(code == fancast.TO_CAST)
+                                box_center[ks], box_rotation[ks], half, inverse[ks], local, *element_box,
+                                use_element, *parts)
+        flat_code = code.reshape(-1)
         S = len(points)
-        if len(flat) and use_element:  # segments that meet the element's own mesh are hidden
-            to_element = inverse[ks]
-            inside = np.flatnonzero(fancast.enters_box(flat, fancast.row_starts(flat, C, S, P), S, P, to_element,
-                                                       local[None], centres, eps, *element_box))
-            near_flat = flat[inside]
-            meets = element.occluded_rays(fancast.segment_rays(near_flat, fancast.row_starts(near_flat, C, S, P), S,
-                                                               P, to_element, local[None], centres, eps,
+        cast = np.flatnonzero(flat_code >= fancast.TO_ELEMENT)
+        flat = cast[(flat_code[cast] & fancast.TO_ELEMENT) != 0]
+        if len(flat):  # segments that meet the element's own mesh are hidden
+            meets = element.occluded_rays(fancast.segment_rays(flat, fancast.row_starts(flat, C, S, P), S, P,
+                                                               inverse[ks], local[None], centres, eps,
                                                                element.offset))
-            flat = np.delete(flat, inside[meets])
+            flat_code[flat[meets]] = fancast.HIDDEN
+        flat = cast[(flat_code[cast] & fancast.TO_STATIC) != 0]  # those the element hid have no flag left
         if len(flat):  # and those that meet the static meshes
-            flat = flat[~static.occluded_rays(fancast.segment_rays(flat, fancast.row_starts(flat, C, S, P), S, P,
-                                                                   identity[:S], points, centres, eps,
-                                                                   static.offset))]
-            seen.reshape(-1)[flat] = True
-        visible[:, ks] = seen
+            meets = static.occluded_rays(fancast.segment_rays(flat, fancast.row_starts(flat, C, S, P), S, P,
+                                                              identity[:S], points, centres, eps, static.offset))
+            flat_code[flat[meets]] = fancast.HIDDEN
+        visible[:, ks] = (code == fancast.CLEAR) | (code >= fancast.TO_ELEMENT)
         if on_state is not None:
             for i in range(ks.start, ks.stop):
                 on_state(i)
     return visible
 
 
-def robot_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.ndarray,
-                 object_points_local: np.ndarray, epsilon: float, boxes: BoxSet) -> np.ndarray:
-    """Which of a camera's visible points a supervising robot standing elsewhere hides (Eq. 6 with that robot's
-    boxes in M(theta_i) too).
+def robots_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.ndarray,
+                  object_points_local: np.ndarray, epsilon: float, robot_boxes: list[BoxSet],
+                  pairs: list[tuple[int, int]], batch: int = 1 << 25) -> np.ndarray:
+    """Which of each camera's visible points another supervising robot, standing still, hides (Eq. 6 with that
+    robot's boxes in M(theta_i) too), for many (camera, robot) pairs in one compiled pass.
 
-    visible : (K, P) bool, the camera's Vis(p_k, v_n) without that robot; cam2world : (4, 4); object2world :
-    (K, 4, 4); object_points_local : (P, 3) metres; epsilon : metres; boxes : the robot's solid collision boxes
-    (center (B, 3), rotation (B, 3, 3), extent (B, 3)), standing still.
-    returns : (K, P) bool, True where a box meets the segment from the camera centre more than epsilon before the
-    point (only where ``visible``).
+    visible : (C, K, P) bool, each camera's Vis(p_k, v_n) without the other robots; cam2world : (C, 4, 4);
+    object2world : (K, 4, 4); object_points_local : (P, 3) metres; epsilon : metres; robot_boxes : per robot m,
+    its solid collision boxes (center (B, 3), rotation (B, 3, 3), extent (B, 3)); pairs : (camera c, robot m).
+    returns : (len(pairs), K, P) bool, True where a box of robot m meets the segment from camera c's centre more
+    than epsilon before the point (only where ``visible[c]``). Pairs go in blocks of about ``batch`` answers.
     """
     from . import fancast
 
-    visible = np.asarray(visible, dtype=bool)
-    K, P = visible.shape
-    center, rotation, extent = (np.asarray(b, dtype=np.float64) for b in boxes)
-    if len(center) == 0 or not visible.any():
-        return np.zeros((K, P), dtype=bool)
-    T = np.asarray(cam2world, dtype=np.float64).reshape(4, 4)
-    o = T[:3, 3]
+    visible = fancast.arr(np.asarray(visible, dtype=bool), bool)
+    C, K, P = visible.shape
+    out = np.zeros((len(pairs), K, P), dtype=bool)
+    if not len(pairs) or not visible.any():
+        return out
+    cams = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
     local = np.asarray(object_points_local, dtype=np.float64).reshape(-1, 3)
     W = np.asarray(object2world, dtype=np.float64)
-    points = np.matmul(local[None], np.swapaxes(W[:, :3, :3], 1, 2)) + W[:, None, :3, 3]  # (K, P, 3)
-    length = np.linalg.norm(points - o, axis=2)
-    active = visible & (length > epsilon)
-    with np.errstate(divide="ignore"):
-        limit = 1.0 - epsilon / length
-    a = fancast.arr
-    return fancast.fan_occluded(a(o[None]), a(T[None, :3, :3]), a(points), a(active[:, None], bool), a(limit[:, None]),
-                                a(np.repeat(center[None], K, axis=0)), a(np.repeat(rotation[None], K, axis=0)),
-                                a(extent / 2.0))[:, 0]
+    points = fancast.arr(np.matmul(local[None], np.swapaxes(W[:, :3, :3], 1, 2)) + W[:, None, :3, 3])  # (K, P, 3)
+    sets = [tuple(np.asarray(x, dtype=np.float64) for x in b) for b in robot_boxes]
+    start = np.concatenate([[0], np.cumsum([len(c) for c, _, _ in sets])]).astype(np.int64)
+    box_c = fancast.arr(np.concatenate([c.reshape(-1, 3) for c, _, _ in sets]))
+    box_R = fancast.arr(np.concatenate([r.reshape(-1, 3, 3) for _, r, _ in sets]))
+    half = fancast.arr(np.concatenate([e.reshape(-1, 3) for _, _, e in sets]) / 2.0)
+    pc = np.array([c for c, _ in pairs], dtype=np.int64)
+    pm = np.array([m for _, m in pairs], dtype=np.int64)
+    step = max(1, batch // max(1, K * P))
+    for q0 in range(0, len(pairs), step):
+        q = slice(q0, q0 + step)
+        out[q] = fancast.pairs_occluded(fancast.arr(cams[:, :3, 3]), fancast.arr(cams[:, :3, :3]), points, visible,
+                                        float(epsilon), pc[q], pm[q], start, box_c, box_R, half)
+    return out
+
+
+def robot_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.ndarray,
+                 object_points_local: np.ndarray, epsilon: float, boxes: BoxSet) -> np.ndarray:
+    """``robots_hidden`` for one camera and one robot: visible (K, P) bool, cam2world (4, 4), boxes the robot's
+    (center (B, 3), rotation (B, 3, 3), extent (B, 3)). returns : (K, P) bool."""
+    visible = np.asarray(visible, dtype=bool)
+    return robots_hidden(visible[None], np.asarray(cam2world, dtype=np.float64).reshape(1, 4, 4), object2world,
+                         object_points_local, epsilon, [boxes], [(0, 0)])[0]
 
 
 def combination_visibility_with_robots(visible: np.ndarray, combos: np.ndarray, cam2world: np.ndarray,
@@ -334,27 +351,26 @@ def combination_visibility_with_robots(visible: np.ndarray, combos: np.ndarray, 
     -1 padding; cam2world : (C, 4, 4); object2world : (K, 4, 4); object_points_local : (P, 3) metres; epsilon :
     metres; robot_boxes : per camera, the collision boxes of the robot that carries it, at its viewpoint.
     returns : (S, K) float64: the share of points that some camera of the combination sees past the construction
-    robot, the site and the combination's other robots. A camera's own robot never hides its points.
+    robot, the site and the combination's other robots. A camera's own robot never hides its points. Each
+    (camera, other robot) pair of the front is cast once (``robots_hidden``).
     """
     visible = np.asarray(visible, dtype=bool)
     combos = np.atleast_2d(np.asarray(combos, dtype=np.int64))
     C, K, P = visible.shape
     if P == 0:
         return np.full((len(combos), K), np.nan)
-    hidden: dict[tuple[int, int], np.ndarray] = {}
+    members = [[int(c) for c in row if c >= 0] for row in combos]
+    pairs = sorted({(c, m) for row in members for c in row for m in row if m != c})
+    index = {pair: q for q, pair in enumerate(pairs)}
+    hidden = robots_hidden(visible, cam2world, object2world, object_points_local, epsilon, robot_boxes, pairs)
     out = np.empty((len(combos), K))
-    for j, row in enumerate(combos):
-        members = [int(c) for c in row if c >= 0]
+    for j, row in enumerate(members):
         union = np.zeros((K, P), dtype=bool)
-        for c in members:
+        for c in row:
             seen = visible[c].copy()
-            for m in members:
-                if m == c:
-                    continue
-                if (c, m) not in hidden:
-                    hidden[(c, m)] = robot_hidden(visible[c], cam2world[c], object2world, object_points_local,
-                                                  epsilon, robot_boxes[m])
-                seen &= ~hidden[(c, m)]
+            for m in row:
+                if m != c:
+                    seen &= ~hidden[index[(c, m)]]
             union |= seen
         out[j] = union.mean(axis=1)
     return out
@@ -402,13 +418,14 @@ def element_surface(op: "Op", cfg: "RunConfig") -> tuple[Optional[np.ndarray], l
     return sample_surface(V, F, op.grid.voxel_size / 2.0), files
 
 
-def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
+def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Path]]:
     """The world triangles standing during an op, as its M(E) holds them, and the files they came from.
 
     The as-built objects, the materials still on their racks and the elements earlier ops installed (``site``:
     the site before the op, from the earlier ops' op.json files), less the op's own material when it holds it
     (a place: the element being carried is not static).
-    returns : vertices (n, 3) float64 world metres, triangles (m, 3) int64, files read beyond the op folder.
+    returns : vertices (n, 3) float64 world metres, triangles (m, 3) int64, where each object's triangles start
+    ((objects + 1,) int64, ``TriangleScene``'s parts), files read beyond the op folder.
     """
     from .site import earlier_op_dirs, site_during
 
@@ -426,8 +443,9 @@ def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, list[Path]]:
     files = [op.scene_path] + sorted({op.run_dir / "bim" / o.mesh for o in scene.objects if o.name in names}) + \
         [d / "op.json" for d in earlier_op_dirs(op.run_dir, op.name)]
     if not V:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), files
-    return np.concatenate(V), np.concatenate(F), files
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(1, dtype=np.int64), files
+    parts = np.concatenate([[0], np.cumsum([len(f) for f in F])]).astype(np.int64)
+    return np.concatenate(V), np.concatenate(F), parts, files
 
 
 def op_element_mesh(op: "Op", needed_by: str = "visibility.model: mesh",
@@ -450,14 +468,14 @@ def _op_mesh_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,
                         on_state: Optional[Callable[[int], None]]) -> tuple[np.ndarray, list[Path]]:
     """``op_visibility`` under ``visibility.model: mesh`` (Eq. 6 on the true geometry): (C, K, P) bool, files read."""
     tr, cam = op.trajectory, cfg.camera
-    sV, sF, files = op_static_mesh(op)
+    sV, sF, parts, files = op_static_mesh(op)
     element = None
     if tr.holds_element:
         eV, eF, efiles = op_element_mesh(op)
         element = TriangleScene(eV, eF)
         files += [f for f in efiles if f not in files]
     centre, rotation, extent = tr.boxes(without_element=True)
-    visible = mesh_visibility_masks(TriangleScene(sV, sF), centre, rotation, extent, tr.object2world,
+    visible = mesh_visibility_masks(TriangleScene(sV, sF, parts), centre, rotation, extent, tr.object2world,
                                     tr.object_points_local, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far,
                                     cfg.visibility.epsilon, element=element, on_state=on_state)
     return visible, files

@@ -169,7 +169,7 @@ def _check_mesh_visibility(op_dir: Path, cfg, sel: dict, npz: dict, cams: list, 
 
     op = Op(op_dir)
     tr, cam, eps = op.trajectory, cfg.camera, cfg.visibility.epsilon
-    sV, sF, _ = visibility_model.op_static_mesh(op)
+    sV, sF, _, _ = visibility_model.op_static_mesh(op)
     eV, eF, _ = visibility_model.op_element_mesh(op)
     centre, rotation, extent = tr.boxes(without_element=True)
     rows = [int(np.flatnonzero(npz["camera_candidates"] == c["candidate"])[0]) for c in cams]

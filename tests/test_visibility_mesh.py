@@ -146,56 +146,86 @@ def test_a_box_rotated_30_degrees_hides_exactly_its_true_outline():
     assert np.array_equal(as_mesh[robust], truth[robust])
 
 
-def test_the_compiled_fan_test_is_the_dense_slab_test():
-    # random boxes near, around and behind random cameras, some straddling the image plane, some holding a camera;
-    # targets in front of and behind the cameras
+def test_the_compiled_pairs_test_is_the_dense_slab_test():
+    # random box sets near, around and behind random cameras, some straddling the image plane, one holding a
+    # camera; targets in front of and behind the cameras; every (camera, set) pair against numpy's slab test
     from viewsel.pipeline import fancast
 
     rng = np.random.default_rng(3)
-    S, C, P, L = 3, 5, 300, 70  # more than 64 boxes: two coverage words
+    K, C, P = 3, 5, 300
+    sizes = [70, 5, 0, 12]  # more than 64 boxes: two coverage words; an empty set hides nothing
     cams = look_at(rng.uniform(-2, 2, (C, 3)), rng.uniform(-0.3, 0.3, 3))
-    points = rng.uniform(-2.5, 2.5, (S, P, 3))
-    center = rng.uniform(-2, 2, (S, L, 3))
-    center[0, 0] = cams[0, :3, 3]
-    rotation = np.stack([[geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))] for _ in range(S)])
-    extent = rng.uniform(0.02, 0.6, (L, 3))
+    points = rng.uniform(-2.5, 2.5, (K, P, 3))
+    sets = []
+    for L in sizes:
+        center = rng.uniform(-2, 2, (L, 3))
+        rotation = np.array([geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))]).reshape(L, 3, 3)
+        sets.append((center, rotation, rng.uniform(0.02, 0.6, (L, 3))))
+    sets[0][0][0] = cams[0, :3, 3]
     origin, Rc = cams[:, :3, 3].copy(), cams[:, :3, :3].copy()
-    active = rng.random((S, C, P)) < 0.8
-    limit = rng.uniform(0.3, 1.0, (S, C, P))
-    got = fancast.fan_occluded(origin, Rc, points, active, limit, center, rotation, extent / 2.0)
-    behind = np.zeros((S, C, P), dtype=bool)
-    for s in range(S):
-        for c in range(C):
-            t = meshcast.obb_entry(np.repeat(origin[c][None], P, 0), points[s] - origin[c], center[s],
-                                   rotation[s], extent)
-            want = active[s, c] & (t <= limit[s, c][:, None]).any(axis=1)
-            assert np.array_equal(got[s, c], want), (s, c)
-            behind[s, c] = (points[s] - origin[c]) @ Rc[c][:, 2] < 0
+    visible = rng.random((C, K, P)) < 0.8
+    visible[1, 0, :5] = True
+    points[0, :5] = origin[1] + rng.uniform(-0.05, 0.05, (5, 3))  # no longer than epsilon: never hidden
+    pairs = [(c, b) for c in range(C) for b in range(len(sets))]
+    start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    got = fancast.pairs_occluded(origin, Rc, points, visible, EPS, np.array([c for c, _ in pairs]),
+                                 np.array([b for _, b in pairs]), start, *(np.concatenate([s[i] for s in sets])
+                                                                           for i in range(2)),
+                                 np.concatenate([s[2] for s in sets]) / 2.0)
+    behind = np.zeros_like(got)
+    for q, (c, b) in enumerate(pairs):
+        for k in range(K):
+            d = points[k] - origin[c]
+            length = np.linalg.norm(d, axis=1)
+            want = visible[c, k] & (length > EPS)
+            if sizes[b]:
+                t = meshcast.obb_entry(np.repeat(origin[c][None], P, 0), d, *sets[b])
+                want &= (t <= (1.0 - EPS / length)[:, None]).any(axis=1)
+            else:
+                want[:] = False
+            assert np.array_equal(got[q, k], want), (c, b, k)
+            behind[q, k] = d @ Rc[c][:, 2] < 0
     assert got.any() and not got.all() and (got & behind).any()
+    assert not got[[q for q, (c, b) in enumerate(pairs) if c == 1], 0, :5].any()
 
 
-def test_classify_is_the_view_test_then_the_dense_slab_test():
+def test_classify_is_the_view_test_then_the_dense_slab_tests():
+    # the robot's boxes hide; of the rest, the element's box (in its own frame at each state) and the static
+    # parts' boxes say which scenes must be cast; a segment with neither is visible
     from viewsel.pipeline import fancast
 
     rng = np.random.default_rng(4)
-    S, C, P, L = 4, 6, 400, 9
+    S, C, P, L, M = 4, 6, 400, 9, 70  # more static boxes than one coverage word
     cams = look_at(rng.uniform(-3, 3, (C, 3)), np.zeros(3))
-    points = rng.uniform(-1.0, 1.0, (S, P, 3))
     center = rng.uniform(-1.5, 1.5, (S, L, 3))
     rotation = np.stack([[geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))] for _ in range(S)])
     extent = rng.uniform(0.05, 0.7, (L, 3))
+    to_element = np.stack([np.linalg.inv(geometry.make_transform(geometry.rpy_to_matrix(r), t))
+                           for r, t in zip(rng.uniform(-np.pi, np.pi, (S, 3)), rng.uniform(-0.5, 0.5, (S, 3)))])
+    local = rng.uniform(-1.0, 1.0, (P, 3))  # the targets in the element's frame
+    points = np.stack([geometry.transform_points(np.linalg.inv(T), local) for T in to_element])
+    e_lo, e_hi = np.array([-0.4, -0.1, -0.5]), np.array([0.3, 0.05, 0.6])
+    s_lo = rng.uniform(-2.0, 2.0, (M, 3))
+    s_hi = s_lo + rng.uniform(0.01, 0.4, (M, 3))
     code = fancast.classify(points, cams[:, :3, 3].copy(), cams[:, :3, :3].copy(), np.tan(FOV_H / 2),
-                            np.tan(FOV_V / 2), NEAR, FAR, EPS, center, rotation, extent / 2.0)
+                            np.tan(FOV_V / 2), NEAR, FAR, EPS, center, rotation, extent / 2.0, to_element, local,
+                            e_lo, e_hi, True, (s_lo + s_hi) / 2, np.tile(np.eye(3), (M, 1, 1)), (s_hi - s_lo) / 2)
     for s in range(S):
         view = geometry.in_view(points[s], cams, FOV_H, FOV_V, NEAR, FAR)  # (C, P)
         for c in range(C):
-            o = cams[c, :3, 3]
-            d, clear = meshcast.segment_rays(np.repeat(o[None], P, 0), points[s], EPS)
-            boxed = (meshcast.obb_entry(np.repeat(o[None], P, 0), d, center[s], rotation[s], extent) <= 1.0).any(1)
-            want = np.where(~view[c], fancast.OUT_OF_VIEW, np.where(clear, fancast.CLEAR,
-                            np.where(boxed, fancast.BOX_HIDDEN, fancast.TO_CAST)))
+            o = np.repeat(cams[c, :3, 3][None], P, 0)
+            d, clear = meshcast.segment_rays(o, points[s], EPS)
+            boxed = (meshcast.obb_entry(o, d, center[s], rotation[s], extent) <= 1.0).any(1)
+            e = geometry.transform_points(to_element[s], o)
+            de, _ = meshcast.segment_rays(e, local, EPS)
+            elem = meshcast.obb_entry(e, de, ((e_lo + e_hi) / 2)[None], np.eye(3)[None], (e_hi - e_lo)[None])[:, 0] <= 1
+            stat = (meshcast.obb_entry(o, d, (s_lo + s_hi) / 2, np.tile(np.eye(3), (M, 1, 1)), s_hi - s_lo) <= 1).any(1)
+            flags = np.where(elem, fancast.TO_ELEMENT, 0) | np.where(stat, fancast.TO_STATIC, 0)
+            want = np.where(~view[c], fancast.OUT_OF_VIEW, np.where(clear, fancast.CLEAR, np.where(
+                boxed, fancast.HIDDEN, np.where(flags == 0, fancast.CLEAR, flags))))
             assert np.array_equal(code[c, s], want), (s, c)
-    assert set(np.unique(code)) == {fancast.OUT_OF_VIEW, fancast.BOX_HIDDEN, fancast.TO_CAST}
+    assert set(np.unique(code)) == {fancast.OUT_OF_VIEW, fancast.CLEAR, fancast.HIDDEN, fancast.TO_ELEMENT,
+                                    fancast.TO_STATIC, fancast.TO_ELEMENT | fancast.TO_STATIC}
 
 
 def test_segment_rays_turn_eq6_into_an_occlusion_query():
@@ -260,9 +290,9 @@ def test_points_visible_exact_is_the_same_test_for_one_state(place_op):
     tr = op.trajectory
     cams = op.candidates.cam2world[:4]
     vis, _ = visibility_model.op_visibility(op, _cfg(place_op), cams)
-    sV, sF, _ = visibility_model.op_static_mesh(op)
+    sV, sF, parts, _ = visibility_model.op_static_mesh(op)
     eV, eF, _ = visibility_model.op_element_mesh(op)
-    static, element = meshcast.TriangleScene(sV, sF), meshcast.TriangleScene(eV, eF)
+    static, element = meshcast.TriangleScene(sV, sF, parts), meshcast.TriangleScene(eV, eF)
     centre, rotation, extent = tr.boxes(without_element=True)
     i = 5
     pts = tr.object_points(i)

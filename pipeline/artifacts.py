@@ -348,15 +348,53 @@ class StageTimer:
         return time.perf_counter() - self.t0
 
 
+_CODE: dict[str, str] = {}
+
+
+def code_version() -> str:
+    """sha256 of viewsel's own code and the data it ships (every .py, .urdf and .yaml file of the ``cli`` and
+    ``pipeline`` packages, by path and content), computed once per process: a manifest written by other code
+    is stale, whatever its package version says."""
+    if "sha" not in _CODE:
+        h = hashlib.sha256()
+        root = Path(__file__).resolve().parent.parent
+        for pkg in ("cli", "pipeline"):
+            base = root / pkg
+            for p in sorted(base.rglob("*")):
+                if p.suffix in (".py", ".urdf", ".yaml") and "__pycache__" not in p.parts and p.is_file():
+                    h.update(f"{pkg}/{p.relative_to(base).as_posix()}\0".encode())
+                    h.update(p.read_bytes())
+        _CODE["sha"] = h.hexdigest()
+    return _CODE["sha"]
+
+
+_RECORDING: list = []
+"""The config-reads recorders of the stages running now, innermost last (``recording``)."""
+
+
+@contextlib.contextmanager
+def recording(reads) -> Iterator[None]:
+    """While a stage runs: ``write_manifest`` writes ``reads.fingerprint()`` (the config keys the stage read, with
+    their values: ``config.ConfigReads``) as the manifest's ``reads``."""
+    _RECORDING.append(reads)
+    try:
+        yield
+    finally:
+        _RECORDING.remove(reads)
+
+
 def write_manifest(path: Path | str, stage: str, config_section: dict, inputs: Iterable[Path | str],
                    outputs: Iterable[Path | str], wall_s: float, root: Optional[Path] = None,
                    extra: Optional[dict] = None) -> Path:
-    """Write ``<stage>.manifest.json``: stage, config section and its hash, seed, inputs and outputs with sha256, version, wall_s.
+    """Write ``<stage>.manifest.json``: stage, config section and its hash, the config keys the stage read (while
+    ``recording``), seed, inputs and outputs with sha256, the package and code versions, wall_s.
 
-    Paths are written relative to ``root`` (default: the manifest's folder).
+    Paths inside the run folder (``run_folder_of(root)``) are written relative to ``root`` (default: the
+    manifest's folder), so the run folder can move; paths outside it absolute.
     """
     path = Path(path)
     root = Path(root) if root is not None else path.parent
+    run = run_folder_of(root)
 
     def entry(p):
         p = Path(p)
@@ -364,21 +402,47 @@ def write_manifest(path: Path | str, stage: str, config_section: dict, inputs: I
             rel = os.path.relpath(p, root)
         except ValueError:
             rel = str(p)
+        if rel.startswith("..") and not _inside(p, run):  # the BIM, a URDF: where it is, so a moved run finds it
+            rel = str(p.resolve())
         return {"path": Path(rel).as_posix(), "sha256": sha256_file(p) if p.exists() else None}
 
     data = {
         "stage": stage,
         "package_version": __version__,
+        "code_sha256": code_version(),
         "seed": config_section.get("seed"),
         "config": config_section,
         "config_sha256": config_hash(config_section),
+    }
+    if _RECORDING:
+        data["reads"] = _RECORDING[-1].fingerprint()
+    data.update({
         "inputs": [entry(p) for p in inputs],
         "outputs": [entry(p) for p in outputs],
         "wall_s": round(float(wall_s), 6),
-    }
+    })
     if extra:
         data.update(extra)
     return write_json(path, "manifest", data)
+
+
+def run_folder_of(folder: Path) -> Path:
+    """The run folder a manifest's folder belongs to: RUN_DIR for ``RUN_DIR/bim``, ``RUN_DIR/ops`` and an op folder
+    ``RUN_DIR/ops/NN_kind_target``; the folder itself otherwise."""
+    folder = Path(folder)
+    if folder.name in ("bim", "ops"):
+        return folder.parent
+    if folder.parent.name == "ops":
+        return folder.parent.parent
+    return folder
+
+
+def _inside(p: Path, folder: Path) -> bool:
+    try:
+        Path(os.path.abspath(p)).relative_to(os.path.abspath(folder))
+        return True
+    except ValueError:
+        return False
 
 
 def read_manifest(path: Path | str) -> Optional[dict]:
@@ -389,10 +453,19 @@ def read_manifest(path: Path | str) -> Optional[dict]:
         return None
 
 
-def manifest_is_fresh(path: Path | str, config_section: dict, root: Optional[Path] = None) -> bool:
-    """True when the manifest's config hash, inputs and outputs all still match the files on disk."""
+def manifest_is_fresh(path: Path | str, config_section: dict, root: Optional[Path] = None, cfg=None) -> bool:
+    """True when the manifest was written by this code (``code_version``), its config still holds (with ``cfg``
+    and a manifest that lists the keys its stage read: each of them has the value it had; otherwise the
+    config section's hash) and its inputs and outputs all still match the files on disk."""
     m = read_manifest(path)
-    if m is None or m.get("config_sha256") != config_hash(config_section):
+    if m is None or m.get("code_sha256") != code_version():
+        return False
+    if cfg is not None and isinstance(m.get("reads"), dict):
+        from .config import read_key
+
+        if any(read_key(cfg, k) != v for k, v in m["reads"].items()):
+            return False
+    elif m.get("config_sha256") != config_hash(config_section):
         return False
     root = Path(root) if root is not None else Path(path).parent
     for e in list(m["inputs"]) + list(m["outputs"]):

@@ -25,8 +25,7 @@ class _Section(BaseModel):
     LATER_KEYS: ClassVar[dict[str, Any]] = {}
     """Keys added after the formats were fixed, each with the value a run made before it existed had: a dump
     (run_config.yaml, every manifest's config, the Makefile chain's stamps) holds such a key only when it leaves
-    that value, so a run made before the key existed keeps its config hashes where its meaning is unchanged (its
-    stages stay fresh, its files keep their bytes) and turns stale where a new default changes it."""
+    that value, so the files that hold a config keep their bytes where its meaning is unchanged."""
 
     @model_serializer(mode="wrap")
     def _omit_later_keys_at_their_old_value(self, handler):
@@ -562,14 +561,102 @@ def dump_config(cfg: RunConfig, path: Path | str) -> Path:
     Loading it again (``load_config``) gives the same config, so any stage can
     be re-run on the run folder without naming the original config file.
     """
-    import os
-
     from .artifacts import atomic_write_bytes
+
+    path = Path(path)
+    return atomic_write_bytes(path, config_yaml(cfg, path).encode("utf-8"))
+
+
+def config_yaml(cfg: RunConfig, path: Path | str) -> str:
+    """The text ``dump_config`` writes to ``path``."""
+    import os
 
     path = Path(path)
     data = cfg.model_dump(mode="json")
     data["bim"] = Path(os.path.relpath(cfg.bim_path.resolve(), path.parent.resolve())).as_posix()
     if data.get("name") is None:
         data["name"] = cfg.run_name
-    text = "# The resolved config this run was made with (written by viewsel).\n" + yaml.safe_dump(data, sort_keys=False)
-    return atomic_write_bytes(path, text.encode("utf-8"))
+    return "# The resolved config this run was made with (written by viewsel).\n" + yaml.safe_dump(data, sort_keys=False)
+
+
+# --------------------------------------------------------------------------- what a stage reads
+
+
+_UNRECORDED = frozenset({"base_dir", "source", "run_name", "name"})
+"""Top-level attributes that say where the config lies or what the run is called, not what a stage computes."""
+
+
+def _json_value(value: Any) -> Any:
+    """A config value as JSON data (a section or nested model dumped whole), so a read compares with its record."""
+    import json
+
+    from .artifacts import _json_default
+
+    if isinstance(value, BaseModel):
+        value = value.model_dump(mode="json")
+    return json.loads(json.dumps(value, default=_json_default))
+
+
+def read_key(cfg: "RunConfig", key: str) -> Any:
+    """The value of a recorded key (``ConfigReads``) under ``cfg``, as JSON data: ``section.name`` (a field, a
+    nested model or a derived property such as ``camera.fov_h``), ``section`` whole, ``seed``, or ``bim``: the
+    sha256 of the BIM file's bytes (None if it is missing), so a moved BIM is the same BIM and another file is
+    not. A key this code does not know reads as a value no record holds."""
+    if key == "bim":
+        from .artifacts import sha256_file
+
+        return sha256_file(cfg.bim_path) if cfg.bim_path.is_file() else None
+    obj: Any = cfg
+    for part in key.split("."):
+        if not hasattr(obj, part):
+            return {"unknown key": key}
+        obj = getattr(obj, part)
+    return _json_value(obj)
+
+
+class ConfigReads:
+    """A run config that records which keys are read through it (a stage's run gets one: ``stages.Stage.run``).
+
+    Reading ``cfg.section.name`` records ``section.name``; a section's method (``model_dump``, ...) or a nested
+    model records what it reaches whole (``robots.supervising``); ``cfg.bim`` and ``cfg.bim_path`` record the
+    BIM's content (``read_key``). ``fingerprint()`` is every recorded key with its value, as a manifest holds it
+    (``artifacts.write_manifest`` while ``artifacts.recording``); a stage is fresh while each of them still has
+    that value. Everything else passes through to the config unchanged.
+    """
+
+    def __init__(self, cfg: "RunConfig", prefix: str = "", keys: Optional[set] = None):
+        object.__setattr__(self, "_cfg", cfg)
+        object.__setattr__(self, "_prefix", prefix)
+        object.__setattr__(self, "_keys", set() if keys is None else keys)
+
+    def __getattr__(self, name: str) -> Any:
+        cfg, prefix, keys = self._cfg, self._prefix, self._keys
+        value = getattr(cfg, name)
+        if not prefix:
+            if name in ("bim", "bim_path"):
+                keys.add("bim")
+            elif name in type(cfg).model_fields and isinstance(value, BaseModel):
+                return ConfigReads(value, name, keys)  # a section: record its keys one by one
+            elif name in type(cfg).model_fields and name not in _UNRECORDED:
+                keys.add(name)
+        elif name.startswith("_"):
+            pass
+        elif callable(value):
+            keys.add(prefix)  # a section's method sees the whole section
+        else:
+            keys.add(f"{prefix}.{name}")
+        return value
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("a stage's config is read-only")
+
+    def unwrap(self) -> "RunConfig":
+        """The config itself."""
+        return self._cfg
+
+    def fingerprint(self) -> dict[str, Any]:
+        """Every key read so far, with its value (``read_key``), sorted; a key whose section was read whole is
+        left out (the section holds it)."""
+        cfg, keys = self._cfg, self._keys
+        kept = sorted(k for k in keys if not any(k.startswith(f"{w}.") for w in keys))
+        return {k: read_key(cfg, k) for k in kept}

@@ -20,12 +20,11 @@ from .bim.build import build_objects
 from .bim.floor import floor_polygons, polygons_to_json
 from .bim.scene import GRID_FILE, MESH_DIR, SCENE_FILE, SceneObject, grid_from_meshes
 from .bim.source import BimSource
-from .config import RunConfig, dump_config
+from .config import RunConfig
 from .errors import ViewselError
 from .ogm import Grid, empty_grid, save_grid
 
 STAGE = "extract-bim"
-RUN_CONFIG = "run_config.yaml"
 FORMATS = {".3dm": "rhino", ".ifc": "ifc", ".yaml": "yaml", ".yml": "yaml"}
 
 
@@ -90,8 +89,8 @@ def _remove_stale_meshes(mesh_dir: Path, keep: set[str]) -> None:
 
 
 def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
-    """Extract the config's BIM (``cfg.bim_path``) into ``run_dir/bim/`` and write ``run_dir/run_config.yaml``;
-    returns a summary line."""
+    """Extract the config's BIM (``cfg.bim_path``) into ``run_dir/bim/``; returns a summary line. (The run's
+    ``run_config.yaml`` is written after every stage, by ``stages.keep_run_config``.)"""
     timer = StageTimer(STAGE)
     bim_file, run_dir = cfg.bim_path, Path(run_dir)
     src = read_bim(bim_file)
@@ -107,7 +106,6 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         "objects": [o.to_json() for o in objects],
         "floor_polygons": polygons_to_json(polygons),
     }
-    run_cfg = cfg.model_copy(update={"bim": bim_file.resolve()})
 
     # resolved, so the staging folder is the run folder's sibling even for a relative RUN_DIR like '.'
     with StagedOutputs(run_dir.resolve()) as st:
@@ -117,7 +115,6 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
             v, f = o.mesh_local()
             outputs.append(write_ply(bim_dir / o.mesh, v, f))
         outputs.append(save_grid(bim_dir / GRID_FILE, grid))
-        outputs.append(dump_config(run_cfg, st / RUN_CONFIG))
         write_manifest(bim_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), [bim_file], outputs,
                        timer.wall_s, root=bim_dir)
     _remove_stale_meshes(run_dir / "bim" / MESH_DIR, {Path(o.mesh).name for o in objects})

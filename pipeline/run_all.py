@@ -23,7 +23,7 @@ from typing import Callable, Iterable, Optional
 from .artifacts import manifest_is_fresh, op_dirs
 from .config import RunConfig
 from .errors import ViewselError
-from .stages import OP_STAGES, RUN_STAGES, STAGES, SUMMARIZE, Stage
+from .stages import OP_STAGES, RUN_STAGES, STAGES, SUMMARIZE, Stage, keep_run_config, run_recorded
 
 
 def default_run_dir(cfg: RunConfig) -> Path:
@@ -55,14 +55,16 @@ class Runner:
         label = f"{where}: {stage.name}" if where else stage.name
         if self._before is not None:
             self._before(label)
-        if not self.force and manifest_is_fresh(stage.manifest_path(target), self.cfg.section(stage.name)):
+        if not self.force and manifest_is_fresh(stage.manifest_path(target), self.cfg.section(stage.name),
+                                                cfg=self.cfg):
             self.skipped.append(label)
+            keep_run_config(stage, target, self.cfg)
             if self._skip is not None:
                 self._skip(label)
             return
         t0 = time.perf_counter()
         try:
-            msg = _module(stage).run(target, self.cfg, console=self.console)
+            msg = run_recorded(stage, _module(stage), target, self.cfg, self.console)
         except ViewselError as e:
             raise ViewselError(f"{label}: {e}") from e
         self.ran.append(label)

@@ -53,8 +53,8 @@ class Stage:
         return importlib.import_module(f"{__package__}.{self.module}")
 
     def run(self, target: Path | str, cfg, console=None) -> str:
-        """Run the stage on ``target`` with ``cfg``; returns its summary line(s)."""
-        return self.load().run(Path(target), cfg, console=console)
+        """Run the stage on ``target`` with ``cfg`` (``run_recorded``); returns its summary line(s)."""
+        return run_recorded(self, self.load(), target, cfg, console)
 
     def enabled(self, cfg) -> bool:
         """Whether run-all and the Makefile chain run it under ``cfg``."""
@@ -66,7 +66,7 @@ class Stage:
 
 STAGES: tuple[Stage, ...] = (
     Stage("extract-bim", "extract_bim", "extract_bim", "run", ("run:<bim file>",),
-          ("bim/scene.json", "bim/meshes/*.ply", "bim/env_ogm.npz", "run_config.yaml"),
+          ("bim/scene.json", "bim/meshes/*.ply", "bim/env_ogm.npz"),
           "bim/extract-bim.manifest.json",
           "Extract the BIM's as-built, materials and targets into bim/scene.json, bim/meshes/ and the grid M(E)."),
     Stage("plan", "plan", "plan", "run", ("bim/scene.json", "bim/meshes/*.ply", "bim/env_ogm.npz"),
@@ -124,3 +124,43 @@ def writer_of(filename: str) -> Optional[Stage]:
         if any(Path(o).name == filename for o in s.outputs):
             return s
     return None
+
+
+RUN_CONFIG = "run_config.yaml"
+"""The config of the last command that wrote a run folder, in the run folder (``keep_run_config``)."""
+
+
+def run_recorded(stage: Stage, module: ModuleType, target: Path | str, cfg, console=None) -> str:
+    """``module.run(target, cfg, console)`` with the config's reads recorded (``config.ConfigReads``: the keys
+    the stage reads go into its manifest, and only they decide whether it is fresh), then ``keep_run_config``."""
+    from .artifacts import recording
+    from .config import ConfigReads
+
+    reads = ConfigReads(cfg.unwrap() if isinstance(cfg, ConfigReads) else cfg)
+    with recording(reads):
+        msg = module.run(Path(target), reads, console=console)
+    keep_run_config(stage, target, reads.unwrap())
+    return msg
+
+
+def run_folder(stage: Stage, target: Path | str) -> Path:
+    """The run folder of a stage's target (the target itself for a run-level stage, RUN_DIR for an op folder)."""
+    target = Path(target)
+    return target if stage.scope == "run" else target.parent.parent
+
+
+def keep_run_config(stage: Stage, target: Path | str, cfg) -> None:
+    """Write ``RUN_DIR/run_config.yaml`` (``config.dump_config``) when it does not already hold ``cfg``: after
+    every stage that ran or was found up to date, so a later command without ``--config`` uses the config of the
+    last command that wrote the run (a single stage's ``--set`` included)."""
+    from .config import config_yaml, dump_config
+
+    path = run_folder(stage, target) / RUN_CONFIG
+    if not path.parent.is_dir():
+        return
+    try:
+        if path.read_bytes() == config_yaml(cfg, path).encode("utf-8"):
+            return
+    except OSError:
+        pass
+    dump_config(cfg, path)

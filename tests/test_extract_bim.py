@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewsel.pipeline.artifacts import manifest_is_fresh, read_json
+from viewsel.pipeline.artifacts import sha256_file, manifest_is_fresh, read_json
 from viewsel.pipeline.bim.scene import load_scene
 from viewsel.pipeline.config import load_config
 from viewsel.pipeline.ogm import load_grid
@@ -69,8 +69,10 @@ def test_extract_yaml_scene_writes_scene_meshes_grid_config_and_manifest(tmp_pat
     assert cfg.robots.construction.base_position == (0.2, 0.0, 0.0)
     manifest = read_json(run / "bim" / "extract-bim.manifest.json", "manifest")
     assert manifest["stage"] == "extract-bim" and manifest["wall_s"] > 0
-    assert manifest["inputs"][0]["path"] == "../../../scene.yaml"
-    assert {"scene.json", "env_ogm.npz", "meshes/T1.ply", "../run_config.yaml"} <= {o["path"] for o in manifest["outputs"]}
+    assert manifest["inputs"][0]["path"] == bim.resolve().as_posix()  # outside the run folder: absolute
+    assert {"scene.json", "env_ogm.npz", "meshes/T1.ply"} <= {o["path"] for o in manifest["outputs"]}
+    # what decides whether it is fresh: the keys it read, the BIM by its bytes
+    assert manifest["reads"]["bim"] == sha256_file(bim) and "extract_bim.voxel_size" in manifest["reads"]
     assert manifest_is_fresh(run / "bim" / "extract-bim.manifest.json", cfg.section("extract-bim"))
 
 

@@ -22,7 +22,7 @@ LOCATED = ("scene.json", "run_config.yaml")
 """Files that hold the BIM's path relative to the run folder (scene.json's source.file, run_config.yaml's bim)."""
 def _timing(key: str) -> bool:
     """Measured seconds (every such key ends in ``_s``: wall_s, timings_s, ik_s, ...) and the code version."""
-    return key.endswith("_s") or key == "package_version"
+    return key.endswith("_s") or key in ("package_version", "code_sha256")
 
 
 def _canonical(value, key: str = ""):
@@ -35,7 +35,7 @@ def _canonical(value, key: str = ""):
         return out
     if isinstance(value, list):
         return [_canonical(v, key) for v in value]
-    if key == "path" and isinstance(value, str) and ".." in Path(value).parts:
+    if key == "path" and isinstance(value, str) and (".." in Path(value).parts or Path(value).is_absolute()):
         return "/".join(Path(value).parts[-2:])  # its depth depends on where the run folder lies
     return value
 

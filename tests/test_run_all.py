@@ -46,6 +46,7 @@ class FakeStages:
         def run(op_dir, cfg, console=None):
             op_dir = Path(op_dir)
             self.calls.append((stage, op_dir.name))
+            getattr(cfg, stage.replace("-", "_")).model_dump()  # a stage reads its section (recorded whole)
             if self.fail == (op_dir.name, stage):
                 raise ViewselError(f"{op_dir / inp}: nothing passes the filter (funnel 800 -> 0)")
             write(op_dir, cfg)
@@ -94,6 +95,7 @@ class FakeStages:
 
     def _plan(self, run_dir, cfg, console=None):
         self.calls.append(("plan", ""))
+        cfg.plan.model_dump()
         run_dir = Path(run_dir)
         g = empty_grid(np.array([-5.0, -5.0, -0.1]), np.array([5.0, 5.0, 1.0]), 0.1)
         for name in OPS:
@@ -423,3 +425,84 @@ def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):
         assert (run_dir / "ops" / name / "trajectory.npz").exists()
     assert not (run_dir / "ops" / "01_pick_T1" / "poses.npz").exists()
     assert not (run_dir / "summary.json").exists()
+
+
+# --------------------------------------------------------------------------- freshness: the keys read, the BIM, the code
+
+
+def test_another_bim_file_reruns_extraction_and_the_same_bytes_elsewhere_do_not(tmp_path, fake, cli_runner, cli_app):
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(_config(tmp_path)), "--out", str(run_dir)]).exit_code == 0
+    (tmp_path / "other.yaml").write_text("objects: []  # another model\n")
+    fake.calls.clear()
+    res = cli_runner.invoke(cli_app, ["run-all", str(_config(tmp_path, {"bim": "other.yaml"})), "--out", str(run_dir)])
+    assert res.exit_code == 0 and ("extract-bim", "") in fake.calls, res.output
+    (tmp_path / "moved").mkdir()
+    (tmp_path / "moved" / "same.yaml").write_bytes((tmp_path / "other.yaml").read_bytes())
+    fake.calls.clear()
+    res = cli_runner.invoke(cli_app, ["run-all", str(_config(tmp_path, {"bim": "moved/same.yaml"})), "--out",
+                                      str(run_dir)])
+    assert res.exit_code == 0 and fake.calls == [], res.output
+
+
+def test_a_run_folder_moved_deeper_stays_fresh(tmp_path, fake, cli_runner, cli_app):
+    import shutil
+
+    cfg = _config(tmp_path)
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(tmp_path / "run")]).exit_code == 0
+    moved = tmp_path / "a" / "b" / "run"
+    shutil.copytree(tmp_path / "run", moved)
+    fake.calls.clear()
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(moved)])
+    assert res.exit_code == 0 and fake.calls == [] and "ran 0 stage(s), 22 up to date" in res.output, res.output
+
+
+def test_a_manifest_of_other_code_is_stale(tmp_path, fake, cli_runner, cli_app):
+    import json
+
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    path = run_dir / "ops" / OPS[1] / "optimize.manifest.json"
+    data = json.loads(path.read_text())
+    data["code_sha256"] = "0" * 64  # written by another version of viewsel
+    path.write_text(json.dumps(data))
+    fake.calls.clear()
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    assert fake.calls == [("optimize", OPS[1])]
+
+
+def test_run_config_is_the_config_of_the_last_command_that_wrote_the_run(tmp_path, fake, cli_runner, cli_app):
+    from viewsel.pipeline.config import load_config
+
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    op = run_dir / "ops" / OPS[0]
+    res = cli_runner.invoke(cli_app, ["allocate", str(op), "--set", "allocate.snap_radius=0.75"])
+    assert res.exit_code == 0, res.output
+    assert load_config(run_dir / "run_config.yaml").allocate.snap_radius == 0.75  # the next stage without --config
+    assert read_json(op / "allocate.manifest.json", "manifest")["reads"]["allocate.snap_radius"] == 0.75
+    fake.calls.clear()
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    assert load_config(run_dir / "run_config.yaml").allocate.snap_radius != 0.75  # run-all's config again
+
+
+def test_config_reads_records_what_a_stage_reads():
+    from viewsel.pipeline.config import ConfigReads, config_from_dict, read_key
+
+    cfg = config_from_dict({"bim": "scene.yaml", "seed": 5}, base_dir=Path("."))
+    reads = ConfigReads(cfg)
+    assert reads.camera.fov_h == cfg.camera.fov_h  # a derived property is recorded with its value
+    assert reads.seed == 5 and reads.robots.supervising.radius == cfg.robots.supervising.radius
+    reads.visibility.model_dump()  # a section's method sees it whole
+    reads.visibility.epsilon
+    reads.section("simulate"), reads.base_dir, reads.run_name  # neither a key nor where the config lies
+    got = reads.fingerprint()
+    assert sorted(got) == ["camera.fov_h", "robots.supervising", "seed", "visibility"]
+    assert got["visibility"]["epsilon"] == cfg.visibility.epsilon and got["seed"] == 5
+    assert got["robots.supervising"]["radius"] == cfg.robots.supervising.radius
+    assert read_key(cfg, "bim") is None  # no such file here
+    assert read_key(cfg, "camera.no_such_key") != read_key(cfg, "camera.fov_h")
+    with pytest.raises(AttributeError):
+        reads.seed = 6

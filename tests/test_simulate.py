@@ -479,3 +479,23 @@ def test_supervising_robots_stand_on_the_floor_at_its_height():
         arm = np.zeros(handle.model.n_joints)
         simulate._stand([handle], [{"base": [-1.0, 0.5, 0.0], "arm": arm.tolist()}], floor_z=0.75)
         assert np.allclose(world.body_pose(world.body("sr"))[:3, 3], [-1.0, 0.5, 0.75])
+
+
+def test_simulate_is_stale_after_a_key_it_reads_changes_and_only_then(small_run):
+    # simulate judges the rendered views with visibility.epsilon: a run with another epsilon is not up to date
+    from viewsel.pipeline.artifacts import manifest_is_fresh, op_dirs, read_json
+    from viewsel.pipeline.config import load_config
+
+    cfg = load_config(small_run.run_dir / "run_config.yaml")
+    op = op_dirs(small_run.run_dir)[-1]
+    manifest = op / "simulate.manifest.json"
+    assert read_json(manifest, "manifest")["reads"]["visibility.epsilon"] == cfg.visibility.epsilon
+    assert manifest_is_fresh(manifest, cfg.section("simulate"), cfg=cfg)
+
+    def changed(section, **update):
+        return cfg.model_copy(update={section: getattr(cfg, section).model_copy(update=update)})
+
+    eps = changed("visibility", epsilon=cfg.visibility.epsilon + 0.05)
+    assert not manifest_is_fresh(manifest, eps.section("simulate"), cfg=eps)
+    other = changed("visibility", raycaster="voxel")  # the voxel model's caster: not simulate's business
+    assert manifest_is_fresh(manifest, other.section("simulate"), cfg=other)

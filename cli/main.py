@@ -62,7 +62,15 @@ def _guard(fn: Callable) -> Callable:
                 err_console.print(traceback.format_exc(), markup=False, highlight=False)
             err_console.print(f"error: {e}", markup=False, highlight=False, soft_wrap=True)
             raise typer.Exit(2)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as e:
+            from viewsel.pipeline.errors import Terminated
+
+            if isinstance(e, Terminated):
+                import signal
+
+                err_console.print(f"terminated by {signal.Signals(e.signum).name}: finished files are kept, nothing "
+                                  "was left half-written", markup=False)
+                raise typer.Exit(128 + e.signum)
             err_console.print("interrupted: finished files are kept, nothing was left half-written", markup=False)
             raise typer.Exit(130)
         except typer.Exit:
@@ -107,6 +115,20 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="The run config (YAML). De
                          exists=False, dir_okay=False)
 SetOpt = typer.Option(None, "--set", "-s", metavar="KEY=VALUE",
                       help="Override one config key, the value read as YAML (e.g. visibility.epsilon=0.15); repeatable.")
+NoWaitOpt = typer.Option(False, "--no-wait",
+                         help="Stop with one line, instead of waiting, when another viewsel command is writing the "
+                              "run folder.")
+
+
+def _note(message: str) -> None:
+    """A line for the user on stderr (waiting for a lock, leftovers removed)."""
+    err_console.print(message, markup=False, highlight=False, soft_wrap=True)
+
+
+def _run_lock(run_dir: Path, no_wait: bool):
+    from viewsel.pipeline.runlock import run_lock
+
+    return run_lock(run_dir, wait=not no_wait, on_wait=_note, on_clean=_note)
 
 
 @app.command("extract-bim", epilog=_stage_help("extract_bim"))
@@ -117,6 +139,7 @@ def extract_bim_cmd(
     config: Optional[Path] = typer.Option(None, "--config", "-c",
                                           help="The run config (YAML); default: the defaults of every key."),
     overrides: Optional[list[str]] = SetOpt,
+    no_wait: bool = NoWaitOpt,
 ):
     """Extract the BIM's as-built, materials and targets into bim/scene.json, bim/meshes/ and the grid M(E)."""
     from viewsel.pipeline.config import default_config, load_config
@@ -127,26 +150,32 @@ def extract_bim_cmd(
         cfg = load_config(config, sets).model_copy(update={"bim": bim_file.resolve()})
     else:
         cfg = default_config(bim_file, sets)
-    _print(stage("extract-bim").run(out, cfg, console=err_console))
+    with _run_lock(out, no_wait):
+        _print(stage("extract-bim").run(out, cfg, console=err_console))
 
 
 @app.command("plan", epilog=_stage_help("plan"))
 @_guard
 def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/)."), config: Optional[Path] = ConfigOpt,
-             overrides: Optional[list[str]] = SetOpt):
+             overrides: Optional[list[str]] = SetOpt, no_wait: bool = NoWaitOpt):
     """Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."""
     cfg = _load_config(config, run_dir, overrides)
-    _print(stage("plan").run(run_dir, cfg, console=err_console))
+    with _run_lock(run_dir, no_wait):
+        _print(stage("plan").run(run_dir, cfg, console=err_console))
 
 
 def _op_command(s) -> None:
     """One CLI command per op stage of the registry: ``viewsel <stage> OP_DIR [--config C] [--set K=V]``."""
     def cmd(op_dir: Path = typer.Argument(..., help="An op folder: RUN_DIR/ops/NN_kind_target."),
-            config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt):
-        from viewsel.pipeline.artifacts import run_dir_of_op
+            config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt,
+            no_wait: bool = NoWaitOpt):
+        from viewsel.pipeline.artifacts import require_op_dir, run_dir_of_op
+        from viewsel.pipeline.runlock import op_lock
 
         cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
-        _print(s.run(op_dir, cfg, console=err_console))
+        require_op_dir(op_dir)
+        with op_lock(op_dir, wait=not no_wait, on_wait=_note, on_clean=_note):
+            _print(s.run(op_dir, cfg, console=err_console))
 
     cmd.__doc__ = s.summary
     cmd.__name__ = f"{s.module}_cmd"
@@ -164,6 +193,7 @@ def run_all_cmd(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="The run folder; default runs/<config stem>."),
     force: bool = typer.Option(False, "--force", help="Re-run every stage even where inputs and config are unchanged."),
     overrides: Optional[list[str]] = SetOpt,
+    no_wait: bool = NoWaitOpt,
 ):
     """Run every stage for every op in order, then write summary.json and summary.md (the paper's Table 3)."""
     from viewsel.pipeline.config import load_config
@@ -171,15 +201,18 @@ def run_all_cmd(
     cfg = load_config(config, overrides or [])
     from viewsel.pipeline import run_all
 
-    _print(run_all.run(cfg, out, force=force, console=console))
+    _print(run_all.run(cfg, out, force=force, console=console, wait=not no_wait, notify=_note))
 
 
 @app.command("summarize")
 @_guard
 def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),
-                  config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt):
+                  config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt,
+                  no_wait: bool = NoWaitOpt):
     """Write RUN_DIR/summary.json, summary.md and the report/ pictures from the ops' files; print the paper's Table 3."""
-    _print(stage("summarize").run(run_dir, _load_config(config, run_dir, overrides), console=console))
+    cfg = _load_config(config, run_dir, overrides)
+    with _run_lock(run_dir, no_wait):
+        _print(stage("summarize").run(run_dir, cfg, console=console))
 
 
 @app.command("config-schema")
@@ -191,8 +224,18 @@ def config_schema_cmd():
     sys.stdout.write(json.dumps(config_schema(), indent=2) + "\n")
 
 
+def _terminate(signum, frame) -> None:
+    from viewsel.pipeline.errors import Terminated
+
+    raise Terminated(signum)
+
+
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: SIGTERM and SIGHUP end a command as Ctrl-C does (``errors.Terminated``)."""
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _terminate)
     app()
 
 

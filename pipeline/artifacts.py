@@ -282,8 +282,10 @@ class StagedOutputs:
         self._tmp: Optional[Path] = None
 
     def __enter__(self) -> "StagedOutputs":
-        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out_dir.name}.staging.", dir=self.out_dir.parent))
+        # inside the output folder, so a run's staging never lies outside the run (runlock.remove_leftovers
+        # removes what a killed command left)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=".staging.", dir=self.out_dir))
         return self
 
     def __truediv__(self, rel: str) -> Path:

@@ -13,3 +13,13 @@ class ViewselError(Exception):
 
     def __init__(self, message: str):
         super().__init__(" ".join(str(message).split()))
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP (what ``timeout``, CI cancellation and a closed terminal send), raised where the
+    program is, as Ctrl-C raises KeyboardInterrupt: every staging folder and temporary file is removed on the
+    way out, so only whole files remain. The CLI exits with 128 + ``signum``."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)

@@ -107,7 +107,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         "floor_polygons": polygons_to_json(polygons),
     }
 
-    # resolved, so the staging folder is the run folder's sibling even for a relative RUN_DIR like '.'
+    # resolved, so a relative RUN_DIR such as '.' names the same folder throughout
     with StagedOutputs(run_dir.resolve()) as st:
         bim_dir = st / "bim"
         outputs = [write_json(bim_dir / SCENE_FILE, "scene", scene)]

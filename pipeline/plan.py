@@ -624,10 +624,13 @@ class _Planned:
 
 
 class _OpWriter:
-    """Writes the op folders of a run (op.json, trajectory.npz, the op's M(E)) and keeps the list of files written."""
+    """Writes the op folders of a run (op.json, trajectory.npz, the op's M(E)) into one staging folder of ops/
+    (``staged``), so every op lands together or none does, and keeps the list of files they will be."""
 
-    def __init__(self, planner: Planner, scene: Scene, bim_grid: Grid, cfg: RunConfig, ops_dir: Path):
+    def __init__(self, planner: Planner, scene: Scene, bim_grid: Grid, cfg: RunConfig, ops_dir: Path,
+                 staged: StagedOutputs):
         self.planner, self.scene, self.bim_grid, self.ops_dir = planner, scene, bim_grid, ops_dir
+        self.staged = staged
         self.spacing = cfg.extract_bim.sample_spacing
         self.camera = {"fov_h": cfg.camera.fov_h, "fov_v": cfg.camera.fov_v, "near": cfg.camera.near,
                        "far": cfg.camera.far}
@@ -646,12 +649,11 @@ class _OpWriter:
               "files": {"trajectory": "trajectory.npz", "env_ogm": GRID_FILE},
               "robot": {"urdf": model.urdf_path.name, "tool_frame": planner.tool},
               "segments": planned.segments}
-        out = self.ops_dir / name
-        with StagedOutputs(out) as st:
-            OpInfo(op, st / "op.json").save(st / "op.json")
-            Trajectory(**arrays).save(st / "trajectory.npz")
-            save_grid(st / GRID_FILE, grid)
-        self.written.extend(out / f for f in ("op.json", "trajectory.npz", GRID_FILE))
+        st = self.staged
+        OpInfo(op, st / f"{name}/op.json").save(st / f"{name}/op.json")
+        Trajectory(**arrays).save(st / f"{name}/trajectory.npz")
+        save_grid(st / f"{name}/{GRID_FILE}", grid)
+        self.written.extend(self.ops_dir / name / f for f in ("op.json", "trajectory.npz", GRID_FILE))
 
 
 def _plan_pick(planner: Planner, name: str, target: SceneObject, material: SceneObject, site: Site,
@@ -746,13 +748,14 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     bim_grid = scene.env_grid()
     planner = Planner(cfg, scene)
     ops_dir = run_dir / "ops"
-    writer = _OpWriter(planner, scene, bim_grid, cfg, ops_dir)
     site = Site.initial(scene)
     planner.base_check(site)
     q_now = planner.home.copy()
     last: Optional[tuple[SceneObject, Contacts]] = None
     stats: list[dict] = []
-    with _OpProgress(console) as prog:
+    # every op is staged until the last is planned: an op that fails leaves the ops of the run before as they were
+    with StagedOutputs(ops_dir) as staged, _OpProgress(console) as prog:
+        writer = _OpWriter(planner, scene, bim_grid, cfg, ops_dir, staged)
         for i, target in enumerate(targets):
             site, q_now, c, target_stats = _plan_target(planner, writer, prog, cfg.seed, i, target, site, q_now,
                                                         last)

@@ -104,13 +104,23 @@ def run_stages(cfg: RunConfig, run_dir: Path | str, names: Optional[Iterable[str
     return runner
 
 
-def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console=None) -> str:
-    """`viewsel run-all C [--out RUN_DIR] [--force]`: the whole run, with progress and Table 3; returns a last line."""
+def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console=None, wait: bool = True,
+        notify: Optional[Callable[[str], None]] = None) -> str:
+    """`viewsel run-all C [--out RUN_DIR] [--force] [--no-wait]`: the whole run, with progress and Table 3, the
+    run folder held alone (``runlock.run_lock``: waiting, or with ``wait`` False stopping, while another command
+    writes it; ``notify`` gets the lines about that); returns a last line."""
+    from .runlock import run_lock
+
+    run_dir = Path(out) if out is not None else default_run_dir(cfg)
+    with run_lock(run_dir, wait=wait, on_wait=notify, on_clean=notify):
+        return _run(cfg, run_dir, force, console)
+
+
+def _run(cfg: RunConfig, run_dir: Path, force: bool, console) -> str:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     console = console or Console()
-    run_dir = Path(out) if out is not None else default_run_dir(cfg)
     t0 = time.perf_counter()
     columns = (SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("ops"), TimeElapsedColumn())

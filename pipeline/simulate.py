@@ -463,7 +463,13 @@ def _render_states(world, robot, element: Optional[int], traj: Trajectory, state
 
 def _render_child(send, ticks, args, picks, tail) -> None:
     """A render worker: render ``picks`` in the world inherited from the parent, send ("ok", results) or
-    ("error", message), counting views on ``ticks``."""
+    ("error", message), counting views on ``ticks``. Ctrl-C and SIGTERM are the parent's to handle (it cleans up
+    and ends its daemon workers): the worker ignores Ctrl-C and dies quietly on SIGTERM or SIGHUP."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
     try:
         send.send(("ok", _render_some(*args, picks, *tail, lambda: ticks.put(1))))
     except Exception as e:  # the parent renders these states itself

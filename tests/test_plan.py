@@ -410,15 +410,16 @@ def test_no_ik_solution(tmp_path):
         plan.run(run_dir, site_config(tmp_path))
 
 
-def test_no_path_within_the_time_limit_keeps_the_ops_before(tmp_path):
+def test_no_path_within_the_time_limit_lands_no_op(tmp_path):
+    # the ops land together: op 01 planned before op 02 failed is not left without a plan manifest
     from viewsel.pipeline import plan
 
     run_dir = write_site(tmp_path / "run")
     with pytest.raises(ViewselError, match=r"op 02_place_T1: RRT-Connect found no collision-free path within "
                                            r"plan.time_limit_s = 1e-05 s"):
         plan.run(run_dir, site_config(tmp_path, time_limit_s=1e-5))
-    assert (run_dir / "ops" / "01_pick_T1" / "trajectory.npz").exists()
-    assert not (run_dir / "ops" / "02_place_T1").exists()
+    assert not (run_dir / "ops" / "01_pick_T1").exists() and not (run_dir / "ops" / "plan.manifest.json").exists()
+    assert not [p for p in run_dir.rglob("*") if ".staging." in p.name]
 
 
 def test_start_in_collision_names_the_bodies(tmp_path):
@@ -469,3 +470,30 @@ def test_elements_too_close_to_the_robot_are_named_as_such(tmp_path):
     with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .*robot/link_3 .*the arm folds into itself or "
                                            "the element: it stands too close to the robot"):
         plan.run(run_dir, site_config(tmp_path))
+
+
+def test_an_op_that_fails_leaves_every_op_of_the_run_before_as_it_was(planned, tmp_path, monkeypatch):
+    # the ops land together or not at all: a failure at the last op of a re-plan changes none of the others
+    import shutil
+
+    from viewsel.pipeline import plan
+    from viewsel.pipeline.errors import ViewselError
+
+    src, cfg, _, _ = planned
+    run_dir = tmp_path / "run"
+    shutil.copytree(src, run_dir)
+    before = {p.relative_to(run_dir): p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    real = plan._plan_place
+
+    def failing(planner, name, *args, **kwargs):
+        if name.startswith("04_"):
+            raise ViewselError(f"op {name}: no path to the pre-place pose (stand-in failure)")
+        return real(planner, name, *args, **kwargs)
+
+    monkeypatch.setattr(plan, "_plan_place", failing)
+    other = cfg.model_copy(update={"seed": cfg.seed + 1})  # another seed: the ops before would change
+    with pytest.raises(ViewselError, match="stand-in failure"):
+        plan.run(run_dir, other)
+    after = {p.relative_to(run_dir): p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    assert after == before
+    assert not [p for p in run_dir.rglob("*") if ".staging." in p.name]

@@ -506,3 +506,80 @@ def test_config_reads_records_what_a_stage_reads():
     assert read_key(cfg, "camera.no_such_key") != read_key(cfg, "camera.fov_h")
     with pytest.raises(AttributeError):
         reads.seed = 6
+
+
+# --------------------------------------------------------------------------- one writer, signals, leftovers
+
+
+def test_a_second_writer_refuses_with_no_wait_and_otherwise_waits(tmp_path, fake, cli_runner, cli_app):
+    import threading
+    import time
+
+    from viewsel.pipeline.runlock import op_lock, run_lock
+
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    op = run_dir / "ops" / OPS[0]
+    with run_lock(run_dir):
+        for args in (["run-all", str(cfg), "--out", str(run_dir)], ["allocate", str(op)], ["summarize", str(run_dir)]):
+            res = cli_runner.invoke(cli_app, args + ["--no-wait"])
+            assert res.exit_code == 2, res.output
+            assert "is being written by another viewsel command" in res.output and len(res.output.splitlines()) == 1
+    with op_lock(op):  # another op's command shares the run; this op's and the whole run's wait
+        assert cli_runner.invoke(cli_app, ["allocate", str(run_dir / "ops" / OPS[1]), "--no-wait"]).exit_code == 0
+        assert cli_runner.invoke(cli_app, ["allocate", str(op), "--no-wait"]).exit_code == 2
+        assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir), "--no-wait"]).exit_code == 2
+    held = threading.Event()
+
+    def hold():
+        with run_lock(run_dir):
+            held.set()
+            time.sleep(1.0)
+
+    t = threading.Thread(target=hold)
+    t.start()
+    held.wait()
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    t.join()
+    assert res.exit_code == 0 and "waiting: " in res.output and "up to date" in res.output, res.output
+
+
+def test_leftovers_of_a_killed_command_are_removed_at_the_next_start(tmp_path, fake, cli_runner, cli_app):
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    staged = run_dir / "ops" / OPS[1] / ".staging.x1y2"
+    staged.mkdir()
+    (staged / "pareto.json").write_text("{")
+    (run_dir / ".summary.json.abc.tmp").write_text("half")
+    (tmp_path / ".run.staging.old").mkdir()  # where an older viewsel staged a run's own files
+    res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
+    assert res.exit_code == 0 and "removed 3 temporary file(s) or folder(s)" in res.output, res.output
+    assert not staged.exists() and not (run_dir / ".summary.json.abc.tmp").exists()
+    assert not (tmp_path / ".run.staging.old").exists()
+
+
+def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path):
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = make_small_config(tmp_path, {"simulate": {"enabled": False}})
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-c", "from viewsel.cli.main import main; main()", "run-all",
+                             str(config), "--out", str(run_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.time() + 120
+    while not (run_dir / "bim" / "extract-bim.manifest.json").exists() and time.time() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)  # planning, most likely
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, (out, err)
+    assert err.strip().splitlines()[-1].startswith("terminated by SIGTERM: finished files are kept"), err
+    assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp") or ".staging." in p.name]
+    for p in run_dir.rglob("*.json"):
+        json.loads(p.read_text())  # every file that is there is whole

@@ -75,6 +75,11 @@ def _guard(fn: Callable) -> Callable:
             raise typer.Exit(130)
         except typer.Exit:
             raise
+        except OSError as e:  # the file system said no: name the path and say what would fix it
+            if _state["verbose"]:
+                err_console.print(traceback.format_exc(), markup=False, highlight=False)
+            err_console.print(f"error: {os_error_line(e)}", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(2)
         except Exception as e:  # a bug in viewsel, not bad input
             if _state["verbose"]:
                 err_console.print(traceback.format_exc(), markup=False, highlight=False)
@@ -83,6 +88,25 @@ def _guard(fn: Callable) -> Callable:
             raise typer.Exit(1)
 
     return wrapper
+
+
+def os_error_line(e: OSError) -> str:
+    """One line for an error of the file system: the path, what went wrong, the fix, and that nothing was
+    changed (every stage stages its files and moves them in only when all are written)."""
+    import errno
+
+    path = e.filename if e.filename is not None else "a file"
+    if isinstance(e, (FileExistsError, NotADirectoryError)):
+        fix = "a run folder (--out) must be a folder, not a file or below one: choose another path"
+    elif isinstance(e, IsADirectoryError):
+        fix = "expected a file there, found a folder"
+    elif isinstance(e, PermissionError) or e.errno == errno.EROFS:
+        fix = "not writable: fix its permissions or write another run folder (--out)"
+    elif e.errno == errno.ENOSPC:
+        fix = "no space left on the device: free some and run again"
+    else:
+        fix = e.strerror or type(e).__name__
+    return f"{path}: {e.strerror or type(e).__name__}; {fix}; nothing was changed"
 
 
 def _load_config(config: Optional[Path], run_dir: Optional[Path] = None, overrides: Optional[list[str]] = None):

@@ -146,11 +146,19 @@ def read_npz(path: Path | str, kind: str, required: Iterable[str] = (), hint: Op
     path = Path(path)
     if not path.exists():
         raise _missing(path, f"{kind} file", hint)
+    import zipfile
+
     try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+        if magic != b"PK\x03\x04":  # numpy would try it as a pickle and say so
+            raise ViewselError(f"{path}: not an .npz archive (truncated, or another kind of file); re-run the "
+                               "stage that writes it")
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (ValueError, OSError, zlib.error, EOFError) as e:
-        raise ViewselError(f"{path}: cannot read ({e}); re-run the stage that writes it") from e
+    except (ValueError, OSError, zlib.error, EOFError, zipfile.BadZipFile) as e:
+        raise ViewselError(f"{path}: cannot read ({e}); the file is damaged or truncated: re-run the stage that "
+                           "writes it") from e
     _check_version(path, kind, data.pop("schema_version", None))
     missing = [k for k in required if k not in data]
     if missing:
@@ -200,8 +208,12 @@ def read_ply(path: Path | str) -> tuple[np.ndarray, np.ndarray]:
         return fast
     import trimesh
 
-    mesh = trimesh.load(path, force="mesh", process=False)
-    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+        return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+    except Exception as e:  # trimesh raises what its parser meets: ValueError, KeyError, IndexError, ...
+        raise ViewselError(f"{path}: not a readable PLY mesh ({type(e).__name__}: {e}); the file is damaged or "
+                           "truncated: re-run extract-bim") from e
 
 
 _PLY_TYPES = {"char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1", "short": "<i2", "ushort": "<u2",

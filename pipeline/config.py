@@ -512,8 +512,12 @@ def load_config(path: Path | str, overrides: Sequence[str] = ()) -> RunConfig:
     path = Path(path)
     if not path.exists():
         raise ViewselError(f"{path}: config file not found; pass an existing YAML file (see configs/case_study.yaml)")
+    if path.is_dir():
+        raise ViewselError(f"{path}: is a folder; pass the config file (YAML) itself")
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ViewselError(f"{path}: not a YAML text file (byte {e.start} is not UTF-8); pass the run config") from e
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""

@@ -76,11 +76,34 @@ class Grid:
         return bool(self.occupied[i0[0]:i1[0] + 1, i0[1]:i1[1] + 1, i0[2]:i1[2] + 1].any())
 
 
+MAX_VOXELS = 2_000_000_000
+"""The most voxels a grid may have (2 GB as bools): a site of hundreds of metres at 1 cm. A grid past it is
+almost always a model in millimetres read as metres, or a voxel size in the wrong unit."""
+
+
 def empty_grid(lo: np.ndarray, hi: np.ndarray, voxel_size: float) -> Grid:
-    """An empty grid whose voxels cover the world box [lo, hi] (3,), its origin snapped to multiples of voxel_size."""
+    """An empty grid whose voxels cover the world box [lo, hi] (3,), its origin snapped to multiples of voxel_size.
+
+    Its size is checked before it is made: past ``MAX_VOXELS`` a ViewselError says how large it would be."""
+    if not (np.isfinite(voxel_size) and voxel_size > 0):
+        raise ViewselError(f"voxel size {voxel_size!r} m: must be a positive number of metres "
+                           "(extract_bim.voxel_size)")
     lo = np.floor(np.asarray(lo, dtype=np.float64) / voxel_size) * voxel_size
-    n = np.maximum(np.ceil((np.asarray(hi, dtype=np.float64) - lo) / voxel_size - 1e-9).astype(int), 1)
-    return Grid(np.zeros(tuple(n), dtype=bool), lo, float(voxel_size))
+    span = np.asarray(hi, dtype=np.float64) - lo
+    if not np.all(np.isfinite(span)):
+        raise ViewselError(f"grid bounds {lo.tolist()} .. {np.asarray(hi).tolist()}: not finite; check the model's "
+                           "geometry for NaN or infinite coordinates")
+    n = np.maximum(np.ceil(span / voxel_size - 1e-9), 1)
+    total = float(np.prod(n))
+    if total > MAX_VOXELS:
+        size = total  # bytes: one per voxel
+        units = next((f"{size / f:.1f} {u}" for f, u in ((2 ** 50, "PiB"), (2 ** 40, "TiB"), (2 ** 30, "GiB"))
+                      if size >= f), f"{size:.0f} B")
+        raise ViewselError(f"the grid would be {units} ({' x '.join(f'{int(k):,}' for k in n)} voxels of "
+                           f"{voxel_size:g} m over {' x '.join(f'{x:.4g}' for x in span)} m): check the model's "
+                           "units (a model in millimetres read as metres is 1000 times too large) or "
+                           "extract_bim.voxel_size")
+    return Grid(np.zeros(tuple(n.astype(int)), dtype=bool), lo, float(voxel_size))
 
 
 def voxelize_points(points: np.ndarray, voxel_size: float, lo: np.ndarray | None = None,

@@ -109,14 +109,19 @@ def test_a_failure_while_writing_keeps_the_previous_outputs(tmp_path, cli_runner
     scene_yaml(tmp_path, FLOOR + MATERIAL + TARGET)
     from viewsel.pipeline import extract_bim
 
-    def broken(*a, **k):
-        raise OSError("disk full")
+    def broken(path, *a, **k):
+        import errno
+
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr(extract_bim, "save_grid", broken)
     res = cli_runner.invoke(cli_app, ["extract-bim", str(bim), "--out", str(run)])
-    assert res.exit_code == 1 and "disk full" in res.output
+    lines = res.output.strip().splitlines()
+    assert res.exit_code == 2 and len(lines) == 1, res.output  # the disk, not viewsel: one line, exit 2
+    assert "env_ogm.npz: No space left on device; no space left on the device" in lines[0]
+    assert lines[0].endswith("nothing was changed")
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
-    assert [p.name for p in run.parent.iterdir() if "staging" in p.name] == []
+    assert [p for p in run.parent.rglob("*") if "staging" in p.name] == []
 
 
 def _rhino_without_targets(tmp_path) -> Path:

@@ -215,11 +215,18 @@ class SamplePosesConfig(_Section):
     alpha_threshold_deg: float = Field(40.0, gt=0, le=180)
     """Eq. 10: drop a pose whose optical axis is more than this from the direction to the envelope centroid, degrees (not given in the paper)."""
     max_draws: int = Field(400_000, ge=1)
-    """Sampling budget: give up with an error after this many draws without n_poses passing."""
+    """Sampling budget: stop after this many draws; the poses that passed by then are kept, with a note if fewer than n_poses, and none passing is an error. At least n_poses."""
     batch_size: int = Field(8192, ge=1)
     """Poses drawn and checked per vectorised batch."""
     min_camera_height: float = Field(0.12, ge=0)
     """Reject a pose whose camera is lower than this above the floor, metres."""
+
+    @model_validator(mode="after")
+    def _draws_can_reach_n_poses(self):
+        if self.n_poses > self.max_draws:
+            raise ValueError(f"n_poses = {self.n_poses} can never pass within max_draws = {self.max_draws} draws; "
+                             f"lower n_poses or raise max_draws to at least {self.n_poses}")
+        return self
 
 
 class FilterConfig(_Section):

@@ -518,7 +518,8 @@ class Selection(_Json):
     REQUIRED = ("solution", "cameras", "metrics", "ranking")
 
     def check(self) -> None:
-        self._cameras("cameras")
+        if not self._cameras("cameras"):
+            raise self.fail("'cameras' is empty: a selection needs the cameras of its solution")
 
     @property
     def cameras(self) -> list[dict]:

@@ -78,3 +78,45 @@ def test_a_grid_in_the_wrong_unit_is_refused_before_it_is_made():
     with pytest.raises(ViewselError, match=r"extract_bim.voxel_size"):
         empty_grid(np.zeros(3), np.ones(3), 0.0)
     assert empty_grid(np.zeros(3), np.array([12.0, 10.0, 4.0]), 0.05).occupied.shape == (240, 200, 80)
+
+
+def test_accepted_though_wrong_no_longer(small_run, tmp_path, cli_runner, cli_app):
+    # NaN box centres, a selection without cameras, and an n_poses no budget can reach are refused in one line
+    import json
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    op = run / "ops" / "02_place_T1"
+    traj = op / "trajectory.npz"
+    good = traj.read_bytes()
+    d = dict(np.load(traj))
+    d["box_center"] = d["box_center"] * np.nan
+    np.savez(traj, **d)
+    assert "box_center holds NaN" in _one_line(cli_runner.invoke(cli_app, ["sample-poses", str(op)]))
+    traj.write_bytes(good)
+    sel = op / "selection.json"
+    data = json.loads(sel.read_text())
+    data["cameras"] = []
+    sel.write_text(json.dumps(data))
+    assert "'cameras' is empty" in _one_line(cli_runner.invoke(cli_app, ["allocate", str(op)]))
+    line = _one_line(cli_runner.invoke(cli_app, ["sample-poses", str(op), "--set", "sample_poses.n_poses=1000000000"]))
+    assert "can never pass within max_draws = 400000" in line
+
+
+def test_a_truncated_ifc_says_so_not_no_targets(tmp_path, repo_root):
+    from pathlib import Path
+
+    import ifcopenshell
+
+    from viewsel.pipeline.bim.ifc import read_ifc
+
+    text = (repo_root / "bim_samples" / "case_study.ifc").read_text()
+    cut = tmp_path / "cut.ifc"
+    cut.write_text(text[: len(text) // 2])  # a download that broke off
+    with pytest.raises(ViewselError, match=r"cut.ifc: truncated: no END-ISO-10303-21"):
+        read_ifc(Path(cut))
+    empty = ifcopenshell.file(schema="IFC4")  # a whole file with a project and nothing built
+    empty.createIfcProject(ifcopenshell.guid.new(), None, "empty")
+    empty.write(str(tmp_path / "empty.ifc"))
+    with pytest.raises(ViewselError, match=r"holds no building elements"):
+        read_ifc(tmp_path / "empty.ifc")

@@ -165,14 +165,19 @@ def test_same_seed_gives_byte_identical_poses(sampled):
 
 def test_budget_too_small_gives_what_passed_or_exit_2(tmp_path, cli_runner, cli_app):
     op = make_synthetic_op(tmp_path, kind="pick", K=6)
-    cfg = write_config(op.parent.parent, {"sample_poses": {"n_poses": 800, "max_draws": 500, "batch_size": 128}})
+    cfg = write_config(op.parent.parent, {"sample_poses": {"n_poses": 480, "max_draws": 500, "batch_size": 128}})
     res = cli_runner.invoke(cli_app, ["sample-poses", str(op), "--config", str(cfg)])
     assert res.exit_code == 0, res.output
     assert "only" in res.output and "sample_poses.max_draws" in res.output
     p = read_npz(op / "poses.npz", "poses")
-    assert 0 < len(p["cam2world"]) < 800 and int(p["n_drawn"]) == 500
+    assert 0 < len(p["cam2world"]) < 480 and int(p["n_drawn"]) == 500
+    # a budget below n_poses could never reach it: refused before anything is drawn
+    cfg = write_config(op.parent.parent, {"sample_poses": {"n_poses": 800, "max_draws": 500}})
+    res = cli_runner.invoke(cli_app, ["sample-poses", str(op), "--config", str(cfg)])
+    assert res.exit_code == 2 and "can never pass within max_draws = 500" in res.output, res.output
 
-    cfg = write_config(op.parent.parent, {"sample_poses": {"alpha_threshold_deg": 1e-4, "max_draws": 300}})
+    cfg = write_config(op.parent.parent, {"sample_poses": {"alpha_threshold_deg": 1e-4, "n_poses": 300,
+                                                           "max_draws": 300}})
     res = cli_runner.invoke(cli_app, ["sample-poses", str(op), "--config", str(cfg)])
     assert res.exit_code == 2, res.output
     assert "300 drawn" in res.output and "sample_poses.max_draws" in res.output

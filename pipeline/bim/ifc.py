@@ -52,15 +52,27 @@ def read_ifc(path: Path) -> BimSource:
     import ifcopenshell.util.placement as up
     import ifcopenshell.util.unit as uu
 
+    with open(path, "rb") as fh:  # a STEP file ends with its trailer; ifcopenshell opens one cut short as is
+        fh.seek(max(0, path.stat().st_size - 4096))
+        tail = fh.read()
+    if path.suffix.lower() == ".ifc" and b"END-ISO-10303-21" not in tail:
+        raise ViewselError(f"{path}: truncated: no END-ISO-10303-21; at its end (a download or export that broke "
+                           "off); export or download it again")
     try:
         model = ifcopenshell.open(str(path))
     except Exception as e:  # ifcopenshell raises its own error types for every kind of bad file
         raise ViewselError(f"{path}: cannot be read as IFC ({type(e).__name__}: {e}); export it again as IFC2X3 or IFC4") from e
+    if not model.by_type("IfcProject"):  # ifcopenshell opens a truncated file up to where it breaks off
+        raise ViewselError(f"{path}: no IfcProject: the file is truncated or not a complete IFC model; export it "
+                           "again as IFC2X3 or IFC4")
     scale = float(uu.calculate_unit_scale(model))
     # by_type groups by class; the file's own order (entity ids) is the order a user wrote them in
     elements = sorted((e for e in model.by_type("IfcElement") if not any(e.is_a(c) for c in _SKIP_CLASSES)),
                       key=lambda e: e.id())
 
+    if not elements:
+        raise ViewselError(f"{path}: holds no building elements (IfcElement), so no targets either; export the "
+                           "model with its walls, slabs and members")
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}

@@ -162,8 +162,8 @@ class RobotsConfig(_Section):
 class ExtractBimConfig(_Section):
     """`extract-bim` (paper §3.2, §3.3): BIM to scene, meshes and the environment grid M(E)."""
 
-    voxel_size: float = Field(0.05, gt=0)
-    """Edge length of an occupancy-grid voxel, metres (not given in the paper)."""
+    voxel_size: float = Field(0.05, gt=0, le=0.5)
+    """Edge length of an occupancy-grid voxel, metres (not given in the paper); at most 0.5 m, past which the grid cannot tell a supervising robot's way (0.45 m radius) from a wall."""
     grid_margin: float = Field(1.0, ge=0)
     """The grid extends this far beyond the site's bounding box and the robot's reach on every side but below (nothing is under the lowest object), metres."""
     reach_radius: float = Field(3.0, gt=0)

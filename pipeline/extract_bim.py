@@ -88,6 +88,25 @@ def _remove_stale_meshes(mesh_dir: Path, keep: set[str]) -> None:
                 p.unlink()
 
 
+MIN_SITE_SPAN = 1.0
+"""Metres: a model whose every side is shorter than this cannot hold a construction robot (the KR60-3 alone is
+about 1 m across): its units were read wrong."""
+
+
+def _check_scale(bim_file: Path, src, objects) -> None:
+    """Refuse a model too small to be a site, with its size and the likely cause (a unit read wrong)."""
+    pts = [o.mesh_world()[0] for o in objects]
+    pts = [p for p in pts if len(p)]
+    if not pts:
+        return
+    allv = np.concatenate(pts)
+    span = allv.max(axis=0) - allv.min(axis=0)
+    if float(span.max()) < MIN_SITE_SPAN:
+        raise ViewselError(f"{bim_file}: the model spans only {' x '.join(f'{1000 * x:.0f}' for x in span)} mm read as "
+                           f"{src.units}: a site is metres across; check the model's units (a model in metres read "
+                           "as millimetres comes out 1000 times too small)")
+
+
 def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     """Extract the config's BIM (``cfg.bim_path``) into ``run_dir/bim/``; returns a summary line. (The run's
     ``run_config.yaml`` is written after every stage, by ``stages.keep_run_config``.)"""
@@ -95,6 +114,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     bim_file, run_dir = cfg.bim_path, Path(run_dir)
     src = read_bim(bim_file)
     objects = build_objects(src)
+    _check_scale(bim_file, src, objects)
     polygons = floor_polygons([o.mesh_world() for o in objects if o.is_floor], cfg.extract_bim.floor_top_tolerance)
     if not polygons:
         floors = ", ".join(o.name for o in objects if o.is_floor)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from typing import Optional
+
 import numpy as np
 
 from . import geometry
@@ -241,10 +243,11 @@ def plot_distances(op_dir: Path, out: Path) -> Path | None:
     return path
 
 
-def make_report(run_dir: Path | str, cfg: RunConfig) -> list[Path]:
-    """Write every picture of the run into RUN_DIR/report/; returns the files written."""
+def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = None) -> list[Path]:
+    """Write every picture of the run into ``out_dir`` (default RUN_DIR/report/; summarize gives its staging
+    folder, so the pictures land with the summary); returns the files written."""
     run_dir = Path(run_dir)
-    out_dir = run_dir / "report"
+    out_dir = run_dir / "report" if out_dir is None else Path(out_dir)
     written: list[Path] = []
     for op in op_dirs(run_dir):
         for fn, suffix in ((lambda o, p: plot_plan(o, cfg, p), "plan"), (plot_pareto, "pareto"),

@@ -310,23 +310,6 @@ def rich_table(summary: dict, width: Optional[int] = None):
     return t
 
 
-def write_summary(run_dir: Path | str, cfg: Optional[RunConfig] = None) -> dict:
-    """Write RUN_DIR/summary.json and summary.md together (both or neither); returns the summary."""
-    run_dir = Path(run_dir)
-    summary = build_summary(run_dir, cfg)
-    with StagedOutputs(run_dir) as st:
-        write_json(st / "summary.json", "summary", summary)
-        atomic_write_bytes(st / "summary.md", markdown(summary).encode("utf-8"))
-    return summary
-
-
-def write_report(run_dir: Path | str, cfg: RunConfig) -> list[Path]:
-    """The run's pictures in RUN_DIR/report/ (pipeline/report.py); returns the files written."""
-    from .report import make_report
-
-    return make_report(run_dir, cfg)
-
-
 def stage_times_line(summary: dict) -> str:
     """Total wall time of every stage over the run, from the manifests."""
     totals = {s: v for s, v in summary["stage_wall_s"].items() if v is not None}
@@ -340,9 +323,15 @@ def stage_times_line(summary: dict) -> str:
 
 def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> str:
     """`viewsel summarize RUN_DIR`: write summary.json, summary.md and report/, print Table 3 to the console."""
+    from .report import make_report
+
     run_dir = Path(run_dir)
-    summary = write_summary(run_dir, cfg)
-    pictures = write_report(run_dir, cfg) if cfg is not None else []
+    summary = build_summary(run_dir, cfg)
+    with StagedOutputs(run_dir) as st:  # summary.json, summary.md and the pictures land together or not at all
+        write_json(st / "summary.json", "summary", summary)
+        atomic_write_bytes(st / "summary.md", markdown(summary).encode("utf-8"))
+        staged = make_report(run_dir, cfg, st / "report") if cfg is not None else []
+    pictures = [run_dir / "report" / p.name for p in staged]
     if console is not None:
         console.print(rich_table(summary, console.width))
     return (f"{stage_times_line(summary)}\nwrote {run_dir / 'summary.json'}, {run_dir / 'summary.md'} and "

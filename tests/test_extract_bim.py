@@ -209,3 +209,16 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(case, tmp_path, cli_run
     assert "Traceback" not in res.output
     assert listing(out) == before
     assert (out / "keep.txt").read_text() == "earlier work"
+
+
+def test_a_model_in_the_wrong_unit_or_a_voxel_past_half_a_metre_says_so(tmp_path, cli_runner, cli_app):
+    # the same site written as if its numbers were millimetres: 8 mm across, where the robot alone is a metre
+    bim = tmp_path / "scene_mm.yaml"
+    bim.write_text(scene_yaml(tmp_path).read_text().replace("units: m", "units: mm", 1))
+    res = cli_runner.invoke(cli_app, ["extract-bim", str(bim), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 2 and "the model spans only 8 x 8 x" in res.output and "check the model's units" in \
+        res.output, res.output
+    assert not (tmp_path / "run" / "bim").exists()
+    res = cli_runner.invoke(cli_app, ["extract-bim", str(scene_yaml(tmp_path)), "--out", str(tmp_path / "run"),
+                                      "--set", "extract_bim.voxel_size=10"])
+    assert res.exit_code == 2 and "extract_bim.voxel_size" in res.output and "0.5" in res.output, res.output

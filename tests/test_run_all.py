@@ -583,3 +583,26 @@ def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path):
     assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp") or ".staging." in p.name]
     for p in run_dir.rglob("*.json"):
         json.loads(p.read_text())  # every file that is there is whole
+
+
+def test_the_summary_and_its_pictures_land_together(tmp_path, fake, cli_runner, cli_app, monkeypatch):
+    from viewsel.pipeline import report
+
+    cfg = _config(tmp_path)
+    run_dir = tmp_path / "run"
+    assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    pictures = {p: p.read_bytes() for p in (run_dir / "report").iterdir()}
+    (run_dir / "summary.json").unlink()
+    (run_dir / "summary.md").unlink()
+    real = report.plot_pareto
+
+    def failing(op, path):
+        real(op, path)
+        raise ViewselError(f"{path}: cannot draw (stand-in failure)")
+
+    monkeypatch.setattr(report, "plot_pareto", failing)
+    res = cli_runner.invoke(cli_app, ["summarize", str(run_dir)])
+    assert res.exit_code == 2 and "stand-in failure" in res.output, res.output
+    assert not (run_dir / "summary.json").exists() and not (run_dir / "summary.md").exists()
+    assert {p: p.read_bytes() for p in (run_dir / "report").iterdir()} == pictures
+    assert not [p for p in run_dir.rglob("*") if ".staging." in p.name]

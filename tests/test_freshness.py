@@ -1,0 +1,105 @@
+"""Freshness cannot miss a key: for config keys changed one at a time (every key of the stage's own section and of
+the shared ones, and others drawn with a fixed seed), every op stage
+that its manifest calls up to date under the change computes byte-identical files when it is run anyway (a key
+the stage read without the record seeing it would change them), and every key a stage recorded makes it stale."""
+
+import shutil
+import typing
+
+import numpy as np
+import pytest
+from pydantic import BaseModel
+
+from viewsel.pipeline.artifacts import manifest_is_fresh, read_json
+from viewsel.pipeline.config import RunConfig, config_from_dict, load_config
+from viewsel.pipeline.errors import ViewselError
+from viewsel.pipeline.stages import OP_STAGES
+
+
+def _leaf_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
+    """Every dotted key of the schema whose value is not itself a section (nested models recursed into)."""
+    out = []
+    for name, field in model.model_fields.items():
+        sub = field.annotation if isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel) \
+            else None
+        key = f"{prefix}{name}"
+        out += _leaf_keys(sub, f"{key}.") if sub is not None else [key]
+    return out
+
+
+def _changed(value, annotation):
+    """Another valid-looking value of the same kind, or None where there is no simple one."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, int):
+        return value + 1
+    if isinstance(value, float):
+        return value * 1.1 + 0.01
+    if isinstance(value, str):
+        choices = [a for a in typing.get_args(annotation) if isinstance(a, str)]
+        others = [c for c in choices if c != value]
+        return others[0] if others else None
+    return None
+
+
+def _with(data: dict, key: str, cfg: RunConfig):
+    parts = key.split(".")
+    obj, model = cfg, type(cfg)
+    for part in parts[:-1]:
+        obj = getattr(obj, part)
+        model = type(obj)
+    new = _changed(getattr(obj, parts[-1]), model.model_fields[parts[-1]].annotation)
+    if new is None:
+        return None
+    node = data
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = new
+    return data
+
+
+def _outputs(op, stage) -> dict:
+    return {p.name: p.read_bytes() for pattern in stage.outputs for p in sorted(op.glob(pattern)) if p.is_file()}
+
+
+def test_a_stage_called_up_to_date_after_a_change_computes_the_same_files(small_run, tmp_path):
+    import copy
+
+    import yaml
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    op = run / "ops" / "02_place_T1"
+    base = load_config(run / "run_config.yaml")
+    data0 = yaml.safe_load((run / "run_config.yaml").read_text())
+    keys = [k for k in _leaf_keys(RunConfig) if k not in ("name", "bim")]
+    rng = np.random.default_rng(2026)
+    checked_fresh = checked_stale = 0
+    for stage in OP_STAGES:
+        if stage.name == "simulate":
+            continue  # its renders take seconds each; the small run's simulate is covered by test_simulate
+        manifest = stage.manifest_path(op)
+        reads = read_json(manifest, "manifest")["reads"]
+        before = _outputs(op, stage)
+        # the keys a stage is likeliest to read unrecorded: its own section's and the shared ones; and a few more
+        near = [k for k in keys if k.split(".")[0] in (stage.section, "camera", "robots", "seed", "visibility")]
+        rest = [k for k in keys if k not in near]
+        for key in near + list(rng.choice(rest, size=4, replace=False)):
+            data = _with(copy.deepcopy(data0), str(key), base)
+            if data is None:
+                continue
+            try:
+                cfg = config_from_dict(data, base_dir=run, source=run / "run_config.yaml")
+            except ViewselError:
+                continue  # the changed value is out of its range: nothing to run
+            fresh = manifest_is_fresh(manifest, cfg.section(stage.name), cfg=cfg)
+            if any(str(key) == r or str(key).startswith(f"{r}.") for r in reads):
+                assert not fresh, (stage.name, key)  # a key it read, changed
+            if not fresh:  # (a key may also reach a recorded value it derives, as camera.sensor reaches fov_h)
+                checked_stale += 1
+                continue
+            stage.run(op, cfg)  # up to date, yet run anyway: the files must not change
+            assert _outputs(op, stage) == before, (stage.name, key)
+            checked_fresh += 1
+        stage.run(op, base)  # the record back as it was
+    assert checked_fresh >= 30 and checked_stale >= 30, (checked_fresh, checked_stale)

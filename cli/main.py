@@ -136,7 +136,7 @@ def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the 
 
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="The run config (YAML). Default: the run folder's run_config.yaml.",
-                         exists=False, dir_okay=False)
+                         exists=False)  # a folder gets load_config's one line, not a usage box
 SetOpt = typer.Option(None, "--set", "-s", metavar="KEY=VALUE",
                       help="Override one config key, the value read as YAML (e.g. visibility.epsilon=0.15); repeatable.")
 NoWaitOpt = typer.Option(False, "--no-wait",

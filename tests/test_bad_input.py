@@ -34,6 +34,11 @@ def test_a_config_of_binary_bytes_or_a_folder(tmp_path, cli_runner, cli_app):
     binary.write_bytes(bytes(range(128, 256)))
     assert "not a YAML text file" in _one_line(cli_runner.invoke(cli_app, ["run-all", str(binary)]))
     assert "is a folder" in _one_line(cli_runner.invoke(cli_app, ["run-all", str(tmp_path)]))
+    run = tmp_path / "run"
+    (run / "ops" / "01_pick_T1").mkdir(parents=True)
+    (run / "ops" / "01_pick_T1" / "op.json").write_text("{}")
+    line = _one_line(cli_runner.invoke(cli_app, ["filter", str(run / "ops" / "01_pick_T1"), "--config", str(tmp_path)]))
+    assert "is a folder; pass the config file" in line
 
 
 def test_damaged_npz_files_name_themselves(tmp_path):

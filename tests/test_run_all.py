@@ -560,12 +560,15 @@ def test_leftovers_of_a_killed_command_are_removed_at_the_next_start(tmp_path, f
     assert not (tmp_path / ".run.staging.old").exists()
 
 
-def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path):
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path, signame):
     import json
     import signal
     import subprocess
     import sys
     import time
+
+    sig = getattr(signal, signame)
 
     config = make_small_config(tmp_path, {"simulate": {"enabled": False}})
     run_dir = tmp_path / "run"
@@ -576,10 +579,10 @@ def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path):
     while not (run_dir / "bim" / "extract-bim.manifest.json").exists() and time.time() < deadline:
         time.sleep(0.1)
     time.sleep(1.0)  # planning, most likely
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 128 + signal.SIGTERM, (out, err)
-    assert err.strip().splitlines()[-1].startswith("terminated by SIGTERM: finished files are kept"), err
+    assert proc.returncode == 128 + sig, (out, err)
+    assert err.strip().splitlines()[-1].startswith(f"terminated by {signame}: finished files are kept"), err
     assert not [p for p in tmp_path.rglob("*") if p.name.endswith(".tmp") or ".staging." in p.name]
     for p in run_dir.rglob("*.json"):
         json.loads(p.read_text())  # every file that is there is whole

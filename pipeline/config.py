@@ -593,8 +593,9 @@ def config_yaml(cfg: RunConfig, path: Path | str) -> str:
 # --------------------------------------------------------------------------- what a stage reads
 
 
-_UNRECORDED = frozenset({"base_dir", "source", "run_name", "name"})
-"""Top-level attributes that say where the config lies or what the run is called, not what a stage computes."""
+_UNRECORDED = frozenset({"name"})
+"""Top-level fields that say what the run is called, not what a stage computes (where the config lies,
+``base_dir``, is no field and so never recorded)."""
 
 
 def _json_value(value: Any) -> Any:

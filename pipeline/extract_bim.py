@@ -50,18 +50,24 @@ def read_bim(bim_file: Path) -> BimSource:
     return read_yaml_scene(bim_file)
 
 
+def model_bounds(objects: list[SceneObject]) -> tuple[np.ndarray, np.ndarray]:
+    """World box (lo (3,), hi (3,)) of every object's mesh (targets too), metres."""
+    verts = np.concatenate([o.mesh_world()[0] for o in objects])
+    return verts.min(axis=0), verts.max(axis=0)
+
+
 def grid_bounds(objects: list[SceneObject], cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
     """World box (lo (3,), hi (3,)) of M(E): every object (targets too) and the robot's reach, plus the margin.
 
     The margin is added on every side but below: nothing stands under the lowest object.
     """
-    verts = np.concatenate([o.mesh_world()[0] for o in objects])
-    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    lo, hi = model_bounds(objects)
     ec = cfg.extract_bim
     base = np.asarray(cfg.robots.construction.base_position, dtype=np.float64)
+    floor_z = min(lo[2], base[2])
     lo = np.minimum(lo, base - ec.reach_radius)
     hi = np.maximum(hi, base + ec.reach_radius)
-    lo[2] = min(verts[:, 2].min(), base[2])
+    lo[2] = floor_z
     return lo - np.array([ec.grid_margin, ec.grid_margin, 0.0]), hi + ec.grid_margin
 
 
@@ -95,12 +101,8 @@ about 1 m across): its units were read wrong."""
 
 def _check_scale(bim_file: Path, src, objects) -> None:
     """Refuse a model too small to be a site, with its size and the likely cause (a unit read wrong)."""
-    pts = [o.mesh_world()[0] for o in objects]
-    pts = [p for p in pts if len(p)]
-    if not pts:
-        return
-    allv = np.concatenate(pts)
-    span = allv.max(axis=0) - allv.min(axis=0)
+    lo, hi = model_bounds(objects)
+    span = hi - lo
     if float(span.max()) < MIN_SITE_SPAN:
         raise ViewselError(f"{bim_file}: the model spans only {' x '.join(f'{1000 * x:.0f}' for x in span)} mm read as "
                            f"{src.units}: a site is metres across; check the model's units (a model in metres read "

@@ -125,7 +125,8 @@ def _meets_aabbs(xo, view, tu, tv, z, d0, d1, d2, half, last):
     """The first axis-aligned box found to meet the segment from the camera along (d0, d1, d2) at some t in
     [0, 1], or -1: ``_meets_boxes`` for boxes without rotation, the segment already scaled to its limit.
 
-    xo : (M, 3) the camera's position relative to each box's centre; view : the boxes' ``_boxes_from`` view;
+    xo : (M, 3) the camera's position relative to each box's centre; view : (cols, rows, zmin) of the boxes'
+    ``_boxes_from`` view;
     tu, tv : the target's tile in it (``_tile``), z : its depth; half : (M, 3) half sides, metres; last : the box
     found for the previous target (tried first), or -1.
     """
@@ -236,24 +237,20 @@ def classify(points, cam_o, cam_R, tan_h, tan_v, near, far, epsilon, box_c, box_
     for c in prange(C):
         xc, view = _boxes_from(cam_o[c], cam_R[c], static_c, static_R, static_half, tan_h, tan_v)
         xs[c], cols_s[c], rows_s[c], zmin_s[c] = xc, view[0], view[1], view[2]
-    lo_u, lo_v, scale_u, scale_v = -tan_h, -tan_v, TILES / (2.0 * tan_h), TILES / (2.0 * tan_v)
-    ec0, ec1, ec2 = (element_lo[0] + element_hi[0]) / 2.0, (element_lo[1] + element_hi[1]) / 2.0, \
-        (element_lo[2] + element_hi[2]) / 2.0
-    eh0, eh1, eh2 = (element_hi[0] - element_lo[0]) / 2.0, (element_hi[1] - element_lo[1]) / 2.0, \
-        (element_hi[2] - element_lo[2]) / 2.0
+    ec, eh = (element_lo + element_hi) / 2.0, (element_hi - element_lo) / 2.0  # the element's box: centre, half
     for row in prange(C * S):
         c = row // S
         s = row - c * S
         o = cam_o[c]
         xc, view = _boxes_from(o, cam_R[c], box_c[s], box_R[s], half, tan_h, tan_v)
-        static_view = (cols_s[c], rows_s[c], zmin_s[c], lo_u, lo_v, scale_u, scale_v)
+        static_view = (cols_s[c], rows_s[c], zmin_s[c])
         last, last_s = -1, -1
         bc, bR = box_c[s], box_R[s]
         o0, o1, o2 = o[0], o[1], o[2]
-        T = to_element[s]
-        e0 = T[0, 0] * o0 + T[0, 1] * o1 + T[0, 2] * o2 + T[0, 3] - ec0  # the camera in the element's box frame
-        e1 = T[1, 0] * o0 + T[1, 1] * o1 + T[1, 2] * o2 + T[1, 3] - ec1
-        e2 = T[2, 0] * o0 + T[2, 1] * o1 + T[2, 2] * o2 + T[2, 3] - ec2
+        e = np.empty(3)  # the camera relative to the element's box, in the element's frame
+        for a in range(3):
+            e[a] = to_element[s, a, 0] * o0 + to_element[s, a, 1] * o1 + to_element[s, a, 2] * o2 + \
+                to_element[s, a, 3] - ec[a]
         for p in range(P):
             w0, w1, w2 = points[s, p, 0], points[s, p, 1], points[s, p, 2]
             v0, v1, v2 = w0 - o0, w1 - o1, w2 - o2
@@ -275,12 +272,10 @@ def classify(points, cam_o, cam_R, tan_h, tan_v, near, far, epsilon, box_c, box_
                 out[c, s, p] = HIDDEN
                 continue
             code = 0
-            if use_element:  # the shortened segment in the element's frame (as long as in the world), t in [0, 1]
-                near_t, far_t = _slab_axis(e0, (local[p, 0] - ec0 - e0) * limit, eh0, 0.0, 1.0)
-                near_t, far_t = _slab_axis(e1, (local[p, 1] - ec1 - e1) * limit, eh1, near_t, far_t)
-                near_t, far_t = _slab_axis(e2, (local[p, 2] - ec2 - e2) * limit, eh2, near_t, far_t)
-                if near_t <= far_t:
-                    code |= TO_ELEMENT
+            # the shortened segment in the element's frame (as long as in the world), t in [0, 1]
+            if use_element and _aabb(e, (local[p, 0] - ec[0] - e[0]) * limit, (local[p, 1] - ec[1] - e[1]) * limit,
+                                     (local[p, 2] - ec[2] - e[2]) * limit, eh):
+                code |= TO_ELEMENT
             hit = _meets_aabbs(xs[c], static_view, tu, tv, z, v0 * limit, v1 * limit, v2 * limit, static_half, last_s)
             if hit >= 0:
                 last_s = hit

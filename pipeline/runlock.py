@@ -44,18 +44,17 @@ def _flock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Callable
         os.close(fd)  # releases the lock
 
 
-def remove_leftovers(folder: Path, recursive: bool = True) -> int:
-    """Remove what a killed command left in ``folder``: staging folders (``.staging.*``, and the older
+def remove_leftovers(folder: Path) -> int:
+    """Remove what a killed command left anywhere in ``folder``: staging folders (``.staging.*``, and the older
     ``.<name>.staging.*``) and temporary files (``.*.tmp``); returns how many were removed."""
     folder = Path(folder)
     if not folder.is_dir():
         return 0
-    found = folder.rglob(".*") if recursive else folder.glob(".*")
     n = 0
-    for p in sorted(found, key=lambda q: len(q.parts)):
+    for p in sorted(folder.rglob(".*"), key=lambda q: len(q.parts)):  # a staging folder before what it holds
         if not p.exists():
             continue
-        if p.is_dir() and ".staging." in f".{p.name}":
+        if p.is_dir() and ".staging." in p.name:
             shutil.rmtree(p, ignore_errors=True)
             n += 1
         elif p.is_file() and p.name.endswith(".tmp"):
@@ -85,9 +84,10 @@ def op_lock(op_dir: Path | str, wait: bool = True, on_wait: Optional[Callable[[s
             on_clean: Optional[Callable[[str], None]] = None) -> Iterator[None]:
     """Share the run's lock with other op commands and hold the op folder alone; then remove the op's
     leftovers."""
+    from .artifacts import run_dir_of_op
+
     op_dir = Path(op_dir)
-    run_dir = op_dir.parent.parent
-    with _flock(run_dir, False, wait, on_wait), _flock(op_dir, True, wait, on_wait):
+    with _flock(run_dir_of_op(op_dir), False, wait, on_wait), _flock(op_dir, True, wait, on_wait):
         n = remove_leftovers(op_dir)
         if n and on_clean is not None:
             on_clean(f"removed {n} temporary file(s) or folder(s) an interrupted command left in {op_dir}")

@@ -143,24 +143,20 @@ def run_recorded(stage: Stage, module: ModuleType, target: Path | str, cfg, cons
     return msg
 
 
-def run_folder(stage: Stage, target: Path | str) -> Path:
-    """The run folder of a stage's target (the target itself for a run-level stage, RUN_DIR for an op folder)."""
-    target = Path(target)
-    return target if stage.scope == "run" else target.parent.parent
-
-
 def keep_run_config(stage: Stage, target: Path | str, cfg) -> None:
-    """Write ``RUN_DIR/run_config.yaml`` (``config.dump_config``) when it does not already hold ``cfg``: after
+    """Write ``RUN_DIR/run_config.yaml`` (``config.config_yaml``) when it does not already hold ``cfg``: after
     every stage that ran or was found up to date, so a later command without ``--config`` uses the config of the
     last command that wrote the run (a single stage's ``--set`` included)."""
-    from .config import config_yaml, dump_config
+    from .artifacts import atomic_write_bytes, run_dir_of_op
+    from .config import config_yaml
 
-    path = run_folder(stage, target) / RUN_CONFIG
+    path = (Path(target) if stage.scope == "run" else run_dir_of_op(target)) / RUN_CONFIG
     if not path.parent.is_dir():
         return
+    text = config_yaml(cfg, path).encode("utf-8")
     try:
-        if path.read_bytes() == config_yaml(cfg, path).encode("utf-8"):
+        if path.read_bytes() == text:
             return
     except OSError:
         pass
-    dump_config(cfg, path)
+    atomic_write_bytes(path, text)

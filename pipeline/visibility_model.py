@@ -332,15 +332,6 @@ def robots_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.n
     return out
 
 
-def robot_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.ndarray,
-                 object_points_local: np.ndarray, epsilon: float, boxes: BoxSet) -> np.ndarray:
-    """``robots_hidden`` for one camera and one robot: visible (K, P) bool, cam2world (4, 4), boxes the robot's
-    (center (B, 3), rotation (B, 3, 3), extent (B, 3)). returns : (K, P) bool."""
-    visible = np.asarray(visible, dtype=bool)
-    return robots_hidden(visible[None], np.asarray(cam2world, dtype=np.float64).reshape(1, 4, 4), object2world,
-                         object_points_local, epsilon, [boxes], [(0, 0)])[0]
-
-
 def combination_visibility_with_robots(visible: np.ndarray, combos: np.ndarray, cam2world: np.ndarray,
                                        object2world: np.ndarray, object_points_local: np.ndarray, epsilon: float,
                                        robot_boxes: list[BoxSet]) -> np.ndarray:

@@ -337,7 +337,7 @@ def test_robots_at_the_other_viewpoints_hide_what_is_behind_them():
     visible = np.ones((2, 1, 9), dtype=bool)
     robot_b = (np.array([[0.0, -1.5, 0.0]]), np.eye(3)[None], np.array([[0.3, 0.3, 0.3]]))
     robot_a = (np.array([[0.0, -3.0, -0.5]]), np.eye(3)[None], np.array([[0.4, 0.4, 0.4]]))  # under camera a
-    hidden = visibility_model.robot_hidden(visible[0, :, :], cams[0], T, local, EPS, robot_b)
+    hidden = visibility_model.robots_hidden(visible, cams, T, local, EPS, [robot_a, robot_b], [(0, 1)])[0]
     # the box 0.3 m wide halfway along hides the points within 0.3 m of the centre line (|x| <= 0.3 at the plate)
     assert hidden[0].tolist() == [abs(x) <= 0.3 + 1e-9 for x in local[:, 0]]
     vis = visibility_model.combination_visibility_with_robots(

@@ -106,18 +106,23 @@ def _meets_boxes(xc, view, tu, tv, z, w0, w1, w2, bc, bR, half, limit, last):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _aabb(x, d0, d1, d2, h):
-    """Whether the segment x + t d, t in [0, 1], meets the box |y| <= h (x : (3,) relative to the box's centre,
-    h : (3,) half sides): the bounds of the segment against the box first (most boxes lie apart from the segment:
-    six comparisons, no division), then the slab test."""
-    x0, x1, x2 = x[0], x[1], x[2]
-    if min(x0, x0 + d0) > h[0] or max(x0, x0 + d0) < -h[0] or min(x1, x1 + d1) > h[1] or \
-            max(x1, x1 + d1) < -h[1] or min(x2, x2 + d2) > h[2] or max(x2, x2 + d2) < -h[2]:
-        return False
-    near, far = _slab_axis(x0, d0, h[0], 0.0, 1.0)
-    near, far = _slab_axis(x1, d1, h[1], near, far)
-    near, far = _slab_axis(x2, d2, h[2], near, far)
+def _slab3(x0, x1, x2, d0, d1, d2, h0, h1, h2):
+    """The slab test: whether the segment x + t d, t in [0, 1], meets the box |y| <= h (x relative to the box's
+    centre, in its axes; h its half sides)."""
+    near, far = _slab_axis(x0, d0, h0, 0.0, 1.0)
+    near, far = _slab_axis(x1, d1, h1, near, far)
+    near, far = _slab_axis(x2, d2, h2, near, far)
     return near <= far
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _aabb(x0, x1, x2, d0, d1, d2, h0, h1, h2):
+    """``_slab3`` after the bounds of the segment against the box (most static boxes lie apart from a segment:
+    six comparisons, no division)."""
+    if min(x0, x0 + d0) > h0 or max(x0, x0 + d0) < -h0 or min(x1, x1 + d1) > h1 or \
+            max(x1, x1 + d1) < -h1 or min(x2, x2 + d2) > h2 or max(x2, x2 + d2) < -h2:
+        return False
+    return _slab3(x0, x1, x2, d0, d1, d2, h0, h1, h2)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -130,14 +135,16 @@ def _meets_aabbs(xo, view, tu, tv, z, d0, d1, d2, half, last):
     tu, tv : the target's tile in it (``_tile``), z : its depth; half : (M, 3) half sides, metres; last : the box
     found for the previous target (tried first), or -1.
     """
-    if last >= 0 and _aabb(xo[last], d0, d1, d2, half[last]):
+    if last >= 0 and _aabb(xo[last, 0], xo[last, 1], xo[last, 2], d0, d1, d2, half[last, 0], half[last, 1],
+                           half[last, 2]):
         return last
     cols, rows, zmin = view[0], view[1], view[2]
     for word in range(cols.shape[0]):
         m = cols[word, tu] & rows[word, tv] if tu >= 0 else np.uint64(0xFFFFFFFFFFFFFFFF)
         l = word * 64
         while m != np.uint64(0) and l < xo.shape[0]:
-            if m & np.uint64(1) and l != last and (z <= 0.0 or z >= zmin[l]) and _aabb(xo[l], d0, d1, d2, half[l]):
+            if m & np.uint64(1) and l != last and (z <= 0.0 or z >= zmin[l]) and \
+                    _aabb(xo[l, 0], xo[l, 1], xo[l, 2], d0, d1, d2, half[l, 0], half[l, 1], half[l, 2]):
                 return l
             m = m >> np.uint64(1)
             l += 1
@@ -247,10 +254,10 @@ def classify(points, cam_o, cam_R, tan_h, tan_v, near, far, epsilon, box_c, box_
         last, last_s = -1, -1
         bc, bR = box_c[s], box_R[s]
         o0, o1, o2 = o[0], o[1], o[2]
-        e = np.empty(3)  # the camera relative to the element's box, in the element's frame
-        for a in range(3):
-            e[a] = to_element[s, a, 0] * o0 + to_element[s, a, 1] * o1 + to_element[s, a, 2] * o2 + \
-                to_element[s, a, 3] - ec[a]
+        T = to_element[s]  # the camera relative to the element's box, in the element's frame
+        e0 = T[0, 0] * o0 + T[0, 1] * o1 + T[0, 2] * o2 + T[0, 3] - ec[0]
+        e1 = T[1, 0] * o0 + T[1, 1] * o1 + T[1, 2] * o2 + T[1, 3] - ec[1]
+        e2 = T[2, 0] * o0 + T[2, 1] * o1 + T[2, 2] * o2 + T[2, 3] - ec[2]
         for p in range(P):
             w0, w1, w2 = points[s, p, 0], points[s, p, 1], points[s, p, 2]
             v0, v1, v2 = w0 - o0, w1 - o1, w2 - o2
@@ -273,8 +280,9 @@ def classify(points, cam_o, cam_R, tan_h, tan_v, near, far, epsilon, box_c, box_
                 continue
             code = 0
             # the shortened segment in the element's frame (as long as in the world), t in [0, 1]
-            if use_element and _aabb(e, (local[p, 0] - ec[0] - e[0]) * limit, (local[p, 1] - ec[1] - e[1]) * limit,
-                                     (local[p, 2] - ec[2] - e[2]) * limit, eh):
+            if use_element and _slab3(e0, e1, e2, (local[p, 0] - ec[0] - e0) * limit,
+                                      (local[p, 1] - ec[1] - e1) * limit, (local[p, 2] - ec[2] - e2) * limit,
+                                      eh[0], eh[1], eh[2]):
                 code |= TO_ELEMENT
             hit = _meets_aabbs(xs[c], static_view, tu, tv, z, v0 * limit, v1 * limit, v2 * limit, static_half, last_s)
             if hit >= 0:

@@ -352,9 +352,9 @@ class SimulateConfig(_Section):
     solution's rendered AvgVis with its grid estimate (sim/simulation.json's `solutions`)."""
     enabled: bool = True
     """Whether `run-all` runs this stage (it is the slowest; the viewpoint results do not depend on it)."""
-    workers: int = Field(2, ge=1)
+    workers: int = Field(2, ge=1, json_schema_extra={"changes_results": False})
     """Processes that render side by side (forked, each a share of the states; no more than the cores); the
-    files are the same for any number."""
+    files are the same for any number, so changing it re-runs nothing."""
 
 
 class RunConfig(_Section):
@@ -598,6 +598,14 @@ _UNRECORDED = frozenset({"name"})
 ``base_dir``, is no field and so never recorded)."""
 
 
+def _changes_results(model: type, name: str) -> bool:
+    """False for a field that says how a stage runs, not what it computes (``changes_results: False`` in its
+    schema, as ``simulate.workers``): reading it records nothing, so changing it re-runs nothing."""
+    field = getattr(model, "model_fields", {}).get(name)
+    extra = field.json_schema_extra if field is not None else None
+    return not (isinstance(extra, dict) and extra.get("changes_results") is False)
+
+
 def _json_value(value: Any) -> Any:
     """A config value as JSON data (a section or nested model dumped whole), so a read compares with its record."""
     import json
@@ -655,7 +663,7 @@ class ConfigReads:
             pass
         elif callable(value):
             keys.add(prefix)  # a section's method sees the whole section
-        else:
+        elif _changes_results(type(cfg), name):
             keys.add(f"{prefix}.{name}")
         return value
 

@@ -86,14 +86,6 @@ def _source_json(src: BimSource, bim_file: Path, run_dir: Path) -> dict:
             "sha256": sha256_file(bim_file)}
 
 
-def _remove_stale_meshes(mesh_dir: Path, keep: set[str]) -> None:
-    """Meshes of objects that a previous extraction had and this one has not would otherwise linger."""
-    if mesh_dir.is_dir():
-        for p in mesh_dir.glob("*.ply"):
-            if p.name not in keep:
-                p.unlink()
-
-
 MIN_SITE_SPAN = 1.0
 """Metres: a model whose every side is shorter than this cannot hold a construction robot (the KR60-3 alone is
 about 1 m across): its units were read wrong."""
@@ -130,7 +122,8 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     }
 
     # resolved, so a relative RUN_DIR such as '.' names the same folder throughout
-    with StagedOutputs(run_dir.resolve()) as st:
+    # replacing the meshes as a whole: those of objects an earlier extraction had and this one has not go too
+    with StagedOutputs(run_dir.resolve(), replaces=[f"bim/{MESH_DIR}/*.ply"]) as st:
         bim_dir = st / "bim"
         outputs = [write_json(bim_dir / SCENE_FILE, "scene", scene)]
         for o in objects:
@@ -139,7 +132,6 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         outputs.append(save_grid(bim_dir / GRID_FILE, grid))
         write_manifest(bim_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), [bim_file], outputs,
                        timer.wall_s, root=bim_dir)
-    _remove_stale_meshes(run_dir / "bim" / MESH_DIR, {Path(o.mesh).name for o in objects})
 
     counts = {k: sum(o.layer == k for o in objects) for k in ("as_built", "material", "target")}
     area = sum(p.area for p in polygons)

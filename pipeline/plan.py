@@ -40,7 +40,6 @@ the whole motion keeps the margin, not only the checked states.
 from __future__ import annotations
 
 import re
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +48,7 @@ from typing import Optional
 import numpy as np
 
 from . import motion
-from .artifacts import StagedOutputs, op_dirs, rng_for, write_manifest
+from .artifacts import StagedOutputs, rng_for, write_manifest
 from .bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, load_scene
 from .config import RunConfig
 from .errors import ViewselError
@@ -753,8 +752,9 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     q_now = planner.home.copy()
     last: Optional[tuple[SceneObject, Contacts]] = None
     stats: list[dict] = []
-    # every op is staged until the last is planned: an op that fails leaves the ops of the run before as they were
-    with StagedOutputs(ops_dir) as staged, _OpProgress(console) as prog:
+    # every op is staged until the last is planned: an op that fails leaves the ops of the run before as they were;
+    # the op folders of an earlier, longer plan go in the same step
+    with StagedOutputs(ops_dir, replaces=["[0-9][0-9]*"]) as staged, _OpProgress(console) as prog:
         writer = _OpWriter(planner, scene, bim_grid, cfg, ops_dir, staged)
         for i, target in enumerate(targets):
             site, q_now, c, target_stats = _plan_target(planner, writer, prog, cfg.seed, i, target, site, q_now,
@@ -762,10 +762,6 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
             stats += target_stats
             last = (target, c)
 
-    produced = {p.parent.name for p in writer.written}
-    for old in op_dirs(run_dir):
-        if old.name not in produced:
-            shutil.rmtree(old)
     wall = time.perf_counter() - t0
     bim = run_dir / "bim"
     meshes = sorted({bim / o.mesh for o in scene.objects})

@@ -7,8 +7,9 @@ holds its op's lock alone, so ops of one run can be worked on side by side while
 A command that finds the lock held waits, saying so once, or with ``wait=False`` stops with one line. Readers
 take no lock. The lock goes with the process, so a killed command never leaves the folder locked.
 
-Under the run's own lock the leftovers of a killed command (staging folders, ``.tmp`` files) are removed
-(``remove_leftovers``); under an op's lock those of that op.
+Under the run's own lock the leftovers of a killed command are cleared (``remove_leftovers``): a stage killed while
+its files were being renamed into place has the renames finished, other staging folders and ``.tmp`` files are
+removed; under an op's lock those of that op.
 """
 
 from __future__ import annotations
@@ -44,23 +45,42 @@ def _flock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Callable
         os.close(fd)  # releases the lock
 
 
-def remove_leftovers(folder: Path) -> int:
-    """Remove what a killed command left anywhere in ``folder``: staging folders (``.staging.*``, and the older
-    ``.<name>.staging.*``) and temporary files (``.*.tmp``); returns how many were removed."""
+def remove_leftovers(folder: Path) -> tuple[int, int]:
+    """Clear what a killed command left anywhere in ``folder``: a staging folder (``.staging.*``) whose files
+    were being renamed into place has the renames finished (``artifacts.finish_staged``), any other is removed,
+    and so are temporary files (``.*.tmp``, and the older ``.<name>.staging.*`` folders); returns how many
+    replacements were finished and how many leftovers removed."""
+    from .artifacts import finish_staged
+
     folder = Path(folder)
     if not folder.is_dir():
-        return 0
-    n = 0
+        return 0, 0
+    finished = removed = 0
     for p in sorted(folder.rglob(".*"), key=lambda q: len(q.parts)):  # a staging folder before what it holds
         if not p.exists():
             continue
-        if p.is_dir() and ".staging." in p.name:
+        if p.is_dir() and p.name.startswith(".staging."):
+            if finish_staged(p):
+                finished += 1
+            else:
+                removed += 1
+        elif p.is_dir() and ".staging." in p.name:
             shutil.rmtree(p, ignore_errors=True)
-            n += 1
+            removed += 1
         elif p.is_file() and p.name.endswith(".tmp"):
             p.unlink(missing_ok=True)
-            n += 1
-    return n
+            removed += 1
+    return finished, removed
+
+
+def _say_cleaned(folder: Path, finished: int, removed: int, on_clean: Optional[Callable[[str], None]]) -> None:
+    if on_clean is None:
+        return
+    if finished:
+        on_clean(f"finished replacing the files of {finished} interrupted stage(s) in {folder} (all of their new "
+                 "files are in place)")
+    if removed:
+        on_clean(f"removed {removed} temporary file(s) or folder(s) an interrupted command left in {folder}")
 
 
 @contextlib.contextmanager
@@ -70,12 +90,11 @@ def run_lock(run_dir: Path | str, wait: bool = True, on_wait: Optional[Callable[
     beside it (an older viewsel staged the run's own files there), telling ``on_clean``."""
     run_dir = Path(run_dir)
     with _flock(run_dir, True, wait, on_wait):
-        n = remove_leftovers(run_dir)
+        finished, removed = remove_leftovers(run_dir)
         for p in run_dir.resolve().parent.glob(f".{run_dir.resolve().name}.staging.*"):
             shutil.rmtree(p, ignore_errors=True)
-            n += 1
-        if n and on_clean is not None:
-            on_clean(f"removed {n} temporary file(s) or folder(s) an interrupted command left in {run_dir}")
+            removed += 1
+        _say_cleaned(run_dir, finished, removed, on_clean)
         yield
 
 
@@ -88,7 +107,5 @@ def op_lock(op_dir: Path | str, wait: bool = True, on_wait: Optional[Callable[[s
 
     op_dir = Path(op_dir)
     with _flock(run_dir_of_op(op_dir), False, wait, on_wait), _flock(op_dir, True, wait, on_wait):
-        n = remove_leftovers(op_dir)
-        if n and on_clean is not None:
-            on_clean(f"removed {n} temporary file(s) or folder(s) an interrupted command left in {op_dir}")
+        _say_cleaned(op_dir, *remove_leftovers(op_dir), on_clean)
         yield

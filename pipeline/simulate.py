@@ -583,7 +583,7 @@ def _result(op_dir: Path, op: dict, cfg: RunConfig, K, solution, states: np.ndar
 
 
 def _write_sim(sim_dir: Path, renders: _Renders, cloud_xyz: np.ndarray, cloud_col: np.ndarray, result: dict) -> None:
-    with StagedOutputs(sim_dir) as st:
+    with StagedOutputs(sim_dir, replaces=["**/*"]) as st:  # sim/ holds one replay: the frames of a longer one go
         for rel, data in renders.files.items():
             atomic_write_bytes(st / rel, data)
         for n in renders.frames:

@@ -327,7 +327,8 @@ def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> s
 
     run_dir = Path(run_dir)
     summary = build_summary(run_dir, cfg)
-    with StagedOutputs(run_dir) as st:  # summary.json, summary.md and the pictures land together or not at all
+    # summary.json, summary.md and the pictures land together or not at all; pictures of ops no longer there go
+    with StagedOutputs(run_dir, replaces=["report/*"] if cfg is not None else []) as st:
         write_json(st / "summary.json", "summary", summary)
         atomic_write_bytes(st / "summary.md", markdown(summary).encode("utf-8"))
         staged = make_report(run_dir, cfg, st / "report") if cfg is not None else []

@@ -1,6 +1,9 @@
 """Artifact I/O: schema versions, required keys, atomic and staged writes, manifests, seeding."""
 
 import json
+import os
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -64,6 +67,43 @@ def test_staged_outputs_all_or_nothing(tmp_path):
         art.write_json(st / "sub" / "other.json", "op", {})
     assert json.loads((out / "keep.json").read_text())["new"] == 1
     assert (out / "sub" / "other.json").exists()
+
+
+def test_staged_outputs_interrupted_between_two_renames_are_finished_not_mixed(tmp_path, monkeypatch):
+    # a kill after the first of three renames (a KeyboardInterrupt here, so the test sees the folder it leaves):
+    # the next command's cleanup lands the other two, so the files are all new, never two old and one new
+    from viewsel.pipeline.runlock import remove_leftovers
+
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("a.json", "b.json", "c.json"):
+        (out / name).write_text("old")
+    real, calls = os.replace, []
+
+    def replace(src, dst):
+        if Path(dst).parent == out:  # a landing, not a write into the staging folder
+            if len(calls) == 1:
+                raise KeyboardInterrupt
+            calls.append(dst)
+        real(src, dst)
+
+    monkeypatch.setattr(art.os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        with art.StagedOutputs(out) as st:
+            for name in ("a.json", "b.json", "c.json"):
+                art.write_json(st / name, "op", {"new": name})
+    monkeypatch.setattr(art.os, "replace", real)
+    assert sorted(p.read_text() == "old" for p in out.glob("*.json")) == [False, True, True]  # mixed, for now
+    assert remove_leftovers(out) == (1, 0)
+    assert {p.name: json.loads(p.read_text())["new"] for p in out.glob("*.json")} == \
+        {"a.json": "a.json", "b.json": "b.json", "c.json": "c.json"}
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+    # killed before the mark was written: the staged files are dropped and the old ones stay
+    unmarked = out / ".staging.killed"
+    unmarked.mkdir()
+    art.write_json(unmarked / "a.json", "op", {"new": "dropped"})
+    assert remove_leftovers(out) == (0, 1) and not unmarked.exists()
+    assert json.loads((out / "a.json").read_text())["new"] == "a.json"
 
 
 def test_manifest_freshness_follows_inputs_and_config(tmp_path):

@@ -103,3 +103,47 @@ def test_a_stage_called_up_to_date_after_a_change_computes_the_same_files(small_
             checked_fresh += 1
         stage.run(op, base)  # the record back as it was
     assert checked_fresh >= 30 and checked_stale >= 30, (checked_fresh, checked_stale)
+
+
+def _manifests(run) -> dict:
+    return {p.relative_to(run).as_posix(): read_json(p, "manifest") for p in sorted(run.rglob("*.manifest.json"))}
+
+
+@pytest.mark.parametrize("key", ["simulate.workers", "allocate.picture", "sample_poses.n_poses",
+                                 "visibility.epsilon", "filter.c_single", "plan.ik_seeds"])
+def test_run_all_after_a_change_re_runs_the_stages_it_reaches_and_no_other(small_run, tmp_path, cli_runner,
+                                                                            cli_app, key):
+    # run-all with one key changed: a stage re-runs only when a key it read changed or an input's bytes did
+    # (a stage above it that re-ran but wrote the same bytes stops the wave), and afterwards every stage is up to
+    # date under the new config; a key that changes no result (simulate.workers) re-runs nothing
+    import yaml
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    base = load_config(run / "run_config.yaml")
+    data = _with(yaml.safe_load((run / "run_config.yaml").read_text()), key, base)
+    before = _manifests(run)
+    value = data
+    for part in key.split("."):
+        value = value[part]
+    res = cli_runner.invoke(cli_app, ["run-all", str(small_run.config), "--out", str(run),
+                                      "--set", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip()}"])
+    assert res.exit_code == 0, res.output
+    after = _manifests(run)
+    assert after.keys() == before.keys()
+    cfg = load_config(run / "run_config.yaml")
+    ran = []
+    for rel, new in after.items():
+        old = before[rel]
+        assert manifest_is_fresh(run / rel, {}, cfg=cfg), rel
+        if new == old:
+            continue
+        ran.append(new["stage"])
+        changed_reads = [k for k in new["reads"] if new["reads"][k] != old["reads"].get(k)]
+        old_inputs = {e["path"]: e["sha256"] for e in old["inputs"]}
+        changed_inputs = [e["path"] for e in new["inputs"] if old_inputs.get(e["path"]) != e["sha256"]]
+        assert changed_reads or changed_inputs, (key, rel, "re-ran with nothing it reads changed")
+    if key == "simulate.workers":
+        assert ran == []
+    else:
+        assert ran, key  # each of the others is read by some stage

@@ -499,3 +499,27 @@ def test_simulate_is_stale_after_a_key_it_reads_changes_and_only_then(small_run)
     assert not manifest_is_fresh(manifest, eps.section("simulate"), cfg=eps)
     other = changed("visibility", raycaster="voxel")  # the voxel model's caster: not simulate's business
     assert manifest_is_fresh(manifest, other.section("simulate"), cfg=other)
+
+
+def test_a_shorter_replay_leaves_no_frame_of_the_longer_one(small_run, tmp_path):
+    # sim/ is replaced as a whole: after a replay of two states only their frames are there
+    import re
+
+    from viewsel.pipeline import simulate
+    from viewsel.pipeline.artifacts import op_dirs, read_json
+    from viewsel.pipeline.config import load_config
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    op = op_dirs(run)[-1]
+    before = {re.sub(r"_\d{3}", "", p.name) for p in (op / "sim" / "frames").iterdir()}
+    assert len(list((op / "sim" / "frames").iterdir())) > 2 * len(before)  # more than two states rendered
+    cfg = load_config(run / "run_config.yaml")
+    short = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"max_frames": 2})})
+    simulate.run(op, short)
+    states = read_json(op / "sim" / "simulation.json", "simulation")["states"]
+    assert len(states) == 2
+    frames = sorted(p.name for p in (op / "sim" / "frames").iterdir())
+    assert {int(m.group(1)) for m in (re.search(r"_(\d{3})", f) for f in frames)} == set(states)
+    assert {re.sub(r"_\d{3}", "", f) for f in frames} == before
+    assert not [p for p in op.rglob("*") if p.name.startswith(".")]

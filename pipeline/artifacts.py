@@ -116,9 +116,15 @@ def _check_version(path: Path, kind: str, found) -> None:
     expected = SCHEMA_VERSIONS[kind]
     if found is None:
         raise ViewselError(f"{path}: no schema_version; it was not written by viewsel, re-run the stage that writes it")
-    if int(found) != expected:
+    value = np.asarray(found) if not isinstance(found, (int, float, str, bool)) else found
+    is_int = (isinstance(value, int) and not isinstance(value, bool)) or (
+        isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu")
+    if not is_int:
+        raise ViewselError(f"{path}: schema_version is {found!r:.40}, expected a whole number; it was not written by "
+                           "viewsel (or is damaged): re-run the stage that writes it")
+    if int(value) != expected:
         raise ViewselError(
-            f"{path}: {kind} artifact has schema_version {int(found)}, this viewsel ({__version__}) reads {expected};"
+            f"{path}: {kind} artifact has schema_version {int(value)}, this viewsel ({__version__}) reads {expected};"
             " re-run the stage that writes it"
         )
 
@@ -132,6 +138,9 @@ def read_json(path: Path | str, kind: str, required: Iterable[str] = (), hint: O
         data = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
         raise ViewselError(f"{path}: not valid JSON (line {e.lineno}): {e.msg}; re-run the stage that writes it") from e
+    except UnicodeDecodeError as e:
+        raise ViewselError(f"{path}: not a JSON text file (byte {e.start} is not UTF-8: damaged, or another kind of "
+                           "file); re-run the stage that writes it") from e
     if not isinstance(data, dict):
         raise ViewselError(f"{path}: expected a JSON object; re-run the stage that writes it")
     _check_version(path, kind, data.get("schema_version"))
@@ -340,7 +349,12 @@ class StagedOutputs:
             shutil.rmtree(self._tmp, ignore_errors=True)  # not marked: the old files stay, as if nothing ran
             raise
         # marked: an interruption from here on leaves the folder for the next command to finish
-        _land(self._tmp, self.out_dir, files, stale)
+        try:
+            _land(self._tmp, self.out_dir, files, stale)
+        except OSError as e:  # (a rename inside one folder tree fails only if the folder turned read-only)
+            raise ViewselError(f"{e.filename or self.out_dir}: {e.strerror}; some of the stage's new files are in "
+                               f"place and the rest wait in {self._tmp}: the next viewsel command on "
+                               f"{self.out_dir} puts them in place once it can write there") from e
         return False
 
     def _stale(self, files: list[Path]) -> list[Path]:

@@ -135,10 +135,10 @@ def load_grid(path: Path | str) -> Grid:
     problem = None
     if occ.ndim != 3 or occ.dtype != bool:
         problem = f"occupied has shape {occ.shape} and dtype {occ.dtype}, expected an (X, Y, Z) bool array"
-    elif origin.shape != (3,) or not np.all(np.isfinite(origin)):
-        problem = f"origin is {origin.tolist()}, expected 3 finite numbers"
-    elif vs.shape != () or not np.isfinite(vs) or float(vs) <= 0:
-        problem = f"voxel_size is {vs.tolist()}, expected one positive number"
+    elif origin.shape != (3,) or origin.dtype.kind not in "fiu" or not np.all(np.isfinite(origin)):
+        problem = f"origin is {origin.tolist()!r:.60}, expected 3 finite numbers"
+    elif vs.shape != () or vs.dtype.kind not in "fiu" or not np.isfinite(vs) or float(vs) <= 0:
+        problem = f"voxel_size is {vs.tolist()!r:.60}, expected one positive number"
     if problem:
         raise ViewselError(f"{path}: {problem}; re-run extract-bim (bim/env_ogm.npz) or plan (an op's env_ogm.npz)")
     return Grid(occ, origin.astype(np.float64), float(vs))

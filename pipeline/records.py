@@ -16,12 +16,14 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Annotated, Any, Optional, Sequence
 
 import numpy as np
+from pydantic import Field, ValidationError
 
 from .artifacts import op_dirs, read_json, read_npz, run_dir_of_op, write_json, write_npz
 from .errors import ViewselError
+from .formats import XY, Count, Doc, Index, Matrix4, XYYaw, doc_error
 from .geometry import check_transform, envelope_points
 
 ROTATION_TOL = 1e-5
@@ -417,15 +419,141 @@ class VisibilityArrays(_Arrays):
 # --------------------------------------------------------------------------- JSON artifacts
 
 
+
+# --------------------------------------------------------------------------- the JSON artifacts' formats
+
+
+class _CameraDoc(Doc):
+    cam2world: Matrix4
+    base: XYYaw
+    arm: list[float]
+    candidate: Optional[Index] = None
+    d_envelope: Optional[float] = None
+    d_object: Optional[float] = None
+
+
+class _MetricsDoc(Doc):
+    coverage: Annotated[float, Field(ge=0, le=1)]
+    distance: Annotated[float, Field(ge=0)]
+    avg_visibility: Optional[Annotated[float, Field(ge=0, le=1)]] = None
+    visibility_per_state: Optional[list[Annotated[float, Field(ge=0, le=1)]]] = None
+    target_coverage: Optional[Annotated[float, Field(ge=0, le=1)]] = None
+
+
+class _SegmentDoc(Doc):
+    kind: str
+    start: Index
+    end: Index
+    allowed_contacts: list = []
+
+
+class _OpCameraDoc(Doc):
+    fov_h: Annotated[float, Field(gt=0, lt=np.pi)]
+    fov_v: Annotated[float, Field(gt=0, lt=np.pi)]
+    near: Annotated[float, Field(ge=0)]
+    far: Annotated[float, Field(gt=0)]
+
+
+class _OpDoc(Doc):
+    kind: str
+    target: str
+    material: str
+    K: Count
+    L: Count
+    order: Optional[int] = None
+    camera: Optional[_OpCameraDoc] = None
+    files: Optional[dict[str, str]] = None
+    robot: Optional[dict[str, str]] = None
+    segments: Optional[list[_SegmentDoc]] = None
+
+
+class _SolutionDoc(Doc):
+    candidates: Annotated[list[Index], Field(min_length=1)]
+    coverage: Annotated[float, Field(ge=0, le=1)]
+    distance: Annotated[float, Field(ge=0)]
+    avg_visibility: Optional[Annotated[float, Field(ge=0, le=1)]] = None
+
+
+class _ParetoDoc(Doc):
+    solutions: list[_SolutionDoc]
+    hypervolume: Optional[float] = None
+    objectives: Optional[list[str]] = None
+    n_cameras: Optional[Count] = None
+    coverage_threshold: Optional[float] = None
+    threshold_met: Optional[bool] = None
+
+
+class _SelectionDoc(Doc):
+    solution: Index
+    cameras: Annotated[list[_CameraDoc], Field(min_length=1)]
+    metrics: _MetricsDoc
+    ranking: list[Index]
+    ranking_avg_visibility: Optional[list[Optional[float]]] = None
+    visibility: Optional[dict[str, Any]] = None
+
+
+class _MoveDoc(Doc):
+    robot: str
+    camera: Optional[Index]
+    start: XY
+    goal: XYYaw
+    path: Annotated[list[XY], Field(min_length=1)]
+    path_length: Annotated[float, Field(ge=0)]
+
+
+class _AssignmentDoc(Doc):
+    solution: Index
+    viewpoints: list[_CameraDoc]
+    assignments: list[_MoveDoc]
+    total_cost: Annotated[float, Field(ge=0)]
+    metrics: _MetricsDoc
+    fallback_from: Optional[Index] = None
+    fallback_reason: Optional[str] = None
+    cost_matrix: Optional[list[list[Optional[float]]]] = None
+
+
+class _SimCameraDoc(Doc):
+    index: Index
+    cam2world: Matrix4
+    animation: Optional[str] = None
+
+
+class _SimVisibilityDoc(Doc):
+    epsilon: Optional[float] = None
+    rendered_per_state: list[Annotated[float, Field(ge=0, le=1)]]
+    rendered_per_camera: list[list[Annotated[float, Field(ge=0, le=1)]]]
+    rendered_avg: Annotated[float, Field(ge=0, le=1)]
+    grid_per_state: Optional[list[Annotated[float, Field(ge=0, le=1)]]] = None
+    grid_avg_at_rendered_states: Optional[float] = None
+    mean_abs_difference: Optional[float] = None
+
+
+class _SimulationDoc(Doc):
+    states: list[Index]
+    cameras: list[_SimCameraDoc]
+    solution: Optional[Index] = None
+    image: Optional[dict[str, Any]] = None
+    cloud_state: Optional[Index] = None
+    cloud_points: Optional[Index] = None
+    visibility: Optional[_SimVisibilityDoc] = None
+
+
 class _Json:
     """Base of the JSON artifacts: the file's content (key order kept), checked on load, typed accessors."""
 
     KIND = ""
     REQUIRED: tuple[str, ...] = ()
+    DOC: Optional[type[Doc]] = None
+    """the file's format, checked before ``check`` (the data itself is kept as read, key order and all)"""
 
     def __init__(self, data: dict, path: Optional[Path] = None):
         self.data = data
         self.path = Path(path) if path is not None else Path(f"{self.KIND}.json")
+        if self.DOC is not None:
+            try:
+                self.DOC.model_validate(data)
+            except ValidationError as e:
+                raise self.fail(doc_error(e)) from None
         self.check()
 
     def check(self) -> None:
@@ -449,19 +577,13 @@ class _Json:
         return self.data.get(key, default)
 
     def _cameras(self, key: str) -> list[dict]:
-        cams = self.data.get(key)
-        if not isinstance(cams, list):
-            raise self.fail(f"'{key}' is not a list of cameras")
+        """The cameras under ``key`` (their format checked by ``DOC``), each cam2world a rigid transform."""
+        cams = self.data[key]
         for n, cam in enumerate(cams):
-            if not isinstance(cam, dict) or not {"cam2world", "base", "arm"} <= set(cam):
-                raise self.fail(f"{key}[{n}] needs cam2world, base and arm")
-            T = np.asarray(cam["cam2world"], dtype=np.float64)
             try:
-                check_transform(T, f"{key}[{n}].cam2world")
+                check_transform(np.asarray(cam["cam2world"], dtype=np.float64), f"{key}[{n}].cam2world")
             except ViewselError as e:
                 raise self.fail(str(e)) from None
-            if np.shape(cam["base"]) != (3,) or not np.all(np.isfinite(np.asarray(cam["base"], dtype=np.float64))):
-                raise self.fail(f"{key}[{n}].base must be [x, y, yaw]")
         return cams
 
 
@@ -470,6 +592,7 @@ class OpInfo(_Json):
 
     KIND = "op"
     REQUIRED = ("kind", "target", "material", "K", "L")
+    DOC = _OpDoc
 
     def check(self) -> None:
         if self.data["kind"] not in ("pick", "place"):
@@ -489,15 +612,7 @@ class ParetoSet(_Json):
 
     KIND = "pareto"
     REQUIRED = ("solutions",)
-
-    def check(self) -> None:
-        sols = self.data["solutions"]
-        if not isinstance(sols, list):
-            raise self.fail("'solutions' is not a list")
-        for j, s in enumerate(sols):
-            c = s.get("candidates") if isinstance(s, dict) else None
-            if not c or any(not isinstance(x, int) or isinstance(x, bool) or x < 0 for x in c):
-                raise self.fail(f"solution {j} has candidates {c!r}, expected indices into candidates.npz")
+    DOC = _ParetoDoc
 
     @property
     def combos(self) -> list[list[int]]:
@@ -516,10 +631,16 @@ class Selection(_Json):
 
     KIND = "selection"
     REQUIRED = ("solution", "cameras", "metrics", "ranking")
+    DOC = _SelectionDoc
+
+    def __init__(self, data: dict, path: Optional[Path] = None):
+        if isinstance(data.get("cameras"), list) and not data["cameras"]:
+            self.path = Path(path) if path is not None else Path("selection.json")
+            raise self.fail("'cameras' is empty: a selection needs the cameras of its solution")
+        super().__init__(data, path)
 
     def check(self) -> None:
-        if not self._cameras("cameras"):
-            raise self.fail("'cameras' is empty: a selection needs the cameras of its solution")
+        self._cameras("cameras")
 
     @property
     def cameras(self) -> list[dict]:
@@ -536,12 +657,14 @@ class Assignment(_Json):
 
     KIND = "assignment"
     REQUIRED = ("solution", "viewpoints", "metrics", "assignments", "total_cost")
+    DOC = _AssignmentDoc
 
     def check(self) -> None:
-        self._cameras("viewpoints")
+        cams = self._cameras("viewpoints")
         for n, a in enumerate(self.data["assignments"]):
-            if not {"robot", "camera", "goal", "path", "path_length"} <= set(a):
-                raise self.fail(f"assignments[{n}] needs robot, camera, goal, path and path_length")
+            if a["camera"] is not None and a["camera"] >= len(cams):
+                raise self.fail(f"assignments[{n}].camera is {a['camera']}, expected 0 .. {len(cams) - 1} (an index "
+                                "into viewpoints) or null")
 
     @property
     def viewpoints(self) -> list[dict]:
@@ -561,6 +684,17 @@ class Simulation(_Json):
 
     KIND = "simulation"
     REQUIRED = ("states", "cameras")
+    DOC = _SimulationDoc
+
+    def check(self) -> None:
+        vis, n_states, n_cams = self.data.get("visibility"), len(self.data["states"]), len(self.data["cameras"])
+        if vis is None:
+            return
+        if len(vis["rendered_per_state"]) != n_states or (vis.get("grid_per_state") is not None
+                                                           and len(vis["grid_per_state"]) != n_states):
+            raise self.fail(f"visibility per state has not one value for each of the {n_states} states")
+        if len(vis["rendered_per_camera"]) != n_cams or any(len(r) != n_states for r in vis["rendered_per_camera"]):
+            raise self.fail(f"visibility.rendered_per_camera is not {n_cams} cameras x {n_states} states")
 
 
 # --------------------------------------------------------------------------- the op folder

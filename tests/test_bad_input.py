@@ -13,10 +13,13 @@ from viewsel.pipeline.artifacts import read_npz, read_ply, write_ply
 from viewsel.pipeline.errors import ViewselError
 
 
-def _one_line(res) -> str:
+def _one_line(res, after_progress: bool = False) -> str:
+    """The one error line of a command that failed with exit 2 (``after_progress``: the last line, under what
+    run-all's progress showed before the error)."""
     lines = res.output.strip().splitlines()
-    assert res.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: "), res.output
-    return lines[0]
+    assert res.exit_code == 2 and (after_progress or len(lines) == 1) and lines[-1].startswith("error: "), res.output
+    assert "Traceback" not in res.output, res.output
+    return lines[-1]
 
 
 def test_an_out_that_is_a_file_or_lies_below_one(tmp_path, cli_runner, cli_app):
@@ -125,3 +128,34 @@ def test_a_truncated_ifc_says_so_not_no_targets(tmp_path, repo_root):
     empty.write(str(tmp_path / "empty.ifc"))
     with pytest.raises(ViewselError, match=r"holds no building elements"):
         read_ifc(tmp_path / "empty.ifc")
+
+
+@pytest.mark.parametrize("code", ["EACCES", "EROFS"])
+def test_a_read_only_op_or_run_folder_says_so_and_changes_nothing(small_run, tmp_path, cli_runner, cli_app,
+                                                                  monkeypatch, code):
+    # (the suite may run as root, whom permissions do not stop: the file system's refusal is made here instead)
+    import errno
+    import tempfile
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    op = run / "ops" / "02_place_T1"
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    real_dtemp, real_stemp = tempfile.mkdtemp, tempfile.mkstemp
+    n = getattr(errno, code)
+
+    def refused(real):
+        def make(*args, dir=None, **kwargs):
+            if dir is not None and str(run) in str(dir):
+                raise OSError(n, os.strerror(n), str(dir))
+            return real(*args, dir=dir, **kwargs)
+        return make
+
+    monkeypatch.setattr(tempfile, "mkdtemp", refused(real_dtemp))
+    monkeypatch.setattr(tempfile, "mkstemp", refused(real_stemp))
+    line = _one_line(cli_runner.invoke(cli_app, ["filter", str(op)]))
+    assert str(op) in line and "not writable" in line and "nothing was changed" in line, line
+    line = _one_line(cli_runner.invoke(cli_app, ["run-all", str(small_run.config), "--out", str(run),
+                                                 "--set", "filter.c_single=0.31"]), after_progress=True)
+    assert str(run) in line and "not writable" in line and "nothing was changed" in line, line
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before

@@ -98,13 +98,31 @@ def test_json_artifacts_check_their_format(op):
     from viewsel.pipeline.artifacts import write_json
 
     write_json(op / "pareto.json", "pareto", {"solutions": 5})
-    with pytest.raises(ViewselError, match="'solutions' is not a list.*viewsel optimize"):
+    with pytest.raises(ViewselError, match=r"pareto.json: solutions: input should be a valid list \(found 5\); "
+                                           r"re-run `viewsel optimize"):
         ParetoSet.load(op / "pareto.json")
     write_json(op / "pareto.json", "pareto", {"solutions": [{"candidates": [0, -1]}]})
-    with pytest.raises(ViewselError, match=r"solution 0 has candidates \[0, -1\]"):
+    with pytest.raises(ViewselError, match=r"solutions\[0\]\.candidates\[1\]: input should be greater than or "
+                                           r"equal to 0 \(found -1\)"):
+        ParetoSet.load(op / "pareto.json")
+    sol = {"candidates": [0, 1], "coverage": 0.5, "distance": 1.0}
+    for bad, says in (({"coverage": "0.5"}, r"coverage: input should be a valid number \(found '0.5'\)"),
+                      ({"distance": -1.0}, r"distance: input should be greater than or equal to 0"),
+                      ({"candidates": [0, True]}, r"candidates\[1\]: input should be a valid integer")):
+        write_json(op / "pareto.json", "pareto", {"solutions": [{**sol, **bad}]})
+        with pytest.raises(ViewselError, match=says):
+            ParetoSet.load(op / "pareto.json")
+    (op / "pareto.json").write_text('{"schema_version": 1, "solutions": [{"candidates": [0], "coverage": NaN, '
+                                    '"distance": 1.0}]}')
+    with pytest.raises(ViewselError, match=r"coverage: input should be a finite number"):
+        ParetoSet.load(op / "pareto.json")
+    (op / "pareto.json").write_bytes(b"\x82\x00binary")
+    with pytest.raises(ViewselError, match=r"pareto.json: not a JSON text file"):
         ParetoSet.load(op / "pareto.json")
     cam = {"cam2world": (2 * np.eye(4)).tolist(), "base": [0, 0, 0], "arm": [0, 0, 0, 0]}
-    write_json(op / "selection.json", "selection", {"solution": 0, "cameras": [cam], "metrics": {}, "ranking": [0]})
+    metrics = {"coverage": 0.5, "distance": 1.0}
+    write_json(op / "selection.json", "selection", {"solution": 0, "cameras": [cam], "metrics": metrics,
+                                                    "ranking": [0]})
     with pytest.raises(ViewselError, match=r"cameras\[0\]\.cam2world: not a rigid transform.*viewsel visibility"):
         Selection.load(op / "selection.json")
     write_json(op / "assignment.json", "assignment", {"solution": 0, "viewpoints": [], "assignments": [],

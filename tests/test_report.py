@@ -51,14 +51,16 @@ def test_rendered_visibility_is_drawn_only_for_the_simulated_solution(tmp_path):
     assert report.rendered_visibility(op, 0) is None  # not simulated
     (op / "sim").mkdir()
     write_json(op / "sim" / "simulation.json", "simulation",
-               {"solution": 2, "states": [0, 5, 10], "cameras": [],
-                "visibility": {"rendered_per_state": [0.5, 0.75, 1.0]}})
+               {"solution": 2, "states": [0, 5, 10], "cameras": [{"index": 0, "cam2world": np.eye(4).tolist()}],
+                "visibility": {"rendered_per_state": [0.5, 0.75, 1.0], "rendered_per_camera": [[0.5, 0.75, 1.0]],
+                               "rendered_avg": 0.75}})
     states, vis = report.rendered_visibility(op, 2)
     assert states.tolist() == [0, 5, 10] and vis.tolist() == [0.5, 0.75, 1.0]
     assert report.rendered_visibility(op, 0) is None  # another solution's cameras were rendered
     write_json(op / "assignment.json", "assignment",
                {"solution": 2, "viewpoints": [], "assignments": [], "total_cost": 0.0,
-                "metrics": {"avg_visibility": 0.6, "visibility_per_state": [0.6] * 12}})
+                "metrics": {"coverage": 1.0, "distance": 2.0, "avg_visibility": 0.6,
+                            "visibility_per_state": [0.6] * 12}})
     w, h = _png_size(report.plot_visibility(op, tmp_path / "vis.png"))
     assert w > 300 and h > 200
 

@@ -379,8 +379,10 @@ def test_empty_front_is_a_clear_error(place_op, cli_runner, cli_app):
 
 
 def test_a_front_naming_unknown_candidates_is_a_clear_error(place_op):
-    write_json(place_op / "pareto.json", "pareto", {"method": "exact", "solutions": [{"candidates": [0, 999]}]})
-    with pytest.raises(ViewselError, match="solution 0"):
+    write_json(place_op / "pareto.json", "pareto", {"method": "exact", "solutions": [
+        {"candidates": [0, 999], "coverage": 1.0, "distance": 2.0}]})
+    with pytest.raises(ViewselError, match=r"solution 0 has candidates \[0, 999\], expected indices into "
+                                           r"candidates.npz's \d+ candidates"):
         visibility.run(place_op, _cfg(place_op), show_progress=False)
 
 

@@ -10,14 +10,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Optional, Sequence
+from typing import Annotated, Iterable, Literal, Optional, Sequence
 
 import numpy as np
+from pydantic import Field, ValidationError
 from shapely.geometry import Polygon
 
 from ..artifacts import read_json, read_ply
 from ..errors import ViewselError
-from ..geometry import transform_points
+from ..formats import XY, Doc, Matrix4, Vec3, doc_error
+from ..geometry import check_transform, transform_points
 from ..ogm import Grid, empty_grid
 from ..sampling import sample_surface
 from .floor import polygons_from_json
@@ -168,14 +170,61 @@ def load_scene(run_dir: Path | str) -> Scene:
     return scene_from_json(data, bim_dir)
 
 
+class _ObjectDoc(Doc):
+    name: str
+    layer: Literal["as_built", "material", "target"]
+    mesh: str
+    object2world: Matrix4
+    type: str = ""
+    role: str = ""
+    pick_direction: Optional[Vec3] = None
+    offset: Optional[float] = None
+    position: Optional[Vec3] = None
+    normal: Optional[Vec3] = None
+    order: Optional[int] = None
+
+
+class _PolygonDoc(Doc):
+    exterior: Annotated[list[XY], Field(min_length=3)]
+    holes: list[Annotated[list[XY], Field(min_length=3)]] = []
+
+
+class _SceneDoc(Doc):
+    objects: list[_ObjectDoc]
+    floor_polygons: list[_PolygonDoc]
+    source: dict = {}
+
+
+_NEEDS = {"material": ("pick_direction", "offset"), "target": ("position", "normal", "order")}
+"""What an object of a layer needs beyond every object's keys (``SceneObject.to_json`` writes them)."""
+
+
 def scene_from_json(data: dict, bim_dir: Path) -> Scene:
-    """The Scene of scene.json's content ``data``, its mesh paths relative to ``bim_dir``."""
+    """The Scene of scene.json's content ``data``, its mesh paths relative to ``bim_dir``; its format checked
+    (``_SceneDoc``, every object2world rigid), a failure one line naming the file and the place in it."""
     bim_dir = Path(bim_dir)
+    path = bim_dir / SCENE_FILE
+
+    def fail(what: str) -> ViewselError:
+        return ViewselError(f"{path}: {what}; re-run extract-bim")
+
     try:
-        objects = [SceneObject.from_json(d, bim_dir) for d in data["objects"]]
+        _SceneDoc.model_validate(data)
+    except ValidationError as e:
+        raise fail(doc_error(e)) from None
+    for n, d in enumerate(data["objects"]):
+        missing = [k for k in _NEEDS.get(d["layer"], ()) if d.get(k) is None]
+        if missing:
+            raise fail(f"objects[{n}] ({d['name']}, a {d['layer']}) has no {', '.join(missing)}")
+        try:
+            check_transform(np.asarray(d["object2world"], dtype=np.float64), f"objects[{n}].object2world")
+        except ViewselError as e:
+            raise fail(str(e)) from None
+    try:
         polygons = polygons_from_json(data["floor_polygons"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise ViewselError(f"{bim_dir / SCENE_FILE}: malformed object or polygon ({e}); re-run extract-bim") from e
+    except ValueError as e:  # (shapely: a ring it cannot make)
+        raise fail(f"a floor polygon cannot be made ({e})") from e
+    objects = [SceneObject.from_json(d, bim_dir) for d in data["objects"]]
     return Scene(objects=objects, floor_polygons=polygons, source=data.get("source", {}), bim_dir=bim_dir)
 
 

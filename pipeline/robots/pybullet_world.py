@@ -28,6 +28,25 @@ _G_STATIC, _G_ROBOT, _G_BASE, _G_HELD, _G_TIER = 1, 2, 4, 8, 16
 
 
 def _pb():
+    """The pybullet module; its first import's banner ("pybullet build time: ..."), which its C code prints on
+    the process's stdout, goes nowhere, so stdout holds only a command's results."""
+    import sys
+
+    if "pybullet" not in sys.modules:
+        import os
+
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "wb") as null:
+                os.dup2(null.fileno(), 1)
+                import pybullet  # noqa: F401
+                import ctypes
+
+                ctypes.CDLL(None).fflush(None)  # C's buffered banner, written out while fd 1 is still /dev/null
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
     import pybullet
 
     return pybullet

@@ -5,8 +5,12 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.viewsel-installed
 CONFIG ?= configs/case_study.yaml
 RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
+# SET="KEY=VALUE KEY=VALUE": config overrides for every command of the run (each becomes a --set; no spaces
+# inside one), e.g. make run SET="visibility.epsilon=0.15 simulate.enabled=false"
+SET ?=
+SETARGS := $(foreach s,$(SET),--set $(s))
 
-.PHONY: setup test run chain run-all scenarios bench samples clean
+.PHONY: setup test run chain run-all scenarios bench samples wheel wheel-check clean
 
 setup: $(STAMP)
 
@@ -27,19 +31,21 @@ test: setup
 # `make run` builds the run from the single stage commands as file targets (mk/run.mk), so
 # `make -j2 run` runs independent ops side by side and re-runs only what is stale.
 run: setup
-	@$(MAKE) --no-print-directory chain
+	@+$(MAKE) --no-print-directory chain
 
 # The chain without set-up: config stamps, extract-bim + plan, every op's stages, the summary (Table 3).
-CHAIN = $(MAKE) --no-print-directory --output-sync=target -f mk/run.mk CONFIG=$(CONFIG) RUN_DIR=$(RUN_DIR) VIEWSEL=$(BIN)/viewsel
+# The sub-makes are marked with '+' (the variable hides $(MAKE) from make), so under -j they share this make's
+# jobserver and ops run side by side.
+CHAIN = $(MAKE) --no-print-directory --output-sync=target -f mk/run.mk CONFIG=$(CONFIG) RUN_DIR=$(RUN_DIR) VIEWSEL=$(BIN)/viewsel SETARGS='$(SETARGS)'
 chain:
-	@$(BIN)/python mk/config_stamps.py $(CONFIG) $(RUN_DIR)/.make
-	@$(CHAIN) plan
-	@$(CHAIN) ops
-	@$(BIN)/viewsel summarize $(RUN_DIR) --config $(CONFIG)
+	@$(BIN)/python mk/config_stamps.py $(CONFIG) $(RUN_DIR)/.make $(SET)
+	@+$(CHAIN) plan
+	@+$(CHAIN) ops
+	@$(BIN)/viewsel summarize $(RUN_DIR) --config $(CONFIG) $(SETARGS)
 
 # The same run in one process (viewsel run-all), with progress bars.
 run-all: setup
-	$(BIN)/viewsel run-all $(CONFIG) --out $(RUN_DIR)
+	$(BIN)/viewsel run-all $(CONFIG) --out $(RUN_DIR) $(SETARGS)
 
 # The ten scenarios of the paper's section 6, each through run-all into runs/<scenario>/.
 SCENARIOS := $(sort $(wildcard configs/scenarios/*.yaml))
@@ -52,5 +58,15 @@ bench: setup
 samples: setup
 	$(BIN)/python bim_samples/build_samples.py
 
+# The wheel (dist/), and the proof that it runs on its own: installed into a fresh venv (every dependency from
+# PyPI, a few minutes), it copies the case study out and runs it end to end, outside the repository.
+wheel: setup
+	$(BIN)/python -m pip wheel --no-deps --no-build-isolation -q -w dist .
+WHEEL_CHECK ?= /tmp/viewsel-wheel-check
+wheel-check: wheel
+	rm -rf $(WHEEL_CHECK) && $(PYTHON) -m venv $(WHEEL_CHECK)/venv
+	$(WHEEL_CHECK)/venv/bin/python -m pip install -q --disable-pip-version-check $$(ls -t dist/viewsel-*.whl | head -1)
+	cd $(WHEEL_CHECK) && venv/bin/viewsel example case_study x && venv/bin/viewsel run-all x/case_study.yaml --out run --set simulate.enabled=false
+
 clean:
-	rm -rf runs .pytest_cache
+	rm -rf runs .pytest_cache dist

@@ -3,18 +3,22 @@
 Each command parses its arguments, loads the config, calls one function of the
 pipeline and prints what it returns. Stage modules (and their heavy imports:
 open3d, pybullet, ompl, pymoo) are imported inside the commands, never at
-start-up. Bad input ends in one line on stderr and exit code 2; ``--verbose``
-shows the traceback.
+start-up. Results go to stdout (a stage's line of what it wrote, Table 3, or
+with ``--json`` one JSON document); progress and log lines to stderr
+(``--quiet`` drops them). Bad input ends in one line on stderr and exit code 2;
+``--verbose`` shows the traceback. ``-v``, ``-q`` and ``--json`` are accepted
+before the command and after it.
 """
 
 from __future__ import annotations
 
 import functools
+import inspect
 import json
 import sys
 import traceback
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import typer
 from rich.console import Console
@@ -22,15 +26,29 @@ from rich.console import Console
 from viewsel.pipeline.stages import OP_STAGES, stage
 
 app = typer.Typer(
-    add_completion=False,
+    add_completion=True,
     no_args_is_help=True,
     rich_markup_mode="rich",
     help="Plan where supervising robots' cameras should stand to watch a construction robot pick and place building elements.",
 )
 
 console = Console()
+"""Results: stdout."""
 err_console = Console(stderr=True)
-_state = {"verbose": False}
+"""Progress and log lines: stderr (quiet under --quiet)."""
+_error_console = Console(stderr=True)
+"""Errors: stderr, never quiet."""
+_state = {"verbose": False, "quiet": False, "json": False}
+
+
+def _consoles() -> None:
+    """Make the consoles for this command: stdout not hard-wrapped when piped (a table as wide as it needs, up
+    to 1000 columns, whatever $COLUMNS a terminal left behind), stderr quiet under --quiet."""
+    global console, err_console, _error_console
+    width = None if sys.stdout.isatty() else 1000
+    console = Console(width=width)
+    err_console = Console(stderr=True, quiet=_state["quiet"])
+    _error_console = Console(stderr=True)
 
 RUN_CONFIG_NAME = "run_config.yaml"
 
@@ -55,12 +73,11 @@ def _guard(fn: Callable) -> Callable:
     def wrapper(*args, **kwargs):
         from viewsel.pipeline.errors import ViewselError
 
+        _consoles()
         try:
             return fn(*args, **kwargs)
         except ViewselError as e:
-            if _state["verbose"]:
-                err_console.print(traceback.format_exc(), markup=False, highlight=False)
-            err_console.print(f"error: {e}", markup=False, highlight=False, soft_wrap=True)
+            _fail(f"error: {e}")
             raise typer.Exit(2)
         except KeyboardInterrupt as e:
             from viewsel.pipeline.errors import Terminated
@@ -68,25 +85,56 @@ def _guard(fn: Callable) -> Callable:
             if isinstance(e, Terminated):
                 import signal
 
-                err_console.print(f"terminated by {signal.Signals(e.signum).name}: finished files are kept, nothing "
-                                  "was left half-written", markup=False)
+                _fail(f"terminated by {signal.Signals(e.signum).name}: finished files are kept, nothing was left "
+                      "half-written", traceback_too=False)
                 raise typer.Exit(128 + e.signum)
-            err_console.print("interrupted: finished files are kept, nothing was left half-written", markup=False)
+            _fail("interrupted: finished files are kept, nothing was left half-written", traceback_too=False)
             raise typer.Exit(130)
         except typer.Exit:
             raise
         except OSError as e:  # the file system said no: name the path and say what would fix it
-            if _state["verbose"]:
-                err_console.print(traceback.format_exc(), markup=False, highlight=False)
-            err_console.print(f"error: {os_error_line(e)}", markup=False, highlight=False, soft_wrap=True)
+            _fail(f"error: {os_error_line(e)}")
             raise typer.Exit(2)
         except Exception as e:  # a bug in viewsel, not bad input
-            if _state["verbose"]:
-                err_console.print(traceback.format_exc(), markup=False, highlight=False)
-            err_console.print(f"internal error: {type(e).__name__}: {e} (run with --verbose for the traceback)",
-                              markup=False, highlight=False, soft_wrap=True)
+            _fail(f"internal error: {type(e).__name__}: {e} (run with --verbose for the traceback)")
             raise typer.Exit(1)
 
+    return _with_common_options(wrapper)
+
+
+def _fail(line: str, traceback_too: bool = True) -> None:
+    """The one line of a failed command on stderr (the traceback before it under --verbose), and under --json
+    the same as a JSON document on stdout."""
+    if traceback_too and _state["verbose"]:
+        _error_console.print(traceback.format_exc(), markup=False, highlight=False)
+    _error_console.print(line, markup=False, highlight=False, soft_wrap=True)
+    if _state["json"]:
+        sys.stdout.write(json.dumps({"ok": False, "error": line}) + "\n")
+
+
+_COMMON = [
+    inspect.Parameter("verbose_", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
+        False, "--verbose", "-v", help="Show the traceback when the command fails.")),
+    inspect.Parameter("quiet_", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
+        False, "--quiet", "-q", help="No progress and no log lines on stderr (errors still).")),
+    inspect.Parameter("json_", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
+        False, "--json", help="Print the command's result as one JSON document on stdout, nothing else there.")),
+]
+"""-v, -q and --json on every command (as well as before it)."""
+
+
+def _with_common_options(fn: Callable) -> Callable:
+    """``fn`` with the ``_COMMON`` options added to its signature; they set ``_state`` and are not passed on."""
+    sig = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*args, verbose_: bool = False, quiet_: bool = False, json_: bool = False, **kwargs):
+        _state["verbose"] = _state["verbose"] or verbose_
+        _state["quiet"] = _state["quiet"] or quiet_
+        _state["json"] = _state["json"] or json_
+        return fn(*args, **kwargs)
+
+    wrapper.__signature__ = sig.replace(parameters=[*sig.parameters.values(), *_COMMON])
     return wrapper
 
 
@@ -121,7 +169,11 @@ def _load_config(config: Optional[Path], run_dir: Optional[Path] = None, overrid
     raise ViewselError("no config given; pass --config C (for example configs/case_study.yaml)")
 
 
-def _print(result) -> None:
+def _print(result, doc: Optional[dict[str, Any]] = None) -> None:
+    """A command's result on stdout: its text, or under --json ``doc`` (``{"ok": true, ...}``) as one line."""
+    if _state["json"]:
+        sys.stdout.write(json.dumps({"ok": True, **(doc or {"message": str(result or "")})}, default=str) + "\n")
+        return
     if result is None:
         return
     if isinstance(result, str):
@@ -130,9 +182,31 @@ def _print(result) -> None:
         console.print(result)
 
 
+def _stage_doc(s, target: Path, message: str) -> dict[str, Any]:
+    """A stage's result as JSON data: the command, its target, its message and the files its manifest lists."""
+    from viewsel.pipeline.artifacts import read_manifest
+
+    m = read_manifest(s.manifest_path(target)) if s.manifest else None
+    root = s.manifest_path(target).parent if s.manifest else Path(target)
+    outputs = [str((root / e["path"]).resolve()) for e in (m or {}).get("outputs", [])]
+    return {"command": s.name, "target": str(Path(target).resolve()), "message": message, "outputs": outputs}
+
+
+def _version(value: bool) -> None:
+    if value:
+        from viewsel.pipeline import __version__
+
+        sys.stdout.write(f"viewsel {__version__}\n")
+        raise typer.Exit()
+
+
 @app.callback()
-def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the traceback when a command fails.")):
-    _state["verbose"] = verbose
+def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the traceback when a command fails."),
+          quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress and no log lines on stderr."),
+          json_out: bool = typer.Option(False, "--json", help="Print the command's result as one JSON document."),
+          version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print viewsel's version and stop.")):
+    _state.update(verbose=verbose, quiet=quiet, json=json_out)
 
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="The run config (YAML). Default: the run folder's run_config.yaml.",
@@ -175,7 +249,8 @@ def extract_bim_cmd(
     else:
         cfg = default_config(bim_file, sets)
     with _run_lock(out, no_wait):
-        _print(stage("extract-bim").run(out, cfg, console=err_console))
+        msg = stage("extract-bim").run(out, cfg, console=err_console)
+    _print(msg, _stage_doc(stage("extract-bim"), out, msg))
 
 
 @app.command("plan", epilog=_stage_help("plan"))
@@ -185,7 +260,8 @@ def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/
     """Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."""
     cfg = _load_config(config, run_dir, overrides)
     with _run_lock(run_dir, no_wait):
-        _print(stage("plan").run(run_dir, cfg, console=err_console))
+        msg = stage("plan").run(run_dir, cfg, console=err_console)
+    _print(msg, _stage_doc(stage("plan"), run_dir, msg))
 
 
 def _op_command(s) -> None:
@@ -199,7 +275,8 @@ def _op_command(s) -> None:
         cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
         require_op_dir(op_dir)
         with op_lock(op_dir, wait=not no_wait, on_wait=_note, on_clean=_note):
-            _print(s.run(op_dir, cfg, console=err_console))
+            msg = s.run(op_dir, cfg, console=err_console)
+        _print(msg, _stage_doc(s, op_dir, msg))
 
     cmd.__doc__ = s.summary
     cmd.__name__ = f"{s.module}_cmd"
@@ -225,7 +302,9 @@ def run_all_cmd(
     cfg = load_config(config, overrides or [])
     from viewsel.pipeline import run_all
 
-    _print(run_all.run(cfg, out, force=force, console=console, wait=not no_wait, notify=_note))
+    result = run_all.run(cfg, out, force=force, console=err_console, wait=not no_wait, notify=_note,
+                         table_console=None if _state["json"] else console)
+    _print(result.message, result.to_json())
 
 
 @app.command("summarize")
@@ -236,7 +315,11 @@ def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (ever
     """Write RUN_DIR/summary.json, summary.md and the report/ pictures from the ops' files; print the paper's Table 3."""
     cfg = _load_config(config, run_dir, overrides)
     with _run_lock(run_dir, no_wait):
-        _print(stage("summarize").run(run_dir, cfg, console=console))
+        msg = stage("summarize").run(run_dir, cfg, console=None if _state["json"] else console)
+    from viewsel.pipeline.artifacts import read_json
+
+    _print(msg, {"command": "summarize", "run_dir": str(run_dir.resolve()), "message": msg,
+                 "summary": read_json(run_dir / "summary.json", "summary")})
 
 
 @app.command("config-schema")
@@ -246,6 +329,40 @@ def config_schema_cmd():
     from viewsel.pipeline.config import config_schema
 
     sys.stdout.write(json.dumps(config_schema(), indent=2) + "\n")
+
+
+@app.command("export")
+@_guard
+def export_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),
+               fmt: str = typer.Option(..., "--format", "-f", help="csv, json (compas frames), ros (PoseStamped "
+                                       "YAML per robot), rhino (.3dm) or gltf (.glb per op)."),
+               out: Path = typer.Option(..., "--out", "-o", help="The file (csv, json, rhino) or folder (ros, "
+                                        "gltf) to write.")):
+    """Export the chosen viewpoints per op and robot for Rhino, compas, ROS, a spreadsheet or a 3D viewer."""
+    from viewsel.pipeline.export import export
+
+    written = export(run_dir, fmt, out)
+    _print(f"wrote {len(written)} file(s): " + ", ".join(str(p) for p in written),
+           {"command": "export", "format": fmt, "files": [str(p.resolve()) for p in written]})
+
+
+@app.command("example")
+@_guard
+def example_cmd(name: Optional[str] = typer.Argument(None, help="case_study, or a scenario of the paper's §6 "
+                                                                 "(Sp-1 .. Se-2); none: list them."),
+                out: Optional[Path] = typer.Argument(None, help="The folder to copy it into (made if need be)."),
+                overwrite: bool = typer.Option(False, "--overwrite", help="Replace files already there.")):
+    """Copy a shipped example (its config and BIM) into a folder, ready for `viewsel run-all OUT/NAME.yaml`."""
+    from viewsel.pipeline.examples import copy_example, example_names
+
+    if name is None:
+        _print("\n".join(example_names()), {"examples": example_names()})
+        return
+    if out is None:
+        raise typer.BadParameter("give the folder to copy the example into", param_hint="OUT")
+    config = copy_example(name, out, overwrite=overwrite)
+    _print(f"wrote {config} and its BIM; run it with: viewsel run-all {config}",
+           {"command": "example", "name": name, "config": str(config.resolve())})
 
 
 def _terminate(signum, frame) -> None:

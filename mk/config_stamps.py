@@ -8,7 +8,9 @@ vars.mk also carries the per-op stages of the registry (pipeline/stages.py):
 each one's target file and prerequisites, which mk/run.mk turns into rules. Each
 file is rewritten only when its content changes.
 
-usage: python mk/config_stamps.py CONFIG STAMP_DIR
+The overrides after STAMP_DIR (the Makefile's ``SET``) apply as ``--set`` does.
+
+usage: python mk/config_stamps.py CONFIG STAMP_DIR [KEY=VALUE ...]
 """
 
 import json
@@ -43,11 +45,11 @@ def make_vars(cfg, bim: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
-    if len(argv) != 2:
+    if len(argv) < 2:
         print(__doc__.strip().splitlines()[-1], file=sys.stderr)
         return 2
     try:
-        cfg = load_config(argv[0])
+        cfg = load_config(argv[0], argv[2:])
         bim = cfg.bim_path
         if not bim.exists():
             raise ViewselError(f"{argv[0]}: key 'bim': {bim} not found; give the BIM file's path relative to the "

@@ -1,7 +1,7 @@
 # viewsel's stage chain as file targets; the Makefile's `chain` target runs it in two passes:
 #   make -f mk/run.mk plan   extract-bim and plan (the op folders exist only after plan)
 #   make -f mk/run.mk ops    per op, every per-op stage of the registry (pipeline/stages.py) in order
-# Needs CONFIG, RUN_DIR and VIEWSEL, and the config stamps and stage table that mk/config_stamps.py
+# Needs CONFIG, RUN_DIR and VIEWSEL (SETARGS: --set overrides for every command), and the config stamps and stage table that mk/config_stamps.py
 # writes to $(RUN_DIR)/.make (vars.mk: OP_STAGES, and per stage OUT.<s>, DEP.<s>, RUNDEP.<s>, PREV.<s>).
 # Independent ops' selection chains run side by side under -j; allocate waits for the previous op's
 # assignment.json, since the robots start where that op left them (its PREV prerequisite).
@@ -18,17 +18,17 @@ RUN   := $(VIEWSEL)
 plan: $(PLAN)
 
 $(SCENE): $(BIM_FILE) $(STAMPS)/extract-bim.json
-	$(RUN) extract-bim $(BIM_FILE) --out $(RUN_DIR) --config $(CONFIG)
+	$(RUN) extract-bim $(BIM_FILE) --out $(RUN_DIR) --config $(CONFIG) $(SETARGS)
 
 $(PLAN): $(SCENE) $(STAMPS)/plan.json
-	$(RUN) plan $(RUN_DIR) --config $(CONFIG)
+	$(RUN) plan $(RUN_DIR) --config $(CONFIG) $(SETARGS)
 
 OPS := $(patsubst %/op.json,%,$(sort $(wildcard $(RUN_DIR)/ops/[0-9]*/op.json)))
 
 # $(1): the op folder; $(2): the previous op folder (empty for the first op); $(3): the stage
 define stage_rule
 $(1)/$(OUT.$(3)): $(addprefix $(1)/,$(DEP.$(3))) $(addprefix $(RUN_DIR)/,$(RUNDEP.$(3))) $(if $(2),$(addprefix $(2)/,$(PREV.$(3)))) $(STAMPS)/$(3).json
-	$(RUN) $(3) $(1) --config $(CONFIG)
+	$(RUN) $(3) $(1) --config $(CONFIG) $(SETARGS)
 endef
 
 prev_op = $(if $(filter-out 1,$(1)),$(word $(shell expr $(1) - 1),$(OPS)))

@@ -9,6 +9,24 @@ import ctypes
 import ctypes.util
 
 
+def preload_libusb() -> None:
+    """Make libusb-1.0 loadable for open3d (``import viewsel`` calls it, so a plain ``import open3d`` after it
+    works): the system's if it has one, else libusb-package's, loaded with RTLD_GLOBAL. A dlopen, no compiler."""
+    try:
+        ctypes.CDLL("libusb-1.0.so.0", mode=ctypes.RTLD_GLOBAL)
+        return
+    except OSError:
+        pass
+    try:
+        import libusb_package
+
+        path = libusb_package.get_library_path()
+        if path is not None:
+            ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
+    except (ImportError, OSError):
+        pass
+
+
 def import_open3d():
     """Return the open3d module, preloading libusb from libusb-package if the system has none (looked up once:
     ``find_library`` runs a compiler)."""

@@ -47,12 +47,21 @@ SCHEMA_VERSIONS: dict[str, int] = {
 # --------------------------------------------------------------------------- low-level atomic writes
 
 
+def _file_mode() -> int:
+    """The mode an ordinary new file gets under the process's umask (0o644 under the usual 022)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_bytes(path: Path | str, data: bytes) -> Path:
-    """Write bytes to path through a temporary file and a rename; returns the path."""
+    """Write bytes to path through a temporary file and a rename; returns the path. The file gets the mode any
+    new file would (``_file_mode``: readable by others as the umask allows), not the temporary file's 0600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, _file_mode())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

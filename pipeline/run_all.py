@@ -16,11 +16,13 @@ the tests and the benchmarks.
 
 from __future__ import annotations
 
+import re
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Optional
+from typing import Any, Callable, Iterable, Optional
 
-from .artifacts import manifest_is_fresh, op_dirs
+from .artifacts import manifest_is_fresh, op_dirs, read_json
 from .config import RunConfig
 from .errors import ViewselError
 from .stages import OP_STAGES, RUN_STAGES, STAGES, SUMMARIZE, Stage, keep_run_config, run_recorded
@@ -104,23 +106,83 @@ def run_stages(cfg: RunConfig, run_dir: Path | str, names: Optional[Iterable[str
     return runner
 
 
+@dataclass
+class OpResult:
+    """One op of a finished run: its folder, kind and target, the metrics of the cameras it finally uses
+    (summary.json's row) and the paths of its artifacts."""
+
+    name: str
+    kind: str
+    target: str
+    dir: Path
+    metrics: dict[str, Any]
+    files: dict[str, Path]
+
+
+@dataclass
+class RunResult:
+    """What `run-all` did: the run folder, the stages it ran and found up to date, its time, the summary
+    (summary.json's content) and one ``OpResult`` per op; ``message`` is what the CLI prints under Table 3."""
+
+    run_dir: Path
+    ran: list[str]
+    skipped: list[str]
+    elapsed_s: float
+    message: str
+    summary: dict[str, Any] = field(repr=False)
+    ops: list[OpResult] = field(default_factory=list)
+
+    def __str__(self) -> str:
+        return self.message
+
+    def to_json(self) -> dict[str, Any]:
+        """The result as JSON data (`viewsel run-all --json`)."""
+        return {"command": "run-all", "run_dir": str(self.run_dir), "ran": self.ran, "skipped": self.skipped,
+                "elapsed_s": round(self.elapsed_s, 3),
+                "ops": [{"name": o.name, "kind": o.kind, "target": o.target, "dir": str(o.dir), "metrics": o.metrics,
+                         "files": {k: str(v) for k, v in o.files.items()}} for o in self.ops],
+                "summary": self.summary}
+
+
+def result_of(run_dir: Path, ran: list[str], skipped: list[str], elapsed_s: float, message: str) -> RunResult:
+    """The ``RunResult`` of a run folder whose summary is written."""
+    run_dir = Path(run_dir)
+    summary = read_json(run_dir / "summary.json", "summary")
+    ops = []
+    for row in summary.get("ops", []):
+        d = run_dir / "ops" / row["op"]
+        files = {p.name: p for p in sorted(d.iterdir()) if p.is_file() and not p.name.startswith(".")}
+        if (d / "sim").is_dir():
+            files["sim"] = d / "sim"
+        ops.append(OpResult(row["op"], row.get("kind", ""), row.get("target", ""), d,
+                            {k: v for k, v in row.items() if k not in ("op", "kind", "target")}, files))
+    return RunResult(run_dir, list(ran), list(skipped), elapsed_s, message, summary, ops)
+
+
 def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console=None, wait: bool = True,
-        notify: Optional[Callable[[str], None]] = None) -> str:
-    """`viewsel run-all C [--out RUN_DIR] [--force] [--no-wait]`: the whole run, with progress and Table 3, the
-    run folder held alone (``runlock.run_lock``: waiting, or with ``wait`` False stopping, while another command
-    writes it; ``notify`` gets the lines about that); returns a last line."""
+        notify: Optional[Callable[[str], None]] = None, table_console=None) -> RunResult:
+    """`viewsel run-all C [--out RUN_DIR] [--force] [--no-wait]`: the whole run, with progress on ``console``
+    and Table 3 on ``table_console`` (none: not printed), the run folder held alone (``runlock.run_lock``:
+    waiting, or with ``wait`` False stopping, while another command writes it; ``notify`` gets the lines about
+    that); returns the ``RunResult``."""
     from .runlock import run_lock
 
     run_dir = Path(out) if out is not None else default_run_dir(cfg)
     with run_lock(run_dir, wait=wait, on_wait=notify, on_clean=notify):
-        return _run(cfg, run_dir, force, console)
+        return _run(cfg, run_dir, force, console, table_console)
 
 
-def _run(cfg: RunConfig, run_dir: Path, force: bool, console) -> str:
+def _said_once(label: str, first: str) -> str:
+    """A stage's first line without the "<stage> <op>:" the label in front of it says already."""
+    stage_name = label.split(": ")[-1]
+    return re.sub(rf"^{re.escape(stage_name)}(?: \S+)?: ", "", first)
+
+
+def _run(cfg: RunConfig, run_dir: Path, force: bool, console, table_console=None) -> RunResult:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    console = console or Console()
+    console = console or Console(stderr=True)
     t0 = time.perf_counter()
     columns = (SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("ops"), TimeElapsedColumn())
@@ -135,7 +197,8 @@ def _run(cfg: RunConfig, run_dir: Path, force: bool, console) -> str:
             out_console.print(f"[dim]{label}: up to date, skipped[/dim]")
 
         def report(label: str, seconds: float, first: str) -> None:
-            out_console.print(f"[green]{label}[/green] ({seconds:.1f} s) {first}", markup=True, highlight=False)
+            out_console.print(f"[green]{label}[/green] ({seconds:.1f} s) ", end="", markup=True, highlight=False)
+            out_console.print(_said_once(label, first), markup=False, highlight=False, soft_wrap=True)
 
         def advanced(done: int, n: int) -> None:
             progress.update(task, total=n, completed=done)
@@ -143,7 +206,8 @@ def _run(cfg: RunConfig, run_dir: Path, force: bool, console) -> str:
         runner = Runner(cfg, force, out_console, report=report, skip=skipped, before=before)
         run_stages(cfg, run_dir, runner=runner, on_op=advanced)
         progress.update(task, description="summary")
+    written = _module(SUMMARIZE).run(run_dir, cfg, console=table_console)
     elapsed = time.perf_counter() - t0
-    written = _module(SUMMARIZE).run(run_dir, cfg, console=console)
-    return (f"run-all {run_dir}: {len(op_dirs(run_dir))} ops; ran {len(runner.ran)} stage(s), "
-            f"{len(runner.skipped)} up to date ({elapsed:.1f} s)\n{written}")
+    message = (f"run-all {run_dir}: {len(op_dirs(run_dir))} ops; ran {len(runner.ran)} stage(s), "
+               f"{len(runner.skipped)} up to date ({elapsed:.1f} s)\n{written}")
+    return result_of(run_dir, runner.ran, runner.skipped, elapsed, message)

@@ -135,3 +135,21 @@ def test_ply_round_trip(tmp_path):
     p = art.write_ply(tmp_path / "t.ply", v, f)
     v2, f2 = art.read_ply(p)
     assert np.allclose(v, v2) and np.array_equal(f, f2)
+
+
+def test_written_files_get_the_mode_of_any_new_file(tmp_path, small_run):
+    # a run's files are readable by whoever the umask lets read a new file (not the temporary file's 0600)
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        assert stat.S_IMODE(art.write_json(tmp_path / "a.json", "op", {}).stat().st_mode) == 0o644
+        os.umask(0o077)
+        assert stat.S_IMODE(art.write_json(tmp_path / "b.json", "op", {}).stat().st_mode) == 0o600
+    finally:
+        os.umask(old)
+    # (the small run was written under the suite's umask)
+    want = 0o666 & ~old
+    modes = {p.relative_to(small_run.run_dir).as_posix(): stat.S_IMODE(p.stat().st_mode)
+             for p in small_run.run_dir.rglob("*") if p.is_file()}
+    assert {k: oct(m) for k, m in modes.items() if m != want} == {}

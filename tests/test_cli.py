@@ -62,3 +62,73 @@ def test_set_overrides_a_key_of_the_config_or_of_the_run_folders(cli_runner, cli
     assert res.exit_code == 2 and "expected KEY=VALUE" in res.output
     res = cli_runner.invoke(cli_app, ["plan", str(run), "--set", "plan.max_joint_step=[1"])
     assert res.exit_code == 2 and "not valid YAML" in res.output
+
+
+# --------------------------------------------------------------------------- results on stdout, logs on stderr
+
+
+def _viewsel(*args, cwd=None) -> subprocess.CompletedProcess:
+    """viewsel as a user runs it, its stdout and stderr piped apart."""
+    return subprocess.run([sys.executable, "-c", "from viewsel.cli.main import main; main()", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=900)
+
+
+def test_version_and_completion(cli_runner, cli_app):
+    from viewsel.pipeline import __version__
+
+    res = cli_runner.invoke(cli_app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == f"viewsel {__version__}"
+    res = cli_runner.invoke(cli_app, ["--help"])
+    assert "--install-completion" in res.output and "--show-completion" in res.output
+
+
+def test_a_stage_prints_its_result_on_stdout_and_json_on_request(small_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    op = run / "ops" / "02_place_T1"
+    res = _viewsel("optimize", op)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("optimize 02_place_T1:") and "pybullet build time" not in res.stdout
+    # -v, -q and --json after the command as well as before it
+    for args in (["optimize", op, "--json", "-q", "-v"], ["--json", "-q", "optimize", op]):
+        res = _viewsel(*args)
+        assert res.returncode == 0 and res.stderr == "", res.stderr
+        doc = json.loads(res.stdout)
+        assert doc["ok"] and doc["command"] == "optimize" and doc["target"] == str(op.resolve())
+        assert str((op / "pareto.json").resolve()) in doc["outputs"]
+    res = _viewsel("filter", op / "nope", "--json")
+    assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1
+    assert json.loads(res.stdout) == {"ok": False, "error": res.stderr.strip()}
+
+
+def test_run_all_table_on_stdout_progress_on_stderr_not_wrapped_when_piped(small_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    res = _viewsel("run-all", small_run.config, "--out", run)
+    assert res.returncode == 0, res.stderr
+    assert "up to date, skipped" in res.stderr and "up to date, skipped" not in res.stdout
+    assert "pybullet build time" not in res.stdout + res.stderr
+    table = [line for line in res.stdout.splitlines() if line.strip().startswith("T1")]
+    assert table and "..." not in table[0] and "…" not in table[0]  # a row whole, not cut at 80 columns
+    assert any(len(line) > 80 for line in res.stdout.splitlines())
+    res = _viewsel("run-all", small_run.config, "--out", run, "--quiet", "--json")
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["ok"] and doc["command"] == "run-all" and doc["ran"] == [] and len(doc["ops"]) == 2
+    assert doc["ops"][1]["name"] == "02_place_T1" and doc["ops"][1]["metrics"]["coverage"] == \
+        doc["summary"]["ops"][1]["coverage"]
+    assert doc["ops"][1]["files"]["assignment.json"] == str(run / "ops" / "02_place_T1" / "assignment.json")
+
+
+def test_run_all_says_each_stage_and_op_once(small_run):
+    import re
+
+    for line in small_run.output.splitlines():
+        m = re.match(r"(\S+): (\S+) \(\d+\.\d s\) (.*)", line)
+        if m:
+            op, stage, rest = m.groups()
+            assert not rest.startswith(f"{stage} {op}:") and not rest.startswith(f"{stage}:"), line

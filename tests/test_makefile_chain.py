@@ -25,6 +25,10 @@ from pathlib import Path
 LOG = Path(__file__).with_name("calls.log")
 stage, target = sys.argv[1], Path(sys.argv[2])
 t0 = time.time()
+if stage == "summarize":
+    with open(LOG, "a") as f:
+        f.write(f"summarize - {t0:.3f} {t0:.3f} {' '.join(sys.argv[3:])}\n")
+    raise SystemExit(0)
 time.sleep(SLEEP)
 out = {"extract-bim": None, "plan": None, "sample-poses": "poses.npz", "filter": "candidates.npz",
        "optimize": "pareto.json", "visibility": "selection.json", "allocate": "assignment.json",
@@ -47,7 +51,7 @@ else:
     (target / out).write_text("x")
     name = target.name
 with open(LOG, "a") as f:
-    f.write(f"{stage} {name} {t0:.3f} {time.time():.3f}\n")
+    f.write(f"{stage} {name} {t0:.3f} {time.time():.3f} {' '.join(sys.argv[3:])}\n")
 '''
 
 OP_NAMES = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
@@ -140,6 +144,29 @@ def test_j2_runs_independent_ops_side_by_side(fake_env):
     allocs = sorted((s for s in spans if s[0] == "allocate"), key=lambda s: s[2])
     assert [s[1] for s in allocs] == list(OP_NAMES)
     assert all(a[3] <= b[2] + 1e-3 for a, b in zip(allocs, allocs[1:]))
+
+
+def test_make_j2_run_shares_the_jobserver_and_set_reaches_every_command(fake_env):
+    # the top Makefile's chain (what `make -j2 run` runs after set-up), with BIN holding the stand-in
+    fake_env["tool"].write_text(f"#!{PY}\nSLEEP = 0.4\n" + FAKE_VIEWSEL)
+    python = fake_env["tool"].with_name("python")
+    python.write_text(f"#!/bin/sh\nexec {PY} \"$@\"\n")
+    python.chmod(0o755)
+    res = subprocess.run(["make", "--no-print-directory", "-j2", "chain", f"CONFIG={fake_env['cfg']}",
+                          f"RUN_DIR={fake_env['run']}", f"BIN={python.parent}",
+                          "SET=optimize.generations=7 visibility.epsilon=0.2"], cwd=REPO, capture_output=True,
+                         text=True)
+    assert res.returncode == 0, res.stderr
+    assert "jobserver unavailable" not in res.stdout + res.stderr
+    rows = [line.split() for line in fake_env["log"].read_text().splitlines()]
+    spans = [(r[0], r[1], float(r[2]), float(r[3])) for r in rows if r[1] != "-"]
+    assert any(a[1] != b[1] and a[2] < b[3] and b[2] < a[3] for a in spans for b in spans)  # two ops at once
+    assert len(rows) == 2 + 6 * len(OP_NAMES) + 1  # extract-bim, plan, every op's stages, summarize
+    for r in rows:
+        args = " ".join(r[4:])
+        assert "--set optimize.generations=7 --set visibility.epsilon=0.2" in args, r
+    stamp = json.loads((fake_env["run"] / ".make" / "optimize.json").read_text())
+    assert stamp["optimize"]["generations"] == 7
 
 
 def test_config_stamps_change_only_with_their_section(fake_env):

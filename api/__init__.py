@@ -1,0 +1,124 @@
+"""viewsel as a Python library: the whole run, or one stage, with the CLI's behaviour and a typed result.
+
+>>> import viewsel
+>>> result = viewsel.run_all("configs/case_study.yaml", out="runs/api", overrides=["visibility.epsilon=0.15"])
+>>> [(op.name, op.metrics["coverage"]) for op in result.ops]
+>>> viewsel.run_stage("visibility", "runs/api/ops/02_place_T1", overrides=["visibility.epsilon=0.2"]).outputs
+
+Both take the run folder's lock as the CLI does (one writer per run folder), raise ``viewsel.ViewselError`` (one
+line naming the file, key or object and the fix) on bad input, and print nothing unless ``progress=True``.
+Importing viewsel imports none of its heavy dependencies; it makes libusb loadable, so ``import open3d`` works
+after it on a machine without the system library.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Optional, Sequence, Union
+
+from viewsel.pipeline import __version__
+from viewsel.pipeline._open3d import preload_libusb
+from viewsel.pipeline.errors import ViewselError
+
+if TYPE_CHECKING:
+    from viewsel.pipeline.config import RunConfig
+    from viewsel.pipeline.run_all import OpResult, RunResult
+
+preload_libusb()
+
+__all__ = ["__version__", "ViewselError", "load_config", "run_all", "run_stage", "StageResult", "RunResult",
+           "OpResult", "stages"]
+
+ConfigLike = Union[str, Path, "RunConfig", dict]
+"""A config: a YAML file's path, a ``RunConfig``, or its content as a dict (relative paths from the cwd)."""
+
+
+def load_config(config: ConfigLike, overrides: Sequence[str] = ()) -> "RunConfig":
+    """The validated run config of ``config`` with ``KEY=VALUE`` overrides on top (as ``--set``)."""
+    from viewsel.pipeline.config import RunConfig, apply_overrides, config_from_dict
+    from viewsel.pipeline.config import load_config as _load
+
+    if isinstance(config, RunConfig):
+        if not overrides:
+            return config
+        return config_from_dict(apply_overrides(config.model_dump(mode="json"), overrides),
+                                base_dir=config.base_dir, label="--set " + " ".join(overrides))
+    if isinstance(config, dict):
+        return config_from_dict(apply_overrides(config, overrides), base_dir=Path.cwd(), label="the config given")
+    return _load(Path(config), overrides)
+
+
+def _console(progress: bool):
+    from rich.console import Console
+
+    return Console(stderr=True, quiet=not progress)
+
+
+def run_all(config: ConfigLike, out: Optional[Union[str, Path]] = None, overrides: Sequence[str] = (),
+            force: bool = False, progress: bool = False, wait: bool = True) -> "RunResult":
+    """Every stage for every op, then the summary, as `viewsel run-all`: stages whose inputs and config did not
+    change are skipped (unless ``force``). Returns the ``RunResult`` (per op: metrics and artifact paths)."""
+    from viewsel.pipeline import run_all as _run_all
+
+    cfg = load_config(config, overrides)
+    return _run_all.run(cfg, Path(out) if out is not None else None, force=force, console=_console(progress),
+                        wait=wait)
+
+
+@dataclass
+class StageResult:
+    """What one stage did: its name, the folder it ran on, its summary line(s) and the files it wrote."""
+
+    stage: str
+    target: Path
+    message: str
+    outputs: list[Path] = field(default_factory=list)
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def stages() -> list[str]:
+    """The stages' names in pipeline order (the CLI's commands)."""
+    from viewsel.pipeline.stages import STAGES
+
+    return [s.name for s in STAGES]
+
+
+def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] = None,
+              overrides: Sequence[str] = (), progress: bool = False, wait: bool = True) -> StageResult:
+    """One stage on its folder, as `viewsel <name> TARGET`: the run folder for extract-bim, plan and summarize
+    (extract-bim reads the config's `bim`), an op folder (RUN_DIR/ops/NN_kind_target) for the others; with no
+    ``config``, the run folder's run_config.yaml."""
+    from viewsel.pipeline.artifacts import read_manifest, require_op_dir, run_dir_of_op
+    from viewsel.pipeline.runlock import op_lock, run_lock
+    from viewsel.pipeline.stages import BY_NAME as by_name
+
+    if name not in by_name:
+        raise ViewselError(f"no stage {name!r}; the stages are {', '.join(by_name)}")
+    s, target = by_name[name], Path(target)
+    run_dir = target if s.scope == "run" else run_dir_of_op(target)
+    if config is None:
+        if not (run_dir / "run_config.yaml").is_file():
+            raise ViewselError(f"{run_dir}: no run_config.yaml; pass config= (for example configs/case_study.yaml)")
+        config = run_dir / "run_config.yaml"
+    cfg = load_config(config, overrides)
+    if s.scope == "op":
+        require_op_dir(target)
+    lock = run_lock(target, wait=wait) if s.scope == "run" else op_lock(target, wait=wait)
+    with lock:
+        message = s.run(target, cfg, console=_console(progress))
+    outputs: list[Path] = []
+    if s.manifest:
+        m = read_manifest(s.manifest_path(target)) or {}
+        outputs = [(s.manifest_path(target).parent / e["path"]).resolve() for e in m.get("outputs", [])]
+    return StageResult(name, target, message, outputs)
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("RunResult", "OpResult"):
+        from viewsel.pipeline import run_all as _run_all
+
+        return getattr(_run_all, name)
+    raise AttributeError(f"module 'viewsel' has no attribute {name!r}")

@@ -98,14 +98,14 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
     if name not in by_name:
         raise ViewselError(f"no stage {name!r}; the stages are {', '.join(by_name)}")
     s, target = by_name[name], Path(target)
+    if s.scope == "op":
+        require_op_dir(target)
     run_dir = target if s.scope == "run" else run_dir_of_op(target)
     if config is None:
         if not (run_dir / "run_config.yaml").is_file():
             raise ViewselError(f"{run_dir}: no run_config.yaml; pass config= (for example configs/case_study.yaml)")
         config = run_dir / "run_config.yaml"
     cfg = load_config(config, overrides)
-    if s.scope == "op":
-        require_op_dir(target)
     lock = run_lock(target, wait=wait) if s.scope == "run" else op_lock(target, wait=wait)
     with lock:
         message = s.run(target, cfg, console=_console(progress))

@@ -272,8 +272,8 @@ def _op_command(s) -> None:
         from viewsel.pipeline.artifacts import require_op_dir, run_dir_of_op
         from viewsel.pipeline.runlock import op_lock
 
+        require_op_dir(op_dir)  # a missing op folder names itself, before any word about configs
         cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
-        require_op_dir(op_dir)
         with op_lock(op_dir, wait=not no_wait, on_wait=_note, on_clean=_note):
             msg = s.run(op_dir, cfg, console=err_console)
         _print(msg, _stage_doc(s, op_dir, msg))

@@ -142,7 +142,7 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
     X, Y = nav.shape
     extent = (nav.origin[0], nav.origin[0] + X * nav.cell, nav.origin[1], nav.origin[1] + Y * nav.cell)
     layer = np.where(nav.blocked_raw, 2, np.where(nav.free, 0, 1)).T
-    fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=150)
     ax.imshow(layer, origin="lower", extent=extent, cmap=ListedColormap(["#ffffff", "#d9d9d9", "#6e6e6e"]),
               vmin=0, vmax=2, interpolation="nearest")
     if floor is not None:
@@ -168,12 +168,25 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
                               else " (stays)")
         ax.annotate(label, (e["start"][0], e["start"][1]), textcoords="offset points", xytext=(6, 6), fontsize=8,
                     color=col)
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    key = [Patch(fc="#ffffff", ec="#999999", label="free cell"),
+           Patch(fc="#d9d9d9", ec="#999999", label="blocked for the base's centre: the footprint would touch"),
+           Patch(fc="#6e6e6e", ec="#999999", label="blocked: an obstacle in the height band, the construction "
+                                                   "robot, no floor"),
+           Line2D([], [], color="#2b7bba", lw=1.2, label="floor outline"),
+           Line2D([], [], color="#444444", lw=2, label="path (colour: robot)"),
+           Line2D([], [], color="#444444", marker="o", mec="k", ls="none", label="start (arrow: heading)"),
+           Line2D([], [], color="#444444", marker="*", ms=11, mec="k", ls="none",
+                  label="goal, the viewpoint's base (arrow: heading)")]
+    ax.legend(handles=key, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, format="png", metadata={"Software": None})
+    fig.savefig(path, format="png", metadata={"Software": None}, bbox_inches="tight")
     plt.close(fig)
 
 

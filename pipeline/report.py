@@ -1,12 +1,13 @@
-"""Pictures of a run: per op a top-down plan, the Pareto front, visibility over the trajectory and distances.
+"""Pictures of a run, and the page that shows it at a glance.
 
-``make_report(run_dir, cfg) -> list[Path]`` writes ``RUN_DIR/report/NN_kind_target_plan.png``,
-``..._pareto.png`` and, for a place, ``..._visibility.png`` and ``..._distances.png``,
-from the files the stages wrote: it computes nothing the stages did not already
-write, except the distances picture's per-state distances, which are Eq. 9's
-terms recomputed from ``trajectory.npz`` and the assigned cameras
-(``selection.coverage.object_state_distances``). Panels whose input is missing
-are left out, so it can be run on a partial run.
+``make_report(run_dir, cfg) -> list[Path]`` writes, per op, ``RUN_DIR/report/NN_kind_target_plan``,
+``..._pareto``, ``..._funnel`` and, for a place, ``..._visibility`` and ``..._distances``, each as PNG (150 dpi)
+and SVG; where `simulate` ran, false-colour views of its depth frames (``..._camN_SSS_depth.png``); and
+``index.html``, one static page (no network needed) with Table 3, every picture, the allocation pictures and the
+rendered frames with captions. It computes nothing the stages did not already write, except the distances
+picture's per-state distances (Eq. 9's terms, ``selection.coverage.object_state_distances``) and the Pareto
+picture's cloud of random combinations (their C(V) and d(V), Eq. 3 and 8/9, ``ViewSelectionProblem``). Panels
+whose input is missing are left out, so it can be run on a partial run.
 """
 
 from __future__ import annotations
@@ -34,15 +35,23 @@ def _mpl():
     return plt
 
 
+PNG_DPI = 150
+"""Resolution of the PNG pictures; each also comes as SVG beside it (the same name, .svg)."""
+
+
 def _save(fig, path: Path) -> Path:
-    """Save a figure atomically (render to memory, then rename)."""
+    """Save a figure atomically as PNG at ``PNG_DPI`` and as SVG beside it (rendered to memory, then renamed);
+    returns the PNG's path."""
     import io
 
     from .artifacts import atomic_write_bytes
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    return atomic_write_bytes(path, buf.getvalue())
+    for fmt, target in (("svg", path.with_suffix(".svg")), ("png", path)):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=fmt, dpi=PNG_DPI, bbox_inches="tight", metadata={"Date": None} if fmt == "svg"
+                    else None)
+        atomic_write_bytes(target, buf.getvalue())
+    return path
 
 
 def _frustum_footprint(cam2world: np.ndarray, fov_h: float, far_draw: float) -> np.ndarray:
@@ -80,6 +89,7 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
         extent = (grid.origin[0], grid.upper[0], grid.origin[1], grid.upper[1])
         ax.imshow(np.where(occ2d.T, 1.0, np.nan), origin="lower", extent=extent, cmap="Greys", vmin=0, vmax=1.4,
                   zorder=2, interpolation="nearest")
+
     env = traj.envelope
     ax.scatter(env[:, 0], env[:, 1], s=1, color="#3b6fb6", alpha=0.25, zorder=3, label="motion envelope G(s)")
     if traj.holds_element:
@@ -89,33 +99,46 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
     if cand_p.exists():
         cand = Candidates.load(cand_p)
         xy = cand.cam2world[:, :2, 3]
-        ax.scatter(xy[:, 0], xy[:, 1], s=6, c=cand.coverage, cmap="viridis", vmin=0, vmax=1, zorder=5,
-                   label="candidates (colour: C(v))")
+        pts = ax.scatter(xy[:, 0], xy[:, 1], s=6, c=cand.coverage, cmap="viridis", vmin=0, vmax=1, zorder=5,
+                         label="candidate camera positions")
+        fig.colorbar(pts, ax=ax, location="bottom", shrink=0.5, pad=0.09, aspect=30,
+                     label="C(v) of one candidate (Eq. 11)")
     asg_p = op_dir / "assignment.json"
     asg = Assignment.load(asg_p) if asg_p.exists() else None
     if asg is not None:
         for i, cam in enumerate(asg.viewpoints):
             T = np.asarray(cam["cam2world"])
             wedge = _frustum_footprint(T, cfg.camera.fov_h, 2.5)
-            ax.fill(wedge[:, 0], wedge[:, 1], color="#edae49", alpha=0.3, zorder=6)
-            ax.plot(*T[:2, 3], marker="*", ms=14, color="#edae49", mec="k", zorder=7)
-            ax.annotate(f"v{i + 1}", T[:2, 3], xytext=(6, 6), textcoords="offset points", zorder=8)
-    if asg is not None:
-        for a in asg.assignments:
+            ax.fill(wedge[:, 0], wedge[:, 1], color="#edae49", alpha=0.3, zorder=6,
+                    label="chosen cameras' view (2.5 m of it)" if i == 0 else None)
+            ax.plot(*T[:2, 3], marker="*", ms=14, color="#edae49", mec="k", zorder=7, ls="none",
+                    label="chosen viewpoints v1, v2, ..." if i == 0 else None)
+            ax.annotate(f"v{i + 1}", T[:2, 3], xytext=(8, 8), textcoords="offset points", zorder=8,
+                        fontweight="bold", bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none",
+                                                 "alpha": 0.8})
+        for n, a in enumerate(asg.assignments):
             start = np.asarray(a["start"])
-            ax.plot(*start, marker="o", color="#00798c", ms=7, zorder=7)
+            ax.plot(*start, marker="o", color="#00798c", ms=7, zorder=7, ls="none",
+                    label="supervising robots' starts" if n == 0 else None)
             if a.get("camera") is not None and a.get("path"):
                 path = np.asarray(a["path"])
-                ax.plot(path[:, 0], path[:, 1], color="#00798c", lw=1.8, zorder=7)
-                ax.annotate(f"{a['robot']} ({a['path_length']:.2f} m)", start, xytext=(6, -12),
-                            textcoords="offset points", color="#00798c", zorder=8)
+                ax.plot(path[:, 0], path[:, 1], color="#00798c", lw=1.8, zorder=7,
+                        label="their paths (allocate)" if n == 0 else None)
+            ax.annotate(f"{a['robot']} ({a['path_length']:.2f} m)", start, xytext=(8, -14),
+                        textcoords="offset points", color="#00798c", zorder=8,
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
     base = traj.base2world
     ax.plot(*base[:2, 3], marker="s", ms=10, color="#30343f", zorder=7, label="construction robot base")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(f"{op_dir.name}: plan view")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, markerscale=2)
+    from matplotlib.patches import Patch
+
+    handles, _ = ax.get_legend_handles_labels()
+    if grid_p.exists():
+        handles.append(Patch(color="#8c8c8c", label="obstacles in the robots' height band"))
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, markerscale=1.0)
     path = _save(fig, out)
     plt.close(fig)
     return path
@@ -135,6 +158,14 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     fig, ax = plt.subplots(figsize=(6, 4.5))
     cov = np.array([s["coverage"] for s in sols])
     dist = np.array([s["distance"] for s in sols])
+    cloud = _random_combinations(op_dir, len(sols[0]["candidates"]))
+    if cloud is not None:
+        ax.scatter(cloud[1], cloud[0], s=4, color="#b8b8b8", alpha=0.5, zorder=1, lw=0,
+                   label=f"{len(cloud[0])} random combinations (dominated)")
+    threshold = par.get("coverage_threshold")
+    if threshold is not None:
+        ax.axhline(threshold, color="#d1495b", ls=":", lw=1.2, zorder=2,
+                   label=f"coverage threshold {threshold:g} (optimize.coverage_threshold)")
     order = np.argsort(dist)
     ax.step(dist[order], cov[order], where="post", color="#3b6fb6", alpha=0.5)
     sel_p = op_dir / "selection.json"
@@ -167,6 +198,73 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     path = _save(fig, out)
     plt.close(fig)
     return path
+
+
+def _random_combinations(op_dir: Path, n_cameras: int, n: int = 2000, seed: int = 0):
+    """(C(V), d(V)) of ``n`` random combinations of ``n_cameras`` distinct candidates (the cloud the front
+    bounds), or None without candidates.npz."""
+    cand_p = op_dir / "candidates.npz"
+    if not cand_p.exists():
+        return None
+    from .records import OpInfo
+    from .selection.problem import ViewSelectionProblem
+
+    cand = Candidates.load(cand_p)
+    info = OpInfo.load(op_dir / "op.json")
+    if cand.M < n_cameras:
+        return None
+    problem = ViewSelectionProblem(cand.coverage_mask, 8 * int(info["K"]) * int(info["L"]), cand.distance,
+                                   n_cameras)
+    rng = np.random.default_rng(seed)
+    combos = np.argsort(rng.random((n, cand.M)), axis=1)[:, :n_cameras]
+    return problem.coverage(combos), problem.distance(combos)
+
+
+def plot_funnel(op_dir: Path, out: Path) -> Path | None:
+    """The filter funnel (candidates.npz's funnel): how many poses each step of sample-poses and filter kept."""
+    plt = _mpl()
+    cand_p = op_dir / "candidates.npz"
+    if not cand_p.exists():
+        return None
+    funnel = Candidates.load(cand_p).funnel()
+    if not funnel:
+        return None
+    names, counts = list(funnel), np.array(list(funnel.values()))
+    fig, ax = plt.subplots(figsize=(6.5, 0.5 + 0.42 * len(names)))
+    y = np.arange(len(names))[::-1]
+    ax.barh(y, np.maximum(counts, 0.8), color="#3b6fb6")
+    for yi, c in zip(y, counts):
+        ax.annotate(f"{c:,}", (c, yi), xytext=(4, 0), textcoords="offset points", va="center", fontsize=8)
+    ax.set_yticks(y, names, fontsize=8)
+    ax.set_xscale("log")
+    ax.set_xlabel("poses kept (log scale)")
+    ax.set_xlim(0.8, max(1, counts.max()) * 3)
+    ax.set_title(f"{op_dir.name}: filter funnel", fontsize=10)
+    path = _save(fig, out)
+    plt.close(fig)
+    return path
+
+
+def depth_view(depth_png: Path, out: Path, far: float) -> Path:
+    """A false-colour view of a 16-bit depth frame (millimetres along the optical axis, 0 = no hit): turbo from
+    0 to ``far`` metres, no hit black, with a colour bar."""
+    import io
+
+    from PIL import Image
+
+    plt = _mpl()
+    d = np.asarray(Image.open(io.BytesIO(depth_png.read_bytes())), dtype=np.float64) / 1000.0
+    fig, ax = plt.subplots(figsize=(5, 5 * d.shape[0] / max(1, d.shape[1]) + 0.3))
+    cmap = plt.get_cmap("turbo").with_extremes(bad="black")
+    im = ax.imshow(np.where(d > 0, d, np.nan), cmap=cmap, vmin=0, vmax=far, interpolation="nearest")
+    ax.set_axis_off()
+    fig.colorbar(im, ax=ax, shrink=0.8, label="depth along the optical axis (m)")
+    from .artifacts import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return atomic_write_bytes(out, buf.getvalue())
 
 
 def rendered_visibility(op_dir: Path, solution: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -243,16 +341,105 @@ def plot_distances(op_dir: Path, out: Path) -> Path | None:
     return path
 
 
-def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = None) -> list[Path]:
-    """Write every picture of the run into ``out_dir`` (default RUN_DIR/report/; summarize gives its staging
-    folder, so the pictures land with the summary); returns the files written."""
+def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = None,
+                table: Optional[tuple[list[str], list[list[str]]]] = None) -> list[Path]:
+    """Write every picture of the run and ``index.html`` into ``out_dir`` (default RUN_DIR/report/; summarize
+    gives its staging folder, so the pictures land with the summary; ``table``: Table 3's header and rows for
+    the page); returns the files written."""
     run_dir = Path(run_dir)
     out_dir = run_dir / "report" if out_dir is None else Path(out_dir)
     written: list[Path] = []
+    sections = []
     for op in op_dirs(run_dir):
+        pictures = []
         for fn, suffix in ((lambda o, p: plot_plan(o, cfg, p), "plan"), (plot_pareto, "pareto"),
-                           (plot_visibility, "visibility"), (plot_distances, "distances")):
+                           (plot_funnel, "funnel"), (plot_visibility, "visibility"), (plot_distances, "distances")):
             p = fn(op, out_dir / f"{op.name}_{suffix}.png")
             if p is not None:
-                written.append(p)
+                written += [p, p.with_suffix(".svg")]
+                pictures.append((p.name, _CAPTIONS[suffix]))
+        frames = _frames(run_dir, op, out_dir, cfg.camera.far)
+        written += [out_dir / f for f, _, _ in frames if not f.startswith("../")]
+        sections.append((op, pictures, frames))
+    written.append(_index(run_dir, out_dir, sections, table))
     return written
+
+
+_CAPTIONS = {"plan": "plan view: floor, obstacles, the motion envelope, candidates, the chosen cameras and the robots' "
+                     "paths",
+             "pareto": "the Pareto front of coverage against distance, the selected solution ringed",
+             "funnel": "how many poses each step of sample-poses and filter kept",
+             "visibility": "the element's visibility state by state (grid estimate, and the render where simulate ran)",
+             "distances": "each camera's distance to the element over the op"}
+
+
+def _frames(run_dir: Path, op: Path, out_dir: Path, far: float) -> list[tuple[str, str, str]]:
+    """The op's rendered frames for the page, (src relative to report/, caption, kind): per camera its GIF and
+    its first, middle and last states' colour frames and false-colour depth views (written into out_dir)."""
+    from .records import Simulation
+
+    sim_p = op / "sim" / "simulation.json"
+    if not sim_p.exists():
+        return []
+    sim = Simulation.load(sim_p)
+    states = sim["states"]
+    if not states:
+        return []
+    picks = sorted({states[0], states[len(states) // 2], states[-1]})
+    rel = f"../ops/{op.name}/sim"
+    out = []
+    for cam in sim["cameras"]:
+        n = cam["index"] + 1
+        if cam.get("animation") and (op / "sim" / cam["animation"]).exists():
+            out.append((f"{rel}/{cam['animation']}", f"v{n}: the op from camera {n}, every rendered state", "gif"))
+        for s in picks:
+            colour = op / "sim" / "frames" / f"cam{n}_{s:03d}.png"
+            depth = op / "sim" / "frames" / f"cam{n}_{s:03d}_depth.png"
+            if colour.exists():
+                out.append((f"{rel}/frames/{colour.name}", f"v{n}, state {s}: colour", "frame"))
+            if depth.exists():
+                name = f"{op.name}_cam{n}_{s:03d}_depth.png"
+                depth_view(depth, out_dir / name, far)
+                out.append((name, f"v{n}, state {s}: depth (0-{far:g} m; black: no hit)", "frame"))
+    return out
+
+
+def _index(run_dir: Path, out_dir: Path, sections, table) -> Path:
+    """report/index.html: Table 3, then per op its pictures, the allocation picture and the rendered frames."""
+    import html
+
+    from . import __version__
+    from .artifacts import atomic_write_bytes
+
+    esc = html.escape
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>viewsel: {esc(run_dir.name)}</title>",
+             "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse}"
+             "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child{text-align:left}"
+             "figure{display:inline-block;margin:6px;vertical-align:top;max-width:46%}figure img{max-width:100%}"
+             "figure.frame{max-width:23%}figcaption{font-size:0.85em;color:#444}"
+             "nav a{margin-right:1em}</style></head><body>",
+             f"<h1>viewsel run {esc(run_dir.name)}</h1>",
+             f"<p>viewsel {esc(__version__)}; every picture also as SVG (the same name, .svg).</p>",
+             "<nav>" + "".join(f"<a href='#{esc(op.name)}'>{esc(op.name)}</a>" for op, _, _ in sections) + "</nav>"]
+    if table is not None:
+        header, rows = table
+        parts.append("<h2>Table 3: distance (m) and coverage / visibility</h2><table><tr>"
+                     + "".join(f"<th>{esc(h)}</th>" for h in header) + "</tr>"
+                     + "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in r) + "</tr>" for r in rows)
+                     + "</table>")
+    for op, pictures, frames in sections:
+        parts.append(f"<h2 id='{esc(op.name)}'>{esc(op.name)}</h2>")
+        for name, caption in pictures:
+            parts.append(f"<figure><a href='{esc(name)}'><img src='{esc(name)}' alt='{esc(caption)}'></a>"
+                         f"<figcaption>{esc(caption)}</figcaption></figure>")
+        if (op / "allocation.png").exists():
+            src = f"../ops/{op.name}/allocation.png"
+            parts.append(f"<figure><img src='{esc(src)}' alt='allocation'><figcaption>allocation: the 2D grid, "
+                         "the robots' starts, paths and goals (allocate)</figcaption></figure>")
+        if frames:
+            parts.append("<h3>rendered views (simulate)</h3>")
+            for src, caption, kind in frames:
+                parts.append(f"<figure class='frame'><img src='{esc(src)}' alt='{esc(caption)}'>"
+                             f"<figcaption>{esc(caption)}</figcaption></figure>")
+    parts.append("</body></html>\n")
+    return atomic_write_bytes(out_dir / "index.html", "\n".join(parts).encode("utf-8"))

@@ -132,3 +132,9 @@ def test_run_all_says_each_stage_and_op_once(small_run):
         if m:
             op, stage, rest = m.groups()
             assert not rest.startswith(f"{stage} {op}:") and not rest.startswith(f"{stage}:"), line
+
+
+def test_a_missing_op_folder_names_itself(tmp_path, cli_runner, cli_app):
+    res = cli_runner.invoke(cli_app, ["filter", str(tmp_path / "ops" / "07_pick_T9")])
+    assert res.exit_code == 2 and str(tmp_path / "ops" / "07_pick_T9") in res.output
+    assert "not an op folder" in res.output and "no config given" not in res.output

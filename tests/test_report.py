@@ -23,17 +23,19 @@ def test_report_draws_plan_and_front(tmp_path):
     optimize.run(op, cfg)
     written = report.make_report(op.parent.parent, cfg)
     names = sorted(p.name for p in written)
-    assert names == ["01_place_T1_pareto.png", "01_place_T1_plan.png"]
+    assert names == ["01_place_T1_funnel.png", "01_place_T1_funnel.svg", "01_place_T1_pareto.png",
+                     "01_place_T1_pareto.svg", "01_place_T1_plan.png", "01_place_T1_plan.svg", "index.html"]
     for p in written:
-        w, h = _png_size(p)
-        assert w > 300 and h > 200
+        if p.suffix == ".png":
+            w, h = _png_size(p)
+            assert w > 300 and h > 200
 
 
 def test_report_skips_ops_without_inputs(tmp_path):
     op = make_synthetic_op(tmp_path, kind="pick")
     cfg = load_config(write_config(op.parent.parent))
     (op / "trajectory.npz").unlink()
-    assert report.make_report(op.parent.parent, cfg) == []
+    assert [p.name for p in report.make_report(op.parent.parent, cfg)] == ["index.html"]  # the page, no picture
 
 
 def test_frustum_footprint_points_along_optical_axis():
@@ -92,3 +94,28 @@ def test_distances_picture_for_a_place_and_not_for_a_pick(tmp_path):
     # without assigned cameras there is nothing to draw
     op = make_synthetic_op(tmp_path / "bare", kind="place", K=12)
     assert report.plot_distances(op, tmp_path / "d.png") is None
+
+
+def test_the_index_page_shows_every_picture_and_frame_with_working_links(small_run, tmp_path, cli_runner, cli_app):
+    import re
+    import shutil
+
+    from PIL import Image
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    res = cli_runner.invoke(cli_app, ["summarize", str(run)])
+    assert res.exit_code == 0, res.output
+    report = run / "report"
+    page = (report / "index.html").read_text()
+    links = re.findall(r"(?:src|href)='([^'#]+)'", page)
+    assert links and all((report / link).resolve().is_file() for link in links), \
+        [link for link in links if not (report / link).resolve().is_file()]
+    pngs = sorted(p.name for p in report.glob("*.png") if "_cam" not in p.name)
+    assert pngs and all(name in links for name in pngs)  # every picture on the page
+    assert all((report / name).with_suffix(".svg").read_text().lstrip().startswith("<?xml") for name in pngs)
+    assert "02_place_T1_funnel.png" in pngs and "<th>AvgVis(V)</th>" in page
+    assert "../ops/02_place_T1/allocation.png" in links and "../ops/02_place_T1/sim/cam1.gif" in links
+    depth = sorted(report.glob("02_place_T1_cam1_*_depth.png"))
+    assert len(depth) == 3 and Image.open(depth[0]).mode in ("RGB", "RGBA")  # a false-colour view, not 16-bit
+    assert re.search(r"v1, state \d+: depth \(0-10 m; black: no hit\)", page)

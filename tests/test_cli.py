@@ -138,3 +138,14 @@ def test_a_missing_op_folder_names_itself(tmp_path, cli_runner, cli_app):
     res = cli_runner.invoke(cli_app, ["filter", str(tmp_path / "ops" / "07_pick_T9")])
     assert res.exit_code == 2 and str(tmp_path / "ops" / "07_pick_T9") in res.output
     assert "not an op folder" in res.output and "no config given" not in res.output
+
+
+def test_pybullets_banner_stays_off_stdout_when_a_stage_connects(small_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    res = _viewsel("simulate", run / "ops" / "01_pick_T1", "--set", "simulate.max_frames=1", "-q")
+    assert res.returncode == 0, res.stderr
+    assert "pybullet build time" not in res.stdout + res.stderr
+    assert res.stdout.startswith("simulate 01_pick_T1:") and res.stderr == ""

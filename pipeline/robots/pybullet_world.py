@@ -11,10 +11,12 @@ inverse kinematics. Which pairs count as a collision is decided by
 
 from __future__ import annotations
 
+import contextlib
+
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Optional, Sequence
+from typing import Iterable, Iterator, Optional, Sequence
 
 import numpy as np
 
@@ -27,29 +29,40 @@ from .kinematics import RobotModel
 _G_STATIC, _G_ROBOT, _G_BASE, _G_HELD, _G_TIER = 1, 2, 4, 8, 16
 
 
+@contextlib.contextmanager
+def _silenced(*fds: int) -> Iterator[None]:
+    """Send what C code writes on the given file descriptors to /dev/null meanwhile."""
+    import ctypes
+    import os
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(fd) for fd in fds]
+    try:
+        with open(os.devnull, "wb") as null:
+            for fd in fds:
+                os.dup2(null.fileno(), fd)
+            try:
+                yield
+            finally:
+                ctypes.CDLL(None).fflush(None)  # C's buffered output, written out while it still goes nowhere
+    finally:
+        for fd, old in zip(fds, saved):
+            os.dup2(old, fd)
+            os.close(old)
+
+
 def _pb():
-    """The pybullet module; its first import's banner ("pybullet build time: ..."), which its C code prints on
-    the process's stdout, goes nowhere, so stdout holds only a command's results."""
+    """The pybullet module; its first import's banner ("pybullet build time: ...", which its C code writes on
+    the process's stderr) goes nowhere, so a command's stderr holds only its progress, notes and errors."""
+    import importlib
     import sys
 
     if "pybullet" not in sys.modules:
-        import os
-
-        sys.stdout.flush()
-        saved = os.dup(1)
-        try:
-            with open(os.devnull, "wb") as null:
-                os.dup2(null.fileno(), 1)
-                import pybullet  # noqa: F401
-                import ctypes
-
-                ctypes.CDLL(None).fflush(None)  # C's buffered banner, written out while fd 1 is still /dev/null
-        finally:
-            os.dup2(saved, 1)
-            os.close(saved)
-    import pybullet
-
-    return pybullet
+        with _silenced(1, 2):
+            importlib.import_module("pybullet")
+    return sys.modules["pybullet"]
 
 
 def _write_hull_obj(path: Path, V: np.ndarray) -> None:

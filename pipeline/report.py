@@ -30,6 +30,8 @@ def _mpl():
     import matplotlib
 
     matplotlib.use("Agg")
+    # the SVGs' element ids from a fixed salt (not random), so the same run draws the same bytes
+    matplotlib.rcParams["svg.hashsalt"] = "viewsel"
     import matplotlib.pyplot as plt
 
     return plt
@@ -361,7 +363,7 @@ def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = N
         frames = _frames(run_dir, op, out_dir, cfg.camera.far)
         written += [out_dir / f for f, _, _ in frames if not f.startswith("../")]
         sections.append((op, pictures, frames))
-    written.append(_index(run_dir, out_dir, sections, table))
+    written.append(_index(cfg.run_name, out_dir, sections, table))
     return written
 
 
@@ -404,7 +406,7 @@ def _frames(run_dir: Path, op: Path, out_dir: Path, far: float) -> list[tuple[st
     return out
 
 
-def _index(run_dir: Path, out_dir: Path, sections, table) -> Path:
+def _index(run_name: str, out_dir: Path, sections, table) -> Path:
     """report/index.html: Table 3, then per op its pictures, the allocation picture and the rendered frames."""
     import html
 
@@ -412,13 +414,13 @@ def _index(run_dir: Path, out_dir: Path, sections, table) -> Path:
     from .artifacts import atomic_write_bytes
 
     esc = html.escape
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>viewsel: {esc(run_dir.name)}</title>",
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>viewsel: {esc(run_name)}</title>",
              "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse}"
              "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}td:first-child{text-align:left}"
              "figure{display:inline-block;margin:6px;vertical-align:top;max-width:46%}figure img{max-width:100%}"
              "figure.frame{max-width:23%}figcaption{font-size:0.85em;color:#444}"
              "nav a{margin-right:1em}</style></head><body>",
-             f"<h1>viewsel run {esc(run_dir.name)}</h1>",
+             f"<h1>viewsel run {esc(run_name)}</h1>",
              f"<p>viewsel {esc(__version__)}; every picture also as SVG (the same name, .svg).</p>",
              "<nav>" + "".join(f"<a href='#{esc(op.name)}'>{esc(op.name)}</a>" for op, _, _ in sections) + "</nav>"]
     if table is not None:

@@ -75,31 +75,43 @@ def _guard(fn: Callable) -> Callable:
 
         _consoles()
         try:
-            return fn(*args, **kwargs)
-        except ViewselError as e:
-            _fail(f"error: {e}")
-            raise typer.Exit(2)
+            result = fn(*args, **kwargs)
         except KeyboardInterrupt as e:
             from viewsel.pipeline.errors import Terminated
 
-            if isinstance(e, Terminated):
-                import signal
-
-                _fail(f"terminated by {signal.Signals(e.signum).name}: finished files are kept, nothing was left "
-                      "half-written", traceback_too=False)
-                raise typer.Exit(128 + e.signum)
+            _signalled(e.signum if isinstance(e, Terminated) else _state.get("signal"))
             _fail("interrupted: finished files are kept, nothing was left half-written", traceback_too=False)
             raise typer.Exit(130)
         except typer.Exit:
             raise
-        except OSError as e:  # the file system said no: name the path and say what would fix it
-            _fail(f"error: {os_error_line(e)}")
-            raise typer.Exit(2)
-        except Exception as e:  # a bug in viewsel, not bad input
+        except Exception as e:
+            # a signal that a library caught on its way (an import's `except BaseException`) and turned into
+            # another error later: the signal is what ended the command
+            _signalled(_state.get("signal"))
+            if isinstance(e, ViewselError):
+                _fail(f"error: {e}")
+                raise typer.Exit(2)
+            if isinstance(e, OSError):  # the file system said no: name the path and say what would fix it
+                _fail(f"error: {os_error_line(e)}")
+                raise typer.Exit(2)
+            # a bug in viewsel, not bad input
             _fail(f"internal error: {type(e).__name__}: {e} (run with --verbose for the traceback)")
             raise typer.Exit(1)
+        _signalled(_state.get("signal"))  # one a library swallowed whole: the work is done, the exit says so
+        return result
 
     return _with_common_options(wrapper)
+
+
+def _signalled(signum: Optional[int]) -> None:
+    """With a signal number (SIGTERM, SIGHUP): its one line, and exit 128 + the number."""
+    if not signum:
+        return
+    import signal
+
+    _fail(f"terminated by {signal.Signals(signum).name}: finished files are kept, nothing was left half-written",
+          traceback_too=False)
+    raise typer.Exit(128 + signum)
 
 
 def _fail(line: str, traceback_too: bool = True) -> None:
@@ -359,7 +371,9 @@ def example_cmd(name: Optional[str] = typer.Argument(None, help="case_study, or 
         _print("\n".join(example_names()), {"examples": example_names()})
         return
     if out is None:
-        raise typer.BadParameter("give the folder to copy the example into", param_hint="OUT")
+        from viewsel.pipeline.errors import ViewselError
+
+        raise ViewselError(f"give the folder to copy {name} into: viewsel example {name} DIR")
     config = copy_example(name, out, overwrite=overwrite)
     _print(f"wrote {config} and its BIM; run it with: viewsel run-all {config}",
            {"command": "example", "name": name, "config": str(config.resolve())})
@@ -368,6 +382,7 @@ def example_cmd(name: Optional[str] = typer.Argument(None, help="case_study, or 
 def _terminate(signum, frame) -> None:
     from viewsel.pipeline.errors import Terminated
 
+    _state["signal"] = signum  # kept, should a library swallow the exception (see _guard)
     raise Terminated(signum)
 
 

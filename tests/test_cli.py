@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def test_startup_imports_no_heavy_modules():
     code = (
@@ -149,3 +151,33 @@ def test_pybullets_banner_stays_off_stdout_when_a_stage_connects(small_run, tmp_
     assert res.returncode == 0, res.stderr
     assert "pybullet build time" not in res.stdout + res.stderr
     assert res.stdout.startswith("simulate 01_pick_T1:") and res.stderr == ""
+
+
+@pytest.mark.parametrize("swallowed", [True, False])
+def test_a_signal_a_library_swallowed_still_ends_the_command_as_that_signal(swallowed):
+    # SIGTERM during an import that catches BaseException (trimesh's graph engines) came back later as an
+    # ImportError, and the command ended in "internal error" with exit 1; the signal is what ended it
+    import typer
+    from typer.testing import CliRunner
+
+    from viewsel.cli import main as m
+
+    app = typer.Typer()
+
+    @app.command()
+    @m._guard
+    def work():
+        m._state["signal"] = 15
+        if swallowed:
+            raise ImportError("no graph engines available!")
+
+    try:
+        res = CliRunner().invoke(app, [])
+    finally:
+        m._state["signal"] = None
+    assert res.exit_code == 143 and "terminated by SIGTERM" in res.output and "internal error" not in res.output
+
+
+def test_example_without_a_folder_is_one_line(cli_runner, cli_app):
+    res = cli_runner.invoke(cli_app, ["example", "case_study"])
+    assert res.exit_code == 2 and "give the folder to copy case_study into" in res.output

@@ -91,7 +91,7 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
     """One stage on its folder, as `viewsel <name> TARGET`: the run folder for extract-bim, plan and summarize
     (extract-bim reads the config's `bim`), an op folder (RUN_DIR/ops/NN_kind_target) for the others; with no
     ``config``, the run folder's run_config.yaml."""
-    from viewsel.pipeline.artifacts import read_manifest, require_op_dir, run_dir_of_op
+    from viewsel.pipeline.artifacts import require_op_dir, run_dir_of_op
     from viewsel.pipeline.runlock import op_lock, run_lock
     from viewsel.pipeline.stages import BY_NAME as by_name
 
@@ -109,11 +109,7 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
     lock = run_lock(target, wait=wait) if s.scope == "run" else op_lock(target, wait=wait)
     with lock:
         message = s.run(target, cfg, console=_console(progress))
-    outputs: list[Path] = []
-    if s.manifest:
-        m = read_manifest(s.manifest_path(target)) or {}
-        outputs = [(s.manifest_path(target).parent / e["path"]).resolve() for e in m.get("outputs", [])]
-    return StageResult(name, target, message, outputs)
+    return StageResult(name, target, message, s.written(target))
 
 
 def __getattr__(name: str) -> Any:

@@ -196,12 +196,8 @@ def _print(result, doc: Optional[dict[str, Any]] = None) -> None:
 
 def _stage_doc(s, target: Path, message: str) -> dict[str, Any]:
     """A stage's result as JSON data: the command, its target, its message and the files its manifest lists."""
-    from viewsel.pipeline.artifacts import read_manifest
-
-    m = read_manifest(s.manifest_path(target)) if s.manifest else None
-    root = s.manifest_path(target).parent if s.manifest else Path(target)
-    outputs = [str((root / e["path"]).resolve()) for e in (m or {}).get("outputs", [])]
-    return {"command": s.name, "target": str(Path(target).resolve()), "message": message, "outputs": outputs}
+    return {"command": s.name, "target": str(Path(target).resolve()), "message": message,
+            "outputs": [str(p) for p in s.written(target)]}
 
 
 def _version(value: bool) -> None:

@@ -125,10 +125,10 @@ def _check_version(path: Path, kind: str, found) -> None:
     expected = SCHEMA_VERSIONS[kind]
     if found is None:
         raise ViewselError(f"{path}: no schema_version; it was not written by viewsel, re-run the stage that writes it")
-    value = np.asarray(found) if not isinstance(found, (int, float, str, bool)) else found
-    is_int = (isinstance(value, int) and not isinstance(value, bool)) or (
-        isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iu")
-    if not is_int:
+    # (an npz's is a 0-d integer array, a JSON file's a plain int; bool is no version)
+    value = found.item() if isinstance(found, np.ndarray) and found.shape == () and found.dtype.kind in "iu" \
+        else found
+    if not isinstance(value, int) or isinstance(value, bool):
         raise ViewselError(f"{path}: schema_version is {found!r:.40}, expected a whole number; it was not written by "
                            "viewsel (or is damaged): re-run the stage that writes it")
     if int(value) != expected:

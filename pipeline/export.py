@@ -22,7 +22,7 @@ import numpy as np
 
 from .artifacts import atomic_write_bytes, op_dirs
 from .errors import ViewselError
-from .geometry import matrix_to_quat
+from .geometry import make_transform, matrix_to_quat, rot_z
 from .records import Op
 
 FORMATS = ("csv", "json", "ros", "rhino", "gltf")
@@ -111,11 +111,9 @@ def _frame(T: np.ndarray) -> dict:
 
 
 def _base_T(base: list[float]) -> np.ndarray:
+    """The base's footprint frame at [x, y, yaw] on the floor plane z = 0."""
     x, y, yaw = base
-    T = np.eye(4)
-    T[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
-    T[:2, 3] = [x, y]
-    return T
+    return make_transform(rot_z(yaw), [x, y, 0.0])
 
 
 def to_json(vps: list[Viewpoint]) -> bytes:

@@ -24,6 +24,10 @@ XYYaw = Annotated[list[float], Field(min_length=3, max_length=3)]
 Matrix4 = Annotated[list[Annotated[list[float], Field(min_length=4, max_length=4)]], Field(min_length=4,
                                                                                              max_length=4)]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Share = Annotated[float, Field(ge=0, le=1)]
+"""A fraction in [0, 1] (a coverage, a visibility)."""
+NonNegative = Annotated[float, Field(ge=0)]
+"""A length or cost, >= 0."""
 
 
 def doc_error(e: ValidationError) -> str:

@@ -23,7 +23,7 @@ from pydantic import Field, ValidationError
 
 from .artifacts import op_dirs, read_json, read_npz, run_dir_of_op, write_json, write_npz
 from .errors import ViewselError
-from .formats import XY, Count, Doc, Index, Matrix4, XYYaw, doc_error
+from .formats import XY, Count, Doc, Index, Matrix4, NonNegative, Share, XYYaw, doc_error
 from .geometry import check_transform, envelope_points
 
 ROTATION_TOL = 1e-5
@@ -433,11 +433,11 @@ class _CameraDoc(Doc):
 
 
 class _MetricsDoc(Doc):
-    coverage: Annotated[float, Field(ge=0, le=1)]
-    distance: Annotated[float, Field(ge=0)]
-    avg_visibility: Optional[Annotated[float, Field(ge=0, le=1)]] = None
-    visibility_per_state: Optional[list[Annotated[float, Field(ge=0, le=1)]]] = None
-    target_coverage: Optional[Annotated[float, Field(ge=0, le=1)]] = None
+    coverage: Share
+    distance: NonNegative
+    avg_visibility: Optional[Share] = None
+    visibility_per_state: Optional[list[Share]] = None
+    target_coverage: Optional[Share] = None
 
 
 class _SegmentDoc(Doc):
@@ -450,7 +450,7 @@ class _SegmentDoc(Doc):
 class _OpCameraDoc(Doc):
     fov_h: Annotated[float, Field(gt=0, lt=np.pi)]
     fov_v: Annotated[float, Field(gt=0, lt=np.pi)]
-    near: Annotated[float, Field(ge=0)]
+    near: NonNegative
     far: Annotated[float, Field(gt=0)]
 
 
@@ -469,9 +469,9 @@ class _OpDoc(Doc):
 
 class _SolutionDoc(Doc):
     candidates: Annotated[list[Index], Field(min_length=1)]
-    coverage: Annotated[float, Field(ge=0, le=1)]
-    distance: Annotated[float, Field(ge=0)]
-    avg_visibility: Optional[Annotated[float, Field(ge=0, le=1)]] = None
+    coverage: Share
+    distance: NonNegative
+    avg_visibility: Optional[Share] = None
 
 
 class _ParetoDoc(Doc):
@@ -498,14 +498,14 @@ class _MoveDoc(Doc):
     start: XY
     goal: XYYaw
     path: Annotated[list[XY], Field(min_length=1)]
-    path_length: Annotated[float, Field(ge=0)]
+    path_length: NonNegative
 
 
 class _AssignmentDoc(Doc):
     solution: Index
     viewpoints: list[_CameraDoc]
     assignments: list[_MoveDoc]
-    total_cost: Annotated[float, Field(ge=0)]
+    total_cost: NonNegative
     metrics: _MetricsDoc
     fallback_from: Optional[Index] = None
     fallback_reason: Optional[str] = None
@@ -520,10 +520,10 @@ class _SimCameraDoc(Doc):
 
 class _SimVisibilityDoc(Doc):
     epsilon: Optional[float] = None
-    rendered_per_state: list[Annotated[float, Field(ge=0, le=1)]]
-    rendered_per_camera: list[list[Annotated[float, Field(ge=0, le=1)]]]
-    rendered_avg: Annotated[float, Field(ge=0, le=1)]
-    grid_per_state: Optional[list[Annotated[float, Field(ge=0, le=1)]]] = None
+    rendered_per_state: list[Share]
+    rendered_per_camera: list[list[Share]]
+    rendered_avg: Share
+    grid_per_state: Optional[list[Share]] = None
     grid_avg_at_rendered_states: Optional[float] = None
     mean_abs_difference: Optional[float] = None
 

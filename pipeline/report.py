@@ -41,14 +41,15 @@ PNG_DPI = 150
 """Resolution of the PNG pictures; each also comes as SVG beside it (the same name, .svg)."""
 
 
-def _save(fig, path: Path) -> Path:
-    """Save a figure atomically as PNG at ``PNG_DPI`` and as SVG beside it (rendered to memory, then renamed);
-    returns the PNG's path."""
+def _save(fig, path: Path, dpi: int = PNG_DPI, svg: bool = True) -> Path:
+    """Save a figure atomically as PNG at ``dpi`` and, with ``svg``, as SVG beside it (rendered to memory, then
+    renamed); returns the PNG's path."""
     import io
 
     from .artifacts import atomic_write_bytes
 
-    for fmt, target in (("svg", path.with_suffix(".svg")), ("png", path)):
+    targets = ([("svg", path.with_suffix(".svg"))] if svg else []) + [("png", path)]
+    for fmt, target in targets:
         buf = io.BytesIO()
         fig.savefig(buf, format=fmt, dpi=PNG_DPI, bbox_inches="tight", metadata={"Date": None} if fmt == "svg"
                     else None)
@@ -261,12 +262,9 @@ def depth_view(depth_png: Path, out: Path, far: float) -> Path:
     im = ax.imshow(np.where(d > 0, d, np.nan), cmap=cmap, vmin=0, vmax=far, interpolation="nearest")
     ax.set_axis_off()
     fig.colorbar(im, ax=ax, shrink=0.8, label="depth along the optical axis (m)")
-    from .artifacts import atomic_write_bytes
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    path = _save(fig, out, dpi=100, svg=False)
     plt.close(fig)
-    return atomic_write_bytes(out, buf.getvalue())
+    return path
 
 
 def rendered_visibility(op_dir: Path, solution: int) -> tuple[np.ndarray, np.ndarray] | None:

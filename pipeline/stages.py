@@ -63,6 +63,15 @@ class Stage:
     def manifest_path(self, target: Path | str) -> Path:
         return Path(target) / self.manifest
 
+    def written(self, target: Path | str) -> list[Path]:
+        """The files its manifest on ``target`` lists as outputs, absolute (none for a stage without one)."""
+        from .artifacts import read_manifest
+
+        if not self.manifest:
+            return []
+        path = self.manifest_path(target)
+        return [(path.parent / e["path"]).resolve() for e in (read_manifest(path) or {}).get("outputs", [])]
+
 
 STAGES: tuple[Stage, ...] = (
     Stage("extract-bim", "extract_bim", "extract_bim", "run", ("run:<bim file>",),

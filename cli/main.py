@@ -224,6 +224,15 @@ SetOpt = typer.Option(None, "--set", "-s", metavar="KEY=VALUE",
 NoWaitOpt = typer.Option(False, "--no-wait",
                          help="Stop with one line, instead of waiting, when another viewsel command is writing the "
                               "run folder.")
+JobsOpt = typer.Option(None, "--jobs", "-j", metavar="N",
+                       help="Processes for --executor local (default: $VIEWSEL_JOBS, else the cores; 1: one "
+                            "after another in this process).")
+ExecutorOpt = typer.Option("local", "--executor", metavar="local|dask",
+                           help="Where the independent work runs: local (a process pool) or dask (a running "
+                                "Dask distributed cluster, --scheduler).")
+SchedulerOpt = typer.Option(None, "--scheduler", metavar="ADDRESS",
+                            help="The Dask scheduler for --executor dask, e.g. tcp://127.0.0.1:8786 (workers need "
+                                 "viewsel installed and the run folder on a shared filesystem).")
 
 
 def _note(message: str) -> None:
@@ -303,16 +312,79 @@ def run_all_cmd(
     force: bool = typer.Option(False, "--force", help="Re-run every stage even where inputs and config are unchanged."),
     overrides: Optional[list[str]] = SetOpt,
     no_wait: bool = NoWaitOpt,
+    jobs: Optional[int] = JobsOpt,
+    executor: str = ExecutorOpt,
+    scheduler: Optional[str] = SchedulerOpt,
 ):
-    """Run every stage for every op in order, then write summary.json and summary.md (the paper's Table 3)."""
+    """Run every stage for every op, then write summary.json and summary.md (the paper's Table 3).
+
+    extract-bim and plan run first, here; then the ops' stages run side by side on the executor (an op's
+    stages in order, allocate after the previous op's: the robots start where it left them). The files are
+    the same for any --jobs and executor."""
     from viewsel.pipeline.config import load_config
 
     cfg = load_config(config, overrides or [])
     from viewsel.pipeline import run_all
 
     result = run_all.run(cfg, out, force=force, console=err_console, wait=not no_wait, notify=_note,
-                         table_console=None if _state["json"] else console)
+                         table_console=None if _state["json"] else console, jobs=jobs, executor=executor,
+                         scheduler=scheduler)
     _print(result.message, result.to_json())
+
+
+@app.command("sweep")
+@_guard
+def sweep_cmd(
+    config: Path = typer.Argument(..., help="The run config (YAML) every point starts from."),
+    grid: Optional[list[str]] = typer.Option(None, "--grid", "-g", metavar="KEY=V1,V2,...",
+                                             help="A config key and its values (each read as YAML); repeatable: "
+                                                  "the points are the cartesian product."),
+    seeds: Optional[int] = typer.Option(None, "--seeds", metavar="N",
+                                        help="Run each point with selection_seed 0 .. N-1 (the planned motion "
+                                             "stays the same)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="The sweep folder; default runs/<name>-sweep."),
+    overrides: Optional[list[str]] = SetOpt,
+    no_wait: bool = NoWaitOpt,
+    jobs: Optional[int] = JobsOpt,
+    executor: str = ExecutorOpt,
+    scheduler: Optional[str] = SchedulerOpt,
+):
+    """Run CONFIG at every point of a parameter grid, one run folder per point (OUT/points/), and write
+    sweep.csv, sweep.parquet, sweep.md and plots/ (each metric against each key).
+
+    extract-bim and plan run once per distinct setting they read; a failed point is a row with its error and
+    the sweep goes on; running it again runs only what is missing. Points run side by side on the executor."""
+    from viewsel.pipeline import sweep
+
+    result = sweep.run(config, grid or [], seeds, out, overrides or [], executor=executor, jobs=jobs,
+                       scheduler=scheduler, console=err_console, wait=not no_wait, notify=_note)
+    _print(result.message(), result.to_json())
+
+
+@app.command("experiments")
+@_guard
+def experiments_cmd(
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Where the tables and pictures go; default "
+                                                                 "runs/experiments."),
+    runs: Optional[Path] = typer.Option(None, "--runs", help="Where the run folders go; default OUT/runs."),
+    only: Optional[list[str]] = typer.Option(None, "--only", metavar="NAME[,NAME...]",
+                                             help="Only these runs (case_study, Sp-1, ..., L-2); repeatable."),
+    readme: Optional[Path] = typer.Option(None, "--readme", help="Also rewrite this file's block between "
+                                                                 "'<!-- viewsel experiments: begin -->' and "
+                                                                 "'<!-- viewsel experiments: end -->'."),
+    overrides: Optional[list[str]] = SetOpt,
+    jobs: Optional[int] = JobsOpt,
+    executor: str = ExecutorOpt,
+    scheduler: Optional[str] = SchedulerOpt,
+):
+    """Run the case study and the paper's ten scenarios and set them beside the paper's Tables 3-6:
+    experiments.md, experiments.csv and the paper's figures as pictures (coverage, distances, the per-state
+    distance boxplots, AvgVis). Runs go side by side on the executor; runs already done are read, not re-run."""
+    from viewsel.pipeline import experiments
+
+    result = experiments.run(out, runs, only, overrides or [], readme, executor=executor, jobs=jobs,
+                             scheduler=scheduler, console=err_console)
+    _print(result.message(), result.to_json())
 
 
 @app.command("summarize")

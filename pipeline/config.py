@@ -357,6 +357,14 @@ class SimulateConfig(_Section):
     files are the same for any number, so changing it re-runs nothing."""
 
 
+class SummarizeConfig(_Section):
+    """`summarize`: summary.json, summary.md (Table 3) and report/."""
+
+    pictures: bool = True
+    """Draw report/ (every op's plan view, Pareto front, funnel, visibility and distance pictures as PNG and
+    SVG, and index.html: about 5 s per op). `viewsel sweep` turns it off for its points unless set."""
+
+
 class RunConfig(_Section):
     """A whole viewsel run: the BIM, the seed, the shared camera and robots, one section per stage."""
 
@@ -366,6 +374,10 @@ class RunConfig(_Section):
     """The BIM file (.3dm, .ifc or .yaml), relative to the config file."""
     seed: int = 0
     """Seed of every random draw (numpy and OMPL); the same config and seed give byte-identical artifacts."""
+    selection_seed: Optional[int] = None
+    """Seed of the viewpoint selection's draws alone (sample-poses, optimize's NSGA-II); empty for `seed`. A
+    sweep over it (`viewsel sweep --seeds N`) keeps the construction robot's planned motion, which `seed` also
+    draws, the same for every seed."""
     camera: CameraConfig = Field(default_factory=CameraConfig)
     """The camera of the supervising robots."""
     robots: RobotsConfig = Field(default_factory=RobotsConfig)
@@ -386,6 +398,8 @@ class RunConfig(_Section):
     """Stage `allocate`."""
     simulate: SimulateConfig = Field(default_factory=SimulateConfig)
     """Stage `simulate`."""
+    summarize: SummarizeConfig = Field(default_factory=SummarizeConfig)
+    """The last step, `summarize`."""
 
     # Set by load_config: the folder relative paths in the file are resolved against.
     _base_dir: Path = Path(".")
@@ -615,6 +629,12 @@ def _json_value(value: Any) -> Any:
     if isinstance(value, BaseModel):
         value = value.model_dump(mode="json")
     return json.loads(json.dumps(value, default=_json_default))
+
+
+def selection_seed(cfg: "RunConfig") -> int:
+    """The seed sample-poses and optimize draw from: `selection_seed`, else `seed` (read through ``cfg``, so a
+    stage's ``ConfigReads`` records the one it used)."""
+    return cfg.seed if cfg.selection_seed is None else cfg.selection_seed
 
 
 def read_key(cfg: "RunConfig", key: str) -> Any:

@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from .artifacts import StagedOutputs, rng_for, write_manifest
-from .config import RunConfig
+from .config import RunConfig, selection_seed
 from .errors import ViewselError
 from .records import Op, ParetoSet
 
@@ -103,7 +103,7 @@ def _solve(op: Op, cfg: RunConfig, problem, n_comb: int) -> tuple[str, dict]:
         raise ViewselError(f"{op.dir}: exact would score {n_comb:,} combinations of {problem.n_candidates} candidates "
                            f"(N = {problem.n_cameras}), more than optimize.max_exact_combinations = "
                            f"{oc.max_exact_combinations:,}; raise it, or set optimize.method to nsga2 or auto")
-    seed = int(rng_for(cfg.seed, "optimize", op.name).integers(0, 2**31 - 1))
+    seed = int(rng_for(selection_seed(cfg), "optimize", op.name).integers(0, 2**31 - 1))
     runs: dict[str, solvers.SolveResult] = {}
     if method == "nsga2":
         runs["nsga2"] = solvers.solve_nsga2(problem, oc.coverage_threshold, oc.population, oc.generations, seed)

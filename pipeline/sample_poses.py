@@ -38,7 +38,7 @@ import numpy as np
 from . import geometry
 from .artifacts import StagedOutputs, read_json, rng_for, write_manifest
 from .bim.scene import scene_from_json
-from .config import RunConfig
+from .config import RunConfig, selection_seed
 from .errors import ViewselError
 from .records import Op, Poses
 
@@ -287,7 +287,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
                            "sample_poses.base_spacing or set sample_poses.operable_area")
 
     robot = load_supervising_robot(cfg)
-    rng = rng_for(cfg.seed, "sample-poses", op.name)
+    rng = rng_for(selection_seed(cfg), "sample-poses", op.name)
     kept, n_kept, n_drawn, rejected = _draw_poses(robot, cfg, grid, floor_z, tr.envelope_centroid, rng, console)
 
     why = (f"{n_drawn} drawn: {rejected['too_low']} with the camera below sample_poses.min_camera_height = "

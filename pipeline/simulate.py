@@ -383,11 +383,15 @@ def _groups(front: Optional[FrontCameras], held: bool) -> list[list[dict]]:
 
 def render_workers(cfg: RunConfig, n_states: int) -> int:
     """How many processes render: ``simulate.workers``, no more than the cores this process may use or the
-    states to render."""
-    import os
+    states to render (in a pool worker of ``--jobs N``: its share of the cores, ``executor.default_cores``); one
+    in a daemonic process (a Dask worker's), which may not start processes of its own."""
+    import multiprocessing
 
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(cfg.simulate.workers, cores, n_states))
+    from .executor import default_cores
+
+    if multiprocessing.current_process().daemon:
+        return 1
+    return max(1, min(cfg.simulate.workers, default_cores(), n_states))
 
 
 def _render_states(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, cameras: list[np.ndarray],

@@ -108,7 +108,7 @@ STAGES: tuple[Stage, ...] = (
 )
 """Every stage, in the order a run goes through them."""
 
-SUMMARIZE = Stage("summarize", "summary", "summary", "run",
+SUMMARIZE = Stage("summarize", "summary", "summarize", "run",
                   ("ops/*/op.json", "ops/*/selection.json", "ops/*/assignment.json", "ops/*/sim/simulation.json"),
                   ("summary.json", "summary.md", "report/"), "",
                   "Write summary.json, summary.md (the paper's Table 3) and report/; print Table 3.")

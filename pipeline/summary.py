@@ -331,7 +331,8 @@ def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> s
     with StagedOutputs(run_dir, replaces=["report/*"] if cfg is not None else []) as st:
         write_json(st / "summary.json", "summary", summary)
         atomic_write_bytes(st / "summary.md", markdown(summary).encode("utf-8"))
-        staged = make_report(run_dir, cfg, st / "report", table=table3(summary)) if cfg is not None else []
+        staged = (make_report(run_dir, cfg, st / "report", table=table3(summary))
+                  if cfg is not None and cfg.summarize.pictures else [])
     pictures = [run_dir / "report" / p.name for p in staged]
     if console is not None:
         console.print(rich_table(summary, console.width))

@@ -5,12 +5,17 @@ session; ``small_run`` runs a one-frame version of it through run-all, simulate
 included. Tests read them and never write into them (copy a run first to change it).
 """
 
+import os
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+
+# The suite runs two pytest workers on the machine's two cores, so a command's ops run one after another here
+# (run-all's --jobs default; the subprocesses the tests start inherit it) unless a test passes --jobs itself.
+os.environ.setdefault("VIEWSEL_JOBS", "1")
 
 
 SHARED_RUNS = ("case_study", "small_run")

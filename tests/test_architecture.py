@@ -205,7 +205,10 @@ def _missing_md_mentions(root: Path, roots=DOC_ROOTS, written=()) -> list[str]:
 
 
 def test_every_markdown_file_the_repository_names_is_in_it():
+    from viewsel.pipeline import experiments, sweep
+
     written = {Path(o).name for s in stages.STAGES + (stages.SUMMARIZE,) for o in s.outputs}
+    written |= set(sweep.OUTPUTS) | set(experiments.OUTPUTS)  # what those commands write
     missing = _missing_md_mentions(REPO, written=written)
     assert not missing, "these files name a Markdown file the repository does not have:\n" + "\n".join(missing)
 

@@ -82,6 +82,17 @@ class CameraConfig(_Section):
         return (self.width or w0, self.height or h0)
 
 
+class BaseStation(_Section):
+    """Where the tracked base stands for some targets (``robots.construction.stations``)."""
+
+    targets: list[str] = Field(min_length=1)
+    """The targets' names (glob patterns allowed, e.g. `B3_*`) the base installs from here."""
+    position: tuple[float, float, float]
+    """World position (x, y, z) of the base's footprint centre, metres."""
+    yaw_deg: float = 0.0
+    """Heading of the base about world Z, degrees."""
+
+
 class ConstructionRobotConfig(_Section):
     """The construction robot: a KUKA KR60-3 on a tracked base (docs/robots.md)."""
 
@@ -95,6 +106,10 @@ class ConstructionRobotConfig(_Section):
     """Start configuration of the arm joints a1..a6 in degrees (KUKA home: a2 = -90, a3 = +90)."""
     tool_frame: str = "gripper_tcp"
     """Name of the URDF link whose origin and +z axis are the gripper's contact point and approach direction."""
+    stations: list[BaseStation] = Field(default_factory=list)
+    """Other places the tracked base drives to: each names the targets it installs from there (its pick and place
+    are planned from that base; the base gets there with the arm at home, a drive viewsel does not plan). Targets
+    no station names are installed from `base_position`. Empty: one base for every op."""
 
 
 class SupervisorStart(_Section):

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import os
+import time
 from typing import Any, Callable, Iterable, Optional
 
 from .errors import ViewselError
@@ -180,10 +181,12 @@ class DaskExecutor(Executor):
         return fut
 
     def wait_any(self, futures: Iterable) -> tuple[set, set]:
-        from distributed import wait
-
-        res = wait(list(futures), return_when="FIRST_COMPLETED")
-        return set(res.done), set(res.not_done)
+        futures = list(futures)
+        while True:  # distributed.wait would need this client to be the process's default one
+            done = {f for f in futures if f.done()}
+            if done:
+                return done, set(futures) - done
+            time.sleep(0.05)
 
     def stop(self) -> None:
         live = [f for f in self._futures if not f.done()]
@@ -219,6 +222,8 @@ def check_executor(kind: str = "local", jobs: Optional[int] = None, scheduler: A
         raise ViewselError("--scheduler is for --executor dask; drop it, or add --executor dask")
     if jobs is not None and jobs < 1:
         raise ViewselError(f"--jobs {jobs}: must be 1 or more")
+    if kind == "local" and jobs is None:
+        default_jobs()  # a bad $VIEWSEL_JOBS
     if kind == "dask" and jobs is not None:
         raise ViewselError("--jobs is for --executor local (a Dask cluster runs as many as its workers have "
                            "threads); drop it")

@@ -57,16 +57,18 @@ def model_bounds(objects: list[SceneObject]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def grid_bounds(objects: list[SceneObject], cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
-    """World box (lo (3,), hi (3,)) of M(E): every object (targets too) and the robot's reach, plus the margin.
+    """World box (lo (3,), hi (3,)) of M(E): every object (targets too) and the robot's reach from every base
+    (``base_position`` and each of ``stations``), plus the margin.
 
     The margin is added on every side but below: nothing stands under the lowest object.
     """
     lo, hi = model_bounds(objects)
     ec = cfg.extract_bim
-    base = np.asarray(cfg.robots.construction.base_position, dtype=np.float64)
-    floor_z = min(lo[2], base[2])
-    lo = np.minimum(lo, base - ec.reach_radius)
-    hi = np.maximum(hi, base + ec.reach_radius)
+    rc = cfg.robots.construction
+    bases = np.array([rc.base_position] + [st.position for st in rc.stations], dtype=np.float64)
+    floor_z = min(lo[2], bases[:, 2].min())
+    lo = np.minimum(lo, bases.min(axis=0) - ec.reach_radius)
+    hi = np.maximum(hi, bases.max(axis=0) + ec.reach_radius)
     lo[2] = floor_z
     return lo - np.array([ec.grid_margin, ec.grid_margin, 0.0]), hi + ec.grid_margin
 

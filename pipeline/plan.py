@@ -225,10 +225,34 @@ class _GraspOption:
     allowed_install: Pairs
 
 
+@dataclass(frozen=True)
+class BasePose:
+    """Where the tracked base stands: its footprint centre (x, y, z), heading (degrees) and the config key that
+    says so (for messages)."""
+
+    position: tuple[float, float, float]
+    yaw_deg: float
+    key: str
+
+
+def base_of(cfg: RunConfig, target: str) -> BasePose:
+    """The base a target is installed from: the first of ``robots.construction.stations`` that names it (a
+    glob), else ``base_position``."""
+    import fnmatch
+
+    rc = cfg.robots.construction
+    for i, st in enumerate(rc.stations):
+        if any(fnmatch.fnmatchcase(target, pat) for pat in st.targets):
+            return BasePose(tuple(float(v) for v in st.position), float(st.yaw_deg),
+                            f"robots.construction.stations[{i}]")
+    return BasePose(tuple(float(v) for v in rc.base_position), float(rc.base_yaw_deg),
+                    "robots.construction.base_position")
+
+
 class Planner:
     """Plans the ops of one run (see the module docstring)."""
 
-    def __init__(self, cfg: RunConfig, scene: Scene):
+    def __init__(self, cfg: RunConfig, scene: Scene, base: Optional["BasePose"] = None):
         from .robots import load_construction_robot
         from .robots.kinematics import clearances
 
@@ -247,7 +271,8 @@ class Planner:
                    if not lo - 1e-9 <= v <= hi + 1e-9]
             raise ViewselError(f"robots.construction.home_q_deg: joint(s) {', '.join(bad)} outside their limits; "
                                "give a start configuration within the URDF's limits")
-        self.base2world = make_transform(rot_z(np.radians(rc.base_yaw_deg)), np.asarray(rc.base_position, float))
+        self.base = base or BasePose(tuple(rc.base_position), rc.base_yaw_deg, "robots.construction.base_position")
+        self.base2world = make_transform(rot_z(np.radians(self.base.yaw_deg)), np.asarray(self.base.position, float))
         self.tool_links = tool_links(self.model, self.tool)
         self.clear_pick = Clearance(*clearances(self.model, pc.collision_margin, pc.collision_check_sweep))
         self._clearances = clearances
@@ -523,8 +548,8 @@ class Planner:
         if deep:
             c = deep[0]
             raise ViewselError(f"plan: the robot's base ({c.link_a}) overlaps '{c.body_b}' by "
-                               f"{-c.distance * 1000:.0f} mm at robots.construction.base_position "
-                               f"{list(self.cfg.robots.construction.base_position)}; move the base or the object")
+                               f"{-c.distance * 1000:.0f} mm at {self.base.key} {list(self.base.position)}; move "
+                               "the base or the object")
 
 
 def _concat(segments: list[Segment]) -> tuple[np.ndarray, list[dict]]:
@@ -735,6 +760,18 @@ def _plan_target(planner: Planner, writer: _OpWriter, prog: _OpProgress, seed: i
     return site.after("place", target, material), place.q[-1], c, stats
 
 
+def _check_stations(cfg: RunConfig, targets: list[SceneObject]) -> None:
+    """Every station names at least one target of the scene (a typo would silently plan from the default base)."""
+    import fnmatch
+
+    names = [t.name for t in targets]
+    for i, st in enumerate(cfg.robots.construction.stations):
+        for pat in st.targets:
+            if not fnmatch.filter(names, pat):
+                raise ViewselError(f"robots.construction.stations[{i}].targets: '{pat}' names no target of the "
+                                   f"scene (its targets: {', '.join(names[:8])}{', ...' if len(names) > 8 else ''})")
+
+
 def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     """Plan every op of the run: ``ops/NN_kind_target/{op.json, trajectory.npz, env_ogm.npz}`` and ops/plan.manifest.json."""
     t0 = time.perf_counter()
@@ -745,9 +782,11 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         raise ViewselError(f"{run_dir / 'bim' / SCENE_FILE}: no targets, nothing to plan; add objects to the "
                            "BIM's Targets layer")
     bim_grid = scene.env_grid()
-    planner = Planner(cfg, scene)
+    _check_stations(cfg, targets)
+    planners: dict[BasePose, Planner] = {}
     ops_dir = run_dir / "ops"
     site = Site.initial(scene)
+    planner = planners.setdefault(base_of(cfg, targets[0].name), Planner(cfg, scene, base_of(cfg, targets[0].name)))
     planner.base_check(site)
     q_now = planner.home.copy()
     last: Optional[tuple[SceneObject, Contacts]] = None
@@ -757,6 +796,13 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     with StagedOutputs(ops_dir, replaces=["[0-9][0-9]*"]) as staged, _OpProgress(console) as prog:
         writer = _OpWriter(planner, scene, bim_grid, cfg, ops_dir, staged)
         for i, target in enumerate(targets):
+            base = base_of(cfg, target.name)
+            if base != planner.base:  # the base drives to another station with its arm at home
+                if base not in planners:
+                    planners[base] = Planner(cfg, scene, base)
+                    planners[base].base_check(site)
+                planner = writer.planner = planners[base]
+                q_now, last = planner.home.copy(), None
             site, q_now, c, target_stats = _plan_target(planner, writer, prog, cfg.seed, i, target, site, q_now,
                                                         last)
             stats += target_stats

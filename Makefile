@@ -10,7 +10,7 @@ RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 SET ?=
 SETARGS := $(foreach s,$(SET),--set $(s))
 
-.PHONY: setup test run chain run-all scenarios bench samples wheel wheel-check clean
+.PHONY: setup test run chain run-all scenarios experiments bench samples wheel wheel-check clean
 
 setup: $(STAMP)
 
@@ -51,6 +51,11 @@ run-all: setup
 SCENARIOS := $(sort $(wildcard configs/scenarios/*.yaml))
 scenarios: setup
 	@set -e; for c in $(SCENARIOS); do $(BIN)/viewsel run-all $$c; done
+
+# The case study and the ten scenarios beside the paper's Tables 3-6 and figures (docs/experiments/), and the
+# README's tables rewritten from them; runs go to runs/experiments/.
+experiments: setup
+	$(BIN)/viewsel experiments --out docs/experiments --runs runs/experiments --readme README.md $(SETARGS)
 
 bench: setup
 	$(BIN)/python bench/run_bench.py

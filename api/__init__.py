@@ -27,8 +27,8 @@ if TYPE_CHECKING:
 
 preload_libusb()
 
-__all__ = ["__version__", "ViewselError", "load_config", "run_all", "run_stage", "StageResult", "RunResult",
-           "OpResult", "stages"]
+__all__ = ["__version__", "ViewselError", "load_config", "run_all", "run_stage", "sweep", "experiments",
+           "StageResult", "RunResult", "OpResult", "stages"]
 
 ConfigLike = Union[str, Path, "RunConfig", dict]
 """A config: a YAML file's path, a ``RunConfig``, or its content as a dict (relative paths from the cwd)."""
@@ -56,14 +56,41 @@ def _console(progress: bool):
 
 
 def run_all(config: ConfigLike, out: Optional[Union[str, Path]] = None, overrides: Sequence[str] = (),
-            force: bool = False, progress: bool = False, wait: bool = True) -> "RunResult":
+            force: bool = False, progress: bool = False, wait: bool = True, jobs: Optional[int] = 1,
+            executor: str = "local", scheduler: Any = None) -> "RunResult":
     """Every stage for every op, then the summary, as `viewsel run-all`: stages whose inputs and config did not
-    change are skipped (unless ``force``). Returns the ``RunResult`` (per op: metrics and artifact paths)."""
+    change are skipped (unless ``force``). The ops' stages run here one after another (``jobs=1``, the default
+    here), on a pool of ``jobs`` processes (None: the cores), or with ``executor="dask"`` on the cluster at
+    ``scheduler`` (an address or a ``distributed`` cluster object). Returns the ``RunResult`` (per op: metrics
+    and artifact paths)."""
     from viewsel.pipeline import run_all as _run_all
 
     cfg = load_config(config, overrides)
     return _run_all.run(cfg, Path(out) if out is not None else None, force=force, console=_console(progress),
-                        wait=wait)
+                        wait=wait, jobs=None if executor == "dask" else jobs, executor=executor,
+                        scheduler=scheduler)
+
+
+def sweep(config: Union[str, Path], grid: Sequence[str], seeds: Optional[int] = None,
+          out: Optional[Union[str, Path]] = None, overrides: Sequence[str] = (), progress: bool = False,
+          jobs: Optional[int] = None, executor: str = "local", scheduler: Any = None):
+    """`viewsel sweep`: ``grid`` as the CLI's ``--grid`` strings (``["visibility.epsilon=0.05,0.1"]``); returns
+    the ``SweepResult`` (``rows``: sweep.csv's rows as dicts, ``points``, ``files``)."""
+    from viewsel.pipeline import sweep as _sweep
+
+    return _sweep.run(config, grid, seeds, Path(out) if out is not None else None, overrides, executor=executor,
+                      jobs=jobs, scheduler=scheduler, console=_console(progress))
+
+
+def experiments(out: Optional[Union[str, Path]] = None, only: Optional[Sequence[str]] = None,
+                overrides: Sequence[str] = (), progress: bool = False, jobs: Optional[int] = None,
+                executor: str = "local", scheduler: Any = None):
+    """`viewsel experiments`: the case study and the scenarios (or ``only`` some) beside the paper's Tables 3-6;
+    returns the ``ExperimentsResult`` (``rows``: experiments.csv's rows as dicts, ``files``)."""
+    from viewsel.pipeline import experiments as _experiments
+
+    return _experiments.run(Path(out) if out is not None else None, None, only, overrides, executor=executor,
+                            jobs=jobs, scheduler=scheduler, console=_console(progress))
 
 
 @dataclass

@@ -14,22 +14,16 @@ import json
 import sys
 from pathlib import Path
 
-PAPER = {
-    # scenario/target: (pick C, pick d1, pick d2, place C, place dG1, dG2, dobj1, dobj2, AvgVis)
-    "case_study/T1": (1.00, 1.74, 2.32, 0.998, 2.36, 3.56, 3.19, 3.52, 0.76),
-    "case_study/T2": (1.00, 1.75, 2.69, 0.999, 2.29, 3.51, 3.28, 3.18, 0.70),
-    "case_study/T3": (1.00, 1.97, 2.47, 1.00, 2.89, 3.29, 3.09, 3.39, 0.80),
-    "Sp-1": (1.00, 1.99, 2.37, 1.00, 3.34, 3.61, 2.68, 2.72, 0.86),
-    "Sp-2": (1.00, 1.69, 2.45, 1.00, 3.20, 3.53, 2.75, 3.26, 0.73),
-    "Sp-3": (1.00, 1.92, 2.46, 0.998, 3.29, 4.12, 2.66, 3.47, 0.91),
-    "Se-1": (1.00, 2.07, 2.51, 0.986, 2.23, 3.28, 2.46, 2.99, 0.80),
-    "Se-2": (1.00, 1.75, 2.57, 0.995, 2.82, 3.11, 3.73, 4.23, 0.76),
-    "P-1": (1.00, 1.69, 2.45, 1.00, 3.20, 3.53, 2.75, 3.26, 0.73),
-    "P-2": (1.00, 2.02, 2.51, 1.00, 3.15, 3.35, 3.39, 3.38, 0.72),
-    "P-3": (1.00, 1.79, 2.41, 1.00, 2.59, 3.32, 2.59, 3.46, 0.74),
-    "L-1": (1.00, 2.28, 2.09, 1.00, 2.79, 3.32, 2.11, 2.70, 0.86),
-    "L-2": (1.00, 2.08, 2.17, 0.996, 2.78, 3.57, 2.31, 2.72, 0.81),
-}
+def _paper() -> dict[str, tuple]:
+    """scenario/target -> (pick C, pick d1, pick d2, place C, place dG1, dG2, dobj1, dobj2, AvgVis), from the
+    paper's tables viewsel ships (configs/paper_tables.yaml, read by ``pipeline.experiments``)."""
+    from viewsel.pipeline.experiments import paper_tables
+
+    return {(f"case_study/{r['target']}" if t["number"] == 3 else r["run"]): tuple(r["pick"]) + tuple(r["place"])
+            for t in paper_tables() for r in t["rows"]}
+
+
+PAPER = _paper()
 """The paper's Table 3 (case study, per target) and Tables 4-6 (the scenarios), metres."""
 
 

@@ -57,3 +57,15 @@ def test_run_stage_again_with_another_setting(small_run, tmp_path):
     with pytest.raises(viewsel.ViewselError, match="no run_config.yaml; pass config="):
         viewsel.run_stage("plan", tmp_path / "elsewhere")
     assert viewsel.stages()[0] == "extract-bim" and viewsel.stages()[-1] == "simulate"
+
+
+def test_sweep_and_experiments_are_callable_and_say_bad_input_in_one_line(tmp_path):
+    import viewsel
+    from synthetic import make_small_config
+
+    config = make_small_config(tmp_path)
+    with pytest.raises(viewsel.ViewselError, match="--grid nope: no such config key"):
+        viewsel.sweep(config, ["nope=1,2"], out=tmp_path / "sweep")
+    with pytest.raises(viewsel.ViewselError, match="--only nowhere: no such experiment"):
+        viewsel.experiments(out=tmp_path / "exp", only=["nowhere"])
+    assert "sweep" in viewsel.__all__ and "experiments" in viewsel.__all__

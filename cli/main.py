@@ -387,6 +387,24 @@ def experiments_cmd(
     _print(result.message(), result.to_json())
 
 
+@app.command("view")
+@_guard
+def view_cmd(
+    run_dir: Path = typer.Argument(..., help="The run folder (after plan; allocate adds the cameras and paths)."),
+    op: Optional[str] = typer.Option(None, "--op", help="The op shown first (NN_kind_target); default the first."),
+    host: str = typer.Option("127.0.0.1", "--host", help="The address to serve on (0.0.0.0: every interface)."),
+    port: int = typer.Option(8080, "--port", help="The port to serve on."),
+    config: Optional[Path] = ConfigOpt,
+):
+    """Show a run in an interactive 3D viewer in the browser (viser): the site, the robot's motion over the
+    states (a slider, and play), the element's path, G(s), the cameras' frusta and the robots' paths."""
+    from viewsel.pipeline import viewer
+
+    cfg = _load_config(config, run_dir, None) if config is not None else None
+    viewer.serve(run_dir, op, host, port, cfg, say=lambda line: console.print(line, markup=False, highlight=False,
+                                                                                soft_wrap=True))
+
+
 @app.command("summarize")
 @_guard
 def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),

@@ -1,8 +1,8 @@
 """`viewsel experiments [--out DIR] [--only NAMES] [--readme README.md]`: the paper's §6 from scratch.
 
-Runs the case study and the ten scenarios (the shipped configs, ``pipeline.examples``) through the stages of
-``run-all`` (one run folder each, ``RUNS/<name>/``, default ``OUT/runs/``; each run one piece of work on the
-executor, so ``--jobs 2`` runs two at once), then sets their results beside the paper's own, which ship as data
+Runs the case study and the ten scenarios (the shipped configs and BIMs, ``pipeline.examples``, copied to
+``RUNS/configs/<name>/``) through the stages of ``run-all`` (one run folder each, ``RUNS/<name>/``, default
+``OUT/runs/``; each run one piece of work on the executor, so ``--jobs 2`` runs two at once), then sets their results beside the paper's own, which ship as data
 beside the configs (``configs/paper_tables.yaml``, package ``viewsel.examples``):
 
 - ``experiments.md``: Table 3 (the case study, per target) and Tables 4-6 (space constraints, material
@@ -114,7 +114,7 @@ def run(out: Optional[Path] = None, runs: Optional[Path] = None, only: Optional[
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     from .config import load_config
-    from .examples import _config_of
+    from .examples import _config_of, copy_example
     from .executor import check_executor, for_each, make_executor
     from .sweep import point_task
 
@@ -124,9 +124,11 @@ def run(out: Optional[Path] = None, runs: Optional[Path] = None, only: Optional[
     runs_dir = Path(runs).resolve() if runs is not None else out / "runs"
     if readme is not None:
         _readme_block(Path(readme).read_text(encoding="utf-8") if Path(readme).is_file() else None, readme)
-    configs = {n: _config_of(n) for n in names}
-    for n, c in configs.items():
-        load_config(c, overrides)  # a bad --set stops here, before any run
+    for n in names:
+        load_config(_config_of(n), overrides)  # a bad --set stops here, before any run
+    # each run from a copy of its shipped config and BIM (RUNS/configs/<name>/): the configs' `bim:` paths hold
+    # in the repository and in an installed wheel alike
+    configs = {n: copy_example(n, runs_dir / "configs" / n, overwrite=True) for n in names}
     console = console or Console(stderr=True)
     t0 = time.perf_counter()
     results: dict[str, dict[str, Any]] = {}

@@ -10,7 +10,7 @@ import numpy as np
 
 from .artifacts import op_dirs
 from .records import OpInfo
-from .bim.scene import Scene, SceneObject, grid_from_meshes
+from .bim.scene import Scene, SceneObject
 from .geometry import transform_points
 from .ogm import Grid
 
@@ -57,9 +57,43 @@ class Site:
         return out
 
     def grid(self, scene: Scene, like: Grid, spacing: Optional[float]) -> Grid:
-        """The op's M(E): surface points of everything standing, on like's lattice (docs/formats.md); spacing in metres."""
-        meshes = [(transform_points(T, V), F) for _, V, F, T in self.static_objects(scene)]
-        return grid_from_meshes(meshes, like=like, spacing=spacing)
+        """The op's M(E): surface points of everything standing, on like's lattice (docs/formats.md); spacing in metres.
+
+        The same voxels as ``grid_from_meshes`` of every standing object's world mesh (tested equal), each
+        object's voxels found once per process (``_object_voxels``): an op's site differs from the one before
+        by two objects, so a site of many objects is not sampled again for every op."""
+        out = Grid(np.zeros(like.shape, dtype=bool), np.asarray(like.origin, dtype=np.float64).copy(),
+                   float(like.voxel_size))
+        flat = out.occupied.reshape(-1)
+        for _, V, F, T in self.static_objects(scene):
+            flat[_object_voxels(V, F, T, out, spacing)] = True
+        return out
+
+
+_VOXELS: dict[str, np.ndarray] = {}
+"""``_object_voxels`` by mesh, pose and lattice."""
+
+
+def _object_voxels(V: np.ndarray, F: np.ndarray, T: np.ndarray, grid: Grid, spacing: Optional[float]) -> np.ndarray:
+    """The flat indices into ``grid`` of the voxels holding a surface sample of the mesh (V, F) placed at T, as
+    ``grid_from_meshes`` marks them (cached)."""
+    import hashlib
+
+    from .sampling import sample_surface
+
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    T = np.ascontiguousarray(T, dtype=np.float64)
+    step = grid.voxel_size / 2.0 if spacing is None else float(spacing)
+    lattice = np.concatenate([grid.origin, [grid.voxel_size, step], grid.shape]).astype(np.float64)
+    key = hashlib.sha1(b"|".join(a.tobytes() for a in (V, F, T, lattice))).hexdigest()
+    if key not in _VOXELS:
+        idx = grid.world_to_index(sample_surface(transform_points(T, V), F, step))
+        idx = idx[grid.inside(idx)]
+        if len(_VOXELS) > 2048:
+            _VOXELS.clear()
+        _VOXELS[key] = np.unique(np.ravel_multi_index(idx.T, grid.shape)) if len(idx) else np.zeros(0, np.int64)
+    return _VOXELS[key]
 
 
 def site_before(scene: Scene, records: list[OpRecord], i: int) -> Site:

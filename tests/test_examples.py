@@ -37,7 +37,8 @@ def test_the_wheel_holds_the_api_the_robots_and_the_examples(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     want = {"viewsel/__init__.py", "viewsel/cli/main.py", "viewsel/pipeline/stages.py", "viewsel/pipeline/fancast.py",
             "viewsel/pipeline/robots/urdf/kr60_3_tracked.urdf", "viewsel/pipeline/robots/urdf/turtlebot3_omx_d435.urdf",
-            "viewsel/examples/case_study.yaml", "viewsel/examples/bim/case_study.3dm"}
+            "viewsel/examples/case_study.yaml", "viewsel/examples/bim/case_study.3dm",
+            "viewsel/examples/paper_tables.yaml", "viewsel/pipeline/experiments.py", "viewsel/pipeline/viewer.py"}
     want |= {f"viewsel/examples/scenarios/{p.name}" for p in (REPO / "configs" / "scenarios").glob("*.yaml")}
     want |= {f"viewsel/examples/bim/{p.name}" for p in (REPO / "bim_samples").glob("*.3dm")}
     assert want <= names, sorted(want - names)

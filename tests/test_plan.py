@@ -497,3 +497,22 @@ def test_an_op_that_fails_leaves_every_op_of_the_run_before_as_it_was(planned, t
     after = {p.relative_to(run_dir): p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
     assert after == before
     assert not [p for p in run_dir.rglob("*") if ".staging." in p.name]
+
+
+def test_an_ops_grid_is_the_voxels_of_its_sites_world_meshes(planned):
+    """Site.grid (each object's voxels cached) marks exactly what grid_from_meshes of the standing meshes marks."""
+    from viewsel.pipeline.bim.scene import grid_from_meshes, load_scene
+    from viewsel.pipeline.site import Site
+
+    run_dir, cfg, _, _ = planned
+    scene = load_scene(run_dir)
+    bim = ogm.load_grid(run_dir / "bim" / "env_ogm.npz")
+    site = Site.initial(scene)
+    dirs, ops, _ = _ops(run_dir)
+    for op in ops:
+        for _ in range(2):  # the second time from the cache
+            fast = site.grid(scene, bim, cfg.extract_bim.sample_spacing)
+            slow = grid_from_meshes([(transform_points(T, V), F) for _, V, F, T in site.static_objects(scene)],
+                                    like=bim, spacing=cfg.extract_bim.sample_spacing)
+            np.testing.assert_array_equal(fast.occupied, slow.occupied)
+        site = site.after(op["kind"], scene.by_name(op["target"]), scene.by_name(op["material"]))

@@ -77,14 +77,28 @@ def _write_hull_obj(path: Path, V: np.ndarray) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+_PARTS: dict[str, list[tuple[np.ndarray, np.ndarray, bool]]] = {}
+"""``_mesh_parts`` by the mesh's bytes: a site's meshes are split once per process, not in every collision world
+the planner builds (a few per op, each with the whole site)."""
+
+
 def _mesh_parts(V: np.ndarray, F) -> list[tuple[np.ndarray, np.ndarray, bool]]:
     """The connected parts of a mesh: (vertices (n, 3), faces (m, 3), closed and convex?) each."""
+    import hashlib
+
     import trimesh
 
-    mesh = trimesh.Trimesh(V, np.asarray(F, dtype=np.int64).reshape(-1, 3), process=True)
-    parts = mesh.split(only_watertight=False) if len(mesh.faces) else []
-    return [(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64),
-             bool(m.is_watertight and m.is_convex)) for m in parts]
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(np.asarray(F, dtype=np.int64).reshape(-1, 3))
+    key = hashlib.sha1(V.tobytes() + b"|" + F.tobytes()).hexdigest()
+    if key not in _PARTS:
+        mesh = trimesh.Trimesh(V, F, process=True)
+        parts = mesh.split(only_watertight=False) if len(mesh.faces) else []
+        if len(_PARTS) > 4096:
+            _PARTS.clear()
+        _PARTS[key] = [(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64),
+                        bool(m.is_watertight and m.is_convex)) for m in parts]
+    return _PARTS[key]
 
 
 # --------------------------------------------------------------------------- conversions at the edge

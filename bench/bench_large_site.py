@@ -8,6 +8,7 @@ canonical hashes: measured times left out). Then how the serial time grows with 
 serial run's own stage times. Prints only; `VIEWSEL_BENCH_BAYS=XxY` picks another grid of bays (default 4x2).
 """
 
+import io
 import os
 import shutil
 import subprocess
@@ -42,14 +43,17 @@ def main() -> None:
         config = large_site.write(tmp / "site", bx, by)
         planned = tmp / "planned"
         from viewsel.pipeline.config import load_config
-        from viewsel.pipeline.run_all import run_stages
+        from rich.console import Console
 
-        run_stages(load_config(config), planned, ["extract-bim", "plan"])
+        from viewsel.pipeline.run_all import Runner, run_stages
+
+        run_stages(load_config(config), planned, ["extract-bim", "plan"],
+                   runner=Runner(load_config(config), console=Console(file=io.StringIO())))
         n_ops = len(list((planned / "ops").glob("[0-9][0-9]_*")))
         m = read_json(planned / "ops" / "plan.manifest.json", "manifest")
         plan_s = m.get("wall_s", float("nan"))
-        print(f"large site: {bx * by} bays, {n_ops // 2} targets, {n_ops} ops; extract-bim + plan {plan_s:.1f} s "
-              f"(plan alone; serial, run-level)")
+        print(f"large site: {bx * by} bays, {n_ops // 2} targets, {n_ops} ops; plan {plan_s:.1f} s (run-level: "
+              f"serial whatever the executor)")
 
         def fresh_copy(name: str) -> Path:
             d = tmp / name

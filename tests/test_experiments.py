@@ -81,6 +81,6 @@ def test_an_unknown_experiment_is_one_line(cli_runner, cli_app, tmp_path):
     res = cli_runner.invoke(cli_app, ["experiments", "--only", "Sp-9", "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "--only Sp-9: no such experiment; choose from case_study, Sp-1" in res.output
     res = cli_runner.invoke(cli_app, ["experiments", "--only", "Sp-1", "--out", str(tmp_path / "o"),
-                                      "--readme", str(tmp_path / "nope.md")])
+                                      "--readme", str(tmp_path / "no_readme_here")])
     assert res.exit_code == 2 and "--readme" in res.output and "file not found" in res.output
     assert not (tmp_path / "o").exists()

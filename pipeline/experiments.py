@@ -10,8 +10,8 @@ beside the configs (``configs/paper_tables.yaml``, package ``viewsel.examples``)
   paper's own notes (its two orderings of Se-1 and Se-2);
 - ``experiments.csv``: the same numbers, one row per run, target and source (``ours`` / ``paper``);
 - the paper's figures as pictures (PNG and SVG): ``coverage.png`` (pick and place C(V) per run),
-  ``distances.png`` (the pick and place distances to the envelope's centre, the paper's Fig. 18),
-  ``object_distance_boxplot.png`` (each place camera's distance to the element at every state, its Fig. 19) and
+  ``distances.png`` (the pick and place distances to the envelope's centre, the paper's Fig. 17),
+  ``object_distance_boxplot.png`` (each place camera's distance to the element at every state, its Fig. 18) and
   ``avg_visibility.png`` (AvgVis per run, with the rendered value where simulate ran).
 
 ``--readme PATH`` also rewrites the block between ``<!-- viewsel experiments: begin -->`` and ``<!-- viewsel

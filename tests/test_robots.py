@@ -261,3 +261,23 @@ def test_clearances_keep_the_margin_between_checked_states():
         for a, b in zip(q0[both], q1[both]):
             for s in np.linspace(0, 1, 9):
                 assert exact.is_free(a + s * (b - a)), [c.describe() for c in exact.contacts(a + s * (b - a))]
+
+
+def test_an_open_as_built_mesh_is_kept_as_its_surface():
+    """An open part (a box without its lid, as BIMs have them) stays open, its holes unfilled and without networkx
+    (trimesh's repair would need it); it collides as a surface, and a closed part beside it as a solid."""
+    from viewsel.pipeline.robots.pybullet_world import World, _mesh_parts
+
+    V, F = _box([1.0, 1.0, 1.0])
+    lid = np.all(V[F][:, :, 2] > 0.49, axis=1)
+    V2, F2 = _box([0.2, 0.2, 0.2])
+    V = np.vstack([V, V2 + [3.0, 0, 0]])
+    F = np.vstack([F[~lid], F2 + 8])
+    parts = sorted(_mesh_parts(V, F), key=lambda p: len(p[1]))
+    assert [(len(f), closed) for _, f, closed in parts] == [(10, False), (12, True)]
+    with World() as w:
+        cup = w.add_object("cup", V, F, np.eye(4))
+        pv, pf = _box([0.1, 0.1, 0.1])
+        probe = w.add_object("probe", pv, pf, make_transform(translation=[0.4, 0.0, 0.0]), movable=True)
+        d = [dist for _, _, dist in w.closest_points(probe, cup, 0.5)]
+        assert d and min(d) == pytest.approx(0.05, abs=0.01)  # inside the cup, 5 cm from its wall

@@ -93,7 +93,9 @@ def _mesh_parts(V: np.ndarray, F) -> list[tuple[np.ndarray, np.ndarray, bool]]:
     key = hashlib.sha1(V.tobytes() + b"|" + F.tobytes()).hexdigest()
     if key not in _PARTS:
         mesh = trimesh.Trimesh(V, F, process=True)
-        parts = mesh.split(only_watertight=False) if len(mesh.faces) else []
+        # repair=False: an open part stays as it is (hollow: its surface collides); trimesh's repair would fill its
+        # holes, changing the shape, and needs networkx, which viewsel does not install
+        parts = mesh.split(only_watertight=False, repair=False) if len(mesh.faces) else []
         if len(_PARTS) > 4096:
             _PARTS.clear()
         _PARTS[key] = [(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64),

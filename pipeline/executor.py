@@ -40,6 +40,11 @@ def default_jobs() -> int:
         if n < 1:
             raise ViewselError(f"VIEWSEL_JOBS={env}: must be 1 or more")
         return n
+    return _affinity()
+
+
+def _affinity() -> int:
+    """The cores this process may run on."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
@@ -205,10 +210,7 @@ def default_cores() -> int:
     env = os.environ.get("VIEWSEL_CORES", "").strip()
     if env.isdigit() and int(env) >= 1:
         return int(env)
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
+    return _affinity()
 
 
 def check_executor(kind: str = "local", jobs: Optional[int] = None, scheduler: Any = None) -> None:

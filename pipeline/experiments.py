@@ -311,14 +311,14 @@ def update_readme(path: Path, rows: list[dict[str, Any]], out: Path) -> None:
 def write_outputs(out: Path, rows: list[dict[str, Any]], boxes: dict[str, dict[str, list[list[float]]]]) -> list[Path]:
     """experiments.md, experiments.csv and the pictures, landing together; returns them."""
     from .artifacts import StagedOutputs, atomic_write_bytes
+    from .sweep import _csv_value
 
     with StagedOutputs(out) as st:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(COLUMNS)
         for r in rows:
-            w.writerow(["" if r.get(c) is None else (repr(r[c]) if isinstance(r[c], float) else r[c])
-                        for c in COLUMNS])
+            w.writerow([_csv_value(r.get(c)) for c in COLUMNS])
         atomic_write_bytes(st / "experiments.csv", buf.getvalue().encode("utf-8"))
         atomic_write_bytes(st / "experiments.md", ("# viewsel experiments: the paper's Tables 3-6\n\n"
                                                    + markdown(rows, "")).encode("utf-8"))
@@ -358,27 +358,34 @@ def plot_all(rows: list[dict[str, Any]], boxes, out_dir: Path) -> list[Path]:
         plt.close(fig)
         written.extend([p, p.with_suffix(".svg")])
 
+    def theirs(r):
+        return paper.get((r["run"], r["target"]))
+
+    def per_run(fig, ax, ylabel, title, name):
+        """The runs along x, the legend beside the axes, then saved."""
+        ax.set_xticks(x, labels, rotation=30, ha="right")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1))
+        ax.grid(axis="y", alpha=0.3)
+        save(fig, name)
+
     # coverage per run
     fig, ax = plt.subplots(figsize=(max(6.0, 0.7 * len(ours) + 2), 3.8))
     w = 0.2
     for j, (kind, src, colour) in enumerate((("pick", "ours", "#1f77b4"), ("pick", "paper", "#aec7e8"),
                                              ("place", "ours", "#d62728"), ("place", "paper", "#ff9896"))):
-        ys = [val(r if src == "ours" else paper.get((r["run"], r["target"])), f"{kind}_coverage") for r in ours]
+        ys = [val(r if src == "ours" else theirs(r), f"{kind}_coverage") for r in ours]
         ax.bar(x + (j - 1.5) * w, ys, w, label=f"{kind}, {src}", color=colour)
     lo = np.nanmin([val(r, k) for r in rows for k in ("pick_coverage", "place_coverage")] + [1.0])
     ax.set_ylim(min(0.95, lo - 0.005), 1.002)
-    ax.set_xticks(x, labels, rotation=30, ha="right")
-    ax.set_ylabel("C(V)")
-    ax.set_title("Coverage of the motion envelope per run")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1))
-    ax.grid(axis="y", alpha=0.3)
-    save(fig, "coverage")
+    per_run(fig, ax, "C(V)", "Coverage of the motion envelope per run", "coverage")
 
     # pick and place distances to the envelope's centre
     fig, axes = plt.subplots(1, 2, figsize=(max(8.0, 1.0 * len(ours) + 3), 3.8), sharey=True)
     for ax, kind in zip(axes, ("pick", "place")):
         for j, (src, colour) in enumerate((("ours", "#1f77b4"), ("paper", "#ff7f0e"))):
-            rs = [r if src == "ours" else paper.get((r["run"], r["target"])) for r in ours]
+            rs = [r if src == "ours" else theirs(r) for r in ours]
             v1 = np.array([val(r, f"{kind}_d_envelope_v1") for r in rs])
             v2 = np.array([val(r, f"{kind}_d_envelope_v2") for r in rs])
             mean = (v1 + v2) / 2
@@ -410,16 +417,10 @@ def plot_all(rows: list[dict[str, Any]], boxes, out_dir: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(max(6.0, 0.7 * len(ours) + 2), 3.8))
     ax.bar(x - 0.2, [val(r, "place_avg_visibility") for r in ours], 0.4, label="ours (grid estimate)",
            color="#2ca02c")
-    ax.bar(x + 0.2, [val(paper.get((r["run"], r["target"])), "place_avg_visibility") for r in ours], 0.4,
-           label="paper", color="#ff7f0e")
+    ax.bar(x + 0.2, [val(theirs(r), "place_avg_visibility") for r in ours], 0.4, label="paper", color="#ff7f0e")
     rendered = [val(r, "rendered_avg_visibility") for r in ours]
     if not all(np.isnan(rendered)):
         ax.plot(x - 0.2, rendered, "kD", ms=5, label="ours, rendered (simulate)")
     ax.set_ylim(0, 1)
-    ax.set_xticks(x, labels, rotation=30, ha="right")
-    ax.set_ylabel("AvgVis(V)")
-    ax.set_title("Visibility of the element over the place (Eq. 4)")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1))
-    ax.grid(axis="y", alpha=0.3)
-    save(fig, "avg_visibility")
+    per_run(fig, ax, "AvgVis(V)", "Visibility of the element over the place (Eq. 4)", "avg_visibility")
     return written

@@ -137,15 +137,15 @@ def make_points(grid: list[tuple[str, list[Any]]], seeds: Optional[int]) -> list
     return points
 
 
-def _check_keys(config: Path, grid: list[tuple[str, list[Any]]], overrides: Sequence[str]) -> None:
-    """Every swept key is a config key (a typo stops the sweep before it starts, not as N failed rows)."""
-    from .config import RunConfig, load_config, read_key
+def _check_keys(cfg, grid: list[tuple[str, list[Any]]]) -> None:
+    """Every swept key is a key of ``cfg`` (a typo stops the sweep before it starts, not as N failed rows)."""
+    from .config import RunConfig, read_key
 
-    cfg = load_config(config, overrides)
     for key, _ in grid:
         if key == "bim" or key in RunConfig.model_fields:
             continue
-        if isinstance(read_key(cfg, key), dict) and "unknown key" in read_key(cfg, key):
+        value = read_key(cfg, key)
+        if isinstance(value, dict) and "unknown key" in value:
             raise ViewselError(f"--grid {key}: no such config key; see `viewsel config-schema` for the keys")
 
 
@@ -294,7 +294,7 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
     if not any(o.split("=", 1)[0].strip() == "summarize.pictures" for o in overrides):
         overrides = ["summarize.pictures=false"] + overrides
     base = load_config(config, overrides)
-    _check_keys(config, grid, overrides)
+    _check_keys(base, grid)
     check_executor(executor, jobs, scheduler)
     points = make_points(grid, seeds)
     out = (Path(out) if out is not None else Path("runs") / f"{base.run_name}-sweep").resolve()
@@ -304,14 +304,14 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
     with _flock(out, True, wait, notify):
         (out / "points").mkdir(parents=True, exist_ok=True)
         groups: dict[str, int] = {}  # group -> donor point index
-        cfgs: dict[int, Any] = {}
+        donor_of: dict[int, int] = {}  # point index -> its group's donor
         for p in points:
             try:
-                cfgs[p.index] = cfg = load_config(config, overrides + p.overrides)
+                key = _group_key(load_config(config, overrides + p.overrides))
             except ViewselError as e:
                 results[p.index] = {"error": str(e), "ran": [], "skipped": [], "ops": []}
                 continue
-            groups.setdefault(_group_key(cfg), p.index)
+            donor_of[p.index] = groups.setdefault(key, p.index)
         run_dir = {p.index: str(out / "points" / p.name) for p in points}
         ex_jobs = len(points) - len(results)
 
@@ -346,7 +346,6 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
                      key=lambda i: f"plan-{points[i].name}")
             progress.update(task, description="points", completed=0, total=len(points))
             progress.advance(task, len(results))
-            donor_of = {p.index: groups[_group_key(cfgs[p.index])] for p in points if p.index in cfgs}
 
             def point_done(i: int, res: dict[str, Any]) -> None:
                 results[i] = res

@@ -70,10 +70,7 @@ class Viewer:
         self.state = i
 
 
-def _site(server, run_dir: Path) -> list[str]:
-    from .bim.scene import load_scene
-
-    scene = load_scene(run_dir)
+def _site(server, scene) -> list[str]:
     names = []
     for o in scene.objects:
         v, f = o.mesh_world()
@@ -85,11 +82,9 @@ def _site(server, run_dir: Path) -> list[str]:
     return names
 
 
-def _bounds(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+def _bounds(scene) -> tuple[np.ndarray, np.ndarray]:
     """The site's world box, lo (3,) and hi (3,): where the viewer's camera first looks."""
-    from .bim.scene import load_scene
-
-    verts = np.concatenate([o.mesh_world()[0] for o in load_scene(run_dir).objects])
+    verts = np.concatenate([o.mesh_world()[0] for o in scene.objects])
     return verts.min(axis=0), verts.max(axis=0)
 
 
@@ -166,10 +161,11 @@ def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Vi
             raise ViewselError(f"{run_dir}: no run_config.yaml; pass --config")
         cfg = load_config(run_dir / "run_config.yaml")
     server.scene.set_up_direction("+z")
-    floor = load_scene(run_dir).floor_height
+    scene = load_scene(run_dir)
+    floor = scene.floor_height
     v = Viewer(server, run_dir, [o.name for o in ops])
-    v.nodes["site"] = _site(server, run_dir)
-    lo, hi = _bounds(run_dir)
+    v.nodes["site"] = _site(server, scene)
+    lo, hi = _bounds(scene)
     centre, size = (lo + hi) / 2, float(np.max(hi - lo))
     server.initial_camera.look_at = tuple(float(c) for c in centre)
     server.initial_camera.position = (float(centre[0] - 0.55 * size), float(centre[1] - 0.75 * size),

@@ -405,6 +405,25 @@ def view_cmd(
                                                                                 soft_wrap=True))
 
 
+@app.command("inspect")
+@_guard
+def inspect_cmd(
+    bim: Path = typer.Argument(..., help="The model (.ifc or .3dm), as the architect gave it."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="A run config: what its site section's "
+                                          "selectors match is shown too."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Folder for the plan views (default: "
+                                       "<model>.inspect/ beside the current folder's files)."),
+    no_pictures: bool = typer.Option(False, "--no-pictures", help="Leave out the plan views."),
+):
+    """What a model holds: unit, box, storeys, classes or layers, floor slabs, every element; with --config what
+    each selector of its site section matches; a plan view per storey with the elements' names."""
+    from viewsel.pipeline.inspect import format_report, inspect
+
+    cfg = _load_config(config) if config is not None else None
+    report = inspect(bim, cfg, out or Path(f"{bim.stem}.inspect"), pictures=not no_pictures)
+    _print(format_report(report), {"command": "inspect", **report})
+
+
 @app.command("summarize")
 @_guard
 def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (every op allocated)."),

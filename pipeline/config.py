@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import math
 from pathlib import Path
-from typing import Any, ClassVar, Literal, Optional, Sequence
+from typing import Any, ClassVar, Literal, Optional, Sequence, Union
 
 import yaml
 from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator, model_serializer,
@@ -169,6 +169,120 @@ class RobotsConfig(_Section):
     """The construction robot."""
     supervising: SupervisingRobotConfig = Field(default_factory=SupervisingRobotConfig)
     """The supervising robots."""
+
+
+class Selector(_Section):
+    """Which elements of the model: every key given must match (glob patterns such as `Wand-*`, any case); a
+    list of selectors matches what any of them matches."""
+
+    global_id: Optional[str] = None
+    """IFC GlobalId."""
+    name: Optional[str] = None
+    """The element's name (IFC Name, Rhino object name)."""
+    ifc_class: Optional[str] = None
+    """IFC class, its subclasses included (`IfcWall` also matches IfcWallStandardCase)."""
+    storey: Optional[str] = None
+    """Name of the IFC building storey that contains the element."""
+    layer: Optional[str] = None
+    """Rhino layer, its sub-layers included: the full path (`Walls::Interior`) or the name of any layer on it."""
+    object_id: Optional[str] = None
+    """Rhino object id (GUID)."""
+    tag: Optional[str] = None
+    """`key=value`: a property (IFC: `Pset_WallCommon.IsExternal` or `IsExternal`; also the element's Tag,
+    ObjectType, PredefinedType, Description) or a Rhino user string."""
+
+    @model_validator(mode="after")
+    def _one_key_at_least(self):
+        if all(getattr(self, k) is None for k in type(self).model_fields):
+            raise ValueError(f"a selector needs at least one of {', '.join(type(self).model_fields)}")
+        if self.tag is not None and "=" not in self.tag:
+            raise ValueError(f"tag {self.tag!r} must read key=value (e.g. IsExternal=True)")
+        return self
+
+    def describe(self) -> str:
+        """The selector as written in a config, for messages: ``{ifc_class: IfcWall*, storey: EG}``."""
+        return "{" + ", ".join(f"{k}: {v}" for k, v in self.model_dump(exclude_none=True).items()) + "}"
+
+
+class SiteTarget(_Section):
+    """One element of the model to install (`site.targets`)."""
+
+    select: Selector
+    """Which element: the selector must match exactly one."""
+    order: int = Field(ge=1)
+    """Its place in the installation sequence, 1 first."""
+    normal: Optional[tuple[float, float, float]] = None
+    """Face normal of the installed element, towards the side the robot installs from; empty for its thickness
+    axis (the shortest side of its oriented box; upright walls keep z up) on the side of the construction robot's
+    base (with `base_position: auto`, the side with more floor)."""
+    type: Optional[str] = None
+    """Element type, matched with the materials' types; empty for the target's name (one material each)."""
+
+
+class SiteMaterial(_Section):
+    """An element of the model that is a material (`site.materials` as a list)."""
+
+    select: Selector
+    """Which element: the selector must match exactly one."""
+    type: Optional[str] = None
+    """Its type; empty for the type of the target at the same place in `site.targets`."""
+    pick_direction: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    """World direction the gripper moves along to touch it (default: down onto its top face)."""
+
+
+class Rack(_Section):
+    """Where the materials of `site.materials.from_targets` lie: one copy of each target, flat, side by side."""
+
+    position: tuple[float, float, float]
+    """World point under the first element's centre, on the rack's top (x, y, z), metres."""
+    yaw_deg: float = 0.0
+    """The rack's heading about world Z, degrees: each element's length lies along it."""
+    spacing: float = Field(0.2, ge=0)
+    """Gap between neighbouring elements, metres; they follow each other along the rack's left (+y) side in
+    installation order."""
+
+
+class FromTargets(_Section):
+    """`site.materials: {from_targets: ...}`."""
+
+    from_targets: Rack
+
+
+class SiteFloor(_Section):
+    """A floor the supervising robots stand on, given in the config (`site.floor`)."""
+
+    height: float
+    """Height of its top, metres."""
+    polygon: list[tuple[float, float]] = Field(min_length=3)
+    """Its outline [[x, y], ...], metres."""
+
+
+class SiteConfig(_Section):
+    """Turns a model as an architect gives it into a task, without editing the file (README: "Real models").
+
+    Empty (the default) the model must carry viewsel's own layers or property set. Where both speak, this
+    section wins."""
+
+    include: list[Selector] = Field(default_factory=list)
+    """What stands as-built: the elements these match (empty: every element with body geometry)."""
+    exclude: list[Selector] = Field(default_factory=list)
+    """Elements left out of the scene altogether (furniture, coverings, other storeys, ...)."""
+    targets: list[SiteTarget] = Field(default_factory=list)
+    """The elements to install; each is taken out of the as-built scene until its op installs it."""
+    materials: Union[FromTargets, list[SiteMaterial], None] = None
+    """Where the elements come from: elements of the model (a list) or `{from_targets: {position, yaw_deg,
+    spacing}}`, a copy of each target lying on a rack; empty for the model's own materials."""
+    floor: Union[Literal["auto", "all"], SiteFloor] = "auto"
+    """`auto`: the floor slabs at the height the targets stand on (a warning when slabs sit at several heights);
+    `all`: every floor slab; or `{height, polygon}`."""
+    surface_thickness: Optional[float] = Field(None, gt=0)
+    """A target or material that is a bare surface (no thickness) becomes a panel this thick, metres, grown
+    away from its normal; empty to refuse such elements."""
+
+    @property
+    def given(self) -> bool:
+        """Whether the config says anything here (an empty section keeps the model's own layers)."""
+        return self != SiteConfig()
 
 
 # --------------------------------------------------------------------------- stage sections
@@ -383,6 +497,8 @@ class SummarizeConfig(_Section):
 class RunConfig(_Section):
     """A whole viewsel run: the BIM, the seed, the shared camera and robots, one section per stage."""
 
+    LATER_KEYS = {"site": SiteConfig()}
+
     name: Optional[str] = None
     """Run name; the default run folder is runs/<name>. Empty for the config file's stem."""
     bim: Path
@@ -415,6 +531,9 @@ class RunConfig(_Section):
     """Stage `simulate`."""
     summarize: SummarizeConfig = Field(default_factory=SummarizeConfig)
     """The last step, `summarize`."""
+    site: SiteConfig = Field(default_factory=SiteConfig)
+    """Which elements of the model are as-built, targets and materials, and the floor, chosen here instead of in
+    the model (README: "Real models"); read by extract-bim."""
 
     # Set by load_config: the folder relative paths in the file are resolved against.
     _base_dir: Path = Path(".")

@@ -28,8 +28,13 @@ STAGE = "extract-bim"
 FORMATS = {".3dm": "rhino", ".ifc": "ifc", ".yaml": "yaml", ".yml": "yaml"}
 
 
-def read_bim(bim_file: Path) -> BimSource:
-    """Read a BIM file with the reader its extension names."""
+def read_bim(bim_file: Path, site=None) -> BimSource:
+    """Read a BIM file with the reader its extension names; ``site``: the run config's site section (what it
+    names and leaves out is applied while reading, ``bim.select.assign``)."""
+    from .bim.select import assign
+    from .config import SiteConfig
+
+    site = site or SiteConfig()
     bim_file = Path(bim_file)
     if not bim_file.is_file():
         raise ViewselError(f"{bim_file}: BIM file not found; pass an existing .3dm, .ifc or .yaml file")
@@ -40,14 +45,36 @@ def read_bim(bim_file: Path) -> BimSource:
     if fmt == "rhino":
         from .bim.rhino import read_rhino
 
-        return read_rhino(bim_file)
+        return read_rhino(bim_file, site)
     if fmt == "ifc":
         from .bim.ifc import read_ifc
 
-        return read_ifc(bim_file)
+        return read_ifc(bim_file, site)
     from .bim.yaml_scene import read_yaml_scene
 
-    return read_yaml_scene(bim_file)
+    src = read_yaml_scene(bim_file)
+    for o in src.objects:
+        o.ident = {"name": o.name, "tags": {k: str(v) for k, v in o.attributes.items()}}
+    src.objects = assign(src.objects, site, bim_file)
+    return src
+
+
+def read_site(bim_file: Path, cfg: RunConfig) -> BimSource:
+    """The BIM as the run config's site section makes it a task (``bim.select``): read, layers assigned, the
+    section's targets framed, its materials made and its floor picked; ``notes`` gets its warnings."""
+    from .bim.select import complete
+
+    src = read_bim(bim_file, cfg.site)
+
+    def side_of(name: str, centre: np.ndarray, axis: np.ndarray) -> float:
+        from .plan import base_of
+
+        base = np.asarray(base_of(cfg, name).position, dtype=np.float64)
+        return float((base - centre)[:2] @ axis[:2]) or 1.0
+
+    src.objects, notes = complete(src.objects, cfg.site, src.scale, bim_file, side_of)
+    src.notes += notes
+    return src
 
 
 def model_bounds(objects: list[SceneObject]) -> tuple[np.ndarray, np.ndarray]:
@@ -108,7 +135,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     ``run_config.yaml`` is written after every stage, by ``stages.keep_run_config``.)"""
     timer = StageTimer(STAGE)
     bim_file, run_dir = cfg.bim_path, Path(run_dir)
-    src = read_bim(bim_file)
+    src = read_site(bim_file, cfg)
     objects = build_objects(src)
     _check_scale(bim_file, src, objects)
     polygons = floor_polygons([o.mesh_world() for o in objects if o.is_floor], cfg.extract_bim.floor_top_tolerance)

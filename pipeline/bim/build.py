@@ -180,7 +180,8 @@ def build_objects(src: BimSource) -> list[SceneObject]:
             built.append(_make_object(src, o, name, mesh_file))
     targets = sorted((o for o in built if o.layer == "target"), key=lambda o: o.order)
     if not targets:
-        raise ViewselError(f"{src.path}: no targets found; put the elements to install on the Targets layer")
+        raise ViewselError(f"{src.path}: no targets found; put the elements to install on the Targets layer or name them"
+                              " in the config's site.targets")
     orders = [t.order for t in targets]
     dup = sorted({x for x in orders if orders.count(x) > 1})
     if dup:

@@ -14,7 +14,13 @@ Mapping:
   ``IfcSlab`` whose PredefinedType is FLOOR or BASESLAB.
 - Name: ``Name``, else the GlobalId.
 - Geometry: world-space triangles from ``ifcopenshell.geom`` with
-  use-world-coords, which gives metres whatever the project unit.
+  use-world-coords, which gives metres whatever the project unit, on every
+  core. An assembly (``IfcElementAssembly``, an elemented wall, a curtain wall,
+  a stair: anything ``IfcRelAggregates`` makes of elements) is one element
+  made of its own and its parts' geometry.
+- The config's ``site`` section (``bim.select``) is applied before anything
+  is tessellated; its selectors see the Name, GlobalId, class (with its
+  superclasses), containing storey and properties.
 - A material without a ``Rotation`` takes the rotation of its ObjectPlacement.
 """
 
@@ -44,13 +50,87 @@ def _unit_name(model, ifcopenshell) -> str:
     return str(getattr(unit, "Name", unit.is_a())).lower()
 
 
-def read_ifc(path: Path) -> BimSource:
-    """Read an .ifc file into a BimSource (world meshes in metres)."""
-    import ifcopenshell
-    import ifcopenshell.geom
+def _classes(e, schema) -> list[str]:
+    """An entity's class and its superclasses, most specific first."""
+    out, decl = [], schema.declaration_by_name(e.is_a())
+    while decl is not None:
+        out.append(decl.name())
+        decl = decl.supertype()
+    return out
+
+
+def _parts(e) -> list:
+    """The elements an element is made of (IfcRelAggregates, nested), for assemblies and elemented walls."""
+    out = []
+    for rel in getattr(e, "IsDecomposedBy", None) or ():
+        for p in rel.RelatedObjects:
+            if p.is_a("IfcElement"):
+                out.append(p)
+                out.extend(_parts(p))
+    return out
+
+
+def _whole(e):
+    """The outermost element an element is a part of (itself when it is no part)."""
+    while True:
+        up = next((r.RelatingObject for r in getattr(e, "Decomposes", None) or () if r.RelatingObject.is_a("IfcElement")), None)
+        if up is None:
+            return e
+        e = up
+
+
+def _storey(e, ue) -> str | None:
+    """Name of the building storey containing an element (climbing spaces and aggregates)."""
+    s = ue.get_container(e)
+    for _ in range(8):
+        if s is None or s.is_a("IfcBuildingStorey"):
+            break
+        s = ue.get_aggregate(s) or ue.get_container(s)
+    return (s.Name or s.GlobalId) if s is not None and s.is_a("IfcBuildingStorey") else None
+
+
+def _tags(e, ue) -> dict[str, str]:
+    """An element's properties as text: ``Pset.Name`` and ``Name`` of every property and quantity set (its type's
+    too), and its Tag, ObjectType, PredefinedType and Description."""
+    out: dict[str, str] = {}
+    for pset, props in (ue.get_psets(e) or {}).items():
+        for k, v in props.items():
+            if k == "id" or isinstance(v, (dict, list)):
+                continue
+            out[f"{pset}.{k}"] = str(v)
+            out.setdefault(k, str(v))
+    for k in ("Tag", "ObjectType", "PredefinedType", "Description"):
+        v = getattr(e, k, None)
+        if v not in (None, ""):
+            out.setdefault(k, str(v))
+    return out
+
+
+def element_identities(model) -> list[tuple[object, dict]]:
+    """Every element viewsel reads (see the module docstring; an assembly's parts are inside it), with what the
+    config's site selectors match, in the file's order."""
     import ifcopenshell.util.element as ue
-    import ifcopenshell.util.placement as up
-    import ifcopenshell.util.unit as uu
+
+    schema = ifcopenshell_schema(model)
+    out = []
+    for e in sorted(model.by_type("IfcElement"), key=lambda e: e.id()):
+        if any(e.is_a(c) for c in _SKIP_CLASSES) or _whole(e) is not e:
+            continue
+        whole_storey = _storey(e, ue)
+        out.append((e, {"name": (e.Name or "").strip() or e.GlobalId, "global_id": e.GlobalId,
+                        "classes": _classes(e, schema), "storey": whole_storey, "tags": _tags(e, ue)}))
+    return out
+
+
+def ifcopenshell_schema(model):
+    import ifcopenshell.ifcopenshell_wrapper as w
+
+    return w.schema_by_name(model.schema)
+
+
+def open_ifc(path: Path):
+    """The ifcopenshell model of a file, with one line for a file that is truncated or no IFC."""
+    import ifcopenshell
 
     with open(path, "rb") as fh:  # a STEP file ends with its trailer; ifcopenshell opens one cut short as is
         fh.seek(max(0, path.stat().st_size - 4096))
@@ -65,36 +145,58 @@ def read_ifc(path: Path) -> BimSource:
     if not model.by_type("IfcProject"):  # ifcopenshell opens a truncated file up to where it breaks off
         raise ViewselError(f"{path}: no IfcProject: the file is truncated or not a complete IFC model; export it "
                            "again as IFC2X3 or IFC4")
-    scale = float(uu.calculate_unit_scale(model))
-    # by_type groups by class; the file's own order (entity ids) is the order a user wrote them in
-    elements = sorted((e for e in model.by_type("IfcElement") if not any(e.is_a(c) for c in _SKIP_CLASSES)),
-                      key=lambda e: e.id())
+    return model
 
+
+def tessellate(model, elements: list, threads: int | None = None) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """World triangles in metres of the given elements, by entity id, with ifcopenshell's geometry iterator on
+    ``threads`` cores (default: every core this process may use). Elements without body geometry are absent."""
+    import ifcopenshell.geom
+
+    from ..executor import _affinity
+
+    meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     if not elements:
-        raise ViewselError(f"{path}: holds no building elements (IfcElement), so no targets either; export the "
-                           "model with its walls, slabs and members")
+        return meshes
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)
-    meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    if elements:
-        it = ifcopenshell.geom.iterator(settings, model, 1, include=elements)
-        if it.initialize():
-            while True:
-                shape = it.get()
-                v = np.asarray(shape.geometry.verts, dtype=np.float64).reshape(-1, 3)
-                f = np.asarray(shape.geometry.faces, dtype=np.int64).reshape(-1, 3)
-                meshes[shape.id] = (v, f)
-                if not it.next():
-                    break
+    it = ifcopenshell.geom.iterator(settings, model, int(threads or _affinity()), include=elements)
+    if it.initialize():
+        while True:
+            shape = it.get()
+            v = np.asarray(shape.geometry.verts, dtype=np.float64).reshape(-1, 3)
+            f = np.asarray(shape.geometry.faces, dtype=np.int64).reshape(-1, 3)
+            meshes[shape.id] = (v, f)
+            if not it.next():
+                break
+    return meshes
 
-    objects: list[SourceObject] = []
-    notes: list[str] = []
-    no_geometry = 0
-    for e in elements:
+
+def read_ifc(path: Path, site=None) -> BimSource:
+    """Read an .ifc file into a BimSource (world meshes in metres); ``site``: the config's site section, applied
+    before tessellation so what it leaves out costs nothing."""
+    import ifcopenshell.util.element as ue
+    import ifcopenshell.util.placement as up
+    import ifcopenshell.util.unit as uu
+
+    from ..config import SiteConfig
+    from .select import assign
+
+    site = site or SiteConfig()
+    model = open_ifc(path)
+    scale = float(uu.calculate_unit_scale(model))
+    found = element_identities(model)
+    if not found:
+        raise ViewselError(f"{path}: holds no building elements (IfcElement), so no targets either; export the "
+                           "model with its walls, slabs and members")
+
+    candidates: list[SourceObject] = []
+    entity = {}
+    for e, ident in found:
         pset = ue.get_pset(e, PSET) or {}
         pset = {k: v for k, v in pset.items() if k != "id"}
         attrs = canonical_attributes(pset)
-        name = (e.Name or "").strip() or e.GlobalId
+        name = ident["name"]
         layer_text = attrs.pop("layer", None)
         layer = "as_built" if layer_text in (None, "") else canonical_layer(str(layer_text))
         where = f"{e.is_a()} '{name}' (#{e.id()})"
@@ -102,23 +204,44 @@ def read_ifc(path: Path) -> BimSource:
             raise ViewselError(f"{path}: {where} has {PSET}.Layer = '{layer_text}'; use As-built, Materials or Targets")
         if "role" not in attrs and e.is_a("IfcSlab") and getattr(e, "PredefinedType", None) in _FLOOR_SLAB_TYPES:
             attrs["role"] = "floor"
-        if e.id() not in meshes:
-            if layer != "as_built":
-                raise ViewselError(f"{path}: {where} is on the {layer_text} layer but has no body geometry; give it a"
-                                   " Body representation")
+        o = SourceObject(name=name, layer=layer, attributes=attrs, vertices=np.zeros((0, 3)),
+                         faces=np.zeros((0, 3), dtype=np.int64), where=where, ident=ident)
+        candidates.append(o)
+        entity[id(o)] = e
+    kept = assign(candidates, site, path)
+    wanted = []
+    for o in kept:
+        e = entity[id(o)]
+        wanted += [e] + _parts(e)
+    meshes = tessellate(model, wanted)
+
+    objects: list[SourceObject] = []
+    notes: list[str] = []
+    no_geometry = 0
+    for o in kept:
+        e = entity[id(o)]
+        pieces = [meshes[x.id()] for x in [e] + _parts(e) if x.id() in meshes]
+        if not pieces:
+            if o.layer != "as_built":
+                raise ViewselError(f"{path}: {o.where} is a {o.layer} but has no body geometry, nor have its parts;"
+                                   " choose an element with a Body representation")
             no_geometry += 1
             continue
-        v, f = meshes[e.id()]
-        native = None
+        vs, fs, n = [], [], 0
+        for v, f in pieces:
+            vs.append(v)
+            fs.append(f + n)
+            n += len(v)
+        o.vertices, o.faces = np.concatenate(vs), np.concatenate(fs)
         if e.ObjectPlacement is not None:
             R = np.asarray(up.get_local_placement(e.ObjectPlacement), dtype=np.float64)[:3, :3]
-            native = R / np.linalg.norm(R, axis=0, keepdims=True)
-        objects.append(SourceObject(name=name, layer=layer, attributes=attrs, vertices=v, faces=f, where=where,
-                                    native_rotation=native))
+            o.native_rotation = R / np.linalg.norm(R, axis=0, keepdims=True)
+        objects.append(o)
     if no_geometry:
         notes.append(f"skipped {no_geometry} element(s) without body geometry")
     if not any(o.layer == "target" for o in objects):
-        raise ViewselError(f"{path}: no targets; give the elements to install the property set {PSET} with"
-                           " Layer = Targets (and Type, Normal, Order)")
-    return BimSource(path=path, format="ifc", units=_unit_name(model, ifcopenshell), scale=scale,
+        raise ViewselError(f"{path}: no targets; name the elements to install in the config's site.targets (README: "
+                           f"\"Real models\"; `viewsel inspect {path}` lists them) or give them the property set {PSET}"
+                           " with Layer = Targets (and Type, Normal, Order)")
+    return BimSource(path=path, format="ifc", units=_unit_name(model, None), scale=scale,
                      objects=objects, notes=notes)

@@ -4,7 +4,10 @@ Layers: an object belongs to the first layer on its layer path (outermost
 first) named ``As-built``, ``Materials`` or ``Targets`` (any case; ``As built``,
 ``as_built``, ``Material``, ``Target`` also work), so ``Materials::Rack A`` is a
 material. Objects on other layers are ignored. Geometry: mesh objects; Breps and
-extrusions are read through the render meshes Rhino saved with them. Attributes:
+extrusions are read through the render meshes Rhino saved with them. With a
+``site`` section in the run config every object is read and the section says
+what each is (``bim.select``); its selectors see the object's name, layer path,
+id and user strings. Attributes:
 the object's user strings (Attributes > User Text), keys as in
 ``pipeline.bim``'s docstring, lengths in the model's units.
 """
@@ -12,6 +15,7 @@ the object's user strings (Attributes > User Text), keys as in
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -53,9 +57,14 @@ def _meshes_of(geometry, rhino3dm) -> list | None:
     return None
 
 
-def read_rhino(path: Path) -> BimSource:
-    """Read a .3dm file into a BimSource (world meshes in metres)."""
+def read_rhino(path: Path, site=None) -> BimSource:
+    """Read a .3dm file into a BimSource (world meshes in metres); ``site``: the config's site section."""
     import rhino3dm
+
+    from ..config import SiteConfig
+    from .select import assign
+
+    site = site or SiteConfig()
 
     model = rhino3dm.File3dm.Read(str(path))
     if model is None:
@@ -72,29 +81,41 @@ def read_rhino(path: Path) -> BimSource:
         raise ViewselError(f"{path}: model unit '{unit_name}' is not supported; set the model units"
                            " (Document Properties > Units) to millimetres or metres and scale the model")
 
-    layer_of: dict[int, tuple[str, str]] = {}
+    layer_of: dict[int, tuple[Optional[str], str]] = {}
     found_layers: set[str] = set()
     for layer in model.Layers:
         full = layer.FullPath or layer.Name
         kind = next((k for k in (canonical_layer(part) for part in full.split("::")) if k is not None), None)
+        layer_of[layer.Index] = (kind, full)
         if kind is not None:
-            layer_of[layer.Index] = (kind, full)
             found_layers.add(kind)
-    if "target" not in found_layers:
+    if "target" not in found_layers and not site.given:
         raise ViewselError(f"{path}: no 'Targets' layer; add a layer named Targets (any case, sub-layers allowed)"
-                           " holding the elements to install, next to As-built and Materials")
+                           " holding the elements to install, next to As-built and Materials, or name the targets"
+                           " in the config's site.targets (README: \"Real models\")")
+
+    found: list[tuple[SourceObject, object]] = []
+    for obj in model.Objects:
+        attrs = obj.Attributes
+        kind, layer_path = layer_of.get(attrs.LayerIndex, (None, ""))
+        if kind is None and not site.given:
+            continue
+        name = attrs.Name or ""
+        where = f"object '{name}' on layer '{layer_path}'" if name else f"unnamed object {attrs.Id} on layer '{layer_path}'"
+        raw = {k: v for k, v in attrs.GetUserStrings()}
+        o = SourceObject(name=name, layer=kind, attributes=canonical_attributes(raw), vertices=np.zeros((0, 3)),
+                         faces=np.zeros((0, 3), dtype=np.int64), where=where)
+        o.ident = {"name": name, "layer": layer_path, "object_id": str(attrs.Id), "tags": raw}
+        found.append((o, obj.Geometry))
+    kept = {id(o) for o in assign([o for o, _ in found], site, path)}
 
     objects: list[SourceObject] = []
     skipped = 0
-    for obj in model.Objects:
-        attrs = obj.Attributes
-        if attrs.LayerIndex not in layer_of:
+    for o, geom in found:
+        if id(o) not in kept:
             continue
-        kind, layer_path = layer_of[attrs.LayerIndex]
-        name = attrs.Name or ""
-        where = f"object '{name}' on layer '{layer_path}'" if name else f"unnamed object {attrs.Id} on layer '{layer_path}'"
-        geom = obj.Geometry
         meshes = _meshes_of(geom, rhino3dm)
+        where = o.where
         if meshes is None:
             if isinstance(geom, rhino3dm.InstanceReference):
                 raise ViewselError(f"{path}: {where} is a block instance; explode it in Rhino (Explode) so its"
@@ -110,11 +131,9 @@ def read_rhino(path: Path) -> BimSource:
             vs.append(v)
             fs.append(_faces(m) + n)
             n += len(v)
-        vertices = np.concatenate(vs) * scale if vs else np.zeros((0, 3))
-        faces = np.concatenate(fs) if fs else np.zeros((0, 3), dtype=np.int64)
-        raw = {k: v for k, v in attrs.GetUserStrings()}
-        objects.append(SourceObject(name=name, layer=kind, attributes=canonical_attributes(raw),
-                                    vertices=vertices, faces=faces, where=where))
+        o.vertices = np.concatenate(vs) * scale if vs else np.zeros((0, 3))
+        o.faces = np.concatenate(fs) if fs else np.zeros((0, 3), dtype=np.int64)
+        objects.append(o)
     if skipped:
         notes.append(f"skipped {skipped} object(s) without surfaces (curves, points, text) on the BIM layers")
     return BimSource(path=path, format="rhino", units=unit_name.lower(), scale=scale, objects=objects, notes=notes)

@@ -87,8 +87,9 @@ class SourceObject:
 
     name: str
     """Its name in the file ('' where the file gives none)."""
-    layer: str
-    """``as_built``, ``material`` or ``target``."""
+    layer: Optional[str]
+    """``as_built``, ``material`` or ``target``; None (readers only) for an object the model puts on no viewsel
+    layer, which only the config's ``site`` section can bring in."""
     attributes: dict[str, Any]
     """Canonical key -> raw value (text or numbers; lengths in the file's unit)."""
     vertices: np.ndarray
@@ -99,6 +100,11 @@ class SourceObject:
     """How to find it in the file, for messages (e.g. "object 'M1' on layer 'Materials::Rack A'")."""
     native_rotation: Optional[np.ndarray] = None
     """(3, 3) rotation the format itself gives the object (IFC placement, YAML pose), used where no rotation attribute is set."""
+    ident: dict[str, Any] = field(default_factory=dict)
+    """What the config's ``site`` selectors match (``bim.select``): ``name``, ``global_id``, ``classes`` (its IFC
+    class and superclasses), ``storey``, ``layer`` (Rhino layer path), ``object_id``, ``tags`` (key -> text)."""
+    site_role: Optional[tuple[str, int]] = None
+    """``("target", k)`` / ``("material", k)`` when ``site.targets[k]`` / ``site.materials[k]`` names it."""
 
 
 @dataclass

@@ -231,15 +231,16 @@ class SiteMaterial(_Section):
 
 
 class Rack(_Section):
-    """Where the materials of `site.materials.from_targets` lie: one copy of each target, flat, side by side."""
+    """Where the materials of `site.materials.from_targets` stand: one copy of each target, upright as it is
+    installed, side by side in installation order."""
 
     position: tuple[float, float, float]
     """World point under the first element's centre, on the rack's top (x, y, z), metres."""
     yaw_deg: float = 0.0
-    """The rack's heading about world Z, degrees: each element's length lies along it."""
+    """The rack's heading about world Z, degrees: the elements follow each other along it (their length along
+    it) and face its left (+y) side, where the gripper comes from: face that side to the construction robot."""
     spacing: float = Field(0.2, ge=0)
-    """Gap between neighbouring elements, metres; they follow each other along the rack's left (+y) side in
-    installation order."""
+    """Gap between neighbouring elements along the rack, metres."""
 
 
 class FromTargets(_Section):
@@ -271,7 +272,7 @@ class SiteConfig(_Section):
     """The elements to install; each is taken out of the as-built scene until its op installs it."""
     materials: Union[FromTargets, list[SiteMaterial], None] = None
     """Where the elements come from: elements of the model (a list) or `{from_targets: {position, yaw_deg,
-    spacing}}`, a copy of each target lying on a rack; empty for the model's own materials."""
+    spacing}}`, a copy of each target standing on a rack; empty for the model's own materials."""
     floor: Union[Literal["auto", "all"], SiteFloor] = "auto"
     """`auto`: the floor slabs at the height the targets stand on (a warning when slabs sit at several heights);
     `all`: every floor slab; or `{height, polygon}`."""
@@ -760,9 +761,14 @@ def _json_value(value: Any) -> Any:
 
     from .artifacts import _json_default
 
-    if isinstance(value, BaseModel):
-        value = value.model_dump(mode="json")
-    return json.loads(json.dumps(value, default=_json_default))
+    def plain(v: Any) -> Any:
+        if isinstance(v, BaseModel):
+            return v.model_dump(mode="json")
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        return v
+
+    return json.loads(json.dumps(plain(value), default=_json_default))
 
 
 def selection_seed(cfg: "RunConfig") -> int:

@@ -13,8 +13,8 @@ Two steps, so a reader can leave out what it need not tessellate:
 2. ``complete`` (meshes): a target named by the section gets its frame from its
    geometry (x along its length, y its thickness axis, z up for an upright
    element), its normal on the side the construction robot's base is, its
-   order and type; ``site.materials.from_targets`` lays a copy of each target
-   flat on a rack; ``site.floor`` picks the floor slabs.
+   order and type; ``site.materials.from_targets`` stands a copy of each target
+   on a rack; ``site.floor`` picks the floor slabs.
 
 Selectors match case-insensitively with glob patterns (``fnmatch``): ``name``,
 ``global_id``, ``ifc_class`` (its superclasses too: ``IfcWall`` matches an
@@ -202,28 +202,53 @@ def element_frame(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 def thicken(vertices: np.ndarray, faces: np.ndarray, direction: np.ndarray, thickness: float) -> tuple[np.ndarray, np.ndarray]:
     """A surface mesh made a closed panel: the surface, a copy moved by ``thickness`` along ``direction`` (3,)
-    and side walls along its open edges. returns : vertices (2n, 3), faces."""
+    and side walls along its open edges, every face wound outwards. returns : vertices (2n, 3), faces."""
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
-    d = np.asarray(direction, dtype=np.float64) * float(thickness)
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
     n = len(v)
-    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, counts = np.unique(edges, axis=0, return_counts=True)
-    rim = uniq[counts == 1]
-    sides = np.concatenate([np.column_stack([rim[:, 0], rim[:, 1], rim[:, 1] + n]),
-                            np.column_stack([rim[:, 0], rim[:, 1] + n, rim[:, 0] + n])]) if len(rim) else np.zeros((0, 3), np.int64)
-    return np.concatenate([v, v + d]), np.concatenate([f, f[:, ::-1] + n, sides])
+    normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    bottom = np.where((normals @ d)[:, None] > 0, f[:, ::-1], f)  # the surface's faces look away from the copy
+    top = bottom[:, ::-1] + n
+    directed = np.concatenate([bottom[:, [0, 1]], bottom[:, [1, 2]], bottom[:, [2, 0]]])
+    have = {tuple(e) for e in directed.tolist()}
+    rim = np.array([e for e in directed.tolist() if (e[1], e[0]) not in have], dtype=np.int64).reshape(-1, 2)
+    a, b = rim[:, 0], rim[:, 1]
+    sides = np.concatenate([np.column_stack([b, a, a + n]), np.column_stack([b, a + n, b + n])])
+    return np.concatenate([v, v + d * float(thickness)]), np.concatenate([bottom, top, sides])
 
 
 def _quat_text(R: np.ndarray) -> list[float]:
     return [float(x) for x in matrix_to_quat(R)]
 
 
-def _rack_rotation(yaw_deg: float) -> np.ndarray:
-    """An element lying flat on a rack of this heading: its x along the rack, its y (face) up, its z to the rack's
-    right (-y): the element follows the rack's left side with its height across it."""
-    lay = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # columns: x, y, z of the element
-    return rot_z(math.radians(yaw_deg)) @ lay
+def slab_from_polygon(poly, z_bottom: float, z_top: float) -> tuple[np.ndarray, np.ndarray]:
+    """A closed prism over a shapely polygon (holes kept) from z_bottom to z_top: its top and bottom from
+    shapely's constrained Delaunay triangulation, sides along every ring. returns : vertices, faces (outwards)."""
+    import shapely
+    from shapely.geometry.polygon import orient
+
+    poly = orient(poly, 1.0)
+    tris = [np.asarray(t.exterior.coords)[:3] for t in shapely.constrained_delaunay_triangles(poly).geoms]
+    top = np.array(tris, dtype=np.float64).reshape(-1, 3, 2)
+    e1, e2 = top[:, 1] - top[:, 0], top[:, 2] - top[:, 0]
+    ccw = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0
+    top[~ccw] = top[~ccw][:, ::-1]
+    k = len(top)
+    flat = top.reshape(-1, 2)
+    verts = [np.column_stack([flat, np.full(len(flat), z_top)]), np.column_stack([flat, np.full(len(flat), z_bottom)])]
+    faces = [np.arange(3 * k).reshape(-1, 3), (np.arange(3 * k) + 3 * k).reshape(-1, 3)[:, ::-1]]
+    n = 6 * k
+    for ring in [poly.exterior, *poly.interiors]:
+        c = np.asarray(ring.coords)[:-1]
+        m = len(c)
+        verts += [np.column_stack([c, np.full(m, z_bottom)]), np.column_stack([c, np.full(m, z_top)])]
+        i = np.arange(m)
+        j = (i + 1) % m
+        faces += [np.column_stack([n + i, n + j, n + m + j]), np.column_stack([n + i, n + m + j, n + m + i])]
+        n += 2 * m
+    return np.concatenate(verts), np.concatenate(faces).astype(np.int64)
 
 
 def _floor_tops(objects: list[SourceObject]) -> list[float]:
@@ -281,20 +306,19 @@ def complete(objects: list[SourceObject], site, scale: float, path,
 
     if site.materials is not None and not isinstance(site.materials, list):
         rack = site.materials.from_targets
-        Rm = _rack_rotation(rack.yaw_deg)
-        left = rot_z(math.radians(rack.yaw_deg))[:, 1]
+        Rm = rot_z(math.radians(rack.yaw_deg))
         at = 0.0
         for n_done, (k, t) in enumerate(sorted(targets.items(), key=lambda kv: site.targets[kv[0]].order)):
             R, c, ext = frames[k]
             if n_done:
-                at += ext[2] / 2.0
-            p = np.asarray(rack.position, dtype=np.float64) + left * at + np.array([0.0, 0.0, ext[1] / 2.0])
-            at += ext[2] / 2.0 + rack.spacing
+                at += ext[0] / 2.0
+            p = np.asarray(rack.position, dtype=np.float64) + Rm[:, 0] * at + np.array([0.0, 0.0, ext[2] / 2.0])
+            at += ext[0] / 2.0 + rack.spacing
             local = (t.vertices - c) @ R
             m = SourceObject(name=f"{t.name}_material", layer="material", vertices=local @ Rm.T + p,
                              faces=np.array(t.faces, copy=True), where=f"the rack copy of {t.where}",
                              attributes={"type": t.attributes["type"], "position": (p / scale).tolist(),
-                                         "rotation": _quat_text(Rm), "pick_direction": [0.0, 0.0, -1.0],
+                                         "rotation": _quat_text(Rm), "pick_direction": (-Rm[:, 1]).tolist(),
                                          "offset": float(ext[1] / 2.0 / scale)})
             m.ident = {"name": m.name}
             objects.append(m)
@@ -354,14 +378,12 @@ def _pick_floor(objects: list[SourceObject], site, targets: list[SourceObject], 
     floor = site.floor
     if not isinstance(floor, str):
         from shapely.geometry import Polygon
-        import trimesh
 
         poly = Polygon(floor.polygon)
         if not poly.is_valid or poly.area <= 0:
             raise ViewselError(f"site.floor.polygon {floor.polygon} is not a simple polygon with an area; give its "
                                "corners in order, without crossings")
-        v, f = trimesh.creation.extrude_polygon(poly, SITE_FLOOR_DEPTH)
-        v = np.asarray(v, dtype=np.float64) + np.array([0.0, 0.0, floor.height - SITE_FLOOR_DEPTH])
+        v, f = slab_from_polygon(poly, floor.height - SITE_FLOOR_DEPTH, floor.height)
         for o in objects:
             if str(o.attributes.get("role", "")).lower() == "floor":
                 o.attributes = {**o.attributes, "role": ""}

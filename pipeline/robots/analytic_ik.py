@@ -58,6 +58,9 @@ against seconds for the numeric PyBullet path.
 
 from __future__ import annotations
 
+import itertools
+import math
+
 import numpy as np
 
 from .kinematics import RobotModel
@@ -99,25 +102,22 @@ def _vee(X: np.ndarray) -> np.ndarray:
                           axis=-1)
 
 
-def _turn_angle(w: np.ndarray, u: np.ndarray, v: np.ndarray, singular: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Paden-Kahan subproblem 1: the angle (N,) turning vectors u (N, 3) about unit axis w (3,) onto v (N, 3).
+def _turn_angle(w: np.ndarray, u: np.ndarray, v: np.ndarray) -> float:
+    """Paden-Kahan subproblem 1: the angle (radians) turning vector u (3,) about unit axis w (3,) onto v (3,).
 
-    Only the parts normal to w count. returns : (angle (N,), free (N,) bool: u's or v's normal part is shorter
-    than ``singular``, so any angle does and the returned one is meaningless).
+    Only the parts normal to w count (0 if either is zero).
     """
-    up = u - np.outer(u @ w, w)
-    vp = v - np.outer(v @ w, w)
-    ang = np.arctan2(np.cross(up, vp) @ w, np.einsum("ij,ij->i", up, vp))
-    free = (np.einsum("ij,ij->i", up, up) <= singular**2) | (np.einsum("ij,ij->i", vp, vp) <= singular**2)
-    return ang, free
+    up, vp = u - w * (u @ w), v - w * (v @ w)
+    return float(np.arctan2(np.cross(up, vp) @ w, up @ vp))
 
 
 class SphericalWristIK:
     """Analytic IK of one tool frame of a RobotModel whose chain is a 6R arm with a spherical wrist.
 
     Build it with ``for_model`` (None when the chain has not that form); ``solve`` gives every
-    configuration within the limits that puts the frame on a target pose. All vectors of the
-    geometry are in the model's root link frame at q = 0.
+    configuration within the limits that puts the frame on a target pose; ``branch`` names the
+    branch of any configuration. All vectors of the geometry are in the model's root link frame
+    at q = 0, metres; angles in radians.
     """
 
     def __init__(self, model: RobotModel, frame: str, chain_index: np.ndarray, axes: np.ndarray, points: np.ndarray,
@@ -126,7 +126,7 @@ class SphericalWristIK:
 
         chain_index : (6,) int, the chain joints' places in the model's q; axes, points : (6, 3) each joint's unit
         axis and a point on it at q = 0, root frame; frame_at_zero : (4, 4) frame2root at q = 0;
-        wrist_centre : (3,) the point axes 4-6 meet in, root frame, metres.
+        wrist_centre : (3,) the point axes 4-6 meet in at q = 0, root frame.
         """
         self.model = model
         self.frame = frame
@@ -137,60 +137,91 @@ class SphericalWristIK:
         self.upper = model.upper[self.chain_index].copy()
         """(6,) the chain joints' upper limits, radians."""
         self.rest = np.clip(np.zeros(model.n_joints), model.lower, model.upper)
-        """(J,) the values given to the model's joints off the chain (they do not move the frame)."""
+        """(J,) the values ``solve`` gives the model's joints off the chain (they do not move the frame)."""
+        self._whole_model = model.n_joints == 6 and bool(np.all(self.chain_index == np.arange(6)))
         self.axes = np.asarray(axes, dtype=np.float64)
+        """(6, 3) unit joint axes at q = 0, root frame."""
         self.points = np.asarray(points, dtype=np.float64)
+        """(6, 3) a point on each joint axis (the joint's origin) at q = 0, root frame, metres."""
         self.frame_at_zero = np.asarray(frame_at_zero, dtype=np.float64)
+        """(4, 4) frame2root at q = 0."""
         self.wrist_centre = np.asarray(wrist_centre, dtype=np.float64)
-        """(3,) the wrist centre at q = 0, root frame."""
+        """(3,) the wrist centre at q = 0, root frame, metres."""
         M = self.frame_at_zero
         self.wrist_in_frame = M[:3, :3].T @ (self.wrist_centre - M[:3, 3])
-        """(3,) the wrist centre in the tool frame: constant, whatever q."""
+        """(3,) the wrist centre in the tool frame, metres: the same for every q."""
 
-        w = self.axes
-        self._K = np.stack([_skew(a) for a in w])                      # (6, 3, 3)
-        self._K2 = self._K @ self._K
-        self._Kr = np.einsum("ijk,ik->ij", self._K, self.points)       # (6, 3): K r, for the twists' translations
-        self._K2r = np.einsum("ijk,ik->ij", self._K2, self.points)
+        w, r = self.axes, self.points
+        K = np.stack([_skew(a) for a in w])                      # (6, 3, 3): K_i x = w_i x x
+        K2 = K @ K
+        self._K, self._K2 = K, K2
+        # exp(xi_i q) = I + sin(q) X1_i + (1 - cos(q)) X2_i as (4, 4) transforms (rotation about the axis through r_i)
+        self._X1 = np.zeros((6, 4, 4))
+        self._X2 = np.zeros((6, 4, 4))
+        self._X1[:, :3, :3], self._X1[:, :3, 3] = K, -np.einsum("ijk,ik->ij", K, r)
+        self._X2[:, :3, :3], self._X2[:, :3, 3] = K2, -np.einsum("ijk,ik->ij", K2, r)
+        self._I3, self._I4 = np.eye(3), np.eye(4)
+        self._MRt = M[:3, :3].T.copy()
 
         # The arm frame F: origin on axis 1, z along axis 1, y along axis 2 (made exactly normal to z), x = y x z.
         z = w[0]
         y = w[1] - z * (z @ w[1])
         y /= np.linalg.norm(y)
-        x = np.cross(y, z)
-        self._F = np.column_stack([x, y, z])
-        self._o1 = self.points[0]
-        to_f = lambda p: self._F.T @ (p - self._o1)  # noqa: E731
-        W, P2, P3 = to_f(self.wrist_centre), to_f(self.points[1]), to_f(self.points[2])
+        self._F = np.column_stack([np.cross(y, z), y, z])
+        self._FT = self._F.T.copy()
+        self._o1 = r[0].copy()
+        W, P2, P3 = (self._F.T @ (p - self._o1) for p in (self.wrist_centre, r[1], r[2]))
         self._wy = float(W[1])
         """Lateral offset: the arm plane's distance from axis 1 (along axis 2), metres."""
         self._front = 1.0 if W[0] >= 0 else -1.0
         # The arm plane in coordinates (u, v) = (F z, F x): a turn about +y is counter-clockwise there.
-        self._P2 = np.array([P2[2], P2[0]])
-        A = np.array([P3[2] - P2[2], P3[0] - P2[0]])
-        B = np.array([W[2] - P3[2], W[0] - P3[0]])
-        self._L2, self._L3 = float(np.hypot(*A)), float(np.hypot(*B))
-        self._A, self._B = A, B
-        self._angA = float(np.arctan2(A[1], A[0]))
-        self._beta = float(np.arctan2(B[1], B[0]) - self._angA)
+        self._P2 = (float(P2[2]), float(P2[0]))
+        self._A = (float(P3[2] - P2[2]), float(P3[0] - P2[0]))
+        self._B = (float(W[2] - P3[2]), float(W[0] - P3[0]))
+        self._L2, self._L3 = math.hypot(*self._A), math.hypot(*self._B)
+        self._angA = math.atan2(self._A[1], self._A[0])
+        self._beta = math.atan2(self._B[1], self._B[0]) - self._angA
         """The forearm's angle to the upper arm at q = 0 (counter-clockwise about +y), radians."""
-        self._elbow0 = 1.0 if np.sin(self._beta) >= 0 else -1.0
+        self._elbow0 = 1.0 if math.sin(self._beta) >= 0 else -1.0
         self._s3 = 1.0 if w[2] @ y >= 0 else -1.0
         """+1 if axis 3 points along axis 2, -1 if against it."""
 
+        # wrist (Paden-Kahan subproblem 2 about axes 4 and 5, written out as dot products with fixed vectors)
         a4, a5, a6 = w[3], w[4], w[5]
-        self._k45 = float(a4 @ a5)
-        self._n45 = np.cross(a4, a5)
-        self._nn45 = float(self._n45 @ self._n45)
-        q50, _ = _turn_angle(a5, a6[None], a4[None])
-        self.q5_aligned = float(q50[0])
+        n = np.cross(a4, a5)
+        m4, e56 = np.cross(a4, n), np.cross(a5, a6)
+        self._k45, self._b56, self._nn45 = float(a4 @ a5), float(a5 @ a6), float(n @ n)
+        self._den45 = self._k45**2 - 1.0
+        self._h = (float(a4 @ e56), float(n @ e56), float(a4 @ a6), float(n @ a6))
+        self._Cq = np.column_stack([a4, a5, n, m4, e56, a6])
+        """(3, 6) the vectors whose dot products with axis 6's target direction give q4 and q5."""
+        e = np.eye(3)[int(np.argmin(np.abs(a6)))]
+        u6 = e - a6 * (a6 @ e)
+        u6 /= np.linalg.norm(u6)
+        self._Cy = self._MRt @ np.column_stack([a6, u6])
+        """(3, 2) axis 6 and a normal u6 to it, mapped so that Rt @ _Cy is where the wrist must send them."""
+        ys = [np.cross(a6, u6), u6, np.cross(a5, np.cross(a6, u6)), np.cross(a5, u6), a5]
+        self._Cu = np.column_stack(ys + [np.cross(y, a4) for y in ys] + [a4])
+        """(3, 11) the vectors whose dot products with u6's target direction give q6 (once q4, q5 are known)."""
+        self._a4y = tuple(float(a4 @ y) for y in ys)
+        self._a5e6, self._a5u6 = float(a5 @ ys[0]), float(a5 @ u6)
+        self._K01, self._K201 = K[[0, 1]].copy(), K2[[0, 1]].copy()
+        self.q5_aligned = _turn_angle(a5, a6, a4)
         """q5_0: the q5 that turns axis 6 into line with axis 4 (the wrist singularity), radians."""
+        c0 = np.cos(self.q5_aligned) * a6 + np.sin(self.q5_aligned) * e56 \
+            + (1.0 - np.cos(self.q5_aligned)) * self._b56 * a5
+        self._wsign = 1.0 if n @ np.cross(a5, c0) >= 0 else -1.0
+        """The sign of subproblem 2's root that has sin(q5 - q5_0) >= 0 (wrist bit 0)."""
         self._q1_free = float(np.clip(0.0, self.lower[0], self.upper[0]))
         self._q4_free = float(np.clip(0.0, self.lower[3], self.upper[3]))
-        # whole turns k with q + 2 pi k inside the limits for some q in [-pi, pi]
+
+        # whole turns k_j with q_j + 2 pi k_j inside the limits for some q_j in [-pi, pi]
         kmin = np.ceil((self.lower - np.pi) / TWO_PI).astype(int)
         kmax = np.floor((self.upper + np.pi) / TWO_PI).astype(int)
         self._shifts = [np.arange(a, b + 1) * TWO_PI for a, b in zip(kmin, kmax)]
+        n = int(np.prod([len(s) for s in self._shifts]))
+        self._grid = np.array(list(itertools.product(*self._shifts))) if n <= 4096 else None
+        """(G, 6) every combination of whole-turn shifts, joint 1 the slowest (None if too many: joint by joint)."""
 
     # ------------------------------------------------------------------ construction
 
@@ -214,7 +245,7 @@ class SphericalWristIK:
         poses = model.link_poses(np.zeros(model.n_joints))
         axes, points = [], []
         for n in names:
-            C = poses[model.joint_origin_link(n)][0]
+            C = poses[model.joint_origin_link(n)][0]  # the joint frame: its origin on the axis
             a = C[:3, :3] @ joints[n].axis
             axes.append(a / np.linalg.norm(a))
             points.append(C[:3, 3])
@@ -238,154 +269,148 @@ class SphericalWristIK:
             return None
         return cls(model, frame, index, w, r, poses[frame][0], W)
 
-    # ------------------------------------------------------------------ kinematics of the chain
+    # ------------------------------------------------------------------ forward kinematics of the chain
 
-    def _fk(self, Q: np.ndarray, jacobian: bool = False):
-        """Frame poses of chain configurations Q (N, 6) in the root frame, by the product of exponentials.
+    def _exp(self, Q: np.ndarray) -> np.ndarray:
+        """(N, 6, 4, 4) the joint motions exp(xi_i q_i) of chain configurations Q (N, 6), root frame."""
+        s = np.sin(Q)[..., None, None]
+        return self._I4 + s * self._X1 + (1.0 - np.cos(Q))[..., None, None] * self._X2
 
-        returns : (rotation (N, 3, 3), position (N, 3)) and, with ``jacobian``, the geometric Jacobian
-        (N, 6, 6) (rows: linear velocity of the frame's origin, angular velocity; root axes).
-        """
+    def fk(self, Q: np.ndarray) -> np.ndarray:
+        """(N, 4, 4) frame2root of chain configurations Q (N, 6), radians: the model's frame_pose, faster."""
+        E = self._exp(np.asarray(Q, dtype=np.float64).reshape(-1, 6))
+        return E[:, 0] @ E[:, 1] @ E[:, 2] @ E[:, 3] @ E[:, 4] @ E[:, 5] @ self.frame_at_zero
+
+    def _fk_jacobian(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(frame2root (N, 4, 4), geometric Jacobian (N, 6, 6): rows linear velocity of the frame origin, angular
+        velocity, root axes; columns the chain joints) at chain configurations Q (N, 6)."""
+        E = self._exp(Q)
         N = Q.shape[0]
-        s, c = np.sin(Q)[..., None, None], np.cos(Q)[..., None, None]
-        R = np.eye(3) + s * self._K + (1.0 - c) * self._K2                        # (N, 6, 3, 3)
-        t = -(s[..., 0] * self._Kr + (1.0 - c[..., 0]) * self._K2r)             # (N, 6, 3): (I - R) r
-        PR = np.broadcast_to(np.eye(3), (N, 3, 3))
-        Pp = np.zeros((N, 3))
-        if jacobian:
-            wc, rc = np.empty((N, 6, 3)), np.empty((N, 6, 3))
+        P = np.broadcast_to(self._I4, (N, 4, 4))
+        wc, rc = np.empty((N, 6, 3)), np.empty((N, 6, 3))
         for i in range(6):
-            if jacobian:
-                wc[:, i] = PR @ self.axes[i]
-                rc[:, i] = PR @ self.points[i] + Pp
-            Pp = Pp + np.einsum("nij,nj->ni", PR, t[:, i])
-            PR = PR @ R[:, i]
-        M = self.frame_at_zero
-        rot = PR @ M[:3, :3]
-        pos = PR @ M[:3, 3] + Pp
-        if not jacobian:
-            return rot, pos
-        Jac = np.concatenate([np.cross(wc, pos[:, None, :] - rc), wc], axis=2).transpose(0, 2, 1)
-        return rot, pos, Jac
+            wc[:, i] = P[:, :3, :3] @ self.axes[i]
+            rc[:, i] = P[:, :3, :3] @ self.points[i] + P[:, :3, 3]
+            P = P @ E[:, i]
+        T = P @ self.frame_at_zero
+        Jac = np.concatenate([np.cross(wc, T[:, None, :3, 3] - rc), wc], axis=2).transpose(0, 2, 1)
+        return T, Jac
 
     @staticmethod
-    def _pose_error(Rt: np.ndarray, pt: np.ndarray, rot: np.ndarray, pos: np.ndarray):
-        """(twist (N, 6): position error m, rotation vector rad, target minus reached; position error (N,); angle (N,))."""
-        dp = pt - pos
-        X = Rt @ rot.transpose(0, 2, 1)
-        v = _vee(X)
-        sn = np.linalg.norm(v, axis=1)
-        ang = np.arctan2(sn, 0.5 * (np.trace(X, axis1=1, axis2=2) - 1.0))
-        scale = np.where(sn > 1e-300, ang / np.maximum(sn, 1e-300), 1.0)
-        return np.concatenate([dp, v * scale[:, None]], axis=1), np.linalg.norm(dp, axis=1), ang
+    def _errors(T: np.ndarray, Rt: np.ndarray, pt: np.ndarray) -> np.ndarray:
+        """(N,) the larger of position error (m) and rotation angle (rad, from the Frobenius distance; exact for
+        small angles) of frame poses T (N, 4, 4) against the target (Rt (3, 3), pt (3,))."""
+        dp = T[:, :3, 3] - pt
+        dR = (T[:, :3, :3] - Rt).reshape(-1, 9)
+        return np.sqrt(np.maximum((dp * dp).sum(axis=1), 0.5 * (dR * dR).sum(axis=1)))
 
-    def _polish(self, Q: np.ndarray, Rt: np.ndarray, pt: np.ndarray, steps: int = 4) -> tuple[np.ndarray, np.ndarray]:
-        """Newton steps (damped least squares) on the rows of Q (N, 6) whose pose error exceeds _POLISH.
+    def _polish(self, Q: np.ndarray, err: np.ndarray, Rt: np.ndarray, pt: np.ndarray,
+                steps: int = 4) -> tuple[np.ndarray, np.ndarray]:
+        """Newton steps (damped least squares) on the rows of Q (N, 6) whose pose error err (N,) exceeds _POLISH.
 
-        returns : (Q (N, 6), error (N,): the larger of position error m and angle rad after the steps)
+        returns : (Q (N, 6), err (N,) after the steps)
         """
-        Q = Q.copy()
-        rot, pos = self._fk(Q)
-        _, ep, ea = self._pose_error(Rt, pt, rot, pos)
-        err = np.maximum(ep, ea)
+        Q, err = Q.copy(), err.copy()
         for _ in range(steps):
             bad = np.flatnonzero(err > _POLISH)
             if bad.size == 0:
                 break
-            rot, pos, Jac = self._fk(Q[bad], jacobian=True)
-            e, _, _ = self._pose_error(Rt, pt, rot, pos)
+            T, Jac = self._fk_jacobian(Q[bad])
+            X = Rt @ T[:, :3, :3].transpose(0, 2, 1)
+            v = _vee(X)
+            sn = np.linalg.norm(v, axis=1)
+            ang = np.arctan2(sn, 0.5 * (np.trace(X, axis1=1, axis2=2) - 1.0))
+            rotvec = v * np.where(sn > 1e-300, ang / np.maximum(sn, 1e-300), 1.0)[:, None]
+            e = np.concatenate([pt - T[:, :3, 3], rotvec], axis=1)
             JJt = Jac @ Jac.transpose(0, 2, 1) + 1e-12 * np.eye(6)
             Q[bad] += np.einsum("nji,nj->ni", Jac, np.linalg.solve(JJt, e[..., None])[..., 0])
-            rot, pos = self._fk(Q[bad])
-            _, ep, ea = self._pose_error(Rt, pt, rot, pos)
-            err[bad] = np.maximum(ep, ea)
+            err[bad] = self._errors(self.fk(Q[bad]), Rt, pt)
         return Q, err
 
     # ------------------------------------------------------------------ solving
 
-    def _branches(self, Rt: np.ndarray, pt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The 8 closed-form branches for the frame at (Rt (3, 3), pt (3,)) in the root frame.
+    def _arm(self, pw: np.ndarray) -> tuple[list, list] | None:
+        """q1, q2 + s3 q3 and q3 putting the wrist centre on pw (3,), root frame.
 
-        returns : (Q (8, 6) chain joint values, row 4 * shoulder + 2 * elbow + wrist; valid (8,) bool: the branch
-        exists (reach, and for a general wrist the orientation))
+        returns : (4 rows (q1, q2, q3, q2 + s3 q3) for (shoulder, elbow) = (0, 0), (0, 1), (1, 0), (1, 1);
+        4 reachable flags), or None if no q1 brings pw into the arm plane.
         """
-        w = self.axes
-        pw = Rt @ self.wrist_in_frame + pt
-        f = self._F.T @ (pw - self._o1)
-        rho2 = f[0] * f[0] + f[1] * f[1]
+        fx, fy, fz = (self._FT @ (pw - self._o1)).tolist()
+        rho2 = fx * fx + fy * fy
         wy = self._wy
-        if rho2 - wy * wy < -2 * _REACH_EPS * max(abs(wy), 1.0):
-            return np.zeros((8, 6)), np.zeros(8, dtype=bool)  # the wrist centre is inside the lateral offset
-        s = np.sqrt(max(rho2 - wy * wy, 0.0))
-        xs = np.array([self._front * s, -self._front * s])
-        if rho2 <= _SINGULAR**2:  # wrist centre on axis 1: q1 free
-            q1 = np.full(2, self._q1_free)
-            xs[:] = 0.0
+        if rho2 - wy * wy < -2.0 * _REACH_EPS * max(abs(wy), 1.0):
+            return None  # the wrist centre is closer to axis 1 than the lateral offset
+        s = math.sqrt(max(rho2 - wy * wy, 0.0))
+        if rho2 <= _SINGULAR**2:  # the wrist centre on axis 1: q1 is free
+            shoulders = ((self._q1_free, 0.0), (self._q1_free, 0.0))
         else:
-            q1 = np.arctan2(f[1], f[0]) - np.arctan2(wy, xs)
+            th = math.atan2(fy, fx)
+            shoulders = tuple((th - math.atan2(wy, x), x) for x in (self._front * s, -self._front * s))
+        L2, L3, s3, beta, e0 = self._L2, self._L3, self._s3, self._beta, self._elbow0
+        rows, ok = [], []
+        for q1, x in shoulders:
+            du, dv = fz - self._P2[0], x - self._P2[1]
+            C = (du * du + dv * dv - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
+            reach = abs(C) <= 1.0 + _REACH_EPS
+            a = math.acos(min(max(C, -1.0), 1.0))
+            toward = math.atan2(dv, du) - self._angA
+            for psi in (e0 * a, -e0 * a):
+                q2 = toward - math.atan2(L3 * math.sin(psi), L2 + L3 * math.cos(psi))
+                rows.append((q1, q2, s3 * (psi - beta), q2 + psi - beta))
+                ok.append(reach)
+        return rows, ok
 
-        # planar two-link arm, per shoulder root, then per elbow root: rows (shoulder, elbow)
-        du = f[2] - self._P2[0]
-        dv = xs - self._P2[1]
-        L2, L3 = self._L2, self._L3
-        C = (du * du + dv * dv - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
-        reach_ok = np.abs(C) <= 1.0 + _REACH_EPS
-        psi0 = np.arccos(np.clip(C, -1.0, 1.0))
-        psi = (self._elbow0 * np.array([1.0, -1.0])[None, :] * psi0[:, None]).ravel()      # (4,)
-        q1 = np.repeat(q1, 2)
-        q2 = (np.repeat(np.arctan2(dv, du), 2) - self._angA
-              - np.arctan2(L3 * np.sin(psi), L2 + L3 * np.cos(psi)))
-        q3 = self._s3 * (psi - self._beta)
-        reach_ok = np.repeat(reach_ok, 2)
+    def _wrist(self, rows: list, Rt: np.ndarray) -> list:
+        """q4, q5, q6 for each arm row: exp(xi_4 q4) exp(xi_5 q5) exp(xi_6 q6) = (R1 R2 R3)^T Rt M_R^T.
 
-        # wrist: exp(w4 q4) exp(w5 q5) exp(w6 q6) = Rw
-        Q3 = np.column_stack([q1, q2, q3])
-        s3, c3 = np.sin(Q3)[..., None, None], np.cos(Q3)[..., None, None]
-        R = np.eye(3) + s3 * self._K[:3] + (1.0 - c3) * self._K2[:3]                     # (4, 3, 3, 3)
-        R123 = R[:, 0] @ R[:, 1] @ R[:, 2]
-        Rw = R123.transpose(0, 2, 1) @ (Rt @ self.frame_at_zero[:3, :3].T)               # (4, 3, 3)
-        a4, a5, a6 = w[3], w[4], w[5]
-        qv = Rw @ a6                                                                      # (4, 3)
-        k = self._k45
-        aq, bp = qv @ a4, float(a5 @ a6)
-        den = k * k - 1.0
-        alpha = (k * bp - aq) / den
-        beta = (k * aq - bp) / den
-        qpp = qv - np.outer(aq, a4)
-        g2 = (np.einsum("ij,ij->i", qpp, qpp) + (aq - alpha) * (aq + alpha) - beta * beta
-              - 2.0 * alpha * beta * k) / self._nn45
-        orient_ok = g2 >= -1e-9
-        gamma = np.sqrt(np.maximum(g2, 0.0))
-        # axis 6 after joint 5 (before joint 4), both roots: (4, 2, 3) -> (8, 3)
-        cvec = ((alpha[:, None] * a4 + beta[:, None] * a5)[:, None, :]
-                + np.array([1.0, -1.0])[None, :, None] * gamma[:, None, None] * self._n45).reshape(8, 3)
-        qv2 = np.repeat(qv, 2, axis=0)
-        q4, _ = _turn_angle(a4, cvec, qv2)
-        sing = np.repeat(np.einsum("ij,ij->i", qpp, qpp) <= _SINGULAR**2, 2)
-        q4 = np.where(sing, self._q4_free, q4)
-        # wrist singular: axis 6 must end up on qv itself (then q4 is free)
-        cvec = np.where(sing[:, None], qv2, cvec)
-        q5, _ = _turn_angle(a5, np.broadcast_to(a6, (8, 3)), cvec)
-        s45, c45 = np.sin(np.column_stack([q4, q5]))[..., None, None], np.cos(np.column_stack([q4, q5]))[..., None, None]
-        R45 = np.eye(3) + s45 * self._K[3:5] + (1.0 - c45) * self._K2[3:5]              # (8, 2, 3, 3)
-        X = (R45[:, 0] @ R45[:, 1]).transpose(0, 2, 1) @ np.repeat(Rw, 2, axis=0)
-        q6 = np.arctan2(_vee(X) @ a6, 0.5 * (np.trace(X, axis1=1, axis2=2) - 1.0))
-
-        Q = np.column_stack([np.repeat(Q3, 2, axis=0), q4, q5, q6])
-        # wrist bit: the root with sin(q5 - q5_0) >= 0 first
-        Q = Q.reshape(4, 2, 6)
-        flip = np.sin(Q[:, 0, 4] - self.q5_aligned) < 0
-        Q[flip] = Q[flip, ::-1]
-        valid = np.repeat(reach_ok & orient_ok, 2)
-        return Q.reshape(8, 6), valid
+        rows : 4 arm rows from ``_arm``; Rt : (3, 3) the target rotation, root frame.
+        returns : 8 rows (q1, .., q6, wrist reaches the orientation) or None each, 2 i + wrist bit for arm row i
+        (the orientation is always reached with the usual layout, axes 4 and 6 normal to axis 5).
+        """
+        ang = np.array([(r[0], r[3]) for r in rows])
+        s, c = np.sin(ang)[..., None, None], np.cos(ang)[..., None, None]
+        R = self._I3 + s * self._K01 + (1.0 - c) * self._K201                           # (4, 2, 3, 3)
+        # where axis 6 (qv) and u6 (qu) must point before the wrist turns: (R1 R23)^T Rt M_R^T [a6 u6];
+        # all the rest needs only their dot products with fixed vectors (_Cw)
+        Y = (R[:, 0] @ R[:, 1]).transpose(0, 2, 1) @ (Rt @ self._Cy)                    # (4, 3, 2)
+        dots = (Y[:, :, 0] @ self._Cq).tolist(), (Y[:, :, 1] @ self._Cu).tolist()
+        k, bp, nn, den = self._k45, self._b56, self._nn45, self._den45
+        h1, h2, h3, h4 = self._h
+        ay = self._a4y
+        out = []
+        for row, (aq, a5q, nq, m4q, e56q, a6q), du in zip(rows, *dots):
+            # subproblem 2: c = exp(xi_5 q5) a6 = alpha a4 + beta a5 + g n, with exp(xi_4 q4) c = qv
+            alpha = (k * bp - aq) / den
+            beta = (k * aq - bp) / den
+            qpp2 = (nq * nq + m4q * m4q) / nn                                            # |qv x a4|^2
+            g2 = (qpp2 + (aq - alpha) * (aq + alpha) - beta * beta - 2.0 * k * alpha * beta) / nn
+            if g2 < -1e-9:
+                out += [None, None]
+                continue
+            g0 = self._wsign * math.sqrt(max(g2, 0.0))
+            a4v = du[10]
+            for g in (g0, -g0):
+                if qpp2 <= _SINGULAR**2:  # axis 6 in line with axis 4: q4 free, c = qv
+                    q4 = self._q4_free
+                    q5 = math.atan2(e56q, a6q - bp * a5q)
+                else:
+                    q4 = math.atan2(beta * nq + g * m4q, alpha * aq + beta * a5q - (alpha + beta * k) * aq + g * nq)
+                    q5 = math.atan2(alpha * h1 + g * h2, alpha * h3 + beta * bp - bp * (alpha * k + beta) + g * h4)
+                # q6: v = R5^T R4^T qu against u6 and a6 x u6, from v1 = R4^T qu's dot products
+                s4, c4, s5, c5 = math.sin(q4), math.cos(q4), math.sin(q5), math.cos(q5)
+                E, U, E5, U5, P = (c4 * du[j] - s4 * du[j + 5] + (1.0 - c4) * a4v * ay[j] for j in range(5))
+                q6 = math.atan2(c5 * E + s5 * E5 + (1.0 - c5) * self._a5e6 * P,
+                                c5 * U + s5 * U5 + (1.0 - c5) * self._a5u6 * P)
+                out.append((row[0], row[1], row[2], q4, q5, q6))
+        return out
 
     def solve(self, target2world: np.ndarray, base2world: np.ndarray | None = None) -> list[np.ndarray]:
         """Every configuration within the joint limits that puts ``frame`` on target2world.
 
         target2world : (4, 4) the frame's pose in world; base2world : (4, 4) the root link's pose in world
-        (as ``RobotModel.frame_pose``; default identity).
+        (as for ``RobotModel.frame_pose``; default identity).
         returns : [(J,) q, radians, in the model's joint order], ordered by branch (see the module docstring)
-        and then by whole-turn shift; distinct; each reproducing the pose to ``ACCEPT`` (1e-9 m, 1e-9 rad).
+        and then by whole-turn shifts; distinct; each reproducing the pose to ``ACCEPT`` (1e-9 m, 1e-9 rad).
         Joints off the chain get ``rest``. [] if the pose is out of reach or reachable only outside the limits.
         """
         T = np.asarray(target2world, dtype=np.float64)
@@ -397,44 +422,56 @@ class SphericalWristIK:
             if B.shape != (4, 4):
                 raise ValueError(f"base2world must be (4, 4), got {B.shape}")
             Rt, pt = B[:3, :3].T @ Rt, B[:3, :3].T @ (pt - B[:3, 3])
-        Q, valid = self._branches(Rt, pt)
-        Q = _wrap(Q[valid])
-        if Q.shape[0] == 0:
+        arm = self._arm(Rt @ self.wrist_in_frame + pt)
+        if arm is None:
             return []
-        Q, err = self._polish(Q, Rt, pt)
-        Q = _wrap(Q[err <= ACCEPT])
-        if Q.shape[0] > 1:  # singular poses give coinciding branches
-            d = np.max(np.abs(_wrap(Q[:, None, :] - Q[None, :, :])), axis=2)
-            dup = np.any(np.tril(d < 1e-7, k=-1), axis=1)
-            Q = Q[~dup]
-        # every whole-turn form within the limits, joint by joint
+        rows, reach = arm
+        Q = [q for i, q in enumerate(self._wrist(rows, Rt)) if q is not None and reach[i // 2]]
+        if not Q:
+            return []
+        Q = _wrap(np.array(Q))
+        err = self._errors(self.fk(Q), Rt, pt)
+        if np.any(err > _POLISH):
+            Q, err = self._polish(Q, err, Rt, pt)
+            Q = _wrap(Q)
+        Q = Q[err <= ACCEPT]
+        if Q.shape[0] > 1:  # singular poses make branches coincide
+            d = np.abs(_wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)
+            Q = Q[~np.tril(d < 1e-7, k=-1).any(axis=1)]
+        # every whole-turn form within the limits
         lo, hi = self.lower - _LIMIT_TOL, self.upper + _LIMIT_TOL
-        for j in range(6):
-            cand = Q[:, j, None] + self._shifts[j][None, :]
-            rows, cols = np.nonzero((cand >= lo[j]) & (cand <= hi[j]))
-            Q = Q[rows]
-            Q[:, j] = cand[rows, cols]
+        if self._grid is not None:
+            cand = Q[:, None, :] + self._grid[None]
+            Q = cand[np.all((cand >= lo) & (cand <= hi), axis=2)]
+        else:
+            for j in range(6):
+                cand = Q[:, j, None] + self._shifts[j][None, :]
+                rows, cols = np.nonzero((cand >= lo[j]) & (cand <= hi[j]))
+                Q = Q[rows]
+                Q[:, j] = cand[rows, cols]
         if Q.shape[0] == 0:
             return []
         Q = np.clip(Q, self.lower, self.upper)
-        out = np.broadcast_to(self.rest, (Q.shape[0], self.rest.shape[0])).copy()
-        out[:, self.chain_index] = Q
-        return list(out)
+        if not self._whole_model:
+            full = np.broadcast_to(self.rest, (Q.shape[0], self.rest.shape[0])).copy()
+            full[:, self.chain_index] = Q
+            Q = full
+        return list(Q)
 
     def branch(self, q: np.ndarray) -> np.ndarray:
-        """(..., 3) int: the (shoulder, elbow, wrist) bits of configurations q (..., J), 0 or 1 each.
+        """(..., 3) int: the (shoulder, elbow, wrist) bits of configurations q (..., J), radians; 0 or 1 each.
 
-        Bits as in the module docstring; a solution of ``solve`` in branch b has bits b // 4, b // 2 % 2, b % 2.
+        Bits as in the module docstring; a solution of ``solve`` in branch b = 4 * shoulder + 2 * elbow + wrist.
+        Configurations on a singularity get 0 for the bit that is undefined there (wrist centre on axis 1: shoulder).
         """
         qc = np.asarray(q, dtype=np.float64)[..., self.chain_index]
         phi = self._s3 * qc[..., 2]
-        psi = self._beta + phi
-        # the wrist centre's x in the arm plane turned by q1: (P2 + Rot(q2) (A + Rot(phi) B)).v
-        Bv = np.sin(phi) * self._B[0] + np.cos(phi) * self._B[1]
+        # the wrist centre's F x in the arm plane turned by q1: (P2 + Rot(q2) (A + Rot(phi) B)).v
         Bu = np.cos(phi) * self._B[0] - np.sin(phi) * self._B[1]
+        Bv = np.sin(phi) * self._B[0] + np.cos(phi) * self._B[1]
         Vu, Vv = self._A[0] + Bu, self._A[1] + Bv
         x = self._P2[1] + np.sin(qc[..., 1]) * Vu + np.cos(qc[..., 1]) * Vv
         shoulder = x * self._front < -_SINGULAR
-        elbow = np.sin(psi) * self._elbow0 < 0
+        elbow = np.sin(self._beta + phi) * self._elbow0 < 0
         wrist = np.sin(qc[..., 4] - self.q5_aligned) < 0
         return np.stack([shoulder, elbow, wrist], axis=-1).astype(int)

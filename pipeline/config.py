@@ -307,6 +307,8 @@ class ExtractBimConfig(_Section):
 class PlanConfig(_Section):
     """`plan` (paper §3.3): grasp and install poses, IK, RRT-Connect, interpolation."""
 
+    LATER_KEYS = {"pick_approach_distance": None, "place_approach_distance": None, "install_clearance": 0.01}
+
     planner: Literal["rrtconnect"] = "rrtconnect"
     """OMPL planner in joint space (RRT-Connect, MoveIt's default)."""
     time_limit_s: float = Field(10.0, gt=0)
@@ -316,7 +318,18 @@ class PlanConfig(_Section):
     collision_check_sweep: float = Field(0.02, gt=0)
     """Motions are checked at states so close that no point of the robot or the held element moves more than this between two checks, metres; shapes are grown by half of it, so the motion in between keeps collision_margin too."""
     approach_distance: float = Field(0.3, ge=0)
-    """Pre-grasp / pre-place poses are backed off by this along the picking direction / target normal, metres."""
+    """Pre-grasp / pre-place poses are backed off by this along the picking direction / target normal, metres
+    (where `pick_approach_distance` / `place_approach_distance` are not given)."""
+    pick_approach_distance: Optional[float] = Field(None, ge=0)
+    """The pre-grasp pose and the retreat with the element are backed off by this, metres; empty for
+    `approach_distance`."""
+    place_approach_distance: Optional[float] = Field(None, ge=0)
+    """The pre-place pose is backed off by this along the target's normal, metres; empty for
+    `approach_distance`."""
+    install_clearance: float = Field(0.01, ge=0)
+    """A target installed against its neighbours (walls meeting at a corner, a frame between two) may touch them
+    and overlap them by up to this at its installed pose, metres: the final approach may touch them, and the
+    pre-place pose is moved sideways off them. A deeper overlap is an error naming the neighbour."""
     approach_lift: float = Field(0.1, ge=0)
     """Where the held element would still touch something when backed off (a frame standing on the floor), the pre-place pose and the retreat after a grasp are also raised by this, metres."""
     ik_seeds: int = Field(24, ge=1)

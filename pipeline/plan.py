@@ -391,7 +391,7 @@ class Planner:
                     place.close()
                 place = build_world(self.model, self.base2world, self.scene, site, held=material,
                                     object_in_tool=object_in_tool, tool_frame=self.tool, clearance=carry)
-                g = self._grasp_option(place, target, material, T_grasp, object_in_tool)
+                g = self._grasp_option(name, place, target, material, T_grasp, object_in_tool, carry.pad)
                 found = self._contacts_with(pick, place, g, allowed_pick, carry, q_now, rng, failures)
                 if found is not None:
                     return found
@@ -410,26 +410,51 @@ class Planner:
         return Clearance(*self._clearances(self.model, pc.collision_margin, pc.collision_check_sweep, self.tool,
                                            radius))
 
-    def _grasp_option(self, place: OpWorld, target: SceneObject, material: SceneObject, T_grasp: np.ndarray,
-                      object_in_tool: np.ndarray) -> _GraspOption:
-        """The poses around grasp T_grasp and the contacts the element may make where it is lifted and set down."""
+    def _grasp_option(self, name: str, place: OpWorld, target: SceneObject, material: SceneObject,
+                      T_grasp: np.ndarray, object_in_tool: np.ndarray, pad: float) -> _GraspOption:
+        """The poses around grasp T_grasp and the contacts the element may make where it is lifted and set down.
+
+        At its installed pose the element may touch its neighbours (as grown by ``pad``, the carry clearance)
+        and overlap them by up to ``plan.install_clearance``; the pre-place pose is backed off along the normal,
+        moved sideways off the neighbours it would still touch there and, if it still touches something, lifted.
+        """
         pc = self.pc
         d = np.asarray(material.pick_direction, dtype=np.float64)
         d = d / np.linalg.norm(d)
         n = np.asarray(target.normal, dtype=np.float64)
         n = n / np.linalg.norm(n)
+        pick_back = pc.approach_distance if pc.pick_approach_distance is None else pc.pick_approach_distance
+        place_back = pc.approach_distance if pc.place_approach_distance is None else pc.place_approach_distance
         T_install = target.object2world @ invert_transform(material.object2world) @ T_grasp
         held = place.checker
         allowed_leave = frozenset((material.name, b) for b in held.held_contacts(material.object2world))
-        allowed_install = frozenset((material.name, b) for b in held.held_contacts(target.object2world))
+        touching = held.held_touching(target.object2world)
+        for body, (deep, _) in touching.items():
+            overlap = -(deep + pad)
+            if overlap > pc.install_clearance + 1e-9:
+                raise ViewselError(
+                    f"op {name}: target '{target.name}' at its installed pose overlaps '{body}' by "
+                    f"{overlap * 1000:.0f} mm, more than plan.install_clearance = {pc.install_clearance * 1000:.0f} mm:"
+                    f" the model has them intersect; leave '{body}' out until the target is in (site.exclude) or "
+                    "raise plan.install_clearance")
+        allowed_install = frozenset((material.name, b) for b in touching)
         # an element still touching something once backed off straight would scrape along it: lift it clear too
-        back_grasp = -pc.approach_distance * d
+        back_grasp = -pick_back * d
         if held.held_contacts(shifted(material.object2world, back_grasp)):
             back_grasp = back_grasp + pc.approach_lift * UP
-        back_place = pc.approach_distance * n
+        back_place = place_back * n
+        still = held.held_touching(shifted(target.object2world, back_place))
+        # walls meeting at a corner: come in from beside the neighbour, off it sideways (what the element stands
+        # on pushes up: the lift below deals with that)
+        side = np.zeros(3)
+        for deep, u in still.values():
+            u = u - (u @ n) * n - (u @ UP) * UP
+            if np.linalg.norm(u) > 0.5:
+                side = side + (-deep + 1e-3) * u / np.linalg.norm(u)
+        back_place = back_place + side
         if held.held_contacts(shifted(target.object2world, back_place)):
             back_place = back_place + pc.approach_lift * UP
-        return _GraspOption(T_grasp, shifted(T_grasp, -pc.approach_distance * d), shifted(T_grasp, back_grasp),
+        return _GraspOption(T_grasp, shifted(T_grasp, -pick_back * d), shifted(T_grasp, back_grasp),
                             T_install, shifted(T_install, back_place), object_in_tool, allowed_leave,
                             allowed_install)
 

@@ -82,6 +82,9 @@ _POLISH = 1e-11
 ACCEPT = 1e-9
 """A returned solution's largest pose error under the forward kinematics: metres and radians."""
 
+_TIGHT = 1e-6
+"""Roots of one branch choice closer than this (in their square-root or angle term) may coincide: deduplicate."""
+
 _LIMIT_TOL = 1e-10
 """Radians a solution may lie outside a joint limit and still be kept (then clipped onto it)."""
 
@@ -218,10 +221,11 @@ class SphericalWristIK:
         # whole turns k_j with q_j + 2 pi k_j inside the limits for some q_j in [-pi, pi]
         kmin = np.ceil((self.lower - np.pi) / TWO_PI).astype(int)
         kmax = np.floor((self.upper + np.pi) / TWO_PI).astype(int)
-        self._shifts = [np.arange(a, b + 1) * TWO_PI for a, b in zip(kmin, kmax)]
-        n = int(np.prod([len(s) for s in self._shifts]))
-        self._grid = np.array(list(itertools.product(*self._shifts))) if n <= 4096 else None
-        """(G, 6) every combination of whole-turn shifts, joint 1 the slowest (None if too many: joint by joint)."""
+        self._shift_list = [[TWO_PI * k for k in range(a, b + 1)] for a, b in zip(kmin.tolist(), kmax.tolist())]
+        self._limits = list(zip(self.lower.tolist(), self.upper.tolist()))
+        self.exact = False
+        """True if the geometry has the solver's form to 1e-12 (m, rad): the closed form is then exact to
+        rounding, and ``solve`` checks its results by forward kinematics only near singularities."""
 
     # ------------------------------------------------------------------ construction
 
@@ -258,7 +262,8 @@ class SphericalWristIK:
         # the point nearest the three wrist axes (least squares), and how far it is from each
         proj = np.eye(3)[None] - w[3:, :, None] * w[3:, None, :]  # (3, 3, 3) projections normal to each axis
         W = np.linalg.solve(proj.sum(0), np.einsum("kij,kj->i", proj, r[3:]))
-        if np.max(np.linalg.norm(np.einsum("kij,kj->ki", proj, W - r[3:]), axis=1)) > tol:
+        wrist_miss = float(np.max(np.linalg.norm(np.einsum("kij,kj->ki", proj, W - r[3:]), axis=1)))
+        if wrist_miss > tol:
             return None
 
         def off_axis(p, i):
@@ -267,7 +272,9 @@ class SphericalWristIK:
 
         if off_axis(r[2], 1) <= tol or off_axis(W, 2) <= tol:
             return None
-        return cls(model, frame, index, w, r, poses[frame][0], W)
+        ik = cls(model, frame, index, w, r, poses[frame][0], W)
+        ik.exact = max(abs(w[0] @ w[1]), np.linalg.norm(np.cross(w[1], w[2])), wrist_miss) <= 1e-12
+        return ik
 
     # ------------------------------------------------------------------ forward kinematics of the chain
 
@@ -329,17 +336,24 @@ class SphericalWristIK:
 
     # ------------------------------------------------------------------ solving
 
-    def _arm(self, pw: np.ndarray) -> tuple[list, list] | None:
-        """q1, q2 + s3 q3 and q3 putting the wrist centre on pw (3,), root frame.
+    def _forms(self, j: int, q: float) -> list:
+        """The values q + 2 pi k of joint j (chain index) within its limits, ascending (clipped onto a limit
+        they pass by less than _LIMIT_TOL); q in [-pi, pi]."""
+        lo, hi = self._limits[j]
+        return [min(max(q + s, lo), hi) for s in self._shift_list[j] if lo - _LIMIT_TOL <= q + s <= hi + _LIMIT_TOL]
 
-        returns : (4 rows (q1, q2, q3, q2 + s3 q3) for (shoulder, elbow) = (0, 0), (0, 1), (1, 0), (1, 1);
-        4 reachable flags), or None if no q1 brings pw into the arm plane.
+    def _arm(self, pw: np.ndarray) -> tuple[list, bool]:
+        """q1, q2, q3 putting the wrist centre on pw (3,), root frame.
+
+        returns : (rows (q1, q2, q3, q2 + s3 q3, forms of q1, q2, q3) of the reachable (shoulder, elbow) choices
+        whose joints fit their limits, in the order (0, 0), (0, 1), (1, 0), (1, 1); angles wrapped into
+        [-pi, pi]; tight: two shoulder or elbow roots (nearly) coincide)
         """
         fx, fy, fz = (self._FT @ (pw - self._o1)).tolist()
         rho2 = fx * fx + fy * fy
         wy = self._wy
         if rho2 - wy * wy < -2.0 * _REACH_EPS * max(abs(wy), 1.0):
-            return None  # the wrist centre is closer to axis 1 than the lateral offset
+            return [], False  # the wrist centre is closer to axis 1 than the lateral offset
         s = math.sqrt(max(rho2 - wy * wy, 0.0))
         if rho2 <= _SINGULAR**2:  # the wrist centre on axis 1: q1 is free
             shoulders = ((self._q1_free, 0.0), (self._q1_free, 0.0))
@@ -347,37 +361,47 @@ class SphericalWristIK:
             th = math.atan2(fy, fx)
             shoulders = tuple((th - math.atan2(wy, x), x) for x in (self._front * s, -self._front * s))
         L2, L3, s3, beta, e0 = self._L2, self._L3, self._s3, self._beta, self._elbow0
-        rows, ok = [], []
+        rows = []
+        tight = s <= _TIGHT
         for q1, x in shoulders:
             du, dv = fz - self._P2[0], x - self._P2[1]
             C = (du * du + dv * dv - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
-            reach = abs(C) <= 1.0 + _REACH_EPS
+            if abs(C) > 1.0 + _REACH_EPS:
+                continue
+            q1 = math.remainder(q1, TWO_PI)
+            f1 = self._forms(0, q1)
+            if not f1:
+                continue
             a = math.acos(min(max(C, -1.0), 1.0))
+            tight = tight or a <= _TIGHT or a >= math.pi - _TIGHT
             toward = math.atan2(dv, du) - self._angA
             for psi in (e0 * a, -e0 * a):
-                q2 = toward - math.atan2(L3 * math.sin(psi), L2 + L3 * math.cos(psi))
-                rows.append((q1, q2, s3 * (psi - beta), q2 + psi - beta))
-                ok.append(reach)
-        return rows, ok
+                q2 = math.remainder(toward - math.atan2(L3 * math.sin(psi), L2 + L3 * math.cos(psi)), TWO_PI)
+                q3 = math.remainder(s3 * (psi - beta), TWO_PI)
+                f2, f3 = self._forms(1, q2), self._forms(2, q3)
+                if f2 and f3:
+                    rows.append((q1, q2, q3, q2 + s3 * q3, f1, f2, f3))
+        return rows, tight
 
-    def _wrist(self, rows: list, Rt: np.ndarray) -> list:
+    def _wrist(self, rows: list, Rt: np.ndarray) -> tuple[list, bool]:
         """q4, q5, q6 for each arm row: exp(xi_4 q4) exp(xi_5 q5) exp(xi_6 q6) = (R1 R2 R3)^T Rt M_R^T.
 
-        rows : 4 arm rows from ``_arm``; Rt : (3, 3) the target rotation, root frame.
-        returns : 8 rows (q1, .., q6, wrist reaches the orientation) or None each, 2 i + wrist bit for arm row i
-        (the orientation is always reached with the usual layout, axes 4 and 6 normal to axis 5).
+        rows : arm rows from ``_arm``; Rt : (3, 3) the target rotation, root frame.
+        returns : (solutions (q (6,) tuple wrapped into [-pi, pi], [forms of each joint]) whose joints fit their
+        limits, per arm row the wrist bit 0 root first; tight: two wrist roots (nearly) coincide). A wrist
+        reaches every orientation with the usual layout (axes 4 and 6 normal to axis 5), not always otherwise.
         """
         ang = np.array([(r[0], r[3]) for r in rows])
         s, c = np.sin(ang)[..., None, None], np.cos(ang)[..., None, None]
-        R = self._I3 + s * self._K01 + (1.0 - c) * self._K201                           # (4, 2, 3, 3)
+        R = self._I3 + s * self._K01 + (1.0 - c) * self._K201                           # (N, 2, 3, 3)
         # where axis 6 (qv) and u6 (qu) must point before the wrist turns: (R1 R23)^T Rt M_R^T [a6 u6];
-        # all the rest needs only their dot products with fixed vectors (_Cw)
-        Y = (R[:, 0] @ R[:, 1]).transpose(0, 2, 1) @ (Rt @ self._Cy)                    # (4, 3, 2)
+        # all the rest needs only their dot products with fixed vectors (_Cq, _Cu)
+        Y = (R[:, 0] @ R[:, 1]).transpose(0, 2, 1) @ (Rt @ self._Cy)                    # (N, 3, 2)
         dots = (Y[:, :, 0] @ self._Cq).tolist(), (Y[:, :, 1] @ self._Cu).tolist()
         k, bp, nn, den = self._k45, self._b56, self._nn45, self._den45
         h1, h2, h3, h4 = self._h
         ay = self._a4y
-        out = []
+        out, tight = [], False
         for row, (aq, a5q, nq, m4q, e56q, a6q), du in zip(rows, *dots):
             # subproblem 2: c = exp(xi_5 q5) a6 = alpha a4 + beta a5 + g n, with exp(xi_4 q4) c = qv
             alpha = (k * bp - aq) / den
@@ -385,24 +409,35 @@ class SphericalWristIK:
             qpp2 = (nq * nq + m4q * m4q) / nn                                            # |qv x a4|^2
             g2 = (qpp2 + (aq - alpha) * (aq + alpha) - beta * beta - 2.0 * k * alpha * beta) / nn
             if g2 < -1e-9:
-                out += [None, None]
                 continue
             g0 = self._wsign * math.sqrt(max(g2, 0.0))
+            singular = qpp2 <= _SINGULAR**2
+            tight = tight or abs(g0) <= _TIGHT or singular
             a4v = du[10]
             for g in (g0, -g0):
-                if qpp2 <= _SINGULAR**2:  # axis 6 in line with axis 4: q4 free, c = qv
+                if singular:  # axis 6 in line with axis 4: q4 free, c = qv
                     q4 = self._q4_free
                     q5 = math.atan2(e56q, a6q - bp * a5q)
                 else:
                     q4 = math.atan2(beta * nq + g * m4q, alpha * aq + beta * a5q - (alpha + beta * k) * aq + g * nq)
                     q5 = math.atan2(alpha * h1 + g * h2, alpha * h3 + beta * bp - bp * (alpha * k + beta) + g * h4)
+                f4, f5 = self._forms(3, q4), self._forms(4, q5)
+                if not (f4 and f5):
+                    continue
                 # q6: v = R5^T R4^T qu against u6 and a6 x u6, from v1 = R4^T qu's dot products
                 s4, c4, s5, c5 = math.sin(q4), math.cos(q4), math.sin(q5), math.cos(q5)
-                E, U, E5, U5, P = (c4 * du[j] - s4 * du[j + 5] + (1.0 - c4) * a4v * ay[j] for j in range(5))
+                c4v = (1.0 - c4) * a4v
+                E = c4 * du[0] - s4 * du[5] + c4v * ay[0]
+                U = c4 * du[1] - s4 * du[6] + c4v * ay[1]
+                E5 = c4 * du[2] - s4 * du[7] + c4v * ay[2]
+                U5 = c4 * du[3] - s4 * du[8] + c4v * ay[3]
+                P = c4 * du[4] - s4 * du[9] + c4v * ay[4]
                 q6 = math.atan2(c5 * E + s5 * E5 + (1.0 - c5) * self._a5e6 * P,
                                 c5 * U + s5 * U5 + (1.0 - c5) * self._a5u6 * P)
-                out.append((row[0], row[1], row[2], q4, q5, q6))
-        return out
+                f6 = self._forms(5, q6)
+                if f6:
+                    out.append(((row[0], row[1], row[2], q4, q5, q6), [row[4], row[5], row[6], f4, f5, f6]))
+        return out, tight
 
     def solve(self, target2world: np.ndarray, base2world: np.ndarray | None = None) -> list[np.ndarray]:
         """Every configuration within the joint limits that puts ``frame`` on target2world.
@@ -422,41 +457,39 @@ class SphericalWristIK:
             if B.shape != (4, 4):
                 raise ValueError(f"base2world must be (4, 4), got {B.shape}")
             Rt, pt = B[:3, :3].T @ Rt, B[:3, :3].T @ (pt - B[:3, 3])
-        arm = self._arm(Rt @ self.wrist_in_frame + pt)
-        if arm is None:
+        rows, tight = self._arm(Rt @ self.wrist_in_frame + pt)
+        if not rows:
             return []
-        rows, reach = arm
-        Q = [q for i, q in enumerate(self._wrist(rows, Rt)) if q is not None and reach[i // 2]]
-        if not Q:
+        sols, tight_wrist = self._wrist(rows, Rt)
+        if not sols:
             return []
-        Q = _wrap(np.array(Q))
-        err = self._errors(self.fk(Q), Rt, pt)
-        if np.any(err > _POLISH):
-            Q, err = self._polish(Q, err, Rt, pt)
-            Q = _wrap(Q)
-        Q = Q[err <= ACCEPT]
-        if Q.shape[0] > 1:  # singular poses make branches coincide
-            d = np.abs(_wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)
-            Q = Q[~np.tril(d < 1e-7, k=-1).any(axis=1)]
-        # every whole-turn form within the limits
-        lo, hi = self.lower - _LIMIT_TOL, self.upper + _LIMIT_TOL
-        if self._grid is not None:
-            cand = Q[:, None, :] + self._grid[None]
-            Q = cand[np.all((cand >= lo) & (cand <= hi), axis=2)]
-        else:
-            for j in range(6):
-                cand = Q[:, j, None] + self._shifts[j][None, :]
-                rows, cols = np.nonzero((cand >= lo[j]) & (cand <= hi[j]))
-                Q = Q[rows]
-                Q[:, j] = cand[rows, cols]
-        if Q.shape[0] == 0:
+        if tight or tight_wrist or not self.exact:
+            sols = self._checked(sols, Rt, pt)
+        out = [q for _, forms in sols for q in itertools.product(*forms)]
+        if not out:
             return []
-        Q = np.clip(Q, self.lower, self.upper)
+        Q = np.array(out)
         if not self._whole_model:
             full = np.broadcast_to(self.rest, (Q.shape[0], self.rest.shape[0])).copy()
             full[:, self.chain_index] = Q
             Q = full
         return list(Q)
+
+    def _checked(self, sols: list, Rt: np.ndarray, pt: np.ndarray) -> list:
+        """The solutions of ``_wrist`` checked by forward kinematics, polished where needed, dropped where the
+        pose error stays above ACCEPT, deduplicated (near singular poses two roots coincide)."""
+        Q = np.array([q for q, _ in sols])
+        err = self._errors(self.fk(Q), Rt, pt)
+        if np.any(err > _POLISH):
+            Q, err = self._polish(Q, err, Rt, pt)
+        out: list = []
+        for q in _wrap(Q[err <= ACCEPT]).tolist():
+            if any(max(abs(math.remainder(a - b, TWO_PI)) for a, b in zip(q, o)) < 1e-7 for o, _ in out):
+                continue
+            forms = [self._forms(j, v) for j, v in enumerate(q)]
+            if all(forms):
+                out.append((tuple(q), forms))
+        return out
 
     def branch(self, q: np.ndarray) -> np.ndarray:
         """(..., 3) int: the (shoulder, elbow, wrist) bits of configurations q (..., J), radians; 0 or 1 each.

@@ -616,6 +616,26 @@ class ContactChecker(_Checker):
         self.world.set_body_pose(self._probe, _PARKED)
         return sorted(names)
 
+    def held_touching(self, object2world: np.ndarray) -> dict[str, tuple[float, np.ndarray]]:
+        """The static bodies the carried element (as grown) touches when put at object2world: name -> (its deepest
+        signed distance to that body, metres, negative inside; the unit direction (3,) world that moves the
+        element out of it, the contacts' normals weighted by their depth)."""
+        p = _pb()
+        self.world.set_body_pose(self._probe, object2world)
+        p.performCollisionDetection(physicsClientId=self._cid)
+        out: dict[str, list] = {}
+        for cp in p.getContactPoints(bodyA=self._probe, physicsClientId=self._cid):
+            if cp[8] < 0.0 and cp[2] in self._static_ids:
+                name = self.world.body_name(cp[2])
+                deep, push = out.setdefault(name, [0.0, np.zeros(3)])
+                out[name] = [min(deep, float(cp[8])), push - float(cp[8]) * np.asarray(cp[7], dtype=np.float64)]
+        self.world.set_body_pose(self._probe, _PARKED)
+        res = {}
+        for name, (deep, push) in sorted(out.items()):
+            norm = float(np.linalg.norm(push))
+            res[name] = (deep, push / norm if norm > 1e-12 else np.zeros(3))
+        return res
+
     def set_state(self, q: np.ndarray) -> None:
         p = _pb()
         values = [[float(v)] for v in q]

@@ -60,6 +60,9 @@ from .site import Site
 
 STAGE = "plan"
 UP = np.array([0.0, 0.0, 1.0])
+OVERLAP_PRECISION = 0.003
+"""Overlaps up to this beyond ``plan.install_clearance`` are Bullet's contact precision on convex hulls (an
+element standing on the floor reads as sunk by about 2 mm), not the model's, metres."""
 
 Pairs = frozenset
 """Allowed contacts: (robot link or held element, static body) name pairs."""
@@ -429,9 +432,8 @@ class Planner:
         held = place.checker
         allowed_leave = frozenset((material.name, b) for b in held.held_contacts(material.object2world))
         touching = held.held_touching(target.object2world)
-        for body, (deep, _) in touching.items():
-            overlap = -(deep + pad)
-            if overlap > pc.install_clearance + 1e-9:
+        for body, (_, _, overlap) in touching.items():
+            if overlap > pc.install_clearance + OVERLAP_PRECISION:
                 raise ViewselError(
                     f"op {name}: target '{target.name}' at its installed pose overlaps '{body}' by "
                     f"{overlap * 1000:.0f} mm, more than plan.install_clearance = {pc.install_clearance * 1000:.0f} mm:"
@@ -447,7 +449,7 @@ class Planner:
         # walls meeting at a corner: come in from beside the neighbour, off it sideways (what the element stands
         # on pushes up: the lift below deals with that)
         side = np.zeros(3)
-        for deep, u in still.values():
+        for deep, u, _ in still.values():
             u = u - (u @ n) * n - (u @ UP) * UP
             if np.linalg.norm(u) > 0.5:
                 side = side + (-deep + 1e-3) * u / np.linalg.norm(u)

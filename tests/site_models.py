@@ -58,8 +58,9 @@ def furniture():
     return [("Table", _box((4.2, 0.6, 0), (5.4, 1.4, 0.75))), ("Wardrobe", _box((0.2, 4.2, 0), (1.4, 4.8, 2.0)))]
 
 
-def write_house_ifc(path: Path, with_upper_storey: bool = True) -> Path:
-    """The IFC described in the module docstring (millimetres)."""
+def write_house_ifc(path: Path, with_upper_storey: bool = True, corner: float | None = None) -> Path:
+    """The IFC described in the module docstring (millimetres). ``corner``: a wall 'Wall-Corner' meets the stud
+    wall's west end at a right angle on the robot's side, overlapping it by this (0: flush), metres."""
     import ifcopenshell.api.aggregate
     import ifcopenshell.api.context
     import ifcopenshell.api.geometry
@@ -108,6 +109,10 @@ def write_house_ifc(path: Path, with_upper_storey: bool = True) -> Path:
     wall = element("IfcWallElementedCase", "Stud wall W1", None)
     parts = [element(cls, name, mesh, storey=None) for cls, name, mesh in stud_wall_parts()]
     api.aggregate.assign_object(model, products=parts, relating_object=wall)
+    if corner is not None:
+        cx, cy = STUD_WALL["centre"]
+        x1 = cx - STUD_WALL["length"] / 2 + corner
+        element("IfcWall", "Wall-Corner", _box((x1 - 0.1, 2.5, 0.0), (x1, cy + STUD_WALL["thickness"] / 2, 2.4)))
     if with_upper_storey:
         element("IfcSlab", "Floor OG", _box((-t, -t, CEILING), (X + t, Y + t, CEILING + 0.25)), storey="OG",
                 predefined_type="FLOOR")

@@ -63,7 +63,9 @@ def write_site(run_dir, wall=True, targets=(("T1", 90.0), ("T2", 55.0)), materia
     if wall:
         add("low_wall", "as_built", *_box((0.3, 1.2, 1.0), (1.45, 0.0, 0.5)))
     V, F = _stud_frame()
-    T0, _ = _facing_a1(_polar(targets[0][1] + 34.3, radius), 1.2)  # 7 mm beside the first target
+    # 7 mm beside the first target at 2 m; nearer A1 as far apart as there (the chord of 34.3 deg at 2 m)
+    apart = max(34.3, np.degrees(2 * np.arcsin(min(1.0, 2 * np.sin(np.radians(34.3 / 2)) / radius))))
+    T0, _ = _facing_a1(_polar(targets[0][1] + apart, radius), 1.2)
     add("neighbour", "as_built", transform_points(T0, V), F)
     for name, ang in materials:
         T, n = _facing_a1(_polar(ang, radius), 1.2)

@@ -165,6 +165,29 @@ def test_bad_site_sections(tmp_path, house_ifc, cli_runner, cli_app, site, words
     assert not (tmp_path / "run" / "bim").exists()
 
 
+# --------------------------------------------------------------------------- installing against neighbours
+
+def test_a_wall_installed_against_a_corner_wall_and_one_overlapping_it(tmp_path, cli_runner, cli_app):
+    from viewsel.pipeline import extract_bim, plan
+    from viewsel.pipeline.records import OpInfo
+
+    flush = write_house_ifc(tmp_path / "flush.ifc", corner=0.0)
+    cfg = load_config(_config(tmp_path, flush))
+    extract_bim.run(tmp_path / "flush", cfg)
+    plan.run(tmp_path / "flush", cfg)
+    op = OpInfo.load(tmp_path / "flush" / "ops" / "02_place_Stud-wall-W1" / "op.json")
+    # the final approach may touch the corner wall; it is the only segment that may
+    allowed = [(s["kind"], sorted(tuple(p) for p in s.get("allowed_contacts", []))) for s in op["segments"]]
+    assert any(k == "approach" and ["Stud wall W1_material", "Wall-Corner"] in [list(p) for p in a] for k, a in allowed), allowed
+    assert not any(k != "approach" and any("Wall-Corner" in p for p in a) for k, a in allowed), allowed
+    deep = write_house_ifc(tmp_path / "deep.ifc", corner=0.05)
+    cfg = load_config(_config(tmp_path, deep))
+    extract_bim.run(tmp_path / "deep", cfg)
+    with pytest.raises(ViewselError, match=r"op 01_pick_Stud-wall-W1: target 'Stud wall W1' at its installed pose "
+                                           r"overlaps 'Wall-Corner' by 5[0-3] mm, more than plan.install_clearance = 10 mm"):
+        plan.run(tmp_path / "deep", cfg)
+
+
 # --------------------------------------------------------------------------- inspect and the whole chain
 
 def test_inspect_reports_units_storeys_classes_floors_and_selectors(tmp_path, house_ifc, cli_runner, cli_app):

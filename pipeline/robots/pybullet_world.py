@@ -558,6 +558,8 @@ class ContactChecker(_Checker):
             extra = [CARRIED_LINK]
             self._probe = world.add_object(f"{name}#probe:{carried.name}", carried.vertices, None, _PARKED,
                                            movable=True, inflate=pad)
+            self._exact = world.add_object(f"{name}#exact:{carried.name}", carried.vertices, None, _PARKED,
+                                           movable=True)
         self._switch_off_all_but(robot, main_pairs, extra)
         self._copies: list[RobotHandle] = []
         self.tier_sizes: list[float] = []
@@ -616,10 +618,11 @@ class ContactChecker(_Checker):
         self.world.set_body_pose(self._probe, _PARKED)
         return sorted(names)
 
-    def held_touching(self, object2world: np.ndarray) -> dict[str, tuple[float, np.ndarray]]:
+    def held_touching(self, object2world: np.ndarray) -> dict[str, tuple[float, np.ndarray, float]]:
         """The static bodies the carried element (as grown) touches when put at object2world: name -> (its deepest
-        signed distance to that body, metres, negative inside; the unit direction (3,) world that moves the
-        element out of it, the contacts' normals weighted by their depth)."""
+        signed distance to that body as grown, metres, negative inside; the unit direction (3,) world that moves
+        the element out of it, the contacts' normals weighted by their depth; how deep the element itself, not
+        grown, overlaps the body, metres, 0 where it only comes near)."""
         p = _pb()
         self.world.set_body_pose(self._probe, object2world)
         p.performCollisionDetection(physicsClientId=self._cid)
@@ -630,10 +633,14 @@ class ContactChecker(_Checker):
                 deep, push = out.setdefault(name, [0.0, np.zeros(3)])
                 out[name] = [min(deep, float(cp[8])), push - float(cp[8]) * np.asarray(cp[7], dtype=np.float64)]
         self.world.set_body_pose(self._probe, _PARKED)
+        self.world.set_body_pose(self._exact, object2world)
         res = {}
         for name, (deep, push) in sorted(out.items()):
             norm = float(np.linalg.norm(push))
-            res[name] = (deep, push / norm if norm > 1e-12 else np.zeros(3))
+            pts = p.getClosestPoints(self._exact, self.world.body(name), 0.0, physicsClientId=self._cid)
+            overlap = max([0.0] + [-float(pt[8]) for pt in pts])
+            res[name] = (deep, push / norm if norm > 1e-12 else np.zeros(3), overlap)
+        self.world.set_body_pose(self._exact, _PARKED)
         return res
 
     def set_state(self, q: np.ndarray) -> None:

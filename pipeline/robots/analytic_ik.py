@@ -26,10 +26,15 @@ Branch convention (``SphericalWristIK.branch`` gives the bits of any q):
 * shoulder 0 ("front"): the wrist centre lies on the side of axis 1 that
   the arm points to at q = 0 (measured in the arm plane turned by q1);
   1 ("back"): the other side, the arm leaning over axis 1.
-* elbow 0: the forearm is bent against the upper arm in the same sense as at
-  q = 0 (for the KR60, whose forearm points 10 degrees up at q = 0, and the
-  front shoulder: elbow up); 1: the other sense (front: elbow down). With
-  the back shoulder the picture turns over: elbow 0 is then elbow down.
+* elbow 0 ("up"): the forearm is bent against the upper arm in the sense
+  that, in the front posture, puts the elbow above the line from the
+  shoulder (axis 2) to the wrist centre, "above" meaning along axis 1 from
+  joint 1's origin toward the shoulder (up for a floor-mounted arm); 1
+  ("down"): the other sense. The bit is the sign of the bend (for the KR60:
+  elbow up iff q3 > atan(0.145 / 0.82) = 10.03 degrees, the straight arm;
+  its q = 0 is thus elbow down, its home (q2 = -90, q3 = 90 degrees) elbow
+  up), so in the back posture, the arm leaning over, elbow 0 puts the elbow
+  below that line.
 * wrist 0: sin(q5 - q5_0) >= 0, where q5_0 is the q5 that aligns axis 6
   with axis 4 (0 for the KR60: q5 >= 0); 1: q5 on the other side (the flip).
 
@@ -49,11 +54,21 @@ Singular poses give solutions, never NaN:
 
 A pose that is out of reach, or reachable only outside the joint limits,
 gives []. Every returned solution reproduces the pose to 1e-9 m and 1e-9 rad
-under the model's forward kinematics: the closed-form values are checked and,
-when the URDF's geometry is only within ``tol`` of the required form (or
-near a singularity where rounding grows), polished by a few Newton steps.
-Measured: about 0.1-0.2 ms per pose for the KR60-3 (bench/bench_analytic_ik.py),
-against seconds for the numeric PyBullet path.
+(``ACCEPT``) under the model's forward kinematics. On a geometry that has
+the required form to 1e-12 (``exact``, the KR60-3's) the closed form is exact
+to rounding (about 1e-14); near a singularity, where rounding grows and roots
+coincide, and on a geometry only within ``for_model``'s tolerance of the form,
+the values are checked by forward kinematics, polished by Newton steps
+(least squares on the geometric Jacobian, steps halved until the error
+falls), dropped if they stay above ACCEPT, and deduplicated. On such an
+approximate geometry, within about 1e-5 rad of the wrist singularity the
+misfit the idealised wrist ignores decides q4, so a configuration the pose
+came from may be missing (the solutions found still reproduce the pose).
+
+Speed: the arm and wrist are solved in scalar Python over the (at most 8)
+branches, with numpy only for the few 3 x 3 products; about 0.1-0.3 ms per
+pose for the KR60-3 on a 2-core machine (bench/bench_analytic_ik.py), against
+seconds per pick op for the numeric PyBullet path.
 """
 
 from __future__ import annotations
@@ -87,6 +102,10 @@ _TIGHT = 1e-6
 
 _LIMIT_TOL = 1e-10
 """Radians a solution may lie outside a joint limit and still be kept (then clipped onto it)."""
+
+_APPROX_SLACK = 1e-4
+"""On a geometry only within for_model's tolerance of the form: the elbow-cosine and joint-limit slack (radians)
+with which closed-form roots are kept for polishing."""
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -124,12 +143,12 @@ class SphericalWristIK:
     """
 
     def __init__(self, model: RobotModel, frame: str, chain_index: np.ndarray, axes: np.ndarray, points: np.ndarray,
-                 frame_at_zero: np.ndarray, wrist_centre: np.ndarray):
+                 frame_at_zero: np.ndarray, wrist_centre: np.ndarray, exact: bool = False):
         """Use ``for_model``, which checks the geometry; this only precomputes.
 
         chain_index : (6,) int, the chain joints' places in the model's q; axes, points : (6, 3) each joint's unit
         axis and a point on it at q = 0, root frame; frame_at_zero : (4, 4) frame2root at q = 0;
-        wrist_centre : (3,) the point axes 4-6 meet in at q = 0, root frame.
+        wrist_centre : (3,) the point axes 4-6 meet in at q = 0, root frame; exact : see ``exact``.
         """
         self.model = model
         self.frame = frame
@@ -157,7 +176,6 @@ class SphericalWristIK:
         w, r = self.axes, self.points
         K = np.stack([_skew(a) for a in w])                      # (6, 3, 3): K_i x = w_i x x
         K2 = K @ K
-        self._K, self._K2 = K, K2
         # exp(xi_i q) = I + sin(q) X1_i + (1 - cos(q)) X2_i as (4, 4) transforms (rotation about the axis through r_i)
         self._X1 = np.zeros((6, 4, 4))
         self._X2 = np.zeros((6, 4, 4))
@@ -185,7 +203,12 @@ class SphericalWristIK:
         self._angA = math.atan2(self._A[1], self._A[0])
         self._beta = math.atan2(self._B[1], self._B[0]) - self._angA
         """The forearm's angle to the upper arm at q = 0 (counter-clockwise about +y), radians."""
-        self._elbow0 = 1.0 if math.sin(self._beta) >= 0 else -1.0
+        # "up": along axis 1 from joint 1's origin toward the shoulder. Elbow up (bit 0) in the front posture
+        # puts the elbow on the up side of the shoulder-wrist line: sin(psi) with the sign front * up, where
+        # psi is the forearm's angle to the upper arm and cross(W - P2, E - P2) = -L2 L3 sin(psi) in (u, v).
+        up = 1.0 if P2[2] >= 0 else -1.0
+        self._elbow0 = self._front * up
+        """The sign of sin(psi) of elbow bit 0 (elbow up)."""
         self._s3 = 1.0 if w[2] @ y >= 0 else -1.0
         """+1 if axis 3 points along axis 2, -1 if against it."""
 
@@ -223,9 +246,13 @@ class SphericalWristIK:
         kmax = np.floor((self.upper + np.pi) / TWO_PI).astype(int)
         self._shift_list = [[TWO_PI * k for k in range(a, b + 1)] for a, b in zip(kmin.tolist(), kmax.tolist())]
         self._limits = list(zip(self.lower.tolist(), self.upper.tolist()))
-        self.exact = False
+        self.exact = bool(exact)
         """True if the geometry has the solver's form to 1e-12 (m, rad): the closed form is then exact to
         rounding, and ``solve`` checks its results by forward kinematics only near singularities."""
+        # On an approximate geometry the closed form is off by about the geometry's misfit: keep roots that
+        # look a little out of reach or out of the limits until the polished values decide.
+        self._reach_eps = _REACH_EPS if self.exact else _APPROX_SLACK
+        self._prune_tol = _LIMIT_TOL if self.exact else _APPROX_SLACK
 
     # ------------------------------------------------------------------ construction
 
@@ -272,9 +299,8 @@ class SphericalWristIK:
 
         if off_axis(r[2], 1) <= tol or off_axis(W, 2) <= tol:
             return None
-        ik = cls(model, frame, index, w, r, poses[frame][0], W)
-        ik.exact = max(abs(w[0] @ w[1]), np.linalg.norm(np.cross(w[1], w[2])), wrist_miss) <= 1e-12
-        return ik
+        exact = max(abs(w[0] @ w[1]), np.linalg.norm(np.cross(w[1], w[2])), wrist_miss) <= 1e-12
+        return cls(model, frame, index, w, r, poses[frame][0], W, exact)
 
     # ------------------------------------------------------------------ forward kinematics of the chain
 
@@ -312,9 +338,11 @@ class SphericalWristIK:
         return np.sqrt(np.maximum((dp * dp).sum(axis=1), 0.5 * (dR * dR).sum(axis=1)))
 
     def _polish(self, Q: np.ndarray, err: np.ndarray, Rt: np.ndarray, pt: np.ndarray,
-                steps: int = 4) -> tuple[np.ndarray, np.ndarray]:
-        """Newton steps (damped least squares) on the rows of Q (N, 6) whose pose error err (N,) exceeds _POLISH.
+                steps: int = 8) -> tuple[np.ndarray, np.ndarray]:
+        """Newton steps on the rows of Q (N, 6) whose pose error err (N,) exceeds _POLISH.
 
+        Each step is the least-squares one (singular values below 1e-12 dropped), at most 0.5 rad per joint,
+        halved until the error falls (near a singularity the linear model holds only for short steps).
         returns : (Q (N, 6), err (N,) after the steps)
         """
         Q, err = Q.copy(), err.copy()
@@ -329,18 +357,35 @@ class SphericalWristIK:
             ang = np.arctan2(sn, 0.5 * (np.trace(X, axis1=1, axis2=2) - 1.0))
             rotvec = v * np.where(sn > 1e-300, ang / np.maximum(sn, 1e-300), 1.0)[:, None]
             e = np.concatenate([pt - T[:, :3, 3], rotvec], axis=1)
-            JJt = Jac @ Jac.transpose(0, 2, 1) + 1e-12 * np.eye(6)
-            Q[bad] += np.einsum("nji,nj->ni", Jac, np.linalg.solve(JJt, e[..., None])[..., 0])
-            err[bad] = self._errors(self.fk(Q[bad]), Rt, pt)
+            U, sig, Vt = np.linalg.svd(Jac)
+            inv = np.where(sig > 1e-12 * np.maximum(sig[:, :1], 1.0), 1.0 / np.maximum(sig, 1e-300), 0.0)
+            dq = np.einsum("nji,nj->ni", Vt, inv * np.einsum("nji,nj->ni", U, e))
+            dq *= np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-300))[:, None]
+            for _ in range(6):  # halve the step of the rows it does not improve
+                trial = Q[bad] + dq
+                e_new = self._errors(self.fk(trial), Rt, pt)
+                better = e_new < err[bad]
+                Q[bad[better]] = trial[better]
+                err[bad[better]] = e_new[better]
+                if better.all():
+                    break
+                bad, dq = bad[~better], 0.5 * dq[~better]
         return Q, err
 
     # ------------------------------------------------------------------ solving
 
-    def _forms(self, j: int, q: float) -> list:
+    def _forms(self, j: int, q: float, tol: float = _LIMIT_TOL) -> list:
         """The values q + 2 pi k of joint j (chain index) within its limits, ascending (clipped onto a limit
-        they pass by less than _LIMIT_TOL); q in [-pi, pi]."""
+        they pass by less than ``tol``); q in [-pi, pi]."""
         lo, hi = self._limits[j]
-        return [min(max(q + s, lo), hi) for s in self._shift_list[j] if lo - _LIMIT_TOL <= q + s <= hi + _LIMIT_TOL]
+        out = []
+        for s in self._shift_list[j]:
+            v = q + s
+            if lo <= v <= hi:
+                out.append(v)
+            elif lo - tol <= v <= hi + tol:
+                out.append(lo if v < lo else hi)
+        return out
 
     def _arm(self, pw: np.ndarray) -> tuple[list, bool]:
         """q1, q2, q3 putting the wrist centre on pw (3,), root frame.
@@ -352,7 +397,7 @@ class SphericalWristIK:
         fx, fy, fz = (self._FT @ (pw - self._o1)).tolist()
         rho2 = fx * fx + fy * fy
         wy = self._wy
-        if rho2 - wy * wy < -2.0 * _REACH_EPS * max(abs(wy), 1.0):
+        if rho2 - wy * wy < -2.0 * self._reach_eps * max(abs(wy), 1.0):
             return [], False  # the wrist centre is closer to axis 1 than the lateral offset
         s = math.sqrt(max(rho2 - wy * wy, 0.0))
         if rho2 <= _SINGULAR**2:  # the wrist centre on axis 1: q1 is free
@@ -366,10 +411,10 @@ class SphericalWristIK:
         for q1, x in shoulders:
             du, dv = fz - self._P2[0], x - self._P2[1]
             C = (du * du + dv * dv - L2 * L2 - L3 * L3) / (2.0 * L2 * L3)
-            if abs(C) > 1.0 + _REACH_EPS:
+            if abs(C) > 1.0 + self._reach_eps:
                 continue
             q1 = math.remainder(q1, TWO_PI)
-            f1 = self._forms(0, q1)
+            f1 = self._forms(0, q1, self._prune_tol)
             if not f1:
                 continue
             a = math.acos(min(max(C, -1.0), 1.0))
@@ -378,7 +423,7 @@ class SphericalWristIK:
             for psi in (e0 * a, -e0 * a):
                 q2 = math.remainder(toward - math.atan2(L3 * math.sin(psi), L2 + L3 * math.cos(psi)), TWO_PI)
                 q3 = math.remainder(s3 * (psi - beta), TWO_PI)
-                f2, f3 = self._forms(1, q2), self._forms(2, q3)
+                f2, f3 = self._forms(1, q2, self._prune_tol), self._forms(2, q3, self._prune_tol)
                 if f2 and f3:
                     rows.append((q1, q2, q3, q2 + s3 * q3, f1, f2, f3))
         return rows, tight
@@ -421,7 +466,7 @@ class SphericalWristIK:
                 else:
                     q4 = math.atan2(beta * nq + g * m4q, alpha * aq + beta * a5q - (alpha + beta * k) * aq + g * nq)
                     q5 = math.atan2(alpha * h1 + g * h2, alpha * h3 + beta * bp - bp * (alpha * k + beta) + g * h4)
-                f4, f5 = self._forms(3, q4), self._forms(4, q5)
+                f4, f5 = self._forms(3, q4, self._prune_tol), self._forms(4, q5, self._prune_tol)
                 if not (f4 and f5):
                     continue
                 # q6: v = R5^T R4^T qu against u6 and a6 x u6, from v1 = R4^T qu's dot products
@@ -434,7 +479,7 @@ class SphericalWristIK:
                 P = c4 * du[4] - s4 * du[9] + c4v * ay[4]
                 q6 = math.atan2(c5 * E + s5 * E5 + (1.0 - c5) * self._a5e6 * P,
                                 c5 * U + s5 * U5 + (1.0 - c5) * self._a5u6 * P)
-                f6 = self._forms(5, q6)
+                f6 = self._forms(5, q6, self._prune_tol)
                 if f6:
                     out.append(((row[0], row[1], row[2], q4, q5, q6), [row[4], row[5], row[6], f4, f5, f6]))
         return out, tight

@@ -96,12 +96,22 @@ class BaseStation(_Section):
 class ConstructionRobotConfig(_Section):
     """The construction robot: a KUKA KR60-3 on a tracked base (docs/robots.md)."""
 
+    LATER_KEYS = {"auto_base_spacing": 0.25, "auto_base_tries": 6}
+
     urdf: str = "kr60_3_tracked"
     """A built-in robot name (`kr60_3_tracked`) or a path to your own URDF, relative to the config file."""
-    base_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """World position (x, y, z) of the tracked base's footprint centre, metres. The base stands still during an op."""
+    base_position: Union[Literal["auto"], tuple[float, float, float]] = (0.0, 0.0, 0.0)
+    """World position (x, y, z) of the tracked base's footprint centre, metres; the base stands still during an
+    op. `auto`: plan searches the floor for a base pose (position and heading) per target from which its grasp and
+    its install have IK solutions, clear of the site, keeping the previous target's base where it still works
+    (README: "Placing the robot"); each op's base is in its op.json."""
     base_yaw_deg: float = 0.0
-    """Heading of the tracked base about world Z, degrees (0: the arm's zero pose points along world +X)."""
+    """Heading of the tracked base about world Z, degrees (0: the arm's zero pose points along world +X); with
+    `base_position: auto` the search chooses it."""
+    auto_base_spacing: float = Field(0.25, gt=0)
+    """`base_position: auto`: spacing of the grid of base positions searched over the floor, metres."""
+    auto_base_tries: int = Field(6, ge=1)
+    """`base_position: auto`: how many base poses plan tries for a target (best first) before it gives up."""
     home_q_deg: list[float] = Field(default_factory=lambda: [0.0, -90.0, 90.0, 0.0, 0.0, 0.0])
     """Start configuration of the arm joints a1..a6 in degrees (KUKA home: a2 = -90, a3 = +90)."""
     tool_frame: str = "gripper_tcp"
@@ -214,7 +224,8 @@ class SiteTarget(_Section):
     normal: Optional[tuple[float, float, float]] = None
     """Face normal of the installed element, towards the side the robot installs from; empty for its thickness
     axis (the shortest side of its oriented box; upright walls keep z up) on the side of the construction robot's
-    base (with `base_position: auto`, the side with more floor)."""
+    base (with `base_position: auto`: the side the rack of `materials.from_targets` is on, else the side with the
+    floor's middle)."""
     type: Optional[str] = None
     """Element type, matched with the materials' types; empty for the target's name (one material each)."""
 
@@ -295,9 +306,9 @@ class ExtractBimConfig(_Section):
     voxel_size: float = Field(0.05, gt=0, le=0.5)
     """Edge length of an occupancy-grid voxel, metres (not given in the paper); at most 0.5 m, past which the grid cannot tell a supervising robot's way (0.45 m radius) from a wall."""
     grid_margin: float = Field(1.0, ge=0)
-    """The grid extends this far beyond the site's bounding box and the robot's reach on every side but below (nothing is under the lowest object), metres."""
+    """The grid extends this far beyond the model's box grown by reach_radius on every side but below (nothing is under the lowest object), metres."""
     reach_radius: float = Field(3.0, gt=0)
-    """The grid also covers a sphere of this radius around robots.construction.base_position (down to the lowest object), so every robot box of the later stages lies inside it, metres."""
+    """The grid covers this much around the model's box sideways, and up to this above its lowest point, so the construction robot standing at its edge, or just outside it, lies inside the grid with all it reaches (the base is plan's: robots keys do not re-extract the model), metres."""
     sample_spacing: Optional[float] = Field(None, gt=0)
     """Spacing of the points sampled on every mesh to fill M(E), metres; empty for half the voxel size."""
     floor_top_tolerance: float = Field(0.01, ge=0)

@@ -69,8 +69,21 @@ def read_site(bim_file: Path, cfg: RunConfig) -> BimSource:
     def side_of(name: str, centre: np.ndarray, axis: np.ndarray) -> float:
         from .plan import base_of
 
-        base = np.asarray(base_of(cfg, name).position, dtype=np.float64)
-        return float((base - centre)[:2] @ axis[:2]) or 1.0
+        base = base_of(cfg, name)
+        if base is not None:
+            return float((np.asarray(base.position, dtype=np.float64) - centre)[:2] @ axis[:2]) or 1.0
+        # base_position auto: the robot stands where it reaches the material too, so the side the rack is on;
+        # else the side with the floor's middle (the building's inside, for a wall of its outline)
+        materials = cfg.site.materials
+        if materials is not None and not isinstance(materials, list):
+            toward = np.asarray(materials.from_targets.position, dtype=np.float64)
+        else:
+            floors = [o for o in src.objects if str(o.attributes.get("role", "")).lower() == "floor" and len(o.vertices)]
+            if not floors:
+                return 1.0
+            v = np.concatenate([o.vertices for o in floors])
+            toward = (v.min(axis=0) + v.max(axis=0)) / 2.0
+        return float((toward - centre)[:2] @ axis[:2]) or 1.0
 
     src.objects, notes = complete(src.objects, cfg.site, src.scale, bim_file, side_of)
     src.notes += notes
@@ -84,20 +97,15 @@ def model_bounds(objects: list[SceneObject]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def grid_bounds(objects: list[SceneObject], cfg: RunConfig) -> tuple[np.ndarray, np.ndarray]:
-    """World box (lo (3,), hi (3,)) of M(E): every object (targets too) and the robot's reach from every base
-    (``base_position`` and each of ``stations``), plus the margin.
-
-    The margin is added on every side but below: nothing stands under the lowest object.
-    """
+    """World box (lo (3,), hi (3,)) of M(E): every object (targets too), ``extract_bim.reach_radius`` around it
+    sideways and up to that above its lowest point (where the construction robot may stand and reach: the bases
+    are plan's, so a change of them does not extract the model again), plus the margin; nothing stands under the
+    lowest object."""
     lo, hi = model_bounds(objects)
     ec = cfg.extract_bim
-    rc = cfg.robots.construction
-    bases = np.array([rc.base_position] + [st.position for st in rc.stations], dtype=np.float64)
-    floor_z = min(lo[2], bases[:, 2].min())
-    lo = np.minimum(lo, bases.min(axis=0) - ec.reach_radius)
-    hi = np.maximum(hi, bases.max(axis=0) + ec.reach_radius)
-    lo[2] = floor_z
-    return lo - np.array([ec.grid_margin, ec.grid_margin, 0.0]), hi + ec.grid_margin
+    grow = np.array([ec.reach_radius + ec.grid_margin, ec.reach_radius + ec.grid_margin, 0.0])
+    top = max(float(hi[2]), float(lo[2]) + ec.reach_radius) + ec.grid_margin
+    return lo - grow, np.array([hi[0] + grow[0], hi[1] + grow[1], top])
 
 
 def environment_grid(objects: list[SceneObject], cfg: RunConfig) -> Grid:

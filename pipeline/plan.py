@@ -238,9 +238,13 @@ class BasePose:
     key: str
 
 
-def base_of(cfg: RunConfig, target: str) -> BasePose:
+AUTO = "robots.construction.base_position: auto"
+"""The key a searched base is reported under."""
+
+
+def base_of(cfg: RunConfig, target: str) -> Optional[BasePose]:
     """The base a target is installed from: the first of ``robots.construction.stations`` that names it (a
-    glob), else ``base_position``."""
+    glob), else ``base_position``; None where that is ``auto`` (``base_search`` finds it)."""
     import fnmatch
 
     rc = cfg.robots.construction
@@ -248,6 +252,8 @@ def base_of(cfg: RunConfig, target: str) -> BasePose:
         if any(fnmatch.fnmatchcase(target, pat) for pat in st.targets):
             return BasePose(tuple(float(v) for v in st.position), float(st.yaw_deg),
                             f"robots.construction.stations[{i}]")
+    if rc.base_position == "auto":
+        return None
     return BasePose(tuple(float(v) for v in rc.base_position), float(rc.base_yaw_deg),
                     "robots.construction.base_position")
 
@@ -274,7 +280,10 @@ class Planner:
                    if not lo - 1e-9 <= v <= hi + 1e-9]
             raise ViewselError(f"robots.construction.home_q_deg: joint(s) {', '.join(bad)} outside their limits; "
                                "give a start configuration within the URDF's limits")
-        self.base = base or BasePose(tuple(rc.base_position), rc.base_yaw_deg, "robots.construction.base_position")
+        if base is None:
+            base = BasePose((0.0, 0.0, 0.0), 0.0, AUTO) if rc.base_position == "auto" else \
+                BasePose(tuple(rc.base_position), rc.base_yaw_deg, "robots.construction.base_position")
+        self.base = base
         self.base2world = make_transform(rot_z(np.radians(self.base.yaw_deg)), np.asarray(self.base.position, float))
         self.tool_links = tool_links(self.model, self.tool)
         self.clear_pick = Clearance(*clearances(self.model, pc.collision_margin, pc.collision_check_sweep))
@@ -283,7 +292,14 @@ class Planner:
         self.reach_origin = self.model.frame_pose(self.model.joint_origin_link(first), self.home,
                                                   self.base2world)[0][:3, 3]
         self.reach_joint = first
+        self.reach_origin_local = self.model.frame_pose(self.model.joint_origin_link(first), self.home)[0][:3, 3]
+        """A1's origin in the base's footprint frame (metres), which the reach is measured from."""
         self.ori_tol = np.radians(pc.ik_orientation_tolerance_deg)
+        from .robots.analytic_ik import SphericalWristIK
+
+        self.analytic = SphericalWristIK.for_model(self.model, self.tool)
+        """The closed-form IK where the arm has a spherical wrist (every branch, under a millisecond), else None:
+        the numeric solver's seeds then."""
 
     # ------------------------------------------------------------------ IK
 
@@ -303,10 +319,16 @@ class Planner:
     def ik_solutions(self, robot, T: np.ndarray, reference: np.ndarray, rng: np.random.Generator) -> tuple[list, tuple]:
         """Distinct IK solutions within the limits for tool pose T, the fastest to reach from ``reference`` first.
 
-        Seeds: the reference, home, then ``plan.ik_seeds`` - 2 uniform draws.
+        An arm with a spherical wrist (the KR60-3) gets every branch in closed form (``robots.analytic_ik``). Other
+        arms, and a pose the closed form finds out of reach (for the closest miss in the message), get the numeric
+        solver's seeds: the reference, home, then ``plan.ik_seeds`` - 2 uniform draws.
         returns : (solutions [(J,)], (best position error, best orientation error) over all seeds)
         """
         pc, m = self.pc, self.model
+        if self.analytic is not None:
+            sols = self.analytic.solve(T, self.base2world)
+            if sols:
+                return self._distinct(sols, reference), (0.0, 0.0)
         seeds = [reference, self.home] + list(rng.uniform(m.lower, m.upper, (max(pc.ik_seeds - 2, 0), m.n_joints)))
         seeds = seeds[: max(pc.ik_seeds, 1)]
         sols: list[np.ndarray] = []
@@ -330,8 +352,13 @@ class Planner:
         postures = {tuple(np.round(q[:half], 3)): q for q in sols}
         for q in postures.values():
             solve(np.concatenate([q[:half], reference[half:]]))
-        # configurations a whole turn apart are one pose of the robot: keep the one nearest the reference
-        sols.sort(key=lambda q: self.travel(reference, q))
+        return self._distinct(sols, reference), best
+
+    def _distinct(self, sols: list, reference: np.ndarray) -> list:
+        """IK solutions nearest the reference first; configurations a whole turn apart are one pose of the robot:
+        the one nearest the reference is kept."""
+        m = self.model
+        sols = sorted(sols, key=lambda q: self.travel(reference, q))
         rev = np.array([t != "prismatic" for t in m.joint_types])
 
         def apart(a, b):
@@ -342,7 +369,7 @@ class Planner:
         for q in sols:
             if not any(apart(q, o) < 1e-3 for o in distinct):
                 distinct.append(q)
-        return distinct, best
+        return distinct
 
     def travel(self, a: np.ndarray, b: np.ndarray) -> float:
         """How far apart two configurations are: the norm of the joint changes, each in seconds at full speed."""
@@ -699,6 +726,8 @@ class _OpWriter:
               "K": int(len(q)), "L": int(len(arrays["box_names"])), "camera": self.camera,
               "files": {"trajectory": "trajectory.npz", "env_ogm": GRID_FILE},
               "robot": {"urdf": model.urdf_path.name, "tool_frame": planner.tool},
+              "base": {"position": [float(v) for v in planner.base.position], "yaw_deg": float(planner.base.yaw_deg),
+                       "from": planner.base.key},
               "segments": planned.segments}
         st = self.staged
         OpInfo(op, st / f"{name}/op.json").save(st / f"{name}/op.json")
@@ -787,6 +816,29 @@ def _plan_target(planner: Planner, writer: _OpWriter, prog: _OpProgress, seed: i
     return site.after("place", target, material), place.q[-1], c, stats
 
 
+def _searched_bases(planner: Planner, cfg: RunConfig, scene: Scene, site: Site, bim_grid: Grid,
+                    target: SceneObject, i: int, previous: Optional[BasePose], prog) -> list[BasePose]:
+    """``robots.construction.auto_base_tries`` base poses for target i, best first (``base_search``)."""
+    from .base_search import first_bases
+
+    rc = cfg.robots.construction
+    name = op_name(2 * i + 1, "pick", target.name)
+    material = nearest_material(target, site.remaining)
+    if material is None:
+        raise ViewselError(f"op {name}: no material of type '{target.type}' left for target "
+                           f"'{target.name}'; add one to the BIM's Materials layer")
+    prog.update(name, "searching a base pose")
+    grid = site.grid(scene, bim_grid, cfg.extract_bim.sample_spacing)
+    found = first_bases(planner, scene, site, target, material, previous, rc.auto_base_spacing, grid,
+                        rc.auto_base_tries)
+    if not found:
+        raise ViewselError(f"op {name}: {AUTO} found no base pose on the floor from which the robot, clear of the "
+                           f"site, reaches both the grasp of '{material.name}' and target '{target.name}'; move the "
+                           "material nearer the target (site.materials) or place the base by hand "
+                           "(robots.construction.base_position)")
+    return [BasePose(pos, yaw, AUTO) for pos, yaw in found]
+
+
 def _check_stations(cfg: RunConfig, targets: list[SceneObject]) -> None:
     """Every station names at least one target of the scene (a typo would silently plan from the default base)."""
     import fnmatch
@@ -813,25 +865,67 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     planners: dict[BasePose, Planner] = {}
     ops_dir = run_dir / "ops"
     site = Site.initial(scene)
-    planner = planners.setdefault(base_of(cfg, targets[0].name), Planner(cfg, scene, base_of(cfg, targets[0].name)))
-    planner.base_check(site)
+
+    def planner_at(base: Optional[BasePose]) -> Planner:
+        key = base if base is not None else BasePose((0.0, 0.0, 0.0), 0.0, AUTO)
+        if key not in planners:
+            planners[key] = Planner(cfg, scene, key)
+        return planners[key]
+
+    planner = planner_at(base_of(cfg, targets[0].name))
     q_now = planner.home.copy()
     last: Optional[tuple[SceneObject, Contacts]] = None
     stats: list[dict] = []
+    checked: set[BasePose] = set()
     # every op is staged until the last is planned: an op that fails leaves the ops of the run before as they were;
     # the op folders of an earlier, longer plan go in the same step
     with StagedOutputs(ops_dir, replaces=["[0-9][0-9]*"]) as staged, _OpProgress(console) as prog:
         writer = _OpWriter(planner, scene, bim_grid, cfg, ops_dir, staged)
         for i, target in enumerate(targets):
-            base = base_of(cfg, target.name)
-            if base != planner.base:  # the base drives to another station with its arm at home
-                if base not in planners:
-                    planners[base] = Planner(cfg, scene, base)
-                    planners[base].base_check(site)
-                planner = writer.planner = planners[base]
-                q_now, last = planner.home.copy(), None
-            site, q_now, c, target_stats = _plan_target(planner, writer, prog, cfg.seed, i, target, site, q_now,
-                                                        last)
+            fixed = base_of(cfg, target.name)
+            if fixed is not None:
+                xy = np.asarray(fixed.position[:2], dtype=np.float64)
+                if np.any(xy < bim_grid.origin[:2]) or np.any(xy > bim_grid.upper[:2]):
+                    raise ViewselError(f"op {op_name(2 * i + 1, 'pick', target.name)}: the base at {fixed.key} "
+                                       f"{list(fixed.position)} lies outside M(E) ({np.round(bim_grid.origin[:2], 2).tolist()}"
+                                       f" .. {np.round(bim_grid.upper[:2], 2).tolist()}), which covers the model and "
+                                       "extract_bim.reach_radius around it; raise that or move the base")
+                tries = [fixed]
+            else:
+                tries = _searched_bases(planner_at(None), cfg, scene, site, bim_grid, target, i,
+                                        planner.base if planner.base.key == AUTO else None, prog)
+            failures: list[str] = []
+            for base in tries:
+                nxt = planner_at(base)
+                if base not in checked:
+                    try:
+                        nxt.base_check(site)
+                    except ViewselError as e:
+                        if fixed is not None:
+                            raise
+                        failures.append(str(e))
+                        continue
+                    checked.add(base)
+                if base != planner.base:  # the base drives to another place with its arm at home
+                    q_now, last = nxt.home.copy(), None
+                planner = writer.planner = nxt
+                try:
+                    site_after, q_after, c, target_stats = _plan_target(planner, writer, prog, cfg.seed, i, target,
+                                                                        site, q_now, last)
+                except ViewselError as e:
+                    if fixed is not None:
+                        raise
+                    failures.append(f"from ({base.position[0]:.2f}, {base.position[1]:.2f}) heading "
+                                    f"{base.yaw_deg:.0f} deg: {e}")
+                    continue
+                break
+            else:
+                why = f"; the best tried: {failures[0]}" if failures else ""
+                raise ViewselError(f"op {op_name(2 * i + 1, 'pick', target.name)}: {AUTO} found no base pose for "
+                                   f"target '{target.name}' that plans ({len(tries)} tried){why}; place the base "
+                                   "(robots.construction.stations or base_position) or raise "
+                                   "robots.construction.auto_base_tries")
+            site, q_now = site_after, q_after
             stats += target_stats
             last = (target, c)
 

@@ -23,7 +23,7 @@ from pydantic import Field, ValidationError
 
 from .artifacts import op_dirs, read_json, read_npz, run_dir_of_op, write_json, write_npz
 from .errors import ViewselError
-from .formats import XY, Count, Doc, Index, Matrix4, NonNegative, Share, XYYaw, doc_error
+from .formats import XY, Count, Doc, Index, Matrix4, NonNegative, Share, Vec3, XYYaw, doc_error
 from .geometry import check_transform, envelope_points
 
 ROTATION_TOL = 1e-5
@@ -454,6 +454,11 @@ class _OpCameraDoc(Doc):
     far: Annotated[float, Field(gt=0)]
 
 
+class _BaseDoc(Doc):
+    position: Vec3
+    yaw_deg: float
+
+
 class _OpDoc(Doc):
     kind: str
     target: str
@@ -464,6 +469,7 @@ class _OpDoc(Doc):
     camera: Optional[_OpCameraDoc] = None
     files: Optional[dict[str, str]] = None
     robot: Optional[dict[str, str]] = None
+    base: Optional[_BaseDoc] = None
     segments: Optional[list[_SegmentDoc]] = None
 
 

@@ -287,6 +287,9 @@ class SiteConfig(_Section):
     floor: Union[Literal["auto", "all"], SiteFloor] = "auto"
     """`auto`: the floor slabs at the height the targets stand on (a warning when slabs sit at several heights);
     `all`: every floor slab; or `{height, polygon}`."""
+    units: Optional[str] = None
+    """The model's length unit (m, mm, cm, dm, in, ft) where the file declares a wrong one (a model drawn in
+    centimetres saved as millimetres: doors 0.2 m tall); empty for the file's own."""
     surface_thickness: Optional[float] = Field(None, gt=0)
     """A target or material that is a bare surface (no thickness) becomes a panel this thick, metres, grown
     away from its normal; empty to refuse such elements."""

@@ -65,6 +65,14 @@ def read_site(bim_file: Path, cfg: RunConfig) -> BimSource:
     from .bim.select import complete
 
     src = read_bim(bim_file, cfg.site)
+    if cfg.site.units is not None:
+        from .bim.source import unit_scale
+
+        scale = unit_scale(cfg.site.units, "site.units")
+        factor = scale / src.scale
+        for o in src.objects:
+            o.vertices = np.asarray(o.vertices, dtype=np.float64) * factor
+        src.units, src.scale = f"{cfg.site.units} by site.units, the file says {src.units}", scale
 
     def side_of(name: str, centre: np.ndarray, axis: np.ndarray) -> float:
         from .plan import base_of
@@ -128,6 +136,26 @@ MIN_SITE_SPAN = 1.0
 about 1 m across): its units were read wrong."""
 
 
+MAX_SITE_SPAN = 1000.0
+"""Metres: a model wider than this is a city, or its units were read wrong."""
+
+
+def _unit_warnings(src, objects, polygons) -> list[str]:
+    """What looks like a unit read wrong: a site under 0.5 m or over 1 km across, a floor of (almost) no area."""
+    lo, hi = model_bounds(objects)
+    span = float((hi - lo).max())
+    out = []
+    if span > MAX_SITE_SPAN:
+        out.append(f"the model spans {span / 1000:.1f} km read as {src.units}; is its unit right?")
+    if span < 0.5:
+        out.append(f"the model spans only {span:.2f} m read as {src.units}; is its unit right?")
+    area = sum(p.area for p in polygons)
+    if area < 1.0:
+        out.append(f"the floor has {area:.2f} m2 read as {src.units}: too small for a supervising robot; is its "
+                   "unit right, or is site.floor the slab meant?")
+    return out
+
+
 def _check_scale(bim_file: Path, src, objects) -> None:
     """Refuse a model too small to be a site, with its size and the likely cause (a unit read wrong)."""
     lo, hi = model_bounds(objects)
@@ -151,6 +179,10 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         floors = ", ".join(o.name for o in objects if o.is_floor)
         raise ViewselError(f"{bim_file}: the floor object(s) {floors} have no upward-facing top face; give the floor"
                            " slab a closed mesh whose top triangles face up (+z)")
+    src.notes += [f"warning: {w}" for w in _unit_warnings(src, objects, polygons)]
+    if console is not None:
+        for w in (n for n in src.notes if n.startswith("warning: ")):
+            console.print(w, markup=False, highlight=False, soft_wrap=True)
     grid = environment_grid(objects, cfg)
     scene = {
         "source": _source_json(src, bim_file, run_dir),

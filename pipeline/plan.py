@@ -382,7 +382,7 @@ class Planner:
         states = motion.straight_line(self._ik_line(ow.checker.robot), self._fk, T_from, T_to, q_from,
                                       pc.max_joint_step, 2 * pc.ik_position_tolerance)
         if states is None:
-            return None, "the tool cannot follow the straight line there (IK lost it)"
+            return None, "not possible: the tool cannot follow its straight line (IK lost it)"
         k = motion.check_path(lambda q: ow.checker.is_free(q, allowed), states, ow.radii, pc.collision_check_sweep)
         if k is not None:
             hit = ow.checker.contacts(states[min(k + 1, len(states) - 1)], allowed)
@@ -402,10 +402,29 @@ class Planner:
                                f"arm's {self.reach_joint} axis, the robot reaches {self.reach:.2f} m; move it or "
                                "robots.construction.base_position")
 
+    def _check_sides(self, name: str, target: SceneObject, material: SceneObject, T_grasp: np.ndarray) -> None:
+        """Before any IK: the gripper comes to the material along its picking direction and to the target against
+        its normal, so the arm's A1 axis must stand on those sides of both (in plan)."""
+        a = self.reach_origin[:2]
+        d = np.asarray(material.pick_direction, dtype=np.float64)[:2]
+        n = np.asarray(target.normal, dtype=np.float64)[:2]
+        p_g = T_grasp[:3, 3][:2]
+        p_i = (target.object2world @ invert_transform(material.object2world) @ T_grasp)[:3, 3][:2]
+        if np.linalg.norm(d) > 0.5 and (a - p_g) @ -d < -0.1:
+            raise ViewselError(f"op {name}: the gripper would have to come to material '{material.name}' from its far "
+                               "side (its picking direction points towards the robot); turn the material (its "
+                               "rotation, or site.materials.from_targets.yaw_deg by 180) or flip its pick_direction")
+        if np.linalg.norm(n) > 0.5 and (a - p_i) @ n < -0.1:
+            raise ViewselError(f"op {name}: the gripper would have to come from the far side of target "
+                               f"'{target.name}' (its normal points away from the robot at {self.base.key}); flip its "
+                               "normal (site.targets[].normal) or the material's rotation, or move the base to the "
+                               "other side")
+
     def contacts(self, name: str, target: SceneObject, material: SceneObject, site: Site, q_now: np.ndarray,
                  rng: np.random.Generator) -> Contacts:
         """Choose grasp and install configurations that work together: reachable, collision-free, with clear approaches."""
         options = grasp_poses(material)
+        self._check_sides(name, target, material, options[0])
         self._check_reach(name, f"the grasp of material '{material.name}'", options[0])
         self._check_reach(name, f"target '{target.name}'",
                           target.object2world @ invert_transform(material.object2world) @ options[0])

@@ -202,11 +202,13 @@ def build_objects(src: BimSource) -> list[SceneObject]:
         for o in have[1:] + need:
             ext = _extent(o)
             if np.any(np.abs(ext - ref) > EXTENT_TOLERANCE):
-                fix = "its normal" if o.layer == "target" else "its rotation"
+                fix = (f"check material '{have[0].name}''s rotation (its x must be the length, y the thickness, z "
+                       f"the height, as the target's) or, if the material is right, target '{o.name}''s normal"
+                       if o.layer == "target" else f"check the rotation of '{o.name}' or of '{have[0].name}'")
                 raise ViewselError(
                     f"{src.path}: '{o.name}' measures {ext[0]:.3f} x {ext[1]:.3f} x {ext[2]:.3f} m in its own frame but"
                     f" material '{have[0].name}' of the same type {ref[0]:.3f} x {ref[1]:.3f} x {ref[2]:.3f} m;"
-                    f" check {fix} (x length, y thickness, z height)")
+                    f" {fix} (x length, y thickness, z height)")
     if not any(o.is_floor for o in built):
         raise ViewselError(f"{src.path}: no object has role 'floor'; give the floor slab (an as-built object) the"
                            " attribute role = floor, so the supervising robots know where they may stand")

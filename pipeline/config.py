@@ -269,6 +269,14 @@ class SiteFloor(_Section):
     """Its outline [[x, y], ...], metres."""
 
 
+class SiteFloorSelect(_Section):
+    """The floor slabs named in the config (`site.floor: {select: [...]}`), for a model that does not say which
+    slabs are floors (a Rhino layer `Slabs`)."""
+
+    select: list[Selector] = Field(min_length=1)
+    """The elements whose top faces are the floor; all others are no floor."""
+
+
 class SiteConfig(_Section):
     """Turns a model as an architect gives it into a task, without editing the file (README: "Real models").
 
@@ -284,9 +292,10 @@ class SiteConfig(_Section):
     materials: Union[FromTargets, list[SiteMaterial], None] = None
     """Where the elements come from: elements of the model (a list) or `{from_targets: {position, yaw_deg,
     spacing}}`, a copy of each target standing on a rack; empty for the model's own materials."""
-    floor: Union[Literal["auto", "all"], SiteFloor] = "auto"
+    floor: Union[Literal["auto", "all"], SiteFloor, SiteFloorSelect] = "auto"
     """`auto`: the floor slabs at the height the targets stand on (a warning when slabs sit at several heights);
-    `all`: every floor slab; or `{height, polygon}`."""
+    `all`: every floor slab; `{height, polygon}`: a slab made for the run; `{select: [SELECTOR, ...]}`: the
+    elements that are the floor."""
     units: Optional[str] = None
     """The model's length unit (m, mm, cm, dm, in, ft) where the file declares a wrong one (a model drawn in
     centimetres saved as millimetres: doors 0.2 m tall); empty for the file's own."""

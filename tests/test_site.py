@@ -209,24 +209,117 @@ def test_inspect_reports_units_storeys_classes_floors_and_selectors(tmp_path, ho
     assert "storeys: EG at 0.00 m, OG at 2.60 m" in text and "ok site.targets[0]" in text
 
 
-def test_run_all_on_the_ifc_by_its_site_section(tmp_path, house_ifc, cli_runner, cli_app):
+AUTO = {**ROBOTS, "construction": {"base_position": "auto"}}
+
+
+def test_run_all_on_the_ifc_by_its_site_section_with_the_base_placed_by_plan(tmp_path, house_ifc, cli_runner, cli_app):
     import shutil
 
     from viewsel.pipeline.artifacts import manifest_is_fresh
+    from viewsel.pipeline.records import OpInfo
     from viewsel.pipeline.stages import stage
 
     bim = tmp_path / "house.ifc"
     shutil.copy(house_ifc, bim)
-    config = _config(tmp_path, bim, simulate={"enabled": False}, summarize={"pictures": False})
+    site = {**SITE, "targets": [{"select": {"ifc_class": "IfcWallElementedCase"}, "order": 1, "normal": [0, -1, 0]}]}
+    config = _config(tmp_path, bim, site, robots=AUTO, simulate={"enabled": False}, summarize={"pictures": False})
     res = cli_runner.invoke(cli_app, ["run-all", str(config), "--out", str(tmp_path / "run")])
     assert res.exit_code == 0, res.output
     ops = json.loads((tmp_path / "run" / "summary.json").read_text())["ops"]
     assert [(o["kind"], o["target"]) for o in ops] == [("pick", "Stud wall W1"), ("place", "Stud wall W1")]
     assert min(o["coverage"] for o in ops) >= 0.97, ops
-    # another model under the same config is another scene: extract-bim is stale
+    # the searched base: in op.json, the same for the pick and the place, south of the wall (its normal's side)
+    bases = [OpInfo.load(tmp_path / "run" / "ops" / o["op"] / "op.json")["base"] for o in ops]
+    assert bases[0] == bases[1] and bases[0]["from"] == "robots.construction.base_position: auto"
+    assert bases[0]["position"][1] < STUD_WALL["centre"][1] - 0.7
+    # robot keys are plan's: extract-bim stays fresh when they change (the target's normal is given: left to
+    # its default it is on the base's side, and extract-bim reads the base keys)
     s = stage("extract-bim")
-    cfg = load_config(config)
-    assert manifest_is_fresh(s.manifest_path(tmp_path / "run"), cfg.section(s.name), cfg=cfg)
+    for sets in ([], ["robots.construction.base_position=[3.0, 1.5, 0.0]"], ["robots.construction.base_yaw_deg=45"]):
+        cfg = load_config(config, sets)
+        assert manifest_is_fresh(s.manifest_path(tmp_path / "run"), cfg.section(s.name), cfg=cfg), sets
+    # another model under the same config is another scene: extract-bim is stale
     write_house_ifc(bim, with_upper_storey=False)
     cfg = load_config(config)
     assert not manifest_is_fresh(s.manifest_path(tmp_path / "run"), cfg.section(s.name), cfg=cfg)
+
+
+def test_run_all_on_the_3dm_by_its_site_section(tmp_path, cli_runner, cli_app):
+    ids = write_house_3dm(tmp_path / "house.3dm")
+    site = {"exclude": [{"layer": "Furniture"}],
+            "targets": [{"select": {"object_id": str(ids["panel"])}, "order": 1}],
+            "materials": {"from_targets": {"position": [1.1, 1.3, 0.0], "yaw_deg": -90}},
+            "floor": {"select": [{"layer": "Slabs"}]}}
+    config = _config(tmp_path, tmp_path / "house.3dm", site, robots=AUTO, simulate={"enabled": False},
+                     summarize={"pictures": False})
+    res = cli_runner.invoke(cli_app, ["run-all", str(config), "--out", str(tmp_path / "run")])
+    assert res.exit_code == 0, res.output
+    ops = json.loads((tmp_path / "run" / "summary.json").read_text())["ops"]
+    assert len(ops) == 2 and min(o["coverage"] for o in ops) >= 0.97, ops
+    scene = json.loads((tmp_path / "run" / "bim" / "scene.json").read_text())
+    assert scene["source"]["units"] == "millimeters"
+    assert [o["name"] for o in scene["objects"] if o["role"] == "floor"] == ["Floor"]  # the Slabs layer's mesh
+    line = _one_line(cli_runner.invoke(cli_app, ["extract-bim", str(tmp_path / "house.3dm"), "-o", str(tmp_path / "x"),
+                                                 "--config", str(_config(tmp_path, tmp_path / "house.3dm", {
+                                                     **site, "floor": {"select": [{"layer": "Roof"}]}}))]))
+    assert "site.floor.select {layer: Roof} matches no element" in line
+
+
+def test_a_target_facing_away_from_the_base_is_named_before_any_ik(tmp_path, house_ifc):
+    from viewsel.pipeline import extract_bim, plan
+
+    robots = {**ROBOTS, "construction": {"base_position": [3.0, 4.3, 0.0], "base_yaw_deg": 0}}
+    site = {**SITE, "targets": [{"select": {"ifc_class": "IfcWallElementedCase"}, "order": 1, "normal": [0, -1, 0]}]}
+    cfg = load_config(_config(house_ifc.parent, house_ifc, site, robots=robots))
+    extract_bim.run(tmp_path / "run", cfg)
+    with pytest.raises(ViewselError, match=r"op 01_pick_Stud-wall-W1: the gripper would have to come from the far "
+                                           r"side of target 'Stud wall W1' .*flip its normal"):
+        plan.run(tmp_path / "run", cfg)
+
+
+def test_site_units_overrides_the_files_and_units_that_look_wrong_warn(tmp_path, house_ifc):
+    from viewsel.pipeline.extract_bim import _unit_warnings
+    from viewsel.pipeline.bim.floor import floor_polygons
+
+    def warnings(units):
+        src = read_site(house_ifc, load_config(_config(house_ifc.parent, house_ifc, {**SITE, "units": units})))
+        objs = build_objects(src)
+        polys = floor_polygons([o.mesh_world() for o in objs if o.is_floor], 0.01)
+        return src, _unit_warnings(src, objs, polys)
+
+    src, w = warnings("cm")
+    v = np.concatenate([o.vertices for o in src.objects])
+    assert np.isclose(v[:, 0].max() - v[:, 0].min(), 64.0) and "by site.units, the file says millimetre" in src.units
+    assert w == []
+    _, w = warnings("m")  # millimetres read as metres: 6.4 km
+    assert len(w) == 1 and "6.4 km" in w[0] and "unit" in w[0]
+    with pytest.raises(ViewselError, match="site.units: unknown length unit 'furlong'"):
+        warnings("furlong")
+
+
+def test_the_base_search_keeps_the_previous_base_and_stands_in_front_of_the_face(tmp_path, house_ifc):
+    from viewsel.pipeline import extract_bim
+    from viewsel.pipeline.base_search import first_bases
+    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.pipeline.plan import AUTO as KEY, BasePose, Planner, nearest_material
+    from viewsel.pipeline.site import Site
+
+    cfg = load_config(_config(house_ifc.parent, house_ifc, robots=AUTO))
+    extract_bim.run(tmp_path / "run", cfg)
+    scene = load_scene(tmp_path / "run")
+    planner = Planner(cfg, scene)
+    site = Site.initial(scene)
+    target = scene.targets[0]
+    material = nearest_material(target, site.remaining)
+    grid = site.grid(scene, scene.env_grid(), None)
+    found = first_bases(planner, scene, site, target, material, None, 0.25, grid, 5)
+    assert len(found) == 5
+    for (x, y, z), yaw in found:
+        a1 = np.array([x, y]) + rot_z(math.radians(yaw))[:2, :2] @ planner.reach_origin_local[:2]
+        assert (a1 - target.position[:2]) @ target.normal[:2] > 0.7 and z == 0.0
+    prev = BasePose(found[3][0], found[3][1], KEY)
+    again = first_bases(planner, scene, site, target, material, prev, 0.25, grid, 2)
+    assert again[0] == found[3]
+    # a base standing in the wall qualifies never
+    inside = BasePose((STUD_WALL["centre"][0], STUD_WALL["centre"][1], 0.0), 0.0, KEY)
+    assert first_bases(planner, scene, site, target, material, inside, 0.25, grid, 1)[0] != inside.position

@@ -138,11 +138,18 @@ def assign(objects: list[SourceObject], site, path) -> list[SourceObject]:
             continue
         if any(matches(s, o.ident) for s in site.exclude):
             continue
+        floor_select = getattr(site.floor, "select", None)
+        is_floor = floor_select is not None and any(matches(s, o.ident) for s in floor_select)
         if o.layer in (None, "as_built"):
-            if site.include and not any(matches(s, o.ident) for s in site.include):
+            if site.include and not is_floor and not any(matches(s, o.ident) for s in site.include):
                 continue
             o.layer = "as_built"
+        if floor_select is not None:
+            o.attributes = {**o.attributes, "role": "floor" if is_floor and o.layer == "as_built" else ""}
         kept.append(o)
+    if floor_select is not None and not any(o.attributes.get("role") == "floor" for o in kept):
+        raise ViewselError(f"site.floor.select {', '.join(s.describe() for s in floor_select)} matches no element "
+                           f"standing as-built in {path}; `viewsel inspect {path}` lists what there is")
     return kept
 
 
@@ -376,6 +383,8 @@ def _material_frame(vertices: np.ndarray, pick: np.ndarray, target_ext: np.ndarr
 def _pick_floor(objects: list[SourceObject], site, targets: list[SourceObject], path) -> tuple[list[SourceObject], list[str]]:
     """Apply ``site.floor``: the slabs the supervising robots stand on get role floor, the others lose it."""
     floor = site.floor
+    if getattr(floor, "select", None) is not None:
+        return objects, []
     if not isinstance(floor, str):
         from shapely.geometry import Polygon
 

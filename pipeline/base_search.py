@@ -6,13 +6,16 @@ the floor polygons and eight headings at each point, and keeps the poses that
 
 1. put the material's grasp and the target's install pose within the arm's
    reach of its A1 axis (measured from A1's origin), neither nearer than
-   ``AUTO_BASE_MIN_RADIUS`` to the axis, A1 in front of the target's face (on
-   its normal's side) and on the side the gripper comes to the material from;
+   ``AUTO_BASE_MIN_RADIUS`` to the axis, A1 at least ``FACE_CLEARANCE`` in
+   front of the target's face plane (on its normal's side) and of the material's
+   (on the side the gripper comes from);
 2. let the whole robot stand at home clear of the site (every collision box,
-   grown by ``plan.collision_margin``, against the occupied voxels of the op's
-   M(E) above the floor);
+   grown by the planner's clearance and half a voxel, against the occupied
+   voxels of the op's M(E) above the floor);
 3. give the grasp and the install of one grasp option IK solutions within the
-   joint limits (the closed-form IK where the arm has a spherical wrist).
+   joint limits (the closed-form IK where the arm has a spherical wrist) whose
+   arm, the gripper aside, keeps clear of the site's voxels (at the install,
+   of the element in its place too).
 
 The previous target's base comes first when it still qualifies (the base
 drives only when it must); the others follow by how far each of the two poses
@@ -33,16 +36,23 @@ from .geometry import invert_transform, make_transform, rot_z
 AUTO_BASE_MIN_RADIUS = 0.7
 """Metres: nearer than this to A1 the arm folds into itself or the element (the KR60-3's A1 housing is about
 0.8 x 0.6 m)."""
+FACE_CLEARANCE = 1.0
+"""Metres: A1 stands at least this far in front of the target's and the material's face planes (the A1 housing
+reaches 0.48 m behind the axis and turns; a long element's ends come no nearer than its face)."""
 HEADINGS_DEG = tuple(range(0, 360, 45))
 COMFORT = 2.0 / 3.0
 """Share of the reach the grasp and install are preferred at."""
 
 
-def _robot_clear(model, q_home: np.ndarray, base2world: np.ndarray, occ_world: np.ndarray, margin: float) -> bool:
-    """Whether every collision box of the robot at q_home keeps ``margin`` from every occupied voxel centre."""
-    _, C, R, E = model.collision_boxes(q_home[None], base2world)
+def _robot_clear(model, q_home: np.ndarray, base2world: np.ndarray, occ_world: np.ndarray, margin: float,
+                 skip: frozenset = frozenset()) -> bool:
+    """Whether every collision box of the robot at q_home (but the links in ``skip``) keeps ``margin`` from every
+    occupied voxel centre (n, 3)."""
+    names, C, R, E = model.collision_boxes(q_home[None], base2world)
     C, R = C[0], R[0]
-    for c, r, e in zip(C, R, E):
+    for name, c, r, e in zip(names, C, R, E):
+        if name in skip:
+            continue
         half = e / 2.0 + margin
         reach = float(np.linalg.norm(half))
         near = occ_world[np.all(np.abs(occ_world - c) <= reach, axis=1)]
@@ -90,7 +100,8 @@ def candidate_bases(planner, scene, site, target, material, previous, spacing: f
         hg = np.linalg.norm(a1 - p_g[:2], axis=1)
         hi_ = np.linalg.norm(a1 - p_i[:2], axis=1)
         # in front of the target's face and on the side the gripper comes to the material from
-        front = ((a1 - p_i[:2]) @ n > AUTO_BASE_MIN_RADIUS * np.linalg.norm(n)) & ((a1 - p_g[:2]) @ -d >= 0.0)
+        front = (((a1 - p_i[:2]) @ n > FACE_CLEARANCE * np.linalg.norm(n))
+                 & ((a1 - p_g[:2]) @ -d >= FACE_CLEARANCE * np.linalg.norm(d)))
         ok = (dg < 0.97 * reach) & (di < 0.97 * reach) & (hg > AUTO_BASE_MIN_RADIUS) & (hi_ > AUTO_BASE_MIN_RADIUS) & front
         score = np.abs(dg - COMFORT * reach) + np.abs(di - COMFORT * reach)
         for j in np.flatnonzero(ok):
@@ -102,9 +113,14 @@ def candidate_bases(planner, scene, site, target, material, previous, spacing: f
         rows.sort(key=lambda r: (round(r[0], 3), r[1], r[2], r[3]))
     order = [(previous.position, previous.yaw_deg)] if previous is not None else []
     order += [((x, y, floor_z), yaw) for _, x, y, yaw in rows]
+    from .sampling import sample_surface
+
     occ = grid.occupied_centers()
     occ = occ[occ[:, 2] > floor_z + planner.cfg.robots.supervising.floor_clearance]
-    margin = planner.pc.collision_margin
+    placed = sample_surface(*target.mesh_world(), float(grid.voxel_size))
+    occ_install = np.concatenate([occ, placed])
+    # the planner's clearance while carrying, and half a voxel: the voxels are the surface to within that
+    margin = planner.clear_pick.pad + planner.pc.collision_margin + float(grid.voxel_size) / 2.0
     seen = set()
     for pos, yaw in order:
         key = (round(pos[0], 6), round(pos[1], 6), round(yaw, 6))
@@ -114,17 +130,25 @@ def candidate_bases(planner, scene, site, target, material, previous, spacing: f
         base2world = make_transform(rot_z(math.radians(yaw)), np.asarray(pos, dtype=np.float64))
         if not _robot_clear(model, home, base2world, occ, margin):
             continue
-        if _has_ik(planner, grasps, installs, base2world):
+        if _has_ik(planner, grasps, installs, base2world, occ, occ_install, margin):
             yield (float(pos[0]), float(pos[1]), float(pos[2])), float(yaw)
 
 
-def _has_ik(planner, grasps, installs, base2world) -> bool:
-    """Whether one grasp option has IK solutions within the limits for its grasp and for its install."""
+def _has_ik(planner, grasps, installs, base2world, occ, occ_install, margin) -> bool:
+    """Whether one grasp option has, for its grasp and for its install, an IK solution within the limits whose arm
+    (all but the gripper, which touches the element by design) keeps clear of the site: at the grasp of what
+    stands (the material too), at the install of that and of the element in its place."""
     ik = planner.analytic
     if ik is None:
         return True  # the numeric solver is too slow to screen with: plan finds out
+    skip = frozenset(planner.tool_links)
+    model = planner.model
+
+    def clear(sols, cloud):
+        return any(_robot_clear(model, q, base2world, cloud, margin, skip) for q in sols)
+
     for Tg, Ti in zip(grasps, installs):
-        if ik.solve(Tg, base2world) and ik.solve(Ti, base2world):
+        if clear(ik.solve(Tg, base2world), occ) and clear(ik.solve(Ti, base2world), occ_install):
             return True
     return False
 

@@ -27,7 +27,7 @@ base would drive. ``plan`` tries them in that order, at most
 from __future__ import annotations
 
 import math
-from typing import Iterator, Optional
+from typing import Iterator
 
 import numpy as np
 
@@ -71,7 +71,7 @@ def candidate_bases(planner, scene, site, target, material, previous, spacing: f
     from shapely import contains_xy
     from shapely.ops import unary_union
 
-    from .plan import grasp_poses
+    from .construction import grasp_poses
 
     model, home = planner.model, planner.home
     floor_z = float(scene.floor_height)

@@ -75,7 +75,7 @@ def read_site(bim_file: Path, cfg: RunConfig) -> BimSource:
         src.units, src.scale = f"{cfg.site.units} by site.units, the file says {src.units}", scale
 
     def side_of(name: str, centre: np.ndarray, axis: np.ndarray) -> float:
-        from .plan import base_of
+        from .construction import base_of
 
         base = base_of(cfg, name)
         if base is not None:
@@ -141,14 +141,13 @@ MAX_SITE_SPAN = 1000.0
 
 
 def _unit_warnings(src, objects, polygons) -> list[str]:
-    """What looks like a unit read wrong: a site under 0.5 m or over 1 km across, a floor of (almost) no area."""
+    """What looks like a unit read wrong: a site over 1 km across, a floor of (almost) no area (one under
+    ``MIN_SITE_SPAN`` across is refused by ``_check_scale``)."""
     lo, hi = model_bounds(objects)
     span = float((hi - lo).max())
     out = []
     if span > MAX_SITE_SPAN:
         out.append(f"the model spans {span / 1000:.1f} km read as {src.units}; is its unit right?")
-    if span < 0.5:
-        out.append(f"the model spans only {span:.2f} m read as {src.units}; is its unit right?")
     area = sum(p.area for p in polygons)
     if area < 1.0:
         out.append(f"the floor has {area:.2f} m2 read as {src.units}: too small for a supervising robot; is its "
@@ -180,9 +179,6 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         raise ViewselError(f"{bim_file}: the floor object(s) {floors} have no upward-facing top face; give the floor"
                            " slab a closed mesh whose top triangles face up (+z)")
     src.notes += [f"warning: {w}" for w in _unit_warnings(src, objects, polygons)]
-    if console is not None:
-        for w in (n for n in src.notes if n.startswith("warning: ")):
-            console.print(w, markup=False, highlight=False, soft_wrap=True)
     grid = environment_grid(objects, cfg)
     scene = {
         "source": _source_json(src, bim_file, run_dir),
@@ -202,6 +198,9 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
         write_manifest(bim_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), [bim_file], outputs,
                        timer.wall_s, root=bim_dir)
 
+    if console is not None:  # once the files are written: an error after a warning is the only line
+        for w in (n for n in src.notes if n.startswith("warning: ")):
+            console.print(w, markup=False, highlight=False, soft_wrap=True)
     counts = {k: sum(o.layer == k for o in objects) for k in ("as_built", "material", "target")}
     area = sum(p.area for p in polygons)
     notes = "".join(f"; {n}" for n in src.notes)

@@ -51,6 +51,7 @@ from . import motion
 from .artifacts import StagedOutputs, rng_for, write_manifest
 from .bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, load_scene
 from .config import RunConfig
+from .construction import AUTO, BasePose, base_of, grasp_poses
 from .errors import ViewselError
 from .geometry import invert_transform, make_transform, rot_z, transform_points
 from .ogm import Grid, save_grid
@@ -145,27 +146,6 @@ def tool_links(model, tool_frame: str) -> list[str]:
 # --------------------------------------------------------------------------- poses
 
 
-def grasp_poses(material: SceneObject) -> list[np.ndarray]:
-    """The tool poses (4, 4) that grasp a material, in the order tried.
-
-    +z along the picking direction, the contact point ``offset`` before the
-    element's centre; x along its height axis (either sign), then along its
-    length axis (either sign): the four quarter turns of a flat gripper about
-    the picking direction.
-    """
-    d = np.asarray(material.pick_direction, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    R = material.object2world[:3, :3]
-    for axis in (R[:, 2], R[:, 0], R[:, 1]):
-        u = axis - (axis @ d) * d
-        if np.linalg.norm(u) > 1e-6:
-            break
-    x = u / np.linalg.norm(u)
-    y = np.cross(d, x)
-    p = material.object2world[:3, 3] - float(material.offset) * d
-    return [make_transform(np.column_stack([xs, np.cross(d, xs), d]), p) for xs in (x, -x, y, -y)]
-
-
 def shifted(T: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """T moved by a world offset (3,)."""
     out = np.array(T, dtype=np.float64)
@@ -226,36 +206,6 @@ class _GraspOption:
     object_in_tool: np.ndarray
     allowed_leave: Pairs
     allowed_install: Pairs
-
-
-@dataclass(frozen=True)
-class BasePose:
-    """Where the tracked base stands: its footprint centre (x, y, z), heading (degrees) and the config key that
-    says so (for messages)."""
-
-    position: tuple[float, float, float]
-    yaw_deg: float
-    key: str
-
-
-AUTO = "robots.construction.base_position: auto"
-"""The key a searched base is reported under."""
-
-
-def base_of(cfg: RunConfig, target: str) -> Optional[BasePose]:
-    """The base a target is installed from: the first of ``robots.construction.stations`` that names it (a
-    glob), else ``base_position``; None where that is ``auto`` (``base_search`` finds it)."""
-    import fnmatch
-
-    rc = cfg.robots.construction
-    for i, st in enumerate(rc.stations):
-        if any(fnmatch.fnmatchcase(target, pat) for pat in st.targets):
-            return BasePose(tuple(float(v) for v in st.position), float(st.yaw_deg),
-                            f"robots.construction.stations[{i}]")
-    if rc.base_position == "auto":
-        return None
-    return BasePose(tuple(float(v) for v in rc.base_position), float(rc.base_yaw_deg),
-                    "robots.construction.base_position")
 
 
 class Planner:

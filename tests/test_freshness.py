@@ -143,7 +143,8 @@ def test_run_all_after_a_change_re_runs_the_stages_it_reaches_and_no_other(small
         old_inputs = {e["path"]: e["sha256"] for e in old["inputs"]}
         changed_inputs = [e["path"] for e in new["inputs"] if old_inputs.get(e["path"]) != e["sha256"]]
         assert changed_reads or changed_inputs, (key, rel, "re-ran with nothing it reads changed")
-    if key == "simulate.workers":
+    if key in ("simulate.workers", "plan.ik_seeds"):
+        # plan.ik_seeds seeds the numeric IK only, which the KR60-3's closed form leaves unread
         assert ran == []
     else:
         assert ran, key  # each of the others is read by some stage

@@ -11,7 +11,7 @@ import yaml
 from site_models import STUD_WALL, stud_wall_parts, write_house_3dm, write_house_ifc
 from viewsel.pipeline.bim.build import build_objects
 from viewsel.pipeline.bim.select import element_frame, matches, thicken
-from viewsel.pipeline.config import Selector, config_from_dict, load_config
+from viewsel.pipeline.config import Selector, load_config
 from viewsel.pipeline.errors import ViewselError
 from viewsel.pipeline.extract_bim import read_site
 from viewsel.pipeline.geometry import make_transform, rot_z

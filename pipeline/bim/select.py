@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import fnmatch
 import math
-from typing import Any, Callable, Iterable, Optional
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
 from ..errors import ViewselError
-from ..geometry import make_transform, matrix_to_quat, rot_z
+from ..geometry import matrix_to_quat, rot_z
 from .source import SourceObject
 
 IDENT_KEYS = ("name", "global_id", "ifc_class", "storey", "layer", "object_id", "tag")
@@ -114,19 +114,17 @@ def assign(objects: list[SourceObject], site, path) -> list[SourceObject]:
     if not site.given:
         return [o for o in objects if o.layer is not None]
     named: dict[int, tuple[str, int]] = {}
-    for k, t in enumerate(site.targets):
-        i = _exactly_one(t.select, objects, f"site.targets[{k}]", path)
-        if i in named:
-            raise ViewselError(f"site.targets[{k}].select {t.select.describe()} names {objects[i].where}, which "
-                               f"site.targets[{named[i][1]}] names too; give each target its own element")
-        named[i] = ("target", k)
+    entries = [("target", k, t.select) for k, t in enumerate(site.targets)]
     if isinstance(site.materials, list):
-        for k, m in enumerate(site.materials):
-            i = _exactly_one(m.select, objects, f"site.materials[{k}]", path)
-            if i in named:
-                raise ViewselError(f"site.materials[{k}].select {m.select.describe()} names {objects[i].where}, "
-                                   f"which is already a {named[i][0]}; a material is another element")
-            named[i] = ("material", k)
+        entries += [("material", k, m.select) for k, m in enumerate(site.materials)]
+    for role, k, select in entries:
+        key = f"site.{role}s[{k}]"
+        i = _exactly_one(select, objects, key, path)
+        if i in named:
+            other = f"site.{named[i][0]}s[{named[i][1]}]"
+            raise ViewselError(f"{key}.select {select.describe()} names {objects[i].where}, which {other} names too;"
+                               " give each target and material its own element")
+        named[i] = (role, k)
     kept = []
     for i, o in enumerate(objects):
         if i in named:

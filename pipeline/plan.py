@@ -517,8 +517,17 @@ class Planner:
         # the robot's body is named "robot" in these worlds (build_world)
         folded = "robot/" in reason and ("and robot/" in reason or f" and {material.name} " in reason
                                          or f"{material.name} and robot/" in reason)
-        hint = ("; the arm folds into itself or the element: it stands too close to the robot, move it (or the "
-                "base) farther away") if folded else ""
+        if folded:
+            hint = ("; the arm folds into itself or the element: it stands too close to the robot, move it (or the "
+                    f"base, {self.base.key}) farther away")
+        elif "IK" in reason:
+            hint = (f"; the robot cannot reach it from {self.base.key}: move the base or the material (its position; "
+                    "site.materials.from_targets)")
+        elif "pre-place" in reason or "approach to the target" in reason:
+            hint = ("; give the element room to come in: plan.place_approach_distance, plan.install_clearance, or "
+                    "leave out what is built after it (site.exclude)")
+        else:
+            hint = f"; move the base ({self.base.key}) or the material, or lower plan.collision_margin"
         return ViewselError(f"op {name}: cannot pick material '{material.name}' and install it at target "
                             f"'{target.name}': {reason} (clearance {carry.pad * 100:.1f} cm){hint}")
 
@@ -723,7 +732,8 @@ def _plan_pick(planner: Planner, name: str, target: SceneObject, material: Scene
             planner.start_check(name, pick, q_now, allowed)
             back, msg = planner._line(pick, q_now, prev.T_install, prev.T_pre_place, allowed)
             if back is None:
-                raise ViewselError(f"op {name}: backing off target '{prev_target.name}' {msg}")
+                raise ViewselError(f"op {name}: backing off target '{prev_target.name}' is {msg}; shorten "
+                                   "plan.place_approach_distance or clear the way")
             segments.append(Segment("retreat", back, allowed))
             q_free = back[-1]
         else:

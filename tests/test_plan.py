@@ -408,7 +408,8 @@ def test_no_ik_solution(tmp_path):
     from viewsel.pipeline import plan
 
     run_dir = write_site(tmp_path / "run", wall=False, radius=2.6)
-    with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .* no IK solution for the grasp"):
+    with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .* no IK solution for the grasp .*the robot "
+                                           "cannot reach it from robots.construction.base_position: move the base"):
         plan.run(run_dir, site_config(tmp_path))
 
 

@@ -323,3 +323,17 @@ def test_the_base_search_keeps_the_previous_base_and_stands_in_front_of_the_face
     # a base standing in the wall qualifies never
     inside = BasePose((STUD_WALL["centre"][0], STUD_WALL["centre"][1], 0.0), 0.0, KEY)
     assert first_bases(planner, scene, site, target, material, inside, 0.25, grid, 1)[0] != inside.position
+
+
+def test_inspect_a_3dm_lists_its_layers_and_draws_one_plan(tmp_path, cli_runner, cli_app):
+    write_house_3dm(tmp_path / "house.3dm")
+    res = cli_runner.invoke(cli_app, ["--json", "inspect", str(tmp_path / "house.3dm"), "--out", str(tmp_path / "p")])
+    assert res.exit_code == 0, res.output
+    r = json.loads(res.output)
+    assert r["format"] == "rhino" and r["units"] == "millimeters" and r["storeys"] == []
+    assert {x["path"]: x["objects"] for x in r["layers"]} == {"Walls": 4, "Walls::Interior": 1, "Slabs": 1,
+                                                                 "Furniture": 2}
+    assert np.allclose(r["bounding_box_m"]["size"], (6.4, 5.4, 2.85))
+    assert [p.rsplit("/", 1)[-1] for p in r["pictures"]] == ["plan.png"]
+    res = cli_runner.invoke(cli_app, ["inspect", str(tmp_path / "nothing.ifc")])
+    assert res.exit_code == 2 and "BIM file not found" in res.output

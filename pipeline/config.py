@@ -175,10 +175,18 @@ class SupervisingRobotConfig(_Section):
 class RobotsConfig(_Section):
     """The construction robot and the team of supervising robots."""
 
+    LATER_KEYS = {"package_paths": []}
+
     construction: ConstructionRobotConfig = Field(default_factory=ConstructionRobotConfig)
     """The construction robot."""
     supervising: SupervisingRobotConfig = Field(default_factory=SupervisingRobotConfig)
     """The supervising robots."""
+    package_paths: list[str] = Field(default_factory=list)
+    """Folders (relative to the config file) searched, in order, for the ROS packages that a URDF's
+    `package://PKG/...` meshes and a .xacro's `$(find PKG)` name: a folder named PKG, one holding PKG, or one
+    holding a folder with PKG/package.xml (a workspace's `src`). Searched before the folders of the
+    environment's ROS_PACKAGE_PATH (and then the `share` folders of AMENT_PREFIX_PATH, ROS 2); empty: those
+    alone."""
 
 
 class Selector(_Section):

@@ -5,7 +5,9 @@ A RobotModel is read from a URDF's joint chain. Joint values ``q`` are (M, J)
 ``base2world`` (4, 4) or (M, 4, 4). Every result has a leading M axis.
 Collision boxes follow docs/formats.md, conventions: centre, rotation (columns = box axes in
 world), extent (full side lengths); each link with collision geometry has one
-box, the one bounding all of its collision geometry.
+box, the one bounding all of its collision geometry. A joint with a URDF
+``<mimic>`` has no entry in q: its value is multiplier * (its joint's value) +
+offset (``mimic_joints``).
 """
 
 from __future__ import annotations
@@ -28,14 +30,23 @@ class _Step:
     parent: int
     child: int
     qi: int
-    """Index into q, or -1 for a fixed joint."""
+    """Index into q, or -1 for a fixed joint (a mimic joint: the index of the free joint it follows)."""
+    multiplier: float = 1.0
+    """A mimic joint's value is multiplier * q[qi] + offset."""
+    offset: float = 0.0
+    mimic: bool = False
+
+    def value(self, q: np.ndarray) -> np.ndarray:
+        """(M,) this joint's values for q (M, J)."""
+        return q[:, self.qi] * self.multiplier + self.offset if self.mimic else q[:, self.qi]
 
 
 def _link_box(urdf_link) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The OBB (center (3,), rotation (3, 3), extent (3,)) bounding a link's collision geometry, in the link frame.
 
     One geometry keeps its own frame (a box stays exact); several are bounded
-    by one box along the link's axes.
+    by one box along the link's axes (a mesh by its vertices, the other shapes
+    by their boxes' corners).
     """
     cols = urdf_link.collisions
     if not cols:
@@ -46,6 +57,9 @@ def _link_box(urdf_link) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         return g.origin[:3, 3] + R @ g.center, R.copy(), g.extent.copy()
     corners = []
     for g in cols:
+        if g.link_bounds is not None:
+            corners.append(np.asarray(g.link_bounds, dtype=np.float64))
+            continue
         local = g.center + CORNER_SIGNS * (g.extent / 2.0)
         corners.append(local @ g.origin[:3, :3].T + g.origin[:3, 3])
     pts = np.concatenate(corners)
@@ -96,21 +110,43 @@ class RobotModel:
             raise ViewselError(f"{urdf.path}: links {', '.join(missing[:5])} are not connected to the root "
                                f"'{urdf.root}'; fix the joints")
         parent_joint: dict[str, Joint] = {j.child: j for j in urdf.joints}
+        by_name = {j.name: j for j in urdf.joints}
+        free: dict[str, int] = {}
         for name in order[1:]:
             j = parent_joint[name]
-            qi = -1
-            if j.movable:
-                qi = len(movable)
+            if j.movable and j.mimic is None:
+                free[j.name] = len(movable)
                 movable.append(j)
-            steps.append(_Step(j, index[j.parent], index[name], qi))
+        mimics: list[tuple[str, int, float, float]] = []
+        for name in order[1:]:
+            j = parent_joint[name]
+            if not j.movable:
+                steps.append(_Step(j, index[j.parent], index[name], -1))
+            elif j.mimic is None:
+                steps.append(_Step(j, index[j.parent], index[name], free[j.name]))
+            else:
+                # follow a chain of mimics to the free joint: value = m * q + o
+                m, o, target = 1.0, 0.0, j
+                while target.mimic is not None:
+                    m, o = m * target.mimic.multiplier, m * target.mimic.offset + o
+                    target = by_name[target.mimic.joint]
+                if target.name not in free:
+                    raise ViewselError(f"{urdf.path}: joint '{j.name}' mimics '{target.name}', which is not "
+                                       f"connected to the root '{urdf.root}'; fix the joints")
+                steps.append(_Step(j, index[j.parent], index[name], free[target.name], m, o, True))
+                mimics.append((j.name, free[target.name], m, o))
         self._steps = steps
         self._index = index
         self._parent_joint = parent_joint
+        self._step_of: dict[str, _Step] = {st.joint.name: st for st in steps}
+        """Joint name -> its step."""
+        self._child_step: dict[str, _Step] = {order[st.child]: st for st in steps}
+        """Link name -> the step of its parent joint."""
 
         self.link_names: tuple[str, ...] = tuple(order)
         """Every link, root first, in depth-first order."""
         self.joint_names: tuple[str, ...] = tuple(j.name for j in movable)
-        """(J,) the movable joints, in the order of q."""
+        """(J,) the movable joints, in the order of q; mimic joints, which follow one of these, are left out."""
         self.lower: np.ndarray = np.array([j.lower for j in movable], dtype=np.float64)
         """(J,) lower joint limits, radians (metres for prismatic joints)."""
         self.upper: np.ndarray = np.array([j.upper for j in movable], dtype=np.float64)
@@ -118,6 +154,9 @@ class RobotModel:
         self.max_velocity: np.ndarray = np.array([j.velocity for j in movable], dtype=np.float64)
         """(J,) largest joint speeds, rad/s (m/s)."""
         self.joint_types: tuple[str, ...] = tuple(j.type for j in movable)
+        self.mimic_joints: tuple[tuple[str, int, float, float], ...] = tuple(mimics)
+        """The joints with a URDF <mimic>, which q leaves out: (name, index into q of the free joint it follows,
+        multiplier, offset), its value being multiplier * q[index] + offset (a chain of mimics resolved)."""
 
         boxes = [(n, _link_box(urdf.links[n])) for n in order]
         boxes = [(n, b) for n, b in boxes if b is not None]
@@ -174,18 +213,31 @@ class RobotModel:
                 out.add((min(a, b), max(a, b)))
         return out
 
-    def chain_joints(self, frame: str) -> list[str]:
-        """Names of the movable joints from the root to ``frame``, root first."""
+    def _chain_steps(self, frame: str) -> list[_Step]:
+        """The steps of the movable joints (mimic ones included) from the root to ``frame``, root first."""
         if not self.has_frame(frame):
             raise ViewselError(f"{self.urdf_path}: no link '{frame}'")
         out = []
         name = frame
-        while name in self._parent_joint:
-            j = self._parent_joint[name]
-            if j.movable:
-                out.append(j.name)
-            name = j.parent
+        while name in self._child_step:
+            st = self._child_step[name]
+            if st.qi >= 0:
+                out.append(st)
+            name = st.joint.parent
         return out[::-1]
+
+    def _travel(self, st: _Step) -> float:
+        """How far a prismatic joint's value gets from 0 within the limits (a mimic joint: through the limits of
+        the joint it follows), metres."""
+        if st.mimic:
+            lo, hi = self.lower[st.qi], self.upper[st.qi]
+            return float(max(abs(st.multiplier * lo + st.offset), abs(st.multiplier * hi + st.offset)))
+        return max(abs(st.joint.lower), abs(st.joint.upper))
+
+    def chain_joints(self, frame: str) -> list[str]:
+        """Names of the joints of q (``joint_names``) on the chain from the root to ``frame``, root first: one per
+        movable joint, a mimic joint standing as the free joint it follows (so a name can repeat)."""
+        return [self.joint_names[st.qi] for st in self._chain_steps(frame)]
 
     def reach(self, frame: str) -> tuple[str, float]:
         """(first movable joint on the chain to ``frame``, an upper bound on the frame's distance from that joint's origin).
@@ -193,20 +245,21 @@ class RobotModel:
         The bound is the sum of the joint-origin offsets after that joint, so
         a point farther than it from the joint is certainly out of reach.
         """
-        chain = self.chain_joints(frame)
+        chain = self._chain_steps(frame)
         if not chain:
             return "", 0.0
+        first = chain[0].joint.name
         total = 0.0
         name = frame
         while True:
             j = self._parent_joint[name]
-            if j.name == chain[0]:
+            if j.name == first:
                 break
             total += float(np.linalg.norm(j.origin[:3, 3]))
             if j.type == "prismatic":
-                total += max(abs(j.lower), abs(j.upper))
+                total += self._travel(self._step_of[j.name])
             name = j.parent
-        return chain[0], total
+        return first, total
 
     def joint_origin_link(self, joint_name: str) -> str:
         """The child link of a joint (its frame sits at the joint's origin)."""
@@ -260,8 +313,10 @@ class RobotModel:
         for st in self._steps:
             if st.qi < 0:
                 continue
+            # a mimic joint moves by |multiplier| times its free joint's step: it adds to that joint's radius
+            w = abs(st.multiplier) if st.mimic else 1.0
             if st.joint.type == "prismatic":
-                radii[st.qi] = 1.0
+                radii[st.qi] += w
                 continue
             best = 0.0
             for name in self.link_names:
@@ -272,7 +327,7 @@ class RobotModel:
                     best = max(best, dist + corner_r[name])
                 if carried_frame == name:
                     best = max(best, dist + carried_radius)
-            radii[st.qi] = best
+            radii[st.qi] += w * best
         return radii
 
     def pair_sweep_radii(self, a: str, b: str) -> np.ndarray:
@@ -281,22 +336,22 @@ class RobotModel:
         The relative motion of two links under a joint step dq is at most
         sum_j |dq_j| radii_j; joints not on the path between them get 0.
         """
-        ja, jb = self.chain_joints(a), self.chain_joints(b)
+        ja, jb = self._chain_steps(a), self._chain_steps(b)
         k = 0
-        while k < min(len(ja), len(jb)) and ja[k] == jb[k]:
+        while k < min(len(ja), len(jb)) and ja[k] is jb[k]:
             k += 1
         radii = np.zeros(self.n_joints)
-        for link, joints in ((a, ja[k:]), (b, jb[k:])):
+        for link, steps in ((a, ja[k:]), (b, jb[k:])):
             i = self.box_names.index(link)
             corner = float(np.max(np.linalg.norm(
                 self.box_local_center[i] + (CORNER_SIGNS * self.box_extent[i] / 2) @ self.box_local_rotation[i].T,
                 axis=1)))
-            for jn in joints:
-                qi = self.joint_names.index(jn)
-                if self.joint_types[qi] == "prismatic":
-                    radii[qi] = 1.0
+            for st in steps:
+                w = abs(st.multiplier) if st.mimic else 1.0  # a mimic joint adds to its free joint's radius
+                if st.joint.type == "prismatic":
+                    radii[st.qi] += w
                 else:
-                    radii[qi] = self._chain_length(self.joint_origin_link(jn), link) + corner
+                    radii[st.qi] += w * (self._chain_length(self.link_names[st.child], link) + corner)
         return radii
 
     def _chain_length(self, ancestor: str, link: str) -> float | None:
@@ -309,7 +364,7 @@ class RobotModel:
                 return None
             total += float(np.linalg.norm(j.origin[:3, 3]))
             if j.type == "prismatic":
-                total += max(abs(j.lower), abs(j.upper))
+                total += self._travel(self._step_of[j.name])
             name = j.parent
         return total
 
@@ -360,7 +415,7 @@ class RobotModel:
                 continue
             T = poses[st.parent] @ st.joint.origin
             if st.qi >= 0:
-                T = T @ _motion(st.joint, q[:, st.qi])
+                T = T @ _motion(st.joint, st.value(q))
             poses[st.child] = T
         return poses
 
@@ -388,17 +443,15 @@ class RobotModel:
         poses = self._fk(q, base2world, wanted)
         T = poses[self._index[frame]][0]
         Jac = np.zeros((6, self.n_joints))
-        chain = set(self.chain_joints(frame))
-        for st in self._steps:
-            if st.qi < 0 or st.joint.name not in chain:
-                continue
+        for st in self._chain_steps(frame):
             C = poses[st.child][0]  # the joint frame (its origin lies on the axis)
             a = C[:3, :3] @ st.joint.axis
+            w = st.multiplier if st.mimic else 1.0  # a mimic joint turns w times as fast as its free joint
             if st.joint.type == "prismatic":
-                Jac[:3, st.qi] = a
+                Jac[:3, st.qi] += w * a
             else:
-                Jac[:3, st.qi] = np.cross(a, T[:3, 3] - C[:3, 3])
-                Jac[3:, st.qi] = a
+                Jac[:3, st.qi] += w * np.cross(a, T[:3, 3] - C[:3, 3])
+                Jac[3:, st.qi] += w * a
         return T, Jac
 
     def refine_ik(self, frame: str, target2world: np.ndarray, q: np.ndarray, base2world=None,

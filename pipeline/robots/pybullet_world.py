@@ -152,22 +152,36 @@ class RobotHandle:
         cid = world.client
         link_index: dict[str, int] = {model.root_link: -1}
         joint_index: dict[str, int] = {}
+        dofs: list[int] = []  # the non-fixed joints, in the order of calculateInverseKinematics' result
         for i in range(p.getNumJoints(body, physicsClientId=cid)):
             info = p.getJointInfo(body, i, physicsClientId=cid)
             joint_index[info[1].decode()] = i
             link_index[info[12].decode()] = i
-        missing = [j for j in model.joint_names if j not in joint_index]
+            if info[2] != p.JOINT_FIXED:
+                dofs.append(i)
+        mimics = model.mimic_joints
+        missing = [j for j in list(model.joint_names) + [m[0] for m in mimics] if j not in joint_index]
         if missing:
             raise ViewselError(f"{model.urdf_path}: PyBullet did not load joints {missing}; check the URDF")
         self.link_index = link_index
         self.link_name = {i: n for n, i in link_index.items()}
         self.joint_indices = [joint_index[j] for j in model.joint_names]
+        # PyBullet ignores <mimic>: those joints are set from the joints they follow
+        self._mimic = [(joint_index[name], qi, m, o) for name, qi, m, o in mimics]
+        self.state_indices = self.joint_indices + [m[0] for m in self._mimic]
+        """The PyBullet joints ``state_values`` sets: the model's joints, then the mimic joints."""
+        self._ik_columns = [dofs.index(i) for i in self.joint_indices]
+
+    def state_values(self, q: np.ndarray) -> list[float]:
+        """The values of ``state_indices`` at joint values q (J,): q, then each mimic joint's."""
+        q = np.asarray(q, dtype=np.float64)
+        return [float(v) for v in q] + [float(m * q[qi] + o) for _, qi, m, o in self._mimic]
 
     def set_q(self, q: np.ndarray) -> None:
-        """Put the robot at joint values q (J,)."""
+        """Put the robot at joint values q (J,) (its mimic joints where they follow)."""
         p = _pb()
-        for i, v in zip(self.joint_indices, np.asarray(q, dtype=np.float64)):
-            p.resetJointState(self.body, i, float(v), physicsClientId=self.world.client)
+        for i, v in zip(self.state_indices, self.state_values(q)):
+            p.resetJointState(self.body, i, v, physicsClientId=self.world.client)
 
     def q(self) -> np.ndarray:
         """(J,) current joint values."""
@@ -202,7 +216,7 @@ class RobotHandle:
         sol = p.calculateInverseKinematics(self.body, self.link_index[frame], pos, orn,
                                            maxNumIterations=int(iterations), residualThreshold=float(residual),
                                            physicsClientId=self.world.client)
-        return np.asarray(sol, dtype=np.float64)[: self.model.n_joints]
+        return np.asarray(sol, dtype=np.float64)[self._ik_columns]
 
     def solve_ik(self, frame: str, target2world: np.ndarray, seed: np.ndarray, iterations: int,
                  position_tolerance: float, orientation_tolerance: float) -> tuple[np.ndarray, float, float]:
@@ -290,7 +304,13 @@ class World:
         checkers switch pairs off.
         """
         p = _pb()
-        path = model.urdf_path if inflate is None else self._box_urdf(model, float(inflate), carried)
+        if inflate is not None:
+            path = self._box_urdf(model, float(inflate), carried)
+        elif model.urdf.loads_as_is:
+            path = model.urdf_path
+        else:  # a .xacro, or package:// meshes: the expanded URDF with absolute mesh paths
+            path = self._tmp_dir() / f"{model.urdf_path.stem}_{len(list(self._tmp_dir().iterdir()))}.urdf"
+            path.write_text(model.urdf.resolved_xml)
         pos, orn = pose_to_pb(base2world)
         flags = p.URDF_USE_SELF_COLLISION | p.URDF_USE_SELF_COLLISION_INCLUDE_PARENT
         body = p.loadURDF(str(path), pos, orn, useFixedBase=True, flags=flags, physicsClientId=self.client)
@@ -314,7 +334,9 @@ class World:
 
         tmp = self._tmp_dir()
         stem = f"{model.urdf_path.stem}_{len(list(tmp.iterdir()))}"
-        tree = ET.parse(model.urdf_path)
+        # a .xacro is read expanded (its visuals and collisions are dropped below, so mesh names do not matter)
+        tree = (ET.parse(model.urdf_path) if model.urdf.loads_as_is
+                else ET.ElementTree(ET.fromstring(model.urdf.resolved_xml)))
         root = tree.getroot()
         boxes = {n: i for i, n in enumerate(model.box_names)}
         for le in root.findall("link"):
@@ -645,8 +667,8 @@ class ContactChecker(_Checker):
 
     def set_state(self, q: np.ndarray) -> None:
         p = _pb()
-        values = [[float(v)] for v in q]
-        joints = self.robot.joint_indices
+        values = [[v] for v in self.robot.state_values(q)]
+        joints = self.robot.state_indices
         for body in self._bodies:
             p.resetJointStatesMultiDof(body, joints, values, physicsClientId=self._cid)
 

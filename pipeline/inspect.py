@@ -29,40 +29,23 @@ _MARKED_ONLY = ("IfcFurnishingElement", "IfcFurniture", "IfcDoor", "IfcWindow")
 
 def _ifc_items(path: Path) -> tuple[dict, list[dict]]:
     """(file facts, one dict per element: ident, where, layer, role, vertices or None, placement)."""
-    import ifcopenshell.geom
     import ifcopenshell.util.placement as up
     import ifcopenshell.util.unit as uu
 
     from .bim import ifc
-    from .executor import _affinity
 
     model = ifc.open_ifc(path)
     scale = float(uu.calculate_unit_scale(model))
     found = ifc.element_identities(model)
     storeys = sorted(((s.Name or s.GlobalId, float(s.Elevation or 0.0) * scale) for s in model.by_type("IfcBuildingStorey")),
                      key=lambda s: s[1])
-    shapes = []
-    for e, _ in found:
-        if not any(e.is_a(c) for c in _MARKED_ONLY):
-            shapes += [e] + ifc._parts(e)
-    settings = ifcopenshell.geom.settings()
-    settings.set("use-world-coords", True)
-    for key in ("disable-opening-subtractions", "disable-boolean-result"):
-        settings.set(key, True)
-    meshes: dict[int, np.ndarray] = {}
-    if shapes:
-        it = ifcopenshell.geom.iterator(settings, model, _affinity(), include=shapes)
-        if it.initialize():
-            while True:
-                sh = it.get()
-                meshes[sh.id] = np.asarray(sh.geometry.verts, dtype=np.float64).reshape(-1, 3)
-                if not it.next():
-                    break
+    shapes = [x for e, _ in found if not any(e.is_a(c) for c in _MARKED_ONLY) for x in ifc.with_parts(e)]
+    meshes = ifc.tessellate(model, shapes, outlines=True)
     items = []
     import ifcopenshell.util.element as ue
 
     for e, ident in found:
-        pieces = [meshes[x.id()] for x in [e] + ifc._parts(e) if x.id() in meshes]
+        mesh = ifc.element_mesh(e, meshes)
         place = None
         if e.ObjectPlacement is not None:
             place = np.asarray(up.get_local_placement(e.ObjectPlacement), dtype=np.float64)[:3, 3] * scale
@@ -70,7 +53,7 @@ def _ifc_items(path: Path) -> tuple[dict, list[dict]]:
         role = "floor" if e.is_a("IfcSlab") and getattr(e, "PredefinedType", None) in ifc._FLOOR_SLAB_TYPES else ""
         items.append({"ident": ident, "where": f"{e.is_a()} '{ident['name']}' (#{e.id()})", "class": e.is_a(),
                       "viewsel_layer": pset.get("Layer"), "role": role,
-                      "vertices": np.concatenate(pieces) if pieces else None, "placement": place})
+                      "vertices": None if mesh is None else mesh[0], "placement": place})
     facts = {"format": "ifc", "schema": model.schema, "units": ifc._unit_name(model, None), "scale_to_metres": scale,
              "storeys": [{"name": n, "elevation_m": round(z, 4)} for n, z in storeys]}
     return facts, items

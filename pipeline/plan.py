@@ -767,6 +767,15 @@ def _plan_place(planner: Planner, name: str, material: SceneObject, site: Site, 
     return _Planned(q, segs, checks, 0.0, time.perf_counter() - t_plan)
 
 
+def _material_for(name: str, target: SceneObject, site: Site) -> SceneObject:
+    """The stored material op ``name`` picks for target: the nearest of its type (``nearest_material``)."""
+    material = nearest_material(target, site.remaining)
+    if material is None:
+        raise ViewselError(f"op {name}: no material of type '{target.type}' left for target "
+                           f"'{target.name}'; add one to the BIM's Materials layer")
+    return material
+
+
 def _plan_target(planner: Planner, writer: _OpWriter, prog: _OpProgress, seed: int, i: int, target: SceneObject,
                  site: Site, q_now: np.ndarray,
                  last: Optional[tuple[SceneObject, Contacts]]) -> tuple[Site, np.ndarray, Contacts, list[dict]]:
@@ -775,10 +784,7 @@ def _plan_target(planner: Planner, writer: _OpWriter, prog: _OpProgress, seed: i
     plan.manifest.json)."""
     pick_name = op_name(2 * i + 1, "pick", target.name)
     place_name = op_name(2 * i + 2, "place", target.name)
-    material = nearest_material(target, site.remaining)
-    if material is None:
-        raise ViewselError(f"op {pick_name}: no material of type '{target.type}' left for target "
-                           f"'{target.name}'; add one to the BIM's Materials layer")
+    material = _material_for(pick_name, target, site)
     rng_pick = rng_for(seed, STAGE, pick_name)
     rng_place = rng_for(seed, STAGE, place_name)
 
@@ -802,10 +808,7 @@ def _searched_bases(planner: Planner, cfg: RunConfig, scene: Scene, site: Site, 
 
     rc = cfg.robots.construction
     name = op_name(2 * i + 1, "pick", target.name)
-    material = nearest_material(target, site.remaining)
-    if material is None:
-        raise ViewselError(f"op {name}: no material of type '{target.type}' left for target "
-                           f"'{target.name}'; add one to the BIM's Materials layer")
+    material = _material_for(name, target, site)
     prog.update(name, "searching a base pose")
     grid = site.grid(scene, bim_grid, cfg.extract_bim.sample_spacing)
     found = first_bases(planner, scene, site, target, material, previous, rc.auto_base_spacing, grid,

@@ -148,9 +148,11 @@ def open_ifc(path: Path):
     return model
 
 
-def tessellate(model, elements: list, threads: int | None = None) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def tessellate(model, elements: list, threads: int | None = None,
+               outlines: bool = False) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """World triangles in metres of the given elements, by entity id, with ifcopenshell's geometry iterator on
-    ``threads`` cores (default: every core this process may use). Elements without body geometry are absent."""
+    ``threads`` cores (default: every core this process may use). Elements without body geometry are absent.
+    ``outlines``: openings and boolean results left out (quicker; enough for a plan view, not for extract-bim)."""
     import ifcopenshell.geom
 
     from ..executor import _affinity
@@ -160,6 +162,9 @@ def tessellate(model, elements: list, threads: int | None = None) -> dict[int, t
         return meshes
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)
+    if outlines:
+        for key in ("disable-opening-subtractions", "disable-boolean-result"):
+            settings.set(key, True)
     it = ifcopenshell.geom.iterator(settings, model, int(threads or _affinity()), include=elements)
     if it.initialize():
         while True:
@@ -170,6 +175,20 @@ def tessellate(model, elements: list, threads: int | None = None) -> dict[int, t
             if not it.next():
                 break
     return meshes
+
+
+def with_parts(e) -> list:
+    """An element and the elements it is made of: what its geometry is tessellated from."""
+    return [e] + _parts(e)
+
+
+def element_mesh(e, meshes: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray] | None:
+    """An element's world mesh from ``tessellate``'s meshes: its own and its parts' triangles in one, None where
+    neither has body geometry."""
+    from .shapes import merge_meshes
+
+    pieces = [meshes[x.id()] for x in with_parts(e) if x.id() in meshes]
+    return merge_meshes(pieces) if pieces else None
 
 
 def read_ifc(path: Path, site=None) -> BimSource:
@@ -209,30 +228,21 @@ def read_ifc(path: Path, site=None) -> BimSource:
         candidates.append(o)
         entity[id(o)] = e
     kept = assign(candidates, site, path)
-    wanted = []
-    for o in kept:
-        e = entity[id(o)]
-        wanted += [e] + _parts(e)
-    meshes = tessellate(model, wanted)
+    meshes = tessellate(model, [x for o in kept for x in with_parts(entity[id(o)])])
 
     objects: list[SourceObject] = []
     notes: list[str] = []
     no_geometry = 0
     for o in kept:
         e = entity[id(o)]
-        pieces = [meshes[x.id()] for x in [e] + _parts(e) if x.id() in meshes]
-        if not pieces:
+        mesh = element_mesh(e, meshes)
+        if mesh is None:
             if o.layer != "as_built":
                 raise ViewselError(f"{path}: {o.where} is a {o.layer} but has no body geometry, nor have its parts;"
                                    " choose an element with a Body representation")
             no_geometry += 1
             continue
-        vs, fs, n = [], [], 0
-        for v, f in pieces:
-            vs.append(v)
-            fs.append(f + n)
-            n += len(v)
-        o.vertices, o.faces = np.concatenate(vs), np.concatenate(fs)
+        o.vertices, o.faces = mesh
         if e.ObjectPlacement is not None:
             R = np.asarray(up.get_local_placement(e.ObjectPlacement), dtype=np.float64)[:3, :3]
             o.native_rotation = R / np.linalg.norm(R, axis=0, keepdims=True)

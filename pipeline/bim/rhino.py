@@ -20,6 +20,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import ViewselError
+from .shapes import merge_meshes
 from .source import BimSource, SourceObject, canonical_attributes, canonical_layer
 
 _UNIT_SCALES = {
@@ -125,14 +126,8 @@ def read_rhino(path: Path, site=None) -> BimSource:
         if not meshes and not isinstance(geom, rhino3dm.Mesh):
             raise ViewselError(f"{path}: {where} is a {type(geom).__name__} saved without a render mesh; convert it"
                                " with the Mesh command or save the file with render meshes")
-        vs, fs, n = [], [], 0
-        for m in meshes:
-            v = _vertices(m)
-            vs.append(v)
-            fs.append(_faces(m) + n)
-            n += len(v)
-        o.vertices = np.concatenate(vs) * scale if vs else np.zeros((0, 3))
-        o.faces = np.concatenate(fs) if fs else np.zeros((0, 3), dtype=np.int64)
+        v, o.faces = merge_meshes((_vertices(m), _faces(m)) for m in meshes)
+        o.vertices = v * scale
         objects.append(o)
     if skipped:
         notes.append(f"skipped {skipped} object(s) without surfaces (curves, points, text) on the BIM layers")

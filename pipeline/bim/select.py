@@ -153,6 +153,16 @@ def assign(objects: list[SourceObject], site, path) -> list[SourceObject]:
 
 # --------------------------------------------------------------------------- step 2: frames, materials, floor
 
+def _plan_sides(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(shorter, longer) side (2,) of the smallest rectangle around the points' plan (the first side on a tie)."""
+    from shapely.geometry import MultiPoint
+
+    c = np.asarray(MultiPoint(v[:, :2]).minimum_rotated_rectangle.exterior.coords)[:4]
+    e1, e2 = c[1] - c[0], c[2] - c[1]
+    n1, n2 = np.linalg.norm(e1), np.linalg.norm(e2)
+    return (e1 if n1 <= n2 else e2), (e1 if n1 >= n2 else e2)
+
+
 def element_frame(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """An element's frame from its geometry: (R (3, 3) columns x length, y thickness, z height; centre (3,) world;
     extents (3,) along x, y, z), metres.
@@ -164,7 +174,6 @@ def element_frame(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     x, y component order).
     """
     import trimesh
-    from shapely.geometry import MultiPoint
 
     v = np.asarray(vertices, dtype=np.float64)
     T, ext = trimesh.bounds.oriented_bounds(v)
@@ -174,17 +183,11 @@ def element_frame(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     up = np.array([0.0, 0.0, 1.0])
     tilt = math.degrees(math.asin(min(1.0, abs(float(thin @ up)))))
     if tilt < 5.0:  # upright
-        rect = MultiPoint(v[:, :2]).minimum_rotated_rectangle
-        c = np.asarray(rect.exterior.coords)[:4]
-        e1, e2 = c[1] - c[0], c[2] - c[1]
-        short = e1 if np.linalg.norm(e1) <= np.linalg.norm(e2) else e2
+        short, _ = _plan_sides(v)
         y = np.array([short[0], short[1], 0.0]) / max(np.linalg.norm(short), 1e-12)
         z = up
     elif tilt > 85.0:  # flat
-        rect = MultiPoint(v[:, :2]).minimum_rotated_rectangle
-        c = np.asarray(rect.exterior.coords)[:4]
-        e1, e2 = c[1] - c[0], c[2] - c[1]
-        long = e1 if np.linalg.norm(e1) >= np.linalg.norm(e2) else e2
+        _, long = _plan_sides(v)
         x = np.array([long[0], long[1], 0.0]) / max(np.linalg.norm(long), 1e-12)
         y = up
         z = np.cross(x, y)

@@ -628,17 +628,21 @@ class ContactChecker(_Checker):
             self._allowed_cache[allowed] = out
         return self._allowed_cache[allowed]
 
-    def held_contacts(self, object2world: np.ndarray) -> list[str]:
-        """Names of the static bodies the carried element (as grown) touches when put at object2world, sorted."""
+    def _probe_contacts(self, object2world: np.ndarray) -> list[tuple[str, float, np.ndarray]]:
+        """(static body's name, signed distance, contact normal on that body (3,)) of every contact point the
+        carried element (as grown) makes when put at object2world, in Bullet's order."""
         p = _pb()
         self.world.set_body_pose(self._probe, object2world)
         p.performCollisionDetection(physicsClientId=self._cid)
-        names = set()
-        for cp in p.getContactPoints(bodyA=self._probe, physicsClientId=self._cid):
-            if cp[8] < 0.0 and cp[2] in self._static_ids:
-                names.add(self.world.body_name(cp[2]))
+        out = [(self.world.body_name(cp[2]), float(cp[8]), np.asarray(cp[7], dtype=np.float64))
+               for cp in p.getContactPoints(bodyA=self._probe, physicsClientId=self._cid)
+               if cp[8] < 0.0 and cp[2] in self._static_ids]
         self.world.set_body_pose(self._probe, _PARKED)
-        return sorted(names)
+        return out
+
+    def held_contacts(self, object2world: np.ndarray) -> list[str]:
+        """Names of the static bodies the carried element (as grown) touches when put at object2world, sorted."""
+        return sorted({name for name, _, _ in self._probe_contacts(object2world)})
 
     def held_touching(self, object2world: np.ndarray) -> dict[str, tuple[float, np.ndarray, float]]:
         """The static bodies the carried element (as grown) touches when put at object2world: name -> (its deepest
@@ -646,15 +650,10 @@ class ContactChecker(_Checker):
         the element out of it, the contacts' normals weighted by their depth; how deep the element itself, not
         grown, overlaps the body, metres, 0 where it only comes near)."""
         p = _pb()
-        self.world.set_body_pose(self._probe, object2world)
-        p.performCollisionDetection(physicsClientId=self._cid)
         out: dict[str, list] = {}
-        for cp in p.getContactPoints(bodyA=self._probe, physicsClientId=self._cid):
-            if cp[8] < 0.0 and cp[2] in self._static_ids:
-                name = self.world.body_name(cp[2])
-                deep, push = out.setdefault(name, [0.0, np.zeros(3)])
-                out[name] = [min(deep, float(cp[8])), push - float(cp[8]) * np.asarray(cp[7], dtype=np.float64)]
-        self.world.set_body_pose(self._probe, _PARKED)
+        for name, d, normal in self._probe_contacts(object2world):
+            deep, push = out.setdefault(name, [0.0, np.zeros(3)])
+            out[name] = [min(deep, d), push - d * normal]
         self.world.set_body_pose(self._exact, object2world)
         res = {}
         for name, (deep, push) in sorted(out.items()):

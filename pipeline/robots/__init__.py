@@ -4,8 +4,10 @@ Built-in robots (``urdf/``): ``kr60_3_tracked`` (the construction robot, tool
 frame ``gripper_tcp``), ``irb4600_tracked`` (an ABB IRB 4600-60/2.05 on the
 same tracked base with the same gripper and tool frame, another construction
 robot; its config gives ``robots.construction.home_q_deg``, as the KUKA home
-default is outside its limits) and ``turtlebot3_omx_d435`` (the supervising
-robot, camera frame ``camera_optical_frame``). The config names one of them or a
+default is outside its limits), ``turtlebot3_omx_d435`` (the supervising
+robot, camera frame ``camera_optical_frame``) and ``quadrotor_d435`` (a
+supervising drone: prismatic ``altitude`` and a ``gimbal_pitch`` carrying a
+D435, camera frame ``camera_optical_frame``). The config names one of them or a
 URDF (or .xacro) file of the user's, relative to the config file; the ROS
 packages its ``package://`` meshes and ``$(find PKG)`` name are searched for in
 ``robots.package_paths``, then ROS_PACKAGE_PATH. PyBullet lives in
@@ -30,6 +32,7 @@ BUILTIN_ROBOTS: dict[str, str] = {
     "kr60_3_tracked": "kr60_3_tracked.urdf",
     "irb4600_tracked": "irb4600_tracked.urdf",
     "turtlebot3_omx_d435": "turtlebot3_omx_d435.urdf",
+    "quadrotor_d435": "quadrotor_d435.urdf",
 }
 """Built-in robot name -> URDF file in ``URDF_DIR``."""
 

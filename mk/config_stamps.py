@@ -37,10 +37,11 @@ def make_vars(cfg, bim: Path) -> str:
     lines = [f"BIM_FILE := {bim.as_posix()}",
              "OP_STAGES := " + " ".join(s.name for s in OP_STAGES if s.enabled(cfg))]
     for s in OP_STAGES:
-        local = [i for i in s.inputs if ":" not in i]
+        inputs = s.inputs_for(cfg)  # optimize with the travel objective reads the previous op's assignment too
+        local = [i for i in inputs if ":" not in i]
         lines += [f"OUT.{s.name} := {s.outputs[0]}", f"DEP.{s.name} := {' '.join(local)}",
-                  f"RUNDEP.{s.name} := {' '.join(i[4:] for i in s.inputs if i.startswith('run:'))}",
-                  f"PREV.{s.name} := {' '.join(i[5:] for i in s.inputs if i.startswith('prev:'))}"]
+                  f"RUNDEP.{s.name} := {' '.join(i[4:] for i in inputs if i.startswith('run:'))}",
+                  f"PREV.{s.name} := {' '.join(i[5:] for i in inputs if i.startswith('prev:'))}"]
     return "\n".join(lines) + "\n"
 
 

@@ -24,61 +24,17 @@ from typing import Optional
 import numpy as np
 
 from .artifacts import StagedOutputs, write_manifest
-from .bim.scene import Scene
 from .config import RunConfig
 from .errors import ViewselError
-from .navigation import NavGrid, PathTable, assign, box_footprints, build_nav_grid, shortest_paths
-from .records import Assignment, Op, camera_entries
+from .fleet import RobotState as Robot
+from .fleet import current_robots, floor_of_scene, models, op_flight_grid, op_nav_grid, start_point  # noqa: F401
+from .navigation import NavGrid, PathTable, assign, shortest_paths
+from .records import Assignment, Control, Op, camera_entries
 from .selection.coverage import combination_coverage
 
 STAGE = "allocate"
 
 # --------------------------------------------------------------------------- the op's inputs
-
-
-@dataclass
-class Robot:
-    """A supervising robot's id and current base pose."""
-
-    id: str
-    x: float
-    y: float
-    yaw: float
-
-
-def floor_of_scene(scene: Scene):
-    """(floor polygons as one shapely geometry or None, floor height in metres) of a scene.
-
-    The floor height is the highest vertex of the floor-role meshes (their top
-    face), 0 where the scene has no floor object (docs/formats.md, conventions).
-    """
-    import shapely
-
-    polys = [p.buffer(0) for p in scene.floor_polygons]
-    floor = shapely.union_all(polys) if polys else None
-    return floor, scene.floor_height
-
-
-def current_robots(op: Op, cfg: RunConfig) -> tuple[list[Robot], Optional[Path]]:
-    """Where the supervising robots stand before this op, and the assignment.json that says so (None: the config)."""
-    fleet = cfg.robots.supervising.fleet
-    prev = op.previous
-    if prev is None:
-        return [Robot(r.id, float(r.start[0]), float(r.start[1]), math.radians(r.yaw_deg)) for r in fleet], None
-    path = prev.path("assignment.json")
-    if not path.exists():
-        raise ViewselError(f"{path}: assignment file not found; the previous op leaves the robots there; run "
-                           f"`viewsel allocate {prev.dir}` first")
-    by_id = {a["robot"]: a for a in prev.assignment.assignments}
-    ids = [r.id for r in fleet]
-    if sorted(by_id) != sorted(ids):
-        raise ViewselError(f"{path}: robots {sorted(by_id)} differ from robots.supervising.fleet {ids}; "
-                           f"re-run allocate on the earlier ops with this config")
-    robots = []
-    for rid in ids:
-        gx, gy, gyaw = by_id[rid]["goal"]
-        robots.append(Robot(rid, float(gx), float(gy), float(gyaw)))
-    return robots, path
 
 
 @dataclass
@@ -155,8 +111,9 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
     for k, (robot, e) in enumerate(zip(robots, entries)):
         col = colors(k % 10)
         pts = np.asarray(e["path"], dtype=np.float64).reshape(-1, 2)
-        ax.plot(pts[:, 0], pts[:, 1], "-", color=col, lw=2)
-        ax.plot(*e["start"], "o", color=col, ms=8, mec="k")
+        flying = "flight_path" in e
+        ax.plot(pts[:, 0], pts[:, 1], "--" if flying else "-", color=col, lw=2)
+        ax.plot(*e["start"], "^" if flying else "o", color=col, ms=8, mec="k")
         ax.quiver(e["start"][0], e["start"][1], math.cos(robot.yaw), math.sin(robot.yaw), color=col,
                   angles="xy", scale_units="inches", scale=3, width=0.004)
         gx, gy, gyaw = e["goal"]
@@ -166,6 +123,8 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
         # v1, v2, ... as in Table 3 (camera index + 1)
         label = e["robot"] + (f" -> v{e['camera'] + 1} ({e['path_length']:.2f} m)" if e["camera"] is not None
                               else " (stays)")
+        if flying and e["camera"] is not None:
+            label += f", flies at {e['altitude']:.2f} m"
         ax.annotate(label, (e["start"][0], e["start"][1]), textcoords="offset points", xytext=(6, 6), fontsize=8,
                     color=col)
     from matplotlib.lines import Line2D
@@ -180,9 +139,22 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
            Line2D([], [], color="#444444", marker="o", mec="k", ls="none", label="start (arrow: heading)"),
            Line2D([], [], color="#444444", marker="*", ms=11, mec="k", ls="none",
                   label="goal, the viewpoint's base (arrow: heading)")]
+    if any("flight_path" in e for e in entries):
+        key += [Line2D([], [], color="#444444", lw=2, ls="--", label="a drone's flight, seen from above (it flies "
+                                                                     "over the grey cells)"),
+                Line2D([], [], color="#444444", marker="^", mec="k", ls="none", label="a drone's start")]
     ax.legend(handles=key, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    # the floor and every path, a metre around them: M(E) reaches the robot's reach beyond the model
+    pts = [np.asarray(e["path"], dtype=np.float64).reshape(-1, 2) for e in entries]
+    if floor is not None:
+        minx, miny, maxx, maxy = floor.bounds
+        pts.append(np.array([[minx, miny], [maxx, maxy]]))
+    pts = np.vstack(pts)
+    lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
+    ax.set_xlim(max(lo[0], extent[0]), min(hi[0], extent[1]))
+    ax.set_ylim(max(lo[1], extent[2]), min(hi[1], extent[3]))
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
@@ -190,29 +162,89 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
     plt.close(fig)
 
 
-def _op_nav_grid(op: Op, cfg: RunConfig) -> tuple[NavGrid, object, float, list[Path]]:
-    """The op's inflated 2D grid: (grid, floor geometry or None, floor height in metres, the files it read)."""
-    acfg = cfg.allocate
-    floor, floor_z = floor_of_scene(op.scene)
-    read = [op.scene_path]
-    obstacles = []
-    if acfg.block_construction_robot and op.path("trajectory.npz").exists():
-        tr = op.trajectory
-        lo, hi = acfg.height_band
-        obstacles = box_footprints(tr.box_center[0], tr.box_rotation[0], tr.box_extent, floor_z + lo, floor_z + hi)
-        read.append(op.path("trajectory.npz"))
-    nav = build_nav_grid(op.grid, floor, floor_z, acfg.height_band, cfg.robots.supervising.footprint_radius,
-                         obstacles)
-    return nav, floor, floor_z, read
+class _Ways:
+    """The op's grids per model (a ground model's 2D grid, a drone's 3D flight grid) and the path tables of a
+    solution's viewpoints: a robot gets a path only to viewpoints of its own model."""
+
+    def __init__(self, op: Op, cfg: RunConfig, robots: list[Robot]):
+        self.cfg = cfg
+        self.models = models(cfg)
+        self.robots = robots
+        self.index = {m.name: m.index for m in self.models}
+        self.navs: dict[int, NavGrid] = {}
+        self.flights: dict[int, object] = {}
+        self.read: list[Path] = []
+        self.floor, self.floor_z = None, 0.0
+        first_ground = next((m for m in self.models if not m.aerial), self.models[0])
+        nav, self.floor, self.floor_z, read = op_nav_grid(op, cfg, first_ground)
+        self.read += read
+        self.nav = nav  # the picture's background
+        for m in self.models:
+            if m.aerial:
+                self.flights[m.index] = op_flight_grid(op, cfg, m, self.floor_z)
+            else:
+                self.navs[m.index] = nav if m is first_ground else op_nav_grid(op, cfg, m)[0]
+
+    def model_of(self, camera: dict) -> int:
+        return self.index[camera["model"]] if "model" in camera else 0
+
+    def table(self, vp: Viewpoints) -> PathTable:
+        """Path lengths and paths from every robot to every viewpoint of the solution (inf across models);
+        a drone's paths are 3D (``flight``) with their ground track in ``paths``."""
+        from . import navigation3d
+
+        acfg = self.cfg.allocate
+        R, V = len(self.robots), len(vp.cameras)
+        table = PathTable(cost=np.full((R, V), np.inf), paths=[[None] * V for _ in range(R)],
+                          start_ok=np.zeros(R, dtype=bool), goal_ok=np.zeros(V, dtype=bool))
+        table.flight = [[None] * V for _ in range(R)]
+        cam_model = [self.model_of(c) for c in vp.cameras]
+        for m in self.models:
+            rs = [r for r, robot in enumerate(self.robots) if robot.model == m.index]
+            vs = [v for v in range(V) if cam_model[v] == m.index]
+            if not rs or not vs:
+                table.start_ok[rs] = True
+                continue
+            if m.aerial:
+                fg = self.flights[m.index]
+                goals = [np.array([vp.cameras[v]["base"][0], vp.cameras[v]["base"][1],
+                                   self.floor_z + vp.cameras[v]["arm"][0]]) for v in vs]
+                for r in rs:
+                    field = navigation3d.distance_field(fg, start_point(self.robots[r], m, self.floor_z),
+                                                        acfg.snap_radius)
+                    table.start_ok[r] = field.start_cell is not None
+                    for v, goal in zip(vs, goals):
+                        path = navigation3d.path_to(fg, field, goal, acfg.snap_radius, smooth=acfg.smooth_paths)
+                        table.goal_ok[v] |= bool(fg.snap(goal, acfg.snap_radius) is not None)
+                        if path is None:
+                            continue
+                        robot = self.robots[r]
+                        if robot.z is None:  # the take-off from the start, straight up
+                            path = np.vstack([[robot.x, robot.y, self.floor_z], path])
+                        table.flight[r][v] = path
+                        table.paths[r][v] = path[:, :2]
+                        table.cost[r, v] = navigation3d.polyline_length(path)
+                continue
+            starts = np.array([[self.robots[r].x, self.robots[r].y] for r in rs], dtype=np.float64)
+            goals = np.array([[vp.cameras[v]["base"][0], vp.cameras[v]["base"][1]] for v in vs], dtype=np.float64)
+            sub = shortest_paths(self.navs[m.index], starts, goals, acfg.connectivity, acfg.snap_radius,
+                                 acfg.smooth_paths)
+            for i, r in enumerate(rs):
+                table.start_ok[r] = sub.start_ok[i]
+                for j, v in enumerate(vs):
+                    table.cost[r, v] = sub.cost[i, j]
+                    table.paths[r][v] = sub.paths[i][j]
+            for j, v in enumerate(vs):
+                table.goal_ok[v] = sub.goal_ok[j]
+        return table
 
 
-def _reachable_solution(op: Op, cfg: RunConfig, nav: NavGrid, robots: list[Robot], first: Viewpoints) -> tuple[Viewpoints, PathTable, list[tuple[int, int]], Optional[str],
-                                                    list[Path]]:
+def _reachable_solution(op: Op, cfg: RunConfig, ways: _Ways, robots: list[Robot], first: Viewpoints) -> tuple[
+        Viewpoints, PathTable, list[tuple[int, int]], Optional[str], list[Path]]:
     """The selected solution, or (``allocate.fallback_to_next_solution``) the next-ranked one every viewpoint of
     which gets its own robot: (its viewpoints, their paths, (robot, viewpoint) pairs, why the selection could not
     be allocated or None, the files read for the fall-back)."""
     acfg = cfg.allocate
-    starts = np.array([[r.x, r.y] for r in robots], dtype=np.float64)
     chosen = first.solution
     ranking = op.selection.ranking
     later = ranking[ranking.index(chosen) + 1:] if chosen in ranking else [j for j in ranking if j != chosen]
@@ -222,8 +254,7 @@ def _reachable_solution(op: Op, cfg: RunConfig, nav: NavGrid, robots: list[Robot
     tried = 0
     while True:
         tried += 1
-        goals = np.array([[c["base"][0], c["base"][1]] for c in vp.cameras], dtype=np.float64).reshape(-1, 2)
-        table = shortest_paths(nav, starts, goals, acfg.connectivity, acfg.snap_radius, acfg.smooth_paths)
+        table = ways.table(vp)
         pairs = assign(table.cost)
         if pairs is not None:
             return vp, table, pairs, first_reason, read
@@ -247,20 +278,33 @@ def _reachable_solution(op: Op, cfg: RunConfig, nav: NavGrid, robots: list[Robot
                                f"free the way or move the robots' starts (robots.supervising.fleet)")
 
 
-def _moves(robots: list[Robot], vp: Viewpoints, table: PathTable, pairs: list[tuple[int, int]]) -> list[dict]:
-    """assignment.json's entry per robot: its start, goal and path; a robot without a viewpoint stays."""
+def _moves(robots: list[Robot], vp: Viewpoints, table: PathTable, pairs: list[tuple[int, int]], ways: _Ways,
+           mixed: bool) -> list[dict]:
+    """assignment.json's entry per robot: its start, goal and path; a robot without a viewpoint stays. A drone's
+    entry adds its ``altitude`` at the goal and its 3D ``flight_path``; a mixed fleet's entries name their model."""
     by_robot = {r: v for r, v in pairs}
     entries = []
     for r, robot in enumerate(robots):
+        m = ways.models[robot.model]
         v = by_robot.get(r)
         if v is None:
-            entries.append({"robot": robot.id, "camera": None, "start": [robot.x, robot.y],
-                            "goal": [robot.x, robot.y, robot.yaw], "path": [[robot.x, robot.y]], "path_length": 0.0})
-            continue
-        base = vp.cameras[v]["base"]
-        entries.append({"robot": robot.id, "camera": v, "start": [robot.x, robot.y],
-                        "goal": [float(base[0]), float(base[1]), float(base[2])],
-                        "path": table.paths[r][v].tolist(), "path_length": float(table.cost[r, v])})
+            e = {"robot": robot.id, "camera": None, "start": [robot.x, robot.y],
+                 "goal": [robot.x, robot.y, robot.yaw], "path": [[robot.x, robot.y]], "path_length": 0.0}
+            if m.aerial:
+                e["altitude"] = robot.z
+                e["flight_path"] = [start_point(robot, m, ways.floor_z).tolist()] if robot.z is not None else \
+                    [[robot.x, robot.y, ways.floor_z]]
+        else:
+            base = vp.cameras[v]["base"]
+            e = {"robot": robot.id, "camera": v, "start": [robot.x, robot.y],
+                 "goal": [float(base[0]), float(base[1]), float(base[2])],
+                 "path": table.paths[r][v].tolist(), "path_length": float(table.cost[r, v])}
+            if m.aerial:
+                e["altitude"] = float(vp.cameras[v]["arm"][0])
+                e["flight_path"] = table.flight[r][v].tolist()
+        if mixed:
+            e = {"robot": e.pop("robot"), "model": m.name, **e}
+        entries.append(e)
     return entries
 
 
@@ -273,8 +317,9 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
     inputs = [op.path("selection.json"), op.path("env_ogm.npz")]
     if prev_path is not None:
         inputs.append(prev_path)
-    nav, floor, floor_z, read = _op_nav_grid(op, cfg)
-    inputs += read
+    ways = _Ways(op, cfg, robots)
+    inputs += ways.read
+    nav, floor, floor_z = ways.nav, ways.floor, ways.floor_z
 
     chosen = selection["solution"]
     first = Viewpoints(solution=chosen, cameras=list(selection.cameras), metrics=dict(selection["metrics"]))
@@ -282,17 +327,18 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
         raise ViewselError(f"{op.path('selection.json')}: {len(first.cameras)} viewpoints but only {len(robots)} "
                            "supervising robots in robots.supervising.fleet; add robots or re-run optimize with this "
                            "config")
-    vp, table, pairs, first_reason, read = _reachable_solution(op, cfg, nav, robots, first)
+    vp, table, pairs, first_reason, read = _reachable_solution(op, cfg, ways, robots, first)
     inputs += read
 
-    entries = _moves(robots, vp, table, pairs)
+    mixed = cfg.robots.supervising.mixed
+    entries = _moves(robots, vp, table, pairs, ways, mixed)
     fell_back = vp is not first
     out = {
         "solution": vp.solution,
         "fallback_from": chosen if fell_back else None,
         "fallback_reason": first_reason if fell_back else None,
-        "viewpoints": [{k: c[k] for k in ("candidate", "base", "arm", "cam2world", "d_envelope", "d_object") if k in c}
-                       for c in vp.cameras],
+        "viewpoints": [{k: c[k] for k in ("candidate", "model", "base", "arm", "cam2world", "d_envelope", "d_object")
+                        if k in c} for c in vp.cameras],
         "assignments": entries,
         "total_cost": float(sum(e["path_length"] for e in entries)),
         "cost_matrix": [[float(x) if np.isfinite(x) else None for x in row] for row in table.cost],
@@ -301,9 +347,78 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
                  "connectivity": acfg.connectivity},
         "metrics": vp.metrics,
     }
+    if ways.flights:
+        out["flight_grids"] = {ways.models[g].name: {"cell": fg.cell, "origin": fg.origin.tolist(),
+                                                     "shape": list(fg.free.shape),
+                                                     "altitude": list(ways.models[g].altitude),
+                                                     "body_radius": ways.models[g].body_radius}
+                               for g, fg in ways.flights.items()}
     details = {"nav": nav, "floor": floor, "robots": robots, "inputs": inputs, "fell_back": fell_back,
-               "reason": first_reason}
+               "reason": first_reason, "ways": ways}
     return out, details
+
+
+def _headings(points: np.ndarray, start_yaw: float, goal_yaw: float) -> list[list[float]]:
+    """Drive waypoints [x, y, heading]: the start at its current heading, each turning point heading for the next,
+    and the goal turned to the viewpoint's heading (a differential drive turns in place at each)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    out = [[float(pts[0, 0]), float(pts[0, 1]), float(start_yaw)]]
+    for k in range(len(pts) - 1):
+        d = pts[k + 1] - pts[k]
+        if np.linalg.norm(d) < 1e-9:
+            continue
+        out.append([float(pts[k, 0]), float(pts[k, 1]), math.atan2(d[1], d[0])])
+    out.append([float(pts[-1, 0]), float(pts[-1, 1]), float(goal_yaw)])
+    return out
+
+
+def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, list[Path]]:
+    """control.json's content (and the URDFs that name the joints): per robot its drive (or flight) and joint targets, each path checked against the
+    op's grid: a ground robot's every segment over free cells of the inflated 2D grid (a connector from a start or
+    goal snapped off a blocked cell excepted), a drone's every segment after its take-off over free cells of its
+    3D flight grid."""
+    from . import navigation, navigation3d
+    from .fleet import load_model
+
+    robots = []
+    names = {}
+    urdfs = []
+    for e, robot in zip(out["assignments"], ways.robots):
+        m = ways.models[robot.model]
+        if m.index not in names:
+            model = load_model(cfg, m)
+            names[m.index] = list(model.joint_names)
+            urdfs.append(model.urdf_path)
+        cam = out["viewpoints"][e["camera"]] if e["camera"] is not None else None
+        q = list(cam["arm"]) if cam is not None else None
+        entry = {"robot": e["robot"], "model": m.name, "kind": m.kind, "camera": e["camera"]}
+        if m.aerial:
+            pts = np.asarray(e["flight_path"], dtype=np.float64).reshape(-1, 3)
+            flying = pts[1:] if robot.z is None and len(pts) > 1 else pts
+            ok = all(navigation3d.segment_free3d(ways.flights[m.index], a, b) for a, b in zip(flying[:-1], flying[1:]))
+            yaw0, yaw1 = robot.yaw, e["goal"][2]
+            wps = []
+            for k, p in enumerate(pts):
+                if k + 1 < len(pts) and np.linalg.norm(pts[k + 1, :2] - p[:2]) > 1e-9:
+                    yaw = math.atan2(pts[k + 1, 1] - p[1], pts[k + 1, 0] - p[0])
+                else:
+                    yaw = yaw1 if k == len(pts) - 1 else (wps[-1][3] if wps else yaw0)
+                wps.append([float(p[0]), float(p[1]), float(p[2]), float(yaw)])
+            entry["flight"] = {"waypoints": wps, "length": e["path_length"]}
+        else:
+            pts = np.asarray(e["path"], dtype=np.float64).reshape(-1, 2)
+            nav = ways.navs[m.index]
+            ok = True
+            for k, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
+                connector = (k == 0 and not nav.is_free(a[None])[0]) or \
+                            (k == len(pts) - 2 and not nav.is_free(b[None])[0])
+                if not connector and not navigation.segment_free(nav, a, b):
+                    ok = False
+            entry["drive"] = {"waypoints": _headings(pts, robot.yaw, e["goal"][2]), "length": e["path_length"]}
+        entry["collision_free"] = bool(ok)
+        entry["joints"] = {n: float(v) for n, v in zip(names[m.index], q)} if q is not None else {}
+        robots.append(entry)
+    return {"op": op.name, "robots": robots}, urdfs
 
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
@@ -311,15 +426,17 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     t0 = time.perf_counter()
     op_dir = Path(op_dir)
     out, det = allocate_op(op_dir, cfg)
-    outputs = ["assignment.json"] + (["allocation.png"] if cfg.allocate.picture else [])
+    outputs = ["assignment.json", "control.json"] + (["allocation.png"] if cfg.allocate.picture else [])
+    ctl, urdfs = control(Op(op_dir), cfg, out, det["ways"])
     with StagedOutputs(op_dir) as st:
         Assignment(out, st / "assignment.json").save(st / "assignment.json")
+        Control(ctl, st / "control.json").save(st / "control.json")
         if cfg.allocate.picture:
             note = f", fallback to solution {out['solution']}" if det["fell_back"] else ""
             _draw(st / "allocation.png", det["nav"], det["floor"], det["robots"], out["assignments"],
                   f"{op_dir.name}: total path {out['total_cost']:.2f} m{note}")
     wall = time.perf_counter() - t0
-    write_manifest(op_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), det["inputs"],
+    write_manifest(op_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), det["inputs"] + urdfs,
                    [op_dir / f for f in outputs], wall)
     moves = []
     for e in out["assignments"]:
@@ -328,6 +445,9 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         else:
             moves.append(f"{e['robot']} -> viewpoint {e['camera']} at {_fmt_xy(e['goal'])} ({e['path_length']:.2f} m)")
     msg = f"allocate {op_dir.name}: " + "; ".join(moves) + f"; total {out['total_cost']:.2f} m"
+    blocked = [r["robot"] for r in ctl["robots"] if not r["collision_free"]]
+    if blocked:
+        msg += f"; WARNING: the paths of {', '.join(blocked)} cross blocked cells of the op's grid (control.json)"
     if det["fell_back"]:
         msg += (f". Fell back from Pareto solution {out['fallback_from']} to solution {out['solution']}: "
                 f"{det['reason']}")

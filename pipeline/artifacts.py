@@ -38,6 +38,7 @@ SCHEMA_VERSIONS: dict[str, int] = {
     "selection": 1,
     "visibility": 1,
     "assignment": 2,
+    "control": 1,
     "simulation": 1,
     "summary": 1,
     "manifest": 1,

@@ -125,19 +125,121 @@ class ConstructionRobotConfig(_Section):
 class SupervisorStart(_Section):
     """One supervising robot and where it stands before the first op."""
 
+    LATER_KEYS = {"model": None}
+
     id: str
     """The robot's name, used in `assignment.json` and the summary."""
+    model: Optional[str] = None
+    """Its robot model: a built-in name (`turtlebot3_omx_d435`, the drone `quadrotor_d435`) or a path to a URDF
+    (relative to the config file); empty: `robots.supervising.urdf`. A fleet may mix models (README: "Mixed
+    fleets and drones"); each model's settings are in `robots.supervising.models`."""
     start: tuple[float, float] = (0.0, 0.0)
-    """Start position (x, y) of its base on the floor, metres."""
+    """Start position (x, y) of its base on the floor, metres (a drone starts landed there and counts its climb to
+    its lowest altitude in its first path)."""
     yaw_deg: float = 0.0
     """Start heading in degrees."""
+
+
+AERIAL_MODELS = frozenset({"quadrotor_d435"})
+"""Built-in supervising models that fly (their `kind` defaults to `aerial`)."""
+
+
+class SupervisingModelConfig(_Section):
+    """Settings of one supervising robot model (`robots.supervising.models.<model>`); a ground model's unset keys
+    take the values of `robots.supervising` itself."""
+
+    kind: Optional[Literal["ground", "aerial"]] = None
+    """`ground`: a mobile manipulator whose base stands on the floor (2D navigation, cylinder collision filter);
+    `aerial`: a drone whose URDF's first joint is a prismatic `altitude` (3D flight, sphere collision filter).
+    Empty: `aerial` for the built-in `quadrotor_d435`, `ground` otherwise."""
+    camera_frame: Optional[str] = None
+    """URDF link of the camera (OpenCV convention); empty: `robots.supervising.camera_frame`."""
+    radius: Optional[float] = Field(None, gt=0)
+    """Ground: bounding-cylinder radius for the collision filter, metres; empty: `robots.supervising.radius`."""
+    height: Optional[float] = Field(None, gt=0)
+    """Ground: bounding-cylinder height, metres; empty: `robots.supervising.height`."""
+    floor_clearance: Optional[float] = Field(None, ge=0)
+    """Ground: the cylinder starts this far above the floor, metres; empty: `robots.supervising.floor_clearance`."""
+    footprint_radius: Optional[float] = Field(None, gt=0)
+    """Ground: the base footprint's radius (inflates the 2D grid), metres; empty:
+    `robots.supervising.footprint_radius`."""
+    joint_limits_deg: dict[str, tuple[float, float]] = Field(default_factory=dict)
+    """Joint name -> [lower, upper] that narrows the URDF's limits where poses are sampled (degrees; metres for a
+    prismatic joint other than a drone's altitude), e.g. a gimbal's pitch range."""
+    altitude: tuple[float, float] = (1.0, 4.0)
+    """Aerial: the band of heights above the floor the drone's body centre keeps, metres; its collision filter
+    also keeps it under any ceiling in M(E)."""
+    body_radius: float = Field(0.4, gt=0)
+    """Aerial: radius of the sphere that bounds the drone with its propellers, metres: it must hold no occupied
+    voxel of M(E), and inflates the 3D flight grid."""
+    envelope_margin: float = Field(0.5, ge=0)
+    """Aerial: the body sphere also keeps this far from every box of the construction robot (and the held
+    element) at every state of the op, G(s), metres."""
+    flight_cell: float = Field(0.2, gt=0)
+    """Aerial: edge of the 3D flight grid's cells, metres (a multiple of the voxel size is used)."""
+    region: Literal["site", "off_ground"] = "site"
+    """Aerial: where sample-poses draws the drone's x, y: `site`, anywhere over the op's grid M(E); `off_ground`,
+    only where no ground robot of the fleet can stand (the blocked cells of allocate's 2D grid: over racks, walls
+    and the construction robot, beyond the floor's edge), so the drone takes the views the ground robots cannot."""
+
+    @field_validator("altitude")
+    @classmethod
+    def _band(cls, v):
+        if not 0 <= v[0] < v[1]:
+            raise ValueError(f"altitude must be [low, high] with 0 <= low < high, got {list(v)}")
+        return v
+
+    @field_validator("joint_limits_deg")
+    @classmethod
+    def _limits(cls, v):
+        for name, (lo, hi) in v.items():
+            if not lo < hi:
+                raise ValueError(f"joint_limits_deg.{name}: lower {lo} must be below upper {hi}")
+        return v
+
+
+class SupervisingModel:
+    """One model of the fleet with its settings resolved (``SupervisingRobotConfig.resolved_models``)."""
+
+    def __init__(self, index: int, name: str, kind: str, settings: SupervisingModelConfig, top: "SupervisingRobotConfig",
+                 robots: list[str]):
+        self.index = index
+        self.name = name
+        """the model string of the fleet entries: a built-in name or a URDF path"""
+        self.kind = kind
+        self.robots = robots
+        """ids of the fleet's robots of this model, in fleet order"""
+        self.camera_frame = settings.camera_frame or top.camera_frame
+        self.radius = settings.radius if settings.radius is not None else top.radius
+        self.height = settings.height if settings.height is not None else top.height
+        self.floor_clearance = settings.floor_clearance if settings.floor_clearance is not None else top.floor_clearance
+        self.footprint_radius = (settings.footprint_radius if settings.footprint_radius is not None
+                                 else top.footprint_radius)
+        self.joint_limits_deg = dict(settings.joint_limits_deg)
+        self.altitude = tuple(settings.altitude)
+        self.body_radius = settings.body_radius
+        self.envelope_margin = settings.envelope_margin
+        self.flight_cell = settings.flight_cell
+        self.region = settings.region
+
+    @property
+    def aerial(self) -> bool:
+        return self.kind == "aerial"
+
+    @property
+    def key(self) -> str:
+        """The config key of this model's settings."""
+        return f"robots.supervising.models.{self.name}"
 
 
 class SupervisingRobotConfig(_Section):
     """The supervising robots: TurtleBot3 Waffle Pi + OpenManipulator-X + RealSense D435 (docs/robots.md)."""
 
+    LATER_KEYS = {"models": {}}
+
     urdf: str = "turtlebot3_omx_d435"
-    """A built-in robot name (`turtlebot3_omx_d435`) or a path to your own URDF, relative to the config file."""
+    """The fleet's default model: a built-in robot name (`turtlebot3_omx_d435`, `quadrotor_d435`) or a path to
+    your own URDF, relative to the config file; a fleet entry's `model` overrides it."""
     camera_frame: str = "camera_optical_frame"
     """URDF link whose frame is the camera in the OpenCV convention (+z optical axis, +x right, +y down)."""
     fleet: list[SupervisorStart] = Field(
@@ -155,6 +257,9 @@ class SupervisingRobotConfig(_Section):
     """The bounding box starts this far above the floor, since the floor itself is occupied in M(E), metres."""
     footprint_radius: float = Field(0.21, gt=0)
     """Radius of the base's footprint, metres; the 2D navigation grid is inflated by it."""
+    models: dict[str, SupervisingModelConfig] = Field(default_factory=dict)
+    """Per-model settings, keyed by the model as the fleet names it (`quadrotor_d435: {altitude: [1.5, 4]}`); a
+    model not listed takes the defaults. A key no fleet entry uses is an error."""
 
     @field_validator("fleet")
     @classmethod
@@ -166,10 +271,53 @@ class SupervisingRobotConfig(_Section):
             raise ValueError(f"robot ids must be unique, got {ids}")
         return v
 
+    @model_validator(mode="after")
+    def _models_used(self):
+        used = {r.model or self.urdf for r in self.fleet}
+        unused = sorted(set(self.models) - used)
+        if unused:
+            raise ValueError(f"models: {unused} name no model of the fleet (its models: {sorted(used)}); give a fleet "
+                             "entry that model, or remove the key")
+        return self
+
     @property
     def n_robots(self) -> int:
         """N: how many supervising robots (and so cameras) there are."""
         return len(self.fleet)
+
+    def model_of(self, robot: SupervisorStart) -> str:
+        """The model a fleet entry names (its own `model`, else `urdf`)."""
+        return robot.model or self.urdf
+
+    @property
+    def model_names(self) -> list[str]:
+        """The fleet's distinct models in order of first appearance."""
+        out: list[str] = []
+        for r in self.fleet:
+            m = self.model_of(r)
+            if m not in out:
+                out.append(m)
+        return out
+
+    @property
+    def mixed(self) -> bool:
+        """Whether the fleet has robots of more than one model."""
+        return len(self.model_names) > 1
+
+    def resolved_models(self) -> list[SupervisingModel]:
+        """Each model of the fleet with its settings resolved, in ``model_names`` order."""
+        out = []
+        for i, name in enumerate(self.model_names):
+            settings = self.models.get(name, SupervisingModelConfig())
+            kind = settings.kind or ("aerial" if name in AERIAL_MODELS else "ground")
+            out.append(SupervisingModel(i, name, kind, settings, self,
+                                        [r.id for r in self.fleet if self.model_of(r) == name]))
+        return out
+
+    @property
+    def group_sizes(self) -> list[int]:
+        """How many robots of each model (``model_names`` order): a chromosome's segment lengths."""
+        return [sum(1 for r in self.fleet if self.model_of(r) == m) for m in self.model_names]
 
 
 class RobotsConfig(_Section):
@@ -419,7 +567,7 @@ DEFAULT_OBJECTIVES = ("coverage", "distance")
 class OptimizeConfig(_Section):
     """`optimize` (paper §4.4.1): maximise coverage C(V), minimise distance d; optionally more objectives."""
 
-    LATER_KEYS = {"objectives": list(DEFAULT_OBJECTIVES)}
+    LATER_KEYS = {"objectives": list(DEFAULT_OBJECTIVES), "algorithm": "nsga2"}
 
     method: Literal["auto", "nsga2", "exact"] = "auto"
     """`nsga2` (the paper's), `exact` (every combination, the true front) or `auto` (exact under max_exact_combinations)."""
@@ -435,9 +583,11 @@ class OptimizeConfig(_Section):
     """When NSGA-II runs and exact is affordable, also run exact and record NSGA-II's hypervolume share."""
     allow_below_threshold: bool = False
     """If no solution reaches coverage_threshold, use the best one found instead of failing."""
-    objectives: list[Literal["coverage", "distance", "visibility", "distance_variance"]] = Field(
+    objectives: list[Literal["coverage", "distance", "visibility", "distance_variance", "travel"]] = Field(
         default_factory=lambda: list(DEFAULT_OBJECTIVES))
-    """The objectives of the front, in column order: `coverage` (maximised, C(V), Eq. 3) and `distance` (minimised, d(V), Eq. 8 / Eq. 9) always first, then any of `visibility` (-AvgVis, Eq. 4: every candidate is ray-cast once, as in `visibility`) and `distance_variance` (the variance over the states of each camera's Eq. 9 distance, averaged over the cameras; the paper's §6), both for place ops only (a pick keeps coverage and distance)."""
+    """The objectives of the front, in column order: `coverage` (maximised, C(V), Eq. 3) and `distance` (minimised, d(V), Eq. 8 / Eq. 9) always first, then any of `visibility` (-AvgVis, Eq. 4: every candidate is ray-cast once, as in `visibility`) and `distance_variance` (the variance over the states of each camera's Eq. 9 distance, averaged over the cameras; the paper's §6), both for place ops only (a pick keeps coverage and distance), and `travel` (every op: the supervising robots' total path length to the combination's viewpoints under the optimal assignment, from where the previous op left them; the paper's §6), metres."""
+    algorithm: Literal["nsga2", "nsga3", "auto"] = "nsga2"
+    """The evolutionary method where `method` is nsga2: `nsga2` (the paper's, whatever the number of objectives), `nsga3` (pymoo's NSGA-III with Das-Dennis reference directions whenever the front has more than two objectives), `auto` (NSGA-III from four objectives on). README "Choices" has the measurements behind the default."""
     visibility_objective: bool = False
     """Deprecated, use `objectives`: `true` adds `visibility` to `objectives` (the same as listing it there); once loaded it says whether `visibility` is among them."""
 
@@ -446,7 +596,7 @@ class OptimizeConfig(_Section):
     def _coverage_and_distance_first(cls, v: list[str]) -> list[str]:
         if list(v[:2]) != list(DEFAULT_OBJECTIVES):
             raise ValueError(f"must start with coverage, distance (they are always objectives), then any of "
-                             f"visibility, distance_variance; got {list(v)}")
+                             f"visibility, distance_variance, travel; got {list(v)}")
         if len(set(v)) != len(v):
             raise ValueError(f"names an objective twice: {list(v)}")
         return list(v)
@@ -509,7 +659,7 @@ class AllocateConfig(_Section):
 class SimulateConfig(_Section):
     """`simulate` (paper §5): PyBullet replay, rendered frames and a fused point cloud."""
 
-    LATER_KEYS = {"all_solutions": False, "workers": 2}
+    LATER_KEYS = {"all_solutions": False, "workers": 2, "drive_frames": 0}
 
     every_nth_state: int = Field(10, ge=1)
     """Render every n-th trajectory state."""
@@ -529,6 +679,9 @@ class SimulateConfig(_Section):
     workers: int = Field(2, ge=1, json_schema_extra={"changes_results": False})
     """Processes that render side by side (forked, each a share of the states; no more than the cores); the
     files are the same for any number, so changing it re-runs nothing."""
+    drive_frames: int = Field(0, ge=0)
+    """Frames of `sim/drive.gif`, the supervising robots driving (and flying) to their viewpoints seen from above the
+    site, and `sim/overview.png`, its last frame (every robot at its viewpoint); 0: neither is written."""
 
 
 class SummarizeConfig(_Section):

@@ -47,6 +47,8 @@ class Viewpoint:
     path: list[list[float]]
     path_length: float
     metrics: dict
+    joints: Optional[dict] = None
+    """the joint targets by name, from control.json where allocate wrote one (a drone's altitude and gimbal)"""
 
     @property
     def quaternion_wxyz(self) -> np.ndarray:
@@ -64,12 +66,17 @@ def viewpoints(run_dir: Path) -> list[Viewpoint]:
     for d in ops:
         op = Op(d)
         info, asg = op.info, op.assignment
+        ctl = {}
+        if op.path("control.json").exists():
+            from .records import Control
+
+            ctl = {r["robot"]: r["joints"] for r in Control.load(op.path("control.json")).robots}
         for a in asg.assignments:
             cam = asg.viewpoints[a["camera"]] if a["camera"] is not None else None
             out.append(Viewpoint(d.name, info.kind, str(info["target"]), a["robot"], a["camera"],
                                  np.asarray(cam["cam2world"], dtype=np.float64) if cam else None,
                                  list(cam["base"]) if cam else None, list(cam["arm"]) if cam else None,
-                                 a["path"], float(a["path_length"]), dict(asg.metrics)))
+                                 a["path"], float(a["path_length"]), dict(asg.metrics), ctl.get(a["robot"]) or None))
     return out
 
 
@@ -154,7 +161,8 @@ def to_ros(vps: list[Viewpoint]) -> dict[str, bytes]:
             "op": v.op, "kind": v.kind, "target": v.target,
             "camera_pose": _pose_stamped(v.cam2world, WORLD_FRAME),
             "base_pose": _pose_stamped(_base_T(v.base), WORLD_FRAME),
-            "arm_joints": {f"joint{i + 1}": _r(q) for i, q in enumerate(v.arm)},
+            "arm_joints": ({k: _r(q) for k, q in v.joints.items()} if v.joints
+                           else {f"joint{i + 1}": _r(q) for i, q in enumerate(v.arm)}),
             "path_length": _r(v.path_length, 4)})
     head = ("# viewsel viewpoints for one supervising robot: per op, geometry_msgs/PoseStamped of its camera's "
             "optical frame\n# (camera_optical_frame: x right, y down, z forward) and of its base (base_footprint), "

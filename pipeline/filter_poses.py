@@ -14,6 +14,13 @@ Reads the op's ``poses.npz`` (from sample-poses), ``trajectory.npz``,
    M(theta_i) (Eq. 5). Since M(theta_i) is M(E) plus the OBB-surface voxels of
    state i, and M(E) is already clear, only those surface voxels are tested.
 
+A mixed fleet's poses are filtered each with its own model's settings
+(``robots.supervising.models``); a drone's (an aerial model) third check is
+instead its body sphere (``body_radius`` around the body centre) holding no
+occupied voxel of M(E) and keeping ``envelope_margin`` from every box of G(s),
+the construction robot and the held element at every state of the op.
+candidates.npz then carries each candidate's ``model``.
+
 Coverage masks (``selection.coverage``) are computed in batches of cameras so
 memory stays bounded and stored bit-packed, so later stages never recompute them.
 """
@@ -129,6 +136,78 @@ def robot_collision(base_xy: np.ndarray, env: ogm.Grid, box_center: np.ndarray, 
     return _disk_hits(base_xy, _band_columns(surface, z0, z1), env, radius)
 
 
+# --------------------------------------------------------------------------- a drone's collision (aerial models)
+
+
+def sphere_hits_grid(centers: np.ndarray, grid: ogm.Grid, radius: float) -> np.ndarray:
+    """(M,) bool: a sphere of ``radius`` around each of centers (M, 3) holds the centre of an occupied voxel, or
+    reaches outside the grid (where nothing is known)."""
+    M = len(centers)
+    if M == 0:
+        return np.zeros(0, dtype=bool)
+    vs = grid.voxel_size
+    lo, hi = grid.origin, grid.origin + np.asarray(grid.shape) * vs
+    out = np.any((centers - radius < lo) | (centers + radius > hi), axis=1)
+    n = int(np.ceil(radius / vs)) + 1
+    d = np.arange(-n, n + 1)
+    off = np.stack(np.meshgrid(d, d, d, indexing="ij"), axis=-1).reshape(-1, 3)
+    cell = np.floor((centers - grid.origin) / vs).astype(np.int64)
+    hit = out.copy()
+    shape = np.asarray(grid.shape)
+    for s in range(0, M, 256):
+        idx = cell[s:s + 256, None, :] + off[None]  # (b, O, 3)
+        inside = np.all((idx >= 0) & (idx < shape), axis=2)
+        occ = np.zeros(inside.shape, dtype=bool)
+        sel = idx[inside]
+        occ[inside] = grid.occupied[sel[:, 0], sel[:, 1], sel[:, 2]]
+        b, o = np.nonzero(occ)
+        centre = grid.origin + (idx[b, o] + 0.5) * vs
+        near = np.linalg.norm(centre - centers[s + b], axis=1) <= radius * (1 + 1e-12)
+        hit[s + np.unique(b[near])] = True
+    return hit
+
+
+def point_box_distance(points: np.ndarray, center: np.ndarray, rotation: np.ndarray, extent: np.ndarray) -> np.ndarray:
+    """(P, B) distances from points (P, 3) to the solid oriented boxes (B, 3), (B, 3, 3), (B, 3) (0 inside)."""
+    local = np.einsum("bji,pbj->pbi", rotation, points[:, None, :] - center[None])  # (P, B, 3)
+    outside = np.maximum(np.abs(local) - extent[None] / 2.0, 0.0)
+    return np.linalg.norm(outside, axis=2)
+
+
+def envelope_clearance(centers: np.ndarray, box_center: np.ndarray, box_rotation: np.ndarray,
+                       box_extent: np.ndarray) -> np.ndarray:
+    """(M,) the smallest distance from each of centers (M, 3) to any box of any state, G(s) (K, L boxes), metres.
+
+    Boxes that stand still over several states (the same pose bit for bit) count once."""
+    K, L = box_center.shape[:2]
+    c = box_center.reshape(-1, 3)
+    R = box_rotation.reshape(-1, 3, 3)
+    e = np.broadcast_to(box_extent, (K, L, 3)).reshape(-1, 3)
+    rows = np.column_stack([np.tile(np.arange(L), K), c, R.reshape(-1, 9)])
+    _, first = np.unique(rows, axis=0, return_index=True)
+    c, R, e = c[first], R[first], e[first]
+    out = np.full(len(centers), np.inf)
+    step = max(1, (1 << 21) // max(1, len(c)))
+    for s in range(0, len(centers), step):
+        out[s:s + step] = point_box_distance(centers[s:s + step], c, R, e).min(axis=1)
+    return out
+
+
+def aerial_collision(centers: np.ndarray, env: ogm.Grid, tr, body_radius: float, margin: float) -> np.ndarray:
+    """(M,) bool: a drone's body sphere (``body_radius`` around centers (M, 3)) holds an occupied voxel of M(E),
+    or comes within ``margin`` of the construction robot's motion envelope G(s): a box of any state."""
+    hit = sphere_hits_grid(centers, env, body_radius)
+    rest = np.flatnonzero(~hit)
+    clear = envelope_clearance(centers[rest], tr.box_center, tr.box_rotation, tr.box_extent)
+    hit[rest[clear < body_radius + margin]] = True
+    return hit
+
+
+def body_centers(robot, base: np.ndarray, arm: np.ndarray, floor_z: float) -> np.ndarray:
+    """(M, 3) a drone's body centre for poses (base (M, 3) x, y, yaw; arm (M, J), the altitude first)."""
+    return np.column_stack([base[:, 0], base[:, 1], floor_z + arm[:, 0]])
+
+
 # --------------------------------------------------------------------------- the stage
 
 
@@ -137,7 +216,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     t0 = time.perf_counter()
     op = Op(op_dir)
     tr, env, poses = op.trajectory, op.grid, op.poses
-    fc, sup, cam = cfg.filter, cfg.robots.supervising, cfg.camera
+    fc, cam = cfg.filter, cfg.camera
 
     K, L = tr.K, tr.L
     envelope = tr.envelope  # (8KL, 3), Eq. 1
@@ -162,12 +241,23 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         ok_target = ok_cov
 
     floor_z = float(poses.floor_z)
-    z0, z1 = floor_z + sup.floor_clearance, floor_z + sup.height
     idx = np.flatnonzero(ok_target)
-    xy = base[idx, :2]
-    hit = env_collision(xy, env, sup.radius, z0, z1)
-    overlap = ~hit & envelope_overlap(xy, sup.radius, z0, z1, envelope)
-    hit[overlap] = robot_collision(xy[overlap], env, tr.box_center, tr.box_rotation, tr.box_extent, sup.radius, z0, z1)
+    hit = np.zeros(len(idx), dtype=bool)
+    model_of = np.zeros(M0, dtype=np.int64) if poses.model is None else np.asarray(poses.model, dtype=np.int64)
+    from .fleet import models as fleet_models
+
+    for m in fleet_models(cfg):
+        mine = model_of[idx] == m.index
+        if m.aerial:
+            hit[mine] = aerial_collision(body_centers(None, base[idx[mine]], poses.arm[idx[mine]], floor_z), env, tr,
+                                         m.body_radius, m.envelope_margin)
+            continue
+        z0, z1 = floor_z + m.floor_clearance, floor_z + m.height
+        xy = base[idx[mine], :2]
+        h = env_collision(xy, env, m.radius, z0, z1)
+        overlap = ~h & envelope_overlap(xy, m.radius, z0, z1, envelope)
+        h[overlap] = robot_collision(xy[overlap], env, tr.box_center, tr.box_rotation, tr.box_extent, m.radius, z0, z1)
+        hit[mine] = h
     keep = idx[~hit]
 
     counts = [n_drawn, M0, int(ok_cov.sum()), int(ok_target.sum()), len(keep)]
@@ -181,6 +271,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         pose_index=keep.astype(np.int64), cam2world=cam2world[keep], coverage_mask=packed[keep],
         coverage=coverage[keep], d_envelope=envelope_distance(cam_pos, tr.envelope_centroid),
         funnel_names=np.array(FUNNEL_NAMES), funnel_counts=np.array(counts, dtype=np.int64))
+    if poses.mixed:
+        candidates.model = model_of[keep]
     if has_target:
         candidates.target_mask = target_packed[keep]
         candidates.target_coverage = target_coverage[keep]
@@ -205,4 +297,5 @@ def _what_to_relax(counts: list[int], coverage: np.ndarray, target_coverage, fc,
         best = float(target_coverage[coverage >= fc.c_single].max())
         return f"lower filter.c_single_target (now {fc.c_single_target}; the best target coverage is {best:.3f})"
     return ("every remaining pose's bounding cylinder hits M(E) or the construction robot; lower "
-            "robots.supervising.radius / height if they are too generous, or sample more poses (sample_poses.n_poses)")
+            "robots.supervising.radius / height (a drone's robots.supervising.models.<model>.body_radius / "
+            "envelope_margin) if they are too generous, or sample more poses (sample_poses.n_poses)")

@@ -315,6 +315,36 @@ def shortest_paths(nav: NavGrid, starts: np.ndarray, goals: np.ndarray, connecti
     return table
 
 
+def distance_field(nav: NavGrid, start: Sequence[float], connectivity: int = 8, snap_radius: float = 0.3) -> np.ndarray:
+    """(X, Y) float64 path length in metres from ``start`` ((2,) world x, y) to every cell's centre over the free
+    cells (one Dijkstra), the start's own way to its cell's centre included; inf where unreachable, and
+    everywhere when the start cannot snap to a free cell. A viewpoint's cost is then a lookup
+    (``field_lookup``), not a path search; it is the grid path's length, before ``pull_string`` shortens it."""
+    from scipy.sparse.csgraph import dijkstra
+
+    out = np.full(nav.shape, np.inf)
+    cell = nav.snap(start, snap_radius) if nav.free.any() else None
+    if cell is None:
+        return out
+    graph, node = _graph(nav, connectivity)
+    dist = dijkstra(graph, directed=False, indices=int(node[cell[0], cell[1]]))
+    lead = float(np.linalg.norm(nav.cell_center(np.asarray(cell)[None])[0] - np.asarray(start, dtype=np.float64)))
+    out[nav.free] = dist + lead
+    return out
+
+
+def field_lookup(nav: NavGrid, field_: np.ndarray, xy: np.ndarray, snap_radius: float = 0.3) -> np.ndarray:
+    """(n,) float64 metres: a distance field's value at points xy (n, 2) (``distance_field``), plus the way from
+    each point to the centre of the free cell it stands in or snaps to; inf where it snaps to none."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    out = np.full(len(xy), np.inf)
+    for k, p in enumerate(xy):
+        cell = nav.snap(p, snap_radius)
+        if cell is not None:
+            out[k] = field_[cell[0], cell[1]] + float(np.linalg.norm(nav.cell_center(np.asarray(cell)[None])[0] - p))
+    return out
+
+
 def assign(cost: np.ndarray) -> Optional[list[tuple[int, int]]]:
     """The Hungarian method on a cost matrix (R, V) float (path lengths, metres) with R >= V; inf marks a
     forbidden pair.

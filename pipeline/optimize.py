@@ -39,10 +39,29 @@ op and in the order listed, up to two more columns of the front:
   combination), m^2; each solution carries ``distance_variance`` and the reference
   point gains camera.far^2. It reads ``trajectory.npz`` for the centroids.
 
-Pick ops have no element and keep two objectives. Both methods take any of these
-fronts; NSGA-II stays NSGA-II with three or four objectives (pymoo's NSGA-III was
-measured no better on four, README "Choices"), and pareto.json's ``nsga2`` says
-which algorithm ran whenever there are more than two objectives.
+- ``travel``: the supervising robots' total path length to the combination's
+  viewpoints under the optimal assignment (each camera its own robot of its own
+  model), from where the previous op's assignment.json left them (the fleet's
+  starts before the first op): one distance field per robot
+  (``fleet.TravelFields``: the 2D grid's Dijkstra for a ground robot, the 3D
+  flight grid's for a drone), so a candidate's way is a lookup, and a
+  combination's total a minimum over the injective maps of its cameras to the
+  robots (``selection.problem.travel_objective``). The lengths are the grid
+  paths' before allocate's line-of-sight shortening; the hypervolume's
+  reference is the sum over the robots of their longest way to a candidate
+  (plus a metre), and a combination no assignment can reach counts twice that.
+  With it, optimize waits for the previous op's allocate (run-all schedules it so).
+
+A mixed fleet's candidates carry their model: a combination takes at most as
+many candidates of each model as the fleet has robots of it, in exact search
+and in NSGA-II's chromosome (one segment of genes per model).
+
+Pick ops have no element and keep two objectives, or three with ``travel``. Both methods take any of these
+fronts; NSGA-II stays NSGA-II with three or four objectives unless
+``optimize.algorithm`` asks for NSGA-III (``nsga3``: with more than two, ``auto``:
+from four; pymoo's NSGA-III was measured no better on four, README "Choices"),
+and pareto.json's ``nsga2`` says which algorithm ran whenever there are more
+than two objectives.
 """
 
 from __future__ import annotations
@@ -58,7 +77,7 @@ from .errors import ViewselError
 from .records import Op, ParetoSet
 
 
-OBJECTIVE_NAMES = {"visibility": "-avg_visibility", "distance_variance": "distance_variance"}
+OBJECTIVE_NAMES = {"visibility": "-avg_visibility", "distance_variance": "distance_variance", "travel": "travel"}
 """The extra objectives of ``optimize.objectives`` as pareto.json's ``objectives`` (the problem's columns) name them."""
 
 
@@ -106,7 +125,10 @@ def _solve(op: Op, cfg: RunConfig, problem, n_comb: int) -> tuple[str, dict]:
     seed = int(rng_for(selection_seed(cfg), "optimize", op.name).integers(0, 2**31 - 1))
     runs: dict[str, solvers.SolveResult] = {}
     if method == "nsga2":
-        runs["nsga2"] = solvers.solve_nsga2(problem, oc.coverage_threshold, oc.population, oc.generations, seed)
+        many = problem.n_obj >= 4 if oc.algorithm == "auto" else problem.n_obj > 2
+        algorithm = "nsga3" if oc.algorithm != "nsga2" and many else "nsga2"
+        runs["nsga2"] = solvers.solve_nsga2(problem, oc.coverage_threshold, oc.population, oc.generations, seed,
+                                            algorithm=algorithm)
         if oc.compare_with_exact and exact_ok:
             runs["exact"] = solvers.solve_exact(problem, oc.coverage_threshold)
     else:
@@ -161,6 +183,35 @@ def _distance_variance_objective(op: Op):
                                                                 op.trajectory.object_centroids))
 
 
+def _travel_objective(op: Op, cfg: RunConfig):
+    """(the travel objective over combinations, its hypervolume reference in metres, the files it read): one
+    distance field per supervising robot from where it stands before the op (``fleet.TravelFields``), each
+    candidate's way a lookup, a combination's travel the optimal assignment's total
+    (``selection.problem.travel_objective``)."""
+    from .fleet import TravelFields, current_robots
+    from .selection.problem import travel_objective
+
+    cand, poses = op.candidates, op.poses
+    robots, prev = current_robots(op, cfg)
+    fields = TravelFields(op, cfg, robots)
+    pi = np.asarray(cand.pose_index, dtype=np.int64)
+    model_of = np.zeros(cand.M, dtype=np.int64) if cand.model is None else np.asarray(cand.model, dtype=np.int64)
+    cost = fields.cost(poses.base[pi], poses.arm[pi], model_of)
+    finite = np.where(np.isfinite(cost), cost, 0.0)
+    ref = float(finite.max(axis=1).sum()) + 1.0
+    read = [op.path("poses.npz"), op.path("env_ogm.npz"), op.scene_path, op.path("trajectory.npz")] + fields.read
+    if prev is not None:
+        read.append(prev)
+    exact = travel_objective(cost, np.array([r.model for r in robots], dtype=np.int64), model_of)
+
+    def objective(combos: np.ndarray) -> np.ndarray:
+        # a combination no assignment reaches counts as twice the reference: beyond it, so it adds no hypervolume
+        v = exact(combos)
+        return np.where(np.isfinite(v), v, 2.0 * ref)
+
+    return objective, ref, list(dict.fromkeys(read))
+
+
 def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     """Find the op's Pareto front; write ``pareto.json`` and ``optimize.manifest.json``."""
     from .selection.pareto import hv_reference
@@ -175,22 +226,27 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     n_points = 8 * op.trajectory.K * op.trajectory.L
     use_object = kind == "place" and cand.has_target
     distance = cand.d_object if use_object else cand.d_envelope
-    N = cfg.robots.supervising.n_robots
+    sup = cfg.robots.supervising
+    N = sup.n_robots
     M = cand.M
-    wanted = list(oc.objectives[2:]) if kind == "place" and M > 0 else []
+    wanted = [o for o in oc.objectives[2:] if M > 0 and (kind == "place" or o == "travel")]
     with_vis = "visibility" in wanted
     with_var = "distance_variance" in wanted
     t_vis = time.perf_counter()
     vis_objective, vis_files = _visibility_objective(op, cfg, console) if with_vis else (None, [])
     t_vis = time.perf_counter() - t_vis
     var_objective = _distance_variance_objective(op) if with_var else None
-    extras = [(OBJECTIVE_NAMES[name], vis_objective if name == "visibility" else var_objective) for name in wanted]
-    problem = ViewSelectionProblem(cand.coverage_mask, n_points, distance, N, extra_objectives=extras)
-    n_comb = count_combinations(M, N)
+    travel, travel_ref, travel_files = _travel_objective(op, cfg) if "travel" in wanted else (None, None, [])
+    by_name = {"visibility": vis_objective, "distance_variance": var_objective, "travel": travel}
+    extras = [(OBJECTIVE_NAMES[name], by_name[name]) for name in wanted]
+    groups = {} if cand.model is None else {"groups": np.asarray(cand.model, dtype=np.int64),
+                                            "group_sizes": sup.group_sizes}
+    problem = ViewSelectionProblem(cand.coverage_mask, n_points, distance, N, extra_objectives=extras, **groups)
+    n_comb = count_combinations(M, N, **groups)
     method, runs = _solve(op, cfg, problem, n_comb)
     res = runs[method]
 
-    ref = hv_reference(oc.coverage_threshold, cfg.camera.far, extra=problem.objective_names[2:])
+    ref = hv_reference(oc.coverage_threshold, cfg.camera.far, extra=problem.objective_names[2:], travel=travel_ref)
     threshold_met = bool(res.combos)
     if threshold_met:
         combos, F = res.combos, res.F
@@ -214,6 +270,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         inputs += [op.path("trajectory.npz"), op.path("env_ogm.npz")] + vis_files
     elif with_var:
         inputs.append(op.path("trajectory.npz"))
+    inputs = list(dict.fromkeys(inputs + travel_files))
     write_manifest(op.path("optimize.manifest.json"), "optimize", cfg.section("optimize"), inputs,
                    [op.path("pareto.json")], wall,
                    extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})
@@ -226,6 +283,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     vis = f", AvgVis {top['avg_visibility']:.3f}" if "avg_visibility" in top else ""
     if "distance_variance" in top:
         vis += f", distance variance {top['distance_variance']:.3f} m^2"
+    if "travel" in top:
+        vis += f", travel {top['travel']:.2f} m"
     return (f"optimize {op.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "
             f"{len(combos)} Pareto solution(s), best C(V) = {top['coverage']:.4f} at d = {top['distance']:.2f} m"
             f"{vis}{note}"

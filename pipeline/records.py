@@ -259,25 +259,61 @@ class Poses(_Arrays):
     n_drawn: np.ndarray
     """() int, draws it took (the first entry of the filter funnel)"""
     joint_names: np.ndarray
-    """(J,) str, the arm's joints (the columns of ``arm``)"""
+    """(J,) str, the arm's joints (the columns of ``arm``); a mixed fleet's (m, J): row g model g's joints, padded
+    with empty names"""
     floor_z: np.ndarray
     """() float, the floor height the bases stand on"""
+    model: Optional[np.ndarray] = None
+    """(M0,) int (mixed fleets only): the index into ``model_names`` of the robot model each pose is for"""
+    model_names: Optional[np.ndarray] = None
+    """(m,) str (mixed fleets only): the fleet's models as it names them, in order of first appearance"""
 
     @classmethod
     def load(cls, path: Path | str) -> "Poses":
-        names = [f.name for f in fields(cls)]
+        names = ["cam2world", "base", "arm", "n_drawn", "joint_names", "floor_z"]
         d, c = cls._read(path, names)
         c.transforms("cam2world", c.array("cam2world", d["cam2world"], ("M", 4, 4)))
         c.array("base", d["base"], ("M", 3))
         c.array("arm", d["arm"], ("M", "J"))
         c.array("n_drawn", d["n_drawn"], (), "i")
-        c.array("joint_names", d["joint_names"], ("J",), "U")
         c.array("floor_z", d["floor_z"], ())
+        if ("model" in d) != ("model_names" in d):
+            raise c.fail("has one of model, model_names but not both")
+        if "model" in d:
+            c.array("model_names", d["model_names"], ("m",), "U")
+            c.array("joint_names", d["joint_names"], ("m", "J"), "U")
+            model = c.array("model", d["model"], ("M",), "i")
+            if len(model) and (model.min() < 0 or model.max() >= len(d["model_names"])):
+                raise c.fail(f"model holds indices outside 0 .. {len(d['model_names']) - 1}")
+        else:
+            c.array("joint_names", d["joint_names"], ("J",), "U")
         return cls._build(c, d)
 
     @property
     def M(self) -> int:
         return int(len(self.cam2world))
+
+    @property
+    def mixed(self) -> bool:
+        """Whether the poses are for a fleet of several models."""
+        return self.model is not None
+
+    def model_index(self, i: int) -> int:
+        """The model index of pose i (0 for a fleet of one model)."""
+        return 0 if self.model is None else int(self.model[i])
+
+    def model_name(self, i: int) -> Optional[str]:
+        """The model of pose i as the fleet names it (None for a fleet of one model)."""
+        return None if self.model_names is None else str(self.model_names[self.model[i]])
+
+    def joints_of(self, g: int) -> list[str]:
+        """Model g's joint names (the first columns of ``arm`` for its poses)."""
+        names = self.joint_names if self.joint_names.ndim == 1 else self.joint_names[g]
+        return [str(n) for n in names if str(n)]
+
+    def arm_of(self, i: int) -> np.ndarray:
+        """Pose i's joint values, without a mixed fleet's padding."""
+        return self.arm[i, :len(self.joints_of(self.model_index(i)))]
 
 
 # --------------------------------------------------------------------------- candidates.npz
@@ -309,6 +345,8 @@ class Candidates(_Arrays):
     """(M,) float (place)"""
     d_object: Optional[np.ndarray] = None
     """(M,) float (place), Eq. 9 for this camera, metres"""
+    model: Optional[np.ndarray] = None
+    """(M,) int (mixed fleets only): each candidate's robot model, an index into poses.npz's ``model_names``"""
 
     @classmethod
     def load(cls, path: Path | str, K: Optional[int] = None, L: Optional[int] = None,
@@ -334,6 +372,8 @@ class Candidates(_Arrays):
             c.array("d_object", d["d_object"], ("M",))
         if place and not present:
             raise c.fail("a place op needs target_mask, target_coverage and d_object")
+        if "model" in d:
+            c.array("model", d["model"], ("M",), "i")
         return cls._build(c, d)
 
     @property
@@ -371,7 +411,9 @@ def camera_entries(candidates: Candidates, poses: Poses, combo: Sequence[int]) -
         c = int(c)
         pi = int(candidates.pose_index[c])
         cam = {"candidate": c, "cam2world": candidates.cam2world[c].tolist(), "base": poses.base[pi].tolist(),
-               "arm": poses.arm[pi].tolist(), "d_envelope": float(candidates.d_envelope[c])}
+               "arm": poses.arm_of(pi).tolist(), "d_envelope": float(candidates.d_envelope[c])}
+        if poses.mixed:
+            cam["model"] = poses.model_name(pi)
         if candidates.d_object is not None:
             cam["d_object"] = float(candidates.d_object[c])
         out.append(cam)
@@ -427,6 +469,7 @@ class _CameraDoc(Doc):
     cam2world: Matrix4
     base: XYYaw
     arm: list[float]
+    model: Optional[str] = None
     candidate: Optional[Index] = None
     d_envelope: Optional[float] = None
     d_object: Optional[float] = None
@@ -505,6 +548,9 @@ class _MoveDoc(Doc):
     goal: XYYaw
     path: Annotated[list[XY], Field(min_length=1)]
     path_length: NonNegative
+    model: Optional[str] = None
+    altitude: Optional[NonNegative] = None
+    flight_path: Optional[list[Vec3]] = None
 
 
 class _AssignmentDoc(Doc):
@@ -683,6 +729,45 @@ class Assignment(_Json):
     @property
     def assignments(self) -> list[dict]:
         return self.data["assignments"]
+
+
+class _DriveDoc(Doc):
+    waypoints: Annotated[list[XYYaw], Field(min_length=1)]
+    length: NonNegative
+
+
+class _FlightDoc(Doc):
+    waypoints: Annotated[list[Annotated[list[float], Field(min_length=4, max_length=4)]], Field(min_length=1)]
+    length: NonNegative
+
+
+class _ControlRobotDoc(Doc):
+    robot: str
+    model: str
+    kind: str
+    camera: Optional[Index]
+    collision_free: bool
+    joints: dict[str, float]
+    drive: Optional[_DriveDoc] = None
+    flight: Optional[_FlightDoc] = None
+
+
+class _ControlDoc(Doc):
+    op: str
+    robots: list[_ControlRobotDoc]
+
+
+class Control(_Json):
+    """``control.json`` (allocate): per supervising robot, what its controller executes for the op: a ground
+    robot's drive (waypoints x, y, heading) and arm joint targets, a drone's flight (x, y, z, yaw) and gimbal."""
+
+    KIND = "control"
+    REQUIRED = ("op", "robots")
+    DOC = _ControlDoc
+
+    @property
+    def robots(self) -> list[dict]:
+        return self.data["robots"]
 
 
 class Simulation(_Json):

@@ -119,16 +119,24 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
             ax.annotate(f"v{i + 1}", T[:2, 3], xytext=(8, 8), textcoords="offset points", zorder=8,
                         fontweight="bold", bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none",
                                                  "alpha": 0.8})
+        labelled = set()
         for n, a in enumerate(asg.assignments):
             start = np.asarray(a["start"])
-            ax.plot(*start, marker="o", color="#00798c", ms=7, zorder=7, ls="none",
-                    label="supervising robots' starts" if n == 0 else None)
+            flying = a.get("flight_path") is not None
+            col = "#8f2d56" if flying else "#00798c"
+            key = "drone" if flying else "ground"
+            ax.plot(*start, marker="^" if flying else "o", color=col, ms=8 if flying else 7, zorder=7, ls="none",
+                    label=(("drones' starts" if flying else "supervising robots' starts")
+                           if key not in labelled else None))
             if a.get("camera") is not None and a.get("path"):
                 path = np.asarray(a["path"])
-                ax.plot(path[:, 0], path[:, 1], color="#00798c", lw=1.8, zorder=7,
-                        label="their paths (allocate)" if n == 0 else None)
-            ax.annotate(f"{a['robot']} ({a['path_length']:.2f} m)", start, xytext=(8, -14),
-                        textcoords="offset points", color="#00798c", zorder=8,
+                ax.plot(path[:, 0], path[:, 1], color=col, lw=1.8, zorder=7, ls="--" if flying else "-",
+                        label=(("their flights, seen from above" if flying else "their paths (allocate)")
+                               if key not in labelled else None))
+            labelled.add(key)
+            alt = f", at {a['altitude']:.1f} m" if flying and a.get("camera") is not None else ""
+            ax.annotate(f"{a['robot']} ({a['path_length']:.2f} m{alt})", start, xytext=(8, -14),
+                        textcoords="offset points", color=col, zorder=8,
                         bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
     base = traj.base2world
     ax.plot(*base[:2, 3], marker="s", ms=10, color="#30343f", zorder=7, label="construction robot base")

@@ -115,13 +115,20 @@ def run_stages(cfg: RunConfig, run_dir: Path | str, names: Optional[Iterable[str
     return runner
 
 
-def _groups(op_stages: list[Stage]) -> list[tuple[list[Stage], bool]]:
-    """The op stages cut before and after each stage that reads the previous op's files (allocate: the robots
-    start where the previous op left them); each group with whether it waits for the previous op's."""
+def reads_previous_op(s: Stage, cfg: Optional[RunConfig] = None) -> bool:
+    """Whether a stage reads the previous op's files: allocate (the robots start where the previous op left them),
+    and optimize with the `travel` objective (its ways start there too)."""
+    return any(i.startswith("prev:") for i in s.inputs_for(cfg))
+
+
+def _groups(op_stages: list[Stage], cfg: Optional[RunConfig] = None) -> list[tuple[list[Stage], bool]]:
+    """The op stages cut before and after each stage that reads the previous op's files (``reads_previous_op``);
+    each group with whether it waits for the previous op's (a waiting group waits for the previous op's last
+    waiting group, so optimize with `travel` waits for the previous op's allocate)."""
     groups: list[tuple[list[Stage], bool]] = []
     current: list[Stage] = []
     for s in op_stages:
-        if any(i.startswith("prev:") for i in s.inputs):
+        if reads_previous_op(s, cfg):
             if current:
                 groups.append((current, False))
             groups.append(([s], True))
@@ -162,8 +169,9 @@ def run_ops(cfg: RunConfig, ops: list[Path], op_stages: list[Stage], runner: Run
     skipped here without a worker; the executor (``make_executor(n_ops)``) is made when the first group has to run.
     The first stage error stops the submitting; what runs finishes, then the error is raised. An interrupt
     stops the executor at once and clears the staging its workers left (the caller holds the run's lock)."""
-    groups = _groups(op_stages)
+    groups = _groups(op_stages, cfg)
     G = len(groups)
+    last_wait = max((g for g, (_, waits) in enumerate(groups) if waits), default=0)
     ops = [Path(o).resolve() for o in ops]
     todo = [(i, g) for i in range(len(ops)) for g in range(G)]
     done: set[tuple[int, int]] = set()
@@ -176,7 +184,7 @@ def run_ops(cfg: RunConfig, ops: list[Path], op_stages: list[Stage], runner: Run
 
     def ready(t: tuple[int, int]) -> bool:
         i, g = t
-        return (g == 0 or (i, g - 1) in done) and (not groups[g][1] or i == 0 or (i - 1, g) in done)
+        return (g == 0 or (i, g - 1) in done) and (not groups[g][1] or i == 0 or (i - 1, last_wait) in done)
 
     def finished(t: tuple[int, int]) -> None:
         nonlocal n_done

@@ -25,6 +25,14 @@ The floor's height is the top of the scene's floor meshes (0 without one); bases
 stand on it. ``poses.npz`` holds the passing poses in draw order, with
 ``n_drawn`` (how many draws it took: the first entry of the filter funnel),
 ``joint_names`` (the arm's, the columns of ``arm``) and ``floor_z``.
+
+A mixed fleet (``fleet``) samples each model in turn, ``n_poses`` each, with its
+own limits (``robots.supervising.models.<model>.joint_limits_deg``). A drone
+(an aerial model) draws its x, y over the op's grid M(E) (``body_radius``
+inside its sides) rather than the floor, a yaw, its altitude within
+``altitude`` and its gimbal within its limits; poses.npz then adds ``model``
+and ``model_names``, and ``arm`` and ``joint_names`` are padded to the widest
+model (docs/formats.md).
 """
 
 from __future__ import annotations
@@ -222,14 +230,15 @@ class _LazyProgress:
             self._progress.stop()
 
 
-def _draw_poses(robot, cfg: RunConfig, grid: np.ndarray, floor_z: float, centroid: np.ndarray, rng, console):
+def _draw_poses(robot, cfg: RunConfig, grid: np.ndarray, floor_z: float, centroid: np.ndarray, rng, console,
+                limits: tuple[np.ndarray, np.ndarray], camera_frame: str):
     """Draw batches until ``n_poses`` pass or ``max_draws`` are spent: (kept (cam2world, base, arm) per batch,
-    how many kept, draws up to the last kept pose, rejections by reason)."""
+    how many kept, draws up to the last kept pose, rejections by reason). ``limits``: the joints' (lower,
+    upper) (``fleet.sampling_limits``)."""
     from .robots import planar_base2world
 
-    sc, sup = cfg.sample_poses, cfg.robots.supervising
-    lower = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
-    upper = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    sc = cfg.sample_poses
+    lower, upper = limits
     alpha = math.radians(sc.alpha_threshold_deg)
     kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     n_kept = drawn = n_drawn = 0
@@ -243,7 +252,7 @@ def _draw_poses(robot, cfg: RunConfig, grid: np.ndarray, floor_z: float, centroi
             arm = rng.uniform(lower, upper, size=(b, robot.n_joints))
             base2world = planar_base2world(grid[pick, 0], grid[pick, 1], yaw)
             base2world[:, 2, 3] = floor_z
-            cam2world, fails = check_draws(robot, sup.camera_frame, base2world, arm, centroid,
+            cam2world, fails = check_draws(robot, camera_frame, base2world, arm, centroid,
                                            sc.min_camera_height, alpha)
             ok = ~(fails["too_low"] | fails["angle"] | fails["self"])
             take = np.flatnonzero(ok)[: sc.n_poses - n_kept]
@@ -261,18 +270,70 @@ def _draw_poses(robot, cfg: RunConfig, grid: np.ndarray, floor_z: float, centroi
     return kept, n_kept, n_drawn, rejected
 
 
+def flight_grid_xy(op: Op, spacing: float, margin: float) -> np.ndarray:
+    """(n, 2) points of an evenly spaced grid (``spacing`` metres) over the op's grid M(E) in x and y, kept
+    ``margin`` inside its sides: where a drone's body may be over the site (its collision filter does the rest)."""
+    import shapely
+
+    g = op.grid
+    lo = g.origin[:2] + margin
+    hi = g.origin[:2] + np.asarray(g.shape[:2]) * g.voxel_size - margin
+    if np.any(hi <= lo):
+        return np.zeros((0, 2))
+    return base_grid(shapely.box(lo[0], lo[1], hi[0], hi[1]).buffer(1e-9), spacing)
+
+
+def _sample_model(op: Op, cfg: RunConfig, model, floor_grid: np.ndarray, floor_z: float, console, mixed: bool):
+    """One model's draws: (robot, kept batches, how many kept, draws, rejections, base-grid points)."""
+    from .fleet import load_model, sampling_limits
+
+    sc = cfg.sample_poses
+    robot = load_model(cfg, model)
+    ceiling = None
+    if model.aerial:
+        g = op.grid
+        ceiling = g.origin[2] + g.shape[2] * g.voxel_size - floor_z - model.body_radius
+    limits = sampling_limits(robot, model, ceiling)
+    grid = flight_grid_xy(op, sc.base_spacing, model.body_radius) if model.aerial else floor_grid
+    if model.aerial and model.region == "off_ground":
+        from .fleet import models as fleet_models
+        from .fleet import op_nav_grid
+
+        ground = next((m for m in fleet_models(cfg) if not m.aerial), None)
+        nav = op_nav_grid(op, cfg, ground)[0]
+        grid = grid[~nav.is_free(grid)]
+    if len(grid) == 0:
+        raise ViewselError(f"{op.dir}: no point of the site's grid M(E) is {model.body_radius} m inside its sides "
+                           f"for {model.name}{' where no ground robot can stand' if model.region == 'off_ground' else ''}"
+                           f"; lower {model.key}.body_radius or set {model.key}.region: site")
+    stream = (op.name,) if model.index == 0 else (op.name, model.name)
+    rng = rng_for(selection_seed(cfg), "sample-poses", *stream)
+    kept, n_kept, n_drawn, rejected = _draw_poses(robot, cfg, grid, floor_z, op.trajectory.envelope_centroid, rng,
+                                                  console, limits, model.camera_frame)
+    why = (f"{n_drawn} drawn: {rejected['too_low']} with the camera below sample_poses.min_camera_height = "
+           f"{sc.min_camera_height} m or the arm below the floor, {rejected['self']} with the arm through its base, "
+           f"{rejected['angle']} facing more than sample_poses.alpha_threshold_deg = {sc.alpha_threshold_deg} "
+           "from the envelope centroid")
+    if n_kept == 0:
+        of = f" for {model.name}" if mixed else ""
+        raise ViewselError(f"{op.dir}: no sampled pose{of} passes the pre-filter within the budget ({why}); raise "
+                           "sample_poses.max_draws or sample_poses.alpha_threshold_deg")
+    return robot, kept, n_kept, n_drawn, rejected, len(grid)
+
+
 def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``.
 
     A progress bar shows for long sampling on ``console`` (a rich Console; default: stderr); pass run-all's
-    console so the bar nests in its display.
+    console so the bar nests in its display. A mixed fleet's models are sampled one after another, each until
+    ``sample_poses.n_poses`` pass (a ground model over the floor, an aerial one over the site's grid), and
+    poses.npz holds them all with their ``model``.
     """
-    from .robots import load_supervising_robot
+    from .fleet import models as fleet_models
 
     t0 = time.perf_counter()
     op = Op(op_dir)
     sc = cfg.sample_poses
-    tr = op.trajectory
     scene_path = op.scene_path
     scene = None
     floor_z = 0.0
@@ -286,30 +347,47 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
                            f"{sc.base_spacing} m over bounds {tuple(round(v, 3) for v in area.bounds)}); lower "
                            "sample_poses.base_spacing or set sample_poses.operable_area")
 
-    robot = load_supervising_robot(cfg)
-    rng = rng_for(selection_seed(cfg), "sample-poses", op.name)
-    kept, n_kept, n_drawn, rejected = _draw_poses(robot, cfg, grid, floor_z, tr.envelope_centroid, rng, console)
-
-    why = (f"{n_drawn} drawn: {rejected['too_low']} with the camera below sample_poses.min_camera_height = "
-           f"{sc.min_camera_height} m or the arm below the floor, {rejected['self']} with the arm through its base, "
-           f"{rejected['angle']} facing more than sample_poses.alpha_threshold_deg = {sc.alpha_threshold_deg} "
-           "from the envelope centroid")
-    if n_kept == 0:
-        raise ViewselError(f"{op.dir}: no sampled pose passes the pre-filter within the budget ({why}); raise "
-                           "sample_poses.max_draws or sample_poses.alpha_threshold_deg")
-    poses = Poses(cam2world=np.concatenate([k[0] for k in kept]), base=np.concatenate([k[1] for k in kept]),
-                  arm=np.concatenate([k[2] for k in kept]), n_drawn=np.int64(n_drawn),
-                  joint_names=np.array(robot.joint_names), floor_z=np.float64(floor_z))
+    fleet = fleet_models(cfg)
+    mixed = len(fleet) > 1
+    runs = [_sample_model(op, cfg, m, grid, floor_z, console, mixed) for m in fleet]
+    J = max(r[0].n_joints for r in runs)
+    parts = {"cam2world": [], "base": [], "arm": [], "model": []}
+    for m, (robot, kept, *_rest) in zip(fleet, runs):
+        for cam, base, arm in kept:
+            parts["cam2world"].append(cam)
+            parts["base"].append(base)
+            parts["arm"].append(np.pad(arm, ((0, 0), (0, J - arm.shape[1]))))
+            parts["model"].append(np.full(len(cam), m.index, dtype=np.int64))
+    n_drawn = sum(r[3] for r in runs)
+    poses = Poses(cam2world=np.concatenate(parts["cam2world"]), base=np.concatenate(parts["base"]),
+                  arm=np.concatenate(parts["arm"]), n_drawn=np.int64(n_drawn),
+                  joint_names=np.array(runs[0][0].joint_names), floor_z=np.float64(floor_z))
+    if mixed:
+        poses.model = np.concatenate(parts["model"])
+        poses.model_names = np.array([m.name for m in fleet])
+        poses.joint_names = np.array([list(r[0].joint_names) + [""] * (J - r[0].n_joints) for r in runs])
     with StagedOutputs(op.dir) as st:
         poses.save(st / "poses.npz")
     wall = time.perf_counter() - t0
-    inputs = [op.path("op.json"), op.path("trajectory.npz"), robot.urdf_path]
+    inputs = [op.path("op.json"), op.path("trajectory.npz")] + list(dict.fromkeys(r[0].urdf_path for r in runs))
     if scene_path.exists():
         inputs.append(scene_path)
+    if any(m.aerial for m in fleet):
+        inputs.append(op.path("env_ogm.npz"))
+    rejected = {k: sum(r[4][k] for r in runs) for k in runs[0][4]}
+    extra = {"n_drawn": n_drawn, "rejected": rejected, "base_grid_points": int(runs[0][5])}
+    if mixed:
+        extra["models"] = {m.name: {"kept": r[2], "n_drawn": r[3], "rejected": r[4], "base_grid_points": r[5]}
+                           for m, r in zip(fleet, runs)}
     write_manifest(op.path("sample-poses.manifest.json"), "sample-poses", cfg.section("sample-poses"), inputs,
-                   [op.path("poses.npz")], wall, extra={"n_drawn": n_drawn, "rejected": rejected,
-                                                       "base_grid_points": int(len(grid))})
-    short = "" if n_kept >= sc.n_poses else (f" (only {n_kept} of sample_poses.n_poses = {sc.n_poses} passed within "
-                                             "sample_poses.max_draws; raise it for more)")
-    return (f"sample-poses {op.name}: {n_kept} poses passed of {n_drawn} drawn from {len(grid)} base-grid "
-            f"points{short}; wrote poses.npz ({wall:.2f} s)")
+                   [op.path("poses.npz")], wall, extra=extra)
+    notes = []
+    for m, r in zip(fleet, runs):
+        if r[2] < sc.n_poses:
+            of = f" of {m.name}" if mixed else ""
+            notes.append(f" (only {r[2]}{of} of sample_poses.n_poses = {sc.n_poses} passed within "
+                         "sample_poses.max_draws; raise it for more)")
+    n_kept = sum(r[2] for r in runs)
+    per = "" if not mixed else " (" + ", ".join(f"{r[2]} {m.name}" for m, r in zip(fleet, runs)) + ")"
+    return (f"sample-poses {op.name}: {n_kept} poses{per} passed of {n_drawn} drawn from {runs[0][5]} base-grid "
+            f"points{''.join(notes)}; wrote poses.npz ({wall:.2f} s)")

@@ -37,6 +37,7 @@ estimate judge the same view.
 from __future__ import annotations
 
 import io
+import math
 import struct
 import time
 import warnings
@@ -287,13 +288,22 @@ def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpo
     """The construction robot at its trajectory's base and the supervising robots where the assignment puts them
     (at their viewpoint, or left where they stand), on the floor at height ``floor_z`` metres; returns the
     construction robot's handle, the handles of the robots with a viewpoint, the viewpoints they stand at (in the
-    assignment's order) and ``floor_z``."""
-    from .robots import load_construction_robot, load_supervising_robot
+    assignment's order) and ``floor_z``. A mixed fleet's robots are each loaded from their own model (a handle's
+    ``fleet_model`` names it; None for a fleet of one model)."""
+    from .fleet import load_model, models
+    from .robots import load_construction_robot
 
     robot = world.add_robot(load_construction_robot(cfg), traj.base2world, name="construction_robot")
-    sup_model = load_supervising_robot(cfg)
+    fleet = {m.name: m for m in models(cfg)}
+    default = next(iter(fleet.values()))
+    loaded = {}
     placed = []
+    handles = []
     for a in asg.assignments:
+        m = fleet.get(a.get("model"), default)
+        if m.name not in loaded:
+            loaded[m.name] = load_model(cfg, m)
+        sup_model = loaded[m.name]
         if a.get("camera") is not None:
             c = viewpoints[a["camera"]]
             x, y, yaw = c["base"]
@@ -301,10 +311,18 @@ def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpo
         else:
             x, y, yaw = a["goal"]
             arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
+            if m.aerial and a.get("altitude") is not None:
+                arm[0] = a["altitude"]
         handle = world.add_robot(sup_model, _on_floor(x, y, yaw, floor_z), name=f"supervisor_{a['robot']}")
         handle.set_q(arm)
+        handles.append(handle)
+        handle.fleet_model = a.get("model")
+        handle.start_arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
+        handle.assignment = a
+        handle.aerial = m.aerial
         if a.get("camera") is not None:
             placed.append((handle, viewpoints[a["camera"]]))
+    robot.fleet_handles = handles
     return robot, [h for h, _ in placed], [v for _, v in placed], float(floor_z)
 
 
@@ -319,8 +337,14 @@ def _on_floor(x: float, y: float, yaw: float, floor_z: float) -> np.ndarray:
 
 def _stand(robots: list, cams: list[dict], floor_z: float) -> None:
     """Move the robots to the viewpoints of ``cams`` (each with ``base`` (x, y, yaw) and ``arm``), one each, in
-    order, on the floor at height floor_z; robots beyond them stay where they are."""
-    for handle, c in zip(robots, cams):
+    order (a mixed fleet's: each to the next robot of the camera's model), on the floor at height floor_z; robots
+    beyond them stay where they are."""
+    free = list(robots)
+    for c in cams:
+        handle = next((h for h in free if getattr(h, "fleet_model", None) == c.get("model")), None)
+        if handle is None:
+            continue
+        free.remove(handle)
         x, y, yaw = c["base"]
         handle.set_base_pose(_on_floor(x, y, yaw, floor_z))
         handle.set_q(np.asarray(c["arm"], dtype=np.float64))
@@ -586,13 +610,101 @@ def _result(op_dir: Path, op: dict, cfg: RunConfig, K, solution, states: np.ndar
     return result
 
 
-def _write_sim(sim_dir: Path, renders: _Renders, cloud_xyz: np.ndarray, cloud_col: np.ndarray, result: dict) -> None:
+def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(4, 4) OpenCV cam2world (x right, y down, z forward) at ``eye`` looking at ``target``, world z up."""
+    z = np.asarray(target, dtype=np.float64) - np.asarray(eye, dtype=np.float64)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, eye
+    return T
+
+
+def _along(points: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """The point at fraction t of a polyline's length (m, d), and the direction of the segment it lies on."""
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 2:
+        return pts[0], np.zeros(pts.shape[1])
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    total = float(seg.sum())
+    if total <= 0:
+        return pts[-1], np.zeros(pts.shape[1])
+    d = t * total
+    k = int(min(np.searchsorted(np.cumsum(seg), d, side="left"), len(seg) - 1))
+    before = float(seg[:k].sum())
+    u = 0.0 if seg[k] == 0 else (d - before) / seg[k]
+    return pts[k] + u * (pts[k + 1] - pts[k]), pts[k + 1] - pts[k]
+
+
+def drive_frames(world, robot, cfg: RunConfig, floor_z: float) -> list[np.ndarray]:
+    """The supervising robots driving (and flying) from their starts to their viewpoints along assignment.json's
+    paths, seen from an overview camera above the site, with the construction robot at the op's first state:
+    ``simulate.drive_frames`` RGB frames (H, W, 3) uint8, the last with every robot at its viewpoint. A ground
+    robot heads along its path and unfolds its arm over the last fifth; a drone follows its 3D flight path,
+    turning to its viewpoint's yaw and gimbal pitch on the way."""
+    from .robots import pybullet_render
+    from .robots.pybullet_render import Intrinsics
+
+    F = cfg.simulate.drive_frames
+    handles = getattr(robot, "fleet_handles", [])
+    if F <= 0 or not handles:
+        return []
+    tracks = []
+    pts = [robot.base2world[:3, 3]]
+    for h in handles:
+        a = h.assignment
+        if a.get("flight_path") is not None:
+            path = np.asarray(a["flight_path"], dtype=np.float64)
+        else:
+            xy = np.asarray(a["path"], dtype=np.float64).reshape(-1, 2)
+            path = np.column_stack([xy, np.full(len(xy), floor_z)])
+        goal_arm = h.q()
+        tracks.append((h, path, goal_arm, np.asarray(a["goal"], dtype=np.float64)))
+        pts.append(path)
+    pts = np.vstack(pts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = (lo + hi) / 2.0
+    size = max(float(np.max(hi - lo)), 2.0)
+    direction = np.array([-0.45, -0.75, 0.65])
+    eye = centre + direction / np.linalg.norm(direction) * (0.62 * size / math.tan(math.radians(25.0)) + 1.0)
+    T = look_at(eye, centre)
+    W, H = 640, 400
+    f = (W / 2.0) / math.tan(math.radians(30.0))
+    K = Intrinsics(W, H, f, f, W / 2.0, H / 2.0)
+    frames = []
+    for k in range(F):
+        t = k / max(F - 1, 1)
+        for h, path, goal_arm, goal in tracks:
+            p, d = _along(path, t)
+            heading = goal[2] if t >= 1.0 or np.linalg.norm(d[:2]) < 1e-9 else math.atan2(d[1], d[0])
+            if getattr(h, "aerial", False):
+                yaw = goal[2] if t >= 1.0 else heading
+                q = goal_arm.copy()
+                q[0] = p[2] - floor_z
+                q[1:] = h.start_arm[1:] + min(1.0, t / 0.8) * (goal_arm[1:] - h.start_arm[1:])
+                h.set_base_pose(_on_floor(p[0], p[1], yaw, floor_z))
+            else:
+                u = min(1.0, max(0.0, (t - 0.8) / 0.2))
+                q = h.start_arm + u * (goal_arm - h.start_arm)
+                h.set_base_pose(_on_floor(p[0], p[1], heading, floor_z))
+            h.set_q(q)
+        r = pybullet_render.render_view(world, T, K, 0.05, 200.0, rgb=True, link=False)
+        frames.append(r.rgb)
+    return frames
+
+
+def _write_sim(sim_dir: Path, renders: _Renders, cloud_xyz: np.ndarray, cloud_col: np.ndarray, result: dict,
+               drive: Optional[list] = None) -> None:
     with StagedOutputs(sim_dir, replaces=["**/*"]) as st:  # sim/ holds one replay: the frames of a longer one go
         for rel, data in renders.files.items():
             atomic_write_bytes(st / rel, data)
         for n in renders.frames:
             atomic_write_bytes(st / f"cam{n + 1}.gif", _gif(renders.frames[n]))
         write_ply(st / "fused_cloud.ply", cloud_xyz, colors=cloud_col)
+        if drive:
+            atomic_write_bytes(st / "drive.gif", _gif([_gif_frame(f) for f in drive], fps=6.0))
+            atomic_write_bytes(st / "overview.png", _png(drive[-1]))
         write_json(st / "simulation.json", "simulation", result)
 
 
@@ -639,6 +751,10 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
         element = _add_site(world, scene, site, op, traj, held, states, clip_boxes)
         renders = _render_states(world, robots, element, traj, states, cameras, front, cloud_pick, K, cfg,
                                  f"simulate {op_dir.name}", console)
+        robots[0].set_q(traj.q[0])
+        if held:
+            world.set_body_pose(element, traj.object2world[0])
+        drive = drive_frames(world, robots[0], cfg, robots[3])
     cloud_xyz, cloud_col = _fuse_cloud(renders.cloud_points, renders.cloud_colors, cfg.simulate.cloud_voxel)
     result = _result(op_dir, op, cfg, K, solution, states, cameras, states[cloud_pick], len(cloud_xyz),
                      renders.visibility[:, :, :len(cameras)] if held else None,
@@ -648,7 +764,9 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
                                                 handle.selection.ranking, chosen)
 
     sim_dir = op_dir / "sim"
-    _write_sim(sim_dir, renders, cloud_xyz, cloud_col, result)
+    if drive:
+        result["drive"] = {"animation": "drive.gif", "overview": "overview.png", "frames": len(drive)}
+    _write_sim(sim_dir, renders, cloud_xyz, cloud_col, result, drive)
     # Written after sim/ is in place: an interrupted stage leaves an old manifest, which only makes it stale.
     write_manifest(op_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), inputs,
                    [sim_dir / "simulation.json", sim_dir / "fused_cloud.ply"], time.perf_counter() - t0)

@@ -48,6 +48,14 @@ class Stage:
     optional: bool = False
     """whether a config key can leave it out of run-all (simulate: ``simulate.enabled``)"""
 
+    def inputs_for(self, cfg=None) -> tuple[str, ...]:
+        """``inputs`` under a config: optimize with the `travel` objective also reads the poses, the grid, the
+        trajectory, the scene and the previous op's assignment.json (the robots' ways start where it left them)."""
+        if self.name == "optimize" and cfg is not None and "travel" in cfg.optimize.objectives:
+            return self.inputs + ("poses.npz", "env_ogm.npz", "trajectory.npz", "run:bim/scene.json",
+                                  "prev:assignment.json")
+        return self.inputs
+
     def load(self) -> ModuleType:
         """The stage's module (imported now, with its heavy dependencies)."""
         return importlib.import_module(f"{__package__}.{self.module}")
@@ -97,11 +105,12 @@ STAGES: tuple[Stage, ...] = (
           "Ray-cast the held element's visibility (Eq. 4-7) and select a solution; writes selection.json."),
     Stage("allocate", "allocate", "allocate", "op",
           ("selection.json", "env_ogm.npz", "prev:assignment.json", "run:bim/scene.json", "trajectory.npz"),
-          ("assignment.json", "allocation.png"), "allocate.manifest.json",
-          "Assign the selected viewpoints to supervising robots by path cost; writes assignment.json."),
+          ("assignment.json", "control.json", "allocation.png"), "allocate.manifest.json",
+          "Assign the selected viewpoints to supervising robots by path cost; writes assignment.json and control.json."),
     Stage("simulate", "simulate", "simulate", "op",
           ("op.json", "trajectory.npz", "assignment.json", "run:bim/scene.json"),
-          ("sim/simulation.json", "sim/fused_cloud.ply", "sim/frames/*.png", "sim/cam*.gif"),
+          ("sim/simulation.json", "sim/fused_cloud.ply", "sim/frames/*.png", "sim/cam*.gif", "sim/drive.gif",
+           "sim/overview.png"),
           "simulate.manifest.json",
           "Replay the op in PyBullet: rendered RGB/depth frames, animations, a fused point cloud; writes sim/.",
           optional=True),

@@ -73,6 +73,11 @@ def op_row(op_dir: Path) -> dict:
             "robot": e["robot"] if e else None,
             "path_length": e["path_length"] if e else None,
         })
+        if "model" in c:  # a mixed fleet: the camera's robot model and kind
+            cams[-1]["model"] = c["model"]
+            cams[-1]["robot_kind"] = "aerial" if e is not None and e.get("flight_path") is not None else "ground"
+            if e is not None and e.get("altitude") is not None:
+                cams[-1]["altitude"] = e["altitude"]
     sim = simulation_fields(op.simulation.data if place and op.path("sim/simulation.json").exists() else None)
     return {
         "op": op.name,
@@ -156,8 +161,12 @@ def table3(summary: dict) -> tuple[list[str], list[list[str]]]:
     Columns: Target | Pick C(V), d(G(s), v_1..N) | Place C(V), d(G(s), v_1..N), d(obj, v_1..N), AvgVis(V).
     """
     n = summary["n_cameras"]
+    mixed = any("model" in c for r in summary["ops"] for c in r["cameras"])
     header = (["Target", "Pick C(V)"] + [f"Pick d(G(s),v{k + 1})" for k in range(n)] + ["Place C(V)"]
               + [f"Place d(G(s),v{k + 1})" for k in range(n)] + [f"d(obj,v{k + 1})" for k in range(n)] + ["AvgVis(V)"])
+    if mixed:
+        header[2 + n:2 + n] = [f"Pick kind v{k + 1}" for k in range(n)]
+        header += [f"Place kind v{k + 1}" for k in range(n)]
     targets: dict = {}
     for r in summary["ops"]:
         targets.setdefault(r["target"], {})[r["kind"]] = r
@@ -166,13 +175,32 @@ def table3(summary: dict) -> tuple[list[str], list[list[str]]]:
         pick, place = ops.get("pick"), ops.get("place")
         row = [str(target)]
         row += ([_f(pick["coverage"], 3)] + _cols(pick["d_envelope"], n, 2)) if pick else ["–"] * (1 + n)
+        if mixed:
+            row += _kinds(pick, n)
         if place:
             row += [_f(place["coverage"], 3)] + _cols(place["d_envelope"], n, 2) + _cols(place["d_object"], n, 2)
             row += [_f(place["avg_visibility"], 2)]
         else:
             row += ["–"] * (2 + 2 * n)
+        if mixed:
+            row += _kinds(place, n)
         rows.append(row)
     return header, rows
+
+
+def _kinds(r: Optional[dict], n: int) -> list[str]:
+    """A mixed fleet's Table 3 cells: each camera's robot kind (``aerial`` with its altitude), or –."""
+    cams = (r or {}).get("cameras") or []
+    out = []
+    for k in range(n):
+        c = cams[k] if k < len(cams) else None
+        if c is None or "robot_kind" not in c:
+            out.append("–")
+        elif c["robot_kind"] == "aerial":
+            out.append(f"aerial {c['altitude']:.1f} m" if c.get("altitude") is not None else "aerial")
+        else:
+            out.append("ground")
+    return out
 
 
 def allocation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:

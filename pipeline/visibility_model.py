@@ -474,22 +474,38 @@ def _op_mesh_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,
 
 def op_robot_boxes(op: "Op", cfg: "RunConfig", candidates: np.ndarray) -> tuple[list[BoxSet], list[Path]]:
     """The collision boxes of the supervising robot standing at each candidate's viewpoint (its base and arm from
-    poses.npz, forward kinematics of ``robots.supervising.urdf``), and the URDF read.
+    poses.npz, forward kinematics of its model's URDF: ``robots.supervising.urdf`` or a mixed fleet's), and the
+    URDFs read.
 
     candidates : (C,) int indices into candidates.npz. returns : per candidate (center (B, 3), rotation (B, 3, 3),
     extent (B, 3)) world metres; the URDF's path.
     """
-    from .robots import load_supervising_robot, planar_base2world
+    from .fleet import load_model, models
+    from .robots import planar_base2world
 
-    robot = load_supervising_robot(cfg)
     poses, cand = op.poses, op.candidates
     cand.check_poses(poses)
     pi = cand.pose_index[np.asarray(candidates, dtype=np.int64)]
     base = poses.base[pi]
     base2world = planar_base2world(base[:, 0], base[:, 1], base[:, 2])
     base2world[:, 2, 3] = float(poses.floor_z)
-    _, center, rotation, extent = robot.collision_boxes(poses.arm[pi], base2world)
-    return [(center[n], rotation[n], extent) for n in range(len(pi))], [robot.urdf_path]
+    fleet = models(cfg)
+    model_of = np.zeros(len(pi), dtype=np.int64) if poses.model is None else np.asarray(poses.model)[pi]
+    out: list = [None] * len(pi)
+    urdfs: list[Path] = []
+    for m in fleet:
+        mine = np.flatnonzero(model_of == m.index)
+        if len(mine) == 0:
+            continue
+        robot = load_model(cfg, m)
+        urdfs.append(robot.urdf_path)
+        J = robot.n_joints
+        _, center, rotation, extent = robot.collision_boxes(poses.arm[pi[mine], :J], base2world[mine])
+        for k, n in enumerate(mine):
+            out[n] = (center[k], rotation[k], extent)
+    if not urdfs:  # no candidate asked for: the fleet's first model, as before
+        urdfs.append(load_model(cfg, fleet[0]).urdf_path)
+    return out, list(dict.fromkeys(urdfs))
 
 
 def op_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,

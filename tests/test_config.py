@@ -147,7 +147,7 @@ def test_non_default_objectives_dump_and_load_back(tmp_path):
 
 @pytest.mark.parametrize("objectives, says", [
     (["coverage", "distance", "sharpness"], "key 'optimize.objectives[2]': Input should be 'coverage', 'distance', "
-                                            "'visibility' or 'distance_variance' (got 'sharpness')"),
+                                            "'visibility', 'distance_variance' or 'travel' (got 'sharpness')"),
     (["coverage"], "must start with coverage, distance"),
     (["distance", "coverage", "visibility"], "must start with coverage, distance"),
     (["coverage", "distance", "distance_variance", "distance_variance"], "names an objective twice"),

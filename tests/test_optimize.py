@@ -237,8 +237,8 @@ def test_selection_reports_the_spread_only_with_the_distance_variance_objective(
 
 
 @pytest.mark.parametrize("objectives, says", [
-    ("[coverage, distance, speed]", "optimize.objectives[2]': Input should be 'coverage', 'distance', 'visibility' or "
-                                    "'distance_variance' (got 'speed')"),
+    ("[coverage, distance, speed]", "optimize.objectives[2]': Input should be 'coverage', 'distance', 'visibility', "
+                                    "'distance_variance' or 'travel' (got 'speed')"),
     ("[distance, coverage]", "must start with coverage, distance"),
     ("[coverage, distance, visibility, visibility]", "names an objective twice"),
 ])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -99,7 +99,7 @@ def hypervolume(F: np.ndarray, reference: np.ndarray) -> float:
 
 
 def hv_reference(coverage_threshold: float, far: float, visibility: bool = False,
-                 extra: Sequence[str] = ()) -> list[float]:
+                 extra: Sequence[str] = (), travel: Optional[float] = None) -> list[float]:
     """The hypervolume reference point: (-coverage_threshold, far) in the (-C, d) plane, then one coordinate per
     extra objective, in the front's column order (``extra``: pareto.json's objective names after the first two;
     ``visibility`` alone stands for ``extra=["-avg_visibility"]``).
@@ -110,7 +110,8 @@ def hv_reference(coverage_threshold: float, far: float, visibility: bool = False
     [0, 2 far] have a variance of at most far^2 (Popoviciu's inequality), and a candidate sees corners of the
     element within far (Eq. 12) while the element's centroid moves within the construction robot's reach
     (about 2 m for the KR60-3), so its distances stay far inside that range and no solution lies beyond the
-    reference.
+    reference. Travel (metres) at ``travel``: the caller's bound on any assignment's total path length (the
+    sum over the robots of their longest finite way to a candidate).
     """
     names = list(extra) if extra else (["-avg_visibility"] if visibility else [])
     ref = [-float(coverage_threshold), float(far)]
@@ -119,6 +120,8 @@ def hv_reference(coverage_threshold: float, far: float, visibility: bool = False
             ref.append(0.0)
         elif name == "distance_variance":
             ref.append(float(far) ** 2)
+        elif name == "travel" and travel is not None:
+            ref.append(float(travel))
         else:
             raise ValueError(f"no hypervolume reference for objective {name!r}; known: -avg_visibility, "
                              "distance_variance")

@@ -2,14 +2,17 @@
 
 Both take a ``ViewSelectionProblem`` and return the non-dominated combinations
 that reach the coverage threshold, and the best combination found in case none does.
+With robot models (the problem's ``groups``) a combination takes at most n_g candidates of model g:
+`exact` enumerates every per-model size vector, NSGA-II's chromosome is one segment of genes per model.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Iterator, Optional
+from typing import Iterator, Optional, Sequence
 
 import numpy as np
 
@@ -18,9 +21,33 @@ from .pareto import non_dominated
 from .problem import ViewSelectionProblem
 
 
-def count_combinations(n_candidates: int, n_cameras: int) -> int:
-    """Sum over n = 1..min(N, M) of C(M, n): how many combinations `exact` scores."""
-    return sum(math.comb(n_candidates, n) for n in range(1, min(n_cameras, n_candidates) + 1))
+def count_combinations(n_candidates: int, n_cameras: int, groups: Optional[np.ndarray] = None,
+                       group_sizes: Optional[Sequence[int]] = None) -> int:
+    """Sum over n = 1..min(N, M) of C(M, n): how many combinations `exact` scores.
+
+    With ``groups`` ((M,) int, each candidate's model) and ``group_sizes`` (n_g robots per model):
+    ``count_grouped_combinations`` of the models' candidate counts.
+    """
+    if groups is None and group_sizes is None:
+        return sum(math.comb(n_candidates, n) for n in range(1, min(n_cameras, n_candidates) + 1))
+    if groups is None or group_sizes is None:
+        raise ValueError("give groups and group_sizes together")
+    groups = np.asarray(groups, dtype=np.int64).reshape(-1)
+    if len(groups) != n_candidates:
+        raise ValueError(f"groups must have one entry per candidate ({n_candidates}), got {len(groups)}")
+    counts = np.bincount(groups, minlength=len(group_sizes)) if len(groups) else np.zeros(len(group_sizes), int)
+    return count_grouped_combinations(counts.tolist(), group_sizes)
+
+
+def count_grouped_combinations(group_counts: Sequence[int], group_sizes: Sequence[int]) -> int:
+    """prod_g sum_{k = 0..n_g} C(M_g, k) - 1: the combinations of at most n_g of the M_g candidates of each
+    model g, at least one in all (how many `exact` scores with groups)."""
+    if len(group_counts) != len(group_sizes):
+        raise ValueError(f"one candidate count per model: {len(group_counts)} counts, {len(group_sizes)} sizes")
+    total = 1
+    for m, n in zip(group_counts, group_sizes):
+        total *= sum(math.comb(int(m), k) for k in range(0, min(int(n), int(m)) + 1))
+    return total - 1
 
 
 def _lex_combinations(M: int, k: int) -> np.ndarray:
@@ -60,6 +87,43 @@ def iter_combinations(M: int, n: int, chunk: int = EXACT_CHUNK) -> Iterator[np.n
             block, size = [], 0
     if block:
         yield np.concatenate(block)
+
+
+def iter_grouped_combinations(members: Sequence[np.ndarray], sizes: Sequence[int],
+                              chunk: int = EXACT_CHUNK) -> Iterator[np.ndarray]:
+    """Every combination of sizes[g] distinct candidates out of members[g] for every model g, as blocks of
+    about ``chunk`` rows (c, sum(sizes)) int64, each row sorted ascending.
+
+    members : per model, its candidates' indices (ascending); sizes : per model, how many to take (0: none).
+    The model with the most combinations is walked by ``iter_combinations``; each of its blocks is crossed
+    with the Cartesian product of the other models' combinations (those held whole), ``chunk`` rows at a time.
+    With one model taking any candidates the blocks are ``iter_combinations``'s own.
+    """
+    active = [(np.asarray(m, dtype=np.int64), int(k)) for m, k in zip(members, sizes) if int(k) > 0]
+    if not active or any(k > len(m) for m, k in active):
+        return
+    counts = [math.comb(len(m), k) for m, k in active]
+    lead = int(np.argmax(counts))
+    lead_members, lead_k = active[lead]
+    rest = [m[_lex_combinations(len(m), k)] for i, (m, k) in enumerate(active) if i != lead]
+    rest_sizes = tuple(len(r) for r in rest)
+    R = math.prod(rest_sizes)
+    for block in iter_combinations(len(lead_members), lead_k, max(1, chunk // R)):
+        block = lead_members[block]
+        if not rest:
+            yield block
+            continue
+        total = len(block) * R
+        for s in range(0, total, chunk):
+            idx = np.arange(s, min(total, s + chunk), dtype=np.int64)
+            parts = [block[idx // R]]
+            parts += [r[i] for r, i in zip(rest, np.unravel_index(idx % R, rest_sizes))]
+            yield np.sort(np.concatenate(parts, axis=1), axis=1)
+
+
+def _size_vectors(segment_sizes: Sequence[int], n: int) -> list[tuple[int, ...]]:
+    """Every (k_g) with 0 <= k_g <= segment_sizes[g] and sum k_g = n, in lexicographic order."""
+    return [ks for ks in itertools.product(*(range(w + 1) for w in segment_sizes)) if sum(ks) == n]
 
 
 @dataclass
@@ -122,6 +186,8 @@ def solve_exact(problem: ViewSelectionProblem, coverage_threshold: float, chunk:
     Coverage comes from OR + popcount on the packed masks. Only combinations that
     reach ``coverage_threshold`` enter the front (and only those are given to an
     extra objective); a running front per combination size keeps memory bounded.
+    With groups: every combination of k_g candidates of each model g (0 <= k_g <= min(n_g, M_g), not all
+    0; ``iter_grouped_combinations`` per size vector), the size vectors of one total size sharing a front.
     """
     t0 = time.perf_counter()
     best = None
@@ -130,7 +196,13 @@ def solve_exact(problem: ViewSelectionProblem, coverage_threshold: float, chunk:
     for n in range(1, problem.n_var + 1):
         front_c = np.zeros((0, n), dtype=np.int64)
         front_F = np.zeros((0, problem.n_obj))
-        for combos in iter_combinations(problem.n_candidates, n, chunk):
+        if problem.grouped:
+            blocks = itertools.chain.from_iterable(
+                iter_grouped_combinations(problem.group_members, ks, chunk)
+                for ks in _size_vectors(problem.segment_sizes, n))
+        else:
+            blocks = iter_combinations(problem.n_candidates, n, chunk)
+        for combos in blocks:
             cov = problem.coverage(combos)
             dist = problem.distance(combos)
             n_eval += len(combos)
@@ -182,8 +254,39 @@ def _repair(random_state: np.random.Generator, X: np.ndarray, M: int) -> np.ndar
         X = np.sort(X, axis=1)
 
 
+def _segment_local(members: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Candidate indices of one model as positions in its ``members`` (ascending)."""
+    return np.searchsorted(members, X)
+
+
+def _union_children(random_state: np.random.Generator, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Two children per mating, each len(A[0]) distinct genes drawn at random from the union of A's and B's
+    rows (n_matings, w): (2, n_matings, w) int64, rows sorted."""
+    n_matings, w = A.shape
+    pool = np.concatenate([A, B], axis=1).astype(np.int64)  # (n_matings, 2w)
+    # mark the second copy of a gene both parents carry, so it cannot be drawn twice
+    order = np.argsort(pool, axis=1, kind="stable")
+    srt = np.take_along_axis(pool, order, axis=1)
+    repeated = np.zeros(pool.shape, dtype=bool)
+    rep_sorted = np.zeros(pool.shape, dtype=bool)
+    rep_sorted[:, 1:] = srt[:, 1:] == srt[:, :-1]
+    np.put_along_axis(repeated, order, rep_sorted, axis=1)
+    out = np.empty((2, n_matings, w), dtype=np.int64)
+    for child in range(2):
+        keys = random_state.random(pool.shape) + repeated * 2.0
+        pick = np.argsort(keys, axis=1)[:, :w]
+        out[child] = np.sort(np.take_along_axis(pool, pick, axis=1), axis=1)
+    return out
+
+
 def _make_operators():
-    """pymoo sampling, crossover and mutation that keep a chromosome's N candidate indices distinct."""
+    """pymoo sampling, crossover and mutation that keep a chromosome's N candidate indices distinct.
+
+    With groups (``problem.grouped``) each operator works segment by segment: segment g holds min(n_g, M_g)
+    distinct candidates of model g, sorted; sampling draws them from the model's candidates, crossover takes
+    a child's segment from the union of its parents' segments, mutation replaces a gene by another candidate
+    of the segment's model. Without, the operators are those of one model, as they always were.
+    """
     from pymoo.core.crossover import Crossover
     from pymoo.core.mutation import Mutation
     from pymoo.core.sampling import Sampling
@@ -192,6 +295,10 @@ def _make_operators():
         """Random chromosomes of N distinct candidate indices."""
 
         def _do(self, problem, n_samples, *args, random_state=None, **kwargs):
+            if problem.grouped:
+                return np.concatenate([problem.group_members[g][_distinct_rows(random_state, n_samples, stop - start,
+                                                                                len(problem.group_members[g]))]
+                                       for g, start, stop in problem.segments], axis=1)
             return _distinct_rows(random_state, n_samples, problem.n_var, problem.n_candidates)
 
     class UnionCrossover(Crossover):
@@ -201,27 +308,29 @@ def _make_operators():
             super().__init__(n_parents=2, n_offsprings=2, prob=prob)
 
         def _do(self, problem, X, *args, random_state=None, **kwargs):
-            _, n_matings, n_var = X.shape
-            pool = np.concatenate([X[0], X[1]], axis=1).astype(np.int64)  # (n_matings, 2N)
-            # mark the second copy of a gene both parents carry, so it cannot be drawn twice
-            order = np.argsort(pool, axis=1, kind="stable")
-            srt = np.take_along_axis(pool, order, axis=1)
-            repeated = np.zeros(pool.shape, dtype=bool)
-            rep_sorted = np.zeros(pool.shape, dtype=bool)
-            rep_sorted[:, 1:] = srt[:, 1:] == srt[:, :-1]
-            np.put_along_axis(repeated, order, rep_sorted, axis=1)
-            out = np.empty((2, n_matings, n_var), dtype=np.int64)
-            for child in range(2):
-                keys = random_state.random(pool.shape) + repeated * 2.0
-                pick = np.argsort(keys, axis=1)[:, :n_var]
-                out[child] = np.sort(np.take_along_axis(pool, pick, axis=1), axis=1)
-            return out
+            if problem.grouped:
+                X = np.asarray(X, dtype=np.int64)
+                return np.concatenate([_union_children(random_state, X[0][:, start:stop], X[1][:, start:stop])
+                                       for _, start, stop in problem.segments], axis=2)
+            return _union_children(random_state, X[0], X[1])
 
     class ReplaceMutation(Mutation):
         """Each gene, with probability 1/N, is replaced by a random candidate not already in the chromosome."""
 
         def _do(self, problem, X, *args, random_state=None, **kwargs):
             X = np.asarray(X, dtype=np.int64).copy()
+            if problem.grouped:
+                p = self.get_prob_var(problem, size=len(X))
+                hit = random_state.random(X.shape) < np.reshape(p, (-1, 1))
+                for g, start, stop in problem.segments:
+                    members = problem.group_members[g]
+                    h = hit[:, start:stop]
+                    if len(members) <= stop - start or not h.any():
+                        continue
+                    local = _segment_local(members, X[:, start:stop])
+                    local[h] = random_state.integers(0, len(members), size=int(h.sum()))
+                    X[:, start:stop] = members[_repair(random_state, local, len(members))]
+                return X
             M = problem.n_candidates
             if M <= problem.n_var:
                 return X
@@ -256,6 +365,9 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
     exact, and NSGA-II's duplicate elimination would spend most of its time failing to fill a population
     from so small a space. ``info['algorithm']`` names the algorithm where the problem has more than two
     objectives (with two it is always NSGA-II, as before), with ``info['ref_dirs']`` for NSGA-III.
+    With groups the chromosome is the problem's segments (min(n_g, M_g) distinct candidates of each model g;
+    ``_make_operators``), the full chromosomes number prod_g C(M_g, min(n_g, M_g)), and the single candidates
+    kept aside are those of models with at least one robot; rows come back sorted by candidate index.
     """
     from pymoo.optimize import minimize
 
@@ -266,8 +378,17 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
     info: dict = {"population": int(population), "generations": int(generations), "seed": int(seed)}
     if problem.n_obj > 2:
         info["algorithm"] = algorithm
-    if math.comb(M, n_var) <= population * generations:
-        X = np.concatenate(list(iter_combinations(M, n_var)))
+    if problem.grouped:
+        widths = [stop - start for _, start, stop in problem.segments]
+        n_full = math.prod(math.comb(len(problem.group_members[g]), w)
+                           for (g, _, _), w in zip(problem.segments, widths))
+    else:
+        n_full = math.comb(M, n_var)
+    if n_full <= population * generations:
+        if problem.grouped:
+            X = np.concatenate(list(iter_grouped_combinations(problem.group_members, problem.segment_sizes)))
+        else:
+            X = np.concatenate(list(iter_combinations(M, n_var)))
         info["enumerated"] = True
         n_eval = len(X)
     else:
@@ -294,9 +415,14 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
     X = np.unique(np.sort(X, axis=1), axis=0)
     F = problem.objectives(X)
     best = _better_best(None, X, F[:, :2])
-    all_singles = np.arange(M, dtype=np.int64)[:, None]
-    best = _better_best(best, all_singles, np.column_stack([-problem.single_coverage, problem.camera_distance]))
-    singles = np.flatnonzero(problem.single_coverage >= coverage_threshold - 1e-12)[:, None]
+    if problem.grouped:
+        usable = np.asarray(problem.group_sizes)[problem.groups] >= 1  # a model without robots takes no candidate
+    else:
+        usable = np.ones(M, dtype=bool)
+    all_singles = np.flatnonzero(usable).astype(np.int64)[:, None]
+    best = _better_best(best, all_singles, np.column_stack([-problem.single_coverage[usable],
+                                                            problem.camera_distance[usable]]))
+    singles = np.flatnonzero(usable & (problem.single_coverage >= coverage_threshold - 1e-12))[:, None]
     fronts = [_threshold_front(X, F, coverage_threshold)]
     if len(singles):
         Fs = problem.objectives(singles)

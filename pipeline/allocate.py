@@ -179,6 +179,9 @@ class _Ways:
         nav, self.floor, self.floor_z, read = op_nav_grid(op, cfg, first_ground)
         self.read += read
         self.nav = nav  # the picture's background
+        self.footprint_radius = first_ground.footprint_radius
+        if any(m.aerial for m in self.models) and op.path("trajectory.npz") not in self.read:
+            self.read.append(op.path("trajectory.npz"))  # the flight grid holds the construction robot
         for m in self.models:
             if m.aerial:
                 self.flights[m.index] = op_flight_grid(op, cfg, m, self.floor_z)
@@ -343,7 +346,7 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
         "total_cost": float(sum(e["path_length"] for e in entries)),
         "cost_matrix": [[float(x) if np.isfinite(x) else None for x in row] for row in table.cost],
         "grid": {"cell": nav.cell, "origin": nav.origin.tolist(), "shape": list(nav.shape), "floor_z": floor_z,
-                 "height_band": list(acfg.height_band), "footprint_radius": cfg.robots.supervising.footprint_radius,
+                 "height_band": list(acfg.height_band), "footprint_radius": ways.footprint_radius,
                  "connectivity": acfg.connectivity},
         "metrics": vp.metrics,
     }
@@ -395,7 +398,15 @@ def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, lis
         if m.aerial:
             pts = np.asarray(e["flight_path"], dtype=np.float64).reshape(-1, 3)
             flying = pts[1:] if robot.z is None and len(pts) > 1 else pts
-            ok = all(navigation3d.segment_free3d(ways.flights[m.index], a, b) for a, b in zip(flying[:-1], flying[1:]))
+            fg = ways.flights[m.index]
+            ok = True
+            for k, (a, b) in enumerate(zip(flying[:-1], flying[1:])):
+                # a start or goal the exact sphere test passed may sit in a coarse cell that is not free: its
+                # connector to the free cell it snapped to is not checked on the coarse grid
+                connector = (k == 0 and not fg.is_free(a[None])[0]) or \
+                            (k == len(flying) - 2 and not fg.is_free(b[None])[0])
+                if not connector and not navigation3d.segment_free3d(fg, a, b):
+                    ok = False
             yaw0, yaw1 = robot.yaw, e["goal"][2]
             wps = []
             for k, p in enumerate(pts):

@@ -179,8 +179,9 @@ class SupervisingModelConfig(_Section):
     """Aerial: edge of the 3D flight grid's cells, metres (a multiple of the voxel size is used)."""
     region: Literal["site", "off_ground"] = "site"
     """Aerial: where sample-poses draws the drone's x, y: `site`, anywhere over the op's grid M(E); `off_ground`,
-    only where no ground robot of the fleet can stand (the blocked cells of allocate's 2D grid: over racks, walls
-    and the construction robot, beyond the floor's edge), so the drone takes the views the ground robots cannot."""
+    only where the fleet's ground robots cannot stand (the blocked cells of allocate's 2D grid for its first ground
+    model: over racks, walls and the construction robot, beyond the floor's edge), so the drone takes the views
+    the ground robots cannot."""
 
     @field_validator("altitude")
     @classmethod
@@ -773,6 +774,9 @@ class RunConfig(_Section):
             data[own] = getattr(self, own).model_dump(mode="json")
         if own == "optimize" and self.optimize.visibility_objective:
             data["visibility"] = self.visibility.model_dump(mode="json")  # optimize casts rays then
+        off_ground = any(m.aerial and m.region == "off_ground" for m in self.robots.supervising.resolved_models())
+        if (own == "optimize" and "travel" in self.optimize.objectives) or (own == "sample_poses" and off_ground):
+            data["allocate"] = self.allocate.model_dump(mode="json")  # the robots' grids are allocate's then
         return data
 
 

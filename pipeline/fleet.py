@@ -178,9 +178,9 @@ def op_flight_grid(op, cfg: RunConfig, model: SupervisingModel, floor_z: float):
     boxes = (tr.box_center[0], tr.box_rotation[0], np.asarray(tr.box_extent) + 2.0 * margin)
     # the band bounds the body's centre: its cells are blocked beyond it by a radius, so inflation leaves it whole
     r = model.body_radius
-    top = op.grid.origin[2] + op.grid.shape[2] * op.grid.voxel_size - floor_z  # nothing is known above M(E)
-    band = (model.altitude[0] - r, min(model.altitude[1] + r, top))
-    return build_flight_grid(op.grid, floor_z, r, band, cell=model.flight_cell, boxes=boxes)
+    band = (model.altitude[0] - r, model.altitude[1] + r)
+    # nothing is known outside M(E): the sphere stays inside it (closed), as filter's test keeps the viewpoints
+    return build_flight_grid(op.grid, floor_z, r, band, cell=model.flight_cell, boxes=boxes, closed=True)
 
 
 def start_point(robot: RobotState, model: SupervisingModel, floor_z: float) -> np.ndarray:

@@ -156,7 +156,7 @@ def _mark_boxes(blocked: np.ndarray, origin: np.ndarray, cell: float, boxes) -> 
 
 
 def build_flight_grid(grid: Grid, floor_z: float, radius: float, band: tuple[float, float],
-                      cell: float | None = None, boxes=None) -> FlightGrid:
+                      cell: float | None = None, boxes=None, closed: bool = False) -> FlightGrid:
     """The inflated 3D flight grid.
 
     grid : the op's occupancy grid M(E); floor_z : floor height, metres; radius : the drone's radius, metres;
@@ -171,7 +171,8 @@ def build_flight_grid(grid: Grid, floor_z: float, radius: float, band: tuple[flo
     radius from the centre of every blocked_raw cell (Euclidean distance transform, sampling = cell): the band's
     limits are inflated like obstacles, so the drone's centre keeps about radius inside the band. The clearance
     to the fine voxels themselves is therefore radius minus up to (cell - voxel_size) * sqrt(3) / 2. Space
-    beyond the grid's bounds counts as neither blocked nor part of the grid.
+    beyond the grid's bounds counts as neither blocked nor part of the grid (``closed``: as blocked, so the
+    centre keeps ``radius`` inside the grid's sides, top and bottom).
     """
     from scipy import ndimage
 
@@ -190,10 +191,14 @@ def build_flight_grid(grid: Grid, floor_z: float, radius: float, band: tuple[flo
         _mark_boxes(blocked, origin, cell, boxes)
     if blocked.all():
         free = np.zeros_like(blocked)
-    elif not blocked.any():
+    elif not blocked.any() and not closed:
         free = np.ones_like(blocked)
     else:
-        free = ndimage.distance_transform_edt(~blocked, sampling=cell) > radius + _EPS
+        if closed:  # the grid's outside counts as blocked: a border of blocked cells around it
+            padded = np.pad(~blocked, 1, constant_values=False)
+            free = (ndimage.distance_transform_edt(padded, sampling=cell) > radius + _EPS)[1:-1, 1:-1, 1:-1]
+        else:
+            free = ndimage.distance_transform_edt(~blocked, sampling=cell) > radius + _EPS
     return FlightGrid(free=free, blocked_raw=blocked, origin=origin, cell=cell)
 
 

@@ -303,9 +303,10 @@ def _sample_model(op: Op, cfg: RunConfig, model, floor_grid: np.ndarray, floor_z
         nav = op_nav_grid(op, cfg, ground)[0]
         grid = grid[~nav.is_free(grid)]
     if len(grid) == 0:
+        off = model.region == "off_ground"
         raise ViewselError(f"{op.dir}: no point of the site's grid M(E) is {model.body_radius} m inside its sides "
-                           f"for {model.name}{' where no ground robot can stand' if model.region == 'off_ground' else ''}"
-                           f"; lower {model.key}.body_radius or set {model.key}.region: site")
+                           f"for {model.name}{' where no ground robot can stand' if off else ''}; lower "
+                           f"{model.key}.body_radius{f' or set {model.key}.region: site' if off else ''}")
     stream = (op.name,) if model.index == 0 else (op.name, model.name)
     rng = rng_for(selection_seed(cfg), "sample-poses", *stream)
     kept, n_kept, n_drawn, rejected = _draw_poses(robot, cfg, grid, floor_z, op.trajectory.envelope_centroid, rng,
@@ -375,7 +376,7 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     if any(m.aerial for m in fleet):
         inputs.append(op.path("env_ogm.npz"))
     rejected = {k: sum(r[4][k] for r in runs) for k in runs[0][4]}
-    extra = {"n_drawn": n_drawn, "rejected": rejected, "base_grid_points": int(runs[0][5])}
+    extra = {"n_drawn": n_drawn, "rejected": rejected, "base_grid_points": int(len(grid))}
     if mixed:
         extra["models"] = {m.name: {"kept": r[2], "n_drawn": r[3], "rejected": r[4], "base_grid_points": r[5]}
                            for m, r in zip(fleet, runs)}
@@ -389,5 +390,5 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
                          "sample_poses.max_draws; raise it for more)")
     n_kept = sum(r[2] for r in runs)
     per = "" if not mixed else " (" + ", ".join(f"{r[2]} {m.name}" for m, r in zip(fleet, runs)) + ")"
-    return (f"sample-poses {op.name}: {n_kept} poses{per} passed of {n_drawn} drawn from {runs[0][5]} base-grid "
+    return (f"sample-poses {op.name}: {n_kept} poses{per} passed of {n_drawn} drawn from {len(grid)} base-grid "
             f"points{''.join(notes)}; wrote poses.npz ({wall:.2f} s)")

@@ -317,6 +317,7 @@ def _add_robots(world, cfg: RunConfig, traj: Trajectory, asg: Assignment, viewpo
         handle.set_q(arm)
         handles.append(handle)
         handle.fleet_model = a.get("model")
+        handle.goal_arm = arm.copy()
         handle.start_arm = np.clip(np.zeros(sup_model.n_joints), sup_model.lower, sup_model.upper)
         handle.assignment = a
         handle.aerial = m.aerial
@@ -659,7 +660,7 @@ def drive_frames(world, robot, cfg: RunConfig, floor_z: float) -> list[np.ndarra
         else:
             xy = np.asarray(a["path"], dtype=np.float64).reshape(-1, 2)
             path = np.column_stack([xy, np.full(len(xy), floor_z)])
-        goal_arm = h.q()
+        goal_arm = h.goal_arm
         tracks.append((h, path, goal_arm, np.asarray(a["goal"], dtype=np.float64)))
         pts.append(path)
     pts = np.vstack(pts)

@@ -357,8 +357,8 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
 
     ``algorithm`` "nsga3" runs pymoo's NSGA-III instead (Deb and Jain 2014: the same non-dominated sorting,
     with the crowding distance replaced by niching around Das-Dennis reference directions, ``nsga3_partitions``
-    of them fitting in the population), on the same chromosomes and operators; the stage uses it for fronts
-    of four objectives. Single candidates whose own coverage reaches the threshold are kept aside and
+    of them fitting in the population), on the same chromosomes and operators; the stage uses it where
+    ``optimize.algorithm`` asks (``nsga3``, or ``auto`` from four objectives). Single candidates whose own coverage reaches the threshold are kept aside and
     merged with the final population before the last non-dominated sort; the result is then filtered by the
     threshold. Where there are no more distinct chromosomes than NSGA-II would evaluate (population x
     generations), every chromosome is scored instead and ``info['enumerated']`` says so: that is cheaper and

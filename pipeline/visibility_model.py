@@ -32,7 +32,7 @@ point); a segment that meets nothing is visible. The mechanism is ``meshcast``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Optional
+from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
 import numpy as np
 
@@ -219,7 +219,8 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
                           box_extent: np.ndarray, object2world: np.ndarray, object_points_local: np.ndarray,
                           cam2world: np.ndarray, fov_h: float, fov_v: float, near: float, far: float, epsilon: float,
                           element: Optional[TriangleScene] = None,
-                          on_state: Optional[Callable[[int], None]] = None, batch_rays: int = 1 << 22) -> np.ndarray:
+                          on_state: Optional[Callable[[int], None]] = None, batch_rays: int = 1 << 22,
+                          moving: Sequence[tuple[TriangleScene, np.ndarray]] = ()) -> np.ndarray:
     """Vis(p_k, v_n) (Eq. 6) of every target point at every state from every camera, on the true geometry
     (``visibility.model: mesh``).
 
@@ -228,7 +229,10 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     state (the held element's box not among them); object2world : (K, 4, 4); object_points_local : (P, 3) metres in
     the element's frame; cam2world : (C, 4, 4) OpenCV frame; fov_h, fov_v radians; near, far, epsilon metres;
     element : TriangleScene of the held element's mesh in its own frame (rays are moved into it by
-    inverse(object2world[i])); ``on_state(i)`` is called after each state.
+    inverse(object2world[i])); ``on_state(i)`` is called after each state; moving : (scene, world2scene (K, 4, 4))
+    pairs, meshes that move from state to state (the robot's links whose URDF collision geometry is a mesh, in
+    place of their boxes): every segment still visible after the rest is cast against each of them, moved into
+    its frame at its own state.
     returns : (C, K, P) bool: p_k in view of camera n (the frustum of ``geometry.in_view``) and no surface on the
     segment from the camera centre to p_k more than epsilon before p_k (a segment no longer than epsilon is visible).
 
@@ -286,6 +290,15 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
         if len(flat):  # and those that meet the static meshes
             meets = static.occluded_rays(fancast.segment_rays(flat, fancast.row_starts(flat, C, S, P), S, P,
                                                               identity[:S], points, centres, eps, static.offset))
+            flat_code[flat[meets]] = fancast.HIDDEN
+        for scene, world2scene in moving:  # the robot's mesh links: each still-visible segment in its frame
+            flat = np.flatnonzero((flat_code == fancast.CLEAR) | (flat_code >= fancast.TO_ELEMENT))
+            if not len(flat) or scene.n_triangles == 0:
+                continue
+            W = fancast.arr(world2scene[ks])
+            targets = fancast.arr(np.einsum("sij,spj->spi", W[:, :3, :3], points) + W[:, None, :3, 3])
+            meets = scene.occluded_rays(fancast.segment_rays(flat, fancast.row_starts(flat, C, S, P), S, P, W,
+                                                             targets, centres, eps, scene.offset))
             flat_code[flat[meets]] = fancast.HIDDEN
         visible[:, ks] = (code == fancast.CLEAR) | (code >= fancast.TO_ELEMENT)
         if on_state is not None:
@@ -465,11 +478,35 @@ def _op_mesh_visibility(op: "Op", cfg: "RunConfig", cam2world: np.ndarray,
         eV, eF, efiles = op_element_mesh(op)
         element = TriangleScene(eV, eF)
         files += [f for f in efiles if f not in files]
-    centre, rotation, extent = tr.boxes(without_element=True)
+    centre, rotation, extent, moving, urdfs = op_robot_meshes(op, cfg)
+    files += [f for f in urdfs if f not in files]
     visible = mesh_visibility_masks(TriangleScene(sV, sF, parts), centre, rotation, extent, tr.object2world,
                                     tr.object_points_local, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far,
-                                    cfg.visibility.epsilon, element=element, on_state=on_state)
+                                    cfg.visibility.epsilon, element=element, on_state=on_state, moving=moving)
     return visible, files
+
+
+def op_robot_meshes(op: "Op", cfg: "RunConfig"):
+    """The construction robot as the exact visibility model sees it: (box_center (K, L', 3), box_rotation
+    (K, L', 3, 3), box_extent (L', 3) of the links it keeps as boxes, the element's box left out; [(link mesh
+    scene, world2link (K, 4, 4))] for the links whose URDF collision geometry is meshes (their poses from their
+    boxes in trajectory.npz); the URDFs read). A robot of boxes (the built-in ones) has no mesh links and reads
+    no URDF."""
+    tr = op.trajectory
+    centre, rotation, extent = tr.boxes(without_element=True)
+    from .robots import load_construction_robot
+
+    model = load_construction_robot(cfg)
+    meshes = model.link_meshes()
+    names = [str(n) for n in tr.box_names]
+    mesh_links = [n for n in names if n in meshes]
+    if not mesh_links:
+        return centre, rotation, extent, [], []
+    kept = [i for i, n in enumerate(names) if i != int(tr.object_index) and n not in meshes]
+    idx = [names.index(n) for n in mesh_links]
+    link2world = model.link_poses_from_boxes(mesh_links, tr.box_center[:, idx], tr.box_rotation[:, idx])
+    moving = [(TriangleScene(*meshes[n]), invert_transform(link2world[:, j])) for j, n in enumerate(mesh_links)]
+    return tr.box_center[:, kept], tr.box_rotation[:, kept], tr.box_extent[kept], moving, [model.urdf_path]
 
 
 def op_robot_boxes(op: "Op", cfg: "RunConfig", candidates: np.ndarray) -> tuple[list[BoxSet], list[Path]]:

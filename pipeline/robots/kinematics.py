@@ -474,6 +474,36 @@ class RobotModel:
             q = np.clip(q + dq, self.lower, self.upper)
         return q
 
+    def link_meshes(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Links whose every collision element is a mesh with triangles: name -> (vertices (n, 3) float in the link
+        frame, metres; triangles (m, 3) int), their meshes merged. The exact visibility model casts against
+        these instead of the links' boxes (which bound them)."""
+        out = {}
+        for name in self.box_names:
+            cols = self.urdf.links[name].collisions
+            if not cols or any(g.kind != "mesh" or g.link_mesh is None or len(g.link_mesh[1]) == 0 for g in cols):
+                continue
+            Vs, Fs, n = [], [], 0
+            for g in cols:
+                V, F = g.link_mesh
+                Vs.append(V)
+                Fs.append(F + n)
+                n += len(V)
+            out[name] = (np.vstack(Vs), np.vstack(Fs))
+        return out
+
+    def link_poses_from_boxes(self, names, box_center: np.ndarray, box_rotation: np.ndarray) -> np.ndarray:
+        """(..., 4, 4) link-to-world poses of the links ``names`` from their boxes' poses (..., 3) and (..., 3, 3)
+        (``collision_boxes``' output, or trajectory.npz's): the inverse of the box's fixed place in its link."""
+        idx = [list(self.box_names).index(n) for n in names]
+        R_local, c_local = self.box_local_rotation[idx], self.box_local_center[idx]
+        R = np.einsum("...ij,...kj->...ik", box_rotation, R_local)  # R_box R_local^T
+        T = np.zeros(box_center.shape[:-1] + (4, 4))
+        T[..., :3, :3] = R
+        T[..., :3, 3] = box_center - np.einsum("...ij,...j->...i", R, c_local)
+        T[..., 3, 3] = 1.0
+        return T
+
     def collision_boxes(self, q, base2world=None) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, np.ndarray]:
         """The OBB of every link with collision geometry.
 

@@ -20,7 +20,7 @@ import os
 import threading
 import urllib.parse
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Optional, Sequence
 
@@ -52,6 +52,9 @@ class CollisionGeometry:
     """(2, 3) float, meshes only: the least and greatest link-frame coordinates of the mesh's vertices (the
     box along the link's axes that holds them), so that several geometries of one link are bounded by their
     points rather than by their boxes' corners; None for the other shapes."""
+    link_mesh: Optional[tuple] = field(default=None, compare=False, repr=False)
+    """meshes only: (vertices (n, 3) float in the link frame, metres, scale applied; triangles (m, 3) int), kept
+    for the exact visibility model, which casts against them instead of the link's box."""
 
 
 @dataclass(frozen=True)
@@ -237,9 +240,9 @@ def _collada_unit(mesh_path: Path) -> float:
     return 1.0
 
 
-def _mesh_vertices(mesh_path: Path, where: str) -> np.ndarray:
+def _mesh_vertices(mesh_path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
     """(n, 3) float vertices of a mesh file in metres (a Collada file's unit applied), its scene graph's node
-    transforms applied."""
+    transforms applied, and its (m, 3) int triangles."""
     import trimesh
 
     try:
@@ -254,15 +257,17 @@ def _mesh_vertices(mesh_path: Path, where: str) -> np.ndarray:
         raise ViewselError(f"{where}: mesh {mesh_path} has no vertices; fix the mesh file or the URDF")
     if mesh_path.suffix.lower() == ".dae":
         V = V * _collada_unit(mesh_path)
-    return V
+    F = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    return V, F
 
 
 def _mesh_box(geom: ET.Element, urdf_path: Path, where: str, package_paths: Sequence[Path] = (),
               origin: Optional[np.ndarray] = None, cache: Optional[dict] = None,
-              used: Optional[set] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              used: Optional[set] = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
     """(centre (3,), extent (3,)) of the box along the geometry frame's axes that holds every vertex of the
-    mesh, scale applied, and the (2, 3) least and greatest coordinates of those vertices in the link frame
-    (``origin``, the geometry frame in the link frame, applied)."""
+    mesh, scale applied, the (2, 3) least and greatest coordinates of those vertices in the link frame
+    (``origin``, the geometry frame in the link frame, applied) and the mesh itself in the link frame
+    (vertices, triangles)."""
     filename = geom.get("filename", "")
     if not filename:
         raise ViewselError(f"{where}: <mesh> without a filename; name the mesh file")
@@ -271,16 +276,17 @@ def _mesh_box(geom: ET.Element, urdf_path: Path, where: str, package_paths: Sequ
         raise ViewselError(f"{where}: mesh file {mesh_path} not found; fix the path in the URDF")
     scale = _floats(geom.get("scale"), 3, (1.0, 1.0, 1.0), f"{where} mesh scale")
     key = str(mesh_path.resolve())
-    V = cache.get(key) if cache is not None else None
-    if V is None:
-        V = _mesh_vertices(mesh_path, where)
+    VF = cache.get(key) if cache is not None else None
+    if VF is None:
+        VF = _mesh_vertices(mesh_path, where)
         if cache is not None:
-            cache[key] = V
+            cache[key] = VF
+    V, F = VF
     V = V * scale
     lo, hi = V.min(axis=0), V.max(axis=0)
     T = np.eye(4) if origin is None else origin
     W = V @ T[:3, :3].T + T[:3, 3]
-    return (lo + hi) / 2.0, hi - lo, np.array([W.min(axis=0), W.max(axis=0)])
+    return (lo + hi) / 2.0, hi - lo, np.array([W.min(axis=0), W.max(axis=0)]), (W, F)
 
 
 def _collision(elem: ET.Element, urdf_path: Path, where: str, package_paths: Sequence[Path] = (),
@@ -302,8 +308,8 @@ def _collision(elem: ET.Element, urdf_path: Path, where: str, package_paths: Seq
         r = float(_floats(geom.get("radius"), 1, (), f"{where} sphere radius")[0])
         return CollisionGeometry("sphere", origin, zero, np.full(3, 2 * r))
     if geom.tag == "mesh":
-        center, extent, bounds = _mesh_box(geom, urdf_path, where, package_paths, origin, cache, used)
-        return CollisionGeometry("mesh", origin, center, extent, bounds)
+        center, extent, bounds, mesh = _mesh_box(geom, urdf_path, where, package_paths, origin, cache, used)
+        return CollisionGeometry("mesh", origin, center, extent, bounds, mesh)
     raise ViewselError(f"{where}: unsupported collision geometry <{geom.tag}>; use box, cylinder, sphere or mesh")
 
 

@@ -173,6 +173,7 @@ class _Ways:
         self.index = {m.name: m.index for m in self.models}
         self.navs: dict[int, NavGrid] = {}
         self.flights: dict[int, object] = {}
+        self._fields: dict[int, object] = {}
         self.read: list[Path] = []
         self.floor, self.floor_z = None, 0.0
         first_ground = next((m for m in self.models if not m.aerial), self.models[0])
@@ -187,6 +188,17 @@ class _Ways:
                 self.flights[m.index] = op_flight_grid(op, cfg, m, self.floor_z)
             else:
                 self.navs[m.index] = nav if m is first_ground else op_nav_grid(op, cfg, m)[0]
+
+    def _field(self, r: int, m) -> object:
+        """Drone r's distance field over its flight grid, from where it stands: one per op, whichever solutions
+        allocate tries."""
+        from . import navigation3d
+
+        if r not in self._fields:
+            self._fields[r] = navigation3d.distance_field(self.flights[m.index],
+                                                          start_point(self.robots[r], m, self.floor_z),
+                                                          self.cfg.allocate.snap_radius)
+        return self._fields[r]
 
     def model_of(self, camera: dict) -> int:
         return self.index[camera["model"]] if "model" in camera else 0
@@ -213,8 +225,7 @@ class _Ways:
                 goals = [np.array([vp.cameras[v]["base"][0], vp.cameras[v]["base"][1],
                                    self.floor_z + vp.cameras[v]["arm"][0]]) for v in vs]
                 for r in rs:
-                    field = navigation3d.distance_field(fg, start_point(self.robots[r], m, self.floor_z),
-                                                        acfg.snap_radius)
+                    field = self._field(r, m)
                     table.start_ok[r] = field.start_cell is not None
                     for v, goal in zip(vs, goals):
                         path = navigation3d.path_to(fg, field, goal, acfg.snap_radius, smooth=acfg.smooth_paths)
@@ -375,6 +386,18 @@ def _headings(points: np.ndarray, start_yaw: float, goal_yaw: float) -> list[lis
     return out
 
 
+def _path_clear(points: np.ndarray, grid, segment_free) -> bool:
+    """Whether every segment of a path ((m, d) world points) passes free cells of ``grid`` (``segment_free(grid, a,
+    b)``), the connector from a start or goal that stands in a cell that is not free excepted: an exact test
+    passed it, and it snapped to the nearest free cell."""
+    for k, (a, b) in enumerate(zip(points[:-1], points[1:])):
+        connector = (k == 0 and not grid.is_free(a[None])[0]) or \
+                    (k == len(points) - 2 and not grid.is_free(b[None])[0])
+        if not connector and not segment_free(grid, a, b):
+            return False
+    return True
+
+
 def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, list[Path]]:
     """control.json's content (and the URDFs that name the joints): per robot its drive (or flight) and joint targets, each path checked against the
     op's grid: a ground robot's every segment over free cells of the inflated 2D grid (a connector from a start or
@@ -398,15 +421,7 @@ def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, lis
         if m.aerial:
             pts = np.asarray(e["flight_path"], dtype=np.float64).reshape(-1, 3)
             flying = pts[1:] if robot.z is None and len(pts) > 1 else pts
-            fg = ways.flights[m.index]
-            ok = True
-            for k, (a, b) in enumerate(zip(flying[:-1], flying[1:])):
-                # a start or goal the exact sphere test passed may sit in a coarse cell that is not free: its
-                # connector to the free cell it snapped to is not checked on the coarse grid
-                connector = (k == 0 and not fg.is_free(a[None])[0]) or \
-                            (k == len(flying) - 2 and not fg.is_free(b[None])[0])
-                if not connector and not navigation3d.segment_free3d(fg, a, b):
-                    ok = False
+            ok = _path_clear(flying, ways.flights[m.index], navigation3d.segment_free3d)
             yaw0, yaw1 = robot.yaw, e["goal"][2]
             wps = []
             for k, p in enumerate(pts):
@@ -418,13 +433,7 @@ def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, lis
             entry["flight"] = {"waypoints": wps, "length": e["path_length"]}
         else:
             pts = np.asarray(e["path"], dtype=np.float64).reshape(-1, 2)
-            nav = ways.navs[m.index]
-            ok = True
-            for k, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
-                connector = (k == 0 and not nav.is_free(a[None])[0]) or \
-                            (k == len(pts) - 2 and not nav.is_free(b[None])[0])
-                if not connector and not navigation.segment_free(nav, a, b):
-                    ok = False
+            ok = _path_clear(pts, ways.navs[m.index], navigation.segment_free)
             entry["drive"] = {"waypoints": _headings(pts, robot.yaw, e["goal"][2]), "length": e["path_length"]}
         entry["collision_free"] = bool(ok)
         entry["joints"] = {n: float(v) for n, v in zip(names[m.index], q)} if q is not None else {}

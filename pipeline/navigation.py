@@ -18,8 +18,43 @@ _BOX_EDGES = np.array([(i, i ^ b) for i in range(8) for b in (1, 2, 4) if i < i 
 # --------------------------------------------------------------------------- the 2D navigation grid
 
 
+class CellGrid:
+    """Cell lookups of a grid of ``free`` cells (2D ``NavGrid`` or 3D ``navigation3d.FlightGrid``): its ``origin``
+    (d,) is cell 0's min corner, ``cell`` the edge length in metres; d is ``free``'s number of axes."""
+
+    free: np.ndarray
+    origin: np.ndarray
+    cell: float
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(self.free.shape)
+
+    def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
+        """(n, d) float world coordinates, metres -> (n, d) int64 cell indices (may lie outside the grid)."""
+        d = self.free.ndim
+        return np.floor((np.asarray(xy, dtype=np.float64).reshape(-1, d) - self.origin) / self.cell).astype(np.int64)
+
+    def cell_center(self, ij: np.ndarray) -> np.ndarray:
+        """(n, d) int cell indices -> (n, d) float64 world coordinates of the cell centres, metres."""
+        return self.origin + (np.asarray(ij, dtype=np.float64).reshape(-1, self.free.ndim) + 0.5) * self.cell
+
+    def inside(self, ij: np.ndarray) -> np.ndarray:
+        """(n, d) int cell indices -> (n,) bool: which lie inside the grid."""
+        ij = np.asarray(ij).reshape(-1, self.free.ndim)
+        return np.all((ij >= 0) & (ij < np.asarray(self.shape)), axis=1)
+
+    def is_free(self, xy: np.ndarray) -> np.ndarray:
+        """(n, d) float world coordinates, metres -> (n,) bool: inside the grid and in a free cell."""
+        ij = self.world_to_cell(xy)
+        ok = self.inside(ij)
+        out = np.zeros(len(ij), dtype=bool)
+        out[ok] = self.free[tuple(ij[ok].T)]
+        return out
+
+
 @dataclass
-class NavGrid:
+class NavGrid(CellGrid):
     """A 2D grid of cells the supervising robots' base centre may occupy.
 
     Cell (i, j) spans origin + [i, i+1) * cell along x and [j, j+1) * cell along y.
@@ -33,31 +68,6 @@ class NavGrid:
     """(2,) float64, world x, y of cell (0, 0)'s min corner, metres"""
     cell: float
     """edge length, metres"""
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return tuple(self.free.shape)  # type: ignore[return-value]
-
-    def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
-        """(n, 2) float world x, y, metres -> (n, 2) int64 cell indices (may lie outside the grid)."""
-        return np.floor((np.asarray(xy, dtype=np.float64).reshape(-1, 2) - self.origin) / self.cell).astype(np.int64)
-
-    def cell_center(self, ij: np.ndarray) -> np.ndarray:
-        """(n, 2) int cell indices -> (n, 2) float64 world x, y of the cell centres, metres."""
-        return self.origin + (np.asarray(ij, dtype=np.float64).reshape(-1, 2) + 0.5) * self.cell
-
-    def inside(self, ij: np.ndarray) -> np.ndarray:
-        """(n, 2) int cell indices -> (n,) bool: which lie inside the grid."""
-        ij = np.asarray(ij).reshape(-1, 2)
-        return np.all((ij >= 0) & (ij < np.asarray(self.shape)), axis=1)
-
-    def is_free(self, xy: np.ndarray) -> np.ndarray:
-        """(n, 2) float world x, y, metres -> (n,) bool: inside the grid and in a free cell."""
-        ij = self.world_to_cell(xy)
-        ok = self.inside(ij)
-        out = np.zeros(len(ij), dtype=bool)
-        out[ok] = self.free[ij[ok, 0], ij[ok, 1]]
-        return out
 
     def snap(self, xy: Sequence[float], radius: float) -> Optional[np.ndarray]:
         """The free cell (2,) int64 holding xy (2,) world metres, else the free cell whose centre is nearest xy

@@ -18,6 +18,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .navigation import CellGrid
 from .ogm import Grid
 
 DEFAULT_CELL = 0.2
@@ -34,7 +35,7 @@ _OFFSETS = [o for o in product((-1, 0, 1), repeat=3) if o > (0, 0, 0)]
 
 
 @dataclass
-class FlightGrid:
+class FlightGrid(CellGrid):
     """A 3D grid of cells the drone's centre may occupy (see the module docstring for the conventions)."""
 
     free: np.ndarray
@@ -44,32 +45,7 @@ class FlightGrid:
     origin: np.ndarray
     """(3,) float64, world position of cell (0, 0, 0)'s min corner, metres"""
     cell: float
-    """edge length, metres"""
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        return tuple(self.free.shape)  # type: ignore[return-value]
-
-    def world_to_cell(self, xyz: np.ndarray) -> np.ndarray:
-        """(n, 3) float world points, metres -> (n, 3) int64 cell indices (may lie outside the grid)."""
-        return np.floor((np.asarray(xyz, dtype=np.float64).reshape(-1, 3) - self.origin) / self.cell).astype(np.int64)
-
-    def cell_center(self, ijk: np.ndarray) -> np.ndarray:
-        """(n, 3) int cell indices -> (n, 3) float64 world positions of the cell centres, metres."""
-        return self.origin + (np.asarray(ijk, dtype=np.float64).reshape(-1, 3) + 0.5) * self.cell
-
-    def inside(self, ijk: np.ndarray) -> np.ndarray:
-        """(n, 3) int cell indices -> (n,) bool: which lie inside the grid."""
-        ijk = np.asarray(ijk).reshape(-1, 3)
-        return np.all((ijk >= 0) & (ijk < np.asarray(self.shape)), axis=1)
-
-    def is_free(self, xyz: np.ndarray) -> np.ndarray:
-        """(n, 3) float world points, metres -> (n,) bool: inside the grid and in a free cell."""
-        ijk = self.world_to_cell(xyz)
-        ok = self.inside(ijk)
-        out = np.zeros(len(ijk), dtype=bool)
-        out[ok] = self.free[ijk[ok, 0], ijk[ok, 1], ijk[ok, 2]]
-        return out
+    """edge length, metres (world_to_cell, cell_center, inside, is_free: ``navigation.CellGrid``'s)"""
 
     def snap(self, xyz: Sequence[float], radius: float) -> Optional[np.ndarray]:
         """The centre (3,) float64, metres, of the free cell holding xyz (3,) world metres, else of the free cell

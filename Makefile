@@ -2,7 +2,10 @@
 PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
+# Every package, the dev extra included, pinned with its hashes (`make lock` refreshes it; README "Dependencies").
+LOCK   := requirements.lock
 STAMP  := $(VENV)/.viewsel-installed
+SETUP_LOG := $(VENV)/setup.log
 CONFIG ?= configs/case_study.yaml
 RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 # SET="KEY=VALUE KEY=VALUE": config overrides for every command of the run (each becomes a --set; no spaces
@@ -10,23 +13,53 @@ RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 SET ?=
 SETARGS := $(foreach s,$(SET),--set $(s))
 
-.PHONY: setup test run chain run-all scenarios experiments bench samples wheel wheel-check clean
+.PHONY: setup lock test test-fast test-latest run chain run-all scenarios experiments bench samples wheel wheel-check clean
 
 setup: $(STAMP)
 
-# Re-installs only when the package metadata changes; an editable install picks up code changes by itself.
-$(STAMP): pyproject.toml
+# Three steps, one line each; pip's own output goes to .venv/setup.log (shown when a step fails). The stamp is
+# newer than the lock and pyproject.toml once set-up has finished, so a second `make setup` does nothing.
+$(STAMP): $(LOCK) pyproject.toml
+	@echo "setup: virtual environment $(VENV) ($$($(PYTHON) --version 2>&1))"
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip
-	$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[dev]'
-	@echo "compiling the mesh visibility model's kernels (once per machine, about 30 s; cached in pipeline/__pycache__)"
-	$(BIN)/python -c "from viewsel.pipeline import fancast; fancast.warm()"
+	@echo "setup: installing $(LOCK) exactly (pip --require-hashes) and viewsel itself (editable)"
+	@$(BIN)/python -m pip install --require-hashes --no-deps -r $(LOCK) > $(SETUP_LOG) 2>&1 \
+	  && $(BIN)/python -m pip install --no-deps --no-build-isolation -e . >> $(SETUP_LOG) 2>&1 \
+	  || { grep -v "is ignored: it is neither a file nor a directory" $(SETUP_LOG) | tail -20 >&2; \
+	       echo "error: installing $(LOCK) failed (the whole log: $(SETUP_LOG))" >&2; exit 1; }
+	@echo "setup: compiling the mesh visibility model's kernels (numba, once per machine, about 30 s)"
+	@$(BIN)/python -c "from viewsel.pipeline import fancast; fancast.warm()"
 	@touch $@
+
+# The lock from pyproject.toml's ranges, the newest releases that fit, for every platform (uv pip compile
+# --universal); then run the suite, and regenerate the golden files only where a change is meant (README).
+lock: setup
+	$(BIN)/uv pip compile pyproject.toml --extra dev --universal --python-version 3.11 --generate-hashes \
+	  --custom-compile-command "make lock" --quiet -o $(LOCK).new
+	@if cmp -s $(LOCK).new $(LOCK); then rm $(LOCK).new; echo "lock: $(LOCK) unchanged"; \
+	 else mv $(LOCK).new $(LOCK); echo "lock: $(LOCK) rewritten; run make test, and see README \"Dependencies\""; fi
 
 # Two workers on the two cores; the tests of one shared run (tests/conftest.py) stay on one worker.
 PYTEST_FLAGS ?= -n 2 --dist loadgroup
 test: setup
 	$(BIN)/python -m pytest $(PYTEST_FLAGS)
+
+# The development loop: every test that runs no pipeline (units, analytic scenes, formats, the CLI's errors).
+test-fast: setup
+	$(BIN)/python -m pytest $(PYTEST_FLAGS) -m "not slow"
+
+# The suite against the newest releases pyproject.toml allows, without the lock, in its own venv (its own numba
+# cache too). The golden byte check is expected to differ there (reported, not failed); the value check holds.
+LATEST := .venv-latest
+test-latest:
+	@echo "test-latest: a fresh $(LATEST) with the newest releases (no lock)"
+	@rm -rf $(LATEST) && $(PYTHON) -m venv $(LATEST)
+	@$(LATEST)/bin/python -m pip install -e '.[dev]' > $(LATEST)/setup.log 2>&1 \
+	  || { tail -20 $(LATEST)/setup.log >&2; echo "error: installing the newest releases failed ($(LATEST)/setup.log)" >&2; exit 1; }
+	@echo "test-latest: the releases installed there that differ from $(LOCK):"
+	@$(LATEST)/bin/python tests/lockfile.py $(LOCK)
+	@NUMBA_CACHE_DIR=$(LATEST)/numba-cache $(LATEST)/bin/python -c "from viewsel.pipeline import fancast; fancast.warm()"
+	NUMBA_CACHE_DIR=$(LATEST)/numba-cache VIEWSEL_GOLDEN_BYTES=may-differ $(LATEST)/bin/python -m pytest $(PYTEST_FLAGS)
 
 # `make run` builds the run from the single stage commands as file targets (mk/run.mk), so
 # `make -j2 run` runs independent ops side by side and re-runs only what is stale.
@@ -74,4 +107,4 @@ wheel-check: wheel
 	cd $(WHEEL_CHECK) && venv/bin/viewsel example case_study x && venv/bin/viewsel run-all x/case_study.yaml --out run --set simulate.enabled=false
 
 clean:
-	rm -rf runs .pytest_cache dist
+	rm -rf runs .pytest_cache dist $(LATEST)

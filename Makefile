@@ -13,7 +13,7 @@ RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 SET ?=
 SETARGS := $(foreach s,$(SET),--set $(s))
 
-.PHONY: setup lock test test-fast test-latest run chain run-all scenarios experiments bench samples wheel wheel-check clean
+.PHONY: setup lock test test-fast test-latest run chain run-all scenarios experiments bench samples samples-numpy wheel wheel-check clean
 
 setup: $(STAMP)
 
@@ -95,6 +95,16 @@ bench: setup
 
 samples: setup
 	$(BIN)/python bim_samples/build_samples.py
+
+# The sample builder under another numpy release (NUMPY=2.2.6, installed beside .venv's packages, not into them):
+# it must write the committed files byte for byte (the IFC's numbers are rounded, bim_samples/build_samples.py).
+NUMPY ?= 2.2.6
+samples-numpy: setup
+	@$(BIN)/python -m pip install -q --target $(VENV)/numpy-$(NUMPY) numpy==$(NUMPY) > $(SETUP_LOG) 2>&1 \
+	  || { tail -5 $(SETUP_LOG) >&2; exit 1; }
+	@PYTHONPATH=$(VENV)/numpy-$(NUMPY) $(BIN)/python -c "import numpy; print('samples-numpy: the builder under numpy', numpy.__version__)"
+	PYTHONPATH=$(VENV)/numpy-$(NUMPY) $(BIN)/python -m pytest -q -p no:cacheprovider tests/test_samples.py \
+	  -k "committed_samples_are_what or last_bit_noise"
 
 # The wheel (dist/), and the proof that it runs on its own: installed into a fresh venv (every dependency from
 # PyPI, a few minutes), it copies the case study out and runs it end to end, outside the repository.

@@ -574,6 +574,38 @@ _IFC_PSET_NAMES = {"type": "Type", "role": "Role", "position": "Position", "rota
 IFC_TIMESTAMP = "2025-01-01T00:00:00"
 
 
+LENGTH_DECIMALS_M = 9
+"""The IFC's lengths are written to 1e-9 m (in the file's units: 9 decimals in metres, 6 in millimetres)."""
+DIRECTION_DECIMALS = 9
+"""The IFC's direction ratios (IfcDirection) are written to 1e-9."""
+
+
+def _rounded(value, decimals: int):
+    if isinstance(value, float):
+        return round(value, decimals) + 0.0  # + 0.0: no negative zero
+    if isinstance(value, tuple) and value and all(isinstance(v, (float, tuple)) for v in value):
+        return tuple(_rounded(v, decimals) for v in value)
+    return value
+
+
+def round_ifc_numbers(model, length_decimals: int, direction_decimals: int = DIRECTION_DECIMALS) -> None:
+    """Round every float attribute of every entity of ``model`` in place, so last-bit noise cannot change the file.
+
+    numpy's sin, cos and norm may differ in their last bit between releases and between processors (its SIMD
+    kernels are chosen by the processor), and ifcopenshell writes each float in full (up to 17 digits). Rounded
+    to 1e-9 of the number's scale, a value changes only where it lies within that noise (about 2e-16 relative)
+    of a rounding boundary: a chance of about 4e-7 per number, under 1e-3 for the case study's ~2,000 numbers.
+    Lengths (every float but direction ratios) get ``length_decimals`` decimals in the file's units.
+    """
+    for entity in model:
+        decimals = direction_decimals if entity.is_a("IfcDirection") else length_decimals
+        for i in range(len(entity)):
+            value = entity[i]
+            new = _rounded(value, decimals)
+            if new is not value and new != value:
+                entity[i] = new
+
+
 def write_ifc(path: Path, scene: str, objs: list[Obj], units: str) -> None:
     """An IFC4 file: project / site / building / storey, one element per object, property set Viewsel.
 
@@ -647,6 +679,7 @@ def write_ifc(path: Path, scene: str, objs: list[Obj], units: str) -> None:
         rel.RelatedObjects = sorted(rel.RelatedObjects, key=lambda x: x.id())
     for e in model.by_type("IfcRoot"):
         e.GlobalId = ifcopenshell.guid.compress(uuid.uuid5(uuid.NAMESPACE_URL, f"viewsel/{scene}/ifc/{e.id()}").hex)
+    round_ifc_numbers(model, length_decimals=LENGTH_DECIMALS_M + round(math.log10(scale)))  # mm: 6
     model.header.file_name.name = path.name
     model.header.file_name.time_stamp = IFC_TIMESTAMP
     tmp = path.with_suffix(".ifc.tmp")

@@ -161,6 +161,52 @@ def test_committed_samples_are_what_the_builder_builds(tmp_path):
     assert sorted(p.name for p in SAMPLES.glob("*.3dm")) == sorted(f"{n}.3dm" for n in ["case_study"] + SCENARIOS)
 
 
+def _ulp_noise(a, rng, ulps=4):
+    """``a`` with every float moved by up to ``ulps`` units in the last place, as another numpy or processor might."""
+    a = np.asarray(a, dtype=float)
+    steps = rng.integers(-ulps, ulps + 1, size=a.shape)
+    out = a.copy()
+    for _ in range(ulps):
+        out = np.where(steps > 0, np.nextafter(out, np.inf), np.where(steps < 0, np.nextafter(out, -np.inf), out))
+        steps = steps - np.sign(steps)
+    return out
+
+
+def test_the_ifc_writer_absorbs_last_bit_noise(tmp_path):
+    """Every pose and vertex moved by a few ulps (what another numpy release or SIMD kernel may compute) writes
+    the same bytes, for the case study in millimetres and a scenario in metres."""
+    b = _builder()
+    rng = np.random.default_rng(7)
+    for name, units in (("case_study", "mm"), ("Sp-1", "m")):
+        objs = b.expand(name, b.SCENES[name])
+        (tmp_path / "clean").mkdir(exist_ok=True), (tmp_path / "noisy").mkdir(exist_ok=True)
+        b.write_ifc(tmp_path / "clean" / f"{name}.ifc", name, objs, units)
+        for o in objs:
+            o.object2world = _ulp_noise(o.object2world, rng)
+            if o.boxes is not None:
+                o.boxes = [(tuple(_ulp_noise(size, rng)), _ulp_noise(T, rng)) for size, T in o.boxes]
+            if o.mesh is not None:
+                o.mesh = (_ulp_noise(o.mesh[0], rng), o.mesh[1], o.mesh[2])
+        b.write_ifc(tmp_path / "noisy" / f"{name}.ifc", name, objs, units)
+        clean, noisy = ((tmp_path / d / f"{name}.ifc").read_bytes() for d in ("clean", "noisy"))
+        assert clean == noisy, name
+        # and the noise did reach the writer: unrounded, the files would differ
+        assert b"IFCDIRECTION" in clean
+
+
+def test_the_ifc_rounding_keeps_numbers_to_1e_9_m():
+    b = _builder()
+
+    class Entity(list):
+        def is_a(self, cls):
+            return cls == "IfcDirection" and self.direction
+
+    point, direction = Entity([(1234.5678901234567, -0.1 + 1e-17)]), Entity([(0.8061422981096666, -0.591721721080497)])
+    point.direction, direction.direction = False, True
+    b.round_ifc_numbers([point, direction], length_decimals=6)  # millimetres: 6 decimals are 1e-9 m
+    assert point[0] == (1234.56789, -0.1) and direction[0] == (0.806142298, -0.591721721)
+
+
 def test_committed_samples_are_small_and_name_no_machine_path():
     roots = [r for r in (str(REPO),) if len(r) > 4]  # the checkout's own path, where a builder might leak it
     for p in list(SAMPLES.glob("*.*")) + list((SAMPLES / "meshes").glob("*")) + list((REPO / "configs").rglob("*.yaml")):

@@ -154,6 +154,32 @@ class LocalExecutor(Executor):
         return f"local pool of {self.slots} processes"
 
 
+def _no_scheduler(address: str, why) -> ViewselError:
+    return ViewselError(f"--scheduler {address}: no Dask scheduler answered ({why}); start one with `dask scheduler` "
+                        f"and a worker with `dask worker ADDRESS`, or use --executor local")
+
+
+def _refused(address: str) -> None:
+    """A TCP scheduler address that refuses a connection is an error at once: Dask's own client would retry it
+    for its whole 10 s timeout. An address that accepts, or that is not plain TCP, is left to the client."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:  # not host:port; the client says what is wrong
+        return
+    if parts.scheme != "tcp" or not host or port is None:
+        return
+    try:
+        socket.create_connection((host, port), timeout=2.0).close()
+    except ConnectionRefusedError:
+        raise _no_scheduler(address, "connection refused") from None
+    except OSError:  # unreachable or slow: the client's timeout decides
+        return
+
+
 class DaskExecutor(Executor):
     """The workers of a Dask distributed cluster: ``scheduler`` is its address (``tcp://host:8786``) or a
     ``distributed`` cluster object (``LocalCluster``)."""
@@ -165,11 +191,12 @@ class DaskExecutor(Executor):
             from distributed import Client
         except ImportError as e:  # pragma: no cover - a dependency
             raise ViewselError(f"--executor dask needs dask[distributed] ({e}); run make setup") from None
+        if isinstance(scheduler, str):
+            _refused(scheduler)
         try:
             self._client = Client(scheduler, timeout="10s", set_as_default=False)
         except (OSError, TimeoutError) as e:
-            raise ViewselError(f"--scheduler {scheduler}: no Dask scheduler answered ({e}); start one with "
-                               f"`dask scheduler` and a worker with `dask worker ADDRESS`, or use --executor local")
+            raise _no_scheduler(scheduler, e)
         threads = self._client.nthreads()
         if not threads:
             self._client.close()

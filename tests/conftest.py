@@ -20,15 +20,38 @@ os.environ.setdefault("VIEWSEL_JOBS", "1")
 
 SHARED_RUNS = ("case_study", "small_run")
 
+PIPELINE_FIXTURES = frozenset(SHARED_RUNS) | {
+    "mixed", "six",                      # test_mixed_fleet: the mixed case study, six robots on the small scene
+    "planned",                           # test_plan: a site planned
+    "all_solutions_run",                 # test_simulate: every solution of the small run replayed
+    "local_sweep",                       # test_sweep
+    "fuzz_run", "fuzz_scene",            # test_fuzz: the small run's artifacts, its scene extracted
+    "exported",                          # test_export: the small run exported
+}
+"""Fixtures that run a pipeline: a test using one is marked ``slow`` (README "Tests and benchmarks")."""
+
 
 def pytest_collection_modifyitems(items):
-    """Under pytest-xdist (`make test` runs two workers, --dist loadgroup) the tests of one shared run go to one
-    worker, so each run is made once."""
+    """Tests that run a pipeline are marked ``slow`` (``make test-fast`` leaves them out): those that use a
+    pipeline fixture, and those marked so in their module. Under pytest-xdist (`make test` runs two workers,
+    --dist loadgroup) the tests of one shared run go to one worker, so each run is made once."""
     for item in items:
+        fixtures = set(getattr(item, "fixturenames", ()))
+        if fixtures & PIPELINE_FIXTURES and not item.get_closest_marker("slow"):
+            item.add_marker(pytest.mark.slow)
         for name in SHARED_RUNS:
-            if name in getattr(item, "fixturenames", ()):
+            if name in fixtures:
                 item.add_marker(pytest.mark.xdist_group(name))
                 break
+
+
+def interruptible() -> None:
+    """A ``preexec_fn`` for a child a test sends Ctrl-C: it starts with SIGINT at its default, as a terminal starts
+    a command, even where pytest itself runs with SIGINT ignored (a background job of a non-interactive shell
+    ignores it, and a child inherits that; Python then installs no KeyboardInterrupt handler)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.fixture

@@ -21,6 +21,7 @@ def test_version_and_a_light_import_that_lets_open3d_import():
     assert out.stdout.split() == ["open3d"]  # nothing heavy before, open3d itself after
 
 
+@pytest.mark.slow
 def test_run_all_returns_per_op_metrics_and_paths(small_run, tmp_path):
     import viewsel
 

@@ -84,6 +84,7 @@ def test_version_and_completion(cli_runner, cli_app):
     assert "--install-completion" in res.output and "--show-completion" in res.output
 
 
+@pytest.mark.slow
 def test_a_stage_prints_its_result_on_stdout_and_json_on_request(small_run, tmp_path):
     import shutil
 
@@ -142,6 +143,7 @@ def test_a_missing_op_folder_names_itself(tmp_path, cli_runner, cli_app):
     assert "not an op folder" in res.output and "no config given" not in res.output
 
 
+@pytest.mark.slow
 def test_pybullets_banner_stays_off_stdout_when_a_stage_connects(small_run, tmp_path):
     import shutil
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import interruptible
 from synthetic import make_small_config
 from test_golden import artifact_hashes
 
@@ -48,12 +49,13 @@ def test_run_all_on_a_dask_cluster_writes_the_serial_runs_files(small_run, tmp_p
     _same_files(small_run.run_dir, tmp_path / "run")
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_pool_and_leaves_only_whole_files(tmp_path):
     config = make_small_config(tmp_path, {"simulate": {"enabled": False}})
     run_dir = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-c", "from viewsel.cli.main import main; main()", "run-all",
                              str(config), "--out", str(run_dir), "--jobs", "2"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=interruptible)
     deadline = time.time() + 300
     while not (run_dir / "ops" / "01_pick_T1" / "poses.npz").exists() and time.time() < deadline:
         time.sleep(0.05)
@@ -104,6 +106,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 def test_pool_workers_die_with_a_killed_parent(tmp_path):
     script = tmp_path / "parent.py"
     script.write_text(KILLED_PARENT)

@@ -9,6 +9,8 @@ import pytest
 
 from viewsel.pipeline import experiments
 
+pytestmark = pytest.mark.slow  # the experiments runner on scenarios
+
 REPO = Path(__file__).resolve().parents[1]
 COMMITTED = REPO / "docs" / "experiments" / "experiments.csv"
 

@@ -15,6 +15,8 @@ from viewsel.pipeline.config import RunConfig, config_from_dict, load_config
 from viewsel.pipeline.errors import ViewselError
 from viewsel.pipeline.stages import OP_STAGES
 
+pytestmark = pytest.mark.slow  # stages and run-all re-run after each change
+
 
 def _leaf_keys(model: type[BaseModel], prefix: str = "") -> list[str]:
     """Every dotted key of the schema whose value is not itself a section (nested models recursed into)."""

@@ -186,6 +186,7 @@ def test_case_study_config_is_the_case_study_with_the_irb(repo_root, irb):
     assert tcp[2] > 2.0 and tcp[0] - ARM_BASE[0] > 1.2
 
 
+@pytest.mark.slow
 def test_plans_the_small_site(tmp_path):
     from rich.console import Console
     from test_plan import _exact_world, write_site

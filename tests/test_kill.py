@@ -10,9 +10,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from synthetic import make_small_config
 from test_golden import artifact_hashes
+
+pytestmark = pytest.mark.slow  # run-all processes of the small scene, killed and resumed
 
 KILLER = """
 import os, signal, sys

@@ -88,6 +88,7 @@ def _calls(env) -> list[tuple[str, str]]:
     return [(r[0], r[1]) for r in rows]
 
 
+@pytest.mark.slow
 def test_chain_runs_every_stage_once_in_dependency_order(fake_env):
     _chain(fake_env)
     calls = _calls(fake_env)
@@ -103,6 +104,7 @@ def test_chain_runs_every_stage_once_in_dependency_order(fake_env):
     assert _calls(fake_env) == []  # nothing is stale
 
 
+@pytest.mark.slow
 def test_changed_section_reruns_that_stage_and_what_follows(fake_env):
     _chain(fake_env)
     _calls(fake_env)
@@ -133,6 +135,7 @@ def test_changed_section_reruns_that_stage_and_what_follows(fake_env):
     assert all(s != "simulate" for s, _ in _calls(fake_env))
 
 
+@pytest.mark.slow
 def test_j2_runs_independent_ops_side_by_side(fake_env):
     fake_env["tool"].write_text(f"#!{PY}\nSLEEP = 0.4\n" + FAKE_VIEWSEL)
     _chain(fake_env, jobs=2)
@@ -146,6 +149,7 @@ def test_j2_runs_independent_ops_side_by_side(fake_env):
     assert all(a[3] <= b[2] + 1e-3 for a, b in zip(allocs, allocs[1:]))
 
 
+@pytest.mark.slow
 def test_make_j2_run_shares_the_jobserver_and_set_reaches_every_command(fake_env):
     # the top Makefile's chain (what `make -j2 run` runs after set-up), with BIN holding the stand-in
     fake_env["tool"].write_text(f"#!{PY}\nSLEEP = 0.4\n" + FAKE_VIEWSEL)

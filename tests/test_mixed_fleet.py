@@ -349,6 +349,7 @@ def test_travel_fields_equal_path_searches_and_brute_force_assignment(small_run)
 # --------------------------------------------------------------------------- six robots of two models
 
 
+@pytest.mark.slow
 def test_six_robots_of_two_models_run_through(tmp_path):
     from synthetic import make_small_config
 

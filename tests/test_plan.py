@@ -366,6 +366,7 @@ def test_manifest_and_stale_ops(planned, tmp_path):
     assert all(s["checks"] > 0 and s["K"] > 1 for s in m["ops"])
 
 
+@pytest.mark.slow
 def test_same_config_plans_byte_identical_files(planned, tmp_path):
     import shutil
 
@@ -404,6 +405,7 @@ def test_target_out_of_reach_says_distance_and_reach(tmp_path):
         plan.run(run_dir, site_config(tmp_path))
 
 
+@pytest.mark.slow
 def test_no_ik_solution(tmp_path):
     from viewsel.pipeline import plan
 
@@ -413,6 +415,7 @@ def test_no_ik_solution(tmp_path):
         plan.run(run_dir, site_config(tmp_path))
 
 
+@pytest.mark.slow
 def test_no_path_within_the_time_limit_lands_no_op(tmp_path):
     # the ops land together: op 01 planned before op 02 failed is not left without a plan manifest
     from viewsel.pipeline import plan
@@ -455,6 +458,7 @@ def test_base_inside_an_object_and_bad_home(tmp_path):
         plan.run(run_dir, cfg)
 
 
+@pytest.mark.slow
 def test_cli_plan(tmp_path, cli_runner, cli_app):
     run_dir = write_site(tmp_path / "run", targets=(("T1", 90.0),), materials=(("M1", -90.0),))
     config = tmp_path / "c.yaml"
@@ -466,6 +470,7 @@ def test_cli_plan(tmp_path, cli_runner, cli_app):
     assert res.exit_code == 2 and "scene file not found" in res.output
 
 
+@pytest.mark.slow
 def test_elements_too_close_to_the_robot_are_named_as_such(tmp_path):
     from viewsel.pipeline import plan
 
@@ -475,6 +480,7 @@ def test_elements_too_close_to_the_robot_are_named_as_such(tmp_path):
         plan.run(run_dir, site_config(tmp_path))
 
 
+@pytest.mark.slow
 def test_an_op_that_fails_leaves_every_op_of_the_run_before_as_it_was(planned, tmp_path, monkeypatch):
     # the ops land together or not at all: a failure at the last op of a re-plan changes none of the others
     import shutil

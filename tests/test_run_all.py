@@ -138,6 +138,7 @@ def fake(monkeypatch):
     return stages
 
 
+@pytest.mark.slow
 def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake, cli_runner, cli_app):
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
@@ -169,6 +170,7 @@ def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake
         assert not ((np.abs(pts[:, 0]) < 0.3) & (np.abs(pts[:, 1]) < 0.3)).any()  # around the robot's box
 
 
+@pytest.mark.slow
 def test_run_all_runs_simulate_after_allocate_when_enabled(tmp_path, fake, cli_runner, cli_app):
     cfg = _config(tmp_path, {"simulate": {"enabled": True}})
     run_dir = tmp_path / "run"
@@ -184,6 +186,7 @@ def test_run_all_runs_simulate_after_allocate_when_enabled(tmp_path, fake, cli_r
     assert fake.calls == []
 
 
+@pytest.mark.slow
 def test_run_all_skips_fresh_stages_and_force_reruns(tmp_path, fake, cli_runner, cli_app):
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
@@ -207,6 +210,7 @@ def test_run_all_skips_fresh_stages_and_force_reruns(tmp_path, fake, cli_runner,
     assert len(fake.calls) == n_first
 
 
+@pytest.mark.slow
 def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monkeypatch, cli_runner, cli_app):
     stages = FakeStages(fail=("02_place_T1", "filter"))
     monkeypatch.setattr(run_all, "_module", stages.module)
@@ -230,6 +234,7 @@ def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monke
     assert ("sample-poses", "01_pick_T1") not in stages.calls and ("filter", "02_place_T1") in stages.calls
 
 
+@pytest.mark.slow
 def test_ctrl_c_mid_stage_exits_130_and_leaves_every_file_whole(tmp_path, monkeypatch, cli_runner, cli_app):
     from viewsel.pipeline.artifacts import StagedOutputs
 
@@ -280,6 +285,7 @@ def test_default_run_dir_is_runs_config_stem(tmp_path):
     assert run_all.default_run_dir(cfg) == Path("runs") / "cfg"
 
 
+@pytest.mark.slow
 def test_summary_of_a_fallback_row_uses_the_assigned_cameras(tmp_path, fake, cli_runner, cli_app):
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
@@ -330,6 +336,7 @@ def _check_paths_collision_free(run_dir: Path) -> None:
             assert _segment_cells_free(nav, path[a:b]), (op.name, e["robot"])
 
 
+@pytest.mark.slow
 def test_run_all_end_to_end_on_a_small_scene(small_run, cli_runner, cli_app):
     cfg, run_dir = small_run.config, small_run.run_dir
     names = [p.name for p in op_dirs(run_dir)]
@@ -413,6 +420,7 @@ def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:
             f"{vis['grid_avg_at_rendered_states']:.2f} | {diff:.2f} |") in md
 
 
+@pytest.mark.slow
 def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):
     # no camera on a TurtleBot's arm reaches 1.5 m: sample-poses of the first op gives up
     cfg = make_small_config(tmp_path, {"sample_poses": {"min_camera_height": 1.5, "max_draws": 4000}})
@@ -430,6 +438,7 @@ def test_real_stage_error_names_the_op(tmp_path, cli_runner, cli_app):
 # --------------------------------------------------------------------------- freshness: the keys read, the BIM, the code
 
 
+@pytest.mark.slow
 def test_another_bim_file_reruns_extraction_and_the_same_bytes_elsewhere_do_not(tmp_path, fake, cli_runner, cli_app):
     run_dir = tmp_path / "run"
     assert cli_runner.invoke(cli_app, ["run-all", str(_config(tmp_path)), "--out", str(run_dir)]).exit_code == 0
@@ -445,6 +454,7 @@ def test_another_bim_file_reruns_extraction_and_the_same_bytes_elsewhere_do_not(
     assert res.exit_code == 0 and fake.calls == [], res.output
 
 
+@pytest.mark.slow
 def test_a_run_folder_moved_deeper_stays_fresh(tmp_path, fake, cli_runner, cli_app):
     import shutil
 
@@ -457,6 +467,7 @@ def test_a_run_folder_moved_deeper_stays_fresh(tmp_path, fake, cli_runner, cli_a
     assert res.exit_code == 0 and fake.calls == [] and "ran 0 stage(s), 22 up to date" in res.output, res.output
 
 
+@pytest.mark.slow
 def test_a_manifest_of_other_code_is_stale(tmp_path, fake, cli_runner, cli_app):
     import json
 
@@ -472,6 +483,7 @@ def test_a_manifest_of_other_code_is_stale(tmp_path, fake, cli_runner, cli_app):
     assert fake.calls == [("optimize", OPS[1])]
 
 
+@pytest.mark.slow
 def test_run_config_is_the_config_of_the_last_command_that_wrote_the_run(tmp_path, fake, cli_runner, cli_app):
     from viewsel.pipeline.config import load_config
 
@@ -511,6 +523,7 @@ def test_config_reads_records_what_a_stage_reads():
 # --------------------------------------------------------------------------- one writer, signals, leftovers
 
 
+@pytest.mark.slow
 def test_a_second_writer_refuses_with_no_wait_and_otherwise_waits(tmp_path, fake, cli_runner, cli_app):
     import threading
     import time
@@ -545,6 +558,7 @@ def test_a_second_writer_refuses_with_no_wait_and_otherwise_waits(tmp_path, fake
     assert res.exit_code == 0 and "waiting: " in res.output and "up to date" in res.output, res.output
 
 
+@pytest.mark.slow
 def test_leftovers_of_a_killed_command_are_removed_at_the_next_start(tmp_path, fake, cli_runner, cli_app):
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
@@ -560,6 +574,7 @@ def test_leftovers_of_a_killed_command_are_removed_at_the_next_start(tmp_path, f
     assert not (tmp_path / ".run.staging.old").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
 def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path, signame):
     import json
@@ -588,6 +603,7 @@ def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path, signame):
         json.loads(p.read_text())  # every file that is there is whole
 
 
+@pytest.mark.slow
 def test_the_summary_and_its_pictures_land_together(tmp_path, fake, cli_runner, cli_app, monkeypatch):
     from viewsel.pipeline import report
 

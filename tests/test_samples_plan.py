@@ -9,6 +9,8 @@ import pytest
 from viewsel.pipeline.artifacts import op_dirs, read_json, read_npz
 from viewsel.pipeline.geometry import invert_transform, rotation_angle
 
+pytestmark = pytest.mark.slow  # every scenario planned
+
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ["Sp-1", "Sp-2", "Sp-3", "Se-1", "Se-2", "P-1", "P-2", "P-3", "L-1", "L-2"]
 POSITION_TOL = 5e-3

@@ -167,6 +167,7 @@ def test_bad_site_sections(tmp_path, house_ifc, cli_runner, cli_app, site, words
 
 # --------------------------------------------------------------------------- installing against neighbours
 
+@pytest.mark.slow
 def test_a_wall_installed_against_a_corner_wall_and_one_overlapping_it(tmp_path, cli_runner, cli_app):
     from viewsel.pipeline import extract_bim, plan
     from viewsel.pipeline.records import OpInfo
@@ -212,6 +213,7 @@ def test_inspect_reports_units_storeys_classes_floors_and_selectors(tmp_path, ho
 AUTO = {**ROBOTS, "construction": {"base_position": "auto"}}
 
 
+@pytest.mark.slow
 def test_run_all_on_the_ifc_by_its_site_section_with_the_base_placed_by_plan(tmp_path, house_ifc, cli_runner, cli_app):
     import shutil
 
@@ -244,6 +246,7 @@ def test_run_all_on_the_ifc_by_its_site_section_with_the_base_placed_by_plan(tmp
     assert not manifest_is_fresh(s.manifest_path(tmp_path / "run"), cfg.section(s.name), cfg=cfg)
 
 
+@pytest.mark.slow
 def test_run_all_on_the_3dm_by_its_site_section(tmp_path, cli_runner, cli_app):
     ids = write_house_3dm(tmp_path / "house.3dm")
     site = {"exclude": [{"layer": "Furniture"}],
@@ -297,6 +300,7 @@ def test_site_units_overrides_the_files_and_units_that_look_wrong_warn(tmp_path,
         warnings("furlong")
 
 
+@pytest.mark.slow
 def test_the_base_search_keeps_the_previous_base_and_stands_in_front_of_the_face(tmp_path, house_ifc):
     from viewsel.pipeline import extract_bim
     from viewsel.pipeline.base_search import first_bases

@@ -13,7 +13,7 @@ import pytest
 from synthetic import make_small_config
 
 GRID = ["--grid", "visibility.epsilon=0.05,0.15", "--grid", "filter.c_single=0.5,0.6", "--seeds", "2"]
-pytestmark = pytest.mark.xdist_group("sweep")
+pytestmark = [pytest.mark.xdist_group("sweep"), pytest.mark.slow]  # sweeps of the small scene
 
 
 def _viewsel(*args, cwd=None) -> subprocess.CompletedProcess:

@@ -11,6 +11,8 @@ import urllib.request
 import numpy as np
 import pytest
 
+from conftest import interruptible
+
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -65,7 +67,7 @@ def test_view_serves_the_page_and_stops_on_ctrl_c(small_run):
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-c", "from viewsel.cli.main import main; main()", "view",
                              str(small_run.run_dir), "--port", str(port)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=interruptible)
     try:
         line = proc.stdout.readline()
         assert f"open http://127.0.0.1:{port}" in line, (line, proc.stderr.read() if proc.poll() else "")
@@ -80,5 +82,9 @@ def test_view_serves_the_page_and_stops_on_ctrl_c(small_run):
         assert b"<html" in page.lower()
     finally:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        try:
+            out, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()  # no server left behind
+            raise AssertionError("Ctrl-C did not stop the viewer within 30 s") from None
     assert proc.returncode == 0, err[-2000:]

@@ -94,7 +94,10 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
                   zorder=2, interpolation="nearest")
 
     env = traj.envelope
-    ax.scatter(env[:, 0], env[:, 1], s=1, color="#3b6fb6", alpha=0.25, zorder=3, label="motion envelope G(s)")
+    # rasterized: in the SVG the envelope's thousands of points are one embedded image (the PNG is unchanged),
+    # a third of the picture's drawing time and most of its SVG's size
+    ax.scatter(env[:, 0], env[:, 1], s=1, color="#3b6fb6", alpha=0.25, zorder=3, label="motion envelope G(s)",
+               rasterized=True)
     if traj.holds_element:
         c = traj.object_centroids
         ax.plot(c[:, 0], c[:, 1], color="#d1495b", lw=2, zorder=4, label="element centroid path")
@@ -171,8 +174,8 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     dist = np.array([s["distance"] for s in sols])
     cloud = _random_combinations(op_dir, len(sols[0]["candidates"]))
     if cloud is not None:
-        ax.scatter(cloud[1], cloud[0], s=4, color="#b8b8b8", alpha=0.5, zorder=1, lw=0,
-                   label=f"{len(cloud[0])} random combinations (dominated)")
+        ax.scatter(cloud[1], cloud[0], s=4, color="#b8b8b8", alpha=0.5, zorder=1, lw=0, rasterized=True,
+                   label=f"{len(cloud[0])} random combinations (dominated)")  # one image in the SVG, as G(s)
     threshold = par.get("coverage_threshold")
     if threshold is not None:
         ax.axhline(threshold, color="#d1495b", ls=":", lw=1.2, zorder=2,

@@ -95,6 +95,9 @@ def case_study(tmp_path_factory):
 
 SMALL_SIMULATE = {"max_frames": 3, "scale": 0.25}
 """simulate's settings in the small run: three rendered states, 320 pixels wide."""
+SMALL_RUN = {"simulate": SMALL_SIMULATE, "summarize": {"pictures": True}}
+"""The small run's config changes: a short replay, and the report's pictures (the report, view and export tests
+read them)."""
 
 
 @pytest.fixture(scope="session")
@@ -109,7 +112,7 @@ def small_run(tmp_path_factory):
     from viewsel.cli.main import app
 
     tmp = tmp_path_factory.mktemp("small")
-    config = make_small_config(tmp, {"simulate": SMALL_SIMULATE})
+    config = make_small_config(tmp, SMALL_RUN)
     run_dir = tmp / "run"
     res = CliRunner().invoke(app, ["run-all", str(config), "--out", str(run_dir)])
     assert res.exit_code == 0, res.output

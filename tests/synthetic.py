@@ -228,7 +228,9 @@ SMALL_DROP = {"T2", "T3", "M2", "M3", "rack_M2", "rack_M3"}
 def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
     """A one-frame version of the case study (T1 from M1: two ops) with fewer poses, as a YAML scene in tmp_path.
 
-    Returns the config's path; its run name is ``small``.
+    Its summarize draws no report/ pictures (most of a small run-all's time) unless ``extra`` asks for them
+    (``{"summarize": {"pictures": True}}``): only the tests that look at the report or at every file a run writes
+    need them. Returns the config's path; its run name is ``small``.
     """
     scene_dir = tmp_path / "scene"
     shutil.copytree(REPO / "bim_samples" / "meshes", scene_dir / "meshes")
@@ -239,6 +241,7 @@ def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
     cfg.update(name="small", bim="scene/small.yaml")
     cfg["sample_poses"] = {**cfg.get("sample_poses", {}), "n_poses": 200}
     cfg["optimize"] = {**cfg.get("optimize", {}), "population": 40, "generations": 10}
+    cfg["summarize"] = {**cfg.get("summarize", {}), "pictures": False}
     for key, value in (extra or {}).items():
         cfg[key] = {**cfg.get(key, {}), **value} if isinstance(value, dict) else value
     path = tmp_path / "small.yaml"

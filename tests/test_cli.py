@@ -111,14 +111,15 @@ def test_run_all_table_on_stdout_progress_on_stderr_not_wrapped_when_piped(small
 
     run = tmp_path / "run"
     shutil.copytree(small_run.run_dir, run)
-    res = _viewsel("run-all", small_run.config, "--out", run)
+    no_pictures = ("--set", "summarize.pictures=false")  # this test reads what is printed, not the report
+    res = _viewsel("run-all", small_run.config, "--out", run, *no_pictures)
     assert res.returncode == 0, res.stderr
     assert "up to date, skipped" in res.stderr and "up to date, skipped" not in res.stdout
     assert "pybullet build time" not in res.stdout + res.stderr
     table = [line for line in res.stdout.splitlines() if line.strip().startswith("T1")]
     assert table and "..." not in table[0] and "…" not in table[0]  # a row whole, not cut at 80 columns
     assert any(len(line) > 80 for line in res.stdout.splitlines())
-    res = _viewsel("run-all", small_run.config, "--out", run, "--quiet", "--json")
+    res = _viewsel("run-all", small_run.config, "--out", run, "--quiet", "--json", *no_pictures)
     assert res.returncode == 0 and res.stderr == "", res.stderr
     doc = json.loads(res.stdout)
     assert doc["ok"] and doc["command"] == "run-all" and doc["ran"] == [] and len(doc["ops"]) == 2

@@ -129,7 +129,8 @@ def test_run_all_after_a_change_re_runs_the_stages_it_reaches_and_no_other(small
     for part in key.split("."):
         value = value[part]
     res = cli_runner.invoke(cli_app, ["run-all", str(small_run.config), "--out", str(run),
-                                      "--set", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip()}"])
+                                      "--set", f"{key}={yaml.safe_dump(value, default_flow_style=True).strip()}",
+                                      "--set", "summarize.pictures=false"])  # summarize keeps no manifest
     assert res.exit_code == 0, res.output
     after = _manifests(run)
     assert after.keys() == before.keys()

@@ -54,7 +54,8 @@ def _whole(run_dir: Path) -> None:
 
 
 def test_a_run_killed_at_any_rename_resumes_to_the_same_files(tmp_path):
-    config = make_small_config(tmp_path, {"simulate": {"enabled": False}})
+    # the report's pictures too: a kill while summarize lands them is one of the moments drawn
+    config = make_small_config(tmp_path, {"simulate": {"enabled": False}, "summarize": {"pictures": True}})
     renames = tmp_path / "renames.txt"
     reference = tmp_path / "reference"
     res = _run_all(config, reference, -1, renames)

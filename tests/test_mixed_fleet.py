@@ -2,13 +2,12 @@
 
 ``mixed`` runs configs/case_study_mixed.yaml (two TurtleBots and the built-in drone, the travel objective)
 through run-all once, with a short replay; ``six`` runs the small scene with four TurtleBots and two drones.
-The drone's sampling is property-tested against its band, pitch limits and clearance; the travel costs are
-checked against path searches and brute-force assignments.
+The drone's sampling is property-tested against its band, pitch limits and clearance (the travel costs against
+path searches and brute-force assignments: tests/test_selection_groups.py, on the small run).
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 from pathlib import Path
@@ -35,7 +34,8 @@ def _run_all(config: Path, run_dir: Path, *extra: str):
 
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory):
-    """configs/case_study_mixed.yaml through run-all, simulate with two states at a fifth of the width."""
+    """configs/case_study_mixed.yaml through run-all, simulate with two states at a fifth of the width, no report
+    pictures."""
     from viewsel.pipeline.artifacts import op_dirs
     from viewsel.pipeline.config import load_config
 
@@ -43,6 +43,7 @@ def mixed(tmp_path_factory):
     cfg = yaml.safe_load((REPO / "configs" / "case_study_mixed.yaml").read_text())
     cfg["bim"] = str(REPO / "bim_samples" / "case_study.3dm")
     cfg["simulate"] = {**cfg.get("simulate", {}), "max_frames": 2, "scale": 0.2, "drive_frames": 4}
+    cfg["summarize"] = {"pictures": False}  # the report is tested on the small run; these tests read the rest
     config = tmp / "mixed.yaml"
     config.write_text(yaml.safe_dump(cfg, sort_keys=False))
     run_dir = tmp / "run"
@@ -311,39 +312,6 @@ def test_the_travel_objective_reaches_the_front_and_waits_for_the_previous_alloc
     assert [w for _, w in groups] == [False, True, False, True, False]
     manifest = json.loads((mixed.ops[1] / "optimize.manifest.json").read_text())
     assert any(i["path"].endswith("01_pick_T1/assignment.json") for i in manifest["inputs"])
-
-
-# --------------------------------------------------------------------------- travel costs against path searches
-
-
-def test_travel_fields_equal_path_searches_and_brute_force_assignment(small_run):
-    """On the small scene: a ground robot's distance-field lookup equals the 2D grid's Dijkstra path to the same
-    viewpoint (unsmoothed), and the travel objective of every pair equals the best assignment found by
-    enumerating the robots for them."""
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.fleet import TravelFields, current_robots, op_nav_grid
-    from viewsel.pipeline.navigation import shortest_paths
-    from viewsel.pipeline.records import Op
-    from viewsel.pipeline.selection.problem import travel_objective
-
-    cfg = load_config(small_run.config)
-    op = Op(sorted((small_run.run_dir / "ops").iterdir())[1])
-    robots, _ = current_robots(op, cfg)
-    fields = TravelFields(op, cfg, robots)
-    cand, poses = op.candidates, op.poses
-    pick = np.arange(0, cand.M, max(1, cand.M // 12))
-    base = poses.base[cand.pose_index[pick]]
-    cost = fields.cost(base, poses.arm[cand.pose_index[pick]], np.zeros(len(pick), dtype=np.int64))
-    nav = op_nav_grid(op, cfg)[0]
-    table = shortest_paths(nav, np.array([[r.x, r.y] for r in robots]), base[:, :2], cfg.allocate.connectivity,
-                           cfg.allocate.snap_radius, smooth=False)
-    assert np.isfinite(cost).any()
-    np.testing.assert_allclose(cost, table.cost, rtol=1e-9, atol=1e-9)
-    objective = travel_objective(cost, np.zeros(len(robots), dtype=np.int64), np.zeros(len(pick), dtype=np.int64))
-    combos = np.array(list(itertools.combinations(range(len(pick)), 2)))
-    brute = [min(cost[r0, a] + cost[r1, b] for r0, r1 in itertools.permutations(range(len(robots)), 2))
-             for a, b in combos]
-    np.testing.assert_allclose(objective(combos), brute, rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- six robots of two models

@@ -18,6 +18,7 @@ OPS = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
 
 def _config(tmp_path, extra=None) -> Path:
     data = {"bim": "scene.yaml", "seed": 3, "allocate": {"picture": False}, "simulate": {"enabled": False},
+            "summarize": {"pictures": False},  # drawn only where a test looks at the report (PICTURES)
             "robots": {"supervising": {"fleet": [{"id": "sr1", "start": [-2.0, -2.0]},
                                                  {"id": "sr2", "start": [-2.0, 2.0]}]}}}
     data.update(extra or {})
@@ -25,6 +26,9 @@ def _config(tmp_path, extra=None) -> Path:
     path = tmp_path / "cfg.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
+
+
+PICTURES = {"summarize": {"pictures": True}}
 
 
 def _mkdir(path: Path) -> Path:
@@ -140,7 +144,7 @@ def fake(monkeypatch):
 
 @pytest.mark.slow
 def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake, cli_runner, cli_app):
-    cfg = _config(tmp_path)
+    cfg = _config(tmp_path, PICTURES)
     run_dir = tmp_path / "run"
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
     assert res.exit_code == 0, res.output
@@ -607,7 +611,7 @@ def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path, signame):
 def test_the_summary_and_its_pictures_land_together(tmp_path, fake, cli_runner, cli_app, monkeypatch):
     from viewsel.pipeline import report
 
-    cfg = _config(tmp_path)
+    cfg = _config(tmp_path, PICTURES)
     run_dir = tmp_path / "run"
     assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
     pictures = {p: p.read_bytes() for p in (run_dir / "report").iterdir()}

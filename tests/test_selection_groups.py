@@ -398,3 +398,36 @@ def test_bad_groups_are_refused():
         ViewSelectionProblem(mask, 8, np.ones(4), 2, groups=[0, 0, 1], group_sizes=[1, 1])
     with pytest.raises(ValueError, match="no model"):
         ViewSelectionProblem(mask, 8, np.ones(4), 2, groups=[0, 0, 0, 0], group_sizes=[0, 2])
+
+
+# --------------------------------------------------------------------------- travel costs against path searches
+
+
+def test_travel_fields_equal_path_searches_and_brute_force_assignment(small_run):
+    """On the small scene: a ground robot's distance-field lookup equals the 2D grid's Dijkstra path to the same
+    viewpoint (unsmoothed), and the travel objective of every pair equals the best assignment found by
+    enumerating the robots for them."""
+    from viewsel.pipeline.config import load_config
+    from viewsel.pipeline.fleet import TravelFields, current_robots, op_nav_grid
+    from viewsel.pipeline.navigation import shortest_paths
+    from viewsel.pipeline.records import Op
+    from viewsel.pipeline.selection.problem import travel_objective
+
+    cfg = load_config(small_run.config)
+    op = Op(sorted((small_run.run_dir / "ops").iterdir())[1])
+    robots, _ = current_robots(op, cfg)
+    fields = TravelFields(op, cfg, robots)
+    cand, poses = op.candidates, op.poses
+    pick = np.arange(0, cand.M, max(1, cand.M // 12))
+    base = poses.base[cand.pose_index[pick]]
+    cost = fields.cost(base, poses.arm[cand.pose_index[pick]], np.zeros(len(pick), dtype=np.int64))
+    nav = op_nav_grid(op, cfg)[0]
+    table = shortest_paths(nav, np.array([[r.x, r.y] for r in robots]), base[:, :2], cfg.allocate.connectivity,
+                           cfg.allocate.snap_radius, smooth=False)
+    assert np.isfinite(cost).any()
+    np.testing.assert_allclose(cost, table.cost, rtol=1e-9, atol=1e-9)
+    objective = travel_objective(cost, np.zeros(len(robots), dtype=np.int64), np.zeros(len(pick), dtype=np.int64))
+    combos = np.array(list(itertools.combinations(range(len(pick)), 2)))
+    brute = [min(cost[r0, a] + cost[r1, b] for r0, r1 in itertools.permutations(range(len(robots)), 2))
+             for a, b in combos]
+    np.testing.assert_allclose(objective(combos), brute, rtol=1e-12)

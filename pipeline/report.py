@@ -8,10 +8,17 @@ rendered frames with captions. It computes nothing the stages did not already wr
 picture's per-state distances (Eq. 9's terms, ``selection.coverage.object_state_distances``) and the Pareto
 picture's cloud of random combinations (their C(V) and d(V), Eq. 3 and 8/9, ``ViewSelectionProblem``). Panels
 whose input is missing are left out, so it can be run on a partial run.
+
+An op's pictures are drawn again only when something they could show has changed: ``report/.pictures.json``
+keeps, per op, a key (sha256 of viewsel's code, matplotlib's version, the run config, bim/scene.json and every
+file of the op's folder but its manifests, which hold times; not where the run or the BIM file lie) and the files drawn under it. An op whose
+key is the one recorded, with all its files in report/, has them copied instead (so re-running summarize or
+run-all on an unchanged run, or after a change to one op, redraws only what changed).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from typing import Optional
@@ -359,21 +366,94 @@ def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = N
     the page); returns the files written."""
     run_dir = Path(run_dir)
     out_dir = run_dir / "report" if out_dir is None else Path(out_dir)
+    previous = _drawn(run_dir / "report")
+    record: dict[str, dict] = {}
     written: list[Path] = []
     sections = []
     for op in op_dirs(run_dir):
-        pictures = []
-        for fn, suffix in ((lambda o, p: plot_plan(o, cfg, p), "plan"), (plot_pareto, "pareto"),
-                           (plot_funnel, "funnel"), (plot_visibility, "visibility"), (plot_distances, "distances")):
-            p = fn(op, out_dir / f"{op.name}_{suffix}.png")
-            if p is not None:
-                written += [p, p.with_suffix(".svg")]
-                pictures.append((p.name, _CAPTIONS[suffix]))
-        frames = _frames(run_dir, op, out_dir, cfg.camera.far)
-        written += [out_dir / f for f, _, _ in frames if not f.startswith("../")]
+        key = _op_key(run_dir, op, cfg)
+        old = previous.get(op.name)
+        if old is not None and old["key"] == key and _reuse(run_dir / "report", out_dir, old["files"]):
+            pictures = [tuple(p) for p in old["pictures"]]
+            frames = [tuple(f) for f in old["frames"]]
+            files = list(old["files"])
+        else:
+            pictures = []
+            for fn, suffix in ((lambda o, p: plot_plan(o, cfg, p), "plan"), (plot_pareto, "pareto"),
+                               (plot_funnel, "funnel"), (plot_visibility, "visibility"),
+                               (plot_distances, "distances")):
+                p = fn(op, out_dir / f"{op.name}_{suffix}.png")
+                if p is not None:
+                    pictures.append((p.name, _CAPTIONS[suffix]))
+            frames = _frames(run_dir, op, out_dir, cfg.camera.far)
+            files = [n for name, _ in pictures for n in (name, Path(name).with_suffix(".svg").name)]
+            files += [f for f, _, _ in frames if not f.startswith("../")]
+        written += [out_dir / f for f in files]
+        record[op.name] = {"key": key, "files": files, "pictures": pictures, "frames": frames}
         sections.append((op, pictures, frames))
     written.append(_index(cfg.run_name, out_dir, sections, table))
+    from .artifacts import atomic_write_bytes
+
+    atomic_write_bytes(out_dir / DRAWN, (json.dumps(record, indent=1, sort_keys=True) + "\n").encode("utf-8"))
     return written
+
+
+DRAWN = ".pictures.json"
+"""report/'s record of what each op's pictures were drawn from (see the module docstring)."""
+
+
+def _op_key(run_dir: Path, op: Path, cfg: RunConfig) -> str:
+    """sha256 of everything an op's pictures can show: viewsel's code, matplotlib's version, the run config,
+    bim/scene.json and every file of the op's folder but its manifests (hex str)."""
+    import hashlib
+
+    import matplotlib
+
+    from .artifacts import code_version
+
+    h = hashlib.sha256()
+    h.update(f"{code_version()}\0{matplotlib.__version__}\0".encode())
+    # where the run and the BIM file lie is no part of a picture: the config without its bim path, scene.json
+    # without its source file (the BIM's content reaches the pictures through scene.json and the op's files)
+    h.update(json.dumps(cfg.model_dump(mode="json", exclude={"bim"}), sort_keys=True).encode())
+    scene = run_dir / "bim" / "scene.json"
+    if scene.is_file():
+        try:
+            doc = json.loads(scene.read_text(encoding="utf-8"))
+            doc.get("source", {}).pop("file", None)
+            h.update(json.dumps(doc, sort_keys=True).encode())
+        except (ValueError, AttributeError):
+            h.update(scene.read_bytes())
+    for p in sorted(op.rglob("*")):
+        if p.is_file() and not p.name.endswith(".manifest.json") and ".staging." not in p.as_posix():
+            h.update(f"\0{p.relative_to(op).as_posix()}\0".encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _drawn(report_dir: Path) -> dict:
+    """report/.pictures.json of the report there is, or {} (none, or not one this code can read)."""
+    try:
+        doc = json.loads((report_dir / DRAWN).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    ok = isinstance(doc, dict) and all(
+        isinstance(v, dict) and isinstance(v.get("key"), str) and isinstance(v.get("files"), list)
+        and isinstance(v.get("pictures"), list) and isinstance(v.get("frames"), list) for v in doc.values())
+    return doc if ok else {}
+
+
+def _reuse(report_dir: Path, out_dir: Path, files: list) -> bool:
+    """Copy ``files`` (names in report/) into ``out_dir``; False, copying nothing, unless every one is there."""
+    import shutil
+
+    if not all(isinstance(f, str) and "/" not in f and (report_dir / f).is_file() for f in files):
+        return False
+    if report_dir.resolve() != out_dir.resolve():
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for f in files:
+            shutil.copyfile(report_dir / f, out_dir / f)
+    return True
 
 
 _CAPTIONS = {"plan": "plan view: floor, obstacles, the motion envelope, candidates, the chosen cameras and the robots' "

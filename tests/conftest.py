@@ -93,6 +93,16 @@ def case_study(tmp_path_factory):
     return SimpleNamespace(cfg=cfg, run_dir=run_dir, ops=op_dirs(run_dir), messages=messages)
 
 
+@pytest.fixture(scope="session")
+def dask_cluster():
+    """A Dask LocalCluster of two single-thread worker processes for the tests that run on Dask: started once per
+    pytest worker, so the second of them finds its workers with viewsel's stages imported."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        yield cluster
+
+
 SMALL_SIMULATE = {"max_frames": 3, "scale": 0.25}
 """simulate's settings in the small run: three rendered states, 320 pixels wide."""
 SMALL_RUN = {"simulate": SMALL_SIMULATE, "summarize": {"pictures": True}}

@@ -34,8 +34,8 @@ def _run_all(config: Path, run_dir: Path, *extra: str):
 
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory):
-    """configs/case_study_mixed.yaml through run-all, simulate with two states at a fifth of the width, no report
-    pictures."""
+    """configs/case_study_mixed.yaml through run-all with 400 poses per model, simulate with two states at a fifth
+    of the width, no report pictures."""
     from viewsel.pipeline.artifacts import op_dirs
     from viewsel.pipeline.config import load_config
 
@@ -44,6 +44,7 @@ def mixed(tmp_path_factory):
     cfg["bim"] = str(REPO / "bim_samples" / "case_study.3dm")
     cfg["simulate"] = {**cfg.get("simulate", {}), "max_frames": 2, "scale": 0.2, "drive_frames": 4}
     cfg["summarize"] = {"pictures": False}  # the report is tested on the small run; these tests read the rest
+    cfg["sample_poses"] = {**cfg["sample_poses"], "n_poses": 400}  # per model, half the shipped config's
     config = tmp / "mixed.yaml"
     config.write_text(yaml.safe_dump(cfg, sort_keys=False))
     run_dir = tmp / "run"

@@ -119,3 +119,52 @@ def test_the_index_page_shows_every_picture_and_frame_with_working_links(small_r
     depth = sorted(report.glob("02_place_T1_cam1_*_depth.png"))
     assert len(depth) == 3 and Image.open(depth[0]).mode in ("RGB", "RGBA")  # a false-colour view, not 16-bit
     assert re.search(r"v1, state \d+: depth \(0-10 m; black: no hit\)", page)
+
+
+def test_an_unchanged_op_keeps_its_pictures_and_a_changed_one_is_drawn_again(tmp_path, monkeypatch):
+    """report/.pictures.json: a second report of the same files copies every picture (nothing drawn, the same
+    bytes); a changed op file, a missing picture, another config or a record that does not read redraw."""
+    from viewsel.pipeline import filter_poses, optimize
+
+    op = make_synthetic_op(tmp_path, kind="place")
+    make_synthetic_poses(op, n=200)
+    run_dir = op.parent.parent
+    cfg = load_config(write_config(run_dir, {"optimize": {"allow_below_threshold": True}}))
+    filter_poses.run(op, cfg)
+    optimize.run(op, cfg)
+    first = {p.name: p.read_bytes() for p in report.make_report(run_dir, cfg)}
+    drawn: list[str] = []
+    real = report.plot_plan
+
+    def counting(o, c, p):
+        drawn.append(o.name)
+        return real(o, c, p)
+
+    monkeypatch.setattr(report, "plot_plan", counting)
+
+    def again(config=cfg):
+        staging = tmp_path / f"staging{len(drawn)}_{len(list(tmp_path.iterdir()))}"
+        out = {p.name: p.read_bytes() for p in report.make_report(run_dir, config, staging)}
+        for p in staging.iterdir():  # the staged report lands, as summarize's does
+            p.replace(run_dir / "report" / p.name)
+        return out
+
+    assert again() == first and drawn == []
+    # one of the op's files changes: its pictures are drawn again
+    with np.load(op / "poses.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["n_drawn"] = np.int64(arrays["n_drawn"] + 1)
+    np.savez(op / "poses.npz", **arrays)
+    again()
+    assert drawn == [op.name]
+    assert again() and drawn == [op.name]  # and then kept again
+    (run_dir / "report" / f"{op.name}_plan.svg").unlink()
+    again()
+    assert drawn == [op.name] * 2
+    narrower = cfg.model_copy(update={"camera": cfg.camera.model_copy(update={"fov_h_deg": 60.0})})
+    again(narrower)
+    assert drawn == [op.name] * 3
+    (run_dir / "report" / report.DRAWN).write_text("{not json")
+    again(narrower)
+    assert drawn == [op.name] * 4
+

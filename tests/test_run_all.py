@@ -614,6 +614,7 @@ def test_the_summary_and_its_pictures_land_together(tmp_path, fake, cli_runner, 
     cfg = _config(tmp_path, PICTURES)
     run_dir = tmp_path / "run"
     assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
+    (run_dir / "report" / report.DRAWN).unlink()  # without its record every picture is drawn again
     pictures = {p: p.read_bytes() for p in (run_dir / "report").iterdir()}
     (run_dir / "summary.json").unlink()
     (run_dir / "summary.md").unlink()

@@ -25,15 +25,18 @@ $(STAMP): $(LOCK) pyproject.toml
 	@echo "setup: installing $(LOCK) exactly (pip --require-hashes) and viewsel itself (editable)"
 	@$(BIN)/python -m pip install --require-hashes --no-deps -r $(LOCK) > $(SETUP_LOG) 2>&1 \
 	  && $(BIN)/python -m pip install --no-deps --no-build-isolation -e . >> $(SETUP_LOG) 2>&1 \
+	  && $(BIN)/python -m pip check >> $(SETUP_LOG) 2>&1 \
 	  || { grep -v "is ignored: it is neither a file nor a directory" $(SETUP_LOG) | tail -20 >&2; \
-	       echo "error: installing $(LOCK) failed (the whole log: $(SETUP_LOG))" >&2; exit 1; }
+	       echo "error: installing $(LOCK) failed, or it lacks a package pyproject.toml needs (run make lock); the whole log: $(SETUP_LOG)" >&2; exit 1; }
 	@echo "setup: compiling the mesh visibility model's kernels (numba, once per machine, about 30 s)"
 	@$(BIN)/python -c "from viewsel.pipeline import fancast; fancast.warm()"
 	@touch $@
 
 # The lock from pyproject.toml's ranges, the newest releases that fit, for every platform (uv pip compile
 # --universal); then run the suite, and regenerate the golden files only where a change is meant (README).
-lock: setup
+# It needs only uv (the lock's own, or any where set-up cannot run, say because a locked wheel was withdrawn).
+lock:
+	@test -x $(BIN)/uv || { test -x $(BIN)/python || $(PYTHON) -m venv $(VENV); $(BIN)/python -m pip install -q uv; }
 	$(BIN)/uv pip compile pyproject.toml --extra dev --universal --python-version 3.11 --generate-hashes \
 	  --custom-compile-command "make lock" --quiet -o $(LOCK).new
 	@if cmp -s $(LOCK).new $(LOCK); then rm $(LOCK).new; echo "lock: $(LOCK) unchanged"; \
@@ -58,8 +61,8 @@ test-latest:
 	  || { tail -20 $(LATEST)/setup.log >&2; echo "error: installing the newest releases failed ($(LATEST)/setup.log)" >&2; exit 1; }
 	@echo "test-latest: the releases installed there that differ from $(LOCK):"
 	@$(LATEST)/bin/python tests/lockfile.py $(LOCK)
-	@NUMBA_CACHE_DIR=$(LATEST)/numba-cache $(LATEST)/bin/python -c "from viewsel.pipeline import fancast; fancast.warm()"
-	NUMBA_CACHE_DIR=$(LATEST)/numba-cache VIEWSEL_GOLDEN_BYTES=may-differ $(LATEST)/bin/python -m pytest $(PYTEST_FLAGS)
+	@NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache $(LATEST)/bin/python -c "from viewsel.pipeline import fancast; fancast.warm()"
+	NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache VIEWSEL_GOLDEN_BYTES=may-differ $(LATEST)/bin/python -m pytest $(PYTEST_FLAGS)
 
 # `make run` builds the run from the single stage commands as file targets (mk/run.mk), so
 # `make -j2 run` runs independent ops side by side and re-runs only what is stale.
@@ -100,8 +103,8 @@ samples: setup
 # it must write the committed files byte for byte (the IFC's numbers are rounded, bim_samples/build_samples.py).
 NUMPY ?= 2.2.6
 samples-numpy: setup
-	@$(BIN)/python -m pip install -q --target $(VENV)/numpy-$(NUMPY) numpy==$(NUMPY) > $(SETUP_LOG) 2>&1 \
-	  || { tail -5 $(SETUP_LOG) >&2; exit 1; }
+	@$(BIN)/python -m pip install -q --target $(VENV)/numpy-$(NUMPY) numpy==$(NUMPY) > $(VENV)/numpy-$(NUMPY).log 2>&1 \
+	  || { tail -5 $(VENV)/numpy-$(NUMPY).log >&2; exit 1; }
 	@PYTHONPATH=$(VENV)/numpy-$(NUMPY) $(BIN)/python -c "import numpy; print('samples-numpy: the builder under numpy', numpy.__version__)"
 	PYTHONPATH=$(VENV)/numpy-$(NUMPY) $(BIN)/python -m pytest -q -p no:cacheprovider tests/test_samples.py \
 	  -k "committed_samples_are_what or last_bit_noise"

@@ -10,10 +10,11 @@ picture's cloud of random combinations (their C(V) and d(V), Eq. 3 and 8/9, ``Vi
 whose input is missing are left out, so it can be run on a partial run.
 
 An op's pictures are drawn again only when something they could show has changed: ``report/.pictures.json``
-keeps, per op, a key (sha256 of viewsel's code, matplotlib's version, the run config, bim/scene.json and every
-file of the op's folder but its manifests, which hold times; not where the run or the BIM file lie) and the files drawn under it. An op whose
-key is the one recorded, with all its files in report/, has them copied instead (so re-running summarize or
-run-all on an unchanged run, or after a change to one op, redraws only what changed).
+keeps, per op, a key (sha256 of viewsel's code, matplotlib's and Pillow's versions, the run config,
+bim/scene.json and every file of the op's folder but its manifests, which hold times; not where the run or the
+BIM file lie) and the files drawn under it. An op whose key is the one recorded, with all its files in report/,
+has them copied instead (so re-running summarize or run-all on an unchanged run, or after a change to one op,
+redraws only what changed).
 """
 
 from __future__ import annotations
@@ -403,16 +404,17 @@ DRAWN = ".pictures.json"
 
 
 def _op_key(run_dir: Path, op: Path, cfg: RunConfig) -> str:
-    """sha256 of everything an op's pictures can show: viewsel's code, matplotlib's version, the run config,
-    bim/scene.json and every file of the op's folder but its manifests (hex str)."""
+    """sha256 of everything an op's pictures can show: viewsel's code, matplotlib's and Pillow's versions, the run
+    config, bim/scene.json and every file of the op's folder but its manifests (hex str)."""
     import hashlib
 
     import matplotlib
+    import PIL
 
     from .artifacts import code_version
 
     h = hashlib.sha256()
-    h.update(f"{code_version()}\0{matplotlib.__version__}\0".encode())
+    h.update(f"{code_version()}\0{matplotlib.__version__}\0{PIL.__version__}\0".encode())
     # where the run and the BIM file lie is no part of a picture: the config without its bim path, scene.json
     # without its source file (the BIM's content reaches the pictures through scene.json and the op's files)
     h.update(json.dumps(cfg.model_dump(mode="json", exclude={"bim"}), sort_keys=True).encode())
@@ -437,10 +439,17 @@ def _drawn(report_dir: Path) -> dict:
         doc = json.loads((report_dir / DRAWN).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return {}
-    ok = isinstance(doc, dict) and all(
-        isinstance(v, dict) and isinstance(v.get("key"), str) and isinstance(v.get("files"), list)
-        and isinstance(v.get("pictures"), list) and isinstance(v.get("frames"), list) for v in doc.values())
-    return doc if ok else {}
+
+    def strings(items, n: int) -> bool:
+        return isinstance(items, list) and all(
+            isinstance(i, list) and len(i) == n and all(isinstance(x, str) for x in i) for i in items)
+
+    def entry(v) -> bool:
+        return (isinstance(v, dict) and isinstance(v.get("key"), str) and isinstance(v.get("files"), list)
+                and all(isinstance(f, str) for f in v["files"]) and strings(v.get("pictures"), 2)
+                and strings(v.get("frames"), 3) and all(name in v["files"] for name, _ in v["pictures"]))
+
+    return doc if isinstance(doc, dict) and all(entry(v) for v in doc.values()) else {}
 
 
 def _reuse(report_dir: Path, out_dir: Path, files: list) -> bool:

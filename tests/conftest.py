@@ -21,7 +21,7 @@ os.environ.setdefault("VIEWSEL_JOBS", "1")
 SHARED_RUNS = ("case_study", "small_run")
 
 PIPELINE_FIXTURES = frozenset(SHARED_RUNS) | {
-    "mixed", "six",                      # test_mixed_fleet: the mixed case study, six robots on the small scene
+    "mixed",                             # test_mixed_fleet: the mixed case study
     "planned",                           # test_plan: a site planned
     "all_solutions_run",                 # test_simulate: every solution of the small run replayed
     "local_sweep",                       # test_sweep
@@ -91,16 +91,6 @@ def case_study(tmp_path_factory):
     runner = Runner(cfg, report=lambda label, seconds, first: messages.__setitem__(label, first))
     run_stages(cfg, run_dir, [s.name for s in STAGES if s.name != "simulate"], runner=runner)
     return SimpleNamespace(cfg=cfg, run_dir=run_dir, ops=op_dirs(run_dir), messages=messages)
-
-
-@pytest.fixture(scope="session")
-def dask_cluster():
-    """A Dask LocalCluster of two single-thread worker processes for the tests that run on Dask: started once per
-    pytest worker, so the second of them finds its workers with viewsel's stages imported."""
-    from distributed import LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        yield cluster
 
 
 SMALL_SIMULATE = {"max_frames": 3, "scale": 0.25}

@@ -17,13 +17,27 @@ import numpy as np
 TRAJECTORY_ATOL = 1e-6
 """trajectory.npz (joint values in rad, box centres and poses in m): within 1e-6 m (rad)."""
 RTOL = 1e-9
-"""Every other float: within 1e-9 of the array's own scale (its largest magnitude), so near-zero entries of a
-rotation matrix are held to the same absolute bound as their neighbours."""
+"""Every other float: within 1e-9 of the array's own scale (its largest finite magnitude), so near-zero entries
+of a rotation matrix are held to the same absolute bound as their neighbours; a JSON document's numbers each
+within 1e-9 of their own magnitude (at least 1e-9 absolute). NaN and infinities must be where they were."""
 
 
 def tolerance(name: str) -> tuple[str, float]:
-    """("atol", 1e-6) for a trajectory's arrays, ("rtol", 1e-9) for every other float array."""
-    return ("atol", TRAJECTORY_ATOL) if Path(name.split(":", 1)[0]).name == "trajectory.npz" else ("rtol", RTOL)
+    """("atol", 1e-6) for a trajectory's arrays, ("rtol", 1e-9) for a JSON document's numbers (each to its own
+    magnitude), ("scale", 1e-9) for every other float array (to the array's largest finite magnitude)."""
+    if Path(name.split(":", 1)[0]).name == "trajectory.npz":
+        return "atol", TRAJECTORY_ATOL
+    return ("rtol", RTOL) if name.endswith(":#floats") else ("scale", RTOL)
+
+
+def _bound(kind: str, tol: float, expected: np.ndarray) -> np.ndarray | float:
+    """The allowed difference per value of ``expected`` (finite values only matter)."""
+    if kind == "atol":
+        return tol
+    finite = np.abs(expected[np.isfinite(expected)])
+    if kind == "rtol":
+        return tol * np.maximum(np.abs(np.nan_to_num(expected, nan=0.0, posinf=0.0, neginf=0.0)), 1.0)
+    return tol * max(float(finite.max(initial=0.0)), 1e-300)
 
 
 def _leaves(value, path: str, out: list) -> None:
@@ -83,14 +97,19 @@ def compare(found: dict[str, np.ndarray], expected: dict[str, np.ndarray]) -> li
             problems.append(f"{k}: shape {a.shape}, golden {b.shape}")
         elif a.dtype.kind == "f" and b.dtype.kind == "f":
             kind, tol = tolerance(k)
-            bound = tol if kind == "atol" else tol * max(float(np.abs(b).max(initial=0.0)), 1e-300)
+            bound = _bound(kind, tol, b)
+            finite = np.isfinite(a) & np.isfinite(b)
             with np.errstate(invalid="ignore"):
-                err = np.abs(a - b)
-            bad = ~((err <= bound) | (np.isnan(a) & np.isnan(b)) | (a == b))
+                err = np.where(finite, np.abs(a - b), 0.0)
+            # a non-finite value matches only itself (NaN with NaN, +inf with +inf)
+            same = np.where(finite, err <= bound, (np.isnan(a) & np.isnan(b)) | (a == b))
+            bad = ~same
             if bad.any():
-                worst = float(np.nanmax(np.where(bad, err, 0.0)))
-                problems.append(f"{k}: {int(bad.sum())} of {a.size} value(s) off by up to {worst:.3g} "
-                                f"(allowed {bound:.3g}, {kind} {tol:g})")
+                off = int(np.sum(bad & ~finite))
+                worst = float(np.max(np.where(bad & finite, err, 0.0), initial=0.0))
+                problems.append(f"{k}: {int(bad.sum())} of {a.size} value(s) differ (by up to {worst:.3g}, "
+                                f"{kind} {tol:g}" + (f"; {off} NaN or infinite where the other is not" if off else "")
+                                + ")")
         elif not np.array_equal(a, b):
             n = int(np.sum(a != b)) if a.shape else 1
             problems.append(f"{k}: {n} of {max(a.size, 1)} value(s) differ ({a.dtype.kind} compared exactly)")

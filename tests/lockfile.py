@@ -17,6 +17,7 @@ from pathlib import Path
 
 from packaging.markers import Marker
 from packaging.utils import canonicalize_name
+from packaging.version import InvalidVersion, Version
 
 REPO = Path(__file__).resolve().parents[1]
 LOCK = REPO / "requirements.lock"
@@ -38,17 +39,29 @@ def pins(lock: Path = LOCK) -> dict[str, str]:
     return out
 
 
+NOT_LOCKED = frozenset({"pip", "viewsel"})
+"""Installed beside the lock's packages by set-up itself: the venv's pip and viewsel (editable)."""
+
+
+def _same(a: str, b: str) -> bool:
+    try:
+        return Version(a) == Version(b)
+    except InvalidVersion:
+        return a == b
+
+
 def differences(lock: Path = LOCK) -> list[str]:
-    """One line per locked package whose installed version differs (or that is missing), sorted by name."""
-    out = []
-    for name, version in sorted(pins(lock).items()):
-        try:
-            found = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            found = None
-        if found != version:
-            out.append(f"{name}: lock {version}, installed {found or 'none'}")
-    return out
+    """One line per locked package whose installed version differs (or that is missing), and per installed
+    package the lock does not pin (left over from an older set-up), sorted by name."""
+    pinned = pins(lock)
+    installed = {canonicalize_name(d.metadata["Name"]): d.version for d in metadata.distributions()
+                 if d.metadata["Name"]}
+    out = [f"{name}: lock {version}, installed {installed.get(name, 'none')}"
+           for name, version in sorted(pinned.items())
+           if name not in installed or not _same(installed[name], version)]
+    out += [f"{name}: installed {version}, not in the lock" for name, version in sorted(installed.items())
+            if name not in pinned and name not in NOT_LOCKED]
+    return sorted(out)
 
 
 def main(argv: list[str]) -> int:

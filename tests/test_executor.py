@@ -38,11 +38,14 @@ def test_run_all_with_two_jobs_writes_the_serial_runs_files(small_run, tmp_path)
     _same_files(small_run.run_dir, tmp_path / "run")  # simulate rendered inside a pool worker too
 
 
-def test_run_all_on_a_dask_cluster_writes_the_serial_runs_files(small_run, dask_cluster, tmp_path):
-    res = _viewsel("run-all", small_run.config, "--out", tmp_path / "run", "--executor", "dask",
-                   "--scheduler", dask_cluster.scheduler_address, cwd=tmp_path)
+def test_run_all_on_a_dask_cluster_writes_the_serial_runs_files(small_run, tmp_path):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        res = _viewsel("run-all", small_run.config, "--out", tmp_path / "run", "--executor", "dask",
+                       "--scheduler", cluster.scheduler_address, cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-3000:]
-    assert f"ops on a Dask cluster at {dask_cluster.scheduler_address}" in res.stderr
+    assert f"ops on a Dask cluster at {cluster.scheduler_address}" in res.stderr
     _same_files(small_run.run_dir, tmp_path / "run")
 
 

@@ -18,10 +18,13 @@ Two checks of the session's case-study run (extract-bim .. allocate):
   a difference is reported as an expected failure with the files that differ.
 - **Values** (tests/golden/case_study_values.npz, tests/golden_values.py): every
   array and JSON number of the run compared number by number: trajectories
-  within 1e-6 m, every other float within 1e-9 of its array's scale, integers,
-  booleans and strings exactly (so the chosen cameras, their assignment and every
-  coverage mask are the same). This holds on any machine and against the newest
-  releases; it fails on every real change of a result.
+  within 1e-6 m, every other float within 1e-9 of its array's scale (a JSON
+  number of its own magnitude), integers, booleans and strings exactly (so the
+  chosen cameras, their assignment and every coverage mask are the same). This
+  holds on any machine and against the newest releases; it fails on every real
+  change of a result. It reads .npz, JSON and .ply files: where the byte check
+  is only reported, the allocation pictures and the manifests' records of what
+  each stage read are not compared.
 
 After a change that is meant to change the artifacts, write both files anew with
 ``VIEWSEL_WRITE_GOLDEN=1 pytest tests/test_golden.py`` (under the lock, `make
@@ -95,13 +98,15 @@ def simd_features() -> list[str]:
 def environment() -> dict:
     """What byte-identical results depend on: the lock, whether it is what is installed, numpy and the processor."""
     import platform
+    import sys
 
     import numpy as np
 
     from lockfile import differences, lock_sha256
 
     return {"lock_sha256": lock_sha256(), "installed_is_the_lock": not differences(), "numpy": np.__version__,
-            "simd": simd_features(), "machine": platform.machine()}
+            "simd": simd_features(), "machine": platform.machine(), "platform": sys.platform,
+            "python": platform.python_version()}
 
 
 def bytes_must_match(made_on: dict, here: dict, setting: str | None) -> tuple[bool, str]:
@@ -111,7 +116,10 @@ def bytes_must_match(made_on: dict, here: dict, setting: str | None) -> tuple[bo
         return False, "VIEWSEL_GOLDEN_BYTES=may-differ (make test-latest)"
     if not here["installed_is_the_lock"]:
         return False, "the installed packages are not requirements.lock's (python tests/lockfile.py lists them)"
-    other = [k for k in ("lock_sha256", "numpy", "simd", "machine") if made_on.get(k) != here[k]]
+    if not made_on.get("installed_is_the_lock"):
+        return False, "the golden files were not made under requirements.lock"
+    # the lock is universal: another operating system or Python takes other wheels from it
+    other = [k for k in ("lock_sha256", "numpy", "simd", "machine", "platform", "python") if made_on.get(k) != here[k]]
     if other:
         return False, "made on another " + " and ".join(other) + f" ({', '.join(str(made_on.get(k)) for k in other)})"
     return True, "same lock, same processor features"
@@ -169,6 +177,16 @@ def test_the_value_check_holds_each_kind_to_its_tolerance(tmp_path):
     assert golden_values.compare({**golden, "ops/01/candidates.npz:coverage_mask": mask}, golden) != []
     fewer = {k: v for k, v in golden.items() if "poses" not in k}
     assert golden_values.compare(fewer, golden) == ["ops/01/poses.npz:cam2world: missing"]
+    # NaN and infinities: each matches only itself, and neither sets the scale of the rest
+    odd = {"ops/01/visibility.npz:score": np.array([np.nan, np.inf, 1.0, 0.5])}
+    assert golden_values.compare({k: v.copy() for k, v in odd.items()}, odd) == []
+    for changed in ([0.0, np.inf, 1.0, 0.5], [np.nan, 5.0, 1.0, 0.5], [np.nan, np.inf, 1.0, 0.5 + 1e-6]):
+        found = {"ops/01/visibility.npz:score": np.array(changed)}
+        assert len(golden_values.compare(found, odd)) == 1, changed
+    # a JSON document's numbers each to their own magnitude: a fraction is not held to a path length's scale
+    doc = {"s.json:#floats": np.array([0.97, 11.5])}
+    assert golden_values.compare({"s.json:#floats": np.array([0.97 + 5e-10, 11.5 + 5e-9])}, doc) == []
+    assert golden_values.compare({"s.json:#floats": np.array([0.97 + 5e-9, 11.5])}, doc) != []
 
 
 def test_json_numbers_are_compared_by_path():
@@ -180,12 +198,14 @@ def test_json_numbers_are_compared_by_path():
 
 def test_the_byte_check_is_strict_only_where_it_can_hold():
     here = {"lock_sha256": "L", "installed_is_the_lock": True, "numpy": "2.4.6", "simd": ["AVX2", "SSE42"],
-            "machine": "x86_64"}
+            "machine": "x86_64", "platform": "linux", "python": "3.11.7"}
     assert bytes_must_match(dict(here), here, None)[0]
     assert not bytes_must_match(dict(here), here, "may-differ")[0]
     assert "simd" in bytes_must_match({**here, "simd": ["AVX2", "AVX512F", "SSE42"]}, here, None)[1]
     assert "lock_sha256" in bytes_must_match({**here, "lock_sha256": "old"}, here, None)[1]
     assert not bytes_must_match(dict(here), {**here, "installed_is_the_lock": False}, None)[0]
+    assert not bytes_must_match({**here, "installed_is_the_lock": False}, here, None)[0]
+    assert "platform" in bytes_must_match({**here, "platform": "darwin"}, here, None)[1]
 
 
 def test_the_recorded_environment_is_this_lock_and_processor_kind():

@@ -5,7 +5,9 @@ file viewsel writes lands by one), at renames drawn with a fixed seed. Each run 
 from one that imported viewsel once (``Runs``), so the seven runs do not import its libraries seven times."""
 
 import json
+import os
 import select
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -68,7 +70,7 @@ class Runs:
     def __init__(self, tmp_path: Path):
         self.tmp = tmp_path
         self.proc = subprocess.Popen([sys.executable, "-c", FORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     text=True)
+                                     stderr=subprocess.PIPE, text=True, start_new_session=True)
 
     def run_all(self, config: Path, run_dir: Path, kill_at: int) -> SimpleNamespace:
         """run-all on ``run_dir``, killed at rename ``kill_at`` (0: never): its exit status (-9 when killed),
@@ -80,14 +82,21 @@ class Runs:
         self.proc.stdin.flush()
         ready, _, _ = select.select([self.proc.stdout], [], [], 600)
         assert ready, f"run-all did not finish in 600 s: {log.read_text()[-2000:] if log.exists() else ''}"
-        rc = json.loads(self.proc.stdout.readline())["returncode"]
+        line = self.proc.stdout.readline()
+        assert line, f"the forking process ended: {self.proc.stderr.read()[-3000:]}"
+        rc = json.loads(line)["returncode"]
         out = log.read_text() if log.exists() else ""
         return SimpleNamespace(returncode=rc, output=out,
                                renames=int(renames.read_text()) if renames.exists() else None)
 
     def close(self) -> None:
+        """End the forking process; after a failure, with whatever child it still waits for (its process group)."""
         self.proc.stdin.close()
-        self.proc.wait(timeout=60)
+        try:
+            self.proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait(timeout=60)
 
 
 def _whole(run_dir: Path) -> None:

@@ -167,4 +167,12 @@ def test_an_unchanged_op_keeps_its_pictures_and_a_changed_one_is_drawn_again(tmp
     (run_dir / "report" / report.DRAWN).write_text("{not json")
     again(narrower)
     assert drawn == [op.name] * 4
+    # a record of the right key whose entries are of the wrong shape is no record: drawn again, no crash
+    import json
+
+    record = json.loads((run_dir / "report" / report.DRAWN).read_text())
+    for bad in ({"pictures": [1]}, {"frames": [["a", "b"]]}, {"files": "x"}, {"files": []}):
+        (run_dir / "report" / report.DRAWN).write_text(json.dumps({op.name: {**record[op.name], **bad}}))
+        again(narrower)
+    assert drawn == [op.name] * 8
 

@@ -172,26 +172,32 @@ def _ulp_noise(a, rng, ulps=4):
     return out
 
 
-def test_the_ifc_writer_absorbs_last_bit_noise(tmp_path):
+def test_the_ifc_writer_absorbs_last_bit_noise(tmp_path, monkeypatch):
     """Every pose and vertex moved by a few ulps (what another numpy release or SIMD kernel may compute) writes
-    the same bytes, for the case study in millimetres and a scenario in metres."""
+    the same bytes, for the case study in millimetres and a scenario in metres; without the rounding the same
+    noise changes the files."""
     b = _builder()
-    rng = np.random.default_rng(7)
-    for name, units in (("case_study", "mm"), ("Sp-1", "m")):
+    rounding = b.round_ifc_numbers
+
+    def written(name, units, rounded: bool, noisy: bool) -> bytes:
+        monkeypatch.setattr(b, "round_ifc_numbers", rounding if rounded else lambda *a, **k: None)
         objs = b.expand(name, b.SCENES[name])
-        (tmp_path / "clean").mkdir(exist_ok=True), (tmp_path / "noisy").mkdir(exist_ok=True)
-        b.write_ifc(tmp_path / "clean" / f"{name}.ifc", name, objs, units)
-        for o in objs:
-            o.object2world = _ulp_noise(o.object2world, rng)
-            if o.boxes is not None:
-                o.boxes = [(tuple(_ulp_noise(size, rng)), _ulp_noise(T, rng)) for size, T in o.boxes]
-            if o.mesh is not None:
-                o.mesh = (_ulp_noise(o.mesh[0], rng), o.mesh[1], o.mesh[2])
-        b.write_ifc(tmp_path / "noisy" / f"{name}.ifc", name, objs, units)
-        clean, noisy = ((tmp_path / d / f"{name}.ifc").read_bytes() for d in ("clean", "noisy"))
-        assert clean == noisy, name
-        # and the noise did reach the writer: unrounded, the files would differ
-        assert b"IFCDIRECTION" in clean
+        if noisy:
+            rng = np.random.default_rng(7)
+            for o in objs:
+                o.object2world = _ulp_noise(o.object2world, rng)
+                if o.boxes is not None:
+                    o.boxes = [(tuple(_ulp_noise(size, rng)), _ulp_noise(T, rng)) for size, T in o.boxes]
+                if o.mesh is not None:
+                    o.mesh = (_ulp_noise(o.mesh[0], rng), o.mesh[1], o.mesh[2])
+        folder = tmp_path / f"{rounded}_{noisy}"
+        folder.mkdir(exist_ok=True)
+        b.write_ifc(folder / f"{name}.ifc", name, objs, units)
+        return (folder / f"{name}.ifc").read_bytes()
+
+    for name, units in (("case_study", "mm"), ("Sp-1", "m")):
+        assert written(name, units, True, False) == written(name, units, True, True), name
+        assert written(name, units, False, False) != written(name, units, False, True), name
 
 
 def test_the_ifc_rounding_keeps_numbers_to_1e_9_m():

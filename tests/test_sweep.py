@@ -91,10 +91,13 @@ def test_running_a_sweep_again_runs_nothing(local_sweep):
     assert (out / "sweep.csv").read_bytes() == before
 
 
-def test_the_same_sweep_on_a_dask_cluster_gives_the_same_metrics(local_sweep, dask_cluster, tmp_path):
+def test_the_same_sweep_on_a_dask_cluster_gives_the_same_metrics(local_sweep, tmp_path):
+    from distributed import LocalCluster
+
     config, out, _ = local_sweep
-    res = _viewsel("sweep", config, *GRID, "--out", tmp_path / "dask", "--executor", "dask",
-                   "--scheduler", dask_cluster.scheduler_address)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        res = _viewsel("sweep", config, *GRID, "--out", tmp_path / "dask", "--executor", "dask",
+                       "--scheduler", cluster.scheduler_address)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "points on a Dask cluster" in res.stderr
     assert _rows(tmp_path / "dask" / "sweep.csv") == _rows(out / "sweep.csv")

@@ -34,10 +34,9 @@ def _bound(kind: str, tol: float, expected: np.ndarray) -> np.ndarray | float:
     """The allowed difference per value of ``expected`` (finite values only matter)."""
     if kind == "atol":
         return tol
-    finite = np.abs(expected[np.isfinite(expected)])
     if kind == "rtol":
         return tol * np.maximum(np.abs(np.nan_to_num(expected, nan=0.0, posinf=0.0, neginf=0.0)), 1.0)
-    return tol * max(float(finite.max(initial=0.0)), 1e-300)
+    return tol * max(float(np.abs(expected[np.isfinite(expected)]).max(initial=0.0)), 1e-300)
 
 
 def _leaves(value, path: str, out: list) -> None:
@@ -63,15 +62,20 @@ def _json_arrays(rel: str, doc) -> dict[str, np.ndarray]:
             f"{rel}:#other": np.array([v for _, v in other], dtype=str)}
 
 
+def run_files(run_dir: Path):
+    """(path relative to the run as a str, Path) of every file of a run folder in sorted order, the Makefile
+    chain's stamps (.make/) left out: what the byte and the value checks both read."""
+    for p in sorted(run_dir.rglob("*")):
+        if p.is_file() and ".make" not in p.parts:
+            yield p.relative_to(run_dir).as_posix(), p
+
+
 def run_values(run_dir: Path) -> dict[str, np.ndarray]:
     """{"<file relative to the run>:<array>": array} for every number the run's artifacts hold."""
     import trimesh
 
     out: dict[str, np.ndarray] = {}
-    for p in sorted(run_dir.rglob("*")):
-        if not p.is_file() or ".make" in p.parts:
-            continue
-        rel = p.relative_to(run_dir).as_posix()
+    for rel, p in run_files(run_dir):
         if p.suffix == ".npz":
             with np.load(p, allow_pickle=False) as z:
                 out.update({f"{rel}:{k}": z[k] for k in sorted(z.files)})

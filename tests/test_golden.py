@@ -12,7 +12,8 @@ Two checks of the session's case-study run (extract-bim .. allocate):
   the ones the hashes were made with: numpy picks its SIMD kernels (sin, cos,
   exp) by processor, and a release may change a last digit. So the golden file
   records what it was made on (the lock's sha256, whether the installed packages
-  were exactly the lock's, numpy's version and SIMD features, the machine), and
+  were exactly the lock's, numpy's version and SIMD features, the machine, the
+  operating system and Python), and
   the check fails only where all of that is the same here; elsewhere (another
   processor, ``make test-latest``, whose VIEWSEL_GOLDEN_BYTES=may-differ says so)
   a difference is reported as an expected failure with the files that differ.
@@ -68,10 +69,7 @@ def _canonical(value, key: str = ""):
 def artifact_hashes(run_dir: Path) -> dict[str, str]:
     """sha256 of every file of a run folder: raw bytes, or for JSON the canonical content (see the docstring)."""
     out = {}
-    for p in sorted(run_dir.rglob("*")):
-        if not p.is_file() or ".make" in p.parts:
-            continue
-        rel = p.relative_to(run_dir).as_posix()
+    for rel, p in golden_values.run_files(run_dir):
         if p.suffix == ".json" and (p.name.endswith(".manifest.json") or p.name in ("scene.json", "summary.json")):
             content = _canonical(json.loads(p.read_text()))
             if p.name == "scene.json":

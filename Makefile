@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 LOCK   := requirements.lock
 STAMP  := $(VENV)/.viewsel-installed
 SETUP_LOG := $(VENV)/setup.log
-CONFIG ?= configs/case_study.yaml
+CONFIG ?= src/viewsel/examples/case_study.yaml
 RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 # SET="KEY=VALUE KEY=VALUE": config overrides for every command of the run (each becomes a --set; no spaces
 # inside one), e.g. make run SET="visibility.epsilon=0.15 simulate.enabled=false"
@@ -29,7 +29,7 @@ $(STAMP): $(LOCK) pyproject.toml
 	  || { grep -v "is ignored: it is neither a file nor a directory" $(SETUP_LOG) | tail -20 >&2; \
 	       echo "error: installing $(LOCK) failed, or it lacks a package pyproject.toml needs (run make lock); the whole log: $(SETUP_LOG)" >&2; exit 1; }
 	@echo "setup: compiling the mesh visibility model's kernels (numba, once per machine, about 30 s)"
-	@$(BIN)/python -c "from viewsel.pipeline import fancast; fancast.warm()"
+	@$(BIN)/python -c "from viewsel.visibility import fancast; fancast.warm()"
 	@touch $@
 
 # The lock from pyproject.toml's ranges, the newest releases that fit, for every platform (uv pip compile
@@ -61,7 +61,7 @@ test-latest:
 	  || { tail -20 $(LATEST)/setup.log >&2; echo "error: installing the newest releases failed ($(LATEST)/setup.log)" >&2; exit 1; }
 	@echo "test-latest: the releases installed there that differ from $(LOCK):"
 	@$(LATEST)/bin/python tests/lockfile.py $(LOCK)
-	@NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache $(LATEST)/bin/python -c "from viewsel.pipeline import fancast; fancast.warm()"
+	@NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache $(LATEST)/bin/python -c "from viewsel.visibility import fancast; fancast.warm()"
 	NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache VIEWSEL_GOLDEN_BYTES=may-differ $(LATEST)/bin/python -m pytest $(PYTEST_FLAGS)
 
 # `make run` builds the run from the single stage commands as file targets (mk/run.mk), so
@@ -84,7 +84,7 @@ run-all: setup
 	$(BIN)/viewsel run-all $(CONFIG) --out $(RUN_DIR) $(SETARGS)
 
 # The ten scenarios of the paper's section 6, each through run-all into runs/<scenario>/.
-SCENARIOS := $(sort $(wildcard configs/scenarios/*.yaml))
+SCENARIOS := $(sort $(wildcard src/viewsel/examples/scenarios/*.yaml))
 scenarios: setup
 	@set -e; for c in $(SCENARIOS); do $(BIN)/viewsel run-all $$c; done
 
@@ -97,10 +97,10 @@ bench: setup
 	$(BIN)/python bench/run_bench.py
 
 samples: setup
-	$(BIN)/python bim_samples/build_samples.py
+	$(BIN)/python src/viewsel/examples/bim/build_samples.py
 
 # The sample builder under another numpy release (NUMPY=2.2.6, installed beside .venv's packages, not into them):
-# it must write the committed files byte for byte (the IFC's numbers are rounded, bim_samples/build_samples.py).
+# it must write the committed files byte for byte (the IFC's numbers are rounded, src/viewsel/examples/bim/build_samples.py).
 NUMPY ?= 2.2.6
 samples-numpy: setup
 	@$(BIN)/python -m pip install -q --target $(VENV)/numpy-$(NUMPY) numpy==$(NUMPY) > $(VENV)/numpy-$(NUMPY).log 2>&1 \

@@ -1,4 +1,4 @@
-"""Benchmark: the closed-form IK of the KR60-3 (pipeline/robots/analytic_ik.py) against the numeric PyBullet path.
+"""Benchmark: the closed-form IK of the KR60-3 (src/viewsel/robots/analytic_ik.py) against the numeric PyBullet path.
 
 The analytic solver gets 2000 random reachable poses of ``gripper_tcp`` (FK of seeded random configurations
 within the limits, the tracked base at a planar pose) and prints its mean time per pose, the solutions per pose,
@@ -18,8 +18,8 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from viewsel.pipeline.robots import load_robot, planar_base2world
-from viewsel.pipeline.robots.analytic_ik import SphericalWristIK
+from viewsel.robots import load_robot, planar_base2world
+from viewsel.robots.analytic_ik import SphericalWristIK
 
 FRAME = "gripper_tcp"
 HOME = np.radians([0.0, -90.0, 90.0, 0.0, 0.0, 0.0])
@@ -60,8 +60,8 @@ def analytic(model, base: np.ndarray, n: int) -> None:
 
 
 def numeric(model, base: np.ndarray, n_calls: int = 20, n_search: int = 3) -> None:
-    from viewsel.pipeline.config import PlanConfig
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.config.core import PlanConfig
+    from viewsel.robots.pybullet_world import World
 
     pc = PlanConfig()
     ori_tol = np.radians(pc.ik_orientation_tolerance_deg)

@@ -1,8 +1,8 @@
 """Benchmark: a mixed fleet's path costs and the travel objective.
 
 On a synthetic 15 x 15 x 4 m site at 0.05 m voxels (a floor slab, 40 box obstacles) it times the drone's 3D
-flight grid (pipeline/navigation3d.py, 0.2 m cells) and one distance field, the lookups of 2000 candidate
-viewpoints in it, and the travel objective (pipeline/selection/problem.py: the best assignment of each
+flight grid (src/viewsel/navigation/grid3d.py, 0.2 m cells) and one distance field, the lookups of 2000 candidate
+viewpoints in it, and the travel objective (src/viewsel/selection/problem.py: the best assignment of each
 combination's cameras to robots of their models) on 10^5 combinations of three cameras for two ground robots
 and a drone, and of six cameras for one model of six robots. Prints figures only.
 """
@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 
-from viewsel.pipeline import navigation3d
-from viewsel.pipeline.ogm import Grid
-from viewsel.pipeline.selection.problem import travel_objective
+from viewsel.navigation import grid3d
+from viewsel.geometry.ogm import Grid
+from viewsel.selection.problem import travel_objective
 
 
 def site(rng) -> Grid:
@@ -33,14 +33,14 @@ def main() -> None:
     rng = np.random.default_rng(0)
     grid = site(rng)
     t0 = time.perf_counter()
-    fg = navigation3d.build_flight_grid(grid, 0.0, 0.4, (1.1, 3.9), cell=0.2)
+    fg = grid3d.build_flight_grid(grid, 0.0, 0.4, (1.1, 3.9), cell=0.2)
     t_grid = time.perf_counter() - t0
     t0 = time.perf_counter()
-    field = navigation3d.distance_field(fg, np.array([-6.0, -6.0, 1.5]), 0.5)
+    field = grid3d.distance_field(fg, np.array([-6.0, -6.0, 1.5]), 0.5)
     t_field = time.perf_counter() - t0
     goals = np.column_stack([rng.uniform(-7, 7, (2000, 2)), rng.uniform(1.5, 3.5, 2000)])
     t0 = time.perf_counter()
-    cost = navigation3d.field_cost(fg, field, goals, 0.3)
+    cost = grid3d.field_cost(fg, field, goals, 0.3)
     t_lookup = time.perf_counter() - t0
     print(f"flight grid {fg.free.shape} cells ({int(fg.free.sum())} free): {t_grid:.2f} s; one distance field "
           f"{t_field:.2f} s; 2000 lookups {t_lookup * 1e3:.0f} ms ({np.isfinite(cost).mean():.0%} reachable)")

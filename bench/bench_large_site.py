@@ -1,4 +1,4 @@
-"""Benchmark: a whole building (bim_samples/large_site.py: 8 bays, 24 targets, 48 ops) through run-all, its ops
+"""Benchmark: a whole building (src/viewsel/examples/bim/large_site.py: 8 bays, 24 targets, 48 ops) through run-all, its ops
 one after another, on a local pool of two processes (--jobs 2) and on a Dask LocalCluster of two workers.
 
 extract-bim and plan run once (they are run-level and serial: the site changes with every install) and are timed
@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "bim_samples"))
+sys.path.insert(0, str(REPO / "src" / "viewsel" / "examples" / "bim"))
 sys.path.insert(0, str(REPO / "tests"))
 
 
@@ -35,17 +35,17 @@ def main() -> None:
     import large_site
     from test_golden import artifact_hashes
 
-    from viewsel.pipeline.artifacts import read_json
+    from viewsel.io.artifacts import read_json
 
     bx, by = (int(v) for v in os.environ.get("VIEWSEL_BENCH_BAYS", "4x2").split("x"))
     with tempfile.TemporaryDirectory(prefix="viewsel-large-") as tmp:
         tmp = Path(tmp)
         config = large_site.write(tmp / "site", bx, by)
         planned = tmp / "planned"
-        from viewsel.pipeline.config import load_config
+        from viewsel.config.core import load_config
         from rich.console import Console
 
-        from viewsel.pipeline.run_all import Runner, run_stages
+        from viewsel.stages.run_all import Runner, run_stages
 
         run_stages(load_config(config), planned, ["extract-bim", "plan"],
                    runner=Runner(load_config(config), console=Console(file=io.StringIO())))

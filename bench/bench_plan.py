@@ -8,11 +8,11 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def main(config: Path = REPO / "configs" / "case_study.yaml") -> None:
-    from viewsel.pipeline import extract_bim, plan
-    from viewsel.pipeline.artifacts import read_json
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.errors import ViewselError
+def main(config: Path = REPO / "src" / "viewsel" / "examples" / "case_study.yaml") -> None:
+    from viewsel.stages import extract_bim, plan
+    from viewsel.io.artifacts import read_json
+    from viewsel.config.core import load_config
+    from viewsel.io.errors import ViewselError
 
     cfg = load_config(config)
     with tempfile.TemporaryDirectory(prefix="bench_plan_") as tmp:
@@ -34,4 +34,4 @@ def main(config: Path = REPO / "configs" / "case_study.yaml") -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else REPO / "configs" / "case_study.yaml")
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else REPO / "src" / "viewsel" / "examples" / "case_study.yaml")

@@ -19,10 +19,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from viewsel.pipeline import visibility_model
+from viewsel.visibility import model
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = REPO / "configs" / "case_study.yaml"
+CONFIG = REPO / "src" / "viewsel" / "examples" / "case_study.yaml"
 FOV_H, FOV_V, NEAR, FAR, EPS = np.radians(87.0), np.radians(58.0), 0.28, 10.0, 0.10
 
 
@@ -34,7 +34,7 @@ SITE_BOXES = (((0.0, 4.8, 1.5), (12.0, 0.2, 3.0)), ((0.0, -4.8, 1.5), (12.0, 0.2
 
 def site():
     """The grid, a K-state trajectory of an arm holding a frame, P points on the frame, C cameras."""
-    from viewsel.pipeline import geometry, ogm
+    from viewsel.geometry import transforms, ogm
 
     sys.path.insert(0, str(REPO / "tests"))
     from synthetic import arm_boxes, look_at
@@ -42,7 +42,7 @@ def site():
     rng = np.random.default_rng(0)
     grid = ogm.empty_grid(np.array([-6.0, -5.0, -0.2]), np.array([6.0, 5.0, 3.8]), 0.05)
     grid.occupied[:, :, 2:4] = True  # floor slab, 0.1 m
-    pts = [geometry.obb_surface_points(np.array(c, float), np.eye(3), np.array(e, float), 0.025) for c, e in SITE_BOXES]
+    pts = [transforms.obb_surface_points(np.array(c, float), np.eye(3), np.array(e, float), 0.025) for c, e in SITE_BOXES]
     grid.mark_points(np.concatenate(pts))
     K, C, P = 150, 8, 500
     bc, br, be = arm_boxes(np.linspace(-0.6, 0.9, K), held=True)
@@ -57,15 +57,16 @@ def site():
 
 
 def ray_rates(grid, traj, cams) -> None:
-    from viewsel.pipeline import geometry, raycast
+    from viewsel.geometry import transforms
+    from viewsel.visibility import raycast
 
     bc, br, be, o2w, local = traj
     print(f"grid {grid.shape} ({grid.occupied.size / 1e6:.1f} M voxels, {int(grid.occupied.sum())} occupied)")
     i = len(o2w) // 2
-    points = geometry.transform_points(o2w[i], local)
+    points = transforms.transform_points(o2w[i], local)
     origins = np.repeat(cams[:, :3, 3], len(points), axis=0)
     targets = np.tile(points, (len(cams), 1))
-    extra = visibility_model.state_box_voxels(grid, bc[i], br[i], be)
+    extra = model.state_box_voxels(grid, bc[i], br[i], be)
     t0 = time.perf_counter()
     fast = raycast.make_caster("open3d", grid)
     fast.first_hits(origins[:10], targets[:10])
@@ -96,9 +97,9 @@ def ray_rates(grid, traj, cams) -> None:
     K, P = len(o2w), len(local)
     for c2w in (cams, _more_cameras(cams, 64)):
         t0 = time.perf_counter()
-        vis = visibility_model.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR, EPS, caster=fast)
+        vis = model.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR, EPS, caster=fast)
         dt = time.perf_counter() - t0
-        rays = sum(int(geometry.in_view(geometry.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
+        rays = sum(int(transforms.in_view(transforms.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
                    for k in range(K))
         print(f"visibility_masks: {len(c2w)} cameras x {K} states x {P} points in {dt:.2f} s: "
               f"{rays / dt / 1e6:.2f} M rays/s ({rays} in-view rays cast), {dt / K * 1e3:.1f} ms per state, "
@@ -107,9 +108,9 @@ def ray_rates(grid, traj, cams) -> None:
 
 def _box_mesh(center, extent) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (8, 3) and triangles (12, 3) of an axis-aligned box, metres."""
-    from viewsel.pipeline import geometry
+    from viewsel.geometry import transforms
 
-    v = geometry.CORNER_SIGNS * (np.asarray(extent, dtype=float) / 2.0) + np.asarray(center, dtype=float)
+    v = transforms.CORNER_SIGNS * (np.asarray(extent, dtype=float) / 2.0) + np.asarray(center, dtype=float)
     quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     return v, np.array([[a, b, c] for a, b, c, d in quads] + [[a, c, d] for a, b, c, d in quads])
 
@@ -117,7 +118,8 @@ def _box_mesh(center, extent) -> tuple[np.ndarray, np.ndarray]:
 def mesh_rates(grid, traj, cams) -> None:
     """The mesh model's ray rate on the same site, trajectory and cameras, beside the voxel model's (one Open3D
     caster built on M(E) for both runs of visibility_masks, as the stage builds it)."""
-    from viewsel.pipeline import geometry, meshcast, raycast
+    from viewsel.geometry import transforms
+    from viewsel.visibility import meshcast, raycast
 
     bc, br, be, o2w, local = traj
     parts = [_box_mesh((0.0, 0.0, -0.05), (12.0, 10.0, 0.1))] + [_box_mesh(c, e) for c, e in SITE_BOXES]
@@ -130,20 +132,20 @@ def mesh_rates(grid, traj, cams) -> None:
     caster = raycast.make_caster("open3d", grid)
     K, P = len(o2w), len(local)
     links = (bc[:, :4], br[:, :4], be[:4])  # the arm's boxes; the frame (box 4) is the element's own mesh
-    from viewsel.pipeline import fancast
+    from viewsel.visibility import fancast
 
     fancast.warm()  # compiled (or loaded from the cache) before the clock starts
     for c2w in (cams[:5], cams, _more_cameras(cams, 12), _more_cameras(cams, 64)):
-        rays = sum(int(geometry.in_view(geometry.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
+        rays = sum(int(transforms.in_view(transforms.transform_points(o2w[k], local), c2w, FOV_H, FOV_V, NEAR, FAR).sum())
                    for k in range(K))
         runs = {}
         for name in ("voxel", "mesh", "mesh", "voxel", "mesh"):  # interleaved, best of each, so load falls on both
             t0 = time.perf_counter()
             if name == "voxel":
-                vis = visibility_model.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR,
+                vis = model.visibility_masks(grid, bc, br, be, o2w, local, c2w, FOV_H, FOV_V, NEAR, FAR,
                                                         EPS, caster=caster)
             else:
-                vis = visibility_model.mesh_visibility_masks(static, *links, o2w, local, c2w, FOV_H, FOV_V, NEAR,
+                vis = model.mesh_visibility_masks(static, *links, o2w, local, c2w, FOV_H, FOV_V, NEAR,
                                                              FAR, EPS, element=element)
             dt = time.perf_counter() - t0
             runs[name] = (min(dt, runs.get(name, (np.inf,))[0]), float(vis.mean()))
@@ -162,9 +164,9 @@ def _more_cameras(cams: np.ndarray, n: int) -> np.ndarray:
 
 def _case_study_ops(tmp: Path) -> list[Path]:
     """The case study's op folders, after running extract-bim .. optimize in ``tmp``."""
-    from viewsel.pipeline.artifacts import op_dirs
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.run_all import run_stages
+    from viewsel.io.artifacts import op_dirs
+    from viewsel.config.core import load_config
+    from viewsel.stages.run_all import run_stages
 
     run_dir = tmp / "run"
     run_stages(load_config(CONFIG), run_dir, ("extract-bim", "plan", "sample-poses", "filter", "optimize"))
@@ -172,9 +174,9 @@ def _case_study_ops(tmp: Path) -> list[Path]:
 
 
 def stage_times() -> None:
-    from viewsel.pipeline import visibility
-    from viewsel.pipeline.artifacts import read_json
-    from viewsel.pipeline.config import load_config
+    from viewsel.stages import visibility
+    from viewsel.io.artifacts import read_json
+    from viewsel.config.core import load_config
 
     tmp = Path(tempfile.mkdtemp(prefix="viewsel-bench-raycast-"))
     try:
@@ -208,18 +210,18 @@ def stage_times() -> None:
 
 def _cast_time(op_dir: Path, cfg) -> tuple[int, float]:
     """(in-view camera-point segments, best of 3 seconds) of the visibility model casting an op's front cameras."""
-    from viewsel.pipeline import geometry
-    from viewsel.pipeline.records import Op
+    from viewsel.geometry import transforms
+    from viewsel.records.core import Op
 
     op = Op(op_dir)
     tr, c = op.trajectory, cfg.camera
     cams = op.candidates.cam2world[op.visibility.camera_candidates]
-    rays = sum(int(geometry.in_view(geometry.transform_points(T, tr.object_points_local), cams, c.fov_h, c.fov_v,
+    rays = sum(int(transforms.in_view(transforms.transform_points(T, tr.object_points_local), cams, c.fov_h, c.fov_v,
                                     c.near, c.far).sum()) for T in tr.object2world)
     best = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
-        visibility_model.op_visibility(op, cfg, cams)
+        model.op_visibility(op, cfg, cams)
         best = min(best, time.perf_counter() - t0)
     return rays, best
 

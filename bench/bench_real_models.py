@@ -1,4 +1,4 @@
-"""Time and memory of `viewsel inspect` and `viewsel extract-bim` on the real models of configs/real_models/.
+"""Time and memory of `viewsel inspect` and `viewsel extract-bim` on the real models of src/viewsel/examples/real_models/.
 
 The models are not part of viewsel (their licences are their authors'; each config names the public repository
 to get its model from). Put them in one folder and set ``VIEWSEL_REAL_MODELS`` to it; without it this bench
@@ -17,7 +17,7 @@ from pathlib import Path
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = REPO / "configs" / "real_models"
+CONFIGS = REPO / "src" / "viewsel" / "examples" / "real_models"
 
 
 _WRAPPED = """
@@ -49,7 +49,7 @@ def _run(args: list[str]) -> tuple[float, float, int]:
 def main() -> None:
     folder = os.environ.get("VIEWSEL_REAL_MODELS")
     if not folder:
-        print("skipped: set VIEWSEL_REAL_MODELS to a folder holding the models configs/real_models/*.yaml name")
+        print("skipped: set VIEWSEL_REAL_MODELS to a folder holding the models src/viewsel/examples/real_models/*.yaml name")
         return
     folder = Path(folder)
     print(f"{'model':32s} {'MB file':>8s} {'inspect s':>10s} {'MB':>7s} {'extract-bim s':>14s} {'MB':>7s}")

@@ -12,14 +12,14 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = REPO / "configs" / "case_study.yaml"
+CONFIG = REPO / "src" / "viewsel" / "examples" / "case_study.yaml"
 
 
 def main() -> None:
     from rich.console import Console
 
-    from viewsel.pipeline import run_all, summary
-    from viewsel.pipeline.config import load_config
+    from viewsel.stages import run_all, summarize
+    from viewsel.config.core import load_config
 
     cfg = load_config(CONFIG)
     with tempfile.TemporaryDirectory(prefix="viewsel-bench-") as tmp:
@@ -28,7 +28,7 @@ def main() -> None:
         t0 = time.perf_counter()
         run_all.run(cfg, run_dir, force=True, console=quiet)
         total = time.perf_counter() - t0
-        data = summary.build_summary(run_dir, cfg)
+        data = summarize.build_summary(run_dir, cfg)
 
     per_stage: dict[str, float] = {s: v for s, v in data["stage_wall_s"].items() if v is not None}
     for row in data["ops"]:

@@ -1,6 +1,6 @@
 """Benchmark of viewpoint selection: sample-poses, filter, optimize, visibility per op, NSGA-II against exact, scaling.
 
-For every op of the case study (configs/case_study.yaml, extracted and planned
+For every op of the case study (src/viewsel/examples/case_study.yaml, extracted and planned
 into a temporary run folder) at the paper's settings (800 poses, N = 2, NSGA-II
 200 x 70, with exact alongside): each of the four stages' own time (from its manifest),
 the filter funnel, NSGA-II's share of the exact front's hypervolume and both
@@ -20,14 +20,14 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-CASE_STUDY = REPO / "configs" / "case_study.yaml"
+CASE_STUDY = REPO / "src" / "viewsel" / "examples" / "case_study.yaml"
 POSES = (200, 800, 3200, 12800)
 FLEETS = (1, 2, 3)
 
 
 def _with(cfg, **sections):
     """A copy of a RunConfig with some section keys replaced: _with(cfg, optimize={"method": "exact"})."""
-    from viewsel.pipeline.config import config_from_dict
+    from viewsel.config.core import config_from_dict
 
     data = cfg.model_dump(mode="json")
     for name, values in sections.items():
@@ -50,13 +50,13 @@ def _manifest(op: Path, stage: str) -> dict:
 
 def _case_study_ops(workdir: Path):
     """(label, config, op folders) of the planned case study, or of synthetic ops where that is not possible."""
-    from viewsel.pipeline.artifacts import op_dirs
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.errors import ViewselError
+    from viewsel.io.artifacts import op_dirs
+    from viewsel.config.core import load_config
+    from viewsel.io.errors import ViewselError
 
     if CASE_STUDY.exists():
         try:
-            from viewsel.pipeline.run_all import run_stages
+            from viewsel.stages.run_all import run_stages
 
             cfg = load_config(CASE_STUDY)
             run_dir = workdir / "case_study"
@@ -78,7 +78,7 @@ def _case_study_ops(workdir: Path):
 
 def _select(op: Path, cfg) -> dict:
     """Run sample-poses, filter, optimize and visibility on one op; the figures from their manifests and pareto.json."""
-    from viewsel.pipeline.stages import stage as stage_named
+    from viewsel.run.registry import stage as stage_named
 
     row = {}
     for stage in ("sample-poses", "filter", "optimize", "visibility"):
@@ -95,7 +95,7 @@ def _fmt(v, spec=".2f"):
 
 
 def main() -> None:
-    from viewsel.pipeline.selection.solvers import count_combinations
+    from viewsel.selection.solvers import count_combinations
 
     workdir = Path(tempfile.mkdtemp(prefix="viewsel-bench-selection-"))
     label, cfg, ops = _case_study_ops(workdir)
@@ -140,10 +140,10 @@ def main() -> None:
     for n_poses in POSES:
         base = _with(cfg, sample_poses={"n_poses": n_poses, "max_draws": max(400_000, 400 * n_poses)})
         try:
-            from viewsel.pipeline import filter_poses, sample_poses
+            from viewsel.stages import filter, sample_poses
 
             sample_poses.run(op, base)
-            filter_poses.run(op, base)
+            filter.run(op, base)
         except Exception as e:
             print(f"{n_poses:>6} failed: {e}")
             continue
@@ -152,7 +152,7 @@ def main() -> None:
         M = _manifest(op, "filter")["funnel"]["collision-free"]
         cells = []
         for n in FLEETS:
-            from viewsel.pipeline import optimize
+            from viewsel.stages import optimize
 
             exact_ok = count_combinations(M, n) <= cfg.optimize.max_exact_combinations
             c = _with(base, robots=_fleet(cfg, n),

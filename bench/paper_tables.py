@@ -16,8 +16,8 @@ from pathlib import Path
 
 def _paper() -> dict[str, tuple]:
     """scenario/target -> (pick C, pick d1, pick d2, place C, place dG1, dG2, dobj1, dobj2, AvgVis), from the
-    paper's tables viewsel ships (configs/paper_tables.yaml, read by ``pipeline.experiments``)."""
-    from viewsel.pipeline.experiments import paper_tables
+    paper's tables viewsel ships (src/viewsel/examples/paper_tables.yaml, read by ``pipeline.experiments``)."""
+    from viewsel.tools.experiments import paper_tables
 
     return {(f"case_study/{r['target']}" if t["number"] == 3 else r["run"]): tuple(r["pick"]) + tuple(r["place"])
             for t in paper_tables() for r in t["rows"]}

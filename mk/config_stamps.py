@@ -4,7 +4,7 @@ A stamp holds exactly the config a stage depends on (``cfg.section(stage)``;
 for extract-bim also the BIM file's path and sha256). Stage targets depend on
 their stamp, and a stamp's mtime moves only when its content does, so a change
 to one section re-runs that stage and what follows it, nothing before it.
-vars.mk also carries the per-op stages of the registry (pipeline/stages.py):
+vars.mk also carries the per-op stages of the registry (src/viewsel/run/registry.py):
 each one's target file and prerequisites, which mk/run.mk turns into rules. Each
 file is rewritten only when its content changes.
 
@@ -17,10 +17,10 @@ import json
 import sys
 from pathlib import Path
 
-from viewsel.pipeline.artifacts import atomic_write_bytes, sha256_file
-from viewsel.pipeline.config import load_config
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.stages import OP_STAGES, STAGES
+from viewsel.io.artifacts import atomic_write_bytes, sha256_file
+from viewsel.config.core import load_config
+from viewsel.io.errors import ViewselError
+from viewsel.run.registry import OP_STAGES, STAGES
 
 
 def write_if_changed(path: Path, text: str) -> None:

@@ -1,6 +1,6 @@
 # viewsel's stage chain as file targets; the Makefile's `chain` target runs it in two passes:
 #   make -f mk/run.mk plan   extract-bim and plan (the op folders exist only after plan)
-#   make -f mk/run.mk ops    per op, every per-op stage of the registry (pipeline/stages.py) in order
+#   make -f mk/run.mk ops    per op, every per-op stage of the registry (src/viewsel/run/registry.py) in order
 # Needs CONFIG, RUN_DIR and VIEWSEL (SETARGS: --set overrides for every command), and the config stamps and stage table that mk/config_stamps.py
 # writes to $(RUN_DIR)/.make (vars.mk: OP_STAGES, and per stage OUT.<s>, DEP.<s>, RUNDEP.<s>, PREV.<s>).
 # Independent ops' selection chains run side by side under -j; allocate waits for the previous op's

@@ -75,17 +75,17 @@ def cli_app():
 
 @pytest.fixture(scope="session")
 def case_study(tmp_path_factory):
-    """configs/case_study.yaml through extract-bim .. allocate (every stage but simulate) in one run folder.
+    """src/viewsel/examples/case_study.yaml through extract-bim .. allocate (every stage but simulate) in one run folder.
 
     Attributes: ``cfg``, ``run_dir``, ``ops`` (the op folders in order) and ``messages`` (each stage's first
     line, by "<op>: <stage>" or the run-level stage's name).
     """
-    from viewsel.pipeline.artifacts import op_dirs
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.run_all import Runner, run_stages
-    from viewsel.pipeline.stages import STAGES
+    from viewsel.io.artifacts import op_dirs
+    from viewsel.config.core import load_config
+    from viewsel.stages.run_all import Runner, run_stages
+    from viewsel.run.registry import STAGES
 
-    cfg = load_config(REPO / "configs" / "case_study.yaml")
+    cfg = load_config(REPO / "src" / "viewsel" / "examples" / "case_study.yaml")
     run_dir = tmp_path_factory.mktemp("case_study") / "run"
     messages: dict[str, str] = {}
     runner = Runner(cfg, report=lambda label, seconds, first: messages.__setitem__(label, first))

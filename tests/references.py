@@ -3,13 +3,13 @@ boxes by the slab test coordinate by coordinate, one segment at a time; shared b
 
 import numpy as np
 
-from viewsel.pipeline import geometry
+from viewsel.geometry import transforms
 
 
 def box_mesh(center, extent, rotation=None) -> tuple[np.ndarray, np.ndarray]:
     """The 8 vertices (world) and 12 outward triangles of a box."""
     R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
-    v = geometry.CORNER_SIGNS * (np.asarray(extent, dtype=float) / 2.0)
+    v = transforms.CORNER_SIGNS * (np.asarray(extent, dtype=float) / 2.0)
     quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     f = np.array([[a, b, c] for a, b, c, d in quads] + [[a, c, d] for a, b, c, d in quads])
     return v @ R.T + np.asarray(center, dtype=float), f

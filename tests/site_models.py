@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.pipeline.bim.shapes import box_mesh
-from viewsel.pipeline.geometry import make_transform
+from viewsel.bim.shapes import box_mesh
+from viewsel.geometry.transforms import make_transform
 
 ROOM = (6.0, 5.0)
 """Inner size of the room (x, y), metres; the outer walls stand around it, 0.2 m thick."""

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from viewsel.pipeline import geometry, ogm
-from viewsel.pipeline.artifacts import write_json, write_npz, write_ply
+from viewsel.geometry import transforms, ogm
+from viewsel.io.artifacts import write_json, write_npz, write_ply
 
 FLOOR_HALF = 5.0
 """The floor is the square [-FLOOR_HALF, FLOOR_HALF]^2, metres."""
@@ -39,7 +39,7 @@ BOX_EXTENT = np.array([[0.8, 0.6, 0.8], [0.3, 0.3, 0.6], [1.2, 0.3, 0.3], [0.8, 
 
 def _box_mesh(extent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (8, 3) and triangles (12, 3) of a box centred at the origin."""
-    v = geometry.CORNER_SIGNS * (np.asarray(extent) / 2.0)
+    v = transforms.CORNER_SIGNS * (np.asarray(extent) / 2.0)
     # corners are indexed 4 sx + 2 sy + sz with s in {0: -, 1: +}
     quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     f = np.array([[a, b, c] for a, b, c, d in quads] + [[a, c, d] for a, b, c, d in quads])
@@ -54,7 +54,7 @@ def arm_boxes(yaw: np.ndarray, held: bool) -> tuple[np.ndarray, np.ndarray, np.n
     """
     yaw = np.asarray(yaw, dtype=np.float64)
     K = len(yaw)
-    R = np.stack([geometry.rot_z(a) for a in yaw])  # (K, 3, 3)
+    R = np.stack([transforms.rot_z(a) for a in yaw])  # (K, 3, 3)
     fwd = R[:, :, 0]
     radial = np.array([0.0, 0.8, 1.6])
     heights = np.array([1.1, 1.4, 1.4])
@@ -70,7 +70,7 @@ def arm_boxes(yaw: np.ndarray, held: bool) -> tuple[np.ndarray, np.ndarray, np.n
     if held:
         center[:, 4] = fwd * 2.0 + [0.0, 0.0, 1.45]
         # the element's face normal points along the arm, its length across it
-        rotation[:, 4] = np.einsum("kij,jl->kil", R, geometry.frame_from_normal([1.0, 0.0, 0.0]))
+        rotation[:, 4] = np.einsum("kij,jl->kil", R, transforms.frame_from_normal([1.0, 0.0, 0.0]))
         extent = np.vstack([BOX_EXTENT, ELEMENT_EXTENT])
     return center, rotation, extent
 
@@ -88,7 +88,7 @@ def _env_grid(voxel_size: float, material_pose: np.ndarray | None) -> ogm.Grid:
     in_column = np.all(np.abs(centers - c) <= e / 2, axis=1)
     occupied = in_floor & ~in_hole | in_column
     if material_pose is not None:
-        local = geometry.transform_points(geometry.invert_transform(material_pose), centers)
+        local = transforms.transform_points(transforms.invert_transform(material_pose), centers)
         # a thin frame (0.089 m) may pass between voxel centres; count every voxel it reaches into
         occupied |= np.all(np.abs(local) <= ELEMENT_EXTENT / 2 + voxel_size / 2, axis=1)
     grid.occupied[...] = occupied.reshape(grid.shape)
@@ -115,14 +115,14 @@ def make_synthetic_op(tmp_path: Path, kind: str = "place", K: int = 30, voxel_si
     box_center, box_rotation, box_extent = arm_boxes(yaw, held)
     L = box_center.shape[1]
 
-    material_pose = geometry.make_transform(geometry.frame_from_normal([0.0, 1.0, 0.0]), [-1.5, -3.0, 1.2])
-    target_pose = geometry.make_transform(geometry.frame_from_normal([1.0, 0.0, 0.0]), [1.0, 3.5, 1.2])
+    material_pose = transforms.make_transform(transforms.frame_from_normal([0.0, 1.0, 0.0]), [-1.5, -3.0, 1.2])
+    target_pose = transforms.make_transform(transforms.frame_from_normal([1.0, 0.0, 0.0]), [1.0, 3.5, 1.2])
 
     objects = []
     for name, layer, role, extent, pose, extra in (
         ("floor", "as_built", "floor", (2 * FLOOR_HALF, 2 * FLOOR_HALF, 0.2),
-         geometry.make_transform(None, [0, 0, -0.1]), {}),
-        ("column", "as_built", "", COLUMN[1], geometry.make_transform(None, COLUMN[0]), {}),
+         transforms.make_transform(None, [0, 0, -0.1]), {}),
+        ("column", "as_built", "", COLUMN[1], transforms.make_transform(None, COLUMN[0]), {}),
         ("M1", "material", "", ELEMENT_EXTENT, material_pose, {"pick_direction": [0.0, 1.0, 0.0], "offset": 0.0445}),
         ("T1", "target", "", ELEMENT_EXTENT, target_pose,
          {"position": target_pose[:3, 3].tolist(), "normal": [1.0, 0.0, 0.0], "order": 1}),
@@ -190,10 +190,10 @@ def make_synthetic_poses(op_dir: Path, n: int = 300, seed: int = 1, radius: tupl
     Some bases land on the column, in the hole or under the arm, so every filter step has work to do.
     The arm values are zeros for 4 joints (the stand-in pose of an arm that filter never reads).
     """
-    from viewsel.pipeline.artifacts import read_npz
+    from viewsel.io.artifacts import read_npz
 
     tr = read_npz(Path(op_dir) / "trajectory.npz", "trajectory")
-    centroid = geometry.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"]).mean(axis=0)
+    centroid = transforms.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"]).mean(axis=0)
     rng = np.random.default_rng(seed)
     ang = rng.uniform(-np.pi, np.pi, n)
     r = rng.uniform(*radius, n)
@@ -233,11 +233,11 @@ def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
     need them. Returns the config's path; its run name is ``small``.
     """
     scene_dir = tmp_path / "scene"
-    shutil.copytree(REPO / "bim_samples" / "meshes", scene_dir / "meshes")
-    scene = yaml.safe_load((REPO / "bim_samples" / "case_study.yaml").read_text())
+    shutil.copytree(REPO / "src" / "viewsel" / "examples" / "bim" / "meshes", scene_dir / "meshes")
+    scene = yaml.safe_load((REPO / "src" / "viewsel" / "examples" / "bim" / "case_study.yaml").read_text())
     scene["objects"] = [o for o in scene["objects"] if o["name"] not in SMALL_DROP]
     (scene_dir / "small.yaml").write_text(yaml.safe_dump(scene, sort_keys=False))
-    cfg = yaml.safe_load((REPO / "configs" / "case_study.yaml").read_text())
+    cfg = yaml.safe_load((REPO / "src" / "viewsel" / "examples" / "case_study.yaml").read_text())
     cfg.update(name="small", bim="scene/small.yaml")
     cfg["sample_poses"] = {**cfg.get("sample_poses", {}), "n_poses": 200}
     cfg["optimize"] = {**cfg.get("optimize", {}), "population": 40, "generations": 10}

@@ -6,11 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from viewsel.pipeline import allocate, navigation, ogm
-from viewsel.pipeline.artifacts import read_json, write_json, write_npz
-from viewsel.pipeline.config import config_from_dict
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.ogm import empty_grid, save_grid
+from viewsel.stages import allocate
+from viewsel.navigation import grid2d
+from viewsel.geometry import ogm
+from viewsel.io.artifacts import read_json, write_json, write_npz
+from viewsel.config.core import config_from_dict
+from viewsel.io.errors import ViewselError
+from viewsel.geometry.ogm import empty_grid, save_grid
 
 VS = 0.05
 
@@ -96,7 +98,7 @@ def _segment_cells_free(nav, path):
 
 def test_hungarian_3x3_known_optimum():
     cost = np.array([[4.0, 1.0, 3.0], [2.0, 0.0, 5.0], [3.0, 2.0, 2.0]])
-    pairs = navigation.assign(cost)
+    pairs = grid2d.assign(cost)
     assert pairs == [(0, 1), (1, 0), (2, 2)]
     best = min(sum(cost[r, c] for r, c in enumerate(p)) for p in itertools.permutations(range(3)))
     assert sum(cost[r, c] for r, c in pairs) == best == 5.0
@@ -104,8 +106,8 @@ def test_hungarian_3x3_known_optimum():
 
 def test_hungarian_forbidden_pairs_and_infeasible():
     cost = np.array([[1.0, np.inf], [np.inf, 7.0], [2.0, 3.0]])
-    assert navigation.assign(cost) == [(0, 0), (2, 1)]
-    assert navigation.assign(np.array([[1.0, 2.0], [np.inf, np.inf]])) is None
+    assert grid2d.assign(cost) == [(0, 0), (2, 1)]
+    assert grid2d.assign(np.array([[1.0, 2.0], [np.inf, np.inf]])) is None
 
 
 # --------------------------------------------------------------------------- grid and paths
@@ -113,7 +115,7 @@ def test_hungarian_forbidden_pairs_and_infeasible():
 
 def test_floor_voxels_do_not_block_but_walls_do():
     g = _grid(walls=[((-0.05, -1.0), (0.05, 1.0))])
-    nav = navigation.build_nav_grid(g, None, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(g, None, 0.0, (0.02, 0.65), 0.21)
     assert nav.is_free(np.array([[-2.0, 0.0], [2.0, 2.5]])).all()
     assert not nav.is_free(np.array([[0.0, 0.0], [0.2, 0.0]])).any()  # the wall and its inflation
     assert nav.is_free(np.array([[0.4, 0.0]])).all()
@@ -121,16 +123,16 @@ def test_floor_voxels_do_not_block_but_walls_do():
 
 def test_path_around_a_wall_is_longer_and_never_crosses_a_blocked_cell():
     g = _grid(walls=[((-0.05, -2.0), (0.05, 2.0))])
-    nav = navigation.build_nav_grid(g, None, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(g, None, 0.0, (0.02, 0.65), 0.21)
     start, goal = np.array([[-1.5, 0.0]]), np.array([[1.5, 0.0]])
-    table = navigation.shortest_paths(nav, start, goal, connectivity=8)
+    table = grid2d.shortest_paths(nav, start, goal, connectivity=8)
     path, length = table.paths[0][0], table.cost[0, 0]
     assert np.allclose(path[0], start[0]) and np.allclose(path[-1], goal[0])
     # the detour goes past a wall end (y = ±2 plus inflation): at least the straight lines via that point
     via = np.array([0.0, 2.0 + 0.21])
     assert length > 3.0
     assert length >= np.linalg.norm(via - start[0]) + np.linalg.norm(goal[0] - via) - 1e-9
-    assert math.isclose(length, navigation.polyline_length(path))
+    assert math.isclose(length, grid2d.polyline_length(path))
     assert _segment_cells_free(nav, path)
     # simplified to its turning points: no three consecutive collinear points
     for a, b, c in zip(path[:-2], path[1:-1], path[2:]):
@@ -139,41 +141,41 @@ def test_path_around_a_wall_is_longer_and_never_crosses_a_blocked_cell():
 
 
 def test_four_connected_path_is_longer_than_eight_connected():
-    nav = navigation.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
     s, g = np.array([[-2.0, -2.0]]), np.array([[2.0, 1.0]])
-    d8 = navigation.shortest_paths(nav, s, g, connectivity=8).cost[0, 0]
-    d4 = navigation.shortest_paths(nav, s, g, connectivity=4).cost[0, 0]
+    d8 = grid2d.shortest_paths(nav, s, g, connectivity=8).cost[0, 0]
+    d4 = grid2d.shortest_paths(nav, s, g, connectivity=4).cost[0, 0]
     # Manhattan length 7 plus the two short connectors from the points to their cells' centres
     assert d4 == pytest.approx(7.0 + 2 * VS / math.sqrt(2), abs=1e-9)
     assert 5.0 - 1e-9 <= d8 < d4
 
 
 def test_segment_free_is_exact_at_cell_boundaries():
-    nav = navigation.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
     nav.free[:] = True
     blocked = nav.world_to_cell(np.array([[0.01, 0.01]]))[0]
     nav.free[blocked[0], blocked[1]] = False
     lo = nav.cell_center(blocked[None])[0] - VS / 2  # the blocked cell's min corner
-    assert not navigation.segment_free(nav, lo + [-1.0, VS / 2], lo + [1.0, VS / 2])  # straight through it
-    assert not navigation.segment_free(nav, lo + [-1.0, -0.999 * VS], lo + [VS * 0.01, VS * 0.001])  # clips its corner
-    assert navigation.segment_free(nav, lo + [-1.0, -1e-6], lo + [1.0, -1e-6])  # runs just below it
-    assert navigation.segment_free(nav, lo - [1.0, 1.0], lo)  # ends on its corner
-    assert navigation.segment_free(nav, lo + [VS * 1.5, 0.0], lo + [VS * 1.5, 0.0])  # a point
-    assert not navigation.segment_free(nav, np.array([0.0, 0.0]) + 100, np.array([1.0, 1.0]) + 100)  # off the grid
+    assert not grid2d.segment_free(nav, lo + [-1.0, VS / 2], lo + [1.0, VS / 2])  # straight through it
+    assert not grid2d.segment_free(nav, lo + [-1.0, -0.999 * VS], lo + [VS * 0.01, VS * 0.001])  # clips its corner
+    assert grid2d.segment_free(nav, lo + [-1.0, -1e-6], lo + [1.0, -1e-6])  # runs just below it
+    assert grid2d.segment_free(nav, lo - [1.0, 1.0], lo)  # ends on its corner
+    assert grid2d.segment_free(nav, lo + [VS * 1.5, 0.0], lo + [VS * 1.5, 0.0])  # a point
+    assert not grid2d.segment_free(nav, np.array([0.0, 0.0]) + 100, np.array([1.0, 1.0]) + 100)  # off the grid
 
 
 def test_smoothed_paths_are_shorter_straight_in_the_open_and_stay_free():
-    nav = navigation.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21)
     s, g = np.array([[-2.0, -2.0]]), np.array([[2.0, 1.0]])
-    table = navigation.shortest_paths(nav, s, g, smooth=True)
+    table = grid2d.shortest_paths(nav, s, g, smooth=True)
     assert len(table.paths[0][0]) == 2 and table.cost[0, 0] == pytest.approx(5.0)  # open floor: one straight line
-    nav = navigation.build_nav_grid(_grid(walls=[((-0.05, -2.0), (0.05, 2.0))]), None, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(_grid(walls=[((-0.05, -2.0), (0.05, 2.0))]), None, 0.0, (0.02, 0.65), 0.21)
     start, goal = np.array([[-1.5, 0.3]]), np.array([[1.5, -0.2]])
-    grid_path = navigation.shortest_paths(nav, start, goal)
-    pulled = navigation.shortest_paths(nav, start, goal, smooth=True)
+    grid_path = grid2d.shortest_paths(nav, start, goal)
+    pulled = grid2d.shortest_paths(nav, start, goal, smooth=True)
     path, length = pulled.paths[0][0], pulled.cost[0, 0]
     assert np.allclose(path[0], start[0]) and np.allclose(path[-1], goal[0])
-    assert _segment_cells_free(nav, path) and math.isclose(length, navigation.polyline_length(path))
+    assert _segment_cells_free(nav, path) and math.isclose(length, grid2d.polyline_length(path))
     via = np.array([0.0, 2.0 + 0.21])  # still round the wall's end, and no longer than the grid path
     assert np.linalg.norm(via - start[0]) + np.linalg.norm(goal[0] - via) - 1e-9 <= length < grid_path.cost[0, 0]
     assert len(path) < len(grid_path.paths[0][0])  # fewer turns than the staircase
@@ -183,21 +185,21 @@ def test_cells_outside_the_floor_are_blocked(tmp_path):
     import shapely
 
     floor = shapely.Polygon([(-3, -3), (3, -3), (3, 3), (-3, 3)], [[(-1, -1), (1, -1), (1, 1), (-1, 1)]])
-    nav = navigation.build_nav_grid(_grid(), floor, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(_grid(), floor, 0.0, (0.02, 0.65), 0.21)
     assert not nav.is_free(np.array([[0.0, 0.0], [3.5, 0.0], [-2.9, 0.0]])).any()
     assert nav.is_free(np.array([[2.0, 0.0], [-2.0, -2.0]])).all()
-    table = navigation.shortest_paths(nav, np.array([[-2.0, 0.0]]), np.array([[2.0, 0.0]]))
+    table = grid2d.shortest_paths(nav, np.array([[-2.0, 0.0]]), np.array([[2.0, 0.0]]))
     assert table.cost[0, 0] > 4.0 and _segment_cells_free(nav, table.paths[0][0])
 
 
 def test_construction_robot_box_blocks_the_grid():
-    boxes = navigation.box_footprints(np.array([[0.0, 0.0, 0.3]]), np.eye(3)[None], np.array([[1.0, 0.6, 0.6]]),
+    boxes = grid2d.box_footprints(np.array([[0.0, 0.0, 0.3]]), np.eye(3)[None], np.array([[1.0, 0.6, 0.6]]),
                                     0.02, 0.65)
     assert len(boxes) == 1 and boxes[0].area == pytest.approx(0.6, rel=1e-6)
-    high = navigation.box_footprints(np.array([[0.0, 0.0, 1.5]]), np.eye(3)[None], np.array([[1.0, 0.6, 0.6]]),
+    high = grid2d.box_footprints(np.array([[0.0, 0.0, 1.5]]), np.eye(3)[None], np.array([[1.0, 0.6, 0.6]]),
                                    0.02, 0.65)
     assert high == []
-    nav = navigation.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21, boxes)
+    nav = grid2d.build_nav_grid(_grid(), None, 0.0, (0.02, 0.65), 0.21, boxes)
     assert not nav.is_free(np.array([[0.0, 0.0], [0.6, 0.0]])).any()
     assert nav.is_free(np.array([[0.0, 0.8]])).all()
 
@@ -312,19 +314,19 @@ def test_robots_carry_their_positions_from_op_to_op(tmp_path):
 
 
 def test_robot_in_an_inflated_cell_snaps_to_a_free_one(tmp_path):
-    nav = navigation.build_nav_grid(_grid(walls=[((-0.05, -1.0), (0.05, 1.0))]), None, 0.0, (0.02, 0.65), 0.21)
+    nav = grid2d.build_nav_grid(_grid(walls=[((-0.05, -1.0), (0.05, 1.0))]), None, 0.0, (0.02, 0.65), 0.21)
     start = np.array([[0.15, 0.0]])  # inside the inflation, 0.1 m from the wall
     assert not nav.is_free(start).any()
-    table = navigation.shortest_paths(nav, start, np.array([[2.0, 0.0]]), snap_radius=0.3)
+    table = grid2d.shortest_paths(nav, start, np.array([[2.0, 0.0]]), snap_radius=0.3)
     assert table.start_ok[0] and np.isfinite(table.cost[0, 0])
     assert _segment_cells_free(nav, table.paths[0][0][1:])
-    none = navigation.shortest_paths(nav, start, np.array([[2.0, 0.0]]), snap_radius=0.05)
+    none = grid2d.shortest_paths(nav, start, np.array([[2.0, 0.0]]), snap_radius=0.05)
     assert not none.start_ok[0] and np.isinf(none.cost[0, 0])
 
 
 def test_floor_height_comes_from_the_floor_mesh_and_shifts_the_band(tmp_path):
-    from viewsel.pipeline.artifacts import write_ply
-    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.io.artifacts import write_ply
+    from viewsel.bim.scene import load_scene
 
     run = tmp_path / "run"
     v = np.array([[x, y, z] for x in (-3.0, 3.0) for y in (-3.0, 3.0) for z in (-0.2, 0.3)])
@@ -338,6 +340,6 @@ def test_floor_height_comes_from_the_floor_mesh_and_shifts_the_band(tmp_path):
     # something 0.55 m above a floor at 0.3 blocks; with the floor taken at 0 it would be above the band
     g = _grid()
     g.mark_points(np.array([[1.0, 1.0, 0.85]]))
-    assert not navigation.build_nav_grid(g, floor, floor_z, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
-    assert navigation.build_nav_grid(g, floor, 0.0, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
+    assert not grid2d.build_nav_grid(g, floor, floor_z, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
+    assert grid2d.build_nav_grid(g, floor, 0.0, (0.02, 0.65), 0.21).is_free(np.array([[1.0, 1.0]]))[0]
     assert ogm.band_layers(g, floor_z, (0.02, 0.65)).start == ogm.band_layers(g, 0.0, (0.32, 0.95)).start

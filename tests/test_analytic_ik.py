@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from viewsel.pipeline.geometry import make_transform
-from viewsel.pipeline.robots import load_robot, planar_base2world
-from viewsel.pipeline.robots.analytic_ik import SphericalWristIK
-from viewsel.pipeline.robots.kinematics import RobotModel
-from viewsel.pipeline.robots.urdf import parse_urdf
+from viewsel.geometry.transforms import make_transform
+from viewsel.robots import load_robot, planar_base2world
+from viewsel.robots.analytic_ik import SphericalWristIK
+from viewsel.robots.kinematics import RobotModel
+from viewsel.robots.urdf import parse_urdf
 
 HALF_PI = "1.5707963267948966"
 

@@ -1,4 +1,4 @@
-"""The Python API (api/__init__.py, the `viewsel` package): version, a light import that makes open3d importable,
+"""The Python API (src/viewsel/__init__.py, the `viewsel` package): version, a light import that makes open3d importable,
 run_all's typed result, one stage again, configs from a file, a dict or a RunConfig."""
 
 import json
@@ -11,7 +11,7 @@ import pytest
 
 def test_version_and_a_light_import_that_lets_open3d_import():
     import viewsel
-    from viewsel.pipeline import __version__
+    from viewsel.version import __version__
 
     assert viewsel.__version__ == __version__
     code = ("import sys, viewsel; heavy = [m for m in ('open3d', 'pybullet', 'ompl', 'pymoo', 'matplotlib') "
@@ -57,7 +57,7 @@ def test_run_stage_again_with_another_setting(small_run, tmp_path):
         viewsel.run_stage("visibilty", op)
     with pytest.raises(viewsel.ViewselError, match="no run_config.yaml; pass config="):
         viewsel.run_stage("plan", tmp_path / "elsewhere")
-    assert viewsel.stages()[0] == "extract-bim" and viewsel.stages()[-1] == "simulate"
+    assert viewsel.stage_names()[0] == "extract-bim" and viewsel.stage_names()[-1] == "simulate"
 
 
 def test_sweep_and_experiments_are_callable_and_say_bad_input_in_one_line(tmp_path):

@@ -1,4 +1,4 @@
-"""The structure the code keeps: stages never import each other, one registry drives the CLI, run-all and make,
+"""The structure the code keeps (the layers themselves: tests/test_layers.py): one registry drives the CLI, run-all and make,
 every equation of the paper has one home whose docstring names it (the README's table), and the repository
 explains itself: nothing points outside it, every Markdown file its text names is in it."""
 
@@ -10,71 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from viewsel.pipeline import stages
+from viewsel.run import registry
 
 REPO = Path(__file__).resolve().parents[1]
-PIPELINE = REPO / "pipeline"
-
-
-def _module_name(path: Path) -> str:
-    return ".".join(path.relative_to(PIPELINE).with_suffix("").parts)
-
-
-def _imported_pipeline_modules(path: Path) -> set[str]:
-    """The top-level pipeline modules (or packages) a file imports, relative or absolute."""
-    package = _module_name(path).split(".")[:-1]
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom):
-            if node.level:
-                parts = package[:len(package) - (node.level - 1)] + (node.module.split(".") if node.module else [])
-            elif node.module and (node.module + ".").startswith("viewsel.pipeline."):
-                parts = node.module.split(".")[2:]
-            elif node.module == "viewsel.pipeline":
-                parts = []
-            else:
-                continue
-            # `from . import plan` names the module itself; `from .bim import scene` the package
-            found |= {parts[0]} if parts else {a.name for a in node.names}
-        elif isinstance(node, ast.Import):
-            found |= {a.name.split(".")[2] for a in node.names if a.name.startswith("viewsel.pipeline.")}
-    return found
-
-
-ALL_MODULES = sorted(p for p in PIPELINE.rglob("*.py") if "__pycache__" not in p.parts)
-
-
-def test_no_stage_imports_another_stage():
-    for s in stages.STAGE_MODULES:
-        path = PIPELINE / f"{s}.py"
-        others = (_imported_pipeline_modules(path) & stages.STAGE_MODULES) - {s}
-        if s == "summary":
-            others -= {"report"}  # not a stage: the summarize step's pictures
-        assert not others, f"stage module {s} imports the stage module(s) {sorted(others)}"
-
-
-def test_shared_modules_and_run_all_import_no_stage():
-    for path in ALL_MODULES:
-        name = _module_name(path)
-        top = name.split(".")[0]
-        if top in stages.STAGE_MODULES:
-            continue
-        bad = _imported_pipeline_modules(path) & stages.STAGE_MODULES
-        assert not bad, f"{path.relative_to(REPO)} imports the stage module(s) {sorted(bad)}"
-
-
-def test_the_import_checker_sees_relative_and_absolute_imports(tmp_path, monkeypatch):
-    # the test above is only as good as this reader of imports
-    monkeypatch.setattr(__import__(__name__), "PIPELINE", tmp_path)
-    f = tmp_path / "optimize.py"
-    f.write_text("from . import visibility\nfrom .records import Op\nimport viewsel.pipeline.plan\n"
-                 "from viewsel.pipeline.filter_poses import run\nfrom .selection.bits import popcount\n")
-    assert {"visibility", "records", "plan", "filter_poses", "selection"} <= _imported_pipeline_modules(f)
 
 
 def test_every_stage_module_has_the_one_run_signature():
-    for s in stages.STAGES + (stages.SUMMARIZE,):
-        mod = importlib.import_module(f"viewsel.pipeline.{s.module}")
+    for s in registry.STAGES + (registry.SUMMARIZE,):
+        mod = importlib.import_module(f"viewsel.stages.{s.module}")
         params = list(inspect.signature(mod.run).parameters.values())
         assert [p.name for p in params[:3]] == [params[0].name, "cfg", "console"], s.name
         assert params[2].default is None, s.name
@@ -85,13 +28,13 @@ def test_the_cli_has_one_command_per_stage_and_reads_the_registry(cli_app):
     import typer.main
 
     names = {c.name for c in typer.main.get_command(cli_app).commands.values()}
-    assert {s.name for s in stages.STAGES} | {"summarize", "run-all", "config-schema"} <= names
+    assert {s.name for s in registry.STAGES} | {"summarize", "run-all", "config-schema"} <= names
 
 
 def test_every_stage_section_is_in_the_config():
-    from viewsel.pipeline.config import RunConfig
+    from viewsel.config.core import RunConfig
 
-    for s in stages.STAGES:
+    for s in registry.STAGES:
         assert s.section in RunConfig.model_fields, s.name
 
 
@@ -103,13 +46,13 @@ def test_the_makefile_chain_gets_its_stages_from_the_registry(tmp_path):
         import config_stamps
     finally:
         sys.path.pop(0)
-    from viewsel.pipeline.config import config_from_dict
+    from viewsel.config.core import config_from_dict
 
     cfg = config_from_dict({"bim": "x.yaml", "simulate": {"enabled": False}}, base_dir=tmp_path)
     text = config_stamps.make_vars(cfg, tmp_path / "x.yaml")
-    enabled = [s.name for s in stages.OP_STAGES if s.name != "simulate"]
+    enabled = [s.name for s in registry.OP_STAGES if s.name != "simulate"]
     assert f"OP_STAGES := {' '.join(enabled)}\n" in text
-    for s in stages.OP_STAGES:
+    for s in registry.OP_STAGES:
         assert f"OUT.{s.name} := {s.outputs[0]}\n" in text
     assert "PREV.allocate := assignment.json\n" in text
     assert "sample-poses" not in (REPO / "mk" / "run.mk").read_text().split("define stage_rule")[1]
@@ -134,7 +77,7 @@ def test_the_readme_equation_table_names_functions_whose_docstrings_name_the_equ
     assert {f"Eq. {n}" for n in range(1, 13)} <= labels, sorted(labels)
     for label, ref in rows:
         module, _, attr = ref.rpartition(".")
-        obj = importlib.import_module(f"viewsel.pipeline.{module}")
+        obj = importlib.import_module(f"viewsel.{module}")
         for part in attr.split("."):
             obj = getattr(obj, part)
         doc = inspect.getdoc(obj) or ""
@@ -143,7 +86,7 @@ def test_the_readme_equation_table_names_functions_whose_docstrings_name_the_equ
             f"{ref}'s docstring does not name {label}"
 
 
-@pytest.mark.parametrize("path", ["README.md", "docs", "configs", "cli", "pipeline"])
+@pytest.mark.parametrize("path", ["README.md", "docs", "src"])
 def test_nothing_points_outside_the_repository(path):
     target = REPO / path
     files = [target] if target.is_file() else [p for p in target.rglob("*") if p.is_file()
@@ -154,7 +97,7 @@ def test_nothing_points_outside_the_repository(path):
         assert not re.search(r"\.\./shared|shared/|DESIGN", text), f"{f.relative_to(REPO)} points outside the repo"
 
 
-DOC_ROOTS = ("README.md", "docs", "configs", "cli", "pipeline", "bim_samples", "tests", "bench", "mk", "Makefile")
+DOC_ROOTS = ("README.md", "docs", "src", "tests", "bench", "mk", "Makefile")
 """The repository's own text: every file under these that is not binary, generated or an environment's."""
 NOT_THE_REPO = {".git", ".venv", "runs", "__pycache__"}
 MD_MENTION = re.compile(r"(?<![\w.-])(/?(?:[\w.-]+/)*[\w-]+\.md)\b")
@@ -205,9 +148,9 @@ def _missing_md_mentions(root: Path, roots=DOC_ROOTS, written=()) -> list[str]:
 
 
 def test_every_markdown_file_the_repository_names_is_in_it():
-    from viewsel.pipeline import experiments, sweep
+    from viewsel.tools import experiments, sweep
 
-    written = {Path(o).name for s in stages.STAGES + (stages.SUMMARIZE,) for o in s.outputs}
+    written = {Path(o).name for s in registry.STAGES + (registry.SUMMARIZE,) for o in s.outputs}
     written |= set(sweep.OUTPUTS) | set(experiments.OUTPUTS)  # what those commands write
     missing = _missing_md_mentions(REPO, written=written)
     assert not missing, "these files name a Markdown file the repository does not have:\n" + "\n".join(missing)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewsel.pipeline import artifacts as art
-from viewsel.pipeline.errors import ViewselError
+from viewsel.io import artifacts as art
+from viewsel.io.errors import ViewselError
 
 
 def test_json_round_trip_adds_schema_version(tmp_path):
@@ -72,7 +72,7 @@ def test_staged_outputs_all_or_nothing(tmp_path):
 def test_staged_outputs_interrupted_between_two_renames_are_finished_not_mixed(tmp_path, monkeypatch):
     # a kill after the first of three renames (a KeyboardInterrupt here, so the test sees the folder it leaves):
     # the next command's cleanup lands the other two, so the files are all new, never two old and one new
-    from viewsel.pipeline.runlock import remove_leftovers
+    from viewsel.run.lock import remove_leftovers
 
     out = tmp_path / "run"
     out.mkdir()

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from synthetic import make_small_config
-from viewsel.pipeline.artifacts import read_npz, read_ply, write_ply
-from viewsel.pipeline.errors import ViewselError
+from viewsel.io.artifacts import read_npz, read_ply, write_ply
+from viewsel.io.errors import ViewselError
 
 
 def _one_line(res, after_progress: bool = False) -> str:
@@ -77,7 +77,7 @@ def test_a_damaged_trajectory_through_a_stage(small_run, tmp_path, cli_runner, c
 
 
 def test_a_grid_in_the_wrong_unit_is_refused_before_it_is_made():
-    from viewsel.pipeline.ogm import empty_grid
+    from viewsel.geometry.ogm import empty_grid
 
     # a 12 x 10 x 4 m site read from millimetres as metres, at 5 cm
     with pytest.raises(ViewselError, match=r"the grid would be 3\.4 PiB \(240,000 x 200,000 x 80,000 voxels of "
@@ -116,9 +116,9 @@ def test_a_truncated_ifc_says_so_not_no_targets(tmp_path, repo_root):
 
     import ifcopenshell
 
-    from viewsel.pipeline.bim.ifc import read_ifc
+    from viewsel.bim.ifc import read_ifc
 
-    text = (repo_root / "bim_samples" / "case_study.ifc").read_text()
+    text = (repo_root / "src" / "viewsel" / "examples" / "bim" / "case_study.ifc").read_text()
     cut = tmp_path / "cut.ifc"
     cut.write_text(text[: len(text) // 2])  # a download that broke off
     with pytest.raises(ViewselError, match=r"cut.ifc: truncated: no END-ISO-10303-21"):

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from shapely.geometry import Point
 
-from viewsel.pipeline.bim.floor import floor_polygons, polygons_from_json, polygons_to_json, top_face_triangles
-from viewsel.pipeline.bim.shapes import box_mesh, boxes_mesh, slab_mesh
-from viewsel.pipeline.geometry import make_transform
+from viewsel.bim.floor import floor_polygons, polygons_from_json, polygons_to_json, top_face_triangles
+from viewsel.bim.shapes import box_mesh, boxes_mesh, slab_mesh
+from viewsel.geometry.transforms import make_transform
 
 L_RECTS = [(0.0, 0.0, 4.0, 2.0), (0.0, 2.0, 2.0, 4.0)]
 COLUMN_HOLE = (0.5, 0.5, 0.8, 0.8)

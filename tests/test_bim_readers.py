@@ -8,20 +8,20 @@ import numpy as np
 import pytest
 import trimesh
 
-from viewsel.pipeline.bim.build import build_objects
-from viewsel.pipeline.bim.floor import floor_polygons
-from viewsel.pipeline.bim.shapes import box_mesh
-from viewsel.pipeline.bim.source import canonical_attributes, canonical_layer, parse_numbers
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.extract_bim import read_bim
-from viewsel.pipeline.geometry import frame_from_normal, make_transform, matrix_to_quat, transform_points
+from viewsel.bim.build import build_objects
+from viewsel.bim.floor import floor_polygons
+from viewsel.bim.shapes import box_mesh
+from viewsel.bim.source import canonical_attributes, canonical_layer, parse_numbers
+from viewsel.io.errors import ViewselError
+from viewsel.stages.extract_bim import read_bim
+from viewsel.geometry.transforms import frame_from_normal, make_transform, matrix_to_quat, transform_points
 
 REPO = Path(__file__).resolve().parents[1]
 FRAME = (1.2, 0.089, 2.4)
 
 
 def _builder():
-    spec = importlib.util.spec_from_file_location("build_samples", REPO / "bim_samples" / "build_samples.py")
+    spec = importlib.util.spec_from_file_location("build_samples", REPO / "src" / "viewsel" / "examples" / "bim" / "build_samples.py")
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod  # its dataclasses look their module up
     spec.loader.exec_module(mod)

@@ -7,13 +7,13 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from viewsel.pipeline.artifacts import write_json
-from viewsel.pipeline.bim.scene import Scene, SceneObject, grid_from_meshes, load_scene
-from viewsel.pipeline.sampling import sample_surface
-from viewsel.pipeline.bim.shapes import box_mesh, boxes_mesh, slab_mesh
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.geometry import make_transform, rot_z
-from viewsel.pipeline.ogm import empty_grid
+from viewsel.io.artifacts import write_json
+from viewsel.bim.scene import Scene, SceneObject, grid_from_meshes, load_scene
+from viewsel.geometry.sampling import sample_surface
+from viewsel.bim.shapes import box_mesh, boxes_mesh, slab_mesh
+from viewsel.io.errors import ViewselError
+from viewsel.geometry.transforms import make_transform, rot_z
+from viewsel.geometry.ogm import empty_grid
 
 
 def test_unit_cube_voxelises_to_exactly_its_surface_shell():
@@ -89,7 +89,7 @@ def _write_scene(run_dir, objects, polygons):
     (bim / "meshes").mkdir(parents=True)
     for o in objects:
         v, f = o.mesh_local()
-        from viewsel.pipeline.artifacts import write_ply
+        from viewsel.io.artifacts import write_ply
 
         write_ply(bim / o.mesh, v, f)
     write_json(bim / "scene.json", "scene", {"source": {"format": "yaml"}, "objects": [o.to_json() for o in objects],

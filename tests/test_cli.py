@@ -43,13 +43,13 @@ def test_missing_config_is_one_line_exit_2(cli_runner, cli_app, tmp_path):
 def test_set_overrides_a_key_of_the_config_or_of_the_run_folders(cli_runner, cli_app, tmp_path):
     from pathlib import Path
 
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.ogm import load_grid
+    from viewsel.config.core import load_config
+    from viewsel.geometry.ogm import load_grid
 
     repo = Path(__file__).resolve().parents[1]
     run = tmp_path / "run"
-    res = cli_runner.invoke(cli_app, ["extract-bim", str(repo / "bim_samples" / "case_study.yaml"), "--out", str(run),
-                                      "--config", str(repo / "configs" / "case_study.yaml"),
+    res = cli_runner.invoke(cli_app, ["extract-bim", str(repo / "src" / "viewsel" / "examples" / "bim" / "case_study.yaml"), "--out", str(run),
+                                      "--config", str(repo / "src" / "viewsel" / "examples" / "case_study.yaml"),
                                       "--set", "extract_bim.voxel_size=0.1", "-s", "visibility.epsilon=0.2",
                                       "-s", "robots.construction.base_position=[0.0, 0.0, 0.0]"])
     assert res.exit_code == 0, res.output
@@ -76,7 +76,7 @@ def _viewsel(*args, cwd=None) -> subprocess.CompletedProcess:
 
 
 def test_version_and_completion(cli_runner, cli_app):
-    from viewsel.pipeline import __version__
+    from viewsel.version import __version__
 
     res = cli_runner.invoke(cli_app, ["--version"])
     assert res.exit_code == 0 and res.output.strip() == f"viewsel {__version__}"

@@ -5,11 +5,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from viewsel.pipeline.config import config_from_dict, dump_config, load_config
-from viewsel.pipeline.errors import ViewselError
+from viewsel.config.core import config_from_dict, dump_config, load_config
+from viewsel.io.errors import ViewselError
 
 REPO = Path(__file__).resolve().parents[1]
-CASE = REPO / "configs" / "case_study.yaml"
+CASE = REPO / "src" / "viewsel" / "examples" / "case_study.yaml"
 SCENARIOS = ["Sp-1", "Sp-2", "Sp-3", "Se-1", "Se-2", "P-1", "P-2", "P-3", "L-1", "L-2"]
 
 # (section, key) -> the paper's value (§5 and Table 2)
@@ -34,7 +34,7 @@ DESIGN_DEFAULTS = {
 
 
 def _all_configs():
-    return [CASE] + [REPO / "configs" / "scenarios" / f"{n}.yaml" for n in SCENARIOS]
+    return [CASE] + [REPO / "src" / "viewsel" / "examples" / "scenarios" / f"{n}.yaml" for n in SCENARIOS]
 
 
 @pytest.mark.parametrize("path", _all_configs(), ids=lambda p: p.stem)
@@ -55,7 +55,7 @@ def test_config_writes_the_paper_values_out_with_a_comment_each(path):
 
 
 def test_every_scenario_has_a_config_and_nothing_else_is_there():
-    found = sorted(p.stem for p in (REPO / "configs" / "scenarios").glob("*.yaml"))
+    found = sorted(p.stem for p in (REPO / "src" / "viewsel" / "examples" / "scenarios").glob("*.yaml"))
     assert found == sorted(SCENARIOS)
 
 
@@ -95,7 +95,7 @@ def test_a_key_like_nothing_gets_no_guess():
 
 
 def test_overrides_set_nested_keys_with_yaml_values():
-    from viewsel.pipeline.config import apply_overrides
+    from viewsel.config.core import apply_overrides
 
     data = {"bim": "x.3dm", "filter": {"c_single": 0.5}}
     out = apply_overrides(data, ["filter.c_single=0.4", "optimize.method=exact", "seed=7",
@@ -130,7 +130,7 @@ def test_the_deprecated_visibility_objective_adds_visibility():
     cfg = config_from_dict({"bim": "x.3dm", "optimize": {"visibility_objective": True,
                                                          "objectives": ["coverage", "distance", "distance_variance"]}})
     assert cfg.optimize.objectives == ["coverage", "distance", "distance_variance", "visibility"]
-    from viewsel.pipeline.config import config_schema
+    from viewsel.config.core import config_schema
 
     props = config_schema()["$defs"]["OptimizeConfig"]["properties"]
     assert "Deprecated" in props["visibility_objective"]["description"]

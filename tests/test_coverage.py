@@ -8,14 +8,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from viewsel.pipeline.selection import bits
-from viewsel.pipeline.selection.coverage import (combination_coverage, object_distance, object_distance_variance,
+from viewsel.selection import bits
+from viewsel.selection.coverage import (combination_coverage, object_distance, object_distance_variance,
                                                  object_state_distances)
-from viewsel.pipeline.selection import pareto
-from viewsel.pipeline.selection.problem import (ViewSelectionProblem, avg_visibility_objective,
+from viewsel.selection import pareto
+from viewsel.selection.problem import (ViewSelectionProblem, avg_visibility_objective,
                                                 distance_variance_objective)
-from viewsel.pipeline.selection import solvers
-from viewsel.pipeline import geometry
+from viewsel.selection import solvers
+from viewsel.geometry import transforms
 
 FOV_H, FOV_V, NEAR, FAR = math.radians(87.0), math.radians(58.0), 0.28, 10.0
 
@@ -23,7 +23,7 @@ FOV_H, FOV_V, NEAR, FAR = math.radians(87.0), math.radians(58.0), 0.28, 10.0
 def _camera_at_origin_looking_x() -> np.ndarray:
     """OpenCV camera at the origin: optical axis (+z) along world +x, image right (+x) along -y, down (+y) along -z."""
     R = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-    return geometry.make_transform(R, [0.0, 0.0, 0.0])
+    return transforms.make_transform(R, [0.0, 0.0, 0.0])
 
 
 # --------------------------------------------------------------------------- in_view
@@ -32,13 +32,13 @@ def _camera_at_origin_looking_x() -> np.ndarray:
 def test_point_on_axis_inside_near_far_is_in_view():
     cam = _camera_at_origin_looking_x()
     pts = np.array([[NEAR, 0, 0], [1.0, 0, 0], [5.0, 0, 0], [FAR, 0, 0]])
-    assert geometry.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR).all()
+    assert transforms.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR).all()
 
 
 def test_point_before_near_or_past_far_is_not_in_view():
     cam = _camera_at_origin_looking_x()
     pts = np.array([[NEAR - 1e-3, 0, 0], [FAR + 1e-3, 0, 0], [-1.0, 0, 0]])
-    assert not geometry.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR).any()
+    assert not transforms.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR).any()
 
 
 def test_half_fov_edges_horizontal_and_vertical():
@@ -51,24 +51,24 @@ def test_half_fov_edges_horizontal_and_vertical():
     outside = np.array([[d, h + 1e-3, 0], [d, -(h + 1e-3), 0], [d, 0, v + 1e-3], [d, 0, -(v + 1e-3)],
                         # within the horizontal half-FOV but past the vertical one: the view is a pyramid, not a cone
                         [d, 0.5 * h, v + 1e-3]])
-    assert geometry.in_view(inside, cam, FOV_H, FOV_V, NEAR, FAR).all()
-    assert not geometry.in_view(outside, cam, FOV_H, FOV_V, NEAR, FAR).any()
+    assert transforms.in_view(inside, cam, FOV_H, FOV_V, NEAR, FAR).all()
+    assert not transforms.in_view(outside, cam, FOV_H, FOV_V, NEAR, FAR).any()
 
 
 def test_box_in_front_is_covered_and_behind_is_not():
     cam = _camera_at_origin_looking_x()
-    box = geometry.obb_corners(np.array([3.0, 0.0, 0.0]), np.eye(3), np.array([0.5, 0.8, 1.0]))
-    behind = geometry.obb_corners(np.array([-3.0, 0.0, 0.0]), np.eye(3), np.array([0.5, 0.8, 1.0]))
-    assert geometry.in_view(box, cam, FOV_H, FOV_V, NEAR, FAR).all()
-    assert not geometry.in_view(behind, cam, FOV_H, FOV_V, NEAR, FAR).any()
+    box = transforms.obb_corners(np.array([3.0, 0.0, 0.0]), np.eye(3), np.array([0.5, 0.8, 1.0]))
+    behind = transforms.obb_corners(np.array([-3.0, 0.0, 0.0]), np.eye(3), np.array([0.5, 0.8, 1.0]))
+    assert transforms.in_view(box, cam, FOV_H, FOV_V, NEAR, FAR).all()
+    assert not transforms.in_view(behind, cam, FOV_H, FOV_V, NEAR, FAR).any()
 
 
 def test_in_view_is_vectorised_over_cameras_and_follows_the_pose():
     base = _camera_at_origin_looking_x()
-    turned = geometry.make_transform(geometry.rot_z(np.pi) @ base[:3, :3], [0.0, 0.0, 0.0])  # looks along -x
-    lifted = geometry.make_transform(base[:3, :3], [0.0, 0.0, 20.0])
+    turned = transforms.make_transform(transforms.rot_z(np.pi) @ base[:3, :3], [0.0, 0.0, 0.0])  # looks along -x
+    lifted = transforms.make_transform(base[:3, :3], [0.0, 0.0, 20.0])
     pts = np.array([[2.0, 0, 0], [-2.0, 0, 0]])
-    mask = geometry.in_view(pts, np.stack([base, turned, lifted]), FOV_H, FOV_V, NEAR, FAR)
+    mask = transforms.in_view(pts, np.stack([base, turned, lifted]), FOV_H, FOV_V, NEAR, FAR)
     assert mask.shape == (3, 2)
     assert mask.tolist() == [[True, False], [False, True], [False, False]]
 
@@ -77,13 +77,13 @@ def test_in_view_is_vectorised_over_cameras_and_follows_the_pose():
 @given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3), st.integers(0, 2**31 - 1))
 def test_in_view_matches_the_camera_frame_definition(roll, pitch, yaw, seed):
     rng = np.random.default_rng(seed)
-    cam = geometry.make_transform(geometry.rpy_to_matrix((roll, pitch, yaw)), rng.normal(0, 2, 3))
+    cam = transforms.make_transform(transforms.rpy_to_matrix((roll, pitch, yaw)), rng.normal(0, 2, 3))
     pts = rng.normal(0, 5, (200, 3))
-    local = geometry.transform_points(geometry.invert_transform(cam), pts)
+    local = transforms.transform_points(transforms.invert_transform(cam), pts)
     x, y, z = local.T
     expected = ((z >= NEAR) & (z <= FAR) & (np.abs(x) <= z * math.tan(FOV_H / 2))
                 & (np.abs(y) <= z * math.tan(FOV_V / 2)))
-    np.testing.assert_array_equal(geometry.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR), expected)
+    np.testing.assert_array_equal(transforms.in_view(pts, cam, FOV_H, FOV_V, NEAR, FAR), expected)
 
 
 # --------------------------------------------------------------------------- packed masks

@@ -11,7 +11,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_examples_list_and_copy_out(tmp_path, cli_runner, cli_app):
-    from viewsel.pipeline.config import load_config
+    from viewsel.config.core import load_config
 
     res = cli_runner.invoke(cli_app, ["example"])
     names = res.output.split()
@@ -21,7 +21,7 @@ def test_examples_list_and_copy_out(tmp_path, cli_runner, cli_app):
     cfg = load_config(tmp_path / "x" / "Sp-1.yaml")
     assert cfg.bim_path == (tmp_path / "x" / "bim" / "Sp-1.3dm").resolve() or cfg.bim_path.samefile(
         tmp_path / "x" / "bim" / "Sp-1.3dm")
-    assert (tmp_path / "x" / "bim" / "Sp-1.3dm").read_bytes() == (REPO / "bim_samples" / "Sp-1.3dm").read_bytes()
+    assert (tmp_path / "x" / "bim" / "Sp-1.3dm").read_bytes() == (REPO / "src" / "viewsel" / "examples" / "bim" / "Sp-1.3dm").read_bytes()
     res = cli_runner.invoke(cli_app, ["example", "Sp-1", str(tmp_path / "x")])
     assert res.exit_code == 2 and "exists; pass --overwrite" in res.output
     assert cli_runner.invoke(cli_app, ["example", "Sp-1", str(tmp_path / "x"), "--overwrite"]).exit_code == 0
@@ -35,11 +35,11 @@ def test_the_wheel_holds_the_api_the_robots_and_the_examples(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     wheel = next(tmp_path.glob("viewsel-*.whl"))
     names = set(zipfile.ZipFile(wheel).namelist())
-    want = {"viewsel/__init__.py", "viewsel/cli/main.py", "viewsel/pipeline/stages.py", "viewsel/pipeline/fancast.py",
-            "viewsel/pipeline/robots/urdf/kr60_3_tracked.urdf", "viewsel/pipeline/robots/urdf/turtlebot3_omx_d435.urdf",
+    want = {"viewsel/__init__.py", "viewsel/cli/main.py", "viewsel/run/registry.py", "viewsel/visibility/fancast.py",
+            "viewsel/robots/urdf/kr60_3_tracked.urdf", "viewsel/robots/urdf/turtlebot3_omx_d435.urdf",
             "viewsel/examples/case_study.yaml", "viewsel/examples/bim/case_study.3dm",
-            "viewsel/examples/paper_tables.yaml", "viewsel/pipeline/experiments.py", "viewsel/pipeline/viewer.py"}
-    want |= {f"viewsel/examples/scenarios/{p.name}" for p in (REPO / "configs" / "scenarios").glob("*.yaml")}
-    want |= {f"viewsel/examples/bim/{p.name}" for p in (REPO / "bim_samples").glob("*.3dm")}
+            "viewsel/examples/paper_tables.yaml", "viewsel/tools/experiments.py", "viewsel/tools/viewer.py"}
+    want |= {f"viewsel/examples/scenarios/{p.name}" for p in (REPO / "src" / "viewsel" / "examples" / "scenarios").glob("*.yaml")}
+    want |= {f"viewsel/examples/bim/{p.name}" for p in (REPO / "src" / "viewsel" / "examples" / "bim").glob("*.3dm")}
     assert want <= names, sorted(want - names)
-    assert not [n for n in names if n.startswith(("tests/", "cli/", "pipeline/", "runs/"))]
+    assert not [n for n in names if n.startswith(("tests/", "src/", "runs/"))]

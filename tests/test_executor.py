@@ -96,7 +96,7 @@ def _group_gone(pgid: int, seconds: float = 15) -> bool:
 
 KILLED_PARENT = """
 import sys, time
-from viewsel.pipeline.executor import LocalExecutor
+from viewsel.run.executor import LocalExecutor
 if __name__ == "__main__":
     ex = LocalExecutor(2)
     futs = [ex.submit(time.sleep, 120) for _ in range(2)]
@@ -125,7 +125,7 @@ def test_pool_workers_die_with_a_killed_parent(tmp_path):
 
 
 def test_inline_executor_runs_in_submission_order_and_keeps_errors():
-    from viewsel.pipeline.executor import InlineExecutor, for_each, make_executor
+    from viewsel.run.executor import InlineExecutor, for_each, make_executor
 
     seen = []
     ex = make_executor("local", jobs=1)
@@ -139,8 +139,8 @@ def test_inline_executor_runs_in_submission_order_and_keeps_errors():
 
 def test_run_ops_keeps_an_ops_order_and_allocate_after_the_previous_ops():
     """The schedule on a pool of two: an op's groups in order, allocate after the previous op's allocate."""
-    from viewsel.pipeline import run_all
-    from viewsel.pipeline.stages import OP_STAGES
+    from viewsel.stages import run_all
+    from viewsel.run.registry import OP_STAGES
 
     groups = run_all._groups(list(OP_STAGES))
     assert [[s.name for s in g] for g, _ in groups] == [["sample-poses", "filter", "optimize", "visibility"],

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from viewsel.pipeline import experiments
+from viewsel.tools import experiments
 
 pytestmark = pytest.mark.slow  # the experiments runner on scenarios
 
@@ -57,7 +57,7 @@ def test_the_readmes_tables_are_the_committed_experiments():
 
 
 def test_the_committed_case_study_rows_are_what_this_code_computes(case_study):
-    from viewsel.pipeline.summary import build_summary
+    from viewsel.stages.summarize import build_summary
 
     ops = build_summary(case_study.run_dir, case_study.cfg)["ops"]
     fresh = [r for r in experiments.table_rows({"case_study": ops}, ["case_study"]) if r["source"] == "ours"]

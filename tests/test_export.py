@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel.pipeline.geometry import quat_to_matrix
+from viewsel.geometry.transforms import quat_to_matrix
 
 
 def _cameras(run):

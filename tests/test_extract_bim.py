@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewsel.pipeline.artifacts import sha256_file, manifest_is_fresh, read_json
-from viewsel.pipeline.bim.scene import load_scene
-from viewsel.pipeline.config import load_config
-from viewsel.pipeline.ogm import load_grid
+from viewsel.io.artifacts import sha256_file, manifest_is_fresh, read_json
+from viewsel.bim.scene import load_scene
+from viewsel.config.core import load_config
+from viewsel.geometry.ogm import load_grid
 
 FRAME_BOX = "{size: [1.2, 0.089, 2.4]}"
 FLOOR = "  - {name: floor, layer: as-built, role: floor, box: {size: [8, 8, 0.2], position: [0, 0, -0.1]}}\n"
@@ -107,7 +107,7 @@ def test_a_failure_while_writing_keeps_the_previous_outputs(tmp_path, cli_runner
     assert cli_runner.invoke(cli_app, ["extract-bim", str(bim), "--out", str(run)]).exit_code == 0
     before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
     scene_yaml(tmp_path, FLOOR + MATERIAL + TARGET)
-    from viewsel.pipeline import extract_bim
+    from viewsel.stages import extract_bim
 
     def broken(path, *a, **k):
         import errno

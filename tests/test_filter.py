@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from synthetic import COLUMN, make_synthetic_op, make_synthetic_poses, write_config, look_at
 
-from viewsel.pipeline.selection import bits
-from viewsel.pipeline import filter_poses, geometry, ogm
-from viewsel.pipeline.artifacts import read_npz, write_npz
-from viewsel.pipeline.config import load_config
-from viewsel.pipeline import visibility_model
-from viewsel.pipeline.selection.coverage import object_corner_columns
+from viewsel.selection import bits
+from viewsel.stages import filter
+from viewsel.geometry import transforms, ogm
+from viewsel.io.artifacts import read_npz, write_npz
+from viewsel.config.core import load_config
+from viewsel.visibility import model
+from viewsel.selection.coverage import object_corner_columns
 
 
 # --------------------------------------------------------------------------- ogm: OBB surface voxels, M(theta_i)
@@ -29,7 +30,7 @@ def test_obb_surface_voxels_of_an_axis_aligned_box():
 
 def test_obb_surface_voxels_of_a_rotated_box_lie_on_its_surface_and_are_clipped():
     grid = ogm.empty_grid([0, 0, 0], [1, 1, 1], 0.05)
-    R = geometry.rpy_to_matrix((0.3, -0.5, 0.8))
+    R = transforms.rpy_to_matrix((0.3, -0.5, 0.8))
     center, extent = np.array([0.9, 0.5, 0.5]), np.array([0.6, 0.3, 0.4])
     idx = ogm.obb_surface_voxel_indices(grid, center, R, extent)
     assert grid.inside(idx).all() and idx[:, 0].max() == grid.shape[0] - 1  # the part past x = 1 is cut off
@@ -44,7 +45,7 @@ def test_state_grid_adds_box_surfaces_to_the_environment():
     env = ogm.empty_grid([0, 0, 0], [2, 2, 2], 0.1)
     env.occupied[0, 0, 0] = True
     centers = np.array([[0.55, 0.55, 0.55], [1.45, 1.45, 1.45]])
-    grid = visibility_model.state_grid(env, centers, np.stack([np.eye(3)] * 2), np.array([[0.3, 0.3, 0.3], [0.2, 0.2, 0.2]]))
+    grid = model.state_grid(env, centers, np.stack([np.eye(3)] * 2), np.array([[0.3, 0.3, 0.3], [0.2, 0.2, 0.2]]))
     assert env.occupied.sum() == 1  # the environment is not changed
     assert grid.occupied[0, 0, 0]
     assert grid.occupied[tuple(grid.world_to_index(np.array([[0.41, 0.55, 0.55]]))[0])]
@@ -74,7 +75,7 @@ def _brute_collision(op, base_xy, cfg):
     tr = read_npz(op / "trajectory.npz", "trajectory")
     env = ogm.load_grid(op / "env_ogm.npz")
     sup = cfg.robots.supervising
-    grids = [env] + [visibility_model.state_grid(env, tr["box_center"][k], tr["box_rotation"][k], tr["box_extent"])
+    grids = [env] + [model.state_grid(env, tr["box_center"][k], tr["box_rotation"][k], tr["box_extent"])
                      for k in range(len(tr["box_center"]))]
     hit = np.zeros(len(base_xy), dtype=bool)
     for g in grids:
@@ -91,7 +92,7 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
     # add poses whose base stands in the column, beside it, on the robot's base and under the held element,
     # each with the camera of a distant pose that sees the whole envelope (filter reads the two separately)
     tr = read_npz(op / "trajectory.npz", "trajectory")
-    G = geometry.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"])
+    G = transforms.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"])
     centroid = G.mean(axis=0)
     extra_xy = np.array([COLUMN[0][:2], [COLUMN[0][0] + 0.5, COLUMN[0][1]], [0.3, 0.0], [1.9, 0.2]])
     extra_cam = look_at(np.tile([-3.5, -0.5, 0.5], (4, 1)), centroid)
@@ -100,12 +101,12 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
     write_npz(op / "poses.npz", "poses", cam2world=cam2world, base=base, arm=np.zeros((len(base), 4)),
               n_drawn=np.int64(5000), joint_names=poses["joint_names"], floor_z=poses["floor_z"])
     cfg = _cfg(op)
-    msg = filter_poses.run(op, cfg)
+    msg = filter.run(op, cfg)
     assert "collision-free" in msg
 
     c = read_npz(op / "candidates.npz", "candidates")
     cam = cfg.camera
-    mask = geometry.in_view(G, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far)
+    mask = transforms.in_view(G, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far)
     cov = mask.mean(axis=1)
     K, L = tr["box_center"].shape[:2]
     cols = object_corner_columns(K, L, int(tr["object_index"]))
@@ -129,7 +130,7 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
     d_obj = np.array([np.mean([np.linalg.norm(p - q) for q in obj_c]) for p in pos])
     np.testing.assert_allclose(c["d_object"], d_obj)
     # the funnel: sampled -> pre-filtered -> coverage -> target coverage -> collision-free
-    assert c["funnel_names"].tolist() == list(filter_poses.FUNNEL_NAMES)
+    assert c["funnel_names"].tolist() == list(filter.FUNNEL_NAMES)
     assert c["funnel_counts"].tolist() == [5000, len(base), int((cov >= 0.5).sum()), int(ok.sum()), len(expected)]
     # the crafted poses see the envelope; the column and the robot's own boxes knock them out
     assert ok[-4:].all() and collide[-4:].all()
@@ -142,7 +143,7 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
 def test_filter_pick_has_no_target_arrays_and_same_target_count(tmp_path):
     op = make_synthetic_op(tmp_path, kind="pick", K=15)
     make_synthetic_poses(op, n=200)
-    filter_poses.run(op, _cfg(op))
+    filter.run(op, _cfg(op))
     c = read_npz(op / "candidates.npz", "candidates")
     assert "target_mask" not in c and "d_object" not in c
     counts = c["funnel_counts"]
@@ -154,16 +155,16 @@ def test_env_collision_uses_the_cylinder_not_its_square():
     env.occupied[tuple(env.world_to_index(np.array([[0.35, 0.35, 0.3]]))[0])] = True  # centre (0.35, 0.35, 0.35)
     bases = np.array([[0.0, 0.0], [0.05, 0.05], [0.35, -0.1]])
     # the voxel centre is 0.495 m from the first base: inside its 0.5 m square, outside the 0.45 m cylinder
-    hit = filter_poses.env_collision(bases, env, radius=0.45, z0=0.05, z1=0.65)
+    hit = filter.env_collision(bases, env, radius=0.45, z0=0.05, z1=0.65)
     assert hit.tolist() == [False, True, True]
-    assert not filter_poses.env_collision(bases, env, radius=0.45, z0=0.4, z1=0.65).any()  # above the voxel
+    assert not filter.env_collision(bases, env, radius=0.45, z0=0.4, z1=0.65).any()  # above the voxel
 
 
 def test_same_inputs_give_byte_identical_candidates(place_op):
     cfg = _cfg(place_op)
-    filter_poses.run(place_op, cfg)
+    filter.run(place_op, cfg)
     first = (place_op / "candidates.npz").read_bytes()
-    filter_poses.run(place_op, cfg)
+    filter.run(place_op, cfg)
     assert (place_op / "candidates.npz").read_bytes() == first
 
 

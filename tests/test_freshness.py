@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from pydantic import BaseModel
 
-from viewsel.pipeline.artifacts import manifest_is_fresh, read_json
-from viewsel.pipeline.config import RunConfig, config_from_dict, load_config
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.stages import OP_STAGES
+from viewsel.io.artifacts import manifest_is_fresh, read_json
+from viewsel.config.core import RunConfig, config_from_dict, load_config
+from viewsel.io.errors import ViewselError
+from viewsel.run.registry import OP_STAGES
 
 pytestmark = pytest.mark.slow  # stages and run-all re-run after each change
 

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from viewsel.pipeline import geometry as g
-from viewsel.pipeline.errors import ViewselError
+from viewsel.geometry import transforms as g
+from viewsel.io.errors import ViewselError
 
 angles = st.floats(-np.pi, np.pi, allow_nan=False)
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel.pipeline.config import config_from_dict, load_config
-from viewsel.pipeline.robots import BUILTIN_ROBOTS, URDF_DIR, load_construction_robot, load_robot, planar_base2world
-from viewsel.pipeline.robots.analytic_ik import SphericalWristIK
-from viewsel.pipeline.robots.kinematics import obb_overlap
+from viewsel.config.core import config_from_dict, load_config
+from viewsel.robots import BUILTIN_ROBOTS, URDF_DIR, load_construction_robot, load_robot, planar_base2world
+from viewsel.robots.analytic_ik import SphericalWristIK
+from viewsel.robots.kinematics import obb_overlap
 
 # ABB's figures for the IRB 4600-60/2.05 (docs/robots.md)
 SHOULDER_OFFSET, SHOULDER_HEIGHT, UPPER_ARM = 0.175, 0.495, 0.900
@@ -23,7 +23,7 @@ UPPER_DEG = [180, 150, 75, 400, 120, 400]
 SPEED_DEG = [175, 175, 175, 250, 250, 360]
 ARM_BASE = np.array([-0.2, 0.0, 0.8])
 """base_link in base_footprint: 0.2 m behind the base centre, on the 0.2 m pedestal on the 0.6 m body."""
-REPO_CONFIG = "configs/case_study_irb4600.yaml"
+REPO_CONFIG = "src/viewsel/examples/case_study_irb4600.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +146,7 @@ def test_closed_form_ik_round_trips_200_configurations(irb, irb_ik):
 
 
 def test_numpy_fk_equals_pybullet_fk(irb):
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.robots.pybullet_world import World
 
     rng = np.random.default_rng(13)
     base = planar_base2world(-0.8, 1.1, -2.0)[0]
@@ -162,8 +162,8 @@ def test_numpy_fk_equals_pybullet_fk(irb):
 
 def test_case_study_config_is_the_case_study_with_the_irb(repo_root, irb):
     mine = yaml.safe_load((repo_root / REPO_CONFIG).read_text())
-    theirs = yaml.safe_load((repo_root / "configs" / "case_study.yaml").read_text())
-    assert mine["name"] == "case_study_irb4600" and mine["bim"] == "../bim_samples/case_study.3dm"
+    theirs = yaml.safe_load((repo_root / "src" / "viewsel" / "examples" / "case_study.yaml").read_text())
+    assert mine["name"] == "case_study_irb4600" and mine["bim"] == "bim/case_study.3dm"
     rc = mine["robots"]["construction"]
     assert rc["urdf"] == "irb4600_tracked"
     home = np.radians(rc["home_q_deg"])
@@ -173,7 +173,7 @@ def test_case_study_config_is_the_case_study_with_the_irb(repo_root, irb):
         d["robots"]["construction"].pop("home_q_deg")
     assert mine == theirs
     cfg = load_config(repo_root / REPO_CONFIG)
-    assert cfg.resolve(cfg.bim).resolve() == (repo_root / "bim_samples" / "case_study.3dm").resolve()
+    assert cfg.resolve(cfg.bim).resolve() == (repo_root / "src" / "viewsel" / "examples" / "bim" / "case_study.3dm").resolve()
     assert load_construction_robot(cfg).urdf_path == irb.urdf_path
     # the home is within the limits, off the wrist singularity, and clear of the robot itself and its base
     assert irb.within_limits(home) and abs(home[4]) > math.radians(10)
@@ -191,9 +191,9 @@ def test_plans_the_small_site(tmp_path):
     from rich.console import Console
     from test_plan import _exact_world, write_site
 
-    from viewsel.pipeline import plan
-    from viewsel.pipeline.artifacts import op_dirs, read_json, read_npz
-    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.stages import plan
+    from viewsel.io.artifacts import op_dirs, read_json, read_npz
+    from viewsel.bim.scene import load_scene
 
     run_dir = write_site(tmp_path / "run")
     cfg = config_from_dict({"bim": "site.yaml", "seed": 3, "robots": {"construction": {

@@ -27,9 +27,9 @@ import json, os, signal, sys
 # it starts with them loaded (no threads but OpenBLAS's, which survives a fork, are running yet: numba's start
 # in the child, at its first compiled kernel)
 from viewsel.cli.main import main
-from viewsel.pipeline import allocate, extract_bim, filter_poses, optimize, plan, report, sample_poses, summary
-from viewsel.pipeline import visibility
-from viewsel.pipeline._open3d import import_open3d
+from viewsel.stages import allocate, extract_bim, filter, optimize, plan, sample_poses, summarize, visibility
+from viewsel.report import pictures
+from viewsel.io.open3d_lib import import_open3d
 import_open3d()
 real = os.replace
 for line in sys.stdin:

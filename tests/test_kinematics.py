@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from viewsel.pipeline.geometry import obb_corners, rot_z, rpy_to_matrix
-from viewsel.pipeline.robots import load_robot, planar_base2world
-from viewsel.pipeline.robots.kinematics import obb_overlap
-from viewsel.pipeline.robots.urdf import matrix_to_rpy
+from viewsel.geometry.transforms import obb_corners, rot_z, rpy_to_matrix
+from viewsel.robots import load_robot, planar_base2world
+from viewsel.robots.kinematics import obb_overlap
+from viewsel.robots.urdf import matrix_to_rpy
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +97,7 @@ def test_camera_optical_frame_is_opencv_on_link5(tb3):
 
 @pytest.mark.parametrize("name", ["kr60_3_tracked", "turtlebot3_omx_d435"])
 def test_numpy_fk_equals_pybullet_fk(name):
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.robots.pybullet_world import World
 
     model = load_robot(name)
     rng = np.random.default_rng(5)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from viewsel.pipeline.geometry import invert_transform
-from viewsel.pipeline.meshcast import TriangleScene
-from viewsel.pipeline.robots import load_robot
-from viewsel.pipeline.visibility_model import mesh_visibility_masks
+from viewsel.geometry.transforms import invert_transform
+from viewsel.visibility.meshcast import TriangleScene
+from viewsel.robots import load_robot
+from viewsel.visibility.model import mesh_visibility_masks
 
 URDF = """<?xml version="1.0"?>
 <robot name="l_arm">

@@ -1,6 +1,6 @@
 """Mixed fleets (issue 11): TurtleBots and a drone, the travel objective, the control output and the drive GIF.
 
-``mixed`` runs configs/case_study_mixed.yaml (two TurtleBots and the built-in drone, the travel objective)
+``mixed`` runs src/viewsel/examples/case_study_mixed.yaml (two TurtleBots and the built-in drone, the travel objective)
 through run-all once, with a short replay; ``six`` runs the small scene with four TurtleBots and two drones.
 The drone's sampling is property-tested against its band, pitch limits and clearance (the travel costs against
 path searches and brute-force assignments: tests/test_selection_groups.py, on the small run).
@@ -34,14 +34,14 @@ def _run_all(config: Path, run_dir: Path, *extra: str):
 
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory):
-    """configs/case_study_mixed.yaml through run-all with 400 poses per model, simulate with two states at a fifth
+    """src/viewsel/examples/case_study_mixed.yaml through run-all with 400 poses per model, simulate with two states at a fifth
     of the width, no report pictures."""
-    from viewsel.pipeline.artifacts import op_dirs
-    from viewsel.pipeline.config import load_config
+    from viewsel.io.artifacts import op_dirs
+    from viewsel.config.core import load_config
 
     tmp = tmp_path_factory.mktemp("mixed")
-    cfg = yaml.safe_load((REPO / "configs" / "case_study_mixed.yaml").read_text())
-    cfg["bim"] = str(REPO / "bim_samples" / "case_study.3dm")
+    cfg = yaml.safe_load((REPO / "src" / "viewsel" / "examples" / "case_study_mixed.yaml").read_text())
+    cfg["bim"] = str(REPO / "src" / "viewsel" / "examples" / "bim" / "case_study.3dm")
     cfg["simulate"] = {**cfg.get("simulate", {}), "max_frames": 2, "scale": 0.2, "drive_frames": 4}
     cfg["summarize"] = {"pictures": False}  # the report is tested on the small run; these tests read the rest
     cfg["sample_poses"] = {**cfg["sample_poses"], "n_poses": 400}  # per model, half the shipped config's
@@ -58,7 +58,7 @@ def mixed(tmp_path_factory):
 
 
 def test_fleet_models_resolve_in_order_with_their_settings():
-    from viewsel.pipeline.config import SupervisingRobotConfig
+    from viewsel.config.core import SupervisingRobotConfig
 
     sup = SupervisingRobotConfig(fleet=[{"id": "a", "start": [0, 0]}, {"id": "d", "model": "quadrotor_d435"},
                                         {"id": "b", "start": [1, 0]}],
@@ -82,8 +82,8 @@ def test_fleet_models_resolve_in_order_with_their_settings():
       "models": {"quadrotor_d435": {"joint_limits_deg": {"gimbal_pitch": [10, -10]}}}}, "must be below upper"),
 ])
 def test_a_bad_fleet_is_one_line_and_exit_2(tmp_path, cli_runner, cli_app, patch, says):
-    cfg = yaml.safe_load((REPO / "configs" / "case_study.yaml").read_text())
-    cfg["bim"] = str(REPO / "bim_samples" / "case_study.3dm")
+    cfg = yaml.safe_load((REPO / "src" / "viewsel" / "examples" / "case_study.yaml").read_text())
+    cfg["bim"] = str(REPO / "src" / "viewsel" / "examples" / "bim" / "case_study.3dm")
     cfg["robots"]["supervising"].update(patch)
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(cfg))
@@ -94,10 +94,10 @@ def test_a_bad_fleet_is_one_line_and_exit_2(tmp_path, cli_runner, cli_app, patch
 
 
 def test_sampling_limits_narrow_the_urdf_and_name_bad_keys():
-    from viewsel.pipeline.config import SupervisingRobotConfig
-    from viewsel.pipeline.errors import ViewselError
-    from viewsel.pipeline.fleet import sampling_limits
-    from viewsel.pipeline.robots import load_robot
+    from viewsel.config.core import SupervisingRobotConfig
+    from viewsel.io.errors import ViewselError
+    from viewsel.navigation.fleet import sampling_limits
+    from viewsel.robots import load_robot
 
     robot = load_robot("quadrotor_d435")
     sup = SupervisingRobotConfig(fleet=[{"id": "d", "model": "quadrotor_d435"}],
@@ -110,8 +110,8 @@ def test_sampling_limits_narrow_the_urdf_and_name_bad_keys():
     with pytest.raises(ViewselError, match="has no movable joint 'roll'"):
         sampling_limits(robot, bad.resolved_models()[0])
     ground_as_drone = SupervisingRobotConfig(fleet=[{"id": "t"}], models={"turtlebot3_omx_d435": {"kind": "aerial"}})
-    from viewsel.pipeline.config import RunConfig
-    from viewsel.pipeline.fleet import load_model
+    from viewsel.config.core import RunConfig
+    from viewsel.navigation.fleet import load_model
 
     cfg = RunConfig(bim="x.3dm", robots={"supervising": ground_as_drone.model_dump()})
     with pytest.raises(ViewselError, match="starts with a prismatic joint 'altitude'"):
@@ -125,10 +125,10 @@ def test_sampling_limits_narrow_the_urdf_and_name_bad_keys():
 @given(lo=st.floats(0.5, 3.0), span=st.floats(0.2, 3.0), p_lo=st.floats(-30.0, 0.0), p_span=st.floats(10.0, 90.0),
        seed=st.integers(0, 2**31 - 1))
 def test_drone_draws_keep_their_band_pitch_and_eq10(lo, span, p_lo, p_span, seed):
-    from viewsel.pipeline import geometry
-    from viewsel.pipeline.config import RunConfig
-    from viewsel.pipeline.fleet import load_model, sampling_limits
-    from viewsel.pipeline.sample_poses import _draw_poses
+    from viewsel.geometry import transforms
+    from viewsel.config.core import RunConfig
+    from viewsel.navigation.fleet import load_model, sampling_limits
+    from viewsel.stages.sample_poses import _draw_poses
 
     hi, p_hi = min(lo + span, 7.9), min(p_lo + p_span, 90.0)
     cfg = RunConfig(bim="x.3dm", sample_poses={"n_poses": 60, "max_draws": 20000, "batch_size": 2000},
@@ -146,15 +146,15 @@ def test_drone_draws_keep_their_band_pitch_and_eq10(lo, span, p_lo, p_span, seed
     arm = np.concatenate([k[2] for k in kept])
     assert np.all((arm[:, 0] >= lo - 1e-12) & (arm[:, 0] <= hi + 1e-12))
     assert np.all((arm[:, 1] >= math.radians(p_lo) - 1e-12) & (arm[:, 1] <= math.radians(p_hi) + 1e-12))
-    angle = geometry.angle_to_target(cam, centroid)
+    angle = transforms.angle_to_target(cam, centroid)
     assert np.all(angle <= math.radians(cfg.sample_poses.alpha_threshold_deg) + 1e-9)
     # the camera hangs under the body: height = floor + altitude - 0.16 - 0.02 sin(pitch) (docs/robots.md)
     assert np.allclose(cam[:, 2, 3], 0.2 + arm[:, 0] - 0.16 - 0.02 * np.sin(arm[:, 1]), atol=1e-9)
 
 
 def test_aerial_collision_by_hand():
-    from viewsel.pipeline.filter_poses import aerial_collision, envelope_clearance, sphere_hits_grid
-    from viewsel.pipeline.ogm import Grid
+    from viewsel.stages.filter import aerial_collision, envelope_clearance, sphere_hits_grid
+    from viewsel.geometry.ogm import Grid
 
     occ = np.zeros((40, 40, 40), dtype=bool)
     occ[18:22, 18:22, 0:20] = True  # a pillar at x, y in [0.9, 1.1], up to z = 1.0
@@ -178,7 +178,7 @@ def test_aerial_collision_by_hand():
 
 
 def test_mixed_case_study_meets_the_threshold_with_a_kind_per_camera(mixed):
-    from viewsel.pipeline.records import Op
+    from viewsel.records.core import Op
 
     summary = json.loads((mixed.run_dir / "summary.json").read_text())
     assert len(summary["ops"]) == 6 and summary["n_cameras"] == 3
@@ -195,7 +195,7 @@ def test_mixed_case_study_meets_the_threshold_with_a_kind_per_camera(mixed):
 
 
 def test_every_combination_has_the_fleets_count_of_each_model(mixed):
-    from viewsel.pipeline.records import Op
+    from viewsel.records.core import Op
 
     for d in mixed.ops:
         op = Op(d)
@@ -211,7 +211,7 @@ def test_every_combination_has_the_fleets_count_of_each_model(mixed):
 
 
 def test_each_viewpoint_goes_to_a_robot_of_its_own_model(mixed):
-    from viewsel.pipeline.records import Op
+    from viewsel.records.core import Op
 
     of = {"sr1": "turtlebot3_omx_d435", "sr2": "turtlebot3_omx_d435", "uav1": "quadrotor_d435"}
     for d in mixed.ops:
@@ -230,8 +230,8 @@ def test_each_viewpoint_goes_to_a_robot_of_its_own_model(mixed):
 def test_the_drones_flights_are_collision_free_in_3d(mixed):
     """Every point of every flight after the take-off keeps the body sphere (less the flight grid's cell-centre
     slack) clear of M(E), and stays in the altitude band; the control file says the same."""
-    from viewsel.pipeline.filter_poses import sphere_hits_grid
-    from viewsel.pipeline.records import Op
+    from viewsel.stages.filter import sphere_hits_grid
+    from viewsel.records.core import Op
 
     m = mixed.cfg.robots.supervising.resolved_models()[1]
     flights = 0
@@ -258,8 +258,8 @@ def test_the_drones_flights_are_collision_free_in_3d(mixed):
 
 
 def test_the_drone_takes_views_where_the_turtlebots_cannot_stand(mixed):
-    from viewsel.pipeline.fleet import op_nav_grid
-    from viewsel.pipeline.records import Op
+    from viewsel.navigation.fleet import op_nav_grid
+    from viewsel.records.core import Op
 
     for d in mixed.ops:
         op = Op(d)
@@ -271,7 +271,7 @@ def test_the_drone_takes_views_where_the_turtlebots_cannot_stand(mixed):
 
 
 def test_control_json_holds_drives_flights_and_joint_targets(mixed):
-    from viewsel.pipeline.records import Control, Op
+    from viewsel.records.core import Control, Op
 
     for d in mixed.ops:
         ctl = Control.load(d / "control.json")
@@ -299,9 +299,9 @@ def test_control_json_holds_drives_flights_and_joint_targets(mixed):
 
 
 def test_the_travel_objective_reaches_the_front_and_waits_for_the_previous_allocate(mixed):
-    from viewsel.pipeline import run_all
-    from viewsel.pipeline.records import Op
-    from viewsel.pipeline.stages import OP_STAGES
+    from viewsel.stages import run_all
+    from viewsel.records.core import Op
+    from viewsel.run.registry import OP_STAGES
 
     for d in mixed.ops:
         par = Op(d).pareto
@@ -322,14 +322,14 @@ def test_the_travel_objective_reaches_the_front_and_waits_for_the_previous_alloc
 def test_six_robots_of_two_models_run_through(tmp_path):
     from synthetic import make_small_config
 
-    from viewsel.pipeline.artifacts import op_dirs
-    from viewsel.pipeline.records import Op
+    from viewsel.io.artifacts import op_dirs
+    from viewsel.records.core import Op
 
     fleet = [{"id": f"g{k}", "start": [x, -3.0]} for k, x in enumerate((-3.0, -1.0, 1.0, 3.0))]
     fleet += [{"id": "u0", "model": "quadrotor_d435", "start": [-3.5, 3.0]},
               {"id": "u1", "model": "quadrotor_d435", "start": [3.5, 3.0]}]
     config = make_small_config(tmp_path, {
-        "robots": {**yaml.safe_load((REPO / "configs" / "case_study.yaml").read_text())["robots"],
+        "robots": {**yaml.safe_load((REPO / "src" / "viewsel" / "examples" / "case_study.yaml").read_text())["robots"],
                    "supervising": {"urdf": "turtlebot3_omx_d435", "fleet": fleet,
                                    "models": {"quadrotor_d435": {"altitude": [1.5, 3.5]}}}},
         "simulate": {"enabled": False}, "optimize": {"population": 40, "generations": 10, "method": "nsga2"}})

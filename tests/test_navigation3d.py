@@ -1,4 +1,4 @@
-"""The drone's 3D flight grid, distance field and paths (pipeline/navigation3d.py), on hand-made grids."""
+"""The drone's 3D flight grid, distance field and paths (src/viewsel/navigation/grid3d.py), on hand-made grids."""
 
 import heapq
 import itertools
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from viewsel.pipeline import navigation3d as n3
-from viewsel.pipeline import ogm
+from viewsel.navigation import grid3d as n3
+from viewsel.geometry import ogm
 
 VS = 0.05
 CELL = 0.2

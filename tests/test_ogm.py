@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from viewsel.pipeline import ogm
-from viewsel.pipeline.errors import ViewselError
+from viewsel.geometry import ogm
+from viewsel.io.errors import ViewselError
 
 
 def test_index_and_center_conventions():

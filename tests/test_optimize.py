@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from synthetic import make_synthetic_op, make_synthetic_poses, write_config
 
-from viewsel.pipeline.selection import bits
-from viewsel.pipeline.selection import pareto
-from viewsel.pipeline.selection import solvers
-from viewsel.pipeline import filter_poses, optimize
-from viewsel.pipeline.artifacts import read_npz
-from viewsel.pipeline.config import load_config
-from viewsel.pipeline.selection.problem import avg_visibility_objective
+from viewsel.selection import bits
+from viewsel.selection import pareto
+from viewsel.selection import solvers
+from viewsel.stages import filter, optimize
+from viewsel.io.artifacts import read_npz
+from viewsel.config.core import load_config
+from viewsel.selection.problem import avg_visibility_objective
 
 SMALL_GA = {"population": 40, "generations": 15}
 
@@ -25,7 +25,7 @@ def ops(tmp_path_factory):
     for kind in ("place", "pick"):
         op = make_synthetic_op(tmp_path_factory.mktemp(kind), kind=kind, K=16)
         make_synthetic_poses(op, n=160, seed=4)
-        filter_poses.run(op, load_config(write_config(op.parent.parent)))
+        filter.run(op, load_config(write_config(op.parent.parent)))
         out[kind] = op
     return out
 
@@ -85,8 +85,8 @@ def test_nsga2_with_comparison_records_the_share(ops):
 
 
 def test_visibility_objective_gives_a_three_objective_front(ops):
-    from viewsel.pipeline.records import Op
-    from viewsel.pipeline.visibility_model import op_visibility
+    from viewsel.records.core import Op
+    from viewsel.visibility.model import op_visibility
 
     op = ops["place"]
     _, two, _ = _run(op, {"optimize": {"method": "exact"}})
@@ -213,7 +213,7 @@ def test_the_deprecated_visibility_objective_means_objectives_with_visibility(op
 
 
 def test_selection_reports_the_spread_only_with_the_distance_variance_objective(ops):
-    from viewsel.pipeline import visibility
+    from viewsel.stages import visibility
 
     op = ops["place"]
     _, p, cfg = _run(op, {"optimize": {"method": "exact", "objectives": VARIANCE}})
@@ -289,7 +289,7 @@ def test_threshold_not_reached_is_exit_2_unless_allowed(tmp_path, cli_runner, cl
     op = make_synthetic_op(tmp_path, kind="place", K=10)
     make_synthetic_poses(op, n=120, seed=2)
     narrow = {"camera": {"fov_h_deg": 40.0, "fov_v_deg": 30.0}, "filter": {"c_single": 0.2, "c_single_target": 0.2}}
-    filter_poses.run(op, load_config(write_config(op.parent.parent, narrow)))
+    filter.run(op, load_config(write_config(op.parent.parent, narrow)))
     c = read_npz(op / "candidates.npz", "candidates")
     assert c["coverage"].max() < 1.0
     cfg = write_config(op.parent.parent, {**narrow, "optimize": {"coverage_threshold": 1.0}, **_fleet(1)})

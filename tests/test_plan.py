@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from viewsel.pipeline import ogm
-from viewsel.pipeline.artifacts import read_json, read_npz, write_json, write_ply
-from viewsel.pipeline.config import config_from_dict
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.geometry import frame_from_normal, make_transform, rotation_angle, transform_points
+from viewsel.geometry import ogm
+from viewsel.io.artifacts import read_json, read_npz, write_json, write_ply
+from viewsel.config.core import config_from_dict
+from viewsel.io.errors import ViewselError
+from viewsel.geometry.transforms import frame_from_normal, make_transform, rotation_angle, transform_points
 
 A1 = np.array([-0.2, 0.0])
 """The KR60's A1 axis for the tracked base at the origin (docs/robots.md: 0.2 m behind the base centre)."""
@@ -76,7 +76,7 @@ def write_site(run_dir, wall=True, targets=(("T1", 90.0), ("T2", 55.0)), materia
     write_json(bim / "scene.json", "scene", {
         "source": {"file": "test", "format": "yaml", "units": "m"}, "objects": objects,
         "floor_polygons": [{"exterior": [[-4.5, -4.5], [4.5, -4.5], [4.5, 4.5], [-4.5, 4.5]], "holes": []}]})
-    from viewsel.pipeline.bim.scene import grid_from_meshes
+    from viewsel.bim.scene import grid_from_meshes
 
     solid = [(transform_points(np.asarray(o["object2world"]), _read(bim / o["mesh"])[0]), _read(bim / o["mesh"])[1])
              for o in objects if o["layer"] != "target"]
@@ -86,7 +86,7 @@ def write_site(run_dir, wall=True, targets=(("T1", 90.0), ("T2", 55.0)), materia
 
 
 def _read(path):
-    from viewsel.pipeline.artifacts import read_ply
+    from viewsel.io.artifacts import read_ply
 
     return read_ply(path)
 
@@ -117,7 +117,7 @@ def planned(tmp_path_factory):
 
     from rich.console import Console
 
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     tmp = tmp_path_factory.mktemp("plan")
     run_dir = write_site(tmp / "run")
@@ -128,7 +128,7 @@ def planned(tmp_path_factory):
 
 
 def _ops(run_dir):
-    from viewsel.pipeline.artifacts import op_dirs
+    from viewsel.io.artifacts import op_dirs
 
     dirs = op_dirs(run_dir)
     return dirs, [read_json(d / "op.json", "op") for d in dirs], [read_npz(d / "trajectory.npz", "trajectory")
@@ -136,7 +136,7 @@ def _ops(run_dir):
 
 
 def _model(cfg):
-    from viewsel.pipeline.robots import load_construction_robot
+    from viewsel.robots import load_construction_robot
 
     return load_construction_robot(cfg)
 
@@ -201,7 +201,7 @@ def test_each_op_starts_where_the_last_ended(planned):
 
 
 def test_grasp_and_install_poses(planned):
-    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.bim.scene import load_scene
 
     run_dir, cfg, _, _ = planned
     scene = load_scene(run_dir)
@@ -233,9 +233,9 @@ def test_grasp_and_install_poses(planned):
 
 def _exact_world(run_dir, cfg, k, ops, tr, margin):
     """The exact collision world of op k, rebuilt from the files, its element carried as the trajectory says."""
-    from viewsel.pipeline import plan
-    from viewsel.pipeline.bim.scene import load_scene
-    from viewsel.pipeline.site import site_before
+    from viewsel.stages import plan
+    from viewsel.bim.scene import load_scene
+    from viewsel.planning.site import site_before
 
     scene = load_scene(run_dir)
     model = _model(cfg)
@@ -251,7 +251,7 @@ def _exact_world(run_dir, cfg, k, ops, tr, margin):
 
 def test_every_motion_keeps_the_margin_when_checked_exactly_and_densely(planned):
     """Exact distances (not the planner's grown shapes), at states 5 mm of motion apart, between every neighbour pair."""
-    from viewsel.pipeline import motion
+    from viewsel.planning import motion
 
     run_dir, cfg, _, _ = planned
     dirs, ops, trajs = _ops(run_dir)
@@ -287,8 +287,8 @@ def test_intended_contacts_are_the_gripper_on_the_material_and_the_element_on_fl
 
 def test_replay_in_pybullet_without_collision(planned):
     """Replay each trajectory in a fresh PyBullet world from the files alone; the element placed by object2world."""
-    from viewsel.pipeline.bim.scene import load_scene
-    from viewsel.pipeline.robots.pybullet_world import DistanceChecker, World
+    from viewsel.bim.scene import load_scene
+    from viewsel.robots.pybullet_world import DistanceChecker, World
 
     run_dir, cfg, _, _ = planned
     scene = load_scene(run_dir)
@@ -326,7 +326,7 @@ def test_replay_in_pybullet_without_collision(planned):
 
 
 def test_op_grids_follow_the_site(planned):
-    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.bim.scene import load_scene
 
     run_dir, _, _, _ = planned
     scene = load_scene(run_dir)
@@ -370,7 +370,7 @@ def test_manifest_and_stale_ops(planned, tmp_path):
 def test_same_config_plans_byte_identical_files(planned, tmp_path):
     import shutil
 
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     run_dir, cfg, _, _ = planned
     again = tmp_path / "again"
@@ -389,7 +389,7 @@ def test_same_config_plans_byte_identical_files(planned, tmp_path):
 
 
 def test_no_material_of_the_type(tmp_path):
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", target_type="window")
     with pytest.raises(ViewselError, match="op 01_pick_T1: no material of type 'window' left for target 'T1'"):
@@ -397,7 +397,7 @@ def test_no_material_of_the_type(tmp_path):
 
 
 def test_target_out_of_reach_says_distance_and_reach(tmp_path):
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", wall=False, materials=(("M1", -90.0), ("M2", -45.0)), radius=3.6)
     with pytest.raises(ViewselError, match=r"op 01_pick_T1: the grasp of material 'M\d' is out of reach: the tool must "
@@ -407,7 +407,7 @@ def test_target_out_of_reach_says_distance_and_reach(tmp_path):
 
 @pytest.mark.slow
 def test_no_ik_solution(tmp_path):
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", wall=False, radius=2.6)
     with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .* no IK solution for the grasp .*the robot "
@@ -418,7 +418,7 @@ def test_no_ik_solution(tmp_path):
 @pytest.mark.slow
 def test_no_path_within_the_time_limit_lands_no_op(tmp_path):
     # the ops land together: op 01 planned before op 02 failed is not left without a plan manifest
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run")
     with pytest.raises(ViewselError, match=r"op 02_place_T1: RRT-Connect found no collision-free path within "
@@ -429,7 +429,7 @@ def test_no_path_within_the_time_limit_lands_no_op(tmp_path):
 
 
 def test_start_in_collision_names_the_bodies(tmp_path):
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     cfg = site_config(tmp_path)
     model = _model(cfg)
@@ -441,7 +441,7 @@ def test_start_in_collision_names_the_bodies(tmp_path):
 
 
 def test_base_inside_an_object_and_bad_home(tmp_path):
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run")
     cfg = config_from_dict({"bim": "x.yaml", "robots": {"construction": {"base_position": [1.2, 0.0, 0.0]}}},
@@ -472,7 +472,7 @@ def test_cli_plan(tmp_path, cli_runner, cli_app):
 
 @pytest.mark.slow
 def test_elements_too_close_to_the_robot_are_named_as_such(tmp_path):
-    from viewsel.pipeline import plan
+    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", wall=False, radius=1.6)
     with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .*robot/link_3 .*the arm folds into itself or "
@@ -485,8 +485,8 @@ def test_an_op_that_fails_leaves_every_op_of_the_run_before_as_it_was(planned, t
     # the ops land together or not at all: a failure at the last op of a re-plan changes none of the others
     import shutil
 
-    from viewsel.pipeline import plan
-    from viewsel.pipeline.errors import ViewselError
+    from viewsel.stages import plan
+    from viewsel.io.errors import ViewselError
 
     src, cfg, _, _ = planned
     run_dir = tmp_path / "run"
@@ -510,8 +510,8 @@ def test_an_op_that_fails_leaves_every_op_of_the_run_before_as_it_was(planned, t
 
 def test_an_ops_grid_is_the_voxels_of_its_sites_world_meshes(planned):
     """Site.grid (each object's voxels cached) marks exactly what grid_from_meshes of the standing meshes marks."""
-    from viewsel.pipeline.bim.scene import grid_from_meshes, load_scene
-    from viewsel.pipeline.site import Site
+    from viewsel.bim.scene import grid_from_meshes, load_scene
+    from viewsel.planning.site import Site
 
     run_dir, cfg, _, _ = planned
     scene = load_scene(run_dir)

@@ -1,15 +1,15 @@
-"""The case study (bim_samples/case_study.3dm, configs/case_study.yaml): its six planned ops (conftest's case_study)."""
+"""The case study (src/viewsel/examples/bim/case_study.3dm, src/viewsel/examples/case_study.yaml): its six planned ops (conftest's case_study)."""
 
 import math
 
 import numpy as np
 
-from viewsel.pipeline.artifacts import op_dirs, read_json, read_npz
-from viewsel.pipeline.geometry import rotation_angle
+from viewsel.io.artifacts import op_dirs, read_json, read_npz
+from viewsel.geometry.transforms import rotation_angle
 
 
 def test_case_study_plans_six_ops(case_study):
-    from viewsel.pipeline.bim.scene import load_scene
+    from viewsel.bim.scene import load_scene
 
     run_dir, message = case_study.run_dir, case_study.messages["plan"]
     dirs = op_dirs(run_dir)

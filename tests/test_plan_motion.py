@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from viewsel.pipeline import motion
+from viewsel.planning import motion
 
 
 def test_interpolate_bounds_the_joint_step_and_keeps_vertices():

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from viewsel.pipeline.robots import BUILTIN_ROBOTS, URDF_DIR, load_robot, planar_base2world
-from viewsel.pipeline.robots.kinematics import obb_overlap
-from viewsel.pipeline.sample_poses import _arm_and_body_boxes, arm_box_checks
+from viewsel.robots import BUILTIN_ROBOTS, URDF_DIR, load_robot, planar_base2world
+from viewsel.robots.kinematics import obb_overlap
+from viewsel.stages.sample_poses import _arm_and_body_boxes, arm_box_checks
 
 # docs/robots.md, quadrotor_d435
 ALTITUDE = (0.3, 8.0)
@@ -156,7 +156,7 @@ def test_reach_bound_covers_the_camera(drone):
 
 
 def test_numpy_fk_equals_pybullet_fk(drone):
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.robots.pybullet_world import World
 
     rng = np.random.default_rng(11)
     base = planar_base2world(1.5, -0.7, 2.1)[0]
@@ -176,7 +176,7 @@ def test_numpy_fk_equals_pybullet_fk(drone):
 
 def test_pybullet_loads_grown_boxes(drone):
     """The collision world's box copy of the URDF (the checkers' form) loads with both joints too."""
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.robots.pybullet_world import World
 
     base = planar_base2world(0.0, 0.0, 0.0)[0]
     with World() as world:

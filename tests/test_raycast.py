@@ -5,8 +5,9 @@ import itertools
 import numpy as np
 import pytest
 
-from viewsel.pipeline import geometry, ogm, raycast
-from viewsel.pipeline import visibility_model
+from viewsel.geometry import transforms, ogm
+from viewsel.visibility import raycast
+from viewsel.visibility import model
 
 FOV_H, FOV_V, NEAR, FAR = np.radians(87.0), np.radians(58.0), 0.28, 10.0
 EPS = 0.10
@@ -32,7 +33,7 @@ def entry_t(origin_u: np.ndarray, target_u: np.ndarray, voxel: np.ndarray) -> fl
 def camera_looking_along_x(position) -> np.ndarray:
     """cam2world of an OpenCV camera at ``position`` whose optical axis is world +x (image x = world -y, y = -z)."""
     R = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
-    return geometry.make_transform(R, np.asarray(position, dtype=float))
+    return transforms.make_transform(R, np.asarray(position, dtype=float))
 
 
 def box_surface_samples(extent, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -49,7 +50,7 @@ def box_surface_samples(extent, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
 
 def one_state(center, rotation, extent):
     """A trajectory of one state whose only box is the element itself (so M(theta) holds its surface, Eq. 5)."""
-    T = geometry.make_transform(rotation, center)
+    T = transforms.make_transform(rotation, center)
     return (np.asarray(center, float)[None, None], np.asarray(rotation, float)[None, None],
             np.asarray(extent, float)[None], T[None])
 
@@ -135,9 +136,9 @@ def test_fast_casters_match_the_reference_on_floors_walls_and_box_shells(name):
     grid.occupied[40:42, 5:50, 4:25] = True  # a wall
     grid.occupied[70:75, 20:25, 4:] = True  # a column through the top of the grid
     shells = np.concatenate([
-        ogm.obb_surface_voxel_indices(grid, np.array([0.6, 0.4, 0.6]), geometry.rot_z(0.5) @ geometry.rot_x(0.3),
+        ogm.obb_surface_voxel_indices(grid, np.array([0.6, 0.4, 0.6]), transforms.rot_z(0.5) @ transforms.rot_x(0.3),
                                       np.array([0.8, 0.3, 0.5])),
-        ogm.obb_surface_voxel_indices(grid, np.array([2.2, 1.2, 0.9]), geometry.rot_y(0.7), np.array([0.5, 0.5, 0.5]))])
+        ogm.obb_surface_voxel_indices(grid, np.array([2.2, 1.2, 0.9]), transforms.rot_y(0.7), np.array([0.5, 0.5, 0.5]))])
     n = 3000
     # Cameras anywhere (some inside the shells and the wall), targets near the shells' surfaces.
     origins = rng.uniform(grid.origin, grid.upper, (n, 3))
@@ -158,37 +159,37 @@ def test_points_visible_measures_the_own_voxel_when_nothing_is_hit():
     caster = raycast.make_caster("reference", grid)
     o = np.array([[0.05, 0.05, 0.05]])
     p = np.array([[0.81, 0.81, 0.81]])  # own voxel centre 0.85: 0.069 away
-    assert visibility_model.points_visible(caster, o, p, epsilon=0.1)[0]
-    assert not visibility_model.points_visible(caster, o, p, epsilon=0.05)[0]
+    assert model.points_visible(caster, o, p, epsilon=0.1)[0]
+    assert not model.points_visible(caster, o, p, epsilon=0.05)[0]
     grid.occupied[4, 4, 4] = True  # on the diagonal, far from the point
-    assert not visibility_model.points_visible(caster, o, p, epsilon=0.1)[0]
+    assert not model.points_visible(caster, o, p, epsilon=0.1)[0]
 
 
 def test_wall_between_camera_and_element_gives_visibility_zero():
     env = site_grid()
-    wall = geometry.obb_surface_points(np.array([1.5, 0.0, 1.5]), np.eye(3), np.array([0.1, 6.0, 4.0]), 0.02)
+    wall = transforms.obb_surface_points(np.array([1.5, 0.0, 1.5]), np.eye(3), np.array([0.1, 6.0, 4.0]), 0.02)
     env.mark_points(wall)
-    R = geometry.frame_from_normal([-1.0, 0.0, 0.0])
+    R = transforms.frame_from_normal([-1.0, 0.0, 0.0])
     bc, br, be, o2w = one_state([3.5, 0.0, 1.2], R, [1.2, 0.089, 2.4])
     local, _ = box_surface_samples([1.2, 0.089, 2.4], 400, np.random.default_rng(0))
     cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
-    vis = visibility_model.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)
-    points = geometry.transform_points(o2w[0], local)
-    assert geometry.in_view(points, cam[0], FOV_H, FOV_V, NEAR, FAR).mean() > 0.8
+    vis = model.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)
+    points = transforms.transform_points(o2w[0], local)
+    assert transforms.in_view(points, cam[0], FOV_H, FOV_V, NEAR, FAR).mean() > 0.8
     assert vis.sum() == 0
-    assert np.all(visibility_model.combination_visibility(vis, np.array([[0]])) == 0.0)
+    assert np.all(model.combination_visibility(vis, np.array([[0]])) == 0.0)
 
 
 @pytest.mark.parametrize("name", raycast.RAYCASTERS)
 def test_open_view_of_a_frame_thinner_than_epsilon_sees_nearly_all_points_in_view(name):
     env = site_grid()
     extent = [1.2, 0.03, 2.4]
-    R = geometry.frame_from_normal([-1.0, 0.0, 0.0])
+    R = transforms.frame_from_normal([-1.0, 0.0, 0.0])
     bc, br, be, o2w = one_state([3.0, 0.2, 1.3], R, extent)
     local, _ = box_surface_samples(extent, 500, np.random.default_rng(1))
     cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
-    vis = visibility_model.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS, raycaster=name)
-    view = geometry.in_view(geometry.transform_points(o2w[0], local), cam[0], FOV_H, FOV_V, NEAR, FAR)
+    vis = model.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS, raycaster=name)
+    view = transforms.in_view(transforms.transform_points(o2w[0], local), cam[0], FOV_H, FOV_V, NEAR, FAR)
     assert view.sum() > 300
     assert not np.any(vis[0, 0] & ~view)
     assert vis[0, 0][view].mean() >= 0.95
@@ -200,7 +201,7 @@ def test_box_thicker_than_epsilon_shows_its_front_face_and_hides_its_back_face()
     bc, br, be, o2w = one_state([3.0, 0.0, 1.2], np.eye(3), extent)
     local, faces = box_surface_samples(extent, 600, np.random.default_rng(2))
     cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
-    vis = visibility_model.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)[0, 0]
+    vis = model.visibility_masks(env, bc, br, be, o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)[0, 0]
     front, back = faces == 0, faces == 1  # the -x face looks at the camera, the +x face away
     assert front.sum() > 50 and back.sum() > 50
     assert vis[front].all()
@@ -211,12 +212,12 @@ def test_state_box_voxels_are_the_state_surface_voxels():
     grid = site_grid()
     rng = np.random.default_rng(11)
     extent = rng.uniform(0.05, 1.5, (6, 3))
-    boxes = visibility_model.StateBoxVoxels(grid, extent)
+    boxes = model.StateBoxVoxels(grid, extent)
     for _ in range(4):
         centre = rng.uniform([-1.5, -3.5, -0.8], [5.5, 3.5, 3.8], (6, 3))  # some boxes reach past the grid
-        rot = np.stack([geometry.rot_z(a) @ geometry.rot_x(b) for a, b in rng.uniform(-np.pi, np.pi, (6, 2))])
+        rot = np.stack([transforms.rot_z(a) @ transforms.rot_x(b) for a, b in rng.uniform(-np.pi, np.pi, (6, 2))])
         fast = {tuple(v) for v in boxes.block(centre, rot).cropped(grid).indices()}
-        assert fast == {tuple(v) for v in visibility_model.state_box_voxels(grid, centre, rot, extent)}
+        assert fast == {tuple(v) for v in model.state_box_voxels(grid, centre, rot, extent)}
     # the casters take a block where they take indices
     origins = np.tile([[0.0, 0.0, 1.2]], (300, 1))
     targets = rng.uniform([-1.0, -3.0, -0.5], [5.0, 3.0, 3.5], (300, 3))
@@ -233,7 +234,7 @@ def test_surface_element_model_sees_through_the_empty_part_of_the_elements_box()
     centre = np.array([3.2, 0.0, 1.2])
     plates = [(np.array([-0.19, 0.0, 0.0]), np.array([0.02, 0.2, 0.2])),
               (np.array([0.19, 0.0, 0.0]), np.array([0.02, 1.0, 1.0]))]
-    surface = np.concatenate([geometry.obb_surface_points(c, np.eye(3), e, spacing=env.voxel_size / 2)
+    surface = np.concatenate([transforms.obb_surface_points(c, np.eye(3), e, spacing=env.voxel_size / 2)
                               for c, e in plates])
     bc, br, be, o2w = one_state(centre, np.eye(3), [0.4, 1.0, 1.0])  # the element's box (Eq. 5)
     rng = np.random.default_rng(5)
@@ -243,8 +244,8 @@ def test_surface_element_model_sees_through_the_empty_part_of_the_elements_box()
     shadow = np.abs(yz).max(axis=1) < 0.08
     cam = camera_looking_along_x([0.0, 0.0, 1.2])[None]
     args = (o2w, local, cam, FOV_H, FOV_V, NEAR, FAR, EPS)
-    obb = visibility_model.visibility_masks(env, bc, br, be, *args)[0, 0]
-    surf = visibility_model.visibility_masks(env, bc[:, :0], br[:, :0], be[:0], *args, element_surface_local=surface)[0, 0]
+    obb = model.visibility_masks(env, bc, br, be, *args)[0, 0]
+    surf = model.visibility_masks(env, bc[:, :0], br[:, :0], be[:0], *args, element_surface_local=surface)[0, 0]
     assert clear.sum() > 100 and shadow.sum() > 5
     assert not obb.any()  # the box's front face is 0.38 m before every point
     assert surf[clear].all() and not surf[shadow].any()
@@ -258,68 +259,68 @@ def test_point_outside_the_frustum_is_invisible_even_with_a_clear_ray():
                        [-0.5, 0.0, 1.2],   # behind the camera
                        [2.0, 0.0, 1.2]])   # in view, as a control
     caster = raycast.make_caster("open3d", env)
-    clear = visibility_model.points_visible(caster, np.repeat(cam[None, :3, 3], 4, axis=0), points, EPS)
+    clear = model.points_visible(caster, np.repeat(cam[None, :3, 3], 4, axis=0), points, EPS)
     assert clear.all()
     local = points  # identity pose: the points are their own local coordinates
     bc = np.zeros((1, 0, 3)); br = np.zeros((1, 0, 3, 3)); be = np.zeros((0, 3))
-    vis = visibility_model.visibility_masks(env, bc, br, be, np.eye(4)[None], local, cam[None], FOV_H, FOV_V, NEAR, FAR, EPS)
+    vis = model.visibility_masks(env, bc, br, be, np.eye(4)[None], local, cam[None], FOV_H, FOV_V, NEAR, FAR, EPS)
     assert vis[0, 0].tolist() == [False, False, False, True]
 
 
 def test_or_of_per_camera_visibility_equals_the_combination_point_by_point():
     rng = np.random.default_rng(4)
     env = site_grid()
-    env.mark_points(geometry.obb_surface_points(np.array([1.6, -0.6, 0.8]), np.eye(3), np.array([0.3, 0.6, 1.6]), 0.02))
+    env.mark_points(transforms.obb_surface_points(np.array([1.6, -0.6, 0.8]), np.eye(3), np.array([0.3, 0.6, 1.6]), 0.02))
     extent = np.array([1.2, 0.089, 2.4])
     K = 3
     centers = np.array([[3.0, 0.0, 1.3], [3.1, 0.1, 1.3], [3.2, 0.2, 1.25]])
-    rots = np.stack([geometry.frame_from_normal([-np.cos(a), -np.sin(a), 0.0]) for a in (0.0, 0.2, 0.4)])
-    o2w = np.stack([geometry.make_transform(r, c) for r, c in zip(rots, centers)])
+    rots = np.stack([transforms.frame_from_normal([-np.cos(a), -np.sin(a), 0.0]) for a in (0.0, 0.2, 0.4)])
+    o2w = np.stack([transforms.make_transform(r, c) for r, c in zip(rots, centers)])
     local, _ = box_surface_samples(extent, 300, rng)
     cams = np.stack([camera_looking_along_x([0.0, -0.4, 1.0]), camera_looking_along_x([0.3, 0.9, 1.5])])
     args = (centers[:, None], rots[:, None], extent[None], o2w, local)
-    both = visibility_model.visibility_masks(env, *args, cams, FOV_H, FOV_V, NEAR, FAR, EPS)
+    both = model.visibility_masks(env, *args, cams, FOV_H, FOV_V, NEAR, FAR, EPS)
     for c in range(2):
-        alone = visibility_model.visibility_masks(env, *args, cams[c:c + 1], FOV_H, FOV_V, NEAR, FAR, EPS)
+        alone = model.visibility_masks(env, *args, cams[c:c + 1], FOV_H, FOV_V, NEAR, FAR, EPS)
         assert np.array_equal(alone[0], both[c])
     ref = raycast.ReferenceCaster(env)
     expected = np.zeros((K, len(local)), dtype=bool)
     for i in range(K):
-        extra = visibility_model.state_box_voxels(env, centers[i:i + 1], rots[i:i + 1], extent[None])
-        for k, p in enumerate(geometry.transform_points(o2w[i], local)):
+        extra = model.state_box_voxels(env, centers[i:i + 1], rots[i:i + 1], extent[None])
+        for k, p in enumerate(transforms.transform_points(o2w[i], local)):
             for cam in cams:
-                if geometry.in_view(p[None], cam, FOV_H, FOV_V, NEAR, FAR)[0] and \
-                        visibility_model.points_visible(ref, cam[None, :3, 3], p[None], EPS, extra)[0]:
+                if transforms.in_view(p[None], cam, FOV_H, FOV_V, NEAR, FAR)[0] and \
+                        model.points_visible(ref, cam[None, :3, 3], p[None], EPS, extra)[0]:
                     expected[i, k] = True
                     break
     assert np.array_equal(both[0] | both[1], expected)
     assert 0.05 < expected.mean() < 0.95, "the scene should hide some points and show others"
-    per_state = visibility_model.combination_visibility(both, np.array([[0, 1], [1, -1]]))
+    per_state = model.combination_visibility(both, np.array([[0, 1], [1, -1]]))
     assert np.allclose(per_state[0], expected.mean(axis=1))
     assert np.allclose(per_state[1], both[1].mean(axis=1))
 
 
 def test_combination_visibility_of_no_points_is_nan():
-    out = visibility_model.combination_visibility(np.zeros((2, 4, 0), dtype=bool), np.array([[0, 1]]))
+    out = model.combination_visibility(np.zeros((2, 4, 0), dtype=bool), np.array([[0, 1]]))
     assert out.shape == (1, 4) and np.isnan(out).all()
 
 
 def test_unknown_caster_is_a_clear_error():
-    from viewsel.pipeline.errors import ViewselError
+    from viewsel.io.errors import ViewselError
 
     with pytest.raises(ViewselError, match="visibility.raycaster"):
         raycast.make_caster("magic", site_grid())
 
 
 def test_avg_visibility_objective_is_minus_avg_vis_and_plugs_into_the_exact_solver():
-    from viewsel.pipeline.selection.problem import ViewSelectionProblem, avg_visibility_objective
-    from viewsel.pipeline.selection import solvers
+    from viewsel.selection.problem import ViewSelectionProblem, avg_visibility_objective
+    from viewsel.selection import solvers
     rng = np.random.default_rng(5)
     M, K, P = 7, 5, 37
     visible = rng.random((M, K, P)) < rng.uniform(0.1, 0.7, (M, 1, 1))
     objective = avg_visibility_objective(visible)
     combos = np.array(list(itertools.combinations(range(M), 2)))
-    expected = visibility_model.combination_visibility(visible, combos).mean(axis=1)
+    expected = model.combination_visibility(visible, combos).mean(axis=1)
     assert np.allclose(objective(combos), -expected, atol=1e-12)
     assert np.allclose(objective(np.arange(M)[:, None]), -visible.mean(axis=(1, 2)), atol=1e-12)
     mask = rng.random((M, 40)) < 0.6

@@ -1,4 +1,4 @@
-"""Typed artifacts (pipeline/records.py): round trips, and every format check at the boundary giving one clear line."""
+"""Typed artifacts (src/viewsel/records/core.py): round trips, and every format check at the boundary giving one clear line."""
 
 import json
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from synthetic import make_synthetic_op, make_synthetic_poses
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.records import (Assignment, Candidates, Op, OpInfo, ParetoSet, Poses, Selection, Trajectory,
+from viewsel.io.errors import ViewselError
+from viewsel.records.core import (Assignment, Candidates, Op, OpInfo, ParetoSet, Poses, Selection, Trajectory,
                                       VisibilityArrays, camera_entries)
 
 
@@ -59,15 +59,15 @@ def test_a_bad_trajectory_array_is_one_line_naming_the_file_the_key_and_the_fix(
 
 
 def test_poses_and_candidates_round_trip(op, tmp_path):
-    from viewsel.pipeline import filter_poses
-    from viewsel.pipeline.config import load_config
+    from viewsel.stages import filter
+    from viewsel.config.core import load_config
     from synthetic import write_config
 
     poses = Poses.load(op / "poses.npz")
     poses.save(tmp_path / "p.npz")
     assert (tmp_path / "p.npz").read_bytes() == (op / "poses.npz").read_bytes()
     cfg = load_config(write_config(op.parent.parent, {"filter": {"c_single": 0.0, "c_single_target": 0.0}}))
-    filter_poses.run(op, cfg)
+    filter.run(op, cfg)
     c = Op(op).candidates
     assert c.has_target and np.array_equal(c.distance, c.d_object)
     c.save(tmp_path / "c.npz")
@@ -95,7 +95,7 @@ def test_candidates_whose_masks_do_not_fit_op_json_are_refused(op, tmp_path):
 
 
 def test_json_artifacts_check_their_format(op):
-    from viewsel.pipeline.artifacts import write_json
+    from viewsel.io.artifacts import write_json
 
     write_json(op / "pareto.json", "pareto", {"solutions": 5})
     with pytest.raises(ViewselError, match=r"pareto.json: solutions: input should be a valid list \(found 5\); "

@@ -3,8 +3,8 @@
 import numpy as np
 
 from synthetic import make_synthetic_op, make_synthetic_poses, write_config
-from viewsel.pipeline import report
-from viewsel.pipeline.config import load_config
+from viewsel.report import pictures
+from viewsel.config.core import load_config
 
 
 def _png_size(path):
@@ -14,14 +14,14 @@ def _png_size(path):
 
 
 def test_report_draws_plan_and_front(tmp_path):
-    from viewsel.pipeline import filter_poses, optimize
+    from viewsel.stages import filter, optimize
 
     op = make_synthetic_op(tmp_path, kind="place")
     make_synthetic_poses(op, n=300)
     cfg = load_config(write_config(op.parent.parent, {"optimize": {"allow_below_threshold": True}}))
-    filter_poses.run(op, cfg)
+    filter.run(op, cfg)
     optimize.run(op, cfg)
-    written = report.make_report(op.parent.parent, cfg)
+    written = pictures.make_report(op.parent.parent, cfg)
     names = sorted(p.name for p in written)
     assert names == ["01_place_T1_funnel.png", "01_place_T1_funnel.svg", "01_place_T1_pareto.png",
                      "01_place_T1_pareto.svg", "01_place_T1_plan.png", "01_place_T1_plan.svg", "index.html"]
@@ -35,40 +35,40 @@ def test_report_skips_ops_without_inputs(tmp_path):
     op = make_synthetic_op(tmp_path, kind="pick")
     cfg = load_config(write_config(op.parent.parent))
     (op / "trajectory.npz").unlink()
-    assert [p.name for p in report.make_report(op.parent.parent, cfg)] == ["index.html"]  # the page, no picture
+    assert [p.name for p in pictures.make_report(op.parent.parent, cfg)] == ["index.html"]  # the page, no picture
 
 
 def test_frustum_footprint_points_along_optical_axis():
     T = np.eye(4)
     T[:3, :3] = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]])  # optical axis along world +x
-    wedge = report._frustum_footprint(T, np.radians(90), 2.0)
+    wedge = pictures._frustum_footprint(T, np.radians(90), 2.0)
     assert np.allclose(wedge[0], [0, 0]) and np.allclose(sorted(wedge[1:3, 1]), [-2, 2])
     assert np.allclose(wedge[1:3, 0], 2.0)
 
 
 def test_rendered_visibility_is_drawn_only_for_the_simulated_solution(tmp_path):
-    from viewsel.pipeline.artifacts import write_json
+    from viewsel.io.artifacts import write_json
 
     op = make_synthetic_op(tmp_path, kind="place", K=12)
-    assert report.rendered_visibility(op, 0) is None  # not simulated
+    assert pictures.rendered_visibility(op, 0) is None  # not simulated
     (op / "sim").mkdir()
     write_json(op / "sim" / "simulation.json", "simulation",
                {"solution": 2, "states": [0, 5, 10], "cameras": [{"index": 0, "cam2world": np.eye(4).tolist()}],
                 "visibility": {"rendered_per_state": [0.5, 0.75, 1.0], "rendered_per_camera": [[0.5, 0.75, 1.0]],
                                "rendered_avg": 0.75}})
-    states, vis = report.rendered_visibility(op, 2)
+    states, vis = pictures.rendered_visibility(op, 2)
     assert states.tolist() == [0, 5, 10] and vis.tolist() == [0.5, 0.75, 1.0]
-    assert report.rendered_visibility(op, 0) is None  # another solution's cameras were rendered
+    assert pictures.rendered_visibility(op, 0) is None  # another solution's cameras were rendered
     write_json(op / "assignment.json", "assignment",
                {"solution": 2, "viewpoints": [], "assignments": [], "total_cost": 0.0,
                 "metrics": {"coverage": 1.0, "distance": 2.0, "avg_visibility": 0.6,
                             "visibility_per_state": [0.6] * 12}})
-    w, h = _png_size(report.plot_visibility(op, tmp_path / "vis.png"))
+    w, h = _png_size(pictures.plot_visibility(op, tmp_path / "vis.png"))
     assert w > 300 and h > 200
 
 
 def _write_assignment(op, cam2world):
-    from viewsel.pipeline.artifacts import write_json
+    from viewsel.io.artifacts import write_json
 
     cams = [{"candidate": n, "cam2world": T.tolist(), "base": [float(T[0, 3]), float(T[1, 3]), 0.0],
              "arm": [0.0] * 4, "d_envelope": 2.0} for n, T in enumerate(cam2world)]
@@ -86,14 +86,14 @@ def test_distances_picture_for_a_place_and_not_for_a_pick(tmp_path):
         op = make_synthetic_op(tmp_path / kind, kind=kind, K=12)
         _write_assignment(op, look_at(eyes, np.zeros(3)))
         cfg = load_config(write_config(op.parent.parent))
-        written[kind] = sorted(p.name for p in report.make_report(op.parent.parent, cfg))
+        written[kind] = sorted(p.name for p in pictures.make_report(op.parent.parent, cfg))
     assert "01_place_T1_distances.png" in written["place"]
     assert not any(name.endswith("_distances.png") for name in written["pick"])
     w, h = _png_size(tmp_path / "place" / "run" / "report" / "01_place_T1_distances.png")
     assert w > 200 and h > 200
     # without assigned cameras there is nothing to draw
     op = make_synthetic_op(tmp_path / "bare", kind="place", K=12)
-    assert report.plot_distances(op, tmp_path / "d.png") is None
+    assert pictures.plot_distances(op, tmp_path / "d.png") is None
 
 
 def test_the_index_page_shows_every_picture_and_frame_with_working_links(small_run, tmp_path, cli_runner, cli_app):
@@ -124,27 +124,27 @@ def test_the_index_page_shows_every_picture_and_frame_with_working_links(small_r
 def test_an_unchanged_op_keeps_its_pictures_and_a_changed_one_is_drawn_again(tmp_path, monkeypatch):
     """report/.pictures.json: a second report of the same files copies every picture (nothing drawn, the same
     bytes); a changed op file, a missing picture, another config or a record that does not read redraw."""
-    from viewsel.pipeline import filter_poses, optimize
+    from viewsel.stages import filter, optimize
 
     op = make_synthetic_op(tmp_path, kind="place")
     make_synthetic_poses(op, n=200)
     run_dir = op.parent.parent
     cfg = load_config(write_config(run_dir, {"optimize": {"allow_below_threshold": True}}))
-    filter_poses.run(op, cfg)
+    filter.run(op, cfg)
     optimize.run(op, cfg)
-    first = {p.name: p.read_bytes() for p in report.make_report(run_dir, cfg)}
+    first = {p.name: p.read_bytes() for p in pictures.make_report(run_dir, cfg)}
     drawn: list[str] = []
-    real = report.plot_plan
+    real = pictures.plot_plan
 
     def counting(o, c, p):
         drawn.append(o.name)
         return real(o, c, p)
 
-    monkeypatch.setattr(report, "plot_plan", counting)
+    monkeypatch.setattr(pictures, "plot_plan", counting)
 
     def again(config=cfg):
         staging = tmp_path / f"staging{len(drawn)}_{len(list(tmp_path.iterdir()))}"
-        out = {p.name: p.read_bytes() for p in report.make_report(run_dir, config, staging)}
+        out = {p.name: p.read_bytes() for p in pictures.make_report(run_dir, config, staging)}
         for p in staging.iterdir():  # the staged report lands, as summarize's does
             p.replace(run_dir / "report" / p.name)
         return out
@@ -164,15 +164,15 @@ def test_an_unchanged_op_keeps_its_pictures_and_a_changed_one_is_drawn_again(tmp
     narrower = cfg.model_copy(update={"camera": cfg.camera.model_copy(update={"fov_h_deg": 60.0})})
     again(narrower)
     assert drawn == [op.name] * 3
-    (run_dir / "report" / report.DRAWN).write_text("{not json")
+    (run_dir / "report" / pictures.DRAWN).write_text("{not json")
     again(narrower)
     assert drawn == [op.name] * 4
     # a record of the right key whose entries are of the wrong shape is no record: drawn again, no crash
     import json
 
-    record = json.loads((run_dir / "report" / report.DRAWN).read_text())
+    record = json.loads((run_dir / "report" / pictures.DRAWN).read_text())
     for bad in ({"pictures": [1]}, {"frames": [["a", "b"]]}, {"files": "x"}, {"files": []}):
-        (run_dir / "report" / report.DRAWN).write_text(json.dumps({op.name: {**record[op.name], **bad}}))
+        (run_dir / "report" / pictures.DRAWN).write_text(json.dumps({op.name: {**record[op.name], **bad}}))
         again(narrower)
     assert drawn == [op.name] * 8
 

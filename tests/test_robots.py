@@ -5,11 +5,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from viewsel.pipeline.artifacts import write_ply
-from viewsel.pipeline.config import config_from_dict
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.geometry import make_transform, rotation_angle, rpy_to_matrix
-from viewsel.pipeline.robots import (BUILTIN_ROBOTS, URDF_DIR, load_construction_robot, load_robot,
+from viewsel.io.artifacts import write_ply
+from viewsel.config.core import config_from_dict
+from viewsel.io.errors import ViewselError
+from viewsel.geometry.transforms import make_transform, rotation_angle, rpy_to_matrix
+from viewsel.robots import (BUILTIN_ROBOTS, URDF_DIR, load_construction_robot, load_robot,
                                      load_supervising_robot)
 
 ONE_JOINT = """<?xml version="1.0"?>
@@ -101,7 +101,7 @@ def test_bad_urdfs_say_what_is_wrong(tmp_path, body, match):
 
 
 def test_pose_conversion_round_trip():
-    from viewsel.pipeline.robots.pybullet_world import pb_to_pose, pose_to_pb
+    from viewsel.robots.pybullet_world import pb_to_pose, pose_to_pb
 
     T = make_transform(rpy_to_matrix([0.3, -1.2, 2.5]), [1, 2, 3])
     pos, xyzw = pose_to_pb(T)
@@ -130,7 +130,7 @@ def _static(world):
 
 def _checker(world, model, pad, margin=None):
     """A ContactChecker grown by pad (self pairs by the same), or the exact DistanceChecker when pad is None."""
-    from viewsel.pipeline.robots.pybullet_world import ContactChecker, DistanceChecker
+    from viewsel.robots.pybullet_world import ContactChecker, DistanceChecker
 
     pairs = model.self_collision_pairs()
     static = _static(world)
@@ -141,7 +141,7 @@ def _checker(world, model, pad, margin=None):
 
 
 def test_contact_checker_agrees_with_exact_distances():
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.robots.pybullet_world import World
 
     model = load_robot("kr60_3_tracked")
     rng = np.random.default_rng(1)
@@ -179,7 +179,7 @@ def _down_at(model, robot, xyz):
 
 
 def test_allowed_pairs_and_the_held_body():
-    from viewsel.pipeline.robots.pybullet_world import Attached, Carried, ContactChecker, DistanceChecker, World
+    from viewsel.robots.pybullet_world import Attached, Carried, ContactChecker, DistanceChecker, World
 
     model = load_robot("kr60_3_tracked")
     pairs = model.self_collision_pairs()
@@ -214,7 +214,7 @@ def test_allowed_pairs_and_the_held_body():
 
 
 def test_ik_reaches_poses_made_by_fk():
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.robots.pybullet_world import World
 
     model = load_robot("kr60_3_tracked")
     rng = np.random.default_rng(2)
@@ -238,8 +238,8 @@ def test_ik_reaches_poses_made_by_fk():
 
 def test_clearances_keep_the_margin_between_checked_states():
     """Two states one check apart, both free for the grown shapes: exact distances keep the margin in between."""
-    from viewsel.pipeline.robots.kinematics import clearances
-    from viewsel.pipeline.robots.pybullet_world import ContactChecker, DistanceChecker, World
+    from viewsel.robots.kinematics import clearances
+    from viewsel.robots.pybullet_world import ContactChecker, DistanceChecker, World
 
     model = load_robot("kr60_3_tracked")
     margin, sweep = 0.005, 0.04
@@ -266,7 +266,7 @@ def test_clearances_keep_the_margin_between_checked_states():
 def test_an_open_as_built_mesh_is_kept_as_its_surface():
     """An open part (a box without its lid, as BIMs have them) stays open, its holes unfilled and without networkx
     (trimesh's repair would need it); it collides as a surface, and a closed part beside it as a solid."""
-    from viewsel.pipeline.robots.pybullet_world import World, _mesh_parts
+    from viewsel.robots.pybullet_world import World, _mesh_parts
 
     V, F = _box([1.0, 1.0, 1.0])
     lid = np.all(V[F][:, :, 2] > 0.49, axis=1)

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel.pipeline import allocate, navigation, run_all, summary
-from viewsel.pipeline.artifacts import op_dirs, read_json, write_json, write_manifest, write_npz
-from viewsel.pipeline.errors import ViewselError
+from viewsel.stages import allocate, run_all, summarize
+from viewsel.navigation import grid2d
+from viewsel.io.artifacts import op_dirs, read_json, write_json, write_manifest, write_npz
+from viewsel.io.errors import ViewselError
 from synthetic import make_small_config
-from viewsel.pipeline.ogm import empty_grid, save_grid
+from viewsel.geometry.ogm import empty_grid, save_grid
 
 OPS = ("01_pick_T1", "02_place_T1", "03_pick_T2", "04_place_T2")
 
@@ -63,8 +64,8 @@ class FakeStages:
         name = stage.module
         if name == "allocate":
             return allocate
-        if name == "summary":
-            return summary
+        if name == "summarize":
+            return summarize
         if name == "extract_bim":
             return types.SimpleNamespace(run=self._extract)
         if name == "plan":
@@ -72,7 +73,7 @@ class FakeStages:
         spec = {
             "sample_poses": ("sample-poses", "trajectory.npz", "poses.json",
                              lambda d, c: self._touch(d / "poses.json")),
-            "filter_poses": ("filter", "poses.json", "candidates.json",
+            "filter": ("filter", "poses.json", "candidates.json",
                              lambda d, c: self._touch(d / "candidates.json")),
             "optimize": ("optimize", "candidates.json", "pareto.json",
                          lambda d, c: write_json(d / "pareto.json", "pareto", {"solutions": []})),
@@ -240,7 +241,7 @@ def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monke
 
 @pytest.mark.slow
 def test_ctrl_c_mid_stage_exits_130_and_leaves_every_file_whole(tmp_path, monkeypatch, cli_runner, cli_app):
-    from viewsel.pipeline.artifacts import StagedOutputs
+    from viewsel.io.artifacts import StagedOutputs
 
     stages = FakeStages()
     monkeypatch.setattr(run_all, "_module", stages.module)
@@ -283,7 +284,7 @@ def test_run_level_error_names_the_stage(tmp_path, monkeypatch, cli_runner, cli_
 
 
 def test_default_run_dir_is_runs_config_stem(tmp_path):
-    from viewsel.pipeline.config import load_config
+    from viewsel.config.core import load_config
 
     cfg = load_config(_config(tmp_path))
     assert run_all.default_run_dir(cfg) == Path("runs") / "cfg"
@@ -301,11 +302,11 @@ def test_summary_of_a_fallback_row_uses_the_assigned_cameras(tmp_path, fake, cli
                viewpoints=[{**cam, "base": [0.5, 0.5, 0.0], "candidate": 7, "d_envelope": 2.5, "d_object": 2.7},
                            {**cam, "base": [1.5, 0.5, 0.0], "candidate": 8, "d_envelope": 2.6, "d_object": 2.8}])
     write_json(op / "assignment.json", "assignment", asg)
-    row = summary.op_row(op)
+    row = summarize.op_row(op)
     # assignment.json is the one record of the final cameras: selection.json's choice does not enter the row
     assert row["coverage"] == 0.98 and row["d_object"] == [2.7, 2.8] and row["avg_visibility"] == 0.64
     assert row["fallback_from"] == 0 and row["solution"] == 4
-    text = summary.markdown(summary.build_summary(run_dir))
+    text = summarize.markdown(summarize.build_summary(run_dir))
     assert "fell back from solution 0 to 4" in text
 
 
@@ -315,19 +316,19 @@ def _check_paths_collision_free(run_dir: Path) -> None:
     """Every segment of every robot's path lies in free cells of the op's inflated 2D grid, rebuilt here."""
     from test_allocate import _segment_cells_free
 
-    from viewsel.pipeline.artifacts import read_npz
-    from viewsel.pipeline.bim.scene import load_scene
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.ogm import load_grid
+    from viewsel.io.artifacts import read_npz
+    from viewsel.bim.scene import load_scene
+    from viewsel.config.core import load_config
+    from viewsel.geometry.ogm import load_grid
 
     cfg = load_config(run_dir / "run_config.yaml")
     floor, floor_z = allocate.floor_of_scene(load_scene(run_dir))
     lo, hi = cfg.allocate.height_band
     for op in op_dirs(run_dir):
         traj = read_npz(op / "trajectory.npz", "trajectory")
-        robot = navigation.box_footprints(traj["box_center"][0], traj["box_rotation"][0], traj["box_extent"],
+        robot = grid2d.box_footprints(traj["box_center"][0], traj["box_rotation"][0], traj["box_extent"],
                                         floor_z + lo, floor_z + hi)
-        nav = navigation.build_nav_grid(load_grid(op / "env_ogm.npz"), floor, floor_z, cfg.allocate.height_band,
+        nav = grid2d.build_nav_grid(load_grid(op / "env_ogm.npz"), floor, floor_z, cfg.allocate.height_band,
                                       cfg.robots.supervising.footprint_radius, robot)
         for e in read_json(op / "assignment.json", "assignment")["assignments"]:
             path = np.asarray(e["path"])
@@ -371,7 +372,7 @@ def test_run_all_end_to_end_on_a_small_scene(small_run, cli_runner, cli_app):
 def _check_distance_spread(run_dir: Path, names: list[str], data: dict) -> None:
     """The place's cameras' distance spread (§6) in summary.json, recomputed state by state; summary.md's last
     section; the distances picture for the place only."""
-    from viewsel.pipeline.artifacts import read_npz
+    from viewsel.io.artifacts import read_npz
 
     pick, place = data["ops"]
     assert pick["distance_variance"] is None and all(c["d_object_std"] is None for c in pick["cameras"])
@@ -397,7 +398,7 @@ def _check_distance_spread(run_dir: Path, names: list[str], data: dict) -> None:
 
 def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:
     """simulate ran last for both ops: frames, animations, a fused cloud, and the place's rendered AvgVis."""
-    from viewsel.pipeline.artifacts import read_ply_vertices
+    from viewsel.io.artifacts import read_ply_vertices
 
     for name in names:
         sim = run_dir / "ops" / name / "sim"
@@ -489,7 +490,7 @@ def test_a_manifest_of_other_code_is_stale(tmp_path, fake, cli_runner, cli_app):
 
 @pytest.mark.slow
 def test_run_config_is_the_config_of_the_last_command_that_wrote_the_run(tmp_path, fake, cli_runner, cli_app):
-    from viewsel.pipeline.config import load_config
+    from viewsel.config.core import load_config
 
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
@@ -505,7 +506,7 @@ def test_run_config_is_the_config_of_the_last_command_that_wrote_the_run(tmp_pat
 
 
 def test_config_reads_records_what_a_stage_reads():
-    from viewsel.pipeline.config import ConfigReads, config_from_dict, read_key
+    from viewsel.config.core import ConfigReads, config_from_dict, read_key
 
     cfg = config_from_dict({"bim": "scene.yaml", "seed": 5}, base_dir=Path("."))
     reads = ConfigReads(cfg)
@@ -532,7 +533,7 @@ def test_a_second_writer_refuses_with_no_wait_and_otherwise_waits(tmp_path, fake
     import threading
     import time
 
-    from viewsel.pipeline.runlock import op_lock, run_lock
+    from viewsel.run.lock import op_lock, run_lock
 
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
@@ -609,24 +610,24 @@ def test_sigterm_ends_run_all_with_one_line_and_whole_files(tmp_path, signame):
 
 @pytest.mark.slow
 def test_the_summary_and_its_pictures_land_together(tmp_path, fake, cli_runner, cli_app, monkeypatch):
-    from viewsel.pipeline import report
+    from viewsel.report import pictures
 
     cfg = _config(tmp_path, PICTURES)
     run_dir = tmp_path / "run"
     assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
-    (run_dir / "report" / report.DRAWN).unlink()  # without its record every picture is drawn again
-    pictures = {p: p.read_bytes() for p in (run_dir / "report").iterdir()}
+    (run_dir / "report" / pictures.DRAWN).unlink()  # without its record every picture is drawn again
+    before = {p: p.read_bytes() for p in (run_dir / "report").iterdir()}
     (run_dir / "summary.json").unlink()
     (run_dir / "summary.md").unlink()
-    real = report.plot_pareto
+    real = pictures.plot_pareto
 
     def failing(op, path):
         real(op, path)
         raise ViewselError(f"{path}: cannot draw (stand-in failure)")
 
-    monkeypatch.setattr(report, "plot_pareto", failing)
+    monkeypatch.setattr(pictures, "plot_pareto", failing)
     res = cli_runner.invoke(cli_app, ["summarize", str(run_dir)])
     assert res.exit_code == 2 and "stand-in failure" in res.output, res.output
     assert not (run_dir / "summary.json").exists() and not (run_dir / "summary.md").exists()
-    assert {p: p.read_bytes() for p in (run_dir / "report").iterdir()} == pictures
+    assert {p: p.read_bytes() for p in (run_dir / "report").iterdir()} == before
     assert not [p for p in run_dir.rglob("*") if ".staging." in p.name]

@@ -9,9 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from synthetic import FLOOR_HALF, HOLE, make_synthetic_op, write_config
 
-from viewsel.pipeline import geometry, robots, sample_poses
-from viewsel.pipeline.artifacts import read_npz
-from viewsel.pipeline.config import load_config
+from viewsel.geometry import transforms
+from viewsel import robots
+from viewsel.stages import sample_poses
+from viewsel.io.artifacts import read_npz
+from viewsel.config.core import load_config
 
 
 def _in_hole(xy):
@@ -46,7 +48,7 @@ def test_operable_area_overrides_the_floor():
 
 
 def test_missing_floor_polygons_is_a_clear_error():
-    from viewsel.pipeline.errors import ViewselError
+    from viewsel.io.errors import ViewselError
 
     with pytest.raises(ViewselError, match="operable_area"):
         sample_poses.floor_geometry([], None, "bim/scene.json")
@@ -58,12 +60,12 @@ def test_missing_floor_polygons_is_a_clear_error():
 
 
 def test_angle_to_target_eq10():
-    cam = np.stack([geometry.make_transform(np.eye(3), [0, 0, 0])] * 3)  # optical axis along world +z
+    cam = np.stack([transforms.make_transform(np.eye(3), [0, 0, 0])] * 3)  # optical axis along world +z
     targets = [np.array([0, 0, 5.0]), np.array([5.0, 0, 0]), np.array([0, 0, -5.0])]
     for t, expected in zip(targets, (0.0, 90.0, 180.0)):
-        assert math.degrees(geometry.angle_to_target(cam, t)[0]) == pytest.approx(expected)
+        assert math.degrees(transforms.angle_to_target(cam, t)[0]) == pytest.approx(expected)
     tilted = np.array([3.0, 0, 3.0])
-    assert math.degrees(geometry.angle_to_target(cam, tilted)[0]) == pytest.approx(45.0)
+    assert math.degrees(transforms.angle_to_target(cam, tilted)[0]) == pytest.approx(45.0)
 
 
 def _points_in_box(c, R, e, n, rng):
@@ -75,8 +77,8 @@ def _points_in_box(c, R, e, n, rng):
 def test_obb_overlap_agrees_with_point_sampling(seed):
     rng = np.random.default_rng(seed)
     e1, e2 = rng.uniform(0.1, 1.0, 3), rng.uniform(0.1, 1.0, 3)
-    R1 = geometry.rpy_to_matrix(rng.uniform(-3, 3, 3))
-    R2 = geometry.rpy_to_matrix(rng.uniform(-3, 3, 3))
+    R1 = transforms.rpy_to_matrix(rng.uniform(-3, 3, 3))
+    R2 = transforms.rpy_to_matrix(rng.uniform(-3, 3, 3))
     c1, c2 = np.zeros(3), rng.uniform(-1.0, 1.0, 3)
     overlap = bool(sample_poses.obb_overlap(c1, R1, e1, c2, R2, e2))
     # points inside box 2 found inside box 1 prove an overlap; SAT must then say so
@@ -141,8 +143,8 @@ def test_poses_come_from_fk_and_pass_every_check(sampled):
     np.testing.assert_allclose(p["cam2world"], fk, atol=1e-12)
     assert np.all(p["cam2world"][:, 2, 3] >= cfg.sample_poses.min_camera_height)
     tr = read_npz(op / "trajectory.npz", "trajectory")
-    centroid = geometry.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"]).mean(axis=0)
-    alpha = geometry.angle_to_target(p["cam2world"], centroid)
+    centroid = transforms.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"]).mean(axis=0)
+    alpha = transforms.angle_to_target(p["cam2world"], centroid)
     assert np.all(alpha <= math.radians(cfg.sample_poses.alpha_threshold_deg))
     # the draws spread over the floor: both halves of it get bases, and many distinct ones
     assert (xy[:, 0] < 0).any() and (xy[:, 0] > 0).any() and len(np.unique(xy, axis=0)) > 200
@@ -194,16 +196,16 @@ def test_base_spacing_larger_than_the_area_is_exit_2(tmp_path, cli_runner, cli_a
 
 
 def test_floor_height_is_the_top_of_the_floor_mesh(tmp_path):
-    from viewsel.pipeline.artifacts import read_ply, read_ply_vertices, write_ply
+    from viewsel.io.artifacts import read_ply, read_ply_vertices, write_ply
 
-    v = geometry.CORNER_SIGNS * [2.0, 2.0, 0.1]
+    v = transforms.CORNER_SIGNS * [2.0, 2.0, 0.1]
     f = np.array([[0, 1, 3], [0, 3, 2]])
     write_ply(tmp_path / "floor.ply", v, f)
     write_ply(tmp_path / "coloured.ply", v, f, colors=np.full((8, 3), 200, dtype=np.uint8))
     for name in ("floor.ply", "coloured.ply"):
         np.testing.assert_allclose(read_ply_vertices(tmp_path / name), read_ply(tmp_path / name)[0])
-    lifted = geometry.make_transform(None, [0.0, 0.0, 0.25])
-    from viewsel.pipeline.bim.scene import Scene, SceneObject
+    lifted = transforms.make_transform(None, [0.0, 0.0, 0.25])
+    from viewsel.bim.scene import Scene, SceneObject
 
     objects = [{"name": "slab", "layer": "as_built", "role": "floor", "mesh": "floor.ply", "object2world": lifted.tolist()},
                {"name": "wall", "layer": "as_built", "role": "", "mesh": "floor.ply", "object2world": np.eye(4).tolist()}]

@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewsel.pipeline import extract_bim
-from viewsel.pipeline.bim.build import build_objects
-from viewsel.pipeline.bim.scene import load_scene
-from viewsel.pipeline.config import load_config
-from viewsel.pipeline.geometry import rotation_angle
-from viewsel.pipeline.ogm import load_grid
+from viewsel.stages import extract_bim
+from viewsel.bim.build import build_objects
+from viewsel.bim.scene import load_scene
+from viewsel.config.core import load_config
+from viewsel.geometry.transforms import rotation_angle
+from viewsel.geometry.ogm import load_grid
 
 REPO = Path(__file__).resolve().parents[1]
-SAMPLES = REPO / "bim_samples"
+SAMPLES = REPO / "src" / "viewsel" / "examples" / "bim"
 SCENARIOS = ["Sp-1", "Sp-2", "Sp-3", "Se-1", "Se-2", "P-1", "P-2", "P-3", "L-1", "L-2"]
 
 
@@ -29,7 +29,7 @@ def _builder():
 
 
 def _config_of(name):
-    return REPO / "configs" / ("case_study.yaml" if name == "case_study" else f"scenarios/{name}.yaml")
+    return REPO / "src" / "viewsel" / "examples" / ("case_study.yaml" if name == "case_study" else f"scenarios/{name}.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_scenario_families_differ_the_way_the_paper_says(tmp_path):
     for name in SCENARIOS:
         objs = b.expand(name, b.SCENES[name])
         floor = next(o for o in objs if o.attrs.get("role") == "floor")
-        from viewsel.pipeline.bim.floor import floor_polygons
+        from viewsel.bim.floor import floor_polygons
 
         areas[name] = sum(p.area for p in floor_polygons([floor.world_mesh()], 0.01))
         mat = next(o for o in objs if o.layer == "material").object2world[:3, 3]
@@ -137,11 +137,11 @@ def test_scenario_families_differ_the_way_the_paper_says(tmp_path):
 
 def test_committed_samples_are_what_the_builder_builds(tmp_path):
     b = _builder()
-    out, cfgs = tmp_path / "bim_samples", tmp_path / "configs"
+    cfgs = tmp_path / "examples"; out = cfgs / "bim"
     written = b.build_all(out, cfgs)
     for p in written:
         rel_root = out if p.is_relative_to(out) else cfgs
-        committed = (SAMPLES if rel_root == out else REPO / "configs") / p.relative_to(rel_root)
+        committed = (SAMPLES if rel_root == out else REPO / "src" / "viewsel" / "examples") / p.relative_to(rel_root)
         assert committed.exists(), f"{committed} is not committed; run `make samples`"
         if p.suffix == ".3dm":
             # rhino3dm stamps the time into a file, so compare what the reader finds in it
@@ -215,7 +215,7 @@ def test_the_ifc_rounding_keeps_numbers_to_1e_9_m():
 
 def test_committed_samples_are_small_and_name_no_machine_path():
     roots = [r for r in (str(REPO),) if len(r) > 4]  # the checkout's own path, where a builder might leak it
-    for p in list(SAMPLES.glob("*.*")) + list((SAMPLES / "meshes").glob("*")) + list((REPO / "configs").rglob("*.yaml")):
+    for p in list(SAMPLES.glob("*.*")) + list((SAMPLES / "meshes").glob("*")) + list((REPO / "src" / "viewsel" / "examples").rglob("*.yaml")):
         assert p.stat().st_size < 300_000, p
         data = p.read_bytes()
         for root in roots:

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewsel.pipeline.artifacts import op_dirs, read_json, read_npz
-from viewsel.pipeline.geometry import invert_transform, rotation_angle
+from viewsel.io.artifacts import op_dirs, read_json, read_npz
+from viewsel.geometry.transforms import invert_transform, rotation_angle
 
 pytestmark = pytest.mark.slow  # every scenario planned
 
@@ -20,10 +20,10 @@ ANGLE_TOL = math.radians(1.0)
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_scenario_plans_and_every_op_ends_at_its_grasp_or_target(name, tmp_path):
-    from viewsel.pipeline import extract_bim, plan
-    from viewsel.pipeline.config import load_config
+    from viewsel.stages import extract_bim, plan
+    from viewsel.config.core import load_config
 
-    cfg = load_config(REPO / "configs" / "scenarios" / f"{name}.yaml")
+    cfg = load_config(REPO / "src" / "viewsel" / "examples" / "scenarios" / f"{name}.yaml")
     extract_bim.run(tmp_path, cfg)
     _check_every_op_ends_at_its_grasp_or_target(tmp_path, cfg, plan.run(tmp_path, cfg))
 
@@ -33,8 +33,8 @@ def test_case_study_every_op_ends_at_its_grasp_or_target(case_study):
 
 
 def _check_every_op_ends_at_its_grasp_or_target(run_dir: Path, cfg, message: str) -> None:
-    from viewsel.pipeline.bim.scene import load_scene
-    from viewsel.pipeline.robots import load_construction_robot
+    from viewsel.bim.scene import load_scene
+    from viewsel.robots import load_construction_robot
 
     scene = load_scene(run_dir)
     assert f"{2 * len(scene.targets)} ops for {len(scene.targets)} target(s)" in message

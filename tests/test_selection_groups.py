@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from viewsel.pipeline.selection import bits, pareto, solvers
-from viewsel.pipeline.selection.problem import TRAVEL, ViewSelectionProblem, travel_objective
+from viewsel.selection import bits, pareto, solvers
+from viewsel.selection.problem import TRAVEL, ViewSelectionProblem, travel_objective
 
 
 def _brute_non_dominated(F):
@@ -407,11 +407,11 @@ def test_travel_fields_equal_path_searches_and_brute_force_assignment(small_run)
     """On the small scene: a ground robot's distance-field lookup equals the 2D grid's Dijkstra path to the same
     viewpoint (unsmoothed), and the travel objective of every pair equals the best assignment found by
     enumerating the robots for them."""
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.fleet import TravelFields, current_robots, op_nav_grid
-    from viewsel.pipeline.navigation import shortest_paths
-    from viewsel.pipeline.records import Op
-    from viewsel.pipeline.selection.problem import travel_objective
+    from viewsel.config.core import load_config
+    from viewsel.navigation.fleet import TravelFields, current_robots, op_nav_grid
+    from viewsel.navigation.grid2d import shortest_paths
+    from viewsel.records.core import Op
+    from viewsel.selection.problem import travel_objective
 
     cfg = load_config(small_run.config)
     op = Op(sorted((small_run.run_dir / "ops").iterdir())[1])

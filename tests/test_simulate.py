@@ -8,13 +8,14 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from viewsel.pipeline import geometry, simulate
-from viewsel.pipeline.config import config_from_dict
-from viewsel.pipeline.robots.pybullet_render import Intrinsics, add_visual_mesh, render_view, set_color
-from viewsel.pipeline.robots.pybullet_world import World
+from viewsel.geometry import transforms
+from viewsel.stages import simulate
+from viewsel.config.core import config_from_dict
+from viewsel.robots.pybullet_render import Intrinsics, add_visual_mesh, render_view, set_color
+from viewsel.robots.pybullet_world import World
 
 # OpenCV camera at (1, 2, 0.5) looking along world +x (camera x = world -y, camera y = world -z).
-CAM = geometry.make_transform(np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]), [1.0, 2.0, 0.5])
+CAM = transforms.make_transform(np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]), [1.0, 2.0, 0.5])
 K = Intrinsics(640, 360, 318.0, 300.0, 300.0, 170.0)
 
 
@@ -33,7 +34,7 @@ def _cfg(**camera):
 def test_render_projects_like_the_pinhole_model(p_cam):
     p_cam = np.array(p_cam)
     with World() as w:
-        body = _box(w, "ball", np.full(3, 0.08), geometry.make_transform(None, geometry.transform_points(CAM, p_cam)))
+        body = _box(w, "ball", np.full(3, 0.08), transforms.make_transform(None, transforms.transform_points(CAM, p_cam)))
         set_color(w, body, (1, 0, 0, 1))
         r = render_view(w, CAM, K, 0.28, 10.0)
     v, u = np.nonzero(r.body == body)
@@ -48,7 +49,7 @@ def test_render_projects_like_the_pinhole_model(p_cam):
 
 def test_backprojected_depth_lands_on_the_surface():
     with World() as w:
-        _box(w, "wall", np.array([0.1, 4.0, 3.0]), geometry.make_transform(None, [4.05, 2.0, 0.5]))
+        _box(w, "wall", np.array([0.1, 4.0, 3.0]), transforms.make_transform(None, [4.05, 2.0, 0.5]))
         r = render_view(w, CAM, K, 0.28, 10.0)
     pts, _ = simulate.backproject(r.depth, r.rgb, CAM, K, far=10.0)
     assert len(pts) > 0.5 * K.width * K.height
@@ -57,15 +58,15 @@ def test_backprojected_depth_lands_on_the_surface():
 
 def test_rendered_visibility_wall_hides_open_view_sees():
     cfg = _cfg(fov_h_deg=90.0, fov_v_deg=60.0)
-    elem_pose = geometry.make_transform(geometry.frame_from_normal([-1, 0, 0]), [4.0, 2.0, 0.5])
+    elem_pose = transforms.make_transform(transforms.frame_from_normal([-1, 0, 0]), [4.0, 2.0, 0.5])
     rng = np.random.default_rng(0)
     local = np.column_stack([rng.uniform(-0.5, 0.5, 300), np.full(300, -0.02), rng.uniform(-0.5, 0.5, 300)])
-    pts = geometry.transform_points(elem_pose, local)
+    pts = transforms.transform_points(elem_pose, local)
     for wall, expect in ((False, 0.95), (True, 0.0)):
         with World() as w:
             elem = _box(w, "element", np.array([1.1, 0.04, 1.1]), elem_pose)
             if wall:
-                _box(w, "wall", np.array([0.05, 3.0, 3.0]), geometry.make_transform(None, [2.5, 2.0, 0.5]))
+                _box(w, "wall", np.array([0.05, 3.0, 3.0]), transforms.make_transform(None, [2.5, 2.0, 0.5]))
             r = render_view(w, CAM, K, 0.28, 10.0)
         vis = simulate.render_visibility(pts, CAM, r.depth, r.body, elem, K, cfg)
         assert (vis.mean() >= expect) if not wall else (vis.mean() == 0.0)
@@ -105,7 +106,7 @@ def test_rendered_image_corners_see_the_frustum_corners():
         for sx, sy in ((-1, -1), (1, -1), (-1, 1), (1, 1)):
             p_cam = 3.0 * np.array([0.97 * sx * tx, 0.95 * sy * ty, 1.0])
             balls[(sx, sy)] = _box(w, f"ball{sx}{sy}", np.full(3, 0.06),
-                                   geometry.make_transform(None, geometry.transform_points(CAM, p_cam)))
+                                   transforms.make_transform(None, transforms.transform_points(CAM, p_cam)))
         r = render_view(w, CAM, K2, 0.28, 10.0)
     for (sx, sy), body in balls.items():
         v, u = np.nonzero(r.body == body)
@@ -122,7 +123,7 @@ def test_projection_matrix_is_pybullets_fov_matrix_but_for_the_row_flip():
     axis would render one row above the principal point."""
     import pybullet
 
-    from viewsel.pipeline.robots.pybullet_render import _projection_matrix
+    from viewsel.robots.pybullet_render import _projection_matrix
 
     K2 = simulate.intrinsics_for(_cfg())
     fov_v = np.degrees(2 * np.arctan(K2.height / 2 / K2.fy))
@@ -131,7 +132,7 @@ def test_projection_matrix_is_pybullets_fov_matrix_but_for_the_row_flip():
     diff = np.argwhere(~np.isclose(own, fov, rtol=1e-6, atol=1e-9))
     assert diff.tolist() == [[1, 2]] and own[1, 2] == pytest.approx(2 / K2.height)
     with World() as w:
-        body = _box(w, "ball", np.full(3, 0.05), geometry.make_transform(None, geometry.transform_points(CAM, [0, 0, 3])))
+        body = _box(w, "ball", np.full(3, 0.05), transforms.make_transform(None, transforms.transform_points(CAM, [0, 0, 3])))
         r = render_view(w, CAM, K2, 0.28, 10.0)
     v, u = np.nonzero(r.body == body)
     assert abs(u.mean() - K2.cx) < 0.1 and abs(v.mean() - K2.cy) < 0.1
@@ -139,7 +140,7 @@ def test_projection_matrix_is_pybullets_fov_matrix_but_for_the_row_flip():
 
 def test_render_view_without_rgb_and_links_gives_the_same_depth_and_bodies():
     with World() as w:
-        body = _box(w, "wall", np.array([0.1, 2.0, 1.0]), geometry.make_transform(None, [4.05, 2.0, 0.5]))
+        body = _box(w, "wall", np.array([0.1, 2.0, 1.0]), transforms.make_transform(None, [4.05, 2.0, 0.5]))
         full = render_view(w, CAM, K, 0.28, 10.0)
         lean = render_view(w, CAM, K, 0.28, 10.0, rgb=False, link=False)
     assert lean.rgb is None and lean.link is None and full.rgb.shape == (K.height, K.width, 3)
@@ -153,7 +154,7 @@ def test_closed_parts_out_of_the_near_plane_render_single_sided_with_the_same_im
     same as with every face in both windings."""
     import trimesh
 
-    from viewsel.pipeline.robots.pybullet_render import near_clip_box, render_faces
+    from viewsel.robots.pybullet_render import near_clip_box, render_faces
 
     box = trimesh.creation.box(extents=[0.6, 0.6, 0.6])
     plane_v = np.array([[0.0, -1, -1], [0, 1, -1], [0, 1, 1], [0, -1, 1]])
@@ -161,11 +162,11 @@ def test_closed_parts_out_of_the_near_plane_render_single_sided_with_the_same_im
     clip = near_clip_box(CAM, K, 0.28)[None]
     # the near-plane region: around the camera at (1, 2, 0.5), reaching 0.28 m along world +x
     assert clip[0, 0, 0] < 1.0 < 1.28 < clip[0, 1, 0]
-    far_pose = geometry.make_transform(None, [4.0, 2.3, 0.6])
+    far_pose = transforms.make_transform(None, [4.0, 2.3, 0.6])
     V, F = render_faces(box.vertices, box.faces[:, ::-1], far_pose, clip)  # wound inward: turned outward
     assert len(F) == 12 and trimesh.Trimesh(V, F).volume > 0
     assert len(render_faces(plane_v, plane_f, far_pose, clip)[1]) == 4  # open: both windings
-    cut_pose = geometry.make_transform(None, [1.35, 2.0, 0.5])  # its near face 0.05 m from the camera
+    cut_pose = transforms.make_transform(None, [1.35, 2.0, 0.5])  # its near face 0.05 m from the camera
     assert len(render_faces(box.vertices, box.faces, cut_pose, clip)[1]) == 24
     assert len(render_faces(box.vertices, box.faces, far_pose, None)[1]) == 24
 
@@ -173,7 +174,7 @@ def test_closed_parts_out_of_the_near_plane_render_single_sided_with_the_same_im
     for boxes in (None, clip):
         with World() as w:
             add_visual_mesh(w, "far", box.vertices, box.faces[:, ::-1], far_pose, (0.8, 0.3, 0.2, 1), clip_boxes=boxes)
-            add_visual_mesh(w, "plane", plane_v, plane_f, geometry.make_transform(None, [5.0, 1.5, 0.5]),
+            add_visual_mesh(w, "plane", plane_v, plane_f, transforms.make_transform(None, [5.0, 1.5, 0.5]),
                             (0.3, 0.8, 0.2, 1), clip_boxes=boxes)
             r1 = render_view(w, CAM, K, 0.28, 10.0)
             cut = add_visual_mesh(w, "cut", box.vertices, box.faces, cut_pose, (0.2, 0.3, 0.8, 1), clip_boxes=boxes)
@@ -215,7 +216,7 @@ def test_spearman_against_hand_made_rankings():
 
 def test_front_cameras_reuse_only_the_assigned_solution():
     def cam(c):
-        return {"candidate": c, "cam2world": geometry.make_transform(None, [float(c), 0.0, 1.0]).tolist(),
+        return {"candidate": c, "cam2world": transforms.make_transform(None, [float(c), 0.0, 1.0]).tolist(),
                 "base": [float(c), 0.0, 0.0], "arm": [0.0] * 4}
 
     combos = [[5, 9], [7, 5], [9, 11], [7]]
@@ -227,7 +228,7 @@ def test_front_cameras_reuse_only_the_assigned_solution():
     assert [T[0, 3] for T in front.extra] == [5.0, 9.0, 9.0, 11.0, 7.0]
     # a camera at another pose than the assigned one of the same candidate is not the assigned solution
     moved = cam(5)
-    moved["cam2world"] = geometry.make_transform(None, [5.0, 1.0, 1.0]).tolist()
+    moved["cam2world"] = transforms.make_transform(None, [5.0, 1.0, 1.0]).tolist()
     front = simulate.front_cameras([[5, 7]], [[moved, cam(7)]], [cam(5), cam(7)])
     assert front.columns == [[2, 3]]
 
@@ -258,9 +259,9 @@ def test_compare_solutions_by_hand():
 @pytest.fixture(scope="module")
 def all_solutions_run(small_run, tmp_path_factory):
     """A copy of the small run, simulated again with ``simulate.all_solutions``, counting the render calls."""
-    from viewsel.pipeline.artifacts import op_dirs
-    from viewsel.pipeline.config import load_config
-    from viewsel.pipeline.robots import pybullet_render
+    from viewsel.io.artifacts import op_dirs
+    from viewsel.config.core import load_config
+    from viewsel.robots import pybullet_render
 
     run_dir = tmp_path_factory.mktemp("all_solutions") / "run"
     shutil.copytree(small_run.run_dir, run_dir)
@@ -295,8 +296,8 @@ def _sim_files(sim_dir) -> dict:
 
 
 def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path, monkeypatch):
-    from viewsel.pipeline.artifacts import op_dirs
-    from viewsel.pipeline.config import load_config
+    from viewsel.io.artifacts import op_dirs
+    from viewsel.config.core import load_config
 
     run_dir = tmp_path / "run"
     shutil.copytree(small_run.run_dir, run_dir)
@@ -319,15 +320,15 @@ def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path,
 
 
 def test_default_simulation_json_has_no_solutions_key(small_run):
-    from viewsel.pipeline.artifacts import op_dirs, read_json
+    from viewsel.io.artifacts import op_dirs, read_json
 
     for op in op_dirs(small_run.run_dir):
         assert "solutions" not in read_json(op / "sim" / "simulation.json", "simulation")
 
 
 def test_all_solutions_renders_each_solution_with_its_robots_at_its_viewpoints(all_solutions_run):
-    from viewsel.pipeline.artifacts import read_json
-    from viewsel.pipeline.records import Op, camera_entries
+    from viewsel.io.artifacts import read_json
+    from viewsel.records.core import Op, camera_entries
 
     run_dir, cfg, calls = all_solutions_run
     pick, place = sorted(calls)
@@ -370,8 +371,8 @@ def test_all_solutions_renders_each_solution_with_its_robots_at_its_viewpoints(a
 def test_all_solutions_gives_one_row_per_pareto_solution(all_solutions_run):
     from scipy.stats import spearmanr
 
-    from viewsel.pipeline.artifacts import read_json
-    from viewsel.pipeline.records import Op
+    from viewsel.io.artifacts import read_json
+    from viewsel.records.core import Op
 
     run_dir, cfg, calls = all_solutions_run
     op = Op(run_dir / "ops" / sorted(calls)[1])
@@ -402,8 +403,8 @@ def test_all_solutions_gives_one_row_per_pareto_solution(all_solutions_run):
 
 
 def test_all_solutions_refuses_a_visibility_npz_of_another_front(all_solutions_run, tmp_path):
-    from viewsel.pipeline.artifacts import read_json, write_json
-    from viewsel.pipeline.errors import ViewselError
+    from viewsel.io.artifacts import read_json, write_json
+    from viewsel.io.errors import ViewselError
 
     run_dir, cfg, calls = all_solutions_run
     copy = tmp_path / "run"
@@ -417,11 +418,11 @@ def test_all_solutions_refuses_a_visibility_npz_of_another_front(all_solutions_r
 
 
 def test_summary_shows_the_comparison_where_all_solutions_ran(all_solutions_run):
-    from viewsel.pipeline import summary
-    from viewsel.pipeline.artifacts import read_json
+    from viewsel.stages import summarize
+    from viewsel.io.artifacts import read_json
 
     run_dir, cfg, calls = all_solutions_run
-    data = summary.build_summary(run_dir, cfg)
+    data = summarize.build_summary(run_dir, cfg)
     pick, place = data["ops"]
     sim = read_json(run_dir / "ops" / place["op"] / "sim" / "simulation.json", "simulation")
     sol, vis = sim["solutions"], sim["visibility"]
@@ -429,15 +430,15 @@ def test_summary_shows_the_comparison_where_all_solutions_ran(all_solutions_run)
     assert place["rendered_visibility_abs_difference"] == pytest.approx(
         abs(vis["rendered_avg"] - vis["grid_avg_at_rendered_states"]), abs=1e-6)
     assert place["solutions_spearman_rho"] == sol["spearman_rho"] and place["render_best_gap"] == sol["gap"]
-    assert place["chosen_is_render_best"] == (sol["gap"] <= summary.CHOSEN_TOLERANCE)
+    assert place["chosen_is_render_best"] == (sol["gap"] <= summarize.CHOSEN_TOLERANCE)
     assert pick["solutions_spearman_rho"] is None and pick["chosen_is_render_best"] is None
-    header, rows = summary.simulation_rows(data)
+    header, rows = summarize.simulation_rows(data)
     assert header[-2:] == ["Spearman rho (solutions)", "chosen = render's best"] and len(rows) == 1
     assert rows[0][:5] == [place["op"], f"{place['avg_visibility']:.2f}", f"{vis['rendered_avg']:.2f}",
                            f"{vis['grid_avg_at_rendered_states']:.2f}",
                            f"{place['rendered_visibility_abs_difference']:.2f}"]
     assert rows[0][6] == "yes" if sol["gap"] == 0 else rows[0][6].startswith(("within 0.02 (best: solution", "no ("))
-    assert "`simulate.all_solutions` ran" in summary.markdown(data)
+    assert "`simulate.all_solutions` ran" in summarize.markdown(data)
 
 
 def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
@@ -445,8 +446,8 @@ def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
     from the op folders ahead of its own, plan follows the same records as it plans them."""
     from types import SimpleNamespace
 
-    from viewsel.pipeline.artifacts import write_json
-    from viewsel.pipeline.site import op_records, site_before, site_during
+    from viewsel.io.artifacts import write_json
+    from viewsel.planning.site import op_records, site_before, site_during
 
     objs = {n: SimpleNamespace(name=n) for n in ("M1", "M2", "T1", "T2")}
     scene = SimpleNamespace(materials=[objs["M1"], objs["M2"]], by_name=objs.__getitem__)
@@ -469,8 +470,8 @@ def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
 
 
 def test_supervising_robots_stand_on_the_floor_at_its_height():
-    from viewsel.pipeline.robots import load_supervising_robot
-    from viewsel.pipeline.robots.pybullet_world import World
+    from viewsel.robots import load_supervising_robot
+    from viewsel.robots.pybullet_world import World
 
     cfg = _cfg()
     with World() as world:
@@ -483,8 +484,8 @@ def test_supervising_robots_stand_on_the_floor_at_its_height():
 
 def test_simulate_is_stale_after_a_key_it_reads_changes_and_only_then(small_run):
     # simulate judges the rendered views with visibility.epsilon: a run with another epsilon is not up to date
-    from viewsel.pipeline.artifacts import manifest_is_fresh, op_dirs, read_json
-    from viewsel.pipeline.config import load_config
+    from viewsel.io.artifacts import manifest_is_fresh, op_dirs, read_json
+    from viewsel.config.core import load_config
 
     cfg = load_config(small_run.run_dir / "run_config.yaml")
     op = op_dirs(small_run.run_dir)[-1]
@@ -505,9 +506,9 @@ def test_a_shorter_replay_leaves_no_frame_of_the_longer_one(small_run, tmp_path)
     # sim/ is replaced as a whole: after a replay of two states only their frames are there
     import re
 
-    from viewsel.pipeline import simulate
-    from viewsel.pipeline.artifacts import op_dirs, read_json
-    from viewsel.pipeline.config import load_config
+    from viewsel.stages import simulate
+    from viewsel.io.artifacts import op_dirs, read_json
+    from viewsel.config.core import load_config
 
     run = tmp_path / "run"
     shutil.copytree(small_run.run_dir, run)

@@ -9,12 +9,12 @@ import pytest
 import yaml
 
 from site_models import STUD_WALL, stud_wall_parts, write_house_3dm, write_house_ifc
-from viewsel.pipeline.bim.build import build_objects
-from viewsel.pipeline.bim.select import element_frame, matches, thicken
-from viewsel.pipeline.config import Selector, load_config
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.extract_bim import read_site
-from viewsel.pipeline.geometry import make_transform, rot_z
+from viewsel.bim.build import build_objects
+from viewsel.bim.select import element_frame, matches, thicken
+from viewsel.config.core import Selector, load_config
+from viewsel.io.errors import ViewselError
+from viewsel.stages.extract_bim import read_site
+from viewsel.geometry.transforms import make_transform, rot_z
 
 SITE = {
     "exclude": [{"ifc_class": "IfcFurnishingElement"}, {"storey": "OG"}],
@@ -39,7 +39,7 @@ def house_ifc(tmp_path_factory):
 # --------------------------------------------------------------------------- geometry of the frames
 
 def test_element_frame_of_an_upright_wall_turned_in_plan_and_of_a_flat_panel():
-    from viewsel.pipeline.bim.shapes import box_mesh
+    from viewsel.bim.shapes import box_mesh
 
     R0 = rot_z(math.radians(30))
     v, _ = box_mesh((2.0, 0.2, 2.5), make_transform(R0, (1.0, 2.0, 1.25)))
@@ -169,8 +169,8 @@ def test_bad_site_sections(tmp_path, house_ifc, cli_runner, cli_app, site, words
 
 @pytest.mark.slow
 def test_a_wall_installed_against_a_corner_wall_and_one_overlapping_it(tmp_path, cli_runner, cli_app):
-    from viewsel.pipeline import extract_bim, plan
-    from viewsel.pipeline.records import OpInfo
+    from viewsel.stages import extract_bim, plan
+    from viewsel.records.core import OpInfo
 
     flush = write_house_ifc(tmp_path / "flush.ifc", corner=0.0)
     cfg = load_config(_config(tmp_path, flush))
@@ -217,9 +217,9 @@ AUTO = {**ROBOTS, "construction": {"base_position": "auto"}}
 def test_run_all_on_the_ifc_by_its_site_section_with_the_base_placed_by_plan(tmp_path, house_ifc, cli_runner, cli_app):
     import shutil
 
-    from viewsel.pipeline.artifacts import manifest_is_fresh
-    from viewsel.pipeline.records import OpInfo
-    from viewsel.pipeline.stages import stage
+    from viewsel.io.artifacts import manifest_is_fresh
+    from viewsel.records.core import OpInfo
+    from viewsel.run.registry import stage
 
     bim = tmp_path / "house.ifc"
     shutil.copy(house_ifc, bim)
@@ -269,7 +269,7 @@ def test_run_all_on_the_3dm_by_its_site_section(tmp_path, cli_runner, cli_app):
 
 
 def test_a_target_facing_away_from_the_base_is_named_before_any_ik(tmp_path, house_ifc):
-    from viewsel.pipeline import extract_bim, plan
+    from viewsel.stages import extract_bim, plan
 
     robots = {**ROBOTS, "construction": {"base_position": [3.0, 4.3, 0.0], "base_yaw_deg": 0}}
     site = {**SITE, "targets": [{"select": {"ifc_class": "IfcWallElementedCase"}, "order": 1, "normal": [0, -1, 0]}]}
@@ -281,8 +281,8 @@ def test_a_target_facing_away_from_the_base_is_named_before_any_ik(tmp_path, hou
 
 
 def test_site_units_overrides_the_files_and_units_that_look_wrong_warn(tmp_path, house_ifc):
-    from viewsel.pipeline.extract_bim import _unit_warnings
-    from viewsel.pipeline.bim.floor import floor_polygons
+    from viewsel.stages.extract_bim import _unit_warnings
+    from viewsel.bim.floor import floor_polygons
 
     def warnings(units):
         src = read_site(house_ifc, load_config(_config(house_ifc.parent, house_ifc, {**SITE, "units": units})))
@@ -302,11 +302,11 @@ def test_site_units_overrides_the_files_and_units_that_look_wrong_warn(tmp_path,
 
 @pytest.mark.slow
 def test_the_base_search_keeps_the_previous_base_and_stands_in_front_of_the_face(tmp_path, house_ifc):
-    from viewsel.pipeline import extract_bim
-    from viewsel.pipeline.base_search import first_bases
-    from viewsel.pipeline.bim.scene import load_scene
-    from viewsel.pipeline.plan import AUTO as KEY, BasePose, Planner, nearest_material
-    from viewsel.pipeline.site import Site
+    from viewsel.stages import extract_bim
+    from viewsel.planning.base_search import first_bases
+    from viewsel.bim.scene import load_scene
+    from viewsel.stages.plan import AUTO as KEY, BasePose, Planner, nearest_material
+    from viewsel.planning.site import Site
 
     cfg = load_config(_config(house_ifc.parent, house_ifc, robots=AUTO))
     extract_bim.run(tmp_path / "run", cfg)

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from viewsel.pipeline.config import ConfigReads, config_from_dict
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.geometry import CORNER_SIGNS, make_transform, rpy_to_matrix
-from viewsel.pipeline.robots import load_construction_robot, load_robot
-from viewsel.pipeline.robots.kinematics import RobotModel
-from viewsel.pipeline.robots.urdf import parse_urdf
+from viewsel.config.core import ConfigReads, config_from_dict
+from viewsel.io.errors import ViewselError
+from viewsel.geometry.transforms import CORNER_SIGNS, make_transform, rpy_to_matrix
+from viewsel.robots import load_construction_robot, load_robot
+from viewsel.robots.kinematics import RobotModel
+from viewsel.robots.urdf import parse_urdf
 
 PKG = "my_robot_description"
 
@@ -306,7 +306,7 @@ def test_a_mimic_joint_is_no_joint_of_q_and_fk_follows_it(tmp_path):
 
 
 def test_mimic_joints_follow_in_pybullet(tmp_path):
-    from viewsel.pipeline.robots.pybullet_world import ContactChecker, World
+    from viewsel.robots.pybullet_world import ContactChecker, World
 
     p = tmp_path / "gripper.urdf"
     p.write_text(GRIPPER)
@@ -430,7 +430,7 @@ def test_a_bad_xacro_is_one_line_naming_the_file(tmp_path, monkeypatch):
 def test_pybullet_loads_the_package_mesh_robot(tmp_path, monkeypatch):
     import pybullet
 
-    from viewsel.pipeline.robots.pybullet_world import ContactChecker, World
+    from viewsel.robots.pybullet_world import ContactChecker, World
 
     monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)

@@ -30,9 +30,9 @@ def server():
 
 
 def test_the_viewer_holds_the_site_the_ops_and_follows_the_state(small_run, server):
-    from viewsel.pipeline import viewer
-    from viewsel.pipeline.bim.scene import load_scene
-    from viewsel.pipeline.records import Trajectory
+    from viewsel.tools import viewer
+    from viewsel.bim.scene import load_scene
+    from viewsel.records.core import Trajectory
 
     v = viewer.build(server, small_run.run_dir)
     scene = load_scene(small_run.run_dir)

@@ -8,13 +8,15 @@ import numpy as np
 import pytest
 
 from synthetic import make_synthetic_op, make_synthetic_poses, write_config
-from viewsel.pipeline import geometry, ogm, raycast, visibility
-from viewsel.pipeline.artifacts import read_json, read_npz, write_json, write_npz
-from viewsel.pipeline.config import config_from_dict, load_config
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.records import Op
-from viewsel.pipeline import visibility_model
-from viewsel.pipeline.selection.problem import avg_visibility_objective
+from viewsel.geometry import transforms, ogm
+from viewsel.visibility import raycast
+from viewsel.stages import visibility
+from viewsel.io.artifacts import read_json, read_npz, write_json, write_npz
+from viewsel.config.core import config_from_dict, load_config
+from viewsel.io.errors import ViewselError
+from viewsel.records.core import Op
+from viewsel.visibility import model
+from viewsel.selection.problem import avg_visibility_objective
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -31,8 +33,8 @@ def write_candidates_and_front(op_dir: Path, n_candidates: int = 12, n_solutions
     tr = read_npz(op_dir / "trajectory.npz", "trajectory")
     poses = read_npz(op_dir / "poses.npz", "poses")
     fov_h, fov_v = np.radians(87.0), np.radians(58.0)
-    env_pts = geometry.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"])
-    view = geometry.in_view(env_pts, poses["cam2world"], fov_h, fov_v, 0.28, 10.0)
+    env_pts = transforms.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"])
+    view = transforms.in_view(env_pts, poses["cam2world"], fov_h, fov_v, 0.28, 10.0)
     order = np.argsort(-view.mean(axis=1), kind="stable")
     seen = order[view.mean(axis=1)[order] > 0]
     pose_index = np.sort(np.concatenate([seen[: n_candidates - n_candidates // 3], seen[-(n_candidates // 3):]]))
@@ -46,9 +48,9 @@ def write_candidates_and_front(op_dir: Path, n_candidates: int = 12, n_solutions
     place = int(tr["object_index"]) >= 0
     if place:
         obj = int(tr["object_index"])
-        corners = geometry.obb_corners(tr["box_center"][:, obj], tr["box_rotation"][:, obj],
+        corners = transforms.obb_corners(tr["box_center"][:, obj], tr["box_rotation"][:, obj],
                                        np.broadcast_to(tr["box_extent"][obj], (len(tr["box_center"]), 3))).reshape(-1, 3)
-        tmask = geometry.in_view(corners, c2w, fov_h, fov_v, 0.28, 10.0)
+        tmask = transforms.in_view(corners, c2w, fov_h, fov_v, 0.28, 10.0)
         centroids = np.einsum("kij,j->ki", tr["object2world"][:, :3, :3], tr["object_points_local"].mean(axis=0)) \
             + tr["object2world"][:, :3, 3]
         arrays.update(target_mask=np.packbits(tmask, axis=1), target_coverage=tmask.mean(axis=1),
@@ -108,8 +110,8 @@ def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: 
         assert np.allclose(c["cam2world"], poses["cam2world"][pi]) and np.allclose(c["base"], poses["base"][pi])
         assert np.allclose(c["arm"], poses["arm"][pi])
     # Eq. 1-3: coverage of the motion envelope by the union of the views
-    env_pts = geometry.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"])
-    covered = geometry.in_view(env_pts, c2w, cam.fov_h, cam.fov_v, cam.near, cam.far).any(axis=0)
+    env_pts = transforms.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"])
+    covered = transforms.in_view(env_pts, c2w, cam.fov_h, cam.fov_v, cam.near, cam.far).any(axis=0)
     assert sel["metrics"]["coverage"] == pytest.approx(covered.sum() / len(env_pts), abs=1e-12)
     # Eq. 8: each camera's distance to the envelope centroid
     d_env = np.linalg.norm(pos - env_pts.mean(axis=0), axis=1)
@@ -122,7 +124,7 @@ def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: 
     # Eq. 9: mean over states of the distance to the element's point centroid
     local = tr["object_points_local"]
     o2w = tr["object2world"]
-    centroids = np.array([geometry.transform_points(T, local).mean(axis=0) for T in o2w])
+    centroids = np.array([transforms.transform_points(T, local).mean(axis=0) for T in o2w])
     d_obj = np.linalg.norm(pos[:, None] - centroids[None], axis=2).mean(axis=1)
     assert [c["d_object"] for c in cams] == pytest.approx(d_obj.tolist(), abs=1e-9)
     assert sel["metrics"]["distance"] == pytest.approx(d_obj.mean(), abs=1e-9)
@@ -143,12 +145,12 @@ def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: 
     eps = sel["visibility"]["epsilon"]
     agree = total = 0
     for i in states:
-        grid_i = visibility_model.state_grid(env, tr["box_center"][i], tr["box_rotation"][i], tr["box_extent"])
+        grid_i = model.state_grid(env, tr["box_center"][i], tr["box_rotation"][i], tr["box_extent"])
         ref = raycast.ReferenceCaster(grid_i)
-        pts = geometry.transform_points(o2w[i], local[pts_idx])
+        pts = transforms.transform_points(o2w[i], local[pts_idx])
         mine = np.zeros(len(pts), dtype=bool)
         for T in c2w:
-            view = geometry.in_view(pts, T, cam.fov_h, cam.fov_v, cam.near, cam.far)
+            view = transforms.in_view(pts, T, cam.fov_h, cam.fov_v, cam.near, cam.far)
             hit, vox = ref.first_hits(np.repeat(T[None, :3, 3], len(pts), axis=0), pts)
             measured = np.where(hit[:, None], vox, grid_i.world_to_index(pts))
             d = np.linalg.norm(pts - grid_i.index_to_center(measured), axis=1)
@@ -169,24 +171,24 @@ def _check_mesh_visibility(op_dir: Path, cfg, sel: dict, npz: dict, cams: list, 
 
     op = Op(op_dir)
     tr, cam, eps = op.trajectory, cfg.camera, cfg.visibility.epsilon
-    sV, sF, _, _ = visibility_model.op_static_mesh(op)
-    eV, eF, _ = visibility_model.op_element_mesh(op)
+    sV, sF, _, _ = model.op_static_mesh(op)
+    eV, eF, _ = model.op_element_mesh(op)
     centre, rotation, extent = tr.boxes(without_element=True)
     rows = [int(np.flatnonzero(npz["camera_candidates"] == c["candidate"])[0]) for c in cams]
     robots = [[]] * len(cams)
     if sel["visibility"].get("occluding_robots"):
-        robots, _ = visibility_model.op_robot_boxes(op, cfg, [c["candidate"] for c in cams])
+        robots, _ = model.op_robot_boxes(op, cfg, [c["candidate"] for c in cams])
     rng = np.random.default_rng(seed)
     states = rng.choice(tr.K, size=min(n_states, tr.K), replace=False)
     checked = 0
     for i in states:
         pts = tr.object_points(i)
-        element = (geometry.transform_points(tr.object2world[i], eV), eF)
+        element = (transforms.transform_points(tr.object2world[i], eV), eF)
         boxes = list(zip(centre[i], rotation[i], extent))
         union = np.zeros(len(pts), dtype=bool)
         for n, T in enumerate(c2w):
             o = T[:3, 3]
-            view = geometry.in_view(pts, T, cam.fov_h, cam.fov_v, cam.near, cam.far)
+            view = transforms.in_view(pts, T, cam.fov_h, cam.fov_v, cam.near, cam.far)
             stage = npz["visible"][rows[n], i]
             assert not stage[~view].any()
             for k in rng.choice(np.flatnonzero(view), size=min(n_points, int(view.sum())), replace=False):
@@ -292,7 +294,7 @@ def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(p
     npz = read_npz(place_op / "visibility.npz", "visibility")
     cams = npz["camera_candidates"]
     cand = read_npz(place_op / "candidates.npz", "candidates")
-    masks, _ = visibility_model.op_visibility(Op(place_op), cfg, cand["cam2world"][cams])
+    masks, _ = model.op_visibility(Op(place_op), cfg, cand["cam2world"][cams])
     assert np.array_equal(masks, npz["visible"])
     objective = avg_visibility_objective(masks)
     combos = npz["solution_cameras"][:, :2].copy()
@@ -302,8 +304,8 @@ def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(p
 
 
 def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box(place_op):
-    from viewsel.pipeline.bim.scene import load_scene
-    from viewsel.pipeline.sampling import sample_surface
+    from viewsel.bim.scene import load_scene
+    from viewsel.geometry.sampling import sample_surface
 
     cfg = _cfg(place_op, model="voxel", element_model="surface")
     visibility.run(place_op, _cfg(place_op, model="voxel"), show_progress=False)
@@ -320,13 +322,13 @@ def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box
     V, F = load_scene(place_op.parent.parent).by_name("M1").mesh_local()
     keep = np.arange(len(tr["box_extent"])) != int(tr["object_index"])
     cams = read_npz(place_op / "candidates.npz", "candidates")["cam2world"][npz["camera_candidates"]]
-    again = visibility_model.visibility_masks(env, tr["box_center"][:, keep], tr["box_rotation"][:, keep],
+    again = model.visibility_masks(env, tr["box_center"][:, keep], tr["box_rotation"][:, keep],
                                      tr["box_extent"][keep], tr["object2world"], tr["object_points_local"], cams,
                                      np.radians(87.0), np.radians(58.0), 0.28, 10.0, 0.10,
                                      element_surface_local=sample_surface(V, F, env.voxel_size / 2))
     assert np.array_equal(again, surf)
     cand = read_npz(place_op / "candidates.npz", "candidates")
-    assert np.array_equal(visibility_model.op_visibility(Op(place_op), cfg, cand["cam2world"][npz["camera_candidates"]])[0],
+    assert np.array_equal(model.op_visibility(Op(place_op), cfg, cand["cam2world"][npz["camera_candidates"]])[0],
                           surf)
     # the synthetic element's mesh is its box: the two models differ only where a slab 0.089 m thick falls
     # into one 0.1 m voxel layer or two

@@ -10,12 +10,14 @@ from references import box_mesh, merge, moller_trumbore, slab_reference, visible
 from synthetic import look_at, make_synthetic_op, make_synthetic_poses
 from test_visibility import _cfg as visibility_cfg
 from test_visibility import write_candidates_and_front
-from viewsel.pipeline import geometry, meshcast, visibility, visibility_model
-from viewsel.pipeline.artifacts import read_json, read_npz
-from viewsel.pipeline.config import config_from_dict
-from viewsel.pipeline.errors import ViewselError
-from viewsel.pipeline.records import Op
-from viewsel.pipeline.selection.problem import avg_visibility_objective
+from viewsel.geometry import transforms
+from viewsel.visibility import meshcast, model
+from viewsel.stages import visibility
+from viewsel.io.artifacts import read_json, read_npz
+from viewsel.config.core import config_from_dict
+from viewsel.io.errors import ViewselError
+from viewsel.records.core import Op
+from viewsel.selection.problem import avg_visibility_objective
 
 FOV_H, FOV_V, NEAR, FAR = np.radians(87.0), np.radians(58.0), 0.28, 10.0
 EPS = 0.10
@@ -31,7 +33,7 @@ def cast(points, cam, static=None, boxes=NO_BOXES, element=None, pose=None, eps=
     points = np.atleast_2d(np.asarray(points, dtype=float))
     scene = meshcast.TriangleScene(*(static if static is not None else (np.zeros((0, 3)), np.zeros((0, 3), int))))
     T = np.eye(4) if pose is None else pose
-    vis = visibility_model.mesh_visibility_masks(
+    vis = model.mesh_visibility_masks(
         scene, *boxes, T[None], points, np.asarray(cam)[None], FOV_H, FOV_V, NEAR, FAR, eps,
         element=None if element is None else meshcast.TriangleScene(*element))
     return vis[0, 0]
@@ -107,7 +109,7 @@ def hollow_frame() -> tuple[np.ndarray, np.ndarray]:
 
 def test_the_far_face_of_a_hollow_frame_is_seen_through_the_bay_and_hidden_behind_a_stud():
     # the frame stands 3 m in front of the camera, turned and moved as a held element is (its own frame -> world)
-    pose = geometry.make_transform(geometry.rot_z(np.radians(10.0)), [0.3, 0.0, 0.2])
+    pose = transforms.make_transform(transforms.rot_z(np.radians(10.0)), [0.3, 0.0, 0.2])
     cam = look_at((pose[:3, 3] - 3.0 * pose[:3, 1])[None], pose[:3, 3])[0]  # 3 m in front of the frame's face
     points = [[0.0, 0.0445, 0.1],     # the board's front face, in the middle of the bay
               [-0.59, 0.0445, 0.1],   # the board's front face, right behind a stud (89 mm behind its front)
@@ -119,13 +121,13 @@ def test_the_far_face_of_a_hollow_frame_is_seen_through_the_bay_and_hidden_behin
     assert cast(points, cam, element=hollow_frame(), pose=pose, eps=0.10).tolist() == [True, True, True, True]
     # and the reference agrees, point by point
     V, F = hollow_frame()
-    world = geometry.transform_points(pose, np.array(points))
-    Vw = geometry.transform_points(pose, V)
+    world = transforms.transform_points(pose, np.array(points))
+    Vw = transforms.transform_points(pose, V)
     assert [visible_by_hand(cam[:3, 3], p, 0.05, meshes=[(Vw, F)]) for p in world] == [True, False, True, True]
 
 
 def test_a_box_rotated_30_degrees_hides_exactly_its_true_outline():
-    R = geometry.rot_z(np.radians(30.0)) @ geometry.rot_x(np.radians(12.0))
+    R = transforms.rot_z(np.radians(30.0)) @ transforms.rot_x(np.radians(12.0))
     center, extent = np.array([0.1, 0.0, 0.05]), np.array([0.8, 0.3, 0.5])
     V, F = box_mesh(center, extent, R)
     # a wall of points 1.5 m behind the box, densely over and around its shadow
@@ -149,7 +151,7 @@ def test_a_box_rotated_30_degrees_hides_exactly_its_true_outline():
 def test_the_compiled_pairs_test_is_the_dense_slab_test():
     # random box sets near, around and behind random cameras, some straddling the image plane, one holding a
     # camera; targets in front of and behind the cameras; every (camera, set) pair against numpy's slab test
-    from viewsel.pipeline import fancast
+    from viewsel.visibility import fancast
 
     rng = np.random.default_rng(3)
     K, C, P = 3, 5, 300
@@ -159,7 +161,7 @@ def test_the_compiled_pairs_test_is_the_dense_slab_test():
     sets = []
     for L in sizes:
         center = rng.uniform(-2, 2, (L, 3))
-        rotation = np.array([geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))]).reshape(L, 3, 3)
+        rotation = np.array([transforms.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))]).reshape(L, 3, 3)
         sets.append((center, rotation, rng.uniform(0.02, 0.6, (L, 3))))
     sets[0][0][0] = cams[0, :3, 3]
     origin, Rc = cams[:, :3, 3].copy(), cams[:, :3, :3].copy()
@@ -192,18 +194,18 @@ def test_the_compiled_pairs_test_is_the_dense_slab_test():
 def test_classify_is_the_view_test_then_the_dense_slab_tests():
     # the robot's boxes hide; of the rest, the element's box (in its own frame at each state) and the static
     # parts' boxes say which scenes must be cast; a segment with neither is visible
-    from viewsel.pipeline import fancast
+    from viewsel.visibility import fancast
 
     rng = np.random.default_rng(4)
     S, C, P, L, M = 4, 6, 400, 9, 70  # more static boxes than one coverage word
     cams = look_at(rng.uniform(-3, 3, (C, 3)), np.zeros(3))
     center = rng.uniform(-1.5, 1.5, (S, L, 3))
-    rotation = np.stack([[geometry.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))] for _ in range(S)])
+    rotation = np.stack([[transforms.rpy_to_matrix(r) for r in rng.uniform(-np.pi, np.pi, (L, 3))] for _ in range(S)])
     extent = rng.uniform(0.05, 0.7, (L, 3))
-    to_element = np.stack([np.linalg.inv(geometry.make_transform(geometry.rpy_to_matrix(r), t))
+    to_element = np.stack([np.linalg.inv(transforms.make_transform(transforms.rpy_to_matrix(r), t))
                            for r, t in zip(rng.uniform(-np.pi, np.pi, (S, 3)), rng.uniform(-0.5, 0.5, (S, 3)))])
     local = rng.uniform(-1.0, 1.0, (P, 3))  # the targets in the element's frame
-    points = np.stack([geometry.transform_points(np.linalg.inv(T), local) for T in to_element])
+    points = np.stack([transforms.transform_points(np.linalg.inv(T), local) for T in to_element])
     e_lo, e_hi = np.array([-0.4, -0.1, -0.5]), np.array([0.3, 0.05, 0.6])
     s_lo = rng.uniform(-2.0, 2.0, (M, 3))
     s_hi = s_lo + rng.uniform(0.01, 0.4, (M, 3))
@@ -211,12 +213,12 @@ def test_classify_is_the_view_test_then_the_dense_slab_tests():
                             np.tan(FOV_V / 2), NEAR, FAR, EPS, center, rotation, extent / 2.0, to_element, local,
                             e_lo, e_hi, True, (s_lo + s_hi) / 2, np.tile(np.eye(3), (M, 1, 1)), (s_hi - s_lo) / 2)
     for s in range(S):
-        view = geometry.in_view(points[s], cams, FOV_H, FOV_V, NEAR, FAR)  # (C, P)
+        view = transforms.in_view(points[s], cams, FOV_H, FOV_V, NEAR, FAR)  # (C, P)
         for c in range(C):
             o = np.repeat(cams[c, :3, 3][None], P, 0)
             d, clear = meshcast.segment_rays(o, points[s], EPS)
             boxed = (meshcast.obb_entry(o, d, center[s], rotation[s], extent) <= 1.0).any(1)
-            e = geometry.transform_points(to_element[s], o)
+            e = transforms.transform_points(to_element[s], o)
             de, _ = meshcast.segment_rays(e, local, EPS)
             elem = meshcast.obb_entry(e, de, ((e_lo + e_hi) / 2)[None], np.eye(3)[None], (e_hi - e_lo)[None])[:, 0] <= 1
             stat = (meshcast.obb_entry(o, d, (s_lo + s_hi) / 2, np.tile(np.eye(3), (M, 1, 1)), s_hi - s_lo) <= 1).any(1)
@@ -259,7 +261,7 @@ def test_the_mesh_model_matches_a_plain_per_ray_reference_on_a_real_op(place_op)
     op = Op(place_op)
     tr = op.trajectory
     cams = op.candidates.cam2world[:6]
-    vis, files = visibility_model.op_visibility(op, _cfg(place_op), cams)
+    vis, files = model.op_visibility(op, _cfg(place_op), cams)
     assert vis.shape == (6, tr.K, tr.P) and 0.05 < vis.mean() < 0.95
     assert any(str(f).endswith("M1.ply") for f in files) and any(str(f).endswith("column.ply") for f in files)
     # the reference: the as-built meshes (floor and column; the held M1 is not static, T1 is not built), the arm's
@@ -272,10 +274,10 @@ def test_the_mesh_model_matches_a_plain_per_ray_reference_on_a_real_op(place_op)
     checked = hidden = 0
     for i in (0, 4, 9):
         pts = tr.object_points(i)
-        element = (geometry.transform_points(tr.object2world[i], eV), eF)
+        element = (transforms.transform_points(tr.object2world[i], eV), eF)
         boxes = list(zip(centre[i], rotation[i], extent))
         for n, T in enumerate(cams):
-            view = geometry.in_view(pts, T, FOV_H, FOV_V, NEAR, FAR)
+            view = transforms.in_view(pts, T, FOV_H, FOV_V, NEAR, FAR)
             for k in np.flatnonzero(view)[::3]:
                 want = visible_by_hand(T[:3, 3], pts[k], EPS, meshes=static + [element], boxes=boxes)
                 assert vis[n, i, k] == want, (i, n, k)
@@ -289,16 +291,16 @@ def test_points_visible_exact_is_the_same_test_for_one_state(place_op):
     op = Op(place_op)
     tr = op.trajectory
     cams = op.candidates.cam2world[:4]
-    vis, _ = visibility_model.op_visibility(op, _cfg(place_op), cams)
-    sV, sF, parts, _ = visibility_model.op_static_mesh(op)
-    eV, eF, _ = visibility_model.op_element_mesh(op)
+    vis, _ = model.op_visibility(op, _cfg(place_op), cams)
+    sV, sF, parts, _ = model.op_static_mesh(op)
+    eV, eF, _ = model.op_element_mesh(op)
     static, element = meshcast.TriangleScene(sV, sF, parts), meshcast.TriangleScene(eV, eF)
     centre, rotation, extent = tr.boxes(without_element=True)
     i = 5
     pts = tr.object_points(i)
     for n, T in enumerate(cams):
-        view = geometry.in_view(pts, T, FOV_H, FOV_V, NEAR, FAR)
-        got = visibility_model.points_visible_exact(static, np.repeat(T[None, :3, 3], len(pts), 0), pts, EPS,
+        view = transforms.in_view(pts, T, FOV_H, FOV_V, NEAR, FAR)
+        got = model.points_visible_exact(static, np.repeat(T[None, :3, 3], len(pts), 0), pts, EPS,
                                                     centre[i], rotation[i], extent, element, tr.object2world[i])
         assert np.array_equal(got & view, vis[n, i])
 
@@ -316,7 +318,7 @@ def test_the_stage_with_the_mesh_model_records_it_and_the_objective_agrees(place
     assert any(i["path"].endswith("meshes/M1.ply") for i in manifest["inputs"])
     npz = read_npz(place_op / "visibility.npz", "visibility")
     cand = read_npz(place_op / "candidates.npz", "candidates")
-    masks, _ = visibility_model.op_visibility(Op(place_op), cfg, cand["cam2world"][npz["camera_candidates"]])
+    masks, _ = model.op_visibility(Op(place_op), cfg, cand["cam2world"][npz["camera_candidates"]])
     assert np.array_equal(masks, npz["visible"])
     combos = npz["solution_cameras"][:, :2].copy()
     single = combos[:, 1] < 0
@@ -337,10 +339,10 @@ def test_robots_at_the_other_viewpoints_hide_what_is_behind_them():
     visible = np.ones((2, 1, 9), dtype=bool)
     robot_b = (np.array([[0.0, -1.5, 0.0]]), np.eye(3)[None], np.array([[0.3, 0.3, 0.3]]))
     robot_a = (np.array([[0.0, -3.0, -0.5]]), np.eye(3)[None], np.array([[0.4, 0.4, 0.4]]))  # under camera a
-    hidden = visibility_model.robots_hidden(visible, cams, T, local, EPS, [robot_a, robot_b], [(0, 1)])[0]
+    hidden = model.robots_hidden(visible, cams, T, local, EPS, [robot_a, robot_b], [(0, 1)])[0]
     # the box 0.3 m wide halfway along hides the points within 0.3 m of the centre line (|x| <= 0.3 at the plate)
     assert hidden[0].tolist() == [abs(x) <= 0.3 + 1e-9 for x in local[:, 0]]
-    vis = visibility_model.combination_visibility_with_robots(
+    vis = model.combination_visibility_with_robots(
         np.array([[[True] * 9], [[False] * 9]]), np.array([[0, 1], [0, -1]]), cams, T, local, EPS, [robot_a, robot_b])
     # with b's robot in the pair, a sees the outermost point on each side; alone (b not placed) it sees all 9
     assert vis[:, 0].tolist() == pytest.approx([2 / 9, 1.0])
@@ -370,7 +372,7 @@ def test_config_errors_name_the_key_and_the_fix(place_op):
     with pytest.raises(ViewselError, match=r"visibility.model"):
         config_from_dict({"bim": "x.yaml", "visibility": {"model": "triangles"}}, base_dir=place_op)
     # a place whose op.json names no material cannot find the element's mesh
-    from viewsel.pipeline.artifacts import write_json
+    from viewsel.io.artifacts import write_json
 
     op = read_json(place_op / "op.json", "op")
     op["material"] = ""

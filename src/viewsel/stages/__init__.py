@@ -1,0 +1,1 @@
+"""One module per CLI stage command, each with run(target, cfg, console) returning its StageResult."""

@@ -1,0 +1,1 @@
+"""Commands around the pipeline: sweep, experiments, export, the 3D viewer, inspect, the shipped examples."""

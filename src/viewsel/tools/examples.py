@@ -1,0 +1,63 @@
+"""The examples viewsel ships (the case study and the ten scenarios of the paper's §6: their configs and BIMs),
+found in the repository or, installed from a wheel, as package data (``viewsel.examples``), and copied out by
+`viewsel example NAME OUT`."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from viewsel.io.errors import ViewselError
+
+
+def _roots() -> tuple[Path, Path]:
+    """The folders of the shipped configs and BIMs: the repository's src/viewsel/examples/ and src/viewsel/examples/bim/ (the editable
+    install maps them to viewsel.examples and viewsel.examples.bim; a wheel holds them there)."""
+    from importlib.resources import files
+
+    configs = Path(str(files("viewsel.examples")))
+    bims = Path(str(files("viewsel.examples.bim")))
+    return configs, bims
+
+
+def example_names() -> list[str]:
+    """case_study first, then the scenarios in name order."""
+    configs, _ = _roots()
+    return ["case_study"] * (configs / "case_study.yaml").is_file() + sorted(
+        p.stem for p in (configs / "scenarios").glob("*.yaml"))
+
+
+def _config_of(name: str) -> Path:
+    configs, _ = _roots()
+    for p in (configs / f"{name}.yaml", configs / "scenarios" / f"{name}.yaml"):
+        if p.is_file():
+            return p
+    raise ViewselError(f"no example {name!r}; the examples are {', '.join(example_names())}")
+
+
+def copy_example(name: str, out: Path | str, overwrite: bool = False) -> Path:
+    """Copy example ``name`` into ``out``: ``out/<name>.yaml`` with its ``bim:`` pointing at ``out/bim/``, and
+    the BIM (a .3dm, which holds its geometry). Returns the config's path. Files already there are kept unless
+    ``overwrite`` (then replaced); nothing is written when one would be kept."""
+    src = _config_of(name)
+    _, bims = _roots()
+    text = src.read_text(encoding="utf-8")
+    m = re.search(r"^bim:\s*(\S+)", text, flags=re.M)
+    if m is None:
+        raise ViewselError(f"{src}: no `bim:` key; the shipped example is damaged, reinstall viewsel")
+    bim = bims / Path(m.group(1)).name
+    files = {Path(f"{name}.yaml"): None, Path("bim") / bim.name: bim}
+    out = Path(out)
+    there = [str(out / rel) for rel in files if (out / rel).exists()]
+    if there and not overwrite:
+        raise ViewselError(f"{there[0]} exists; pass --overwrite to replace the example's files, or choose another "
+                           "folder")
+    from viewsel.io.artifacts import atomic_write_bytes
+
+    for rel, source in files.items():
+        if source is None:
+            data = (text[:m.start(1)] + f"bim/{bim.name}" + text[m.end(1):]).encode("utf-8")
+        else:
+            data = source.read_bytes()
+        atomic_write_bytes(out / rel, data)
+    return out / f"{name}.yaml"

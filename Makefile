@@ -2,7 +2,7 @@
 PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
-# Every package, the dev extra included, pinned with its hashes (`make lock` refreshes it; README "Dependencies").
+# Every package, the dev extra included, pinned with its hashes (`make lock` refreshes it; docs/dependencies.md).
 LOCK   := requirements.lock
 STAMP  := $(VENV)/.viewsel-installed
 SETUP_LOG := $(VENV)/setup.log
@@ -13,7 +13,7 @@ RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 SET ?=
 SETARGS := $(foreach s,$(SET),--set $(s))
 
-.PHONY: setup lock test test-fast test-latest run chain run-all scenarios experiments bench samples samples-numpy wheel wheel-check clean
+.PHONY: setup lock docs test test-fast test-latest run chain run-all scenarios experiments bench samples samples-numpy wheel wheel-check clean
 
 setup: $(STAMP)
 
@@ -33,14 +33,19 @@ $(STAMP): $(LOCK) pyproject.toml
 	@touch $@
 
 # The lock from pyproject.toml's ranges, the newest releases that fit, for every platform (uv pip compile
-# --universal); then run the suite, and regenerate the golden files only where a change is meant (README).
+# --universal); then run the suite, and regenerate the golden files only where a change is meant (docs/dependencies.md).
 # It needs only uv (the lock's own, or any where set-up cannot run, say because a locked wheel was withdrawn).
 lock:
 	@test -x $(BIN)/uv || { test -x $(BIN)/python || $(PYTHON) -m venv $(VENV); $(BIN)/python -m pip install -q uv; }
 	$(BIN)/uv pip compile pyproject.toml --extra dev --universal --python-version 3.11 --generate-hashes \
 	  --custom-compile-command "make lock" --quiet -o $(LOCK).new
 	@if cmp -s $(LOCK).new $(LOCK); then rm $(LOCK).new; echo "lock: $(LOCK) unchanged"; \
-	 else mv $(LOCK).new $(LOCK); echo "lock: $(LOCK) rewritten; run make test, and see README \"Dependencies\""; fi
+	 else mv $(LOCK).new $(LOCK); echo "lock: $(LOCK) rewritten; run make test, and see docs/dependencies.md"; fi
+
+# The manual (docs/) as a site in site/, MkDocs with the Material theme; --strict fails on a broken link or a
+# page left out of the nav. tests/test_docs.py builds it too.
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d site
 
 # Two workers on the two cores; the tests of one shared run (tests/conftest.py) stay on one worker.
 PYTEST_FLAGS ?= -n 2 --dist loadgroup
@@ -89,9 +94,9 @@ scenarios: setup
 	@set -e; for c in $(SCENARIOS); do $(BIN)/viewsel run-all $$c; done
 
 # The case study and the ten scenarios beside the paper's Tables 3-6 and figures (docs/experiments/), and the
-# README's tables rewritten from them; runs go to runs/experiments/.
+# docs/results.md's tables rewritten from them; runs go to runs/experiments/.
 experiments: setup
-	$(BIN)/viewsel experiments --out docs/experiments --runs runs/experiments --readme README.md $(SETARGS)
+	$(BIN)/viewsel experiments --out docs/experiments --runs runs/experiments --readme docs/results.md $(SETARGS)
 
 bench: setup
 	$(BIN)/python bench/run_bench.py
@@ -120,4 +125,4 @@ wheel-check: wheel
 	cd $(WHEEL_CHECK) && venv/bin/viewsel example case_study x && venv/bin/viewsel run-all x/case_study.yaml --out run --set simulate.enabled=false
 
 clean:
-	rm -rf runs .pytest_cache dist $(LATEST)
+	rm -rf runs .pytest_cache dist site $(LATEST)

@@ -60,7 +60,7 @@ def analytic(model, base: np.ndarray, n: int) -> None:
 
 
 def numeric(model, base: np.ndarray, n_calls: int = 20, n_search: int = 3) -> None:
-    from viewsel.config.core import PlanConfig
+    from viewsel.config.sections import PlanConfig
     from viewsel.robots.pybullet_world import World
 
     pc = PlanConfig()

@@ -35,14 +35,14 @@ def main() -> None:
     import large_site
     from test_golden import artifact_hashes
 
-    from viewsel.io.artifacts import read_json
+    from viewsel.io.files import read_json
 
     bx, by = (int(v) for v in os.environ.get("VIEWSEL_BENCH_BAYS", "4x2").split("x"))
     with tempfile.TemporaryDirectory(prefix="viewsel-large-") as tmp:
         tmp = Path(tmp)
         config = large_site.write(tmp / "site", bx, by)
         planned = tmp / "planned"
-        from viewsel.config.core import load_config
+        from viewsel.config.load import load_config
         from rich.console import Console
 
         from viewsel.stages.run_all import Runner, run_stages

@@ -10,8 +10,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main(config: Path = REPO / "src" / "viewsel" / "examples" / "case_study.yaml") -> None:
     from viewsel.stages import extract_bim, plan
-    from viewsel.io.artifacts import read_json
-    from viewsel.config.core import load_config
+    from viewsel.io.files import read_json
+    from viewsel.config.load import load_config
     from viewsel.io.errors import ViewselError
 
     cfg = load_config(config)

@@ -164,8 +164,8 @@ def _more_cameras(cams: np.ndarray, n: int) -> np.ndarray:
 
 def _case_study_ops(tmp: Path) -> list[Path]:
     """The case study's op folders, after running extract-bim .. optimize in ``tmp``."""
-    from viewsel.io.artifacts import op_dirs
-    from viewsel.config.core import load_config
+    from viewsel.run.folders import op_dirs
+    from viewsel.config.load import load_config
     from viewsel.stages.run_all import run_stages
 
     run_dir = tmp / "run"
@@ -175,8 +175,8 @@ def _case_study_ops(tmp: Path) -> list[Path]:
 
 def stage_times() -> None:
     from viewsel.stages import visibility
-    from viewsel.io.artifacts import read_json
-    from viewsel.config.core import load_config
+    from viewsel.io.files import read_json
+    from viewsel.config.load import load_config
 
     tmp = Path(tempfile.mkdtemp(prefix="viewsel-bench-raycast-"))
     try:
@@ -211,7 +211,7 @@ def stage_times() -> None:
 def _cast_time(op_dir: Path, cfg) -> tuple[int, float]:
     """(in-view camera-point segments, best of 3 seconds) of the visibility model casting an op's front cameras."""
     from viewsel.geometry import transforms
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
 
     op = Op(op_dir)
     tr, c = op.trajectory, cfg.camera

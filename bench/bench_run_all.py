@@ -19,7 +19,7 @@ def main() -> None:
     from rich.console import Console
 
     from viewsel.stages import run_all, summarize
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     cfg = load_config(CONFIG)
     with tempfile.TemporaryDirectory(prefix="viewsel-bench-") as tmp:

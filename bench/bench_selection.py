@@ -27,7 +27,7 @@ FLEETS = (1, 2, 3)
 
 def _with(cfg, **sections):
     """A copy of a RunConfig with some section keys replaced: _with(cfg, optimize={"method": "exact"})."""
-    from viewsel.config.core import config_from_dict
+    from viewsel.config.load import config_from_dict
 
     data = cfg.model_dump(mode="json")
     for name, values in sections.items():
@@ -50,8 +50,8 @@ def _manifest(op: Path, stage: str) -> dict:
 
 def _case_study_ops(workdir: Path):
     """(label, config, op folders) of the planned case study, or of synthetic ops where that is not possible."""
-    from viewsel.io.artifacts import op_dirs
-    from viewsel.config.core import load_config
+    from viewsel.run.folders import op_dirs
+    from viewsel.config.load import load_config
     from viewsel.io.errors import ViewselError
 
     if CASE_STUDY.exists():

@@ -17,8 +17,8 @@ import json
 import sys
 from pathlib import Path
 
-from viewsel.io.artifacts import atomic_write_bytes, sha256_file
-from viewsel.config.core import load_config
+from viewsel.io.files import atomic_write_bytes, sha256_file
+from viewsel.config.load import load_config
 from viewsel.io.errors import ViewselError
 from viewsel.run.registry import OP_STAGES, STAGES
 

@@ -80,8 +80,8 @@ def case_study(tmp_path_factory):
     Attributes: ``cfg``, ``run_dir``, ``ops`` (the op folders in order) and ``messages`` (each stage's first
     line, by "<op>: <stage>" or the run-level stage's name).
     """
-    from viewsel.io.artifacts import op_dirs
-    from viewsel.config.core import load_config
+    from viewsel.run.folders import op_dirs
+    from viewsel.config.load import load_config
     from viewsel.stages.run_all import Runner, run_stages
     from viewsel.run.registry import STAGES
 

@@ -23,7 +23,7 @@ import numpy as np
 import yaml
 
 from viewsel.geometry import transforms, ogm
-from viewsel.io.artifacts import write_json, write_npz, write_ply
+from viewsel.io.files import write_json, write_npz, write_ply
 
 FLOOR_HALF = 5.0
 """The floor is the square [-FLOOR_HALF, FLOOR_HALF]^2, metres."""
@@ -190,7 +190,7 @@ def make_synthetic_poses(op_dir: Path, n: int = 300, seed: int = 1, radius: tupl
     Some bases land on the column, in the hole or under the arm, so every filter step has work to do.
     The arm values are zeros for 4 joints (the stand-in pose of an arm that filter never reads).
     """
-    from viewsel.io.artifacts import read_npz
+    from viewsel.io.files import read_npz
 
     tr = read_npz(Path(op_dir) / "trajectory.npz", "trajectory")
     centroid = transforms.envelope_points(tr["box_center"], tr["box_rotation"], tr["box_extent"]).mean(axis=0)

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from viewsel.stages import allocate
-from viewsel.navigation import grid2d
+from viewsel.navigation import fleet, grid2d
 from viewsel.geometry import ogm
-from viewsel.io.artifacts import read_json, write_json, write_npz
-from viewsel.config.core import config_from_dict
+from viewsel.io.files import read_json, write_json, write_npz
+from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.ogm import empty_grid, save_grid
 
@@ -325,7 +325,7 @@ def test_robot_in_an_inflated_cell_snaps_to_a_free_one(tmp_path):
 
 
 def test_floor_height_comes_from_the_floor_mesh_and_shifts_the_band(tmp_path):
-    from viewsel.io.artifacts import write_ply
+    from viewsel.io.files import write_ply
     from viewsel.bim.scene import load_scene
 
     run = tmp_path / "run"
@@ -335,7 +335,7 @@ def test_floor_height_comes_from_the_floor_mesh_and_shifts_the_band(tmp_path):
         "source": {}, "floor_polygons": [{"exterior": [[-3, -3], [3, -3], [3, 3], [-3, 3]], "holes": []}],
         "objects": [{"name": "slab", "layer": "as_built", "type": "", "role": "floor", "mesh": "meshes/slab.ply",
                      "object2world": np.eye(4).tolist()}]})
-    floor, floor_z = allocate.floor_of_scene(load_scene(run))
+    floor, floor_z = fleet.floor_of_scene(load_scene(run))
     assert floor_z == pytest.approx(0.3) and floor.area == pytest.approx(36.0)
     # something 0.55 m above a floor at 0.3 blocks; with the floor taken at 0 it would be above the band
     g = _grid()

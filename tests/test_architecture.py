@@ -1,8 +1,6 @@
-"""The structure the code keeps (the layers themselves: tests/test_layers.py): one registry drives the CLI, run-all and make,
-every equation of the paper has one home whose docstring names it (the README's table), and the repository
-explains itself: nothing points outside it, every Markdown file its text names is in it."""
+"""The structure the code keeps (the layers themselves: tests/test_layers.py; the equation table: tests/test_docs.py):
+one registry drives the CLI, run-all and make, and the repository explains itself: nothing points outside it, every Markdown file its text names is in it."""
 
-import ast
 import importlib
 import inspect
 import re
@@ -32,7 +30,7 @@ def test_the_cli_has_one_command_per_stage_and_reads_the_registry(cli_app):
 
 
 def test_every_stage_section_is_in_the_config():
-    from viewsel.config.core import RunConfig
+    from viewsel.config.schema import RunConfig
 
     for s in registry.STAGES:
         assert s.section in RunConfig.model_fields, s.name
@@ -46,7 +44,7 @@ def test_the_makefile_chain_gets_its_stages_from_the_registry(tmp_path):
         import config_stamps
     finally:
         sys.path.pop(0)
-    from viewsel.config.core import config_from_dict
+    from viewsel.config.load import config_from_dict
 
     cfg = config_from_dict({"bim": "x.yaml", "simulate": {"enabled": False}}, base_dir=tmp_path)
     text = config_stamps.make_vars(cfg, tmp_path / "x.yaml")
@@ -56,34 +54,6 @@ def test_the_makefile_chain_gets_its_stages_from_the_registry(tmp_path):
         assert f"OUT.{s.name} := {s.outputs[0]}\n" in text
     assert "PREV.allocate := assignment.json\n" in text
     assert "sample-poses" not in (REPO / "mk" / "run.mk").read_text().split("define stage_rule")[1]
-
-
-def _equation_table() -> list[tuple[str, str]]:
-    """(equation label, dotted function path) rows of the README's equation table."""
-    text = (REPO / "README.md").read_text()
-    section = text.split("## Where each equation lives", 1)[1].split("\n## ", 1)[0]
-    rows = []
-    for line in section.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) >= 3 and cells[0].startswith("Eq."):
-            for ref in re.findall(r"`([a-z_.]+\.[A-Za-z_]+)`", cells[2]):
-                rows.append((cells[0], ref))
-    return rows
-
-
-def test_the_readme_equation_table_names_functions_whose_docstrings_name_the_equation():
-    rows = _equation_table()
-    labels = {r[0] for r in rows}
-    assert {f"Eq. {n}" for n in range(1, 13)} <= labels, sorted(labels)
-    for label, ref in rows:
-        module, _, attr = ref.rpartition(".")
-        obj = importlib.import_module(f"viewsel.{module}")
-        for part in attr.split("."):
-            obj = getattr(obj, part)
-        doc = inspect.getdoc(obj) or ""
-        number = label.split()[1]
-        assert re.search(rf"Eq\. ?(\d+[-, ]+)*{number}\b", doc) or f"Eq. {number}" in doc, \
-            f"{ref}'s docstring does not name {label}"
 
 
 @pytest.mark.parametrize("path", ["README.md", "docs", "src"])

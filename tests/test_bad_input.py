@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from synthetic import make_small_config
-from viewsel.io.artifacts import read_npz, read_ply, write_ply
+from viewsel.io.files import read_npz, read_ply, write_ply
 from viewsel.io.errors import ViewselError
 
 

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from viewsel.io.artifacts import write_json
+from viewsel.io.files import write_json
 from viewsel.bim.scene import Scene, SceneObject, grid_from_meshes, load_scene
 from viewsel.geometry.sampling import sample_surface
 from viewsel.bim.shapes import box_mesh, boxes_mesh, slab_mesh
@@ -89,7 +89,7 @@ def _write_scene(run_dir, objects, polygons):
     (bim / "meshes").mkdir(parents=True)
     for o in objects:
         v, f = o.mesh_local()
-        from viewsel.io.artifacts import write_ply
+        from viewsel.io.files import write_ply
 
         write_ply(bim / o.mesh, v, f)
     write_json(bim / "scene.json", "scene", {"source": {"format": "yaml"}, "objects": [o.to_json() for o in objects],

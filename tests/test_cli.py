@@ -43,7 +43,7 @@ def test_missing_config_is_one_line_exit_2(cli_runner, cli_app, tmp_path):
 def test_set_overrides_a_key_of_the_config_or_of_the_run_folders(cli_runner, cli_app, tmp_path):
     from pathlib import Path
 
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
     from viewsel.geometry.ogm import load_grid
 
     repo = Path(__file__).resolve().parents[1]

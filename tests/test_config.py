@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from viewsel.config.core import config_from_dict, dump_config, load_config
+from viewsel.config.load import config_from_dict, dump_config, load_config
 from viewsel.io.errors import ViewselError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -95,7 +95,7 @@ def test_a_key_like_nothing_gets_no_guess():
 
 
 def test_overrides_set_nested_keys_with_yaml_values():
-    from viewsel.config.core import apply_overrides
+    from viewsel.config.load import apply_overrides
 
     data = {"bim": "x.3dm", "filter": {"c_single": 0.5}}
     out = apply_overrides(data, ["filter.c_single=0.4", "optimize.method=exact", "seed=7",
@@ -130,7 +130,7 @@ def test_the_deprecated_visibility_objective_adds_visibility():
     cfg = config_from_dict({"bim": "x.3dm", "optimize": {"visibility_objective": True,
                                                          "objectives": ["coverage", "distance", "distance_variance"]}})
     assert cfg.optimize.objectives == ["coverage", "distance", "distance_variance", "visibility"]
-    from viewsel.config.core import config_schema
+    from viewsel.config.load import config_schema
 
     props = config_schema()["$defs"]["OptimizeConfig"]["properties"]
     assert "Deprecated" in props["visibility_objective"]["description"]

@@ -11,7 +11,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_examples_list_and_copy_out(tmp_path, cli_runner, cli_app):
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     res = cli_runner.invoke(cli_app, ["example"])
     names = res.output.split()

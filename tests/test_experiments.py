@@ -1,4 +1,4 @@
-"""`viewsel experiments`: two scenarios write both tables and every picture; the README's tables are the
+"""`viewsel experiments`: two scenarios write both tables and every picture; docs/results.md's tables are the
 committed output of the command, and its case-study rows are what this code computes."""
 
 import subprocess
@@ -47,10 +47,10 @@ def test_experiments_on_two_scenarios_write_both_tables_and_every_picture(tmp_pa
 
 def test_the_readmes_tables_are_the_committed_experiments():
     rows = experiments.read_csv(COMMITTED)
-    want = experiments.readme_block(rows, "docs/experiments/")
-    text = (REPO / "README.md").read_text()
-    a, b = experiments._readme_block(text, "README.md")
-    assert text[a:b] == want, "README.md's tables are not docs/experiments/experiments.csv's: run make experiments"
+    want = experiments.readme_block(rows, "experiments/")
+    text = (REPO / "docs" / "results.md").read_text()
+    a, b = experiments._readme_block(text, "docs/results.md")
+    assert text[a:b] == want, "docs/results.md's tables are not docs/experiments/experiments.csv's: run make experiments"
     assert {r["run"] for r in rows} == set(experiments.experiment_names())  # every run of the paper's tables
     for p in experiments.PICTURES:
         assert (COMMITTED.parent / f"{p}.png").is_file()

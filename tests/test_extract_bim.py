@@ -5,9 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewsel.io.artifacts import sha256_file, manifest_is_fresh, read_json
+from viewsel.io.files import sha256_file, read_json
+from viewsel.run.provenance import manifest_is_fresh
 from viewsel.bim.scene import load_scene
-from viewsel.config.core import load_config
+from viewsel.config.load import load_config
 from viewsel.geometry.ogm import load_grid
 
 FRAME_BOX = "{size: [1.2, 0.089, 2.4]}"

@@ -9,8 +9,8 @@ from synthetic import COLUMN, make_synthetic_op, make_synthetic_poses, write_con
 from viewsel.selection import bits
 from viewsel.stages import filter
 from viewsel.geometry import transforms, ogm
-from viewsel.io.artifacts import read_npz, write_npz
-from viewsel.config.core import load_config
+from viewsel.io.files import read_npz, write_npz
+from viewsel.config.load import load_config
 from viewsel.visibility import model
 from viewsel.selection.coverage import object_corner_columns
 

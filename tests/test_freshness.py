@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from pydantic import BaseModel
 
-from viewsel.io.artifacts import manifest_is_fresh, read_json
-from viewsel.config.core import RunConfig, config_from_dict, load_config
+from viewsel.run.provenance import manifest_is_fresh
+from viewsel.io.files import read_json
+from viewsel.config.schema import RunConfig
+from viewsel.config.load import config_from_dict, load_config
 from viewsel.io.errors import ViewselError
 from viewsel.run.registry import OP_STAGES
 

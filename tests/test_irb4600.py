@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel.config.core import config_from_dict, load_config
+from viewsel.config.load import config_from_dict, load_config
 from viewsel.robots import BUILTIN_ROBOTS, URDF_DIR, load_construction_robot, load_robot, planar_base2world
 from viewsel.robots.analytic_ik import SphericalWristIK
 from viewsel.robots.kinematics import obb_overlap
@@ -192,7 +192,8 @@ def test_plans_the_small_site(tmp_path):
     from test_plan import _exact_world, write_site
 
     from viewsel.stages import plan
-    from viewsel.io.artifacts import op_dirs, read_json, read_npz
+    from viewsel.run.folders import op_dirs
+    from viewsel.io.files import read_json, read_npz
     from viewsel.bim.scene import load_scene
 
     run_dir = write_site(tmp_path / "run")

@@ -36,8 +36,8 @@ def _run_all(config: Path, run_dir: Path, *extra: str):
 def mixed(tmp_path_factory):
     """src/viewsel/examples/case_study_mixed.yaml through run-all with 400 poses per model, simulate with two states at a fifth
     of the width, no report pictures."""
-    from viewsel.io.artifacts import op_dirs
-    from viewsel.config.core import load_config
+    from viewsel.run.folders import op_dirs
+    from viewsel.config.load import load_config
 
     tmp = tmp_path_factory.mktemp("mixed")
     cfg = yaml.safe_load((REPO / "src" / "viewsel" / "examples" / "case_study_mixed.yaml").read_text())
@@ -58,7 +58,7 @@ def mixed(tmp_path_factory):
 
 
 def test_fleet_models_resolve_in_order_with_their_settings():
-    from viewsel.config.core import SupervisingRobotConfig
+    from viewsel.config.robots import SupervisingRobotConfig
 
     sup = SupervisingRobotConfig(fleet=[{"id": "a", "start": [0, 0]}, {"id": "d", "model": "quadrotor_d435"},
                                         {"id": "b", "start": [1, 0]}],
@@ -94,7 +94,7 @@ def test_a_bad_fleet_is_one_line_and_exit_2(tmp_path, cli_runner, cli_app, patch
 
 
 def test_sampling_limits_narrow_the_urdf_and_name_bad_keys():
-    from viewsel.config.core import SupervisingRobotConfig
+    from viewsel.config.robots import SupervisingRobotConfig
     from viewsel.io.errors import ViewselError
     from viewsel.navigation.fleet import sampling_limits
     from viewsel.robots import load_robot
@@ -110,7 +110,7 @@ def test_sampling_limits_narrow_the_urdf_and_name_bad_keys():
     with pytest.raises(ViewselError, match="has no movable joint 'roll'"):
         sampling_limits(robot, bad.resolved_models()[0])
     ground_as_drone = SupervisingRobotConfig(fleet=[{"id": "t"}], models={"turtlebot3_omx_d435": {"kind": "aerial"}})
-    from viewsel.config.core import RunConfig
+    from viewsel.config.schema import RunConfig
     from viewsel.navigation.fleet import load_model
 
     cfg = RunConfig(bim="x.3dm", robots={"supervising": ground_as_drone.model_dump()})
@@ -126,7 +126,7 @@ def test_sampling_limits_narrow_the_urdf_and_name_bad_keys():
        seed=st.integers(0, 2**31 - 1))
 def test_drone_draws_keep_their_band_pitch_and_eq10(lo, span, p_lo, p_span, seed):
     from viewsel.geometry import transforms
-    from viewsel.config.core import RunConfig
+    from viewsel.config.schema import RunConfig
     from viewsel.navigation.fleet import load_model, sampling_limits
     from viewsel.stages.sample_poses import _draw_poses
 
@@ -178,7 +178,7 @@ def test_aerial_collision_by_hand():
 
 
 def test_mixed_case_study_meets_the_threshold_with_a_kind_per_camera(mixed):
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
 
     summary = json.loads((mixed.run_dir / "summary.json").read_text())
     assert len(summary["ops"]) == 6 and summary["n_cameras"] == 3
@@ -195,7 +195,7 @@ def test_mixed_case_study_meets_the_threshold_with_a_kind_per_camera(mixed):
 
 
 def test_every_combination_has_the_fleets_count_of_each_model(mixed):
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
 
     for d in mixed.ops:
         op = Op(d)
@@ -211,7 +211,7 @@ def test_every_combination_has_the_fleets_count_of_each_model(mixed):
 
 
 def test_each_viewpoint_goes_to_a_robot_of_its_own_model(mixed):
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
 
     of = {"sr1": "turtlebot3_omx_d435", "sr2": "turtlebot3_omx_d435", "uav1": "quadrotor_d435"}
     for d in mixed.ops:
@@ -231,7 +231,7 @@ def test_the_drones_flights_are_collision_free_in_3d(mixed):
     """Every point of every flight after the take-off keeps the body sphere (less the flight grid's cell-centre
     slack) clear of M(E), and stays in the altitude band; the control file says the same."""
     from viewsel.stages.filter import sphere_hits_grid
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
 
     m = mixed.cfg.robots.supervising.resolved_models()[1]
     flights = 0
@@ -259,7 +259,7 @@ def test_the_drones_flights_are_collision_free_in_3d(mixed):
 
 def test_the_drone_takes_views_where_the_turtlebots_cannot_stand(mixed):
     from viewsel.navigation.fleet import op_nav_grid
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
 
     for d in mixed.ops:
         op = Op(d)
@@ -271,7 +271,8 @@ def test_the_drone_takes_views_where_the_turtlebots_cannot_stand(mixed):
 
 
 def test_control_json_holds_drives_flights_and_joint_targets(mixed):
-    from viewsel.records.core import Control, Op
+    from viewsel.records.docs import Control
+    from viewsel.records.op import Op
 
     for d in mixed.ops:
         ctl = Control.load(d / "control.json")
@@ -300,7 +301,7 @@ def test_control_json_holds_drives_flights_and_joint_targets(mixed):
 
 def test_the_travel_objective_reaches_the_front_and_waits_for_the_previous_allocate(mixed):
     from viewsel.stages import run_all
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
     from viewsel.run.registry import OP_STAGES
 
     for d in mixed.ops:
@@ -322,8 +323,8 @@ def test_the_travel_objective_reaches_the_front_and_waits_for_the_previous_alloc
 def test_six_robots_of_two_models_run_through(tmp_path):
     from synthetic import make_small_config
 
-    from viewsel.io.artifacts import op_dirs
-    from viewsel.records.core import Op
+    from viewsel.run.folders import op_dirs
+    from viewsel.records.op import Op
 
     fleet = [{"id": f"g{k}", "start": [x, -3.0]} for k, x in enumerate((-3.0, -1.0, 1.0, 3.0))]
     fleet += [{"id": "u0", "model": "quadrotor_d435", "start": [-3.5, 3.0]},

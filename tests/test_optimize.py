@@ -11,8 +11,8 @@ from viewsel.selection import bits
 from viewsel.selection import pareto
 from viewsel.selection import solvers
 from viewsel.stages import filter, optimize
-from viewsel.io.artifacts import read_npz
-from viewsel.config.core import load_config
+from viewsel.io.files import read_npz
+from viewsel.config.load import load_config
 from viewsel.selection.problem import avg_visibility_objective
 
 SMALL_GA = {"population": 40, "generations": 15}
@@ -85,7 +85,7 @@ def test_nsga2_with_comparison_records_the_share(ops):
 
 
 def test_visibility_objective_gives_a_three_objective_front(ops):
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
     from viewsel.visibility.model import op_visibility
 
     op = ops["place"]

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from viewsel.geometry import ogm
-from viewsel.io.artifacts import read_json, read_npz, write_json, write_ply
-from viewsel.config.core import config_from_dict
+from viewsel.io.files import read_json, read_npz, write_json, write_ply
+from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import frame_from_normal, make_transform, rotation_angle, transform_points
 
@@ -86,7 +86,7 @@ def write_site(run_dir, wall=True, targets=(("T1", 90.0), ("T2", 55.0)), materia
 
 
 def _read(path):
-    from viewsel.io.artifacts import read_ply
+    from viewsel.io.files import read_ply
 
     return read_ply(path)
 
@@ -128,7 +128,7 @@ def planned(tmp_path_factory):
 
 
 def _ops(run_dir):
-    from viewsel.io.artifacts import op_dirs
+    from viewsel.run.folders import op_dirs
 
     dirs = op_dirs(run_dir)
     return dirs, [read_json(d / "op.json", "op") for d in dirs], [read_npz(d / "trajectory.npz", "trajectory")

@@ -4,7 +4,8 @@ import math
 
 import numpy as np
 
-from viewsel.io.artifacts import op_dirs, read_json, read_npz
+from viewsel.run.folders import op_dirs
+from viewsel.io.files import read_json, read_npz
 from viewsel.geometry.transforms import rotation_angle
 
 

@@ -1,4 +1,4 @@
-"""Typed artifacts (src/viewsel/records/core.py): round trips, and every format check at the boundary giving one clear line."""
+"""Typed artifacts (src/viewsel/records/): round trips, and every format check at the boundary giving one clear line."""
 
 import json
 
@@ -7,8 +7,9 @@ import pytest
 
 from synthetic import make_synthetic_op, make_synthetic_poses
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import (Assignment, Candidates, Op, OpInfo, ParetoSet, Poses, Selection, Trajectory,
-                                      VisibilityArrays, camera_entries)
+from viewsel.records.docs import Assignment, OpInfo, ParetoSet, Selection
+from viewsel.records.arrays import Candidates, Poses, Trajectory, VisibilityArrays, camera_entries
+from viewsel.records.op import Op
 
 
 @pytest.fixture
@@ -60,7 +61,7 @@ def test_a_bad_trajectory_array_is_one_line_naming_the_file_the_key_and_the_fix(
 
 def test_poses_and_candidates_round_trip(op, tmp_path):
     from viewsel.stages import filter
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
     from synthetic import write_config
 
     poses = Poses.load(op / "poses.npz")
@@ -95,7 +96,7 @@ def test_candidates_whose_masks_do_not_fit_op_json_are_refused(op, tmp_path):
 
 
 def test_json_artifacts_check_their_format(op):
-    from viewsel.io.artifacts import write_json
+    from viewsel.io.files import write_json
 
     write_json(op / "pareto.json", "pareto", {"solutions": 5})
     with pytest.raises(ViewselError, match=r"pareto.json: solutions: input should be a valid list \(found 5\); "

@@ -4,7 +4,7 @@ import numpy as np
 
 from synthetic import make_synthetic_op, make_synthetic_poses, write_config
 from viewsel.report import pictures
-from viewsel.config.core import load_config
+from viewsel.config.load import load_config
 
 
 def _png_size(path):
@@ -47,7 +47,7 @@ def test_frustum_footprint_points_along_optical_axis():
 
 
 def test_rendered_visibility_is_drawn_only_for_the_simulated_solution(tmp_path):
-    from viewsel.io.artifacts import write_json
+    from viewsel.io.files import write_json
 
     op = make_synthetic_op(tmp_path, kind="place", K=12)
     assert pictures.rendered_visibility(op, 0) is None  # not simulated
@@ -68,7 +68,7 @@ def test_rendered_visibility_is_drawn_only_for_the_simulated_solution(tmp_path):
 
 
 def _write_assignment(op, cam2world):
-    from viewsel.io.artifacts import write_json
+    from viewsel.io.files import write_json
 
     cams = [{"candidate": n, "cam2world": T.tolist(), "base": [float(T[0, 3]), float(T[1, 3]), 0.0],
              "arm": [0.0] * 4, "d_envelope": 2.0} for n, T in enumerate(cam2world)]

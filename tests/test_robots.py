@@ -5,8 +5,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from viewsel.io.artifacts import write_ply
-from viewsel.config.core import config_from_dict
+from viewsel.io.files import write_ply
+from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import make_transform, rotation_angle, rpy_to_matrix
 from viewsel.robots import (BUILTIN_ROBOTS, URDF_DIR, load_construction_robot, load_robot,

@@ -9,7 +9,9 @@ import yaml
 
 from viewsel.stages import allocate, run_all, summarize
 from viewsel.navigation import grid2d
-from viewsel.io.artifacts import op_dirs, read_json, write_json, write_manifest, write_npz
+from viewsel.run.folders import op_dirs
+from viewsel.io.files import read_json, write_json, write_npz
+from viewsel.run.provenance import write_manifest
 from viewsel.io.errors import ViewselError
 from synthetic import make_small_config
 from viewsel.geometry.ogm import empty_grid, save_grid
@@ -241,7 +243,7 @@ def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monke
 
 @pytest.mark.slow
 def test_ctrl_c_mid_stage_exits_130_and_leaves_every_file_whole(tmp_path, monkeypatch, cli_runner, cli_app):
-    from viewsel.io.artifacts import StagedOutputs
+    from viewsel.io.staged import StagedOutputs
 
     stages = FakeStages()
     monkeypatch.setattr(run_all, "_module", stages.module)
@@ -284,7 +286,7 @@ def test_run_level_error_names_the_stage(tmp_path, monkeypatch, cli_runner, cli_
 
 
 def test_default_run_dir_is_runs_config_stem(tmp_path):
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     cfg = load_config(_config(tmp_path))
     assert run_all.default_run_dir(cfg) == Path("runs") / "cfg"
@@ -316,9 +318,9 @@ def _check_paths_collision_free(run_dir: Path) -> None:
     """Every segment of every robot's path lies in free cells of the op's inflated 2D grid, rebuilt here."""
     from test_allocate import _segment_cells_free
 
-    from viewsel.io.artifacts import read_npz
+    from viewsel.io.files import read_npz
     from viewsel.bim.scene import load_scene
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
     from viewsel.geometry.ogm import load_grid
 
     cfg = load_config(run_dir / "run_config.yaml")
@@ -372,7 +374,7 @@ def test_run_all_end_to_end_on_a_small_scene(small_run, cli_runner, cli_app):
 def _check_distance_spread(run_dir: Path, names: list[str], data: dict) -> None:
     """The place's cameras' distance spread (§6) in summary.json, recomputed state by state; summary.md's last
     section; the distances picture for the place only."""
-    from viewsel.io.artifacts import read_npz
+    from viewsel.io.files import read_npz
 
     pick, place = data["ops"]
     assert pick["distance_variance"] is None and all(c["d_object_std"] is None for c in pick["cameras"])
@@ -398,7 +400,7 @@ def _check_distance_spread(run_dir: Path, names: list[str], data: dict) -> None:
 
 def _check_simulation(run_dir: Path, names: list[str], place_row: dict) -> None:
     """simulate ran last for both ops: frames, animations, a fused cloud, and the place's rendered AvgVis."""
-    from viewsel.io.artifacts import read_ply_vertices
+    from viewsel.io.files import read_ply_vertices
 
     for name in names:
         sim = run_dir / "ops" / name / "sim"
@@ -490,7 +492,7 @@ def test_a_manifest_of_other_code_is_stale(tmp_path, fake, cli_runner, cli_app):
 
 @pytest.mark.slow
 def test_run_config_is_the_config_of_the_last_command_that_wrote_the_run(tmp_path, fake, cli_runner, cli_app):
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
@@ -506,7 +508,8 @@ def test_run_config_is_the_config_of_the_last_command_that_wrote_the_run(tmp_pat
 
 
 def test_config_reads_records_what_a_stage_reads():
-    from viewsel.config.core import ConfigReads, config_from_dict, read_key
+    from viewsel.config.reads import ConfigReads, read_key
+    from viewsel.config.load import config_from_dict
 
     cfg = config_from_dict({"bim": "scene.yaml", "seed": 5}, base_dir=Path("."))
     reads = ConfigReads(cfg)

@@ -12,8 +12,8 @@ from synthetic import FLOOR_HALF, HOLE, make_synthetic_op, write_config
 from viewsel.geometry import transforms
 from viewsel import robots
 from viewsel.stages import sample_poses
-from viewsel.io.artifacts import read_npz
-from viewsel.config.core import load_config
+from viewsel.io.files import read_npz
+from viewsel.config.load import load_config
 
 
 def _in_hole(xy):
@@ -196,7 +196,7 @@ def test_base_spacing_larger_than_the_area_is_exit_2(tmp_path, cli_runner, cli_a
 
 
 def test_floor_height_is_the_top_of_the_floor_mesh(tmp_path):
-    from viewsel.io.artifacts import read_ply, read_ply_vertices, write_ply
+    from viewsel.io.files import read_ply, read_ply_vertices, write_ply
 
     v = transforms.CORNER_SIGNS * [2.0, 2.0, 0.1]
     f = np.array([[0, 1, 3], [0, 3, 2]])

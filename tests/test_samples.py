@@ -11,7 +11,7 @@ import pytest
 from viewsel.stages import extract_bim
 from viewsel.bim.build import build_objects
 from viewsel.bim.scene import load_scene
-from viewsel.config.core import load_config
+from viewsel.config.load import load_config
 from viewsel.geometry.transforms import rotation_angle
 from viewsel.geometry.ogm import load_grid
 
@@ -28,13 +28,13 @@ def _builder():
     return mod
 
 
-def _config_of(name):
+def example_config(name):
     return REPO / "src" / "viewsel" / "examples" / ("case_study.yaml" if name == "case_study" else f"scenarios/{name}.yaml")
 
 
 @pytest.fixture(scope="module")
 def case_study_runs(tmp_path_factory):
-    cfg = load_config(_config_of("case_study"))
+    cfg = load_config(example_config("case_study"))
     runs = {}
     for fmt in ("3dm", "ifc", "yaml"):
         run = tmp_path_factory.mktemp(f"cs_{fmt}")
@@ -98,7 +98,7 @@ def test_case_study_formats_agree(case_study_runs):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_each_scenario_extracts_with_its_config(name, tmp_path):
-    cfg = load_config(_config_of(name))
+    cfg = load_config(example_config(name))
     assert cfg.bim_path.resolve() == (SAMPLES / f"{name}.3dm").resolve()
     summary = extract_bim.run(tmp_path, cfg)
     assert "1 materials, 1 targets" in summary

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from viewsel.io.artifacts import op_dirs, read_json, read_npz
+from viewsel.run.folders import op_dirs
+from viewsel.io.files import read_json, read_npz
 from viewsel.geometry.transforms import invert_transform, rotation_angle
 
 pytestmark = pytest.mark.slow  # every scenario planned
@@ -21,7 +22,7 @@ ANGLE_TOL = math.radians(1.0)
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_scenario_plans_and_every_op_ends_at_its_grasp_or_target(name, tmp_path):
     from viewsel.stages import extract_bim, plan
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     cfg = load_config(REPO / "src" / "viewsel" / "examples" / "scenarios" / f"{name}.yaml")
     extract_bim.run(tmp_path, cfg)

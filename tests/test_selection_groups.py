@@ -407,10 +407,10 @@ def test_travel_fields_equal_path_searches_and_brute_force_assignment(small_run)
     """On the small scene: a ground robot's distance-field lookup equals the 2D grid's Dijkstra path to the same
     viewpoint (unsmoothed), and the travel objective of every pair equals the best assignment found by
     enumerating the robots for them."""
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
     from viewsel.navigation.fleet import TravelFields, current_robots, op_nav_grid
     from viewsel.navigation.grid2d import shortest_paths
-    from viewsel.records.core import Op
+    from viewsel.records.op import Op
     from viewsel.selection.problem import travel_objective
 
     cfg = load_config(small_run.config)

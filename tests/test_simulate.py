@@ -10,7 +10,7 @@ import pytest
 
 from viewsel.geometry import transforms
 from viewsel.stages import simulate
-from viewsel.config.core import config_from_dict
+from viewsel.config.load import config_from_dict
 from viewsel.robots.pybullet_render import Intrinsics, add_visual_mesh, render_view, set_color
 from viewsel.robots.pybullet_world import World
 
@@ -259,8 +259,8 @@ def test_compare_solutions_by_hand():
 @pytest.fixture(scope="module")
 def all_solutions_run(small_run, tmp_path_factory):
     """A copy of the small run, simulated again with ``simulate.all_solutions``, counting the render calls."""
-    from viewsel.io.artifacts import op_dirs
-    from viewsel.config.core import load_config
+    from viewsel.run.folders import op_dirs
+    from viewsel.config.load import load_config
     from viewsel.robots import pybullet_render
 
     run_dir = tmp_path_factory.mktemp("all_solutions") / "run"
@@ -296,8 +296,8 @@ def _sim_files(sim_dir) -> dict:
 
 
 def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path, monkeypatch):
-    from viewsel.io.artifacts import op_dirs
-    from viewsel.config.core import load_config
+    from viewsel.run.folders import op_dirs
+    from viewsel.config.load import load_config
 
     run_dir = tmp_path / "run"
     shutil.copytree(small_run.run_dir, run_dir)
@@ -320,15 +320,17 @@ def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path,
 
 
 def test_default_simulation_json_has_no_solutions_key(small_run):
-    from viewsel.io.artifacts import op_dirs, read_json
+    from viewsel.run.folders import op_dirs
+    from viewsel.io.files import read_json
 
     for op in op_dirs(small_run.run_dir):
         assert "solutions" not in read_json(op / "sim" / "simulation.json", "simulation")
 
 
 def test_all_solutions_renders_each_solution_with_its_robots_at_its_viewpoints(all_solutions_run):
-    from viewsel.io.artifacts import read_json
-    from viewsel.records.core import Op, camera_entries
+    from viewsel.io.files import read_json
+    from viewsel.records.op import Op
+    from viewsel.records.arrays import camera_entries
 
     run_dir, cfg, calls = all_solutions_run
     pick, place = sorted(calls)
@@ -371,8 +373,8 @@ def test_all_solutions_renders_each_solution_with_its_robots_at_its_viewpoints(a
 def test_all_solutions_gives_one_row_per_pareto_solution(all_solutions_run):
     from scipy.stats import spearmanr
 
-    from viewsel.io.artifacts import read_json
-    from viewsel.records.core import Op
+    from viewsel.io.files import read_json
+    from viewsel.records.op import Op
 
     run_dir, cfg, calls = all_solutions_run
     op = Op(run_dir / "ops" / sorted(calls)[1])
@@ -403,7 +405,7 @@ def test_all_solutions_gives_one_row_per_pareto_solution(all_solutions_run):
 
 
 def test_all_solutions_refuses_a_visibility_npz_of_another_front(all_solutions_run, tmp_path):
-    from viewsel.io.artifacts import read_json, write_json
+    from viewsel.io.files import read_json, write_json
     from viewsel.io.errors import ViewselError
 
     run_dir, cfg, calls = all_solutions_run
@@ -419,7 +421,7 @@ def test_all_solutions_refuses_a_visibility_npz_of_another_front(all_solutions_r
 
 def test_summary_shows_the_comparison_where_all_solutions_ran(all_solutions_run):
     from viewsel.stages import summarize
-    from viewsel.io.artifacts import read_json
+    from viewsel.io.files import read_json
 
     run_dir, cfg, calls = all_solutions_run
     data = summarize.build_summary(run_dir, cfg)
@@ -446,7 +448,7 @@ def test_the_site_before_an_op_follows_the_earlier_ops_op_json(tmp_path):
     from the op folders ahead of its own, plan follows the same records as it plans them."""
     from types import SimpleNamespace
 
-    from viewsel.io.artifacts import write_json
+    from viewsel.io.files import write_json
     from viewsel.planning.site import op_records, site_before, site_during
 
     objs = {n: SimpleNamespace(name=n) for n in ("M1", "M2", "T1", "T2")}
@@ -484,8 +486,10 @@ def test_supervising_robots_stand_on_the_floor_at_its_height():
 
 def test_simulate_is_stale_after_a_key_it_reads_changes_and_only_then(small_run):
     # simulate judges the rendered views with visibility.epsilon: a run with another epsilon is not up to date
-    from viewsel.io.artifacts import manifest_is_fresh, op_dirs, read_json
-    from viewsel.config.core import load_config
+    from viewsel.run.provenance import manifest_is_fresh
+    from viewsel.run.folders import op_dirs
+    from viewsel.io.files import read_json
+    from viewsel.config.load import load_config
 
     cfg = load_config(small_run.run_dir / "run_config.yaml")
     op = op_dirs(small_run.run_dir)[-1]
@@ -507,8 +511,9 @@ def test_a_shorter_replay_leaves_no_frame_of_the_longer_one(small_run, tmp_path)
     import re
 
     from viewsel.stages import simulate
-    from viewsel.io.artifacts import op_dirs, read_json
-    from viewsel.config.core import load_config
+    from viewsel.run.folders import op_dirs
+    from viewsel.io.files import read_json
+    from viewsel.config.load import load_config
 
     run = tmp_path / "run"
     shutil.copytree(small_run.run_dir, run)

@@ -11,7 +11,8 @@ import yaml
 from site_models import STUD_WALL, stud_wall_parts, write_house_3dm, write_house_ifc
 from viewsel.bim.build import build_objects
 from viewsel.bim.select import element_frame, matches, thicken
-from viewsel.config.core import Selector, load_config
+from viewsel.config.site import Selector
+from viewsel.config.load import load_config
 from viewsel.io.errors import ViewselError
 from viewsel.stages.extract_bim import read_site
 from viewsel.geometry.transforms import make_transform, rot_z
@@ -170,7 +171,7 @@ def test_bad_site_sections(tmp_path, house_ifc, cli_runner, cli_app, site, words
 @pytest.mark.slow
 def test_a_wall_installed_against_a_corner_wall_and_one_overlapping_it(tmp_path, cli_runner, cli_app):
     from viewsel.stages import extract_bim, plan
-    from viewsel.records.core import OpInfo
+    from viewsel.records.docs import OpInfo
 
     flush = write_house_ifc(tmp_path / "flush.ifc", corner=0.0)
     cfg = load_config(_config(tmp_path, flush))
@@ -217,8 +218,8 @@ AUTO = {**ROBOTS, "construction": {"base_position": "auto"}}
 def test_run_all_on_the_ifc_by_its_site_section_with_the_base_placed_by_plan(tmp_path, house_ifc, cli_runner, cli_app):
     import shutil
 
-    from viewsel.io.artifacts import manifest_is_fresh
-    from viewsel.records.core import OpInfo
+    from viewsel.run.provenance import manifest_is_fresh
+    from viewsel.records.docs import OpInfo
     from viewsel.run.registry import stage
 
     bim = tmp_path / "house.ifc"

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from viewsel.config.core import ConfigReads, config_from_dict
+from viewsel.config.reads import ConfigReads
+from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import CORNER_SIGNS, make_transform, rpy_to_matrix
 from viewsel.robots import load_construction_robot, load_robot

@@ -32,7 +32,7 @@ def server():
 def test_the_viewer_holds_the_site_the_ops_and_follows_the_state(small_run, server):
     from viewsel.tools import viewer
     from viewsel.bim.scene import load_scene
-    from viewsel.records.core import Trajectory
+    from viewsel.records.arrays import Trajectory
 
     v = viewer.build(server, small_run.run_dir)
     scene = load_scene(small_run.run_dir)

@@ -11,10 +11,10 @@ from synthetic import make_synthetic_op, make_synthetic_poses, write_config
 from viewsel.geometry import transforms, ogm
 from viewsel.visibility import raycast
 from viewsel.stages import visibility
-from viewsel.io.artifacts import read_json, read_npz, write_json, write_npz
-from viewsel.config.core import config_from_dict, load_config
+from viewsel.io.files import read_json, read_npz, write_json, write_npz
+from viewsel.config.load import config_from_dict, load_config
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Op
+from viewsel.records.op import Op
 from viewsel.visibility import model
 from viewsel.selection.problem import avg_visibility_objective
 

@@ -13,10 +13,10 @@ from test_visibility import write_candidates_and_front
 from viewsel.geometry import transforms
 from viewsel.visibility import meshcast, model
 from viewsel.stages import visibility
-from viewsel.io.artifacts import read_json, read_npz
-from viewsel.config.core import config_from_dict
+from viewsel.io.files import read_json, read_npz
+from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Op
+from viewsel.records.op import Op
 from viewsel.selection.problem import avg_visibility_objective
 
 FOV_H, FOV_V, NEAR, FAR = np.radians(87.0), np.radians(58.0), 0.28, 10.0
@@ -372,7 +372,7 @@ def test_config_errors_name_the_key_and_the_fix(place_op):
     with pytest.raises(ViewselError, match=r"visibility.model"):
         config_from_dict({"bim": "x.yaml", "visibility": {"model": "triangles"}}, base_dir=place_op)
     # a place whose op.json names no material cannot find the element's mesh
-    from viewsel.io.artifacts import write_json
+    from viewsel.io.files import write_json
 
     op = read_json(place_op / "op.json", "op")
     op["material"] = ""

@@ -22,7 +22,7 @@ from viewsel.io.open3d_lib import preload_libusb
 from viewsel.io.errors import ViewselError
 
 if TYPE_CHECKING:
-    from viewsel.config.core import RunConfig
+    from viewsel.config.schema import RunConfig
     from viewsel.stages.run_all import OpResult, RunResult
 
 preload_libusb()
@@ -36,8 +36,9 @@ ConfigLike = Union[str, Path, "RunConfig", dict]
 
 def load_config(config: ConfigLike, overrides: Sequence[str] = ()) -> "RunConfig":
     """The validated run config of ``config`` with ``KEY=VALUE`` overrides on top (as ``--set``)."""
-    from viewsel.config.core import RunConfig, apply_overrides, config_from_dict
-    from viewsel.config.core import load_config as _load
+    from viewsel.config.schema import RunConfig
+    from viewsel.config.load import apply_overrides, config_from_dict
+    from viewsel.config.load import load_config as _load
 
     if isinstance(config, RunConfig):
         if not overrides:
@@ -119,7 +120,7 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
     """One stage on its folder, as `viewsel <name> TARGET`: the run folder for extract-bim, plan and summarize
     (extract-bim reads the config's `bim`), an op folder (RUN_DIR/ops/NN_kind_target) for the others; with no
     ``config``, the run folder's run_config.yaml."""
-    from viewsel.io.artifacts import require_op_dir, run_dir_of_op
+    from viewsel.run.folders import require_op_dir, run_dir_of_op
     from viewsel.run.lock import op_lock, run_lock
     from viewsel.run.registry import BY_NAME as by_name
 

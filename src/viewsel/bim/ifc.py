@@ -35,11 +35,11 @@ from viewsel.bim.source import BimSource, SourceObject, canonical_attributes, ca
 
 PSET = "Viewsel"
 """Name of the property set viewsel reads."""
-_FLOOR_SLAB_TYPES = ("FLOOR", "BASESLAB")
+FLOOR_SLAB_TYPES = ("FLOOR", "BASESLAB")
 _SKIP_CLASSES = ("IfcFeatureElement", "IfcVirtualElement")
 
 
-def _unit_name(model, ifcopenshell) -> str:
+def unit_name(model, ifcopenshell) -> str:
     import ifcopenshell.util.unit as uu
 
     unit = uu.get_project_unit(model, "LENGTHUNIT")
@@ -155,7 +155,7 @@ def tessellate(model, elements: list, threads: int | None = None,
     ``outlines``: openings and boolean results left out (quicker; enough for a plan view, not for extract-bim)."""
     import ifcopenshell.geom
 
-    from viewsel.run.executor import _affinity
+    from viewsel.run.executor import usable_cores
 
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     if not elements:
@@ -165,7 +165,7 @@ def tessellate(model, elements: list, threads: int | None = None,
     if outlines:
         for key in ("disable-opening-subtractions", "disable-boolean-result"):
             settings.set(key, True)
-    it = ifcopenshell.geom.iterator(settings, model, int(threads or _affinity()), include=elements)
+    it = ifcopenshell.geom.iterator(settings, model, int(threads or usable_cores()), include=elements)
     if it.initialize():
         while True:
             shape = it.get()
@@ -198,7 +198,7 @@ def read_ifc(path: Path, site=None) -> BimSource:
     import ifcopenshell.util.placement as up
     import ifcopenshell.util.unit as uu
 
-    from viewsel.config.core import SiteConfig
+    from viewsel.config.site import SiteConfig
     from viewsel.bim.select import assign
 
     site = site or SiteConfig()
@@ -221,7 +221,7 @@ def read_ifc(path: Path, site=None) -> BimSource:
         where = f"{e.is_a()} '{name}' (#{e.id()})"
         if layer is None:
             raise ViewselError(f"{path}: {where} has {PSET}.Layer = '{layer_text}'; use As-built, Materials or Targets")
-        if "role" not in attrs and e.is_a("IfcSlab") and getattr(e, "PredefinedType", None) in _FLOOR_SLAB_TYPES:
+        if "role" not in attrs and e.is_a("IfcSlab") and getattr(e, "PredefinedType", None) in FLOOR_SLAB_TYPES:
             attrs["role"] = "floor"
         o = SourceObject(name=name, layer=layer, attributes=attrs, vertices=np.zeros((0, 3)),
                          faces=np.zeros((0, 3), dtype=np.int64), where=where, ident=ident)
@@ -253,5 +253,5 @@ def read_ifc(path: Path, site=None) -> BimSource:
         raise ViewselError(f"{path}: no targets; name the elements to install in the config's site.targets (README: "
                            f"\"Real models\"; `viewsel inspect {path}` lists them) or give them the property set {PSET}"
                            " with Layer = Targets (and Type, Normal, Order)")
-    return BimSource(path=path, format="ifc", units=_unit_name(model, None), scale=scale,
+    return BimSource(path=path, format="ifc", units=unit_name(model, None), scale=scale,
                      objects=objects, notes=notes)

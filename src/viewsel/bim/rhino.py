@@ -62,7 +62,7 @@ def read_rhino(path: Path, site=None) -> BimSource:
     """Read a .3dm file into a BimSource (world meshes in metres); ``site``: the config's site section."""
     import rhino3dm
 
-    from viewsel.config.core import SiteConfig
+    from viewsel.config.site import SiteConfig
     from viewsel.bim.select import assign
 
     site = site or SiteConfig()

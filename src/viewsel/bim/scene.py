@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Field, ValidationError
 from shapely.geometry import Polygon
 
-from viewsel.io.artifacts import read_json, read_ply
+from viewsel.io.files import read_json, read_ply
 from viewsel.io.errors import ViewselError
 from viewsel.io.formats import XY, Doc, Matrix4, Vec3, doc_error
 from viewsel.geometry.transforms import check_transform, transform_points
@@ -133,7 +133,7 @@ class Scene:
         0 where the scene has no floor object (docs/formats.md, conventions: floor at z = 0 unless the BIM says otherwise).
         Reads only the meshes' vertices (no trimesh), so stages that need just this stay quick.
         """
-        from viewsel.io.artifacts import read_ply_vertices
+        from viewsel.io.files import read_ply_vertices
 
         tops = []
         for o in self.floors:

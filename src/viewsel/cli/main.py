@@ -55,9 +55,9 @@ RUN_CONFIG_NAME = "run_config.yaml"
 
 def _stage_help(section: str) -> str:
     """The config keys of one section, for a command's --help (read from the pydantic models)."""
-    from viewsel.config import core as cfgmod
+    from viewsel.config.schema import RunConfig
 
-    model = cfgmod.RunConfig.model_fields[section].annotation
+    model = RunConfig.model_fields[section].annotation
     lines = [f"[b]Config section `{section}`[/b] (see `viewsel config-schema`):", ""]
     for name, field in model.model_fields.items():
         default = field.get_default(call_default_factory=True)
@@ -171,7 +171,7 @@ def os_error_line(e: OSError) -> str:
 
 def _load_config(config: Optional[Path], run_dir: Optional[Path] = None, overrides: Optional[list[str]] = None):
     """The config given, else the one the run folder was made with; ``--set`` overrides on top."""
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
     from viewsel.io.errors import ViewselError
 
     if config is not None:
@@ -257,7 +257,7 @@ def extract_bim_cmd(
     no_wait: bool = NoWaitOpt,
 ):
     """Extract the BIM's as-built, materials and targets into bim/scene.json, bim/meshes/ and the grid M(E)."""
-    from viewsel.config.core import default_config, load_config
+    from viewsel.config.load import default_config, load_config
 
     sets = overrides or []
     if config is not None:
@@ -286,7 +286,7 @@ def _op_command(s) -> None:
     def cmd(op_dir: Path = typer.Argument(..., help="An op folder: RUN_DIR/ops/NN_kind_target."),
             config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt,
             no_wait: bool = NoWaitOpt):
-        from viewsel.io.artifacts import require_op_dir, run_dir_of_op
+        from viewsel.run.folders import require_op_dir, run_dir_of_op
         from viewsel.run.lock import op_lock
 
         require_op_dir(op_dir)  # a missing op folder names itself, before any word about configs
@@ -321,7 +321,7 @@ def run_all_cmd(
     extract-bim and plan run first, here; then the ops' stages run side by side on the executor (an op's
     stages in order, allocate after the previous op's: the robots start where it left them). The files are
     the same for any --jobs and executor."""
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     cfg = load_config(config, overrides or [])
     from viewsel.stages import run_all
@@ -433,7 +433,7 @@ def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (ever
     cfg = _load_config(config, run_dir, overrides)
     with _run_lock(run_dir, no_wait):
         msg = stage("summarize").run(run_dir, cfg, console=None if _state["json"] else console)
-    from viewsel.io.artifacts import read_json
+    from viewsel.io.files import read_json
 
     _print(msg, {"command": "summarize", "run_dir": str(run_dir.resolve()), "message": msg,
                  "summary": read_json(run_dir / "summary.json", "summary")})
@@ -443,7 +443,7 @@ def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (ever
 @_guard
 def config_schema_cmd():
     """Print the JSON schema of the run config, with every key's description."""
-    from viewsel.config.core import config_schema
+    from viewsel.config.load import config_schema
 
     sys.stdout.write(json.dumps(config_schema(), indent=2) + "\n")
 

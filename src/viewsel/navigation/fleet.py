@@ -21,7 +21,8 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.config.core import RunConfig, SupervisingModel
+from viewsel.config.schema import RunConfig
+from viewsel.config.robots import SupervisingModel
 from viewsel.io.errors import ViewselError
 
 ALTITUDE_JOINT = "altitude"
@@ -35,14 +36,14 @@ def models(cfg: RunConfig) -> list[SupervisingModel]:
 
 def load_model(cfg: RunConfig, model: SupervisingModel):
     """A fleet model's RobotModel, checked to have its camera frame (and, for an aerial model, its altitude joint)."""
-    from viewsel.robots import _with_packages, load_supervising_robot
+    from viewsel.robots import load_with_packages, load_supervising_robot
 
     sup = cfg.robots.supervising
     if model.name == sup.urdf and model.camera_frame == sup.camera_frame:
         robot = load_supervising_robot(cfg)
     else:
         key = "robots.supervising.urdf" if model.name == sup.urdf else f"robots.supervising.fleet (model {model.name})"
-        robot = _with_packages(cfg, model.name, {f"{model.key}.camera_frame": model.camera_frame}, key=key)
+        robot = load_with_packages(cfg, model.name, {f"{model.key}.camera_frame": model.camera_frame}, key=key)
     if model.aerial and (not robot.joint_names or robot.joint_names[0] != ALTITUDE_JOINT
                          or robot.joint_types[0] != "prismatic"):
         raise ViewselError(f"{model.key}.kind: aerial, but {robot.urdf_path}'s first joint is "

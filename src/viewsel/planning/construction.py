@@ -12,7 +12,7 @@ from typing import Optional
 import numpy as np
 
 from viewsel.bim.scene import SceneObject
-from viewsel.config.core import RunConfig
+from viewsel.config.schema import RunConfig
 from viewsel.geometry.transforms import make_transform
 
 

@@ -8,8 +8,8 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.artifacts import op_dirs
-from viewsel.records.core import OpInfo
+from viewsel.run.folders import op_dirs
+from viewsel.records.docs import OpInfo
 from viewsel.bim.scene import Scene, SceneObject
 from viewsel.geometry.transforms import transform_points
 from viewsel.geometry.ogm import Grid

@@ -27,10 +27,11 @@ from typing import Optional
 import numpy as np
 
 from viewsel.geometry import transforms
-from viewsel.io.artifacts import op_dirs
-from viewsel.config.core import RunConfig
+from viewsel.run.folders import op_dirs
+from viewsel.config.schema import RunConfig
 from viewsel.geometry.ogm import band_occupancy, load_grid
-from viewsel.records.core import Assignment, Candidates, ParetoSet, Selection, Simulation, Trajectory
+from viewsel.records.docs import Assignment, ParetoSet, Selection, Simulation
+from viewsel.records.arrays import Candidates, Trajectory
 from viewsel.selection.coverage import object_state_distances
 
 
@@ -49,12 +50,12 @@ PNG_DPI = 150
 """Resolution of the PNG pictures; each also comes as SVG beside it (the same name, .svg)."""
 
 
-def _save(fig, path: Path, dpi: int = PNG_DPI, svg: bool = True) -> Path:
+def save_figure(fig, path: Path, dpi: int = PNG_DPI, svg: bool = True) -> Path:
     """Save a figure atomically as PNG at ``dpi`` and, with ``svg``, as SVG beside it (rendered to memory, then
     renamed); returns the PNG's path."""
     import io
 
-    from viewsel.io.artifacts import atomic_write_bytes
+    from viewsel.io.files import atomic_write_bytes
 
     targets = ([("svg", path.with_suffix(".svg"))] if svg else []) + [("png", path)]
     for fmt, target in targets:
@@ -161,7 +162,7 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
     if grid_p.exists():
         handles.append(Patch(color="#8c8c8c", label="obstacles in the robots' height band"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, markerscale=1.0)
-    path = _save(fig, out)
+    path = save_figure(fig, out)
     plt.close(fig)
     return path
 
@@ -217,7 +218,7 @@ def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     ax.set_ylabel("coverage C(V)")
     ax.set_title(f"{op_dir.name}: Pareto front")
     ax.legend(fontsize=8)
-    path = _save(fig, out)
+    path = save_figure(fig, out)
     plt.close(fig)
     return path
 
@@ -228,7 +229,7 @@ def _random_combinations(op_dir: Path, n_cameras: int, n: int = 2000, seed: int 
     cand_p = op_dir / "candidates.npz"
     if not cand_p.exists():
         return None
-    from viewsel.records.core import OpInfo
+    from viewsel.records.docs import OpInfo
     from viewsel.selection.problem import ViewSelectionProblem
 
     cand = Candidates.load(cand_p)
@@ -262,7 +263,7 @@ def plot_funnel(op_dir: Path, out: Path) -> Path | None:
     ax.set_xlabel("poses kept (log scale)")
     ax.set_xlim(0.8, max(1, counts.max()) * 3)
     ax.set_title(f"{op_dir.name}: filter funnel", fontsize=10)
-    path = _save(fig, out)
+    path = save_figure(fig, out)
     plt.close(fig)
     return path
 
@@ -281,7 +282,7 @@ def depth_view(depth_png: Path, out: Path, far: float) -> Path:
     im = ax.imshow(np.where(d > 0, d, np.nan), cmap=cmap, vmin=0, vmax=far, interpolation="nearest")
     ax.set_axis_off()
     fig.colorbar(im, ax=ax, shrink=0.8, label="depth along the optical axis (m)")
-    path = _save(fig, out, dpi=100, svg=False)
+    path = save_figure(fig, out, dpi=100, svg=False)
     plt.close(fig)
     return path
 
@@ -323,7 +324,7 @@ def plot_visibility(op_dir: Path, out: Path) -> Path | None:
     ax.set_ylabel("Vis(G_obj, V)")
     ax.set_title(f"{op_dir.name}: visibility of the element")
     ax.legend(fontsize=8, loc="best")
-    path = _save(fig, out)
+    path = save_figure(fig, out)
     plt.close(fig)
     return path
 
@@ -355,7 +356,7 @@ def plot_distances(op_dir: Path, out: Path) -> Path | None:
     ax.set_title(f"{op_dir.name}: distances over {traj.K} states\n(diamond: mean, d(obj, v_n) of Eq. 9)",
                  fontsize=10)
     ax.grid(axis="y", alpha=0.3)
-    path = _save(fig, out)
+    path = save_figure(fig, out)
     plt.close(fig)
     return path
 
@@ -393,7 +394,7 @@ def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = N
         record[op.name] = {"key": key, "files": files, "pictures": pictures, "frames": frames}
         sections.append((op, pictures, frames))
     written.append(_index(cfg.run_name, out_dir, sections, table))
-    from viewsel.io.artifacts import atomic_write_bytes
+    from viewsel.io.files import atomic_write_bytes
 
     atomic_write_bytes(out_dir / DRAWN, (json.dumps(record, indent=1, sort_keys=True) + "\n").encode("utf-8"))
     return written
@@ -411,7 +412,7 @@ def _op_key(run_dir: Path, op: Path, cfg: RunConfig) -> str:
     import matplotlib
     import PIL
 
-    from viewsel.io.artifacts import code_version
+    from viewsel.run.provenance import code_version
 
     h = hashlib.sha256()
     h.update(f"{code_version()}\0{matplotlib.__version__}\0{PIL.__version__}\0".encode())
@@ -476,7 +477,7 @@ _CAPTIONS = {"plan": "plan view: floor, obstacles, the motion envelope, candidat
 def _frames(run_dir: Path, op: Path, out_dir: Path, far: float) -> list[tuple[str, str, str]]:
     """The op's rendered frames for the page, (src relative to report/, caption, kind): per camera its GIF and
     its first, middle and last states' colour frames and false-colour depth views (written into out_dir)."""
-    from viewsel.records.core import Simulation
+    from viewsel.records.docs import Simulation
 
     sim_p = op / "sim" / "simulation.json"
     if not sim_p.exists():
@@ -509,7 +510,7 @@ def _index(run_name: str, out_dir: Path, sections, table) -> Path:
     import html
 
     from viewsel.version import __version__
-    from viewsel.io.artifacts import atomic_write_bytes
+    from viewsel.io.files import atomic_write_bytes
 
     esc = html.escape
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>viewsel: {esc(run_name)}</title>",

@@ -83,7 +83,7 @@ def load_robot(name_or_path: str, base_dir: Optional[Path] = None, frames: Optio
     return model
 
 
-def _with_packages(cfg, urdf: str, frames: Mapping[str, str], key: str) -> RobotModel:
+def load_with_packages(cfg, urdf: str, frames: Mapping[str, str], key: str) -> RobotModel:
     """load_robot with the config's ``robots.package_paths`` (resolved against the config file's folder).
 
     A stage's config (``config.ConfigReads``) records the key only when the description looked for a ROS
@@ -99,12 +99,12 @@ def _with_packages(cfg, urdf: str, frames: Mapping[str, str], key: str) -> Robot
 def load_construction_robot(cfg) -> RobotModel:
     """The construction robot of a RunConfig, checked to have its tool frame."""
     c = cfg.robots.construction
-    return _with_packages(cfg, c.urdf, {"robots.construction.tool_frame": c.tool_frame},
+    return load_with_packages(cfg, c.urdf, {"robots.construction.tool_frame": c.tool_frame},
                           key="robots.construction.urdf")
 
 
 def load_supervising_robot(cfg) -> RobotModel:
     """The supervising robot of a RunConfig, checked to have its camera frame."""
     s = cfg.robots.supervising
-    return _with_packages(cfg, s.urdf, {"robots.supervising.camera_frame": s.camera_frame},
+    return load_with_packages(cfg, s.urdf, {"robots.supervising.camera_frame": s.camera_frame},
                           key="robots.supervising.urdf")

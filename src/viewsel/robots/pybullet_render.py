@@ -12,7 +12,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from viewsel.robots.pybullet_world import World, _pb
+from viewsel.robots.pybullet_world import World, pybullet_module
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ def render_view(world: World, cam2world: np.ndarray, K: Intrinsics, near: float,
     needs only depth and the body ids).
     returns : see ``Rendered``.
     """
-    p = _pb()
+    p = pybullet_module()
     flags = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX if link else 0
     _, _, rgba, zbuf, seg = p.getCameraImage(
         K.width, K.height, viewMatrix=_view_matrix(cam2world), projectionMatrix=_projection_matrix(K, near, far),
@@ -116,7 +116,7 @@ def render_view(world: World, cam2world: np.ndarray, K: Intrinsics, near: float,
 
 def set_color(world: World, body: int, rgba: Sequence[float], link: int = -1) -> None:
     """Give a body (or one of its links) a colour for rendering."""
-    _pb().changeVisualShape(body, link, rgbaColor=list(map(float, rgba)), physicsClientId=world.client)
+    pybullet_module().changeVisualShape(body, link, rgbaColor=list(map(float, rgba)), physicsClientId=world.client)
 
 
 def near_clip_box(cam2world: np.ndarray, K: Intrinsics, near: float, margin: float = 0.01) -> np.ndarray:
@@ -193,7 +193,7 @@ def add_visual_mesh(world: World, name: str, vertices: np.ndarray, faces: np.nda
     """
     from viewsel.robots.pybullet_world import pose_to_pb
 
-    p = _pb()
+    p = pybullet_module()
     V, F = render_faces(vertices, faces, body2world if poses is None else poses, clip_boxes)
     shape = p.createVisualShape(p.GEOM_MESH, vertices=V.tolist(), indices=F.reshape(-1).tolist(),
                                 rgbaColor=list(map(float, rgba)), physicsClientId=world.client)

@@ -53,7 +53,7 @@ def _silenced(*fds: int) -> Iterator[None]:
             os.close(old)
 
 
-def _pb():
+def pybullet_module():
     """The pybullet module; its first import's banner ("pybullet build time: ...", which its C code writes on
     the process's stderr) goes nowhere, so a command's stderr holds only its progress, notes and errors."""
     import importlib
@@ -143,7 +143,7 @@ class RobotHandle:
     """A robot loaded into a World: its body id and the map between its names and PyBullet's link indices."""
 
     def __init__(self, world: "World", body: int, model: RobotModel, name: str, base2world: np.ndarray):
-        p = _pb()
+        p = pybullet_module()
         self.world = world
         self.body = body
         self.model = model
@@ -179,19 +179,19 @@ class RobotHandle:
 
     def set_q(self, q: np.ndarray) -> None:
         """Put the robot at joint values q (J,) (its mimic joints where they follow)."""
-        p = _pb()
+        p = pybullet_module()
         for i, v in zip(self.state_indices, self.state_values(q)):
             p.resetJointState(self.body, i, v, physicsClientId=self.world.client)
 
     def q(self) -> np.ndarray:
         """(J,) current joint values."""
-        p = _pb()
+        p = pybullet_module()
         states = p.getJointStates(self.body, self.joint_indices, physicsClientId=self.world.client)
         return np.array([s[0] for s in states], dtype=np.float64)
 
     def link_pose(self, name: str) -> np.ndarray:
         """(4, 4) pose of a link at the current joint values, from PyBullet's own forward kinematics."""
-        p = _pb()
+        p = pybullet_module()
         i = self.link_index[name]
         if i < 0:
             pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=self.world.client)
@@ -200,7 +200,7 @@ class RobotHandle:
         return pb_to_pose(st[4], st[5])
 
     def set_base_pose(self, base2world: np.ndarray) -> None:
-        p = _pb()
+        p = pybullet_module()
         pos, orn = pose_to_pb(base2world)
         p.resetBasePositionAndOrientation(self.body, pos, orn, physicsClientId=self.world.client)
         self.base2world = np.asarray(base2world, dtype=np.float64)
@@ -211,7 +211,7 @@ class RobotHandle:
         PyBullet's damped least squares starts at the joint values the body is
         at; the caller resets and re-solves to iterate, and checks limits.
         """
-        p = _pb()
+        p = pybullet_module()
         pos, orn = pose_to_pb(target2world)
         sol = p.calculateInverseKinematics(self.body, self.link_index[frame], pos, orn,
                                            maxNumIterations=int(iterations), residualThreshold=float(residual),
@@ -252,7 +252,7 @@ class World:
     """A PyBullet DIRECT-mode world with named bodies; use as a context manager (or call close())."""
 
     def __init__(self):
-        p = _pb()
+        p = pybullet_module()
         self.client = p.connect(p.DIRECT)
         self._names: dict[int, str] = {}
         self._by_name: dict[str, int] = {}
@@ -260,7 +260,7 @@ class World:
 
     def close(self) -> None:
         if self.client is not None:
-            _pb().disconnect(physicsClientId=self.client)
+            pybullet_module().disconnect(physicsClientId=self.client)
             self.client = None
         if self._tmp is not None:
             self._tmp.cleanup()
@@ -303,7 +303,7 @@ class World:
         alike) fixed to its frame. Self-collision is on for every pair; the
         checkers switch pairs off.
         """
-        p = _pb()
+        p = pybullet_module()
         if inflate is not None:
             path = self._box_urdf(model, float(inflate), carried)
         elif model.urdf.loads_as_is:
@@ -385,7 +385,7 @@ class World:
         vertices moved to the corners of a cube of that half-size), and has
         mass, so Bullet's contact pass pairs it with static bodies.
         """
-        p = _pb()
+        p = pybullet_module()
         V = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
         cid = self.client
         if movable or faces is None:
@@ -420,14 +420,14 @@ class World:
 
     def set_body_pose(self, body: int, body2world: np.ndarray) -> None:
         pos, orn = pose_to_pb(body2world)
-        _pb().resetBasePositionAndOrientation(body, pos, orn, physicsClientId=self.client)
+        pybullet_module().resetBasePositionAndOrientation(body, pos, orn, physicsClientId=self.client)
 
     def body_pose(self, body: int) -> np.ndarray:
-        pos, orn = _pb().getBasePositionAndOrientation(body, physicsClientId=self.client)
+        pos, orn = pybullet_module().getBasePositionAndOrientation(body, physicsClientId=self.client)
         return pb_to_pose(pos, orn)
 
     def remove_body(self, body: int) -> None:
-        _pb().removeBody(body, physicsClientId=self.client)
+        pybullet_module().removeBody(body, physicsClientId=self.client)
         name = self._names.pop(body, None)
         if name is not None:
             self._by_name.pop(name, None)
@@ -437,7 +437,7 @@ class World:
     def closest_points(self, body_a: int, body_b: int, distance: float, link_a: Optional[int] = None,
                        link_b: Optional[int] = None) -> list[tuple[int, int, float]]:
         """(link index a, link index b, signed distance) of every pair closer than ``distance``."""
-        p = _pb()
+        p = pybullet_module()
         kw = {}
         if link_a is not None:
             kw["linkIndexA"] = link_a
@@ -465,7 +465,7 @@ class Attached:
     """Robot links the body may touch (the ones holding it)."""
 
 
-class _Checker:
+class Checker:
     """What both checkers share: the robot, the static bodies, the held body, names of allowed pairs."""
 
     def __init__(self, world: World, robot: RobotHandle, static_bodies: Iterable[int],
@@ -537,7 +537,7 @@ class Carried:
         return np.asarray(self.vertices, dtype=np.float64) @ self.object_in_frame[:3, :3].T + self.object_in_frame[:3, 3]
 
 
-class ContactChecker(_Checker):
+class ContactChecker(Checker):
     """The planner's checker: grown shapes, one Bullet contact pass per state (tens of microseconds).
 
     Robot against the world: the robot's boxes, grown by ``pad``, against the
@@ -557,7 +557,7 @@ class ContactChecker(_Checker):
     def __init__(self, world: World, model: RobotModel, base2world: np.ndarray, static_bodies: Iterable[int],
                  self_pairs: Sequence[tuple[str, str]], pad: float, pair_inflation: dict[tuple[str, str], float],
                  name: str = "robot", carried: Optional[Carried] = None, max_tiers: int = 3):
-        p = _pb()
+        p = pybullet_module()
         self._cid = world.client
         robot = world.add_robot(model, base2world, name, inflate=pad, carried=carried)
         super().__init__(world, robot, (), self_pairs)
@@ -601,7 +601,7 @@ class ContactChecker(_Checker):
             self.add_static(b)
 
     def _switch_off_all_but(self, handle: RobotHandle, keep_pairs, extra_links: Sequence[str]) -> None:
-        p = _pb()
+        p = pybullet_module()
         idx = handle.link_index
         keep = {frozenset((idx[a], idx[b])) for a, b in keep_pairs}
         links = sorted(idx[n] for n in list(handle.model.box_names) + list(extra_links))
@@ -631,7 +631,7 @@ class ContactChecker(_Checker):
     def _probe_contacts(self, object2world: np.ndarray) -> list[tuple[str, float, np.ndarray]]:
         """(static body's name, signed distance, contact normal on that body (3,)) of every contact point the
         carried element (as grown) makes when put at object2world, in Bullet's order."""
-        p = _pb()
+        p = pybullet_module()
         self.world.set_body_pose(self._probe, object2world)
         p.performCollisionDetection(physicsClientId=self._cid)
         out = [(self.world.body_name(cp[2]), float(cp[8]), np.asarray(cp[7], dtype=np.float64))
@@ -649,7 +649,7 @@ class ContactChecker(_Checker):
         signed distance to that body as grown, metres, negative inside; the unit direction (3,) world that moves
         the element out of it, the contacts' normals weighted by their depth; how deep the element itself, not
         grown, overlaps the body, metres, 0 where it only comes near)."""
-        p = _pb()
+        p = pybullet_module()
         out: dict[str, list] = {}
         for name, d, normal in self._probe_contacts(object2world):
             deep, push = out.setdefault(name, [0.0, np.zeros(3)])
@@ -665,14 +665,14 @@ class ContactChecker(_Checker):
         return res
 
     def set_state(self, q: np.ndarray) -> None:
-        p = _pb()
+        p = pybullet_module()
         values = [[v] for v in self.robot.state_values(q)]
         joints = self.robot.state_indices
         for body in self._bodies:
             p.resetJointStatesMultiDof(body, joints, values, physicsClientId=self._cid)
 
     def contacts(self, q, allowed=frozenset(), first_only=False) -> list[Contact]:
-        p = _pb()
+        p = pybullet_module()
         self.set_state(q)
         p.performCollisionDetection(physicsClientId=self._cid)
         skip = self._allowed_ids(allowed) if allowed else ()
@@ -722,7 +722,7 @@ def _tiers(pairs: Sequence[tuple[str, str]], inflation: dict[tuple[str, str], fl
     return sorted(groups.items())
 
 
-class DistanceChecker(_Checker):
+class DistanceChecker(Checker):
     """The exact checker: true shapes, a pair collides when closer than ``margin`` (getClosestPoints).
 
     About ten times slower than ContactChecker; it verifies trajectories and

@@ -40,10 +40,10 @@ def default_jobs() -> int:
         if n < 1:
             raise ViewselError(f"VIEWSEL_JOBS={env}: must be 1 or more")
         return n
-    return _affinity()
+    return usable_cores()
 
 
-def _affinity() -> int:
+def usable_cores() -> int:
     """The cores this process may run on."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
@@ -237,7 +237,7 @@ def default_cores() -> int:
     env = os.environ.get("VIEWSEL_CORES", "").strip()
     if env.isdigit() and int(env) >= 1:
         return int(env)
-    return _affinity()
+    return usable_cores()
 
 
 def check_executor(kind: str = "local", jobs: Optional[int] = None, scheduler: Any = None) -> None:

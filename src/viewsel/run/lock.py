@@ -23,7 +23,7 @@ from typing import Callable, Iterator, Optional
 from viewsel.io.errors import ViewselError
 
 @contextlib.contextmanager
-def _flock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Callable[[str], None]]) -> Iterator[None]:
+def folder_lock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Callable[[str], None]]) -> Iterator[None]:
     """Hold the lock of ``folder`` (made if need be), alone or shared."""
     import fcntl
 
@@ -50,7 +50,7 @@ def remove_leftovers(folder: Path) -> tuple[int, int]:
     were being renamed into place has the renames finished (``artifacts.finish_staged``), any other is removed,
     and so are temporary files (``.*.tmp``, and the older ``.<name>.staging.*`` folders); returns how many
     replacements were finished and how many leftovers removed."""
-    from viewsel.io.artifacts import finish_staged
+    from viewsel.io.staged import finish_staged
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -89,7 +89,7 @@ def run_lock(run_dir: Path | str, wait: bool = True, on_wait: Optional[Callable[
     """Hold ``run_dir`` alone (its folder made if need be), then remove a killed command's leftovers in it and
     beside it (an older viewsel staged the run's own files there), telling ``on_clean``."""
     run_dir = Path(run_dir)
-    with _flock(run_dir, True, wait, on_wait):
+    with folder_lock(run_dir, True, wait, on_wait):
         finished, removed = remove_leftovers(run_dir)
         for p in run_dir.resolve().parent.glob(f".{run_dir.resolve().name}.staging.*"):
             shutil.rmtree(p, ignore_errors=True)
@@ -103,9 +103,9 @@ def op_lock(op_dir: Path | str, wait: bool = True, on_wait: Optional[Callable[[s
             on_clean: Optional[Callable[[str], None]] = None) -> Iterator[None]:
     """Share the run's lock with other op commands and hold the op folder alone; then remove the op's
     leftovers."""
-    from viewsel.io.artifacts import run_dir_of_op
+    from viewsel.run.folders import run_dir_of_op
 
     op_dir = Path(op_dir)
-    with _flock(run_dir_of_op(op_dir), False, wait, on_wait), _flock(op_dir, True, wait, on_wait):
+    with folder_lock(run_dir_of_op(op_dir), False, wait, on_wait), folder_lock(op_dir, True, wait, on_wait):
         _say_cleaned(op_dir, *remove_leftovers(op_dir), on_clean)
         yield

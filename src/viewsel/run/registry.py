@@ -77,7 +77,7 @@ class Stage:
 
     def written(self, target: Path | str) -> list[Path]:
         """The files its manifest on ``target`` lists as outputs, absolute (none for a stage without one)."""
-        from viewsel.io.artifacts import read_manifest
+        from viewsel.run.provenance import read_manifest
 
         if not self.manifest:
             return []
@@ -155,8 +155,8 @@ RUN_CONFIG = "run_config.yaml"
 def run_recorded(stage: Stage, module: ModuleType, target: Path | str, cfg, console=None) -> str:
     """``module.run(target, cfg, console)`` with the config's reads recorded (``config.ConfigReads``: the keys
     the stage reads go into its manifest, and only they decide whether it is fresh), then ``keep_run_config``."""
-    from viewsel.io.artifacts import recording
-    from viewsel.config.core import ConfigReads
+    from viewsel.run.provenance import recording
+    from viewsel.config.reads import ConfigReads
 
     reads = ConfigReads(cfg.unwrap() if isinstance(cfg, ConfigReads) else cfg)
     with recording(reads):
@@ -169,8 +169,9 @@ def keep_run_config(stage: Stage, target: Path | str, cfg) -> None:
     """Write ``RUN_DIR/run_config.yaml`` (``config.config_yaml``) when it does not already hold ``cfg``: after
     every stage that ran or was found up to date, so a later command without ``--config`` uses the config of the
     last command that wrote the run (a single stage's ``--set`` included)."""
-    from viewsel.io.artifacts import atomic_write_bytes, run_dir_of_op
-    from viewsel.config.core import config_yaml
+    from viewsel.io.files import atomic_write_bytes
+    from viewsel.run.folders import run_dir_of_op
+    from viewsel.config.load import config_yaml
 
     path = (Path(target) if stage.scope == "run" else run_dir_of_op(target)) / RUN_CONFIG
     if not path.parent.is_dir():

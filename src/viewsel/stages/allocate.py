@@ -23,13 +23,16 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.artifacts import StagedOutputs, write_manifest
-from viewsel.config.core import RunConfig
+from viewsel.io.staged import StagedOutputs
+from viewsel.run.provenance import write_manifest
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.navigation.fleet import RobotState as Robot
-from viewsel.navigation.fleet import current_robots, floor_of_scene, models, op_flight_grid, op_nav_grid, start_point  # noqa: F401
+from viewsel.navigation.fleet import current_robots, models, op_flight_grid, op_nav_grid, start_point
 from viewsel.navigation.grid2d import NavGrid, PathTable, assign, shortest_paths
-from viewsel.records.core import Assignment, Control, Op, camera_entries
+from viewsel.records.docs import Assignment, Control
+from viewsel.records.op import Op
+from viewsel.records.arrays import camera_entries
 from viewsel.selection.coverage import combination_coverage
 
 STAGE = "allocate"

@@ -15,12 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.io.artifacts import StagedOutputs, StageTimer, sha256_file, write_json, write_manifest, write_ply
+from viewsel.io.staged import StagedOutputs
+from viewsel.run.provenance import StageTimer, write_manifest
+from viewsel.io.files import sha256_file, write_json, write_ply
 from viewsel.bim.build import build_objects
 from viewsel.bim.floor import floor_polygons, polygons_to_json
 from viewsel.bim.scene import GRID_FILE, MESH_DIR, SCENE_FILE, SceneObject, grid_from_meshes
 from viewsel.bim.source import BimSource
-from viewsel.config.core import RunConfig
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.ogm import Grid, empty_grid, save_grid
 
@@ -32,7 +34,7 @@ def read_bim(bim_file: Path, site=None) -> BimSource:
     """Read a BIM file with the reader its extension names; ``site``: the run config's site section (what it
     names and leaves out is applied while reading, ``bim.select.assign``)."""
     from viewsel.bim.select import assign
-    from viewsel.config.core import SiteConfig
+    from viewsel.config.site import SiteConfig
 
     site = site or SiteConfig()
     bim_file = Path(bim_file)

@@ -33,10 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from viewsel.geometry import transforms, ogm
-from viewsel.io.artifacts import StagedOutputs, write_manifest
-from viewsel.config.core import RunConfig
+from viewsel.io.staged import StagedOutputs
+from viewsel.run.provenance import write_manifest
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Candidates, Op
+from viewsel.records.arrays import Candidates
+from viewsel.records.op import Op
 from viewsel.selection.coverage import (coverage_masks, envelope_distance, object_corner_columns, object_distance,
                                  single_view_coverage)
 from viewsel.visibility.model import state_box_voxels

@@ -71,10 +71,14 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.io.artifacts import StagedOutputs, rng_for, write_manifest
-from viewsel.config.core import RunConfig, selection_seed
+from viewsel.io.staged import StagedOutputs
+from viewsel.config.seeds import rng_for
+from viewsel.run.provenance import write_manifest
+from viewsel.config.schema import RunConfig
+from viewsel.config.seeds import selection_seed
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Op, ParetoSet
+from viewsel.records.op import Op
+from viewsel.records.docs import ParetoSet
 
 
 OBJECTIVE_NAMES = {"visibility": "-avg_visibility", "distance_variance": "distance_variance", "travel": "travel"}

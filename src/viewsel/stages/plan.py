@@ -48,14 +48,17 @@ from typing import Optional
 import numpy as np
 
 from viewsel.planning import motion
-from viewsel.io.artifacts import StagedOutputs, rng_for, write_manifest
+from viewsel.io.staged import StagedOutputs
+from viewsel.config.seeds import rng_for
+from viewsel.run.provenance import write_manifest
 from viewsel.bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, load_scene
-from viewsel.config.core import RunConfig
+from viewsel.config.schema import RunConfig
 from viewsel.planning.construction import AUTO, BasePose, base_of, grasp_poses
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import invert_transform, make_transform, rot_z, transform_points
 from viewsel.geometry.ogm import Grid, save_grid
-from viewsel.records.core import OpInfo, Trajectory
+from viewsel.records.docs import OpInfo
+from viewsel.records.arrays import Trajectory
 from viewsel.geometry.sampling import sample_uniform
 from viewsel.planning.site import Site
 

@@ -22,8 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Optional
 
-from viewsel.io.artifacts import manifest_is_fresh, op_dirs, read_json, run_dir_of_op
-from viewsel.config.core import RunConfig
+from viewsel.run.provenance import manifest_is_fresh
+from viewsel.run.folders import op_dirs, run_dir_of_op
+from viewsel.io.files import read_json
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.run.executor import Executor, InlineExecutor, check_executor, make_executor
 from viewsel.run.registry import BY_NAME, OP_STAGES, RUN_STAGES, STAGES, SUMMARIZE, Stage, keep_run_config, run_recorded

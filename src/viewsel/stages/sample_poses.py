@@ -44,11 +44,16 @@ from pathlib import Path
 import numpy as np
 
 from viewsel.geometry import transforms
-from viewsel.io.artifacts import StagedOutputs, read_json, rng_for, write_manifest
+from viewsel.io.staged import StagedOutputs
+from viewsel.io.files import read_json
+from viewsel.config.seeds import rng_for
+from viewsel.run.provenance import write_manifest
 from viewsel.bim.scene import scene_from_json
-from viewsel.config.core import RunConfig, selection_seed
+from viewsel.config.schema import RunConfig
+from viewsel.config.seeds import selection_seed
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Op, Poses
+from viewsel.records.op import Op
+from viewsel.records.arrays import Poses
 
 
 # --------------------------------------------------------------------------- base grid

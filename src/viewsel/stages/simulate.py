@@ -49,11 +49,15 @@ from typing import Optional
 import numpy as np
 
 from viewsel.geometry import transforms
-from viewsel.io.artifacts import StagedOutputs, atomic_write_bytes, write_json, write_manifest, write_ply
+from viewsel.io.staged import StagedOutputs
+from viewsel.io.files import atomic_write_bytes, write_json, write_ply
+from viewsel.run.provenance import write_manifest
 from viewsel.bim.scene import Scene
-from viewsel.config.core import RunConfig
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Assignment, Op, OpInfo, Trajectory, camera_entries
+from viewsel.records.docs import Assignment, OpInfo
+from viewsel.records.op import Op
+from viewsel.records.arrays import Trajectory, camera_entries
 from viewsel.planning.site import Site, site_during
 
 STAGE = "simulate"

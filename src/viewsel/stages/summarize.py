@@ -25,10 +25,13 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.artifacts import StagedOutputs, atomic_write_bytes, op_dirs, read_manifest, write_json
-from viewsel.config.core import RunConfig
+from viewsel.io.staged import StagedOutputs
+from viewsel.io.files import atomic_write_bytes, write_json
+from viewsel.run.folders import op_dirs
+from viewsel.run.provenance import read_manifest
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Op
+from viewsel.records.op import Op
 from viewsel.selection.coverage import object_distance_variance
 from viewsel.run.registry import OP_STAGES, RUN_STAGES
 

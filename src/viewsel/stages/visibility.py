@@ -62,10 +62,13 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from viewsel.io.artifacts import StagedOutputs, write_manifest
-from viewsel.config.core import RunConfig
+from viewsel.io.staged import StagedOutputs
+from viewsel.run.provenance import write_manifest
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
-from viewsel.records.core import Op, Selection, VisibilityArrays, camera_entries
+from viewsel.records.op import Op
+from viewsel.records.docs import Selection
+from viewsel.records.arrays import VisibilityArrays, camera_entries
 from viewsel.selection.coverage import combination_coverage, object_distance_variance
 from viewsel.selection.ranking import rank_solutions
 from viewsel.visibility.model import (combination_visibility, combination_visibility_with_robots, op_robot_boxes,

@@ -10,7 +10,7 @@ from pathlib import Path
 from viewsel.io.errors import ViewselError
 
 
-def _roots() -> tuple[Path, Path]:
+def example_roots() -> tuple[Path, Path]:
     """The folders of the shipped configs and BIMs: the repository's src/viewsel/examples/ and src/viewsel/examples/bim/ (the editable
     install maps them to viewsel.examples and viewsel.examples.bim; a wheel holds them there)."""
     from importlib.resources import files
@@ -22,13 +22,13 @@ def _roots() -> tuple[Path, Path]:
 
 def example_names() -> list[str]:
     """case_study first, then the scenarios in name order."""
-    configs, _ = _roots()
+    configs, _ = example_roots()
     return ["case_study"] * (configs / "case_study.yaml").is_file() + sorted(
         p.stem for p in (configs / "scenarios").glob("*.yaml"))
 
 
-def _config_of(name: str) -> Path:
-    configs, _ = _roots()
+def example_config(name: str) -> Path:
+    configs, _ = example_roots()
     for p in (configs / f"{name}.yaml", configs / "scenarios" / f"{name}.yaml"):
         if p.is_file():
             return p
@@ -39,8 +39,8 @@ def copy_example(name: str, out: Path | str, overwrite: bool = False) -> Path:
     """Copy example ``name`` into ``out``: ``out/<name>.yaml`` with its ``bim:`` pointing at ``out/bim/``, and
     the BIM (a .3dm, which holds its geometry). Returns the config's path. Files already there are kept unless
     ``overwrite`` (then replaced); nothing is written when one would be kept."""
-    src = _config_of(name)
-    _, bims = _roots()
+    src = example_config(name)
+    _, bims = example_roots()
     text = src.read_text(encoding="utf-8")
     m = re.search(r"^bim:\s*(\S+)", text, flags=re.M)
     if m is None:
@@ -52,7 +52,7 @@ def copy_example(name: str, out: Path | str, overwrite: bool = False) -> Path:
     if there and not overwrite:
         raise ViewselError(f"{there[0]} exists; pass --overwrite to replace the example's files, or choose another "
                            "folder")
-    from viewsel.io.artifacts import atomic_write_bytes
+    from viewsel.io.files import atomic_write_bytes
 
     for rel, source in files.items():
         if source is None:

@@ -51,9 +51,9 @@ OUTPUTS = ("experiments.md", "experiments.csv") + tuple(f"{p}.png" for p in PICT
 def paper_tables() -> list[dict[str, Any]]:
     """The paper's Tables 3-6 (``src/viewsel/examples/paper_tables.yaml``): each {number, title, note?, rows: [{run, target,
     pick: [3 values], place: [6 values]}]}."""
-    from viewsel.tools.examples import _roots
+    from viewsel.tools.examples import example_roots
 
-    path = _roots()[0] / "paper_tables.yaml"
+    path = example_roots()[0] / "paper_tables.yaml"
     if not path.is_file():
         raise ViewselError(f"{path}: the paper's tables are missing; reinstall viewsel")
     return yaml.safe_load(path.read_text(encoding="utf-8"))["tables"]
@@ -113,8 +113,8 @@ def run(out: Optional[Path] = None, runs: Optional[Path] = None, only: Optional[
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from viewsel.config.core import load_config
-    from viewsel.tools.examples import _config_of, copy_example
+    from viewsel.config.load import load_config
+    from viewsel.tools.examples import example_config, copy_example
     from viewsel.run.executor import check_executor, for_each, make_executor
     from viewsel.tools.sweep import point_task
 
@@ -125,7 +125,7 @@ def run(out: Optional[Path] = None, runs: Optional[Path] = None, only: Optional[
     if readme is not None:
         _readme_block(Path(readme).read_text(encoding="utf-8") if Path(readme).is_file() else None, readme)
     for n in names:
-        load_config(_config_of(n), overrides)  # a bad --set stops here, before any run
+        load_config(example_config(n), overrides)  # a bad --set stops here, before any run
     # each run from a copy of its shipped config and BIM (RUNS/configs/<name>/): the configs' `bim:` paths hold
     # in the repository and in an installed wheel alike
     configs = {n: copy_example(n, runs_dir / "configs" / n, overwrite=True) for n in names}
@@ -225,8 +225,9 @@ def object_distances(run_dir: Path) -> dict[str, list[list[float]]]:
     assignment.json."""
     import numpy as np
 
-    from viewsel.io.artifacts import op_dirs, read_json
-    from viewsel.records.core import Trajectory
+    from viewsel.run.folders import op_dirs
+    from viewsel.io.files import read_json
+    from viewsel.records.arrays import Trajectory
     from viewsel.selection.coverage import object_state_distances
 
     out = {}
@@ -300,7 +301,7 @@ def _readme_block(text: Optional[str], path) -> tuple[int, int]:
 
 def update_readme(path: Path, rows: list[dict[str, Any]], out: Path) -> None:
     """Rewrite the README's block (atomically) with the tables and the pictures in ``out``."""
-    from viewsel.io.artifacts import atomic_write_bytes
+    from viewsel.io.files import atomic_write_bytes
 
     text = path.read_text(encoding="utf-8")
     a, b = _readme_block(text, path)
@@ -310,15 +311,16 @@ def update_readme(path: Path, rows: list[dict[str, Any]], out: Path) -> None:
 
 def write_outputs(out: Path, rows: list[dict[str, Any]], boxes: dict[str, dict[str, list[list[float]]]]) -> list[Path]:
     """experiments.md, experiments.csv and the pictures, landing together; returns them."""
-    from viewsel.io.artifacts import StagedOutputs, atomic_write_bytes
-    from viewsel.tools.sweep import _csv_value
+    from viewsel.io.staged import StagedOutputs
+    from viewsel.io.files import atomic_write_bytes
+    from viewsel.tools.sweep import csv_value
 
     with StagedOutputs(out) as st:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(COLUMNS)
         for r in rows:
-            w.writerow([_csv_value(r.get(c)) for c in COLUMNS])
+            w.writerow([csv_value(r.get(c)) for c in COLUMNS])
         atomic_write_bytes(st / "experiments.csv", buf.getvalue().encode("utf-8"))
         atomic_write_bytes(st / "experiments.md", ("# viewsel experiments: the paper's Tables 3-6\n\n"
                                                    + markdown(rows, "")).encode("utf-8"))
@@ -341,7 +343,7 @@ def plot_all(rows: list[dict[str, Any]], boxes, out_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from viewsel.report.pictures import _save
+    from viewsel.report.pictures import save_figure
 
     ours = [r for r in rows if r["source"] == "ours"]
     paper = {(r["run"], r["target"]): r for r in rows if r["source"] == "paper"}
@@ -354,7 +356,7 @@ def plot_all(rows: list[dict[str, Any]], boxes, out_dir: Path) -> list[Path]:
         return np.nan if v is None else float(v)
 
     def save(fig, name):
-        p = _save(fig, out_dir / f"{name}.png")
+        p = save_figure(fig, out_dir / f"{name}.png")
         plt.close(fig)
         written.extend([p, p.with_suffix(".svg")])
 

@@ -20,10 +20,11 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.artifacts import atomic_write_bytes, op_dirs
+from viewsel.io.files import atomic_write_bytes
+from viewsel.run.folders import op_dirs
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import make_transform, matrix_to_quat, rot_z
-from viewsel.records.core import Op
+from viewsel.records.op import Op
 
 FORMATS = ("csv", "json", "ros", "rhino", "gltf")
 FRUSTUM_DEPTH = 1.0
@@ -68,7 +69,7 @@ def viewpoints(run_dir: Path) -> list[Viewpoint]:
         info, asg = op.info, op.assignment
         ctl = {}
         if op.path("control.json").exists():
-            from viewsel.records.core import Control
+            from viewsel.records.docs import Control
 
             ctl = {r["robot"]: r["joints"] for r in Control.load(op.path("control.json")).robots}
         for a in asg.assignments:

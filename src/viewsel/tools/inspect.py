@@ -50,11 +50,11 @@ def _ifc_items(path: Path) -> tuple[dict, list[dict]]:
         if e.ObjectPlacement is not None:
             place = np.asarray(up.get_local_placement(e.ObjectPlacement), dtype=np.float64)[:3, 3] * scale
         pset = ue.get_pset(e, ifc.PSET) or {}
-        role = "floor" if e.is_a("IfcSlab") and getattr(e, "PredefinedType", None) in ifc._FLOOR_SLAB_TYPES else ""
+        role = "floor" if e.is_a("IfcSlab") and getattr(e, "PredefinedType", None) in ifc.FLOOR_SLAB_TYPES else ""
         items.append({"ident": ident, "where": f"{e.is_a()} '{ident['name']}' (#{e.id()})", "class": e.is_a(),
                       "viewsel_layer": pset.get("Layer"), "role": role,
                       "vertices": None if mesh is None else mesh[0], "placement": place})
-    facts = {"format": "ifc", "schema": model.schema, "units": ifc._unit_name(model, None), "scale_to_metres": scale,
+    facts = {"format": "ifc", "schema": model.schema, "units": ifc.unit_name(model, None), "scale_to_metres": scale,
              "storeys": [{"name": n, "elevation_m": round(z, 4)} for n, z in storeys]}
     return facts, items
 
@@ -166,7 +166,7 @@ def _plans(items: list[dict], facts: dict, out: Path, cfg) -> list[Path]:
     import matplotlib.pyplot as plt
     from shapely.geometry import MultiPoint
 
-    from viewsel.report.pictures import _save
+    from viewsel.report.pictures import save_figure
     from viewsel.bim.select import matches
 
     out = Path(out)
@@ -206,7 +206,7 @@ def _plans(items: list[dict], facts: dict, out: Path, cfg) -> list[Path]:
         ax.set_title(f"{facts.get('format', '')} plan view" + (f": storey {storey}" if storey else "")
                      + " (red: site.targets; grey: site.exclude; blue: floor slabs)")
         name = "plan.png" if not storey else f"plan_{re.sub(r'[^A-Za-z0-9_.-]+', '-', storey)}.png"
-        written.append(_save(fig, out / name, svg=False))
+        written.append(save_figure(fig, out / name, svg=False))
         plt.close(fig)
     return written
 

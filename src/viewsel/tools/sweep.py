@@ -139,7 +139,8 @@ def make_points(grid: list[tuple[str, list[Any]]], seeds: Optional[int]) -> list
 
 def _check_keys(cfg, grid: list[tuple[str, list[Any]]]) -> None:
     """Every swept key is a key of ``cfg`` (a typo stops the sweep before it starts, not as N failed rows)."""
-    from viewsel.config.core import RunConfig, read_key
+    from viewsel.config.schema import RunConfig
+    from viewsel.config.reads import read_key
 
     for key, _ in grid:
         if key == "bim" or key in RunConfig.model_fields:
@@ -153,7 +154,7 @@ def _group_key(cfg) -> str:
     """What extract-bim and plan read, as one string: points with the same one share those stages' files."""
     import json
 
-    from viewsel.config.core import read_key
+    from viewsel.config.reads import read_key
 
     return json.dumps([cfg.section(s) for s in RUN_LEVEL] + [read_key(cfg, "bim")], sort_keys=True, default=str)
 
@@ -163,7 +164,7 @@ def _adopt(donor: Path, run_dir: Path, cfg) -> bool:
     fresh under ``cfg`` and ``run_dir``'s own are not; returns whether it did."""
     import shutil
 
-    from viewsel.io.artifacts import manifest_is_fresh, read_manifest
+    from viewsel.run.provenance import manifest_is_fresh, read_manifest
     from viewsel.run.registry import stage
 
     def fresh(root: Path) -> bool:
@@ -194,8 +195,8 @@ def point_task(config: str, overrides: list[str], run_dir: str, donor: Optional[
     written. Returns {"ran", "skipped", "seconds", "adopted", "ops" (summary.json's op rows), "error"}."""
     from rich.console import Console
 
-    from viewsel.io.artifacts import read_json
-    from viewsel.config.core import load_config
+    from viewsel.io.files import read_json
+    from viewsel.config.load import load_config
     from viewsel.stages.run_all import Runner, run_stages
     from viewsel.run.lock import run_lock
     from viewsel.run.registry import SUMMARIZE
@@ -282,9 +283,9 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
     """The sweep (module docstring); ``console`` gets the progress and one line per finished point."""
     from rich.console import Console
 
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
     from viewsel.run.executor import check_executor, for_each, make_executor
-    from viewsel.run.lock import _flock
+    from viewsel.run.lock import folder_lock
 
     config = Path(config).resolve()
     grid = parse_grid(grids)
@@ -301,7 +302,7 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
     console = console or Console(stderr=True)
     t0 = time.perf_counter()
     results: dict[int, dict[str, Any]] = {}
-    with _flock(out, True, wait, notify):
+    with folder_lock(out, True, wait, notify):
         (out / "points").mkdir(parents=True, exist_ok=True)
         groups: dict[str, int] = {}  # group -> donor point index
         donor_of: dict[int, int] = {}  # point index -> its group's donor
@@ -384,7 +385,7 @@ def _columns(grid: list[tuple[str, list[Any]]], seeds: Optional[int]) -> list[st
             + ["op", "kind", "target", *METRICS, "error"])
 
 
-def _csv_value(v: Any) -> str:
+def csv_value(v: Any) -> str:
     if v is None:
         return ""
     if isinstance(v, float):
@@ -400,7 +401,8 @@ def write_outputs(out: Path, grid, points: list[Point], rows: list[dict[str, Any
     import io
     import json
 
-    from viewsel.io.artifacts import StagedOutputs, atomic_write_bytes
+    from viewsel.io.staged import StagedOutputs
+    from viewsel.io.files import atomic_write_bytes
 
     cols = _columns(grid, seeds)
     with StagedOutputs(out, replaces=["plots/*"]) as st:
@@ -408,7 +410,7 @@ def write_outputs(out: Path, grid, points: list[Point], rows: list[dict[str, Any
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(cols)
         for r in rows:
-            w.writerow([_csv_value(r.get(c)) for c in cols])
+            w.writerow([csv_value(r.get(c)) for c in cols])
         atomic_write_bytes(st / "sweep.csv", buf.getvalue().encode("utf-8"))
         _parquet(st / "sweep.parquet", cols, rows)
         atomic_write_bytes(st / "sweep.md", markdown(grid, rows, seeds).encode("utf-8"))
@@ -428,7 +430,7 @@ def _parquet(path: Path, cols: list[str], rows: list[dict[str, Any]]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from viewsel.io.artifacts import atomic_write_bytes
+    from viewsel.io.files import atomic_write_bytes
 
     arrays = {}
     for c in cols:
@@ -499,7 +501,7 @@ def plot_metrics(grid, rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from viewsel.report.pictures import _save
+    from viewsel.report.pictures import save_figure
 
     ok = [r for r in rows if r["error"] is None]
     ops = sorted({r["op"] for r in ok})
@@ -534,7 +536,7 @@ def plot_metrics(grid, rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
             ax.relim()
             ax.autoscale_view()
             path = out_dir / f"{m}_vs_{re.sub(r'[^A-Za-z0-9._-]+', '-', key)}.png"
-            _save(fig, path)
+            save_figure(fig, path)
             plt.close(fig)
             written += [path, path.with_suffix(".svg")]
     return written

@@ -21,7 +21,8 @@ from typing import Any, Optional
 
 import numpy as np
 
-from viewsel.io.artifacts import op_dirs, read_json
+from viewsel.run.folders import op_dirs
+from viewsel.io.files import read_json
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import matrix_to_quat
 
@@ -97,7 +98,7 @@ def _cameras(op: Path) -> list[dict[str, Any]]:
                  "robot": by_cam.get(i, {}).get("robot", f"v{i + 1}"), "path": by_cam.get(i, {}).get("path")}
                 for i, v in enumerate(a["viewpoints"])]
     if (op / "selection.json").exists():
-        from viewsel.records.core import Selection
+        from viewsel.records.docs import Selection
 
         sel = Selection.load(op / "selection.json")
         return [{"cam2world": np.asarray(c["cam2world"], float), "base": c["base"], "robot": f"v{i + 1}",
@@ -106,7 +107,7 @@ def _cameras(op: Path) -> list[dict[str, Any]]:
 
 
 def _op_nodes(server, op: Path, cfg, floor_z: float) -> tuple[dict[str, Any], Any]:
-    from viewsel.records.core import Trajectory
+    from viewsel.records.arrays import Trajectory
 
     tr = Trajectory.load(op / "trajectory.npz")
     root = f"/ops/{op.name}"
@@ -147,7 +148,7 @@ def _op_nodes(server, op: Path, cfg, floor_z: float) -> tuple[dict[str, Any], An
 def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Viewer:
     """Put the run into ``server`` (a ``viser.ViserServer``) with its op and state controls; returns the Viewer."""
     from viewsel.bim.scene import load_scene
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     run_dir = Path(run_dir)
     if not (run_dir / "bim" / "scene.json").exists():

@@ -44,8 +44,8 @@ from viewsel.io.errors import ViewselError
 from viewsel.selection.bits import popcount
 
 if TYPE_CHECKING:
-    from viewsel.config.core import RunConfig
-    from viewsel.records.core import Op
+    from viewsel.config.schema import RunConfig
+    from viewsel.records.op import Op
 
 
 # --------------------------------------------------------------------------- Eq. 5

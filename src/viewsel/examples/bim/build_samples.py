@@ -799,7 +799,7 @@ def write_config(path: Path, name: str, desc: dict, bim: str) -> None:
 
 def build_all(out_dir: Path, configs_dir: Path) -> list[Path]:
     """Build every scene into out_dir and every config into configs_dir; returns the files written."""
-    from viewsel.config.core import load_config
+    from viewsel.config.load import load_config
 
     out_dir.mkdir(parents=True, exist_ok=True)
     (configs_dir / "scenarios").mkdir(parents=True, exist_ok=True)

@@ -45,7 +45,7 @@ def main() -> None:
         from viewsel.config.load import load_config
         from rich.console import Console
 
-        from viewsel.stages.run_all import Runner, run_stages
+        from viewsel.run.runner import Runner, run_stages
 
         run_stages(load_config(config), planned, ["extract-bim", "plan"],
                    runner=Runner(load_config(config), console=Console(file=io.StringIO())))

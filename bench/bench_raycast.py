@@ -166,7 +166,7 @@ def _case_study_ops(tmp: Path) -> list[Path]:
     """The case study's op folders, after running extract-bim .. optimize in ``tmp``."""
     from viewsel.run.folders import op_dirs
     from viewsel.config.load import load_config
-    from viewsel.stages.run_all import run_stages
+    from viewsel.run.runner import run_stages
 
     run_dir = tmp / "run"
     run_stages(load_config(CONFIG), run_dir, ("extract-bim", "plan", "sample-poses", "filter", "optimize"))
@@ -174,7 +174,7 @@ def _case_study_ops(tmp: Path) -> list[Path]:
 
 
 def stage_times() -> None:
-    from viewsel.stages import visibility
+    from viewsel.run.registry import stage
     from viewsel.io.files import read_json
     from viewsel.config.load import load_config
 
@@ -191,7 +191,7 @@ def stage_times() -> None:
         for op in ops:
             for label, c in models.items():
                 t0 = time.perf_counter()
-                visibility.run(op, c, show_progress=False)
+                stage("visibility").run(op, c)
                 dt = time.perf_counter() - t0
                 sel = read_json(op / "selection.json", "selection")
                 v = sel["visibility"]

@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from viewsel.run.registry import stage as stage_named
+
 REPO = Path(__file__).resolve().parents[1]
 CASE_STUDY = REPO / "src" / "viewsel" / "examples" / "case_study.yaml"
 POSES = (200, 800, 3200, 12800)
@@ -56,7 +58,7 @@ def _case_study_ops(workdir: Path):
 
     if CASE_STUDY.exists():
         try:
-            from viewsel.stages.run_all import run_stages
+            from viewsel.run.runner import run_stages
 
             cfg = load_config(CASE_STUDY)
             run_dir = workdir / "case_study"
@@ -78,7 +80,6 @@ def _case_study_ops(workdir: Path):
 
 def _select(op: Path, cfg) -> dict:
     """Run sample-poses, filter, optimize and visibility on one op; the figures from their manifests and pareto.json."""
-    from viewsel.run.registry import stage as stage_named
 
     row = {}
     for stage in ("sample-poses", "filter", "optimize", "visibility"):
@@ -140,10 +141,8 @@ def main() -> None:
     for n_poses in POSES:
         base = _with(cfg, sample_poses={"n_poses": n_poses, "max_draws": max(400_000, 400 * n_poses)})
         try:
-            from viewsel.stages import filter, sample_poses
-
-            sample_poses.run(op, base)
-            filter.run(op, base)
+            stage_named("sample-poses").run(op, base)
+            stage_named("filter").run(op, base)
         except Exception as e:
             print(f"{n_poses:>6} failed: {e}")
             continue
@@ -152,14 +151,12 @@ def main() -> None:
         M = _manifest(op, "filter")["funnel"]["collision-free"]
         cells = []
         for n in FLEETS:
-            from viewsel.stages import optimize
-
             exact_ok = count_combinations(M, n) <= cfg.optimize.max_exact_combinations
             c = _with(base, robots=_fleet(cfg, n),
                       optimize={"method": "nsga2", "population": 200, "generations": 70,
                                 "compare_with_exact": exact_ok})
             try:
-                optimize.run(op, c)
+                stage_named("optimize").run(op, c)
             except Exception as e:
                 cells.append(f"{'failed: ' + type(e).__name__:>27}")
                 continue

@@ -82,7 +82,7 @@ def case_study(tmp_path_factory):
     """
     from viewsel.run.folders import op_dirs
     from viewsel.config.load import load_config
-    from viewsel.stages.run_all import Runner, run_stages
+    from viewsel.run.runner import Runner, run_stages
     from viewsel.run.registry import STAGES
 
     cfg = load_config(REPO / "src" / "viewsel" / "examples" / "case_study.yaml")

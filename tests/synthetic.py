@@ -24,6 +24,7 @@ import yaml
 
 from viewsel.geometry import transforms, ogm
 from viewsel.io.files import write_json, write_npz, write_ply
+from viewsel.run.registry import stage
 
 FLOOR_HALF = 5.0
 """The floor is the square [-FLOOR_HALF, FLOOR_HALF]^2, metres."""
@@ -247,3 +248,9 @@ def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
     path = tmp_path / "small.yaml"
     path.write_text(yaml.safe_dump(cfg, sort_keys=False))
     return path
+
+
+def run_stage(name: str, target: Path, cfg, console=None) -> str:
+    """Stage ``name`` on ``target`` as the CLI and run-all run it (``registry.Stage.run``: the runner writes its
+    manifest and keeps the run's config); returns its message."""
+    return stage(name).run(target, cfg, console)

@@ -6,13 +6,13 @@ import math
 import numpy as np
 import pytest
 
-from viewsel.stages import allocate
 from viewsel.navigation import fleet, grid2d
 from viewsel.geometry import ogm
 from viewsel.io.files import read_json, write_json, write_npz
 from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.ogm import empty_grid, save_grid
+from synthetic import run_stage
 
 VS = 0.05
 
@@ -212,7 +212,7 @@ def test_run_writes_assignment_and_manifest(tmp_path):
     op = _op(run, "01_pick_T1", [_camera(2.0, -2.0, 0.5), _camera(-2.0, 2.0, -1.0)],
              walls=[((-0.05, -1.0), (0.05, 1.0))])
     cfg = _cfg(tmp_path, fleet=[{"id": "a", "start": [-2.0, 1.5]}, {"id": "b", "start": [2.0, -1.5], "yaw_deg": 90}])
-    msg = allocate.run(op, cfg)
+    msg = run_stage("allocate", op, cfg)
     out = read_json(op / "assignment.json", "assignment")
     cams = {e["robot"]: e["camera"] for e in out["assignments"]}
     assert cams == {"a": 1, "b": 0}  # each goes to the viewpoint next to it
@@ -230,7 +230,7 @@ def test_picture_is_written(tmp_path):
     run = _run_dir(tmp_path)
     op = _op(run, "01_pick_T1", [_camera(2.0, -2.0)])
     cfg = config_from_dict({"bim": "scene.yaml"}, base_dir=tmp_path)
-    allocate.run(op, cfg)
+    run_stage("allocate", op, cfg)
     assert (op / "allocation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -239,7 +239,7 @@ def test_more_robots_than_viewpoints_the_nearest_goes(tmp_path):
     op = _op(run, "01_pick_T1", [_camera(2.5, 2.5)])
     fleet = [{"id": "far", "start": [-3.0, -3.0]}, {"id": "near", "start": [1.5, 2.0]},
              {"id": "mid", "start": [0.0, 0.0]}]
-    allocate.run(op, _cfg(tmp_path, fleet=fleet))
+    run_stage("allocate", op, _cfg(tmp_path, fleet=fleet))
     out = read_json(op / "assignment.json", "assignment")
     by = {e["robot"]: e for e in out["assignments"]}
     assert by["near"]["camera"] == 0
@@ -253,7 +253,7 @@ def test_more_viewpoints_than_robots_is_rejected(tmp_path):
     run = _run_dir(tmp_path)
     op = _op(run, "01_pick_T1", [_camera(1.0, 1.0), _camera(2.0, 2.0), _camera(-2.0, 2.0)])
     with pytest.raises(ViewselError, match="3 viewpoints but only 2 supervising robots"):
-        allocate.run(op, _cfg(tmp_path))
+        run_stage("allocate", op, _cfg(tmp_path))
 
 
 # a closed ring of walls around (2.5, 2.5): a viewpoint inside cannot be reached
@@ -265,7 +265,7 @@ def test_unreachable_viewpoint_falls_back_to_next_solution(tmp_path):
     sol0 = [_camera(-2.0, -2.0, candidate=0), _camera(2.5, 2.5, candidate=1)]
     sol1 = [_camera(-2.0, -2.5, candidate=2), _camera(1.0, -2.0, 0.3, candidate=3)]
     op = _op(run, "01_pick_T1", sol0, walls=RING, ranking=[0, 1], pareto_cameras=[sol0, sol1])
-    msg = allocate.run(op, _cfg(tmp_path, fallback_to_next_solution=True))
+    msg = run_stage("allocate", op, _cfg(tmp_path, fallback_to_next_solution=True))
     out = read_json(op / "assignment.json", "assignment")
     assert out["fallback_from"] == 0 and out["solution"] == 1
     assert "viewpoint 1 at base (2.50, 2.50)" in out["fallback_reason"]
@@ -282,7 +282,7 @@ def test_unreachable_viewpoint_is_an_error_without_fallback(tmp_path):
     sol0 = [_camera(-2.0, -2.0), _camera(2.5, 2.5)]
     op = _op(run, "01_pick_T1", sol0, walls=RING, ranking=[0, 1], pareto_cameras=[sol0, [_camera(1, 1)]])
     with pytest.raises(ViewselError, match=r"viewpoint 1 at base \(2\.50, 2\.50\) cannot be reached"):
-        allocate.run(op, _cfg(tmp_path, fallback_to_next_solution=False))
+        run_stage("allocate", op, _cfg(tmp_path, fallback_to_next_solution=False))
     assert not (op / "assignment.json").exists()
 
 
@@ -290,7 +290,7 @@ def test_unreachable_everywhere_is_an_error_even_with_fallback(tmp_path):
     run = _run_dir(tmp_path)
     op = _op(run, "01_pick_T1", [_camera(2.5, 2.5)], walls=RING, ranking=[0])
     with pytest.raises(ViewselError, match="viewpoint 0 at base"):
-        allocate.run(op, _cfg(tmp_path, fallback_to_next_solution=True))
+        run_stage("allocate", op, _cfg(tmp_path, fallback_to_next_solution=True))
 
 
 def test_robots_carry_their_positions_from_op_to_op(tmp_path):
@@ -300,11 +300,11 @@ def test_robots_carry_their_positions_from_op_to_op(tmp_path):
     fleet = [{"id": "a", "start": [0.0, -2.0], "yaw_deg": 45}, {"id": "b", "start": [-2.0, 2.5]}]
     cfg = _cfg(tmp_path, fleet=fleet)
     with pytest.raises(ViewselError, match="01_pick_T1"):
-        allocate.run(op2, cfg)  # the previous op has no assignment yet
-    allocate.run(op1, cfg)
+        run_stage("allocate", op2, cfg)  # the previous op has no assignment yet
+    run_stage("allocate", op1, cfg)
     first = {e["robot"]: e for e in read_json(op1 / "assignment.json", "assignment")["assignments"]}
     assert first["a"]["camera"] == 0 and first["b"]["camera"] is None
-    allocate.run(op2, cfg)
+    run_stage("allocate", op2, cfg)
     second = {e["robot"]: e for e in read_json(op2 / "assignment.json", "assignment")["assignments"]}
     assert second["a"]["start"] == [1.0, -1.0]  # where op 1 put it
     assert second["b"]["start"] == [-2.0, 2.5]  # it stayed

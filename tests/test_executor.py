@@ -139,7 +139,7 @@ def test_inline_executor_runs_in_submission_order_and_keeps_errors():
 
 def test_run_ops_keeps_an_ops_order_and_allocate_after_the_previous_ops():
     """The schedule on a pool of two: an op's groups in order, allocate after the previous op's allocate."""
-    from viewsel.stages import run_all
+    from viewsel.run import runner as run_all
     from viewsel.run.registry import OP_STAGES
 
     groups = run_all._groups(list(OP_STAGES))

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from synthetic import COLUMN, make_synthetic_op, make_synthetic_poses, write_config, look_at
+from synthetic import COLUMN, make_synthetic_op, make_synthetic_poses, write_config, look_at, run_stage
 
 from viewsel.selection import bits
 from viewsel.stages import filter
@@ -101,7 +101,7 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
     write_npz(op / "poses.npz", "poses", cam2world=cam2world, base=base, arm=np.zeros((len(base), 4)),
               n_drawn=np.int64(5000), joint_names=poses["joint_names"], floor_z=poses["floor_z"])
     cfg = _cfg(op)
-    msg = filter.run(op, cfg)
+    msg = run_stage("filter", op, cfg)
     assert "collision-free" in msg
 
     c = read_npz(op / "candidates.npz", "candidates")
@@ -143,7 +143,7 @@ def test_filter_place_keeps_exactly_the_poses_that_pass_every_test(place_op):
 def test_filter_pick_has_no_target_arrays_and_same_target_count(tmp_path):
     op = make_synthetic_op(tmp_path, kind="pick", K=15)
     make_synthetic_poses(op, n=200)
-    filter.run(op, _cfg(op))
+    run_stage("filter", op, _cfg(op))
     c = read_npz(op / "candidates.npz", "candidates")
     assert "target_mask" not in c and "d_object" not in c
     counts = c["funnel_counts"]
@@ -162,9 +162,9 @@ def test_env_collision_uses_the_cylinder_not_its_square():
 
 def test_same_inputs_give_byte_identical_candidates(place_op):
     cfg = _cfg(place_op)
-    filter.run(place_op, cfg)
+    run_stage("filter", place_op, cfg)
     first = (place_op / "candidates.npz").read_bytes()
-    filter.run(place_op, cfg)
+    run_stage("filter", place_op, cfg)
     assert (place_op / "candidates.npz").read_bytes() == first
 
 

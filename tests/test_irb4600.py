@@ -13,6 +13,7 @@ from viewsel.config.load import config_from_dict, load_config
 from viewsel.robots import BUILTIN_ROBOTS, URDF_DIR, load_construction_robot, load_robot, planar_base2world
 from viewsel.robots.analytic_ik import SphericalWristIK
 from viewsel.robots.kinematics import obb_overlap
+from synthetic import run_stage
 
 # ABB's figures for the IRB 4600-60/2.05 (docs/robots.md)
 SHOULDER_OFFSET, SHOULDER_HEIGHT, UPPER_ARM = 0.175, 0.495, 0.900
@@ -191,7 +192,6 @@ def test_plans_the_small_site(tmp_path):
     from rich.console import Console
     from test_plan import _exact_world, write_site
 
-    from viewsel.stages import plan
     from viewsel.run.folders import op_dirs
     from viewsel.io.files import read_json, read_npz
     from viewsel.bim.scene import load_scene
@@ -199,7 +199,7 @@ def test_plans_the_small_site(tmp_path):
     run_dir = write_site(tmp_path / "run")
     cfg = config_from_dict({"bim": "site.yaml", "seed": 3, "robots": {"construction": {
         "urdf": "irb4600_tracked", "home_q_deg": [0, 0, 0, 0, 30, 0]}}}, base_dir=tmp_path)
-    message = plan.run(run_dir, cfg, console=Console(file=io.StringIO(), width=120))
+    message = run_stage("plan", run_dir, cfg, console=Console(file=io.StringIO(), width=120))
     assert "4 ops for 2 target(s)" in message
     dirs = op_dirs(run_dir)
     ops = [read_json(d / "op.json", "op") for d in dirs]

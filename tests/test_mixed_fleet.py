@@ -300,7 +300,7 @@ def test_control_json_holds_drives_flights_and_joint_targets(mixed):
 
 
 def test_the_travel_objective_reaches_the_front_and_waits_for_the_previous_allocate(mixed):
-    from viewsel.stages import run_all
+    from viewsel.run import runner as run_all
     from viewsel.records.op import Op
     from viewsel.run.registry import OP_STAGES
 

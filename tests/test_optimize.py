@@ -5,12 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from synthetic import make_synthetic_op, make_synthetic_poses, write_config
+from synthetic import make_synthetic_op, make_synthetic_poses, write_config, run_stage
 
 from viewsel.selection import bits
 from viewsel.selection import pareto
 from viewsel.selection import solvers
-from viewsel.stages import filter, optimize
 from viewsel.io.files import read_npz
 from viewsel.config.load import load_config
 from viewsel.selection.problem import avg_visibility_objective
@@ -25,14 +24,14 @@ def ops(tmp_path_factory):
     for kind in ("place", "pick"):
         op = make_synthetic_op(tmp_path_factory.mktemp(kind), kind=kind, K=16)
         make_synthetic_poses(op, n=160, seed=4)
-        filter.run(op, load_config(write_config(op.parent.parent)))
+        run_stage("filter", op, load_config(write_config(op.parent.parent)))
         out[kind] = op
     return out
 
 
 def _run(op, overrides=None):
     cfg = load_config(write_config(op.parent.parent, overrides))
-    msg = optimize.run(op, cfg)
+    msg = run_stage("optimize", op, cfg)
     return msg, json.loads((op / "pareto.json").read_text()), cfg
 
 
@@ -213,11 +212,10 @@ def test_the_deprecated_visibility_objective_means_objectives_with_visibility(op
 
 
 def test_selection_reports_the_spread_only_with_the_distance_variance_objective(ops):
-    from viewsel.stages import visibility
 
     op = ops["place"]
     _, p, cfg = _run(op, {"optimize": {"method": "exact", "objectives": VARIANCE}})
-    visibility.run(op, cfg, show_progress=False)
+    run_stage("visibility", op, cfg)
     sel = json.loads((op / "selection.json").read_text())
     chosen = p["solutions"][sel["solution"]]
     assert sel["metrics"]["distance_variance"] == pytest.approx(chosen["distance_variance"], rel=1e-12)
@@ -230,7 +228,7 @@ def test_selection_reports_the_spread_only_with_the_distance_variance_objective(
     assert sel["metrics"]["distance_variance"] == pytest.approx(np.mean(var))
     # with the default objectives selection.json keeps its keys (the golden case study depends on it)
     _, _, cfg = _run(op, {"optimize": {"method": "exact"}})
-    visibility.run(op, cfg, show_progress=False)
+    run_stage("visibility", op, cfg)
     sel = json.loads((op / "selection.json").read_text())
     assert "distance_variance" not in sel["metrics"]
     assert not any({"d_object_std", "d_object_variance"} & set(cam) for cam in sel["cameras"])
@@ -289,7 +287,7 @@ def test_threshold_not_reached_is_exit_2_unless_allowed(tmp_path, cli_runner, cl
     op = make_synthetic_op(tmp_path, kind="place", K=10)
     make_synthetic_poses(op, n=120, seed=2)
     narrow = {"camera": {"fov_h_deg": 40.0, "fov_v_deg": 30.0}, "filter": {"c_single": 0.2, "c_single_target": 0.2}}
-    filter.run(op, load_config(write_config(op.parent.parent, narrow)))
+    run_stage("filter", op, load_config(write_config(op.parent.parent, narrow)))
     c = read_npz(op / "candidates.npz", "candidates")
     assert c["coverage"].max() < 1.0
     cfg = write_config(op.parent.parent, {**narrow, "optimize": {"coverage_threshold": 1.0}, **_fleet(1)})

@@ -10,6 +10,7 @@ from viewsel.io.files import read_json, read_npz, write_json, write_ply
 from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import frame_from_normal, make_transform, rotation_angle, transform_points
+from synthetic import run_stage
 
 A1 = np.array([-0.2, 0.0])
 """The KR60's A1 axis for the tracked base at the origin (docs/robots.md: 0.2 m behind the base centre)."""
@@ -117,13 +118,12 @@ def planned(tmp_path_factory):
 
     from rich.console import Console
 
-    from viewsel.stages import plan
 
     tmp = tmp_path_factory.mktemp("plan")
     run_dir = write_site(tmp / "run")
     cfg = site_config(tmp)
     out = io.StringIO()
-    message = plan.run(run_dir, cfg, console=Console(file=out, width=120))
+    message = run_stage("plan", run_dir, cfg, console=Console(file=out, width=120))
     return run_dir, cfg, message, out.getvalue()
 
 
@@ -370,14 +370,13 @@ def test_manifest_and_stale_ops(planned, tmp_path):
 def test_same_config_plans_byte_identical_files(planned, tmp_path):
     import shutil
 
-    from viewsel.stages import plan
 
     run_dir, cfg, _, _ = planned
     again = tmp_path / "again"
     shutil.copytree(run_dir / "bim", again / "bim")
     (again / "ops" / "09_place_old").mkdir(parents=True)
     (again / "ops" / "09_place_old" / "op.json").write_text("{}")
-    plan.run(again, cfg)
+    run_stage("plan", again, cfg)
     assert not (again / "ops" / "09_place_old").exists()  # folders of an older plan go
     for d in sorted((run_dir / "ops").iterdir()):
         if d.is_dir():
@@ -389,47 +388,42 @@ def test_same_config_plans_byte_identical_files(planned, tmp_path):
 
 
 def test_no_material_of_the_type(tmp_path):
-    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", target_type="window")
     with pytest.raises(ViewselError, match="op 01_pick_T1: no material of type 'window' left for target 'T1'"):
-        plan.run(run_dir, site_config(tmp_path))
+        run_stage("plan", run_dir, site_config(tmp_path))
 
 
 def test_target_out_of_reach_says_distance_and_reach(tmp_path):
-    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", wall=False, materials=(("M1", -90.0), ("M2", -45.0)), radius=3.6)
     with pytest.raises(ViewselError, match=r"op 01_pick_T1: the grasp of material 'M\d' is out of reach: the tool must "
                                            r"get to 3\.\d\d m from the arm's a1 axis, the robot reaches 2\.90 m"):
-        plan.run(run_dir, site_config(tmp_path))
+        run_stage("plan", run_dir, site_config(tmp_path))
 
 
 @pytest.mark.slow
 def test_no_ik_solution(tmp_path):
-    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", wall=False, radius=2.6)
     with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .* no IK solution for the grasp .*the robot "
                                            "cannot reach it from robots.construction.base_position: move the base"):
-        plan.run(run_dir, site_config(tmp_path))
+        run_stage("plan", run_dir, site_config(tmp_path))
 
 
 @pytest.mark.slow
 def test_no_path_within_the_time_limit_lands_no_op(tmp_path):
     # the ops land together: op 01 planned before op 02 failed is not left without a plan manifest
-    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run")
     with pytest.raises(ViewselError, match=r"op 02_place_T1: RRT-Connect found no collision-free path within "
                                            r"plan.time_limit_s = 1e-05 s"):
-        plan.run(run_dir, site_config(tmp_path, time_limit_s=1e-5))
+        run_stage("plan", run_dir, site_config(tmp_path, time_limit_s=1e-5))
     assert not (run_dir / "ops" / "01_pick_T1").exists() and not (run_dir / "ops" / "plan.manifest.json").exists()
     assert not [p for p in run_dir.rglob("*") if ".staging." in p.name]
 
 
 def test_start_in_collision_names_the_bodies(tmp_path):
-    from viewsel.stages import plan
 
     cfg = site_config(tmp_path)
     model = _model(cfg)
@@ -437,25 +431,24 @@ def test_start_in_collision_names_the_bodies(tmp_path):
     run_dir = _blocker_site(tmp_path / "run", tcp - [0.1, 0, 0], (0.3, 0.3, 0.3))  # around the gripper
     with pytest.raises(ViewselError, match=r"op 01_pick_T1: the start configuration is in collision: robot/link_\d "
                                            r"and blocker \(-\d+\.\d mm\)"):
-        plan.run(run_dir, cfg)
+        run_stage("plan", run_dir, cfg)
 
 
 def test_base_inside_an_object_and_bad_home(tmp_path):
-    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run")
     cfg = config_from_dict({"bim": "x.yaml", "robots": {"construction": {"base_position": [1.2, 0.0, 0.0]}}},
                            base_dir=tmp_path)
     with pytest.raises(ViewselError, match=r"the robot's base \(\w+\) overlaps 'low_wall'"):
-        plan.run(run_dir, cfg)
+        run_stage("plan", run_dir, cfg)
     cfg = config_from_dict({"bim": "x.yaml", "robots": {"construction": {"home_q_deg": [0, -90, 90]}}},
                            base_dir=tmp_path)
     with pytest.raises(ViewselError, match="home_q_deg has 3 values, but the robot kr60_3_tracked has 6 joints"):
-        plan.run(run_dir, cfg)
+        run_stage("plan", run_dir, cfg)
     cfg = config_from_dict({"bim": "x.yaml", "robots": {"construction": {"home_q_deg": [0, -150, 90, 0, 0, 0]}}},
                            base_dir=tmp_path)
     with pytest.raises(ViewselError, match="joint\\(s\\) a2 outside their limits"):
-        plan.run(run_dir, cfg)
+        run_stage("plan", run_dir, cfg)
 
 
 @pytest.mark.slow
@@ -472,12 +465,11 @@ def test_cli_plan(tmp_path, cli_runner, cli_app):
 
 @pytest.mark.slow
 def test_elements_too_close_to_the_robot_are_named_as_such(tmp_path):
-    from viewsel.stages import plan
 
     run_dir = write_site(tmp_path / "run", wall=False, radius=1.6)
     with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .*robot/link_3 .*the arm folds into itself or "
                                            "the element: it stands too close to the robot"):
-        plan.run(run_dir, site_config(tmp_path))
+        run_stage("plan", run_dir, site_config(tmp_path))
 
 
 @pytest.mark.slow
@@ -502,7 +494,7 @@ def test_an_op_that_fails_leaves_every_op_of_the_run_before_as_it_was(planned, t
     monkeypatch.setattr(plan, "_plan_place", failing)
     other = cfg.model_copy(update={"seed": cfg.seed + 1})  # another seed: the ops before would change
     with pytest.raises(ViewselError, match="stand-in failure"):
-        plan.run(run_dir, other)
+        run_stage("plan", run_dir, other)
     after = {p.relative_to(run_dir): p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
     assert after == before
     assert not [p for p in run_dir.rglob("*") if ".staging." in p.name]

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from synthetic import make_synthetic_op, make_synthetic_poses
+from synthetic import make_synthetic_op, make_synthetic_poses, run_stage
 from viewsel.io.errors import ViewselError
 from viewsel.records.docs import Assignment, OpInfo, ParetoSet, Selection
 from viewsel.records.arrays import Candidates, Poses, Trajectory, VisibilityArrays, camera_entries
@@ -60,7 +60,6 @@ def test_a_bad_trajectory_array_is_one_line_naming_the_file_the_key_and_the_fix(
 
 
 def test_poses_and_candidates_round_trip(op, tmp_path):
-    from viewsel.stages import filter
     from viewsel.config.load import load_config
     from synthetic import write_config
 
@@ -68,7 +67,7 @@ def test_poses_and_candidates_round_trip(op, tmp_path):
     poses.save(tmp_path / "p.npz")
     assert (tmp_path / "p.npz").read_bytes() == (op / "poses.npz").read_bytes()
     cfg = load_config(write_config(op.parent.parent, {"filter": {"c_single": 0.0, "c_single_target": 0.0}}))
-    filter.run(op, cfg)
+    run_stage("filter", op, cfg)
     c = Op(op).candidates
     assert c.has_target and np.array_equal(c.distance, c.d_object)
     c.save(tmp_path / "c.npz")

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from synthetic import make_synthetic_op, make_synthetic_poses, write_config
+from synthetic import make_synthetic_op, make_synthetic_poses, write_config, run_stage
 from viewsel.report import pictures
 from viewsel.config.load import load_config
 
@@ -14,13 +14,12 @@ def _png_size(path):
 
 
 def test_report_draws_plan_and_front(tmp_path):
-    from viewsel.stages import filter, optimize
 
     op = make_synthetic_op(tmp_path, kind="place")
     make_synthetic_poses(op, n=300)
     cfg = load_config(write_config(op.parent.parent, {"optimize": {"allow_below_threshold": True}}))
-    filter.run(op, cfg)
-    optimize.run(op, cfg)
+    run_stage("filter", op, cfg)
+    run_stage("optimize", op, cfg)
     written = pictures.make_report(op.parent.parent, cfg)
     names = sorted(p.name for p in written)
     assert names == ["01_place_T1_funnel.png", "01_place_T1_funnel.svg", "01_place_T1_pareto.png",
@@ -124,14 +123,13 @@ def test_the_index_page_shows_every_picture_and_frame_with_working_links(small_r
 def test_an_unchanged_op_keeps_its_pictures_and_a_changed_one_is_drawn_again(tmp_path, monkeypatch):
     """report/.pictures.json: a second report of the same files copies every picture (nothing drawn, the same
     bytes); a changed op file, a missing picture, another config or a record that does not read redraw."""
-    from viewsel.stages import filter, optimize
 
     op = make_synthetic_op(tmp_path, kind="place")
     make_synthetic_poses(op, n=200)
     run_dir = op.parent.parent
     cfg = load_config(write_config(run_dir, {"optimize": {"allow_below_threshold": True}}))
-    filter.run(op, cfg)
-    optimize.run(op, cfg)
+    run_stage("filter", op, cfg)
+    run_stage("optimize", op, cfg)
     first = {p.name: p.read_bytes() for p in pictures.make_report(run_dir, cfg)}
     drawn: list[str] = []
     real = pictures.plot_plan

@@ -7,11 +7,14 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel.stages import allocate, run_all, summarize
+from viewsel.stages import allocate, summarize
+from viewsel.navigation import fleet
+from viewsel.run import folders
+from viewsel.run import runner as runner_module
 from viewsel.navigation import grid2d
 from viewsel.run.folders import op_dirs
 from viewsel.io.files import read_json, write_json, write_npz
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome, write_manifest
 from viewsel.io.errors import ViewselError
 from synthetic import make_small_config
 from viewsel.geometry.ogm import empty_grid, save_grid
@@ -40,7 +43,8 @@ def _mkdir(path: Path) -> Path:
 
 
 class FakeStages:
-    """Stand-ins for the stages before allocate: each writes a tiny output and its manifest; allocate is real.
+    """Stand-ins for the stages before allocate: each writes a tiny output and returns its Outcome (the runner
+    writes the manifest); allocate is real.
 
     ``calls`` records (stage, folder name) in call order; ``fail`` = (op name, stage) raises there.
     """
@@ -57,9 +61,7 @@ class FakeStages:
             if self.fail == (op_dir.name, stage):
                 raise ViewselError(f"{op_dir / inp}: nothing passes the filter (funnel 800 -> 0)")
             write(op_dir, cfg)
-            write_manifest(op_dir / f"{stage}.manifest.json", stage, cfg.section(stage), [op_dir / inp],
-                           [op_dir / outp], 0.01)
-            return f"{stage} done"
+            return Outcome(f"{stage} done", inputs=[op_dir / inp], outputs=[op_dir / outp])
         return run
 
     def module(self, stage):
@@ -96,9 +98,7 @@ class FakeStages:
         bim_dir = Path(run_dir) / "bim"
         write_json(bim_dir / "scene.json", "scene", {"objects": [], "floor_polygons": [
             {"exterior": [[-4, -4], [4, -4], [4, 4], [-4, 4]], "holes": []}]})
-        write_manifest(bim_dir / "extract-bim.manifest.json", "extract-bim", cfg.section("extract-bim"), [bim],
-                       [bim_dir / "scene.json"], 0.02)
-        return "extracted"
+        return Outcome("extracted", inputs=[bim], outputs=[bim_dir / "scene.json"])
 
     def _plan(self, run_dir, cfg, console=None):
         self.calls.append(("plan", ""))
@@ -117,9 +117,8 @@ class FakeStages:
                       box_center=np.tile([0.0, 0.0, 0.5], (2, 1, 1)), box_rotation=np.tile(np.eye(3), (2, 1, 1, 1)),
                       box_extent=np.array([[0.6, 0.6, 1.0]]), object_index=np.int64(-1),
                       object2world=np.tile(np.eye(4), (2, 1, 1)), object_points_local=np.zeros((0, 3)))
-        write_manifest(run_dir / "ops" / "plan.manifest.json", "plan", cfg.section("plan"),
-                       [run_dir / "bim" / "scene.json"], [run_dir / "ops" / n / "op.json" for n in OPS], 0.03)
-        return "planned"
+        return Outcome("planned", inputs=[run_dir / "bim" / "scene.json"],
+                       outputs=[run_dir / "ops" / n / "op.json" for n in OPS])
 
     def _selection(self, op_dir, cfg, console=None):
         i = OPS.index(op_dir.name)
@@ -141,7 +140,7 @@ class FakeStages:
 @pytest.fixture
 def fake(monkeypatch):
     stages = FakeStages()
-    monkeypatch.setattr(run_all, "_module", stages.module)
+    monkeypatch.setattr(runner_module, "stage_module", stages.module)
     return stages
 
 
@@ -162,7 +161,8 @@ def test_run_all_runs_every_stage_in_order_and_writes_the_summary(tmp_path, fake
     assert place["kind"] == "place" and place["avg_visibility"] == pytest.approx(0.71)
     assert place["d_object"] == [3.0, 4.0] and place["d_envelope"] == pytest.approx([2.1, 3.1])
     assert {c["robot"] for c in place["cameras"]} == {"sr1", "sr2"}
-    assert place["stage_wall_s"]["filter"] == pytest.approx(0.01)
+    measured = read_json(run_dir / "ops" / OPS[1] / "filter.manifest.json", "manifest")["wall_s"]
+    assert place["stage_wall_s"]["filter"] == measured > 0  # the runner's measure, from the manifest
     assert data["ops"][0]["avg_visibility"] is None and data["ops"][0]["d_object"] is None
     md = (run_dir / "summary.md").read_text()
     assert "| T1 | 0.990 | 2.00 | 3.00 | 0.991 | 2.10 | 3.10 | 3.00 | 4.00 | 0.71 |" in md
@@ -220,7 +220,7 @@ def test_run_all_skips_fresh_stages_and_force_reruns(tmp_path, fake, cli_runner,
 @pytest.mark.slow
 def test_stage_error_exits_2_names_the_op_and_keeps_finished_ops(tmp_path, monkeypatch, cli_runner, cli_app):
     stages = FakeStages(fail=("02_place_T1", "filter"))
-    monkeypatch.setattr(run_all, "_module", stages.module)
+    monkeypatch.setattr(runner_module, "stage_module", stages.module)
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)])
@@ -246,7 +246,7 @@ def test_ctrl_c_mid_stage_exits_130_and_leaves_every_file_whole(tmp_path, monkey
     from viewsel.io.staged import StagedOutputs
 
     stages = FakeStages()
-    monkeypatch.setattr(run_all, "_module", stages.module)
+    monkeypatch.setattr(runner_module, "stage_module", stages.module)
     cfg = _config(tmp_path)
     run_dir = tmp_path / "run"
     assert cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir)]).exit_code == 0
@@ -260,7 +260,7 @@ def test_ctrl_c_mid_stage_exits_130_and_leaves_every_file_whole(tmp_path, monkey
     def module(stage):
         return types.SimpleNamespace(run=interrupted_filter) if stage.name == "filter" else stages.module(stage)
 
-    monkeypatch.setattr(run_all, "_module", module)
+    monkeypatch.setattr(runner_module, "stage_module", module)
     res = cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(run_dir), "--force"])
     assert res.exit_code == 130 and "interrupted" in res.output and "Traceback" not in res.output
     after = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
@@ -280,7 +280,7 @@ def test_run_level_error_names_the_stage(tmp_path, monkeypatch, cli_runner, cli_
     def module(stage):
         return types.SimpleNamespace(run=broken_plan) if stage.name == "plan" else stages.module(stage)
 
-    monkeypatch.setattr(run_all, "_module", module)
+    monkeypatch.setattr(runner_module, "stage_module", module)
     res = cli_runner.invoke(cli_app, ["run-all", str(_config(tmp_path)), "--out", str(tmp_path / "run")])
     assert res.exit_code == 2 and "error: plan: T2: no material" in res.output
 
@@ -289,7 +289,7 @@ def test_default_run_dir_is_runs_config_stem(tmp_path):
     from viewsel.config.load import load_config
 
     cfg = load_config(_config(tmp_path))
-    assert run_all.default_run_dir(cfg) == Path("runs") / "cfg"
+    assert folders.default_run_dir(cfg) == Path("runs") / "cfg"
 
 
 @pytest.mark.slow
@@ -324,7 +324,7 @@ def _check_paths_collision_free(run_dir: Path) -> None:
     from viewsel.geometry.ogm import load_grid
 
     cfg = load_config(run_dir / "run_config.yaml")
-    floor, floor_z = allocate.floor_of_scene(load_scene(run_dir))
+    floor, floor_z = fleet.floor_of_scene(load_scene(run_dir))
     lo, hi = cfg.allocate.height_band
     for op in op_dirs(run_dir):
         traj = read_npz(op / "trajectory.npz", "trajectory")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from synthetic import FLOOR_HALF, HOLE, make_synthetic_op, write_config
+from synthetic import FLOOR_HALF, HOLE, make_synthetic_op, write_config, run_stage
 
 from viewsel.geometry import transforms
 from viewsel import robots
@@ -121,7 +121,7 @@ def test_zero_pose_passes_and_a_folded_arm_fails(tmp_path):
 def sampled(tmp_path_factory):
     op = make_synthetic_op(tmp_path_factory.mktemp("sp"), kind="place", K=12)
     cfg = load_config(write_config(op.parent.parent, {"sample_poses": {"n_poses": 300, "batch_size": 2048}}))
-    msg = sample_poses.run(op, cfg)
+    msg = run_stage("sample-poses", op, cfg)
     return op, cfg, msg
 
 
@@ -156,13 +156,13 @@ def test_poses_come_from_fk_and_pass_every_check(sampled):
 def test_same_seed_gives_byte_identical_poses(sampled):
     op, cfg, _ = sampled
     first = (op / "poses.npz").read_bytes()
-    sample_poses.run(op, cfg)
+    run_stage("sample-poses", op, cfg)
     assert (op / "poses.npz").read_bytes() == first
     other = load_config(write_config(op.parent.parent,
                                      {"seed": 8, "sample_poses": {"n_poses": 300, "batch_size": 2048}}))
-    sample_poses.run(op, other)
+    run_stage("sample-poses", op, other)
     assert (op / "poses.npz").read_bytes() != first
-    sample_poses.run(op, cfg)  # leave the module's op as the fixture made it
+    run_stage("sample-poses", op, cfg)  # leave the module's op as the fixture made it
 
 
 def test_budget_too_small_gives_what_passed_or_exit_2(tmp_path, cli_runner, cli_app):

@@ -14,6 +14,7 @@ from viewsel.bim.scene import load_scene
 from viewsel.config.load import load_config
 from viewsel.geometry.transforms import rotation_angle
 from viewsel.geometry.ogm import load_grid
+from synthetic import run_stage
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "src" / "viewsel" / "examples" / "bim"
@@ -38,7 +39,7 @@ def case_study_runs(tmp_path_factory):
     runs = {}
     for fmt in ("3dm", "ifc", "yaml"):
         run = tmp_path_factory.mktemp(f"cs_{fmt}")
-        extract_bim.run(run, cfg.model_copy(update={"bim": SAMPLES / f"case_study.{fmt}"}))
+        run_stage("extract-bim", run, cfg.model_copy(update={"bim": SAMPLES / f"case_study.{fmt}"}))
         runs[fmt] = load_scene(run)
     return runs
 
@@ -100,7 +101,7 @@ def test_case_study_formats_agree(case_study_runs):
 def test_each_scenario_extracts_with_its_config(name, tmp_path):
     cfg = load_config(example_config(name))
     assert cfg.bim_path.resolve() == (SAMPLES / f"{name}.3dm").resolve()
-    summary = extract_bim.run(tmp_path, cfg)
+    summary = run_stage("extract-bim", tmp_path, cfg)
     assert "1 materials, 1 targets" in summary
     scene = load_scene(tmp_path)
     assert scene.floor_polygons and load_grid(tmp_path / "bim" / "env_ogm.npz").occupied.any()

@@ -9,6 +9,7 @@ import pytest
 from viewsel.run.folders import op_dirs
 from viewsel.io.files import read_json, read_npz
 from viewsel.geometry.transforms import invert_transform, rotation_angle
+from synthetic import run_stage
 
 pytestmark = pytest.mark.slow  # every scenario planned
 
@@ -21,12 +22,11 @@ ANGLE_TOL = math.radians(1.0)
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_scenario_plans_and_every_op_ends_at_its_grasp_or_target(name, tmp_path):
-    from viewsel.stages import extract_bim, plan
     from viewsel.config.load import load_config
 
     cfg = load_config(REPO / "src" / "viewsel" / "examples" / "scenarios" / f"{name}.yaml")
-    extract_bim.run(tmp_path, cfg)
-    _check_every_op_ends_at_its_grasp_or_target(tmp_path, cfg, plan.run(tmp_path, cfg))
+    run_stage("extract-bim", tmp_path, cfg)
+    _check_every_op_ends_at_its_grasp_or_target(tmp_path, cfg, run_stage("plan", tmp_path, cfg))
 
 
 def test_case_study_every_op_ends_at_its_grasp_or_target(case_study):

@@ -13,6 +13,7 @@ from viewsel.stages import simulate
 from viewsel.config.load import config_from_dict
 from viewsel.robots.pybullet_render import Intrinsics, add_visual_mesh, render_view, set_color
 from viewsel.robots.pybullet_world import World
+from synthetic import run_stage
 
 # OpenCV camera at (1, 2, 0.5) looking along world +x (camera x = world -y, camera y = world -z).
 CAM = transforms.make_transform(np.array([[0.0, 0, 1], [-1, 0, 0], [0, -1, 0]]), [1.0, 2.0, 0.5])
@@ -285,7 +286,7 @@ def all_solutions_run(small_run, tmp_path_factory):
         for op in op_dirs(run_dir):
             current[0] = op.name
             calls[op.name] = []
-            simulate.run(op, cfg)
+            run_stage("simulate", op, cfg)
     finally:
         mp.undo()
     return run_dir, cfg, calls
@@ -306,7 +307,7 @@ def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path,
     got = {}
     for workers in (1, 2):
         c = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"workers": workers, "max_frames": 3})})
-        simulate.run(place, c)
+        run_stage("simulate", place, c)
         got[workers] = _sim_files(place / "sim")
     assert simulate.render_workers(c, 3) == min(2, len(__import__("os").sched_getaffinity(0)))
     assert len([f for f in got[1] if f.startswith("frames/")]) >= 6
@@ -315,7 +316,7 @@ def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path,
     import os
 
     monkeypatch.setattr(simulate, "_render_child", lambda *a: os._exit(3))
-    simulate.run(place, c)
+    run_stage("simulate", place, c)
     assert _sim_files(place / "sim") == got[1]
 
 
@@ -416,7 +417,7 @@ def test_all_solutions_refuses_a_visibility_npz_of_another_front(all_solutions_r
     pareto["solutions"].append(pareto["solutions"][0])  # a front visibility.npz was not made from
     write_json(op / "pareto.json", "pareto", pareto)
     with pytest.raises(ViewselError, match="re-run `viewsel visibility"):
-        simulate.run(op, cfg)
+        run_stage("simulate", op, cfg)
 
 
 def test_summary_shows_the_comparison_where_all_solutions_ran(all_solutions_run):
@@ -510,7 +511,6 @@ def test_a_shorter_replay_leaves_no_frame_of_the_longer_one(small_run, tmp_path)
     # sim/ is replaced as a whole: after a replay of two states only their frames are there
     import re
 
-    from viewsel.stages import simulate
     from viewsel.run.folders import op_dirs
     from viewsel.io.files import read_json
     from viewsel.config.load import load_config
@@ -522,7 +522,7 @@ def test_a_shorter_replay_leaves_no_frame_of_the_longer_one(small_run, tmp_path)
     assert len(list((op / "sim" / "frames").iterdir())) > 2 * len(before)  # more than two states rendered
     cfg = load_config(run / "run_config.yaml")
     short = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"max_frames": 2})})
-    simulate.run(op, short)
+    run_stage("simulate", op, short)
     states = read_json(op / "sim" / "simulation.json", "simulation")["states"]
     assert len(states) == 2
     frames = sorted(p.name for p in (op / "sim" / "frames").iterdir())

@@ -16,6 +16,7 @@ from viewsel.config.load import load_config
 from viewsel.io.errors import ViewselError
 from viewsel.stages.extract_bim import read_site
 from viewsel.geometry.transforms import make_transform, rot_z
+from synthetic import run_stage
 
 SITE = {
     "exclude": [{"ifc_class": "IfcFurnishingElement"}, {"storey": "OG"}],
@@ -170,13 +171,12 @@ def test_bad_site_sections(tmp_path, house_ifc, cli_runner, cli_app, site, words
 
 @pytest.mark.slow
 def test_a_wall_installed_against_a_corner_wall_and_one_overlapping_it(tmp_path, cli_runner, cli_app):
-    from viewsel.stages import extract_bim, plan
     from viewsel.records.docs import OpInfo
 
     flush = write_house_ifc(tmp_path / "flush.ifc", corner=0.0)
     cfg = load_config(_config(tmp_path, flush))
-    extract_bim.run(tmp_path / "flush", cfg)
-    plan.run(tmp_path / "flush", cfg)
+    run_stage("extract-bim", tmp_path / "flush", cfg)
+    run_stage("plan", tmp_path / "flush", cfg)
     op = OpInfo.load(tmp_path / "flush" / "ops" / "02_place_Stud-wall-W1" / "op.json")
     # the final approach may touch the corner wall; it is the only segment that may
     allowed = [(s["kind"], sorted(tuple(p) for p in s.get("allowed_contacts", []))) for s in op["segments"]]
@@ -184,10 +184,10 @@ def test_a_wall_installed_against_a_corner_wall_and_one_overlapping_it(tmp_path,
     assert not any(k != "approach" and any("Wall-Corner" in p for p in a) for k, a in allowed), allowed
     deep = write_house_ifc(tmp_path / "deep.ifc", corner=0.05)
     cfg = load_config(_config(tmp_path, deep))
-    extract_bim.run(tmp_path / "deep", cfg)
+    run_stage("extract-bim", tmp_path / "deep", cfg)
     with pytest.raises(ViewselError, match=r"op 01_pick_Stud-wall-W1: target 'Stud wall W1' at its installed pose "
                                            r"overlaps 'Wall-Corner' by 5[0-3] mm, more than plan.install_clearance = 10 mm"):
-        plan.run(tmp_path / "deep", cfg)
+        run_stage("plan", tmp_path / "deep", cfg)
 
 
 # --------------------------------------------------------------------------- inspect and the whole chain
@@ -270,15 +270,14 @@ def test_run_all_on_the_3dm_by_its_site_section(tmp_path, cli_runner, cli_app):
 
 
 def test_a_target_facing_away_from_the_base_is_named_before_any_ik(tmp_path, house_ifc):
-    from viewsel.stages import extract_bim, plan
 
     robots = {**ROBOTS, "construction": {"base_position": [3.0, 4.3, 0.0], "base_yaw_deg": 0}}
     site = {**SITE, "targets": [{"select": {"ifc_class": "IfcWallElementedCase"}, "order": 1, "normal": [0, -1, 0]}]}
     cfg = load_config(_config(house_ifc.parent, house_ifc, site, robots=robots))
-    extract_bim.run(tmp_path / "run", cfg)
+    run_stage("extract-bim", tmp_path / "run", cfg)
     with pytest.raises(ViewselError, match=r"op 01_pick_Stud-wall-W1: the gripper would have to come from the far "
                                            r"side of target 'Stud wall W1' .*flip its normal"):
-        plan.run(tmp_path / "run", cfg)
+        run_stage("plan", tmp_path / "run", cfg)
 
 
 def test_site_units_overrides_the_files_and_units_that_look_wrong_warn(tmp_path, house_ifc):
@@ -303,14 +302,13 @@ def test_site_units_overrides_the_files_and_units_that_look_wrong_warn(tmp_path,
 
 @pytest.mark.slow
 def test_the_base_search_keeps_the_previous_base_and_stands_in_front_of_the_face(tmp_path, house_ifc):
-    from viewsel.stages import extract_bim
     from viewsel.planning.base_search import first_bases
     from viewsel.bim.scene import load_scene
     from viewsel.stages.plan import AUTO as KEY, BasePose, Planner, nearest_material
     from viewsel.planning.site import Site
 
     cfg = load_config(_config(house_ifc.parent, house_ifc, robots=AUTO))
-    extract_bim.run(tmp_path / "run", cfg)
+    run_stage("extract-bim", tmp_path / "run", cfg)
     scene = load_scene(tmp_path / "run")
     planner = Planner(cfg, scene)
     site = Site.initial(scene)

@@ -7,10 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from synthetic import make_synthetic_op, make_synthetic_poses, write_config
+from synthetic import make_synthetic_op, make_synthetic_poses, write_config, run_stage
 from viewsel.geometry import transforms, ogm
 from viewsel.visibility import raycast
-from viewsel.stages import visibility
 from viewsel.io.files import read_json, read_npz, write_json, write_npz
 from viewsel.config.load import config_from_dict, load_config
 from viewsel.io.errors import ViewselError
@@ -252,7 +251,7 @@ def test_pick_selects_the_best_coverage_with_ties_to_smaller_distance_then_indic
     sols = [list(low), list(near[::-1]), list(near)] + [list(p) for p in tied if p != near][:2]
     write_json(pick_op / "pareto.json", "pareto", {"method": "exact", "solutions": [
         {"candidates": s, "coverage": float(cov[tuple(sorted(s))]), "distance": float(d[s].mean())} for s in sols]})
-    msg = visibility.run(pick_op, _cfg(pick_op), show_progress=False)
+    msg = run_stage("visibility", pick_op, _cfg(pick_op))
     sel = read_json(pick_op / "selection.json", "selection")
     assert "AvgVis" not in msg
     # Solutions 1 and 2 tie on coverage and distance; their sorted indices tie too, so the earlier one wins.
@@ -269,11 +268,11 @@ def test_same_seed_gives_byte_identical_selection(place_op, tmp_path):
     other = tmp_path / "copy" / "run"
     shutil.copytree(place_op.parent.parent, other)
     other_op = other / "ops" / place_op.name
-    visibility.run(place_op, _cfg(place_op), show_progress=False)
-    visibility.run(other_op, _cfg(other_op), show_progress=False)
+    run_stage("visibility", place_op, _cfg(place_op))
+    run_stage("visibility", other_op, _cfg(other_op))
     first = (place_op / "selection.json").read_bytes()
     assert first == (other_op / "selection.json").read_bytes()
-    visibility.run(place_op, _cfg(place_op), show_progress=False)
+    run_stage("visibility", place_op, _cfg(place_op))
     assert (place_op / "selection.json").read_bytes() == first
     a = read_npz(place_op / "visibility.npz", "visibility")
     b = read_npz(other_op / "visibility.npz", "visibility")
@@ -281,16 +280,16 @@ def test_same_seed_gives_byte_identical_selection(place_op, tmp_path):
 
 
 def test_casters_agree_on_the_selection(place_op):
-    visibility.run(place_op, _cfg(place_op, model="voxel", raycaster="open3d"), show_progress=False)
+    run_stage("visibility", place_op, _cfg(place_op, model="voxel", raycaster="open3d"))
     fast = read_npz(place_op / "visibility.npz", "visibility")["visible"]
-    visibility.run(place_op, _cfg(place_op, model="voxel", raycaster="voxel"), show_progress=False)
+    run_stage("visibility", place_op, _cfg(place_op, model="voxel", raycaster="voxel"))
     exact = read_npz(place_op / "visibility.npz", "visibility")["visible"]
     assert np.mean(fast == exact) > 0.999
 
 
 def test_candidate_visibility_and_the_avg_visibility_objective_match_the_stage(place_op):
     cfg = _cfg(place_op, occluding_robots=False)  # the objective scores the cameras alone
-    visibility.run(place_op, cfg, show_progress=False)
+    run_stage("visibility", place_op, cfg)
     npz = read_npz(place_op / "visibility.npz", "visibility")
     cams = npz["camera_candidates"]
     cand = read_npz(place_op / "candidates.npz", "candidates")
@@ -308,9 +307,9 @@ def test_surface_element_model_moves_the_elements_mesh_voxels_instead_of_its_box
     from viewsel.geometry.sampling import sample_surface
 
     cfg = _cfg(place_op, model="voxel", element_model="surface")
-    visibility.run(place_op, _cfg(place_op, model="voxel"), show_progress=False)
+    run_stage("visibility", place_op, _cfg(place_op, model="voxel"))
     obb = read_npz(place_op / "visibility.npz", "visibility")["visible"]
-    visibility.run(place_op, cfg, show_progress=False)
+    run_stage("visibility", place_op, cfg)
     npz = read_npz(place_op / "visibility.npz", "visibility")
     surf = npz["visible"]
     assert read_json(place_op / "selection.json", "selection")["visibility"]["element_model"] == "surface"
@@ -340,7 +339,7 @@ def test_surface_element_model_without_a_material_is_a_clear_error(place_op):
     op.pop("material")
     write_json(place_op / "op.json", "op", op)
     with pytest.raises(ViewselError, match="element_model"):
-        visibility.run(place_op, _cfg(place_op, model="voxel", element_model="surface"), show_progress=False)
+        run_stage("visibility", place_op, _cfg(place_op, model="voxel", element_model="surface"))
 
 
 @pytest.mark.parametrize("kind", ["place", "pick"])
@@ -385,7 +384,7 @@ def test_a_front_naming_unknown_candidates_is_a_clear_error(place_op):
         {"candidates": [0, 999], "coverage": 1.0, "distance": 2.0}]})
     with pytest.raises(ViewselError, match=r"solution 0 has candidates \[0, 999\], expected indices into "
                                            r"candidates.npz's \d+ candidates"):
-        visibility.run(place_op, _cfg(place_op), show_progress=False)
+        run_stage("visibility", place_op, _cfg(place_op))
 
 
 # --------------------------------------------------------------------------- the case study, end to end

@@ -6,13 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from references import box_mesh, merge, moller_trumbore, slab_reference, visible_by_hand
-from synthetic import look_at, make_synthetic_op, make_synthetic_poses
+from references import box_mesh, merge, moller_trumbore, visible_by_hand
+from synthetic import look_at, make_synthetic_op, make_synthetic_poses, run_stage
 from test_visibility import _cfg as visibility_cfg
 from test_visibility import write_candidates_and_front
 from viewsel.geometry import transforms
 from viewsel.visibility import meshcast, model
-from viewsel.stages import visibility
 from viewsel.io.files import read_json, read_npz
 from viewsel.config.load import config_from_dict
 from viewsel.io.errors import ViewselError
@@ -310,7 +309,7 @@ def test_points_visible_exact_is_the_same_test_for_one_state(place_op):
 
 def test_the_stage_with_the_mesh_model_records_it_and_the_objective_agrees(place_op):
     cfg = _cfg(place_op, occluding_robots=False)  # the cameras alone, as the visibility objective scores them
-    visibility.run(place_op, cfg, show_progress=False)
+    run_stage("visibility", place_op, cfg)
     sel = read_json(place_op / "selection.json", "selection")
     assert sel["visibility"]["model"] == "mesh" and "occluding_robots" not in sel["visibility"]
     manifest = read_json(place_op / "visibility.manifest.json", "manifest")
@@ -325,8 +324,8 @@ def test_the_stage_with_the_mesh_model_records_it_and_the_objective_agrees(place
     combos[single, 1] = combos[single, 0]
     assert avg_visibility_objective(masks)(combos) == pytest.approx(-npz["solution_avg_visibility"], abs=1e-12)
     # the voxel model writes neither key
-    visibility.run(place_op, config_from_dict({"bim": "scene.yaml", "seed": 7, "visibility": {"model": "voxel"}},
-                                              base_dir=place_op.parent.parent), show_progress=False)
+    run_stage("visibility", place_op, config_from_dict({"bim": "scene.yaml", "seed": 7, "visibility": {"model": "voxel"}},
+                                              base_dir=place_op.parent.parent))
     assert "model" not in read_json(place_op / "selection.json", "selection")["visibility"]
     assert "model" not in read_json(place_op / "visibility.manifest.json", "manifest")["config"]["visibility"]
 
@@ -349,9 +348,9 @@ def test_robots_at_the_other_viewpoints_hide_what_is_behind_them():
 
 
 def test_occluding_robots_through_the_stage(place_op):
-    visibility.run(place_op, _cfg(place_op, occluding_robots=False), show_progress=False)
+    run_stage("visibility", place_op, _cfg(place_op, occluding_robots=False))
     alone = read_npz(place_op / "visibility.npz", "visibility")
-    visibility.run(place_op, _cfg(place_op, occluding_robots=True), show_progress=False)
+    run_stage("visibility", place_op, _cfg(place_op, occluding_robots=True))
     npz = read_npz(place_op / "visibility.npz", "visibility")
     sel = read_json(place_op / "selection.json", "selection")
     assert sel["visibility"]["occluding_robots"] is True
@@ -378,7 +377,7 @@ def test_config_errors_name_the_key_and_the_fix(place_op):
     op["material"] = ""
     write_json(place_op / "op.json", "op", op)
     with pytest.raises(ViewselError, match="visibility.model"):
-        visibility.run(place_op, _cfg(place_op), show_progress=False)
+        run_stage("visibility", place_op, _cfg(place_op))
 
 
 def test_the_voxel_config_dumps_without_the_new_keys_and_the_default_with_them():

@@ -120,7 +120,7 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
     """One stage on its folder, as `viewsel <name> TARGET`: the run folder for extract-bim, plan and summarize
     (extract-bim reads the config's `bim`), an op folder (RUN_DIR/ops/NN_kind_target) for the others; with no
     ``config``, the run folder's run_config.yaml."""
-    from viewsel.run.folders import require_op_dir, run_dir_of_op
+    from viewsel.run.folders import require_op_dir, run_config_of, run_dir_of_op
     from viewsel.run.lock import op_lock, run_lock
     from viewsel.run.registry import BY_NAME as by_name
 
@@ -131,9 +131,7 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
         require_op_dir(target)
     run_dir = target if s.scope == "run" else run_dir_of_op(target)
     if config is None:
-        if not (run_dir / "run_config.yaml").is_file():
-            raise ViewselError(f"{run_dir}: no run_config.yaml; pass config= (for example src/viewsel/examples/case_study.yaml)")
-        config = run_dir / "run_config.yaml"
+        config = run_config_of(run_dir, how="config=")
     cfg = load_config(config, overrides)
     lock = run_lock(target, wait=wait) if s.scope == "run" else op_lock(target, wait=wait)
     with lock:

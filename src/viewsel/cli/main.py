@@ -50,9 +50,6 @@ def _consoles() -> None:
     err_console = Console(stderr=True, quiet=_state["quiet"])
     _error_console = Console(stderr=True)
 
-RUN_CONFIG_NAME = "run_config.yaml"
-
-
 def _stage_help(section: str) -> str:
     """The config keys of one section, for a command's --help (read from the pydantic models)."""
     from viewsel.config.schema import RunConfig
@@ -170,15 +167,15 @@ def os_error_line(e: OSError) -> str:
 
 
 def _load_config(config: Optional[Path], run_dir: Optional[Path] = None, overrides: Optional[list[str]] = None):
-    """The config given, else the one the run folder was made with; ``--set`` overrides on top."""
+    """The config given, else the one the run folder was made with (``folders.run_config_of``); ``--set``
+    overrides on top."""
     from viewsel.config.load import load_config
     from viewsel.io.errors import ViewselError
+    from viewsel.run.folders import run_config_of
 
-    if config is not None:
-        return load_config(config, overrides or ())
-    if run_dir is not None and (run_dir / RUN_CONFIG_NAME).exists():
-        return load_config(run_dir / RUN_CONFIG_NAME, overrides or ())
-    raise ViewselError("no config given; pass --config C (for example src/viewsel/examples/case_study.yaml)")
+    if config is None and run_dir is None:
+        raise ViewselError("no config given; pass --config C (for example src/viewsel/examples/case_study.yaml)")
+    return load_config(run_config_of(run_dir, config), overrides or ())
 
 
 def _print(result, doc: Optional[dict[str, Any]] = None) -> None:

@@ -7,13 +7,21 @@ the wall time. A stage is fresh while all of that still holds.
 """
 
 from __future__ import annotations
-import contextlib
+
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Sequence
+
+from viewsel.config.load import config_yaml
+from viewsel.config.reads import ConfigReads
+from viewsel.io.files import atomic_write_bytes
+from viewsel.run.folders import RUN_CONFIG, run_dir_of_op
 import hashlib
 import json
 import os
 import time
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Optional
+from typing import Any, Iterable, Optional
 from viewsel.version import __version__
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import json_default, read_json, sha256_file, write_json
@@ -22,19 +30,6 @@ from viewsel.io.files import json_default, read_json, sha256_file, write_json
 def config_hash(section: dict) -> str:
     """Stable sha256 of a config section (as written in a manifest)."""
     return hashlib.sha256(json.dumps(section, sort_keys=True, default=json_default).encode()).hexdigest()
-
-
-class StageTimer:
-    """Measure a stage's own wall time (start-up excluded) and write its manifest."""
-
-    def __init__(self, stage: str):
-        self.stage = stage
-        self.t0 = time.perf_counter()
-        self.extra: dict[str, Any] = {}
-
-    @property
-    def wall_s(self) -> float:
-        return time.perf_counter() - self.t0
 
 
 _CODE: dict[str, str] = {}
@@ -57,26 +52,11 @@ def code_version() -> str:
     return _CODE["sha"]
 
 
-_RECORDING: list = []
-"""The config-reads recorders of the stages running now, innermost last (``recording``)."""
-
-
-@contextlib.contextmanager
-def recording(reads) -> Iterator[None]:
-    """While a stage runs: ``write_manifest`` writes ``reads.fingerprint()`` (the config keys the stage read, with
-    their values: ``config.ConfigReads``) as the manifest's ``reads``."""
-    _RECORDING.append(reads)
-    try:
-        yield
-    finally:
-        _RECORDING.remove(reads)
-
-
 def write_manifest(path: Path | str, stage: str, config_section: dict, inputs: Iterable[Path | str],
                    outputs: Iterable[Path | str], wall_s: float, root: Optional[Path] = None,
-                   extra: Optional[dict] = None) -> Path:
-    """Write ``<stage>.manifest.json``: stage, config section and its hash, the config keys the stage read (while
-    ``recording``), seed, inputs and outputs with sha256, the package and code versions, wall_s.
+                   extra: Optional[dict] = None, reads: Optional[ConfigReads] = None) -> Path:
+    """Write ``<stage>.manifest.json``: stage, config section and its hash, the config keys the stage read (``reads``,
+    a ``ConfigReads``), seed, inputs and outputs with sha256, the package and code versions, wall_s.
 
     Paths inside the run folder (``run_folder_of(root)``) are written relative to ``root`` (default: the
     manifest's folder), so the run folder can move; paths outside it absolute.
@@ -103,8 +83,8 @@ def write_manifest(path: Path | str, stage: str, config_section: dict, inputs: I
         "config": config_section,
         "config_sha256": config_hash(config_section),
     }
-    if _RECORDING:
-        data["reads"] = _RECORDING[-1].fingerprint()
+    if reads is not None:
+        data["reads"] = reads.fingerprint()
     data.update({
         "inputs": [entry(p) for p in inputs],
         "outputs": [entry(p) for p in outputs],
@@ -162,3 +142,60 @@ def manifest_is_fresh(path: Path | str, config_section: dict, root: Optional[Pat
         if not p.exists() or e.get("sha256") is None or sha256_file(p) != e["sha256"]:
             return False
     return True
+
+
+@dataclass
+class Outcome:
+    """What a stage's ``run(target, cfg, console)`` returns: its line for the user (further lines are details),
+    the files it read and wrote, and fields for its manifest beyond the usual ones (timings, counts). The runner
+    (``run_recorded``) writes the manifest from it; no stage writes one itself."""
+
+    message: str
+    inputs: Sequence[Path] = ()
+    outputs: Sequence[Path] = ()
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def run_recorded(stage, module: ModuleType, target: Path | str, cfg, console=None) -> str:
+    """Run ``stage`` (a ``registry.Stage``; ``module`` implements it) on ``target``: ``module.run(target, cfg,
+    console)`` with the config's reads recorded (``ConfigReads``: the keys it read, and only they, decide later
+    whether it is fresh), then its manifest (``stage.manifest``, when it has one) from the ``Outcome`` it returns
+    and the time it took, then the run's ``run_config.yaml`` (``keep_run_config``). Returns its message."""
+    reads = ConfigReads(cfg.unwrap() if isinstance(cfg, ConfigReads) else cfg)
+    t0 = time.perf_counter()
+    outcome = module.run(Path(target), reads, console=console)
+    wall = time.perf_counter() - t0
+    if not isinstance(outcome, Outcome):
+        raise TypeError(f"stage {stage.name}: {module.__name__}.run returned {type(outcome).__name__}, not an "
+                        "Outcome (the runner writes the manifest from it)")
+    if stage.manifest:
+        write_manifest(stage.manifest_path(target), stage.name, reads.unwrap().section(stage.name), outcome.inputs,
+                       outcome.outputs, wall, extra=outcome.extra, reads=reads)
+    keep_run_config(stage, target, reads.unwrap())
+    return outcome.message
+
+
+def is_fresh(stage, target: Path | str, cfg) -> bool:
+    """Whether ``stage`` on ``target`` is up to date under ``cfg``: its manifest was written by this code, every
+    config key it read still has its value, and its inputs and outputs are the files on disk
+    (``manifest_is_fresh``). A stage without a manifest (summarize) is never fresh."""
+    return bool(stage.manifest) and manifest_is_fresh(stage.manifest_path(target), cfg.section(stage.name), cfg=cfg)
+
+
+def keep_run_config(stage, target: Path | str, cfg) -> None:
+    """Write ``RUN_DIR/run_config.yaml`` (``config.load.config_yaml``) when it does not already hold ``cfg``:
+    after every stage that ran or was found up to date, so a later command without ``--config`` uses the config
+    of the last command that wrote the run (a single stage's ``--set`` included)."""
+    path = (Path(target) if stage.scope == "run" else run_dir_of_op(target)) / RUN_CONFIG
+    if not path.parent.is_dir():
+        return
+    text = config_yaml(cfg, path).encode("utf-8")
+    try:
+        if path.read_bytes() == text:
+            return
+    except OSError:
+        pass
+    atomic_write_bytes(path, text)

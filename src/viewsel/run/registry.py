@@ -2,7 +2,7 @@
 
 The CLI, ``run-all``, the Makefile chain (mk/config_stamps.py writes its per-op
 rules' table from it), the summary and the tests read this one table, so adding a stage is one entry here and one
-module with a ``run(target, cfg, console=None) -> str`` function:
+module in ``viewsel.stages`` with a ``run(target, cfg, console=None) -> Outcome`` function:
 
 - ``target``: the run folder for the run-level stages (extract-bim takes the BIM
   file from ``cfg.bim_path``), an op folder (``RUN_DIR/ops/NN_kind_target``) for
@@ -10,8 +10,10 @@ module with a ``run(target, cfg, console=None) -> str`` function:
 - ``cfg``: the validated ``RunConfig``;
 - ``console``: a rich Console for progress bars (run-all passes its own, so they nest).
 
-It returns one line for the user (further lines are details). Stage modules never
-import each other; shared code lives in the modules that know nothing of stages.
+It returns a ``provenance.Outcome``: one line for the user (further lines are
+details) and the files it read and wrote. The runner writes the stage's manifest
+from it and decides freshness (``run.provenance``); no stage writes a manifest.
+Stage modules never import each other; shared code lives in the layers below.
 This module imports no stage either: a stage is loaded when it runs.
 """
 
@@ -22,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from typing import Literal, Optional
+
+from viewsel.run.provenance import read_manifest, run_recorded
 
 
 @dataclass(frozen=True)
@@ -65,7 +69,8 @@ class Stage:
         return importlib.import_module(f"viewsel.stages.{self.module}")
 
     def run(self, target: Path | str, cfg, console=None) -> str:
-        """Run the stage on ``target`` with ``cfg`` (``run_recorded``); returns its summary line(s)."""
+        """Run the stage on ``target`` with ``cfg``, its manifest written (``provenance.run_recorded``); returns its
+        summary line(s)."""
         return run_recorded(self, self.load(), target, cfg, console)
 
     def enabled(self, cfg) -> bool:
@@ -77,8 +82,6 @@ class Stage:
 
     def written(self, target: Path | str) -> list[Path]:
         """The files its manifest on ``target`` lists as outputs, absolute (none for a stage without one)."""
-        from viewsel.run.provenance import read_manifest
-
         if not self.manifest:
             return []
         path = self.manifest_path(target)
@@ -131,8 +134,7 @@ BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES + (SUMMARIZE,)}
 RUN_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "run")
 OP_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "op")
 STAGE_MODULES: frozenset[str] = frozenset(s.module for s in STAGES + (SUMMARIZE,))
-"""Modules that implement a stage: none of them imports another, and ``run_all`` imports none of them
-(it reaches them through this registry); tests/test_architecture.py checks both."""
+"""Modules of ``viewsel.stages`` that implement a stage: none of them imports another (tests/test_layers.py)."""
 
 
 def stage(name: str) -> Stage:
@@ -146,40 +148,3 @@ def writer_of(filename: str) -> Optional[Stage]:
         if any(Path(o).name == filename for o in s.outputs):
             return s
     return None
-
-
-RUN_CONFIG = "run_config.yaml"
-"""The config of the last command that wrote a run folder, in the run folder (``keep_run_config``)."""
-
-
-def run_recorded(stage: Stage, module: ModuleType, target: Path | str, cfg, console=None) -> str:
-    """``module.run(target, cfg, console)`` with the config's reads recorded (``config.ConfigReads``: the keys
-    the stage reads go into its manifest, and only they decide whether it is fresh), then ``keep_run_config``."""
-    from viewsel.run.provenance import recording
-    from viewsel.config.reads import ConfigReads
-
-    reads = ConfigReads(cfg.unwrap() if isinstance(cfg, ConfigReads) else cfg)
-    with recording(reads):
-        msg = module.run(Path(target), reads, console=console)
-    keep_run_config(stage, target, reads.unwrap())
-    return msg
-
-
-def keep_run_config(stage: Stage, target: Path | str, cfg) -> None:
-    """Write ``RUN_DIR/run_config.yaml`` (``config.config_yaml``) when it does not already hold ``cfg``: after
-    every stage that ran or was found up to date, so a later command without ``--config`` uses the config of the
-    last command that wrote the run (a single stage's ``--set`` included)."""
-    from viewsel.io.files import atomic_write_bytes
-    from viewsel.run.folders import run_dir_of_op
-    from viewsel.config.load import config_yaml
-
-    path = (Path(target) if stage.scope == "run" else run_dir_of_op(target)) / RUN_CONFIG
-    if not path.parent.is_dir():
-        return
-    text = config_yaml(cfg, path).encode("utf-8")
-    try:
-        if path.read_bytes() == text:
-            return
-    except OSError:
-        pass
-    atomic_write_bytes(path, text)

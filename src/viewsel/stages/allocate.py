@@ -16,7 +16,6 @@ inputs, falls back to the next-ranked solution and writes the result.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -24,7 +23,7 @@ from typing import Optional
 import numpy as np
 
 from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.navigation.fleet import RobotState as Robot
@@ -444,9 +443,8 @@ def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, lis
     return {"op": op.name, "robots": robots}, urdfs
 
 
-def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
+def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     """`viewsel allocate OP_DIR`: write assignment.json (and allocation.png) and allocate.manifest.json."""
-    t0 = time.perf_counter()
     op_dir = Path(op_dir)
     out, det = allocate_op(op_dir, cfg)
     outputs = ["assignment.json", "control.json"] + (["allocation.png"] if cfg.allocate.picture else [])
@@ -458,9 +456,6 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
             note = f", fallback to solution {out['solution']}" if det["fell_back"] else ""
             _draw(st / "allocation.png", det["nav"], det["floor"], det["robots"], out["assignments"],
                   f"{op_dir.name}: total path {out['total_cost']:.2f} m{note}")
-    wall = time.perf_counter() - t0
-    write_manifest(op_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), det["inputs"] + urdfs,
-                   [op_dir / f for f in outputs], wall)
     moves = []
     for e in out["assignments"]:
         if e["camera"] is None:
@@ -474,4 +469,5 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     if det["fell_back"]:
         msg += (f". Fell back from Pareto solution {out['fallback_from']} to solution {out['solution']}: "
                 f"{det['reason']}")
-    return msg + f"; wrote {op_dir / 'assignment.json'}"
+    message = msg + f"; wrote {op_dir / 'assignment.json'}"
+    return Outcome(message, inputs=det["inputs"] + urdfs, outputs=[op_dir / f for f in outputs])

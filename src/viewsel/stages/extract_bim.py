@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import StageTimer, write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.io.files import sha256_file, write_json, write_ply
 from viewsel.bim.build import build_objects
 from viewsel.bim.floor import floor_polygons, polygons_to_json
@@ -167,10 +167,9 @@ def _check_scale(bim_file: Path, src, objects) -> None:
                            "as millimetres comes out 1000 times too small)")
 
 
-def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
-    """Extract the config's BIM (``cfg.bim_path``) into ``run_dir/bim/``; returns a summary line. (The run's
-    ``run_config.yaml`` is written after every stage, by ``stages.keep_run_config``.)"""
-    timer = StageTimer(STAGE)
+def run(run_dir: Path, cfg: RunConfig, console=None) -> Outcome:
+    """Extract the config's BIM (``cfg.bim_path``) into ``run_dir/bim/``; returns its summary line, the BIM it
+    read and the files it wrote."""
     bim_file, run_dir = cfg.bim_path, Path(run_dir)
     src = read_site(bim_file, cfg)
     objects = build_objects(src)
@@ -190,15 +189,15 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
 
     # resolved, so a relative RUN_DIR such as '.' names the same folder throughout
     # replacing the meshes as a whole: those of objects an earlier extraction had and this one has not go too
-    with StagedOutputs(run_dir.resolve(), replaces=[f"bim/{MESH_DIR}/*.ply"]) as st:
+    out_dir = run_dir.resolve()
+    with StagedOutputs(out_dir, replaces=[f"bim/{MESH_DIR}/*.ply"]) as st:
         bim_dir = st / "bim"
-        outputs = [write_json(bim_dir / SCENE_FILE, "scene", scene)]
+        staged = [write_json(bim_dir / SCENE_FILE, "scene", scene)]
         for o in objects:
             v, f = o.mesh_local()
-            outputs.append(write_ply(bim_dir / o.mesh, v, f))
-        outputs.append(save_grid(bim_dir / GRID_FILE, grid))
-        write_manifest(bim_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), [bim_file], outputs,
-                       timer.wall_s, root=bim_dir)
+            staged.append(write_ply(bim_dir / o.mesh, v, f))
+        staged.append(save_grid(bim_dir / GRID_FILE, grid))
+        outputs = [out_dir / "bim" / p.relative_to(bim_dir) for p in staged]
 
     if console is not None:  # once the files are written: an error after a warning is the only line
         for w in (n for n in src.notes if n.startswith("warning: ")):
@@ -206,7 +205,8 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     counts = {k: sum(o.layer == k for o in objects) for k in ("as_built", "material", "target")}
     area = sum(p.area for p in polygons)
     notes = "".join(f"; {n}" for n in src.notes)
-    return (f"extract-bim: {bim_file.name} ({src.format}, {src.units}): {counts['as_built']} as-built,"
-            f" {counts['material']} materials, {counts['target']} targets; floor {len(polygons)} polygon(s),"
-            f" {area:.1f} m2; M(E) {'x'.join(map(str, grid.shape))} voxels of {grid.voxel_size:g} m,"
-            f" {int(grid.occupied.sum())} occupied{notes} -> {run_dir / 'bim'}")
+    message = (f"extract-bim: {bim_file.name} ({src.format}, {src.units}): {counts['as_built']} as-built,"
+               f" {counts['material']} materials, {counts['target']} targets; floor {len(polygons)} polygon(s),"
+               f" {area:.1f} m2; M(E) {'x'.join(map(str, grid.shape))} voxels of {grid.voxel_size:g} m,"
+               f" {int(grid.occupied.sum())} occupied{notes} -> {run_dir / 'bim'}")
+    return Outcome(message, inputs=[bim_file], outputs=outputs)

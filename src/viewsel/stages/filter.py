@@ -34,7 +34,7 @@ import numpy as np
 
 from viewsel.geometry import transforms, ogm
 from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.records.arrays import Candidates
@@ -213,7 +213,7 @@ def body_centers(robot, base: np.ndarray, arm: np.ndarray, floor_z: float) -> np
 # --------------------------------------------------------------------------- the stage
 
 
-def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
+def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     """Filter the op's poses into candidates; write ``candidates.npz`` and ``filter.manifest.json``."""
     t0 = time.perf_counter()
     op = Op(op_dir)
@@ -283,9 +283,10 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         candidates.save(st / "candidates.npz")
     wall = time.perf_counter() - t0
     inputs = [op.path(n) for n in ("op.json", "trajectory.npz", "env_ogm.npz", "poses.npz")]
-    write_manifest(op.path("filter.manifest.json"), "filter", cfg.section("filter"), inputs,
-                   [op.path("candidates.npz")], wall, extra={"funnel": dict(zip(FUNNEL_NAMES, counts))})
-    return f"filter {op.name}: {funnel}; wrote candidates.npz ({wall:.2f} s)"
+    message = f"filter {op.name}: {funnel}; wrote candidates.npz ({wall:.2f} s)"
+    return Outcome(message, inputs=inputs,
+                   outputs=[op.path("candidates.npz")],
+                   extra={"funnel": dict(zip(FUNNEL_NAMES, counts))})
 
 
 def _what_to_relax(counts: list[int], coverage: np.ndarray, target_coverage, fc, has_target: bool) -> str:

@@ -73,7 +73,7 @@ import numpy as np
 
 from viewsel.io.staged import StagedOutputs
 from viewsel.config.seeds import rng_for
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import selection_seed
 from viewsel.io.errors import ViewselError
@@ -216,7 +216,7 @@ def _travel_objective(op: Op, cfg: RunConfig):
     return objective, ref, list(dict.fromkeys(read))
 
 
-def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
+def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     """Find the op's Pareto front; write ``pareto.json`` and ``optimize.manifest.json``."""
     from viewsel.selection.pareto import hv_reference
     from viewsel.selection.problem import ViewSelectionProblem
@@ -275,9 +275,6 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     elif with_var:
         inputs.append(op.path("trajectory.npz"))
     inputs = list(dict.fromkeys(inputs + travel_files))
-    write_manifest(op.path("optimize.manifest.json"), "optimize", cfg.section("optimize"), inputs,
-                   [op.path("pareto.json")], wall,
-                   extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})
 
     top = out["solutions"][0]
     note = "" if threshold_met else \
@@ -289,7 +286,10 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
         vis += f", distance variance {top['distance_variance']:.3f} m^2"
     if "travel" in top:
         vis += f", travel {top['travel']:.2f} m"
-    return (f"optimize {op.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "
-            f"{len(combos)} Pareto solution(s), best C(V) = {top['coverage']:.4f} at d = {top['distance']:.2f} m"
-            f"{vis}{note}"
-            f"{share}; wrote pareto.json ({wall:.2f} s)")
+    message = (f"optimize {op.name}: {method} over {n_comb:,} combinations of {M} candidates (N = {N}): "
+               f"{len(combos)} Pareto solution(s), best C(V) = {top['coverage']:.4f} at d = {top['distance']:.2f} m"
+               f"{vis}{note}"
+               f"{share}; wrote pareto.json ({wall:.2f} s)")
+    return Outcome(message, inputs=inputs,
+                   outputs=[op.path("pareto.json")],
+                   extra={"timings_s": timings, "n_evaluations": {k: r.n_evaluations for k, r in runs.items()}})

@@ -50,7 +50,7 @@ import numpy as np
 from viewsel.planning import motion
 from viewsel.io.staged import StagedOutputs
 from viewsel.config.seeds import rng_for
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, load_scene
 from viewsel.config.schema import RunConfig
 from viewsel.planning.construction import AUTO, BasePose, base_of, grasp_poses
@@ -836,7 +836,7 @@ def _check_stations(cfg: RunConfig, targets: list[SceneObject]) -> None:
                                    f"scene (its targets: {', '.join(names[:8])}{', ...' if len(names) > 8 else ''})")
 
 
-def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
+def run(run_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     """Plan every op of the run: ``ops/NN_kind_target/{op.json, trajectory.npz, env_ogm.npz}`` and ops/plan.manifest.json."""
     t0 = time.perf_counter()
     run_dir = Path(run_dir)
@@ -917,9 +917,7 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> str:
     wall = time.perf_counter() - t0
     bim = run_dir / "bim"
     meshes = sorted({bim / o.mesh for o in scene.objects})
-    write_manifest(ops_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE),
-                   [bim / SCENE_FILE, bim / GRID_FILE, *meshes, planner.model.urdf_path], writer.written, wall,
-                   extra={"ops": stats})
     ks = ", ".join(str(s["K"]) for s in stats)
-    return (f"plan: {len(stats)} ops for {len(targets)} target(s) -> {ops_dir} (K = {ks}; "
-            f"{wall:.1f} s)")
+    return Outcome(f"plan: {len(stats)} ops for {len(targets)} target(s) -> {ops_dir} (K = {ks}; {wall:.1f} s)",
+                   inputs=[bim / SCENE_FILE, bim / GRID_FILE, *meshes, planner.model.urdf_path],
+                   outputs=writer.written, extra={"ops": stats})

@@ -47,7 +47,7 @@ from viewsel.geometry import transforms
 from viewsel.io.staged import StagedOutputs
 from viewsel.io.files import read_json
 from viewsel.config.seeds import rng_for
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.bim.scene import scene_from_json
 from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import selection_seed
@@ -327,7 +327,7 @@ def _sample_model(op: Op, cfg: RunConfig, model, floor_grid: np.ndarray, floor_z
     return robot, kept, n_kept, n_drawn, rejected, len(grid)
 
 
-def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
+def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``.
 
     A progress bar shows for long sampling on ``console`` (a rich Console; default: stderr); pass run-all's
@@ -385,8 +385,6 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
     if mixed:
         extra["models"] = {m.name: {"kept": r[2], "n_drawn": r[3], "rejected": r[4], "base_grid_points": r[5]}
                            for m, r in zip(fleet, runs)}
-    write_manifest(op.path("sample-poses.manifest.json"), "sample-poses", cfg.section("sample-poses"), inputs,
-                   [op.path("poses.npz")], wall, extra=extra)
     notes = []
     for m, r in zip(fleet, runs):
         if r[2] < sc.n_poses:
@@ -395,5 +393,6 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> str:
                          "sample_poses.max_draws; raise it for more)")
     n_kept = sum(r[2] for r in runs)
     per = "" if not mixed else " (" + ", ".join(f"{r[2]} {m.name}" for m, r in zip(fleet, runs)) + ")"
-    return (f"sample-poses {op.name}: {n_kept} poses{per} passed of {n_drawn} drawn from {len(grid)} base-grid "
-            f"points{''.join(notes)}; wrote poses.npz ({wall:.2f} s)")
+    message = (f"sample-poses {op.name}: {n_kept} poses{per} passed of {n_drawn} drawn from {len(grid)} base-grid "
+               f"points{''.join(notes)}; wrote poses.npz ({wall:.2f} s)")
+    return Outcome(message, inputs=inputs, outputs=[op.path("poses.npz")], extra=extra)

@@ -51,7 +51,7 @@ import numpy as np
 from viewsel.geometry import transforms
 from viewsel.io.staged import StagedOutputs
 from viewsel.io.files import atomic_write_bytes, write_json, write_ply
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.bim.scene import Scene
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
@@ -713,7 +713,7 @@ def _write_sim(sim_dir: Path, renders: _Renders, cloud_xyz: np.ndarray, cloud_co
         write_json(st / "simulation.json", "simulation", result)
 
 
-def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
+def run(op_dir: Path | str, cfg: RunConfig, console=None) -> Outcome:
     """Replay one op in PyBullet, render the selected cameras and write ``sim/``; returns a one-line summary."""
     from viewsel.robots.pybullet_render import near_clip_box
     from viewsel.robots.pybullet_world import World
@@ -772,9 +772,6 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
     if drive:
         result["drive"] = {"animation": "drive.gif", "overview": "overview.png", "frames": len(drive)}
     _write_sim(sim_dir, renders, cloud_xyz, cloud_col, result, drive)
-    # Written after sim/ is in place: an interrupted stage leaves an old manifest, which only makes it stale.
-    write_manifest(op_dir / f"{STAGE}.manifest.json", STAGE, cfg.section(STAGE), inputs,
-                   [sim_dir / "simulation.json", sim_dir / "fused_cloud.ply"], time.perf_counter() - t0)
     vis_txt = ""
     if held:
         vis_txt = f", rendered AvgVis {result['visibility']['rendered_avg']:.3f}"
@@ -786,5 +783,6 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> str:
         vis_txt += (f"; {sol['n_solutions']} solutions over {sol['n_cameras']} cameras: Spearman rho {rho}, "
                     f"chosen {sol['grid_choice']} renders {sol['grid_choice_rendered_avg']:.3f}, "
                     f"render's best {sol['render_best']} {sol['render_best_rendered_avg']:.3f}")
-    return (f"simulate {op_dir.name}: {len(states)} states x {len(cameras)} camera(s) at {K.width}x{K.height}"
-            f"{vis_txt}, fused cloud {len(cloud_xyz)} points; wrote sim/ ({time.perf_counter() - t0:.1f} s)")
+    message = (f"simulate {op_dir.name}: {len(states)} states x {len(cameras)} camera(s) at {K.width}x{K.height}"
+               f"{vis_txt}, fused cloud {len(cloud_xyz)} points; wrote sim/ ({time.perf_counter() - t0:.1f} s)")
+    return Outcome(message, inputs=inputs, outputs=[sim_dir / "simulation.json", sim_dir / "fused_cloud.ply"])

@@ -28,7 +28,7 @@ import numpy as np
 from viewsel.io.staged import StagedOutputs
 from viewsel.io.files import atomic_write_bytes, write_json
 from viewsel.run.folders import op_dirs
-from viewsel.run.provenance import read_manifest
+from viewsel.run.provenance import Outcome, read_manifest
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.records.op import Op
@@ -352,8 +352,9 @@ def stage_times_line(summary: dict) -> str:
     return "stage times: " + ", ".join(f"{s} {v:.1f} s" for s, v in totals.items()) + f"; total {total:.1f} s"
 
 
-def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> str:
-    """`viewsel summarize RUN_DIR`: write summary.json, summary.md and report/, print Table 3 to the console."""
+def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> Outcome:
+    """`viewsel summarize RUN_DIR`: write summary.json, summary.md and report/, print Table 3 to the console.
+    The outcome lists what it wrote; it has no manifest (it always runs), so what it read is not listed."""
     from viewsel.report.pictures import make_report
 
     run_dir = Path(run_dir)
@@ -367,5 +368,6 @@ def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> s
     pictures = [run_dir / "report" / p.name for p in staged]
     if console is not None:
         console.print(rich_table(summary, console.width))
-    return (f"{stage_times_line(summary)}\nwrote {run_dir / 'summary.json'}, {run_dir / 'summary.md'} and "
-            f"{len(pictures)} picture(s) in {run_dir / 'report'}")
+    message = (f"{stage_times_line(summary)}\nwrote {run_dir / 'summary.json'}, {run_dir / 'summary.md'} and "
+               f"{len(pictures)} picture(s) in {run_dir / 'report'}")
+    return Outcome(message, outputs=[run_dir / "summary.json", run_dir / "summary.md", *pictures])

@@ -56,18 +56,18 @@ for a pick ``avg_visibility`` is null), ``visibility`` (``epsilon``, ``voxel_siz
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
 
 from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.records.op import Op
 from viewsel.records.docs import Selection
+from viewsel.run.registry import stage
 from viewsel.records.arrays import VisibilityArrays, camera_entries
 from viewsel.selection.coverage import combination_coverage, object_distance_variance
 from viewsel.selection.ranking import rank_solutions
@@ -75,7 +75,6 @@ from viewsel.visibility.model import (combination_visibility, combination_visibi
                                op_visibility)
 
 STAGE = "visibility"
-INPUTS = ("op.json", "trajectory.npz", "env_ogm.npz", "candidates.npz", "pareto.json", "poses.npz")
 
 
 def _front(op: Op) -> tuple[list[list[int]], np.ndarray, np.ndarray]:
@@ -171,18 +170,17 @@ def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = N
 # --------------------------------------------------------------------------- the stage
 
 
-def run(op_dir: Path, cfg: RunConfig, console=None, show_progress: bool = True) -> str:
-    """`viewsel visibility OP_DIR`: write selection.json, visibility.npz and visibility.manifest.json; returns a summary line.
+def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
+    """`viewsel visibility OP_DIR`: write selection.json and visibility.npz; returns their Outcome.
 
-    A progress bar over the camera views shows on ``console`` (a rich Console; default: stderr) unless
-    ``show_progress`` is False; pass run-all's console so the bar nests in its display.
+    A progress bar over the camera views shows on ``console`` (a rich Console; default: stderr); pass run-all's
+    console so the bar nests in its display.
     """
-    t0 = time.perf_counter()
     op = Op(op_dir)
     op.candidates.check_poses(op.poses)
     n_cams = len({c for s in op.pareto.combos for c in s})
     K = op.trajectory.K
-    if op.trajectory.holds_element and show_progress:
+    if op.trajectory.holds_element:
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -198,14 +196,13 @@ def run(op_dir: Path, cfg: RunConfig, console=None, show_progress: bool = True) 
     with StagedOutputs(op.dir) as st:
         Selection(selection, st / "selection.json").save(st / "selection.json")
         arrays.save(st / "visibility.npz")
-    wall = time.perf_counter() - t0
-    inputs = [op.path(f) for f in INPUTS] + [f for f in files if f not in [op.path(g) for g in INPUTS]]
-    write_manifest(op.path(f"{STAGE}.manifest.json"), STAGE, cfg.section(STAGE), inputs,
-                   [op.path(f) for f in outputs], wall)
+    declared = [op.path(f) for f in stage(STAGE).inputs]  # the registry's, then the earlier ops' it cast against
+    inputs = declared + [f for f in files if f not in declared]
     m = selection["metrics"]
     cams = ", ".join(f"{c['candidate']}" for c in selection["cameras"])
     head = f"visibility {op.name}: solution {selection['solution']} of {len(selection['ranking'])} (cameras {cams}), " \
            f"C(V) = {m['coverage']:.3f}, d = {m['distance']:.2f} m"
     if op.trajectory.holds_element:
         head += f", AvgVis = {m['avg_visibility']:.3f} over {K} states ({n_cams} cameras cast)"
-    return head + f"; wrote {op.path('selection.json')}"
+    message = head + f"; wrote {op.path('selection.json')}"
+    return Outcome(message, inputs=inputs, outputs=[op.path(f) for f in outputs])

@@ -197,7 +197,7 @@ def point_task(config: str, overrides: list[str], run_dir: str, donor: Optional[
 
     from viewsel.io.files import read_json
     from viewsel.config.load import load_config
-    from viewsel.stages.run_all import Runner, run_stages
+    from viewsel.run.runner import Runner, run_stages
     from viewsel.run.lock import run_lock
     from viewsel.run.registry import SUMMARIZE
 

@@ -149,6 +149,7 @@ def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Vi
     """Put the run into ``server`` (a ``viser.ViserServer``) with its op and state controls; returns the Viewer."""
     from viewsel.bim.scene import load_scene
     from viewsel.config.load import load_config
+    from viewsel.run.folders import run_config_of
 
     run_dir = Path(run_dir)
     if not (run_dir / "bim" / "scene.json").exists():
@@ -158,9 +159,7 @@ def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Vi
     if not ops:
         raise ViewselError(f"{run_dir}: no ops yet; run `viewsel plan {run_dir}` first")
     if cfg is None:
-        if not (run_dir / "run_config.yaml").exists():
-            raise ViewselError(f"{run_dir}: no run_config.yaml; pass --config")
-        cfg = load_config(run_dir / "run_config.yaml")
+        cfg = load_config(run_config_of(run_dir))
     server.scene.set_up_direction("+z")
     scene = load_scene(run_dir)
     floor = scene.floor_height

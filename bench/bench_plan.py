@@ -9,6 +9,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def main(config: Path = REPO / "src" / "viewsel" / "examples" / "case_study.yaml") -> None:
+    from viewsel.run.provenance import run_stage
     from viewsel.run.registry import stage
     from viewsel.io.files import read_json
     from viewsel.config.load import load_config
@@ -17,10 +18,10 @@ def main(config: Path = REPO / "src" / "viewsel" / "examples" / "case_study.yaml
     cfg = load_config(config)
     with tempfile.TemporaryDirectory(prefix="bench_plan_") as tmp:
         run_dir = Path(tmp) / "run"
-        stage("extract-bim").run(run_dir, cfg)
+        run_stage(stage("extract-bim"), run_dir, cfg)
         t0 = time.perf_counter()
         try:
-            stage("plan").run(run_dir, cfg)
+            run_stage(stage("plan"), run_dir, cfg)
         except ViewselError as e:
             print(f"plan failed after {time.perf_counter() - t0:.1f} s: {e}")
             return

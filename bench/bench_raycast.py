@@ -174,6 +174,7 @@ def _case_study_ops(tmp: Path) -> list[Path]:
 
 
 def stage_times() -> None:
+    from viewsel.run.provenance import run_stage
     from viewsel.run.registry import stage
     from viewsel.io.files import read_json
     from viewsel.config.load import load_config
@@ -191,7 +192,7 @@ def stage_times() -> None:
         for op in ops:
             for label, c in models.items():
                 t0 = time.perf_counter()
-                stage("visibility").run(op, c)
+                run_stage(stage("visibility"), op, c)
                 dt = time.perf_counter() - t0
                 sel = read_json(op / "selection.json", "selection")
                 v = sel["visibility"]

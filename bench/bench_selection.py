@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from viewsel.run.provenance import run_stage
 from viewsel.run.registry import stage as stage_named
 
 REPO = Path(__file__).resolve().parents[1]
@@ -83,7 +84,7 @@ def _select(op: Path, cfg) -> dict:
 
     row = {}
     for stage in ("sample-poses", "filter", "optimize", "visibility"):
-        stage_named(stage).run(op, cfg)
+        run_stage(stage_named(stage), op, cfg)
         row[stage] = _manifest(op, stage)["wall_s"]
     row["funnel"] = _manifest(op, "filter")["funnel"]
     row["timings"] = _manifest(op, "optimize")["timings_s"]
@@ -141,8 +142,8 @@ def main() -> None:
     for n_poses in POSES:
         base = _with(cfg, sample_poses={"n_poses": n_poses, "max_draws": max(400_000, 400 * n_poses)})
         try:
-            stage_named("sample-poses").run(op, base)
-            stage_named("filter").run(op, base)
+            run_stage(stage_named("sample-poses"), op, base)
+            run_stage(stage_named("filter"), op, base)
         except Exception as e:
             print(f"{n_poses:>6} failed: {e}")
             continue
@@ -156,7 +157,7 @@ def main() -> None:
                       optimize={"method": "nsga2", "population": 200, "generations": 70,
                                 "compare_with_exact": exact_ok})
             try:
-                stage_named("optimize").run(op, c)
+                run_stage(stage_named("optimize"), op, c)
             except Exception as e:
                 cells.append(f"{'failed: ' + type(e).__name__:>27}")
                 continue

@@ -24,6 +24,7 @@ import yaml
 
 from viewsel.geometry import transforms, ogm
 from viewsel.io.files import write_json, write_npz, write_ply
+from viewsel.run.provenance import run_stage as run_recorded_stage
 from viewsel.run.registry import stage
 
 FLOOR_HALF = 5.0
@@ -251,6 +252,6 @@ def make_small_config(tmp_path: Path, extra: dict | None = None) -> Path:
 
 
 def run_stage(name: str, target: Path, cfg, console=None) -> str:
-    """Stage ``name`` on ``target`` as the CLI and run-all run it (``registry.Stage.run``: the runner writes its
+    """Stage ``name`` on ``target`` as the CLI and run-all run it (``provenance.run_stage``: the runner writes its
     manifest and keeps the run's config); returns its message."""
-    return stage(name).run(target, cfg, console)
+    return run_recorded_stage(stage(name), target, cfg, console)

@@ -96,7 +96,8 @@ def _equation_table() -> list[tuple[str, str]]:
 
 def _resolve(ref: str):
     """``visibility.model.combination_visibility`` (relative to the viewsel package) -> the object: the longest
-    importable module prefix, then attributes (``records.Trajectory.envelope`` works through a re-export)."""
+    importable module prefix, then attributes (``records.arrays.Trajectory.envelope``: the module, the class, its
+    attribute)."""
     parts = ref.split(".")
     for cut in range(len(parts) - 1, 0, -1):
         try:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pydantic import BaseModel
 
-from viewsel.run.provenance import manifest_is_fresh
+from viewsel.run.provenance import manifest_is_fresh, run_stage
 from viewsel.io.files import read_json
 from viewsel.config.schema import RunConfig
 from viewsel.config.load import config_from_dict, load_config
@@ -102,10 +102,10 @@ def test_a_stage_called_up_to_date_after_a_change_computes_the_same_files(small_
             if not fresh:  # (a key may also reach a recorded value it derives, as camera.sensor reaches fov_h)
                 checked_stale += 1
                 continue
-            stage.run(op, cfg)  # up to date, yet run anyway: the files must not change
+            run_stage(stage, op, cfg)  # up to date, yet run anyway: the files must not change
             assert _outputs(op, stage) == before, (stage.name, key)
             checked_fresh += 1
-        stage.run(op, base)  # the record back as it was
+        run_stage(stage, op, base)  # the record back as it was
     assert checked_fresh >= 30 and checked_stale >= 30, (checked_fresh, checked_stale)
 
 

@@ -233,7 +233,7 @@ def test_grasp_and_install_poses(planned):
 
 def _exact_world(run_dir, cfg, k, ops, tr, margin):
     """The exact collision world of op k, rebuilt from the files, its element carried as the trajectory says."""
-    from viewsel.stages import plan
+    from viewsel.planning import world
     from viewsel.bim.scene import load_scene
     from viewsel.planning.site import site_before
 
@@ -245,7 +245,7 @@ def _exact_world(run_dir, cfg, k, ops, tr, margin):
     if ops[k]["kind"] == "place":
         held = scene.by_name(ops[k]["material"])
         object_in_tool = np.linalg.inv(model.frame_pose(tool, tr["q"][0], tr["base2world"])[0]) @ tr["object2world"][0]
-    return plan.build_world(model, tr["base2world"], scene, site, held=held, object_in_tool=object_in_tool,
+    return world.build_world(model, tr["base2world"], scene, site, held=held, object_in_tool=object_in_tool,
                             tool_frame=tool, margin=margin)
 
 
@@ -288,7 +288,8 @@ def test_intended_contacts_are_the_gripper_on_the_material_and_the_element_on_fl
 def test_replay_in_pybullet_without_collision(planned):
     """Replay each trajectory in a fresh PyBullet world from the files alone; the element placed by object2world."""
     from viewsel.bim.scene import load_scene
-    from viewsel.robots.pybullet_world import DistanceChecker, World
+    from viewsel.robots.pybullet_collision import DistanceChecker
+    from viewsel.robots.pybullet_world import World
 
     run_dir, cfg, _, _ = planned
     scene = load_scene(run_dir)

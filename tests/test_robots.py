@@ -130,7 +130,7 @@ def _static(world):
 
 def _checker(world, model, pad, margin=None):
     """A ContactChecker grown by pad (self pairs by the same), or the exact DistanceChecker when pad is None."""
-    from viewsel.robots.pybullet_world import ContactChecker, DistanceChecker
+    from viewsel.robots.pybullet_collision import ContactChecker, DistanceChecker
 
     pairs = model.self_collision_pairs()
     static = _static(world)
@@ -179,7 +179,8 @@ def _down_at(model, robot, xyz):
 
 
 def test_allowed_pairs_and_the_held_body():
-    from viewsel.robots.pybullet_world import Attached, Carried, ContactChecker, DistanceChecker, World
+    from viewsel.robots.pybullet_collision import Attached, ContactChecker, DistanceChecker
+    from viewsel.robots.pybullet_world import Carried, World
 
     model = load_robot("kr60_3_tracked")
     pairs = model.self_collision_pairs()
@@ -239,7 +240,8 @@ def test_ik_reaches_poses_made_by_fk():
 def test_clearances_keep_the_margin_between_checked_states():
     """Two states one check apart, both free for the grown shapes: exact distances keep the margin in between."""
     from viewsel.robots.kinematics import clearances
-    from viewsel.robots.pybullet_world import ContactChecker, DistanceChecker, World
+    from viewsel.robots.pybullet_collision import ContactChecker, DistanceChecker
+    from viewsel.robots.pybullet_world import World
 
     model = load_robot("kr60_3_tracked")
     margin, sweep = 0.005, 0.04

@@ -14,7 +14,7 @@ from viewsel.run import runner as runner_module
 from viewsel.navigation import grid2d
 from viewsel.run.folders import op_dirs
 from viewsel.io.files import read_json, write_json, write_npz
-from viewsel.run.provenance import Outcome, write_manifest
+from viewsel.run.provenance import Outcome
 from viewsel.io.errors import ViewselError
 from synthetic import make_small_config
 from viewsel.geometry.ogm import empty_grid, save_grid

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from viewsel.geometry import transforms
-from viewsel.stages import simulate
+from viewsel.io import media
+from viewsel.simulation import compare, render, scene as sim_scene
 from viewsel.config.load import config_from_dict
 from viewsel.robots.pybullet_render import Intrinsics, add_visual_mesh, render_view, set_color
 from viewsel.robots.pybullet_world import World
@@ -52,7 +53,7 @@ def test_backprojected_depth_lands_on_the_surface():
     with World() as w:
         _box(w, "wall", np.array([0.1, 4.0, 3.0]), transforms.make_transform(None, [4.05, 2.0, 0.5]))
         r = render_view(w, CAM, K, 0.28, 10.0)
-    pts, _ = simulate.backproject(r.depth, r.rgb, CAM, K, far=10.0)
+    pts, _ = render.backproject(r.depth, r.rgb, CAM, K, far=10.0)
     assert len(pts) > 0.5 * K.width * K.height
     assert np.allclose(pts[:, 0], 4.0, atol=0.01), "every return lies on the wall's front face at x = 4"
 
@@ -69,13 +70,13 @@ def test_rendered_visibility_wall_hides_open_view_sees():
             if wall:
                 _box(w, "wall", np.array([0.05, 3.0, 3.0]), transforms.make_transform(None, [2.5, 2.0, 0.5]))
             r = render_view(w, CAM, K, 0.28, 10.0)
-        vis = simulate.render_visibility(pts, CAM, r.depth, r.body, elem, K, cfg)
+        vis = render.render_visibility(pts, CAM, r.depth, r.body, elem, K, cfg)
         assert (vis.mean() >= expect) if not wall else (vis.mean() == 0.0)
 
 
 def test_rendered_states_always_end_on_the_last_and_respect_the_cap():
-    assert simulate.rendered_states(23, 5, 40).tolist() == [0, 5, 10, 15, 20, 22]
-    s = simulate.rendered_states(1000, 1, 40)
+    assert render.rendered_states(23, 5, 40).tolist() == [0, 5, 10, 15, 20, 22]
+    s = render.rendered_states(1000, 1, 40)
     assert len(s) == 40 and s[0] == 0 and s[-1] == 999 and np.all(np.diff(s) > 0)
 
 
@@ -84,7 +85,7 @@ def test_rendered_states_always_end_on_the_last_and_respect_the_cap():
                                            (333, 188))])
 def test_intrinsics_have_square_pixels_and_span_the_frustum(camera, size):
     cfg = _cfg(**camera)
-    K2 = simulate.intrinsics_for(cfg)
+    K2 = render.intrinsics_for(cfg)
     assert (K2.width, K2.height) == size
     assert K2.fx == K2.fy and (K2.cx, K2.cy) == (K2.width / 2, K2.height / 2)
     assert 2 * np.arctan(K2.width / 2 / K2.fx) == pytest.approx(cfg.camera.fov_h)
@@ -100,7 +101,7 @@ def test_intrinsics_have_square_pixels_and_span_the_frustum(camera, size):
 def test_rendered_image_corners_see_the_frustum_corners():
     """Small balls just inside the frustum's four corners show in the four corners of the rendered image."""
     cfg = _cfg()
-    K2 = simulate.intrinsics_for(cfg)
+    K2 = render.intrinsics_for(cfg)
     tx, ty = np.tan(cfg.camera.fov_h / 2), np.tan(cfg.camera.fov_v / 2)
     with World() as w:
         balls = {}
@@ -126,7 +127,7 @@ def test_projection_matrix_is_pybullets_fov_matrix_but_for_the_row_flip():
 
     from viewsel.robots.pybullet_render import _projection_matrix
 
-    K2 = simulate.intrinsics_for(_cfg())
+    K2 = render.intrinsics_for(_cfg())
     fov_v = np.degrees(2 * np.arctan(K2.height / 2 / K2.fy))
     fov = np.array(pybullet.computeProjectionMatrixFOV(fov_v, K2.width / K2.height, 0.28, 10.0)).reshape(4, 4).T
     own = np.array(_projection_matrix(K2, 0.28, 10.0)).reshape(4, 4).T
@@ -196,8 +197,8 @@ def test_png_writer_round_trips_rgb_and_16_bit_depth():
     rgb = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
     depth = np.full((37, 53), np.inf)
     depth[5:30, 10:50] = rng.uniform(0.28, 10.0, (25, 40))
-    for data, expect, mode in ((simulate._png(rgb), rgb, "RGB"),
-                               (simulate._depth_png(depth), np.where(np.isfinite(depth), depth * 1000, 0).astype(np.uint16), "I;16")):
+    for data, expect, mode in ((media.png(rgb), rgb, "RGB"),
+                               (media.depth_png(depth), np.where(np.isfinite(depth), depth * 1000, 0).astype(np.uint16), "I;16")):
         img = Image.open(io.BytesIO(data))
         assert img.mode == mode and np.array_equal(np.asarray(img), expect)
 
@@ -207,12 +208,12 @@ def test_png_writer_round_trips_rgb_and_16_bit_depth():
 
 def test_spearman_against_hand_made_rankings():
     # ranks 3 1 2 against 2 1 3: d = 1 0 -1, rho = 1 - 6 * 2 / (3 * 8)
-    assert simulate.spearman([0.5, 0.3, 0.4], [0.6, 0.2, 0.7]) == pytest.approx(0.5)
+    assert compare.spearman([0.5, 0.3, 0.4], [0.6, 0.2, 0.7]) == pytest.approx(0.5)
     # a tie: ranks 2.5 2.5 1 against 3 2 1, Pearson of the ranks: 1.5 / sqrt(1.5 * 2)
-    assert simulate.spearman([0.5, 0.5, 0.1], [0.9, 0.3, 0.1]) == pytest.approx(1.5 / np.sqrt(3.0))
-    assert simulate.spearman([0.1, 0.2, 0.3, 0.4], [0.4, 0.3, 0.2, 0.1]) == pytest.approx(-1.0)
-    assert simulate.spearman([0.4], [0.7]) is None  # one solution: no ranking to compare
-    assert simulate.spearman([0.4, 0.4], [0.1, 0.7]) is None  # the grid cannot tell them apart
+    assert compare.spearman([0.5, 0.5, 0.1], [0.9, 0.3, 0.1]) == pytest.approx(1.5 / np.sqrt(3.0))
+    assert compare.spearman([0.1, 0.2, 0.3, 0.4], [0.4, 0.3, 0.2, 0.1]) == pytest.approx(-1.0)
+    assert compare.spearman([0.4], [0.7]) is None  # one solution: no ranking to compare
+    assert compare.spearman([0.4, 0.4], [0.1, 0.7]) is None  # the grid cannot tell them apart
 
 
 def test_front_cameras_reuse_only_the_assigned_solution():
@@ -221,7 +222,7 @@ def test_front_cameras_reuse_only_the_assigned_solution():
                 "base": [float(c), 0.0, 0.0], "arm": [0.0] * 4}
 
     combos = [[5, 9], [7, 5], [9, 11], [7]]
-    front = simulate.front_cameras(combos, [[cam(c) for c in combo] for combo in combos], [cam(5), cam(7)])
+    front = compare.front_cameras(combos, [[cam(c) for c in combo] for combo in combos], [cam(5), cam(7)])
     # [7, 5] is the assigned pair (in another order): the assigned columns; every other solution its own,
     # camera 5 and 9 again where they stand beside other robots
     assert front.columns == [[2, 3], [1, 0], [4, 5], [6]]
@@ -230,7 +231,7 @@ def test_front_cameras_reuse_only_the_assigned_solution():
     # a camera at another pose than the assigned one of the same candidate is not the assigned solution
     moved = cam(5)
     moved["cam2world"] = transforms.make_transform(None, [5.0, 1.0, 1.0]).tolist()
-    front = simulate.front_cameras([[5, 7]], [[moved, cam(7)]], [cam(5), cam(7)])
+    front = compare.front_cameras([[5, 7]], [[moved, cam(7)]], [cam(5), cam(7)])
     assert front.columns == [[2, 3]]
 
 
@@ -240,20 +241,20 @@ def test_compare_solutions_by_hand():
     vis[:, [0, 1], 0] = True
     vis[:, 2, 1] = True
     vis[1, :, 2] = True
-    front = simulate.FrontCameras([[4], [4, 6], [8]], [[0], [0, 1], [2]], [])
+    front = compare.FrontCameras([[4], [4, 6], [8]], [[0], [0, 1], [2]], [])
     grid = np.array([[0.9, 0.5, 0.5], [0.2, 0.6, 0.6], [0.3, 0.4, 0.0]])  # (J, K) over K = 3 states
-    out = simulate.compare_solutions(front, vis, grid, np.array([0, 2]), ranking=[0, 2, 1], chosen=0)
+    out = compare.compare_solutions(front, vis, grid, np.array([0, 2]), ranking=[0, 2, 1], chosen=0)
     assert [r["rendered_avg"] for r in out["rows"]] == [0.5, 0.75, 0.5]
     assert [r["grid_avg"] for r in out["rows"]] == [0.7, 0.4, 0.15]
     assert [r["grid_avg_all_states"] for r in out["rows"]] == pytest.approx([1.9 / 3, 1.4 / 3, 0.7 / 3], abs=1e-6)
     assert out["spearman_rho_all_states"] == pytest.approx(out["spearman_rho"])  # the same order here
     assert [r["difference"] for r in out["rows"]] == [-0.2, 0.35, 0.35]
-    assert out["spearman_rho"] == pytest.approx(simulate.spearman([0.7, 0.4, 0.15], [0.5, 0.75, 0.5]))
+    assert out["spearman_rho"] == pytest.approx(compare.spearman([0.7, 0.4, 0.15], [0.5, 0.75, 0.5]))
     assert (out["grid_choice"], out["render_best"], out["gap"]) == (0, 1, 0.25)
     assert out["grid_choice_rendered_avg"] == 0.5 and out["render_best_rendered_avg"] == 0.75
     # a tie for the best goes to the solution ranked first: here the chosen one
     vis[:, 2, 1] = False
-    out = simulate.compare_solutions(front, vis, grid, np.array([0, 2]), ranking=[0, 2, 1], chosen=0)
+    out = compare.compare_solutions(front, vis, grid, np.array([0, 2]), ranking=[0, 2, 1], chosen=0)
     assert (out["render_best"], out["gap"]) == (0, 0.0)
 
 
@@ -309,13 +310,13 @@ def test_render_workers_write_the_same_files_as_one_process(small_run, tmp_path,
         c = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"workers": workers, "max_frames": 3})})
         run_stage("simulate", place, c)
         got[workers] = _sim_files(place / "sim")
-    assert simulate.render_workers(c, 3) == min(2, len(__import__("os").sched_getaffinity(0)))
+    assert render.render_workers(c, 3) == min(2, len(__import__("os").sched_getaffinity(0)))
     assert len([f for f in got[1] if f.startswith("frames/")]) >= 6
     assert got[1] == got[2]
     # a worker that dies without a word leaves its states to the parent: the same files again
     import os
 
-    monkeypatch.setattr(simulate, "_render_child", lambda *a: os._exit(3))
+    monkeypatch.setattr(render, "render_child", lambda *a: os._exit(3))
     run_stage("simulate", place, c)
     assert _sim_files(place / "sim") == got[1]
 
@@ -478,10 +479,10 @@ def test_supervising_robots_stand_on_the_floor_at_its_height():
 
     cfg = _cfg()
     with World() as world:
-        handle = world.add_robot(load_supervising_robot(cfg), simulate._on_floor(1.0, 2.0, 0.5, 0.3), name="sr")
+        handle = world.add_robot(load_supervising_robot(cfg), sim_scene.on_floor(1.0, 2.0, 0.5, 0.3), name="sr")
         assert np.allclose(handle.base2world[:3, 3], [1.0, 2.0, 0.3])
         arm = np.zeros(handle.model.n_joints)
-        simulate._stand([handle], [{"base": [-1.0, 0.5, 0.0], "arm": arm.tolist()}], floor_z=0.75)
+        sim_scene.stand_robots([handle], [{"base": [-1.0, 0.5, 0.0], "arm": arm.tolist()}], floor_z=0.75)
         assert np.allclose(world.body_pose(world.body("sr"))[:3, 3], [-1.0, 0.5, 0.75])
 
 

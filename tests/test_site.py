@@ -304,7 +304,8 @@ def test_site_units_overrides_the_files_and_units_that_look_wrong_warn(tmp_path,
 def test_the_base_search_keeps_the_previous_base_and_stands_in_front_of_the_face(tmp_path, house_ifc):
     from viewsel.planning.base_search import first_bases
     from viewsel.bim.scene import load_scene
-    from viewsel.stages.plan import AUTO as KEY, BasePose, Planner, nearest_material
+    from viewsel.planning.construction import AUTO as KEY, BasePose
+    from viewsel.planning.planner import Planner, nearest_material
     from viewsel.planning.site import Site
 
     cfg = load_config(_config(house_ifc.parent, house_ifc, robots=AUTO))

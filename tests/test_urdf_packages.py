@@ -307,7 +307,8 @@ def test_a_mimic_joint_is_no_joint_of_q_and_fk_follows_it(tmp_path):
 
 
 def test_mimic_joints_follow_in_pybullet(tmp_path):
-    from viewsel.robots.pybullet_world import ContactChecker, World
+    from viewsel.robots.pybullet_collision import ContactChecker
+    from viewsel.robots.pybullet_world import World
 
     p = tmp_path / "gripper.urdf"
     p.write_text(GRIPPER)
@@ -431,7 +432,8 @@ def test_a_bad_xacro_is_one_line_naming_the_file(tmp_path, monkeypatch):
 def test_pybullet_loads_the_package_mesh_robot(tmp_path, monkeypatch):
     import pybullet
 
-    from viewsel.robots.pybullet_world import ContactChecker, World
+    from viewsel.robots.pybullet_collision import ContactChecker
+    from viewsel.robots.pybullet_world import World
 
     monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)

@@ -91,7 +91,7 @@ def _cfg(op_dir, **vis):
 def check_against_the_equations(op_dir: Path, cfg, n_states: int = 3, n_points: int = 120, seed: int = 0) -> None:
     """Recompute selection.json's numbers from the op's files by Eq. 3, 8, 9, 5-7 and 4, without the stage's code paths.
 
-    Coverage, distances and the cameras' poses are recomputed exactly; visibility with ``visibility_model.state_grid`` (a full
+    Coverage, distances and the cameras' poses are recomputed exactly; visibility with ``visibility.model.state_grid`` (a full
     M(theta_i)) and the plain reference traversal on a subsample of states and points, which must agree with
     the stage's per-point masks up to ties; AvgVis must be the mean of the per-state Vis.
     """

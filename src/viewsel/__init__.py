@@ -15,11 +15,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Optional, Sequence, Union
+from typing import Any, Optional, Sequence, TYPE_CHECKING, Union
 
-from viewsel.version import __version__
-from viewsel.io.open3d_lib import preload_libusb
 from viewsel.io.errors import ViewselError
+from viewsel.io.open3d_lib import preload_libusb
+from viewsel.version import __version__
 
 if TYPE_CHECKING:
     from viewsel.config.schema import RunConfig
@@ -122,6 +122,7 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
     ``config``, the run folder's run_config.yaml."""
     from viewsel.run.folders import require_op_dir, run_config_of, run_dir_of_op
     from viewsel.run.lock import op_lock, run_lock
+    from viewsel.run.provenance import run_stage, written
     from viewsel.run.registry import BY_NAME as by_name
 
     if name not in by_name:
@@ -135,8 +136,8 @@ def run_stage(name: str, target: Union[str, Path], config: Optional[ConfigLike] 
     cfg = load_config(config, overrides)
     lock = run_lock(target, wait=wait) if s.scope == "run" else op_lock(target, wait=wait)
     with lock:
-        message = s.run(target, cfg, console=_console(progress))
-    return StageResult(name, target, message, s.written(target))
+        message = run_stage(s, target, cfg, console=_console(progress))
+    return StageResult(name, target, message, written(s, target))
 
 
 def __getattr__(name: str) -> Any:

@@ -4,7 +4,7 @@ Element frames (shared by all formats, see the module docstring of
 ``pipeline.bim``): a material's rotation is its ``rotation`` attribute, else
 the rotation the format gives (IFC placement), else identity; a target's is
 its ``rotation`` attribute (whose +y must agree with the normal), else
-``geometry.frame_from_normal(normal)``. The position is the ``position``
+``transforms.frame_from_normal(normal)``. The position is the ``position``
 attribute, else the centre of the mesh's bounding box in that frame. As-built
 objects keep their world mesh and an identity pose.
 """
@@ -17,10 +17,11 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.errors import ViewselError
-from viewsel.geometry.transforms import frame_from_normal, invert_transform, make_transform, quat_to_matrix, rpy_to_matrix, transform_points
 from viewsel.bim.scene import MESH_DIR, SceneObject
 from viewsel.bim.source import BimSource, SourceObject, parse_float, parse_int, parse_numbers
+from viewsel.geometry.transforms import (frame_from_normal, invert_transform, make_transform, quat_to_matrix,
+                                         rpy_to_matrix, transform_points)
+from viewsel.io.errors import ViewselError
 
 ROLES = ("", "floor")
 NORMAL_AGREEMENT_DEG = 1.0

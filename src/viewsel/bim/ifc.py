@@ -30,8 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.io.errors import ViewselError
+from viewsel.bim.select import assign
+from viewsel.bim.shapes import merge_meshes
 from viewsel.bim.source import BimSource, SourceObject, canonical_attributes, canonical_layer
+from viewsel.config.site import SiteConfig
+from viewsel.io.errors import ViewselError
+from viewsel.run.executor import usable_cores
 
 PSET = "Viewsel"
 """Name of the property set viewsel reads."""
@@ -155,7 +159,6 @@ def tessellate(model, elements: list, threads: int | None = None,
     ``outlines``: openings and boolean results left out (quicker; enough for a plan view, not for extract-bim)."""
     import ifcopenshell.geom
 
-    from viewsel.run.executor import usable_cores
 
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     if not elements:
@@ -185,8 +188,6 @@ def with_parts(e) -> list:
 def element_mesh(e, meshes: dict[int, tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray] | None:
     """An element's world mesh from ``tessellate``'s meshes: its own and its parts' triangles in one, None where
     neither has body geometry."""
-    from viewsel.bim.shapes import merge_meshes
-
     pieces = [meshes[x.id()] for x in with_parts(e) if x.id() in meshes]
     return merge_meshes(pieces) if pieces else None
 
@@ -198,8 +199,6 @@ def read_ifc(path: Path, site=None) -> BimSource:
     import ifcopenshell.util.placement as up
     import ifcopenshell.util.unit as uu
 
-    from viewsel.config.site import SiteConfig
-    from viewsel.bim.select import assign
 
     site = site or SiteConfig()
     model = open_ifc(path)

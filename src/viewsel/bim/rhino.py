@@ -19,9 +19,11 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.errors import ViewselError
+from viewsel.bim.select import assign
 from viewsel.bim.shapes import merge_meshes
 from viewsel.bim.source import BimSource, SourceObject, canonical_attributes, canonical_layer
+from viewsel.config.site import SiteConfig
+from viewsel.io.errors import ViewselError
 
 _UNIT_SCALES = {
     "Millimeters": 1e-3, "Centimeters": 1e-2, "Decimeters": 0.1, "Meters": 1.0, "Kilometers": 1e3,
@@ -62,8 +64,6 @@ def read_rhino(path: Path, site=None) -> BimSource:
     """Read a .3dm file into a BimSource (world meshes in metres); ``site``: the config's site section."""
     import rhino3dm
 
-    from viewsel.config.site import SiteConfig
-    from viewsel.bim.select import assign
 
     site = site or SiteConfig()
 

@@ -16,13 +16,13 @@ import numpy as np
 from pydantic import Field, ValidationError
 from shapely.geometry import Polygon
 
-from viewsel.io.files import read_json, read_ply
-from viewsel.io.errors import ViewselError
-from viewsel.io.formats import XY, Doc, Matrix4, Vec3, doc_error
-from viewsel.geometry.transforms import check_transform, transform_points
-from viewsel.geometry.ogm import Grid, empty_grid
-from viewsel.geometry.sampling import sample_surface
 from viewsel.bim.floor import polygons_from_json
+from viewsel.geometry.ogm import Grid, empty_grid, load_grid
+from viewsel.geometry.sampling import sample_surface
+from viewsel.geometry.transforms import check_transform, transform_points
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import read_json, read_ply, read_ply_vertices
+from viewsel.io.formats import Doc, Matrix4, Vec3, XY, doc_error
 
 SCENE_FILE = "scene.json"
 MESH_DIR = "meshes"
@@ -133,8 +133,6 @@ class Scene:
         0 where the scene has no floor object (docs/formats.md, conventions: floor at z = 0 unless the BIM says otherwise).
         Reads only the meshes' vertices (no trimesh), so stages that need just this stay quick.
         """
-        from viewsel.io.files import read_ply_vertices
-
         tops = []
         for o in self.floors:
             v = read_ply_vertices(self.bim_dir / o.mesh) if self.bim_dir is not None else o.mesh_local()[0]
@@ -150,8 +148,6 @@ class Scene:
 
     def env_grid(self) -> Grid:
         """M(E) as written by extract-bim (bim/env_ogm.npz)."""
-        from viewsel.geometry.ogm import load_grid
-
         if self.bim_dir is None:
             raise ViewselError("scene: not loaded from a run folder, so there is no env_ogm.npz to read")
         return load_grid(self.bim_dir / GRID_FILE)

@@ -31,9 +31,9 @@ from typing import Any, Callable, Iterable
 
 import numpy as np
 
-from viewsel.io.errors import ViewselError
-from viewsel.geometry.transforms import matrix_to_quat, rot_z
 from viewsel.bim.source import SourceObject
+from viewsel.geometry.transforms import matrix_to_quat, rot_z
+from viewsel.io.errors import ViewselError
 
 IDENT_KEYS = ("name", "global_id", "ifc_class", "storey", "layer", "object_id", "tag")
 """The selector keys, in the order messages and ``viewsel inspect`` list them."""

@@ -43,11 +43,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from viewsel.io.errors import ViewselError
-from viewsel.geometry.transforms import make_transform, transform_points
 from viewsel.bim.build import element_rotation, rotation_from_attributes
 from viewsel.bim.shapes import box_mesh, merge_meshes
 from viewsel.bim.source import BimSource, SourceObject, canonical_key, canonical_layer, parse_numbers, unit_scale
+from viewsel.geometry.transforms import make_transform, transform_points
+from viewsel.io.errors import ViewselError
 
 _TOP_KEYS = {"units", "objects", "description", "name"}
 _GEOMETRY_KEYS = ("box", "boxes", "mesh")

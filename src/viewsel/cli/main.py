@@ -12,9 +12,11 @@ before the command and after it.
 
 from __future__ import annotations
 
+import errno
 import functools
 import inspect
 import json
+import signal
 import sys
 import traceback
 from pathlib import Path
@@ -104,8 +106,6 @@ def _signalled(signum: Optional[int]) -> None:
     """With a signal number (SIGTERM, SIGHUP): its one line, and exit 128 + the number."""
     if not signum:
         return
-    import signal
-
     _fail(f"terminated by {signal.Signals(signum).name}: finished files are kept, nothing was left half-written",
           traceback_too=False)
     raise typer.Exit(128 + signum)
@@ -150,8 +150,6 @@ def _with_common_options(fn: Callable) -> Callable:
 def os_error_line(e: OSError) -> str:
     """One line for an error of the file system: the path, what went wrong, the fix, and that nothing was
     changed (every stage stages its files and moves them in only when all are written)."""
-    import errno
-
     path = e.filename if e.filename is not None else "a file"
     if isinstance(e, (FileExistsError, NotADirectoryError)):
         fix = "a run folder (--out) must be a folder, not a file or below one: choose another path"
@@ -191,10 +189,19 @@ def _print(result, doc: Optional[dict[str, Any]] = None) -> None:
         console.print(result)
 
 
+def _run_stage(s, target: Path, cfg, console=None) -> str:
+    """Stage ``s`` on ``target`` (``provenance.run_stage``: the manifest written, the run's config kept)."""
+    from viewsel.run.provenance import run_stage
+
+    return run_stage(s, target, cfg, console=console)
+
+
 def _stage_doc(s, target: Path, message: str) -> dict[str, Any]:
     """A stage's result as JSON data: the command, its target, its message and the files its manifest lists."""
+    from viewsel.run.provenance import written
+
     return {"command": s.name, "target": str(Path(target).resolve()), "message": message,
-            "outputs": [str(p) for p in s.written(target)]}
+            "outputs": [str(p) for p in written(s, target)]}
 
 
 def _version(value: bool) -> None:
@@ -263,7 +270,7 @@ def extract_bim_cmd(
     else:
         cfg = default_config(bim_file, sets)
     with _run_lock(out, no_wait):
-        msg = stage("extract-bim").run(out, cfg, console=err_console)
+        msg = _run_stage(stage("extract-bim"), out, cfg, console=err_console)
     _print(msg, _stage_doc(stage("extract-bim"), out, msg))
 
 
@@ -274,7 +281,7 @@ def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/
     """Plan the construction robot's pick and place trajectories; writes ops/NN_kind_target/."""
     cfg = _load_config(config, run_dir, overrides)
     with _run_lock(run_dir, no_wait):
-        msg = stage("plan").run(run_dir, cfg, console=err_console)
+        msg = _run_stage(stage("plan"), run_dir, cfg, console=err_console)
     _print(msg, _stage_doc(stage("plan"), run_dir, msg))
 
 
@@ -289,7 +296,7 @@ def _op_command(s) -> None:
         require_op_dir(op_dir)  # a missing op folder names itself, before any word about configs
         cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
         with op_lock(op_dir, wait=not no_wait, on_wait=_note, on_clean=_note):
-            msg = s.run(op_dir, cfg, console=err_console)
+            msg = _run_stage(s, op_dir, cfg, console=err_console)
         _print(msg, _stage_doc(s, op_dir, msg))
 
     cmd.__doc__ = s.summary
@@ -429,7 +436,7 @@ def summarize_cmd(run_dir: Path = typer.Argument(..., help="The run folder (ever
     """Write RUN_DIR/summary.json, summary.md and the report/ pictures from the ops' files; print the paper's Table 3."""
     cfg = _load_config(config, run_dir, overrides)
     with _run_lock(run_dir, no_wait):
-        msg = stage("summarize").run(run_dir, cfg, console=None if _state["json"] else console)
+        msg = _run_stage(stage("summarize"), run_dir, cfg, console=None if _state["json"] else console)
     from viewsel.io.files import read_json
 
     _print(msg, {"command": "summarize", "run_dir": str(run_dir.resolve()), "message": msg,
@@ -490,8 +497,6 @@ def _terminate(signum, frame) -> None:
 
 def main() -> None:
     """Console-script entry point: SIGTERM and SIGHUP end a command as Ctrl-C does (``errors.Terminated``)."""
-    import signal
-
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _terminate)
     app()

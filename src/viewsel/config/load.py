@@ -1,19 +1,23 @@
 """Loading a run config: YAML files, ``--set KEY=VALUE`` overrides, one clear line per invalid key, the resolved config a run keeps."""
 
 from __future__ import annotations
+
 import copy
+import difflib
+import os
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional, Sequence, get_args
+
 import yaml
 from pydantic import BaseModel, ValidationError
-from viewsel.io.errors import ViewselError
+
 from viewsel.config.schema import RunConfig
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import atomic_write_bytes
 
 
 def _model_of(annotation):
     """The pydantic model inside an annotation (Optional[M], list[M], M), or None."""
-    from typing import get_args
-
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return annotation
     for arg in get_args(annotation):
@@ -25,8 +29,6 @@ def _model_of(annotation):
 
 def _close_key(loc: tuple) -> Optional[str]:
     """The key of the same section spelled most like the unknown last part of ``loc``, if one is close."""
-    import difflib
-
     model = RunConfig
     for part in loc[:-1]:
         if isinstance(part, int):
@@ -152,16 +154,12 @@ def dump_config(cfg: RunConfig, path: Path | str) -> Path:
     Loading it again (``load_config``) gives the same config, so any stage can
     be re-run on the run folder without naming the original config file.
     """
-    from viewsel.io.files import atomic_write_bytes
-
     path = Path(path)
     return atomic_write_bytes(path, config_yaml(cfg, path).encode("utf-8"))
 
 
 def config_yaml(cfg: RunConfig, path: Path | str) -> str:
     """The text ``dump_config`` writes to ``path``."""
-    import os
-
     path = Path(path)
     data = cfg.model_dump(mode="json")
     data["bim"] = Path(os.path.relpath(cfg.bim_path.resolve(), path.parent.resolve())).as_posix()

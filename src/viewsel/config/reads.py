@@ -1,9 +1,14 @@
 """What a stage reads of the config: the keys it touches, recorded with their values, so only they decide whether it is fresh."""
 
 from __future__ import annotations
+
+import json
 from typing import Any, Optional
+
 from pydantic import BaseModel
+
 from viewsel.config.schema import RunConfig
+from viewsel.io.files import json_default, sha256_file
 
 
 _UNRECORDED = frozenset({"name"})
@@ -21,9 +26,6 @@ def _changes_results(model: type, name: str) -> bool:
 
 def _json_value(value: Any) -> Any:
     """A config value as JSON data (a section or nested model dumped whole), so a read compares with its record."""
-    import json
-
-    from viewsel.io.files import json_default
 
     def plain(v: Any) -> Any:
         if isinstance(v, BaseModel):
@@ -41,8 +43,6 @@ def read_key(cfg: "RunConfig", key: str) -> Any:
     sha256 of the BIM file's bytes (None if it is missing), so a moved BIM is the same BIM and another file is
     not. A key this code does not know reads as a value no record holds."""
     if key == "bim":
-        from viewsel.io.files import sha256_file
-
         return sha256_file(cfg.bim_path) if cfg.bim_path.is_file() else None
     obj: Any = cfg
     for part in key.split("."):
@@ -53,12 +53,12 @@ def read_key(cfg: "RunConfig", key: str) -> Any:
 
 
 class ConfigReads:
-    """A run config that records which keys are read through it (a stage's run gets one: ``stages.Stage.run``).
+    """A run config that records which keys are read through it (a stage's run gets one: ``provenance.run_recorded``).
 
     Reading ``cfg.section.name`` records ``section.name``; a section's method (``model_dump``, ...) or a nested
     model records what it reaches whole (``robots.supervising``); ``cfg.bim`` and ``cfg.bim_path`` record the
     BIM's content (``read_key``). ``fingerprint()`` is every recorded key with its value, as a manifest holds it
-    (``artifacts.write_manifest`` while ``artifacts.recording``); a stage is fresh while each of them still has
+    (``provenance.write_manifest``, given the reads by ``provenance.run_recorded``); a stage is fresh while each of them still has
     that value. Everything else passes through to the config unchanged.
     """
 

@@ -1,9 +1,12 @@
 """The config's camera and robots: the sensor, the construction robot and its base, the supervising fleet."""
 
 from __future__ import annotations
+
 import math
 from typing import Literal, Optional, Union
+
 from pydantic import Field, field_validator, model_validator
+
 from viewsel.config.section import Section
 
 

@@ -6,12 +6,16 @@ end in ``_deg`` are in degrees and the models expose the radian value.
 """
 
 from __future__ import annotations
+
 from pathlib import Path
 from typing import Any, Optional
+
 from pydantic import Field
+
 from viewsel.config.robots import CameraConfig, RobotsConfig
 from viewsel.config.section import Section
-from viewsel.config.sections import AllocateConfig, ExtractBimConfig, FilterConfig, OptimizeConfig, PlanConfig, SamplePosesConfig, SimulateConfig, SummarizeConfig, VisibilityConfig
+from viewsel.config.sections import (AllocateConfig, ExtractBimConfig, FilterConfig, OptimizeConfig, PlanConfig,
+                                     SamplePosesConfig, SimulateConfig, SummarizeConfig, VisibilityConfig)
 from viewsel.config.site import SiteConfig
 
 

@@ -1,7 +1,9 @@
 """The base of every config section: unknown keys are errors, every field carries a description."""
 
 from __future__ import annotations
+
 from typing import Any, ClassVar
+
 from pydantic import BaseModel, ConfigDict, model_serializer
 
 

@@ -1,8 +1,11 @@
 """One config section per stage: extract-bim, plan, sample-poses, filter, optimize, visibility, allocate, simulate, summarize."""
 
 from __future__ import annotations
+
 from typing import Literal, Optional
+
 from pydantic import Field, field_validator, model_validator
+
 from viewsel.config.section import Section
 
 

@@ -1,6 +1,7 @@
 """Seeds: a stage's random generator from the run's seed, and the seed of the selection stages."""
 
 from __future__ import annotations
+
 import zlib
 from typing import TYPE_CHECKING
 

@@ -1,8 +1,11 @@
 """The config's ``site`` section: how a model as an architect gives it becomes a task (targets, materials, racks, floor)."""
 
 from __future__ import annotations
+
 from typing import Literal, Optional, Union
+
 from pydantic import Field, model_validator
+
 from viewsel.config.section import Section
 
 

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.io.files import read_npz, write_npz
-from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import obb_surface_points
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import read_npz, write_npz
 
 
 @dataclass

@@ -7,18 +7,22 @@ stage never leaves a half-written file (several files together: ``io.staged``).
 """
 
 from __future__ import annotations
+
 import contextlib
 import hashlib
 import io
 import json
 import os
 import tempfile
+import zipfile
 import zlib
 from pathlib import Path
 from typing import Any, Iterable, Optional
+
 import numpy as np
-from viewsel.version import __version__
+
 from viewsel.io.errors import ViewselError
+from viewsel.version import __version__
 
 
 # One version per artifact kind; bump it (and note it in the README) when a format changes.
@@ -154,8 +158,6 @@ def read_npz(path: Path | str, kind: str, required: Iterable[str] = (), hint: Op
     path = Path(path)
     if not path.exists():
         raise _missing(path, f"{kind} file", hint)
-    import zipfile
-
     try:
         with open(path, "rb") as f:
             magic = f.read(4)

@@ -7,6 +7,9 @@ before the first ``import open3d`` satisfies the link without a system package.
 
 import ctypes
 import ctypes.util
+import sys
+
+import libusb_package
 
 
 def preload_libusb() -> None:
@@ -18,8 +21,6 @@ def preload_libusb() -> None:
     except OSError:
         pass
     try:
-        import libusb_package
-
         path = libusb_package.get_library_path()
         if path is not None:
             ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
@@ -30,14 +31,10 @@ def preload_libusb() -> None:
 def import_open3d():
     """Return the open3d module, preloading libusb from libusb-package if the system has none (looked up once:
     ``find_library`` runs a compiler)."""
-    import sys
-
     if "open3d" in sys.modules:
         return sys.modules["open3d"]
     if ctypes.util.find_library("usb-1.0") is None:
         try:
-            import libusb_package
-
             path = libusb_package.get_library_path()
             if path is not None:
                 ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)

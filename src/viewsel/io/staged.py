@@ -1,6 +1,7 @@
 """Several files that land together or not at all: a stage's outputs staged in a hidden folder, renamed into place on success."""
 
 from __future__ import annotations
+
 import contextlib
 import json
 import os
@@ -8,6 +9,7 @@ import shutil
 import tempfile
 from pathlib import Path
 from typing import Iterable, Iterator, Optional
+
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import atomic_write_bytes
 
@@ -25,7 +27,7 @@ class StagedOutputs:
     On an exception (or Ctrl-C) before the files land the temporary folder is removed and nothing in ``out_dir``
     changes. Once every file is staged the folder gets a commit mark (``COMMIT_MARK``, the list of its files) and
     the files are renamed into place one by one; a command killed between two renames leaves the marked folder,
-    and the next command on the folder (``runlock.remove_leftovers``) finishes the renames (``finish_staged``), so
+    and the next command on the folder (``lock.remove_leftovers``) finishes the renames (``finish_staged``), so
     the files are replaced all together or not at all. Paths are relative to ``out_dir``; sub-folders allowed.
 
     ``replaces`` (glob patterns relative to ``out_dir``) names what the stage's files replace as a whole: what

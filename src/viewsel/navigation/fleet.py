@@ -21,9 +21,13 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.config.schema import RunConfig
 from viewsel.config.robots import SupervisingModel
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
+from viewsel.navigation import grid2d, grid3d
+from viewsel.navigation.grid2d import box_footprints, build_nav_grid
+from viewsel.navigation.grid3d import build_flight_grid
+from viewsel.robots import load_supervising_robot, load_with_packages
 
 ALTITUDE_JOINT = "altitude"
 """The prismatic joint an aerial model's URDF starts with: the body centre's height above the floor, metres."""
@@ -36,8 +40,6 @@ def models(cfg: RunConfig) -> list[SupervisingModel]:
 
 def load_model(cfg: RunConfig, model: SupervisingModel):
     """A fleet model's RobotModel, checked to have its camera frame (and, for an aerial model, its altitude joint)."""
-    from viewsel.robots import load_with_packages, load_supervising_robot
-
     sup = cfg.robots.supervising
     if model.name == sup.urdf and model.camera_frame == sup.camera_frame:
         robot = load_supervising_robot(cfg)
@@ -104,7 +106,7 @@ class RobotState:
 
 def current_robots(op, cfg: RunConfig) -> tuple[list[RobotState], Optional[Path]]:
     """Where the supervising robots stand before this op, and the assignment.json that says so (None: the config's
-    starts). ``op`` is a ``records.Op``."""
+    starts). ``op`` is a ``records.op.Op``."""
     sup = cfg.robots.supervising
     fleet = sup.fleet
     index = {m: i for i, m in enumerate(sup.model_names)}
@@ -148,10 +150,8 @@ def floor_of_scene(scene):
 
 
 def op_nav_grid(op, cfg: RunConfig, model: Optional[SupervisingModel] = None):
-    """The op's inflated 2D grid for a ground model (default: the fleet's first): (``navigation.NavGrid``, floor
+    """The op's inflated 2D grid for a ground model (default: the fleet's first): (``grid2d.NavGrid``, floor
     geometry or None, floor height in metres, the files it read)."""
-    from viewsel.navigation.grid2d import box_footprints, build_nav_grid
-
     acfg = cfg.allocate
     floor, floor_z = floor_of_scene(op.scene)
     read = [op.scene_path]
@@ -167,13 +167,11 @@ def op_nav_grid(op, cfg: RunConfig, model: Optional[SupervisingModel] = None):
 
 
 def op_flight_grid(op, cfg: RunConfig, model: SupervisingModel, floor_z: float):
-    """The op's 3D flight grid for an aerial model (``navigation3d.FlightGrid``): M(E), with the construction robot
+    """The op's 3D flight grid for an aerial model (``grid3d.FlightGrid``): M(E), with the construction robot
     where it stands at the op's first state (its boxes grown by the model's ``envelope_margin``), inflated by the
     body radius (measured between cell centres, so a path may pass up to (cell - voxel) sqrt(3)/2 nearer an
     occupied voxel than that; the viewpoints themselves were checked exactly by filter), the body's centre kept
     within the altitude band."""
-    from viewsel.navigation.grid3d import build_flight_grid
-
     tr = op.trajectory
     margin = model.envelope_margin
     boxes = (tr.box_center[0], tr.box_rotation[0], np.asarray(tr.box_extent) + 2.0 * margin)
@@ -205,8 +203,6 @@ class TravelFields:
     """
 
     def __init__(self, op, cfg: RunConfig, robots: list[RobotState]):
-        from viewsel.navigation import grid2d, grid3d
-
         self.models = models(cfg)
         self.robots = robots
         self.snap = cfg.allocate.snap_radius
@@ -231,8 +227,6 @@ class TravelFields:
                 self.fields.append(grid2d.distance_field(g, (r.x, r.y), cfg.allocate.connectivity, self.snap))
 
     def cost(self, base: np.ndarray, arm: np.ndarray, model_of: np.ndarray) -> np.ndarray:
-        from viewsel.navigation import grid2d, grid3d
-
         base = np.asarray(base, dtype=np.float64).reshape(-1, 3)
         model_of = np.asarray(model_of, dtype=np.int64).reshape(-1)
         out = np.full((len(self.robots), len(base)), np.inf)

@@ -8,8 +8,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from viewsel.geometry.transforms import obb_corners
 from viewsel.geometry.ogm import Grid, band_occupancy
+from viewsel.geometry.transforms import obb_corners
 
 # Box edges as pairs of corner indices: the corner order of docs/formats.md numbers a corner 4 sx + 2 sy + sz (bits).
 _BOX_EDGES = np.array([(i, i ^ b) for i in range(8) for b in (1, 2, 4) if i < i ^ b])
@@ -19,7 +19,7 @@ _BOX_EDGES = np.array([(i, i ^ b) for i in range(8) for b in (1, 2, 4) if i < i 
 
 
 class CellGrid:
-    """Cell lookups of a grid of ``free`` cells (2D ``NavGrid`` or 3D ``navigation3d.FlightGrid``): its ``origin``
+    """Cell lookups of a grid of ``free`` cells (2D ``NavGrid`` or 3D ``grid3d.FlightGrid``): its ``origin``
     (d,) is cell 0's min corner, ``cell`` the edge length in metres; d is ``free``'s number of axes."""
 
     free: np.ndarray

@@ -18,8 +18,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from viewsel.navigation.grid2d import CellGrid
 from viewsel.geometry.ogm import Grid
+from viewsel.navigation.grid2d import CellGrid
 
 DEFAULT_CELL = 0.2
 """metres: the default coarse cell is the smallest multiple of the fine voxel size at least this large"""
@@ -45,7 +45,7 @@ class FlightGrid(CellGrid):
     origin: np.ndarray
     """(3,) float64, world position of cell (0, 0, 0)'s min corner, metres"""
     cell: float
-    """edge length, metres (world_to_cell, cell_center, inside, is_free: ``navigation.CellGrid``'s)"""
+    """edge length, metres (world_to_cell, cell_center, inside, is_free: ``grid2d.CellGrid``'s)"""
 
     def snap(self, xyz: Sequence[float], radius: float) -> Optional[np.ndarray]:
         """The centre (3,) float64, metres, of the free cell holding xyz (3,) world metres, else of the free cell

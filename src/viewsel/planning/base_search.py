@@ -31,7 +31,9 @@ from typing import Iterator
 
 import numpy as np
 
+from viewsel.geometry.sampling import sample_surface
 from viewsel.geometry.transforms import invert_transform, make_transform, rot_z
+from viewsel.planning.construction import grasp_poses
 
 AUTO_BASE_MIN_RADIUS = 0.7
 """Metres: nearer than this to A1 the arm folds into itself or the element (the KR60-3's A1 housing is about
@@ -71,7 +73,6 @@ def candidate_bases(planner, scene, site, target, material, previous, spacing: f
     from shapely import contains_xy
     from shapely.ops import unary_union
 
-    from viewsel.planning.construction import grasp_poses
 
     model, home = planner.model, planner.home
     floor_z = float(scene.floor_height)
@@ -113,8 +114,6 @@ def candidate_bases(planner, scene, site, target, material, previous, spacing: f
         rows.sort(key=lambda r: (round(r[0], 3), r[1], r[2], r[3]))
     order = [(previous.position, previous.yaw_deg)] if previous is not None else []
     order += [((x, y, floor_z), yaw) for _, x, y, yaw in rows]
-    from viewsel.geometry.sampling import sample_surface
-
     occ = grid.occupied_centers()
     occ = occ[occ[:, 2] > floor_z + planner.cfg.robots.supervising.floor_clearance]
     placed = sample_surface(*target.mesh_world(), float(grid.voxel_size))

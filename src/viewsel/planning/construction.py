@@ -6,6 +6,7 @@ tool poses that grasp a material (plan's grasp model, which the base search scre
 
 from __future__ import annotations
 
+import fnmatch
 from dataclasses import dataclass
 from typing import Optional
 
@@ -33,8 +34,6 @@ AUTO = "robots.construction.base_position: auto"
 def base_of(cfg: RunConfig, target: str) -> Optional[BasePose]:
     """The base a target is installed from: the first of ``robots.construction.stations`` that names it (a
     glob), else ``base_position``; None where that is ``auto`` (``base_search`` finds it)."""
-    import fnmatch
-
     rc = cfg.robots.construction
     for i, st in enumerate(rc.stations):
         if any(fnmatch.fnmatchcase(target, pat) for pat in st.targets):

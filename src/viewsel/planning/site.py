@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
-from viewsel.run.folders import op_dirs
-from viewsel.records.docs import OpInfo
 from viewsel.bim.scene import Scene, SceneObject
-from viewsel.geometry.transforms import transform_points
 from viewsel.geometry.ogm import Grid
+from viewsel.geometry.sampling import sample_surface
+from viewsel.geometry.transforms import transform_points
+from viewsel.records.docs import OpInfo
+from viewsel.run.folders import op_dirs
 
 OpRecord = tuple[str, str, str]
 """An op's (kind, target name, material name), as its op.json gives them; kind is ``pick`` or ``place``."""
@@ -77,9 +79,6 @@ _VOXELS: dict[str, np.ndarray] = {}
 def _object_voxels(V: np.ndarray, F: np.ndarray, T: np.ndarray, grid: Grid, spacing: Optional[float]) -> np.ndarray:
     """The flat indices into ``grid`` of the voxels holding a surface sample of the mesh (V, F) placed at T, as
     ``grid_from_meshes`` marks them (cached)."""
-    import hashlib
-
-    from viewsel.geometry.sampling import sample_surface
 
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)

@@ -8,15 +8,18 @@ so runs stay byte-identical).
 """
 
 from __future__ import annotations
+
 from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
 from typing import Optional, Sequence
+
 import numpy as np
-from viewsel.io.files import read_npz, write_npz
-from viewsel.io.errors import ViewselError
+
 from viewsel.geometry.transforms import envelope_points
-from viewsel.records.checks import Checker, run_first, rerun_hint
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import read_npz, write_npz
+from viewsel.records.checks import Checker, rerun_hint, run_first
 
 
 class _Arrays:

@@ -1,12 +1,16 @@
 """The checks every record makes where it is read: shapes, dtypes, finite values, rigid transforms, and the command that writes a file (for "run it first")."""
 
 from __future__ import annotations
+
 from pathlib import Path
 from typing import Any, Sequence
+
 import numpy as np
-from viewsel.run.folders import run_dir_of_op
-from viewsel.io.errors import ViewselError
+
 from viewsel.geometry.transforms import check_transform
+from viewsel.io.errors import ViewselError
+from viewsel.run.folders import run_dir_of_op
+from viewsel.run.registry import writer_of
 
 
 ROTATION_TOL = 1e-5
@@ -69,8 +73,6 @@ class Checker:
 
 def writer_command(path: Path) -> str:
     """"viewsel <stage> TARGET" for the stage that writes ``path`` (an op folder's file), from the stage registry."""
-    from viewsel.run.registry import writer_of
-
     s = writer_of(path.name)
     op_dir = path.parent.parent if path.parent.name == "sim" else path.parent
     if s is None:

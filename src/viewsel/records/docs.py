@@ -1,16 +1,19 @@
 """The JSON records of an op folder: op.json, pareto.json, selection.json, assignment.json, control.json, sim/simulation.json (docs/formats.md), each checked against its pydantic format where it is read."""
 
 from __future__ import annotations
+
 from pathlib import Path
 from typing import Annotated, Any, Optional
+
 import numpy as np
 from pydantic import Field, ValidationError
-from viewsel.io.files import read_json, write_json
-from viewsel.io.errors import ViewselError
-from viewsel.io.formats import XY, Count, Doc, Index, Matrix4, NonNegative, Share, Vec3, XYYaw, doc_error
+
 from viewsel.geometry.transforms import check_transform
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import read_json, write_json
+from viewsel.io.formats import Count, Doc, Index, Matrix4, NonNegative, Share, Vec3, XY, XYYaw, doc_error
 from viewsel.records.arrays import Candidates
-from viewsel.records.checks import run_first, rerun_hint
+from viewsel.records.checks import rerun_hint, run_first
 
 
 class _CameraDoc(Doc):

@@ -1,13 +1,17 @@
 """An op folder as one object: its records opened on first use, its scene and grids, its neighbours in the run."""
 
 from __future__ import annotations
+
 from functools import cached_property
 from pathlib import Path
 from typing import Optional
-from viewsel.run.folders import op_dirs, run_dir_of_op
+
+from viewsel.bim.scene import load_scene
+from viewsel.geometry.ogm import load_grid
 from viewsel.io.errors import ViewselError
 from viewsel.records.arrays import Candidates, Poses, Trajectory, VisibilityArrays
 from viewsel.records.docs import Assignment, OpInfo, ParetoSet, Selection, Simulation
+from viewsel.run.folders import op_dirs, run_dir_of_op
 
 
 class Op:
@@ -52,8 +56,6 @@ class Op:
 
     @cached_property
     def grid(self):
-        from viewsel.geometry.ogm import load_grid
-
         return load_grid(self.dir / "env_ogm.npz")
 
     @cached_property
@@ -89,8 +91,6 @@ class Op:
 
     @cached_property
     def scene(self):
-        from viewsel.bim.scene import load_scene
-
         return load_scene(self.run_dir)
 
     @property

@@ -19,20 +19,28 @@ redraws only what changed).
 
 from __future__ import annotations
 
+import hashlib
+import html
+import io
 import json
+import shutil
 from pathlib import Path
-
 from typing import Optional
 
 import numpy as np
 
-from viewsel.geometry import transforms
-from viewsel.run.folders import op_dirs
+from viewsel.bim.scene import load_scene
 from viewsel.config.schema import RunConfig
+from viewsel.geometry import transforms
 from viewsel.geometry.ogm import band_occupancy, load_grid
-from viewsel.records.docs import Assignment, ParetoSet, Selection, Simulation
+from viewsel.io.files import atomic_write_bytes
 from viewsel.records.arrays import Candidates, Trajectory
+from viewsel.records.docs import Assignment, OpInfo, ParetoSet, Selection, Simulation
+from viewsel.run.folders import op_dirs
+from viewsel.run.provenance import code_version
 from viewsel.selection.coverage import object_state_distances
+from viewsel.selection.problem import ViewSelectionProblem
+from viewsel.version import __version__
 
 
 def _mpl():
@@ -53,9 +61,6 @@ PNG_DPI = 150
 def save_figure(fig, path: Path, dpi: int = PNG_DPI, svg: bool = True) -> Path:
     """Save a figure atomically as PNG at ``dpi`` and, with ``svg``, as SVG beside it (rendered to memory, then
     renamed); returns the PNG's path."""
-    import io
-
-    from viewsel.io.files import atomic_write_bytes
 
     targets = ([("svg", path.with_suffix(".svg"))] if svg else []) + [("png", path)]
     for fmt, target in targets:
@@ -81,8 +86,6 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
     traj_p = op_dir / "trajectory.npz"
     if not scene_p.exists() or not traj_p.exists():
         return None
-    from viewsel.bim.scene import load_scene
-
     scene = load_scene(run_dir)
     traj = Trajectory.load(traj_p)
     fig, ax = plt.subplots(figsize=(8, 7))
@@ -229,9 +232,6 @@ def _random_combinations(op_dir: Path, n_cameras: int, n: int = 2000, seed: int 
     cand_p = op_dir / "candidates.npz"
     if not cand_p.exists():
         return None
-    from viewsel.records.docs import OpInfo
-    from viewsel.selection.problem import ViewSelectionProblem
-
     cand = Candidates.load(cand_p)
     info = OpInfo.load(op_dir / "op.json")
     if cand.M < n_cameras:
@@ -271,8 +271,6 @@ def plot_funnel(op_dir: Path, out: Path) -> Path | None:
 def depth_view(depth_png: Path, out: Path, far: float) -> Path:
     """A false-colour view of a 16-bit depth frame (millimetres along the optical axis, 0 = no hit): turbo from
     0 to ``far`` metres, no hit black, with a colour bar."""
-    import io
-
     from PIL import Image
 
     plt = _mpl()
@@ -394,8 +392,6 @@ def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = N
         record[op.name] = {"key": key, "files": files, "pictures": pictures, "frames": frames}
         sections.append((op, pictures, frames))
     written.append(_index(cfg.run_name, out_dir, sections, table))
-    from viewsel.io.files import atomic_write_bytes
-
     atomic_write_bytes(out_dir / DRAWN, (json.dumps(record, indent=1, sort_keys=True) + "\n").encode("utf-8"))
     return written
 
@@ -407,12 +403,9 @@ DRAWN = ".pictures.json"
 def _op_key(run_dir: Path, op: Path, cfg: RunConfig) -> str:
     """sha256 of everything an op's pictures can show: viewsel's code, matplotlib's and Pillow's versions, the run
     config, bim/scene.json and every file of the op's folder but its manifests (hex str)."""
-    import hashlib
-
     import matplotlib
     import PIL
 
-    from viewsel.run.provenance import code_version
 
     h = hashlib.sha256()
     h.update(f"{code_version()}\0{matplotlib.__version__}\0{PIL.__version__}\0".encode())
@@ -455,8 +448,6 @@ def _drawn(report_dir: Path) -> dict:
 
 def _reuse(report_dir: Path, out_dir: Path, files: list) -> bool:
     """Copy ``files`` (names in report/) into ``out_dir``; False, copying nothing, unless every one is there."""
-    import shutil
-
     if not all(isinstance(f, str) and "/" not in f and (report_dir / f).is_file() for f in files):
         return False
     if report_dir.resolve() != out_dir.resolve():
@@ -477,8 +468,6 @@ _CAPTIONS = {"plan": "plan view: floor, obstacles, the motion envelope, candidat
 def _frames(run_dir: Path, op: Path, out_dir: Path, far: float) -> list[tuple[str, str, str]]:
     """The op's rendered frames for the page, (src relative to report/, caption, kind): per camera its GIF and
     its first, middle and last states' colour frames and false-colour depth views (written into out_dir)."""
-    from viewsel.records.docs import Simulation
-
     sim_p = op / "sim" / "simulation.json"
     if not sim_p.exists():
         return []
@@ -507,10 +496,6 @@ def _frames(run_dir: Path, op: Path, out_dir: Path, far: float) -> list[tuple[st
 
 def _index(run_name: str, out_dir: Path, sections, table) -> Path:
     """report/index.html: Table 3, then per op its pictures, the allocation picture and the rendered frames."""
-    import html
-
-    from viewsel.version import __version__
-    from viewsel.io.files import atomic_write_bytes
 
     esc = html.escape
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>viewsel: {esc(run_name)}</title>",

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import CORNER_SIGNS
+from viewsel.io.errors import ViewselError
 from viewsel.robots.urdf import Joint, Urdf
 
 

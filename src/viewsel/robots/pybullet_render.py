@@ -12,7 +12,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from viewsel.robots.pybullet_world import World, pybullet_module
+from viewsel.robots.pybullet_world import World, pose_to_pb, pybullet_module
 
 
 @dataclass(frozen=True)
@@ -191,8 +191,6 @@ def add_visual_mesh(world: World, name: str, vertices: np.ndarray, faces: np.nda
     body2world), its closed parts out of their reach once, wound outward (a
     third less drawing); without, every face in both windings.
     """
-    from viewsel.robots.pybullet_world import pose_to_pb
-
     p = pybullet_module()
     V, F = render_faces(vertices, faces, body2world if poses is None else poses, clip_boxes)
     shape = p.createVisualShape(p.GEOM_MESH, vertices=V.tolist(), indices=F.reshape(-1).tolist(),

@@ -26,8 +26,8 @@ from typing import Iterable, Optional, Sequence
 
 import numpy as np
 
-from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import make_transform, rpy_to_matrix
+from viewsel.io.errors import ViewselError
 
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
 """Joint types that carry a joint variable."""

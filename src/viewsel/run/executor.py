@@ -20,9 +20,15 @@ clears its staging leftovers).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
+import multiprocessing
 import os
+import signal
+import socket
 import time
+import uuid
 from typing import Any, Callable, Iterable, Optional
+from urllib.parse import urlsplit
 
 from viewsel.io.errors import ViewselError
 
@@ -102,13 +108,9 @@ class InlineExecutor(Executor):
 def _worker_init(cores: int) -> None:
     """In each pool worker: die with the parent (whatever kills it), leave Ctrl-C to the parent (which stops the
     pool), and let stages that fork render processes use only this worker's share of the cores."""
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ["VIEWSEL_CORES"] = str(cores)
     try:
-        import ctypes
-
         libc = ctypes.CDLL("libc.so.6", use_errno=True)
         PR_SET_PDEATHSIG = 1
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -124,8 +126,6 @@ class LocalExecutor(Executor):
     name = "local"
 
     def __init__(self, jobs: int):
-        import multiprocessing
-
         self.slots = jobs
         cores = max(1, default_cores() // jobs)
         self._pool = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
@@ -162,9 +162,6 @@ def _no_scheduler(address: str, why) -> ViewselError:
 def _refused(address: str) -> None:
     """A TCP scheduler address that refuses a connection is an error at once: Dask's own client would retry it
     for its whole 10 s timeout. An address that accepts, or that is not plain TCP, is left to the client."""
-    import socket
-    from urllib.parse import urlsplit
-
     parts = urlsplit(address if "://" in address else f"tcp://{address}")
     try:
         host, port = parts.hostname, parts.port
@@ -206,8 +203,6 @@ class DaskExecutor(Executor):
         self._futures: list = []
 
     def submit(self, fn: Callable, *args: Any, key: str = "") -> Any:
-        import uuid
-
         fut = self._client.submit(fn, *args, key=f"{key or fn.__name__}-{uuid.uuid4().hex[:8]}", pure=False)
         self._futures.append(fut)
         return fut

@@ -1,8 +1,10 @@
 """The run folder and its op folders: finding them, and the run's kept config."""
 
 from __future__ import annotations
+
 from pathlib import Path
 from typing import Optional
+
 from viewsel.io.errors import ViewselError
 
 

@@ -15,18 +15,19 @@ removed; under an op's lock those of that op.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import shutil
 from pathlib import Path
 from typing import Callable, Iterator, Optional
 
 from viewsel.io.errors import ViewselError
+from viewsel.io.staged import finish_staged
+from viewsel.run.folders import run_dir_of_op
 
 @contextlib.contextmanager
 def folder_lock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Callable[[str], None]]) -> Iterator[None]:
     """Hold the lock of ``folder`` (made if need be), alone or shared."""
-    import fcntl
-
     folder.mkdir(parents=True, exist_ok=True)
     fd = os.open(folder, os.O_RDONLY)
     try:
@@ -47,11 +48,9 @@ def folder_lock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Cal
 
 def remove_leftovers(folder: Path) -> tuple[int, int]:
     """Clear what a killed command left anywhere in ``folder``: a staging folder (``.staging.*``) whose files
-    were being renamed into place has the renames finished (``artifacts.finish_staged``), any other is removed,
+    were being renamed into place has the renames finished (``staged.finish_staged``), any other is removed,
     and so are temporary files (``.*.tmp``, and the older ``.<name>.staging.*`` folders); returns how many
     replacements were finished and how many leftovers removed."""
-    from viewsel.io.staged import finish_staged
-
     folder = Path(folder)
     if not folder.is_dir():
         return 0, 0
@@ -103,8 +102,6 @@ def op_lock(op_dir: Path | str, wait: bool = True, on_wait: Optional[Callable[[s
             on_clean: Optional[Callable[[str], None]] = None) -> Iterator[None]:
     """Share the run's lock with other op commands and hold the op folder alone; then remove the op's
     leftovers."""
-    from viewsel.run.folders import run_dir_of_op
-
     op_dir = Path(op_dir)
     with folder_lock(run_dir_of_op(op_dir), False, wait, on_wait), folder_lock(op_dir, True, wait, on_wait):
         _say_cleaned(op_dir, *remove_leftovers(op_dir), on_clean)

@@ -8,23 +8,21 @@ the wall time. A stage is fresh while all of that still holds.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from types import ModuleType
-from typing import Sequence
-
-from viewsel.config.load import config_yaml
-from viewsel.config.reads import ConfigReads
-from viewsel.io.files import atomic_write_bytes
-from viewsel.run.folders import RUN_CONFIG, run_dir_of_op
 import hashlib
 import json
 import os
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Optional
-from viewsel.version import __version__
+from types import ModuleType
+from typing import Any, Iterable, Optional, Sequence
+
+from viewsel.config.load import config_yaml
+from viewsel.config.reads import ConfigReads, read_key
 from viewsel.io.errors import ViewselError
-from viewsel.io.files import json_default, read_json, sha256_file, write_json
+from viewsel.io.files import atomic_write_bytes, json_default, read_json, sha256_file, write_json
+from viewsel.run.folders import RUN_CONFIG, run_dir_of_op
+from viewsel.version import __version__
 
 
 def config_hash(section: dict) -> str:
@@ -130,8 +128,6 @@ def manifest_is_fresh(path: Path | str, config_section: dict, root: Optional[Pat
     if m is None or m.get("code_sha256") != code_version():
         return False
     if cfg is not None and isinstance(m.get("reads"), dict):
-        from viewsel.config.reads import read_key
-
         if any(read_key(cfg, k) != v for k, v in m["reads"].items()):
             return False
     elif m.get("config_sha256") != config_hash(config_section):
@@ -199,3 +195,17 @@ def keep_run_config(stage, target: Path | str, cfg) -> None:
     except OSError:
         pass
     atomic_write_bytes(path, text)
+
+
+def run_stage(stage, target: Path | str, cfg, console=None) -> str:
+    """``stage`` (a ``registry.Stage``) on ``target``, as every command runs one: its module loaded, then
+    ``run_recorded``; returns its message."""
+    return run_recorded(stage, stage.load(), target, cfg, console)
+
+
+def written(stage, target: Path | str) -> list[Path]:
+    """The files the manifest of ``stage`` on ``target`` lists as outputs, absolute (none without one)."""
+    if not stage.manifest:
+        return []
+    path = stage.manifest_path(target)
+    return [(path.parent / e["path"]).resolve() for e in (read_manifest(path) or {}).get("outputs", [])]

@@ -14,7 +14,8 @@ It returns a ``provenance.Outcome``: one line for the user (further lines are
 details) and the files it read and wrote. The runner writes the stage's manifest
 from it and decides freshness (``run.provenance``); no stage writes a manifest.
 Stage modules never import each other; shared code lives in the layers below.
-This module imports no stage either: a stage is loaded when it runs.
+This module imports no stage either (a stage is loaded when it runs), nor anything of viewsel: the CLI
+builds its commands from it at start-up.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from pathlib import Path
 from types import ModuleType
 from typing import Literal, Optional
 
-from viewsel.run.provenance import read_manifest, run_recorded
 
 
 @dataclass(frozen=True)
@@ -68,24 +68,12 @@ class Stage:
         """The stage's module (imported now, with its heavy dependencies)."""
         return importlib.import_module(f"viewsel.stages.{self.module}")
 
-    def run(self, target: Path | str, cfg, console=None) -> str:
-        """Run the stage on ``target`` with ``cfg``, its manifest written (``provenance.run_recorded``); returns its
-        summary line(s)."""
-        return run_recorded(self, self.load(), target, cfg, console)
-
     def enabled(self, cfg) -> bool:
         """Whether run-all and the Makefile chain run it under ``cfg``."""
         return not self.optional or bool(getattr(cfg, self.section).enabled)
 
     def manifest_path(self, target: Path | str) -> Path:
         return Path(target) / self.manifest
-
-    def written(self, target: Path | str) -> list[Path]:
-        """The files its manifest on ``target`` lists as outputs, absolute (none for a stage without one)."""
-        if not self.manifest:
-            return []
-        path = self.manifest_path(target)
-        return [(path.parent / e["path"]).resolve() for e in (read_manifest(path) or {}).get("outputs", [])]
 
 
 STAGES: tuple[Stage, ...] = (

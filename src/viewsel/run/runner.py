@@ -14,14 +14,17 @@ scripts, the tests and the benchmarks.
 """
 
 from __future__ import annotations
+
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Optional
-from viewsel.run.provenance import is_fresh, keep_run_config, run_recorded
-from viewsel.run.folders import op_dirs, run_dir_of_op
+
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.run.executor import Executor, InlineExecutor
+from viewsel.run.folders import op_dirs, run_dir_of_op
+from viewsel.run.lock import remove_leftovers
+from viewsel.run.provenance import is_fresh, keep_run_config, run_recorded
 from viewsel.run.registry import BY_NAME, OP_STAGES, RUN_STAGES, STAGES, Stage
 
 
@@ -228,8 +231,6 @@ def run_ops(cfg: RunConfig, ops: list[Path], op_stages: list[Stage], runner: Run
                     finished(t)
     except BaseException:
         if executor is not None and executor.name != "inline":
-            from viewsel.run.lock import remove_leftovers
-
             executor.stop()
             remove_leftovers(run_dir_of_op(ops[0]))
         raise

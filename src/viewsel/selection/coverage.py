@@ -86,7 +86,7 @@ def object_state_distances(cam_pos: np.ndarray, object_centroids: np.ndarray) ->
     """Eq. 9's terms before its mean over the states: d_n,i = ||Centroid(P_obj, theta_i) - (x_n, y_n, z_n)||.
 
     cam_pos : (M, 3) camera centres, world, metres; object_centroids : (K, 3) the element's centroid at every
-    state (``records.Trajectory.object_centroids``), world, metres.
+    state (``records.arrays.Trajectory.object_centroids``), world, metres.
     returns : (M, K) float64, metres; its mean over axis 1 is ``object_distance`` (Eq. 9 per camera).
     """
     cam_pos = np.asarray(cam_pos, dtype=np.float64).reshape(-1, 3)

@@ -172,7 +172,7 @@ class ViewSelectionProblem(Problem):
 def avg_visibility_objective(visible: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
     """-AvgVis (Eq. 4) of combinations, an objective to minimise (one of ``ViewSelectionProblem``'s extra_objectives).
 
-    visible : (M, K, P) bool, Vis(p_k, v_n) of every candidate (``visibility_model.visibility_masks`` on all candidates).
+    visible : (M, K, P) bool, Vis(p_k, v_n) of every candidate (``visibility.model.visibility_masks`` on all candidates).
     returns : a function combos (S, n) int candidate indices -> (S,) float64, -AvgVis.
     Every state has the same P points, so AvgVis = (points visible at any state, summed) / (K P): one popcount
     of the OR of the members' K P bits.

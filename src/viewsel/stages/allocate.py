@@ -22,16 +22,17 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
-from viewsel.navigation.fleet import RobotState as Robot
-from viewsel.navigation.fleet import current_robots, models, op_flight_grid, op_nav_grid, start_point
+from viewsel.io.staged import StagedOutputs
+from viewsel.navigation import grid2d, grid3d
+from viewsel.navigation.fleet import (RobotState as Robot, current_robots, load_model, models, op_flight_grid,
+                                      op_nav_grid, start_point)
 from viewsel.navigation.grid2d import NavGrid, PathTable, assign, shortest_paths
+from viewsel.records.arrays import camera_entries
 from viewsel.records.docs import Assignment, Control
 from viewsel.records.op import Op
-from viewsel.records.arrays import camera_entries
+from viewsel.run.provenance import Outcome
 from viewsel.selection.coverage import combination_coverage
 
 STAGE = "allocate"
@@ -194,8 +195,6 @@ class _Ways:
     def _field(self, r: int, m) -> object:
         """Drone r's distance field over its flight grid, from where it stands: one per op, whichever solutions
         allocate tries."""
-        from viewsel.navigation import grid3d
-
         if r not in self._fields:
             self._fields[r] = grid3d.distance_field(self.flights[m.index],
                                                           start_point(self.robots[r], m, self.floor_z),
@@ -208,8 +207,6 @@ class _Ways:
     def table(self, vp: Viewpoints) -> PathTable:
         """Path lengths and paths from every robot to every viewpoint of the solution (inf across models);
         a drone's paths are 3D (``flight``) with their ground track in ``paths``."""
-        from viewsel.navigation import grid3d
-
         acfg = self.cfg.allocate
         R, V = len(self.robots), len(vp.cameras)
         table = PathTable(cost=np.full((R, V), np.inf), paths=[[None] * V for _ in range(R)],
@@ -405,9 +402,6 @@ def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, lis
     op's grid: a ground robot's every segment over free cells of the inflated 2D grid (a connector from a start or
     goal snapped off a blocked cell excepted), a drone's every segment after its take-off over free cells of its
     3D flight grid."""
-    from viewsel.navigation import grid2d, grid3d
-    from viewsel.navigation.fleet import load_model
-
     robots = []
     names = {}
     urdfs = []

@@ -15,16 +15,22 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import Outcome
-from viewsel.io.files import sha256_file, write_json, write_ply
 from viewsel.bim.build import build_objects
 from viewsel.bim.floor import floor_polygons, polygons_to_json
+from viewsel.bim.ifc import read_ifc
+from viewsel.bim.rhino import read_rhino
 from viewsel.bim.scene import GRID_FILE, MESH_DIR, SCENE_FILE, SceneObject, grid_from_meshes
-from viewsel.bim.source import BimSource
+from viewsel.bim.select import assign, complete
+from viewsel.bim.source import BimSource, unit_scale
+from viewsel.bim.yaml_scene import read_yaml_scene
 from viewsel.config.schema import RunConfig
-from viewsel.io.errors import ViewselError
+from viewsel.config.site import SiteConfig
 from viewsel.geometry.ogm import Grid, empty_grid, save_grid
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import sha256_file, write_json, write_ply
+from viewsel.io.staged import StagedOutputs
+from viewsel.planning.construction import base_of
+from viewsel.run.provenance import Outcome
 
 STAGE = "extract-bim"
 FORMATS = {".3dm": "rhino", ".ifc": "ifc", ".yaml": "yaml", ".yml": "yaml"}
@@ -33,9 +39,6 @@ FORMATS = {".3dm": "rhino", ".ifc": "ifc", ".yaml": "yaml", ".yml": "yaml"}
 def read_bim(bim_file: Path, site=None) -> BimSource:
     """Read a BIM file with the reader its extension names; ``site``: the run config's site section (what it
     names and leaves out is applied while reading, ``bim.select.assign``)."""
-    from viewsel.bim.select import assign
-    from viewsel.config.site import SiteConfig
-
     site = site or SiteConfig()
     bim_file = Path(bim_file)
     if not bim_file.is_file():
@@ -45,15 +48,9 @@ def read_bim(bim_file: Path, site=None) -> BimSource:
         raise ViewselError(f"{bim_file}: unknown BIM format '{bim_file.suffix}'; use .3dm (Rhino), .ifc (IFC)"
                            " or .yaml (viewsel scene)")
     if fmt == "rhino":
-        from viewsel.bim.rhino import read_rhino
-
         return read_rhino(bim_file, site)
     if fmt == "ifc":
-        from viewsel.bim.ifc import read_ifc
-
         return read_ifc(bim_file, site)
-    from viewsel.bim.yaml_scene import read_yaml_scene
-
     src = read_yaml_scene(bim_file)
     for o in src.objects:
         o.ident = {"name": o.name, "tags": {k: str(v) for k, v in o.attributes.items()}}
@@ -64,12 +61,8 @@ def read_bim(bim_file: Path, site=None) -> BimSource:
 def read_site(bim_file: Path, cfg: RunConfig) -> BimSource:
     """The BIM as the run config's site section makes it a task (``bim.select``): read, layers assigned, the
     section's targets framed, its materials made and its floor picked; ``notes`` gets its warnings."""
-    from viewsel.bim.select import complete
-
     src = read_bim(bim_file, cfg.site)
     if cfg.site.units is not None:
-        from viewsel.bim.source import unit_scale
-
         scale = unit_scale(cfg.site.units, "site.units")
         factor = scale / src.scale
         for o in src.objects:
@@ -77,8 +70,6 @@ def read_site(bim_file: Path, cfg: RunConfig) -> BimSource:
         src.units, src.scale = f"{cfg.site.units} by site.units, the file says {src.units}", scale
 
     def side_of(name: str, centre: np.ndarray, axis: np.ndarray) -> float:
-        from viewsel.planning.construction import base_of
-
         base = base_of(cfg, name)
         if base is not None:
             return float((np.asarray(base.position, dtype=np.float64) - centre)[:2] @ axis[:2]) or 1.0

@@ -32,15 +32,16 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.geometry import transforms, ogm
-from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
+from viewsel.geometry import ogm, transforms
 from viewsel.io.errors import ViewselError
+from viewsel.io.staged import StagedOutputs
+from viewsel.navigation.fleet import models as fleet_models
 from viewsel.records.arrays import Candidates
 from viewsel.records.op import Op
+from viewsel.run.provenance import Outcome
 from viewsel.selection.coverage import (coverage_masks, envelope_distance, object_corner_columns, object_distance,
-                                 single_view_coverage)
+                                        single_view_coverage)
 from viewsel.visibility.model import state_box_voxels
 
 FUNNEL_NAMES = ("sampled", "pre-filtered", "coverage", "target coverage", "collision-free")
@@ -246,8 +247,6 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     idx = np.flatnonzero(ok_target)
     hit = np.zeros(len(idx), dtype=bool)
     model_of = np.zeros(M0, dtype=np.int64) if poses.model is None else np.asarray(poses.model, dtype=np.int64)
-    from viewsel.navigation.fleet import models as fleet_models
-
     for m in fleet_models(cfg):
         mine = model_of[idx] == m.index
         if m.aerial:

@@ -28,7 +28,7 @@ op and in the order listed, up to two more columns of the front:
 
 - ``visibility``: AvgVis (Eq. 4), minimised as -AvgVis ("-avg_visibility"): every
   candidate's Vis(p_k, v_n) (Eq. 6) is cast once with the visibility model
-  (``visibility_model.op_visibility``) and a combination's AvgVis is one popcount
+  (``visibility.model.op_visibility``) and a combination's AvgVis is one popcount
   of the OR of its members' bits; each solution carries ``avg_visibility`` and the
   hypervolume's reference point gains AvgVis = 0. The deprecated
   ``optimize.visibility_objective: true`` means the same.
@@ -71,14 +71,21 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.io.staged import StagedOutputs
-from viewsel.config.seeds import rng_for
-from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
-from viewsel.config.seeds import selection_seed
+from viewsel.config.seeds import rng_for, selection_seed
 from viewsel.io.errors import ViewselError
-from viewsel.records.op import Op
+from viewsel.io.staged import StagedOutputs
+from viewsel.navigation.fleet import TravelFields, current_robots
 from viewsel.records.docs import ParetoSet
+from viewsel.records.op import Op
+from viewsel.run.provenance import Outcome
+from viewsel.selection import solvers
+from viewsel.selection.coverage import object_distance_variance
+from viewsel.selection.pareto import hv_reference, hypervolume
+from viewsel.selection.problem import (ViewSelectionProblem, avg_visibility_objective, distance_variance_objective,
+                                       travel_objective)
+from viewsel.selection.solvers import count_combinations
+from viewsel.visibility.model import op_visibility
 
 
 OBJECTIVE_NAMES = {"visibility": "-avg_visibility", "distance_variance": "distance_variance", "travel": "travel"}
@@ -105,8 +112,6 @@ def _visibility_objective(op: Op, cfg: RunConfig, console=None):
     op's own); with a progress bar over the states."""
     from rich.progress import Progress
 
-    from viewsel.selection.problem import avg_visibility_objective
-    from viewsel.visibility.model import op_visibility
 
     M = op.candidates.M
     with Progress(transient=True, console=console) as progress:
@@ -117,8 +122,6 @@ def _visibility_objective(op: Op, cfg: RunConfig, console=None):
 
 def _solve(op: Op, cfg: RunConfig, problem, n_comb: int) -> tuple[str, dict]:
     """Run the configured method (and exact beside NSGA-II where asked and affordable): (method, results by name)."""
-    from viewsel.selection import solvers
-
     oc = cfg.optimize
     exact_ok = n_comb <= oc.max_exact_combinations
     method = oc.method if oc.method != "auto" else ("exact" if exact_ok else "nsga2")
@@ -143,8 +146,6 @@ def _solve(op: Op, cfg: RunConfig, problem, n_comb: int) -> tuple[str, dict]:
 def _pareto_json(cfg: RunConfig, kind: str, use_object: bool, problem, method: str, runs: dict, n_comb: int,
                  threshold_met: bool, combos, F: np.ndarray, ref: list[float]) -> dict:
     """pareto.json's content: the method, the front, its hypervolume and, where both ran, NSGA-II's share of exact's."""
-    from viewsel.selection.pareto import hypervolume
-
     oc = cfg.optimize
     res = runs[method]
     hv = hypervolume(F, ref)
@@ -178,10 +179,7 @@ def _pareto_json(cfg: RunConfig, kind: str, use_object: bool, problem, method: s
 def _distance_variance_objective(op: Op):
     """The distance variance (§6) of combinations, a function combos (S, n) int -> (S,) float, m^2: the mean of
     the members' variances over the K states of their distance to the element's centroid, computed once per
-    candidate from candidates.npz's camera centres and ``records.Trajectory.object_centroids``."""
-    from viewsel.selection.coverage import object_distance_variance
-    from viewsel.selection.problem import distance_variance_objective
-
+    candidate from candidates.npz's camera centres and ``records.arrays.Trajectory.object_centroids``."""
     cand = op.candidates
     return distance_variance_objective(object_distance_variance(cand.cam2world[:, :3, 3],
                                                                 op.trajectory.object_centroids))
@@ -192,9 +190,6 @@ def _travel_objective(op: Op, cfg: RunConfig):
     distance field per supervising robot from where it stands before the op (``fleet.TravelFields``), each
     candidate's way a lookup, a combination's travel the optimal assignment's total
     (``selection.problem.travel_objective``)."""
-    from viewsel.navigation.fleet import TravelFields, current_robots
-    from viewsel.selection.problem import travel_objective
-
     cand, poses = op.candidates, op.poses
     robots, prev = current_robots(op, cfg)
     fields = TravelFields(op, cfg, robots)
@@ -218,10 +213,6 @@ def _travel_objective(op: Op, cfg: RunConfig):
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     """Find the op's Pareto front; write ``pareto.json`` and ``optimize.manifest.json``."""
-    from viewsel.selection.pareto import hv_reference
-    from viewsel.selection.problem import ViewSelectionProblem
-    from viewsel.selection.solvers import count_combinations
-
     t0 = time.perf_counter()
     op = Op(op_dir)
     cand = op.candidates

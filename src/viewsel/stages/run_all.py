@@ -7,15 +7,18 @@ artifact paths), which the API hands on.
 """
 
 from __future__ import annotations
+
 import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional
-from viewsel.run.folders import default_run_dir, op_dirs
-from viewsel.io.files import read_json
+
 from viewsel.config.schema import RunConfig
+from viewsel.io.files import read_json
 from viewsel.run.executor import Executor, check_executor, make_executor
+from viewsel.run.folders import default_run_dir, op_dirs
+from viewsel.run.lock import run_lock
 from viewsel.run.registry import SUMMARIZE
 from viewsel.run.runner import Runner, run_stages
 
@@ -78,11 +81,9 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
         executor: str = "local", scheduler: Any = None) -> RunResult:
     """`viewsel run-all C [--out RUN_DIR] [--force] [--no-wait] [--jobs N] [--executor local|dask --scheduler
     ADDRESS]`: the whole run, with progress on ``console`` and Table 3 on ``table_console`` (none: not printed),
-    the run folder held alone (``runlock.run_lock``: waiting, or with ``wait`` False stopping, while another
+    the run folder held alone (``lock.run_lock``: waiting, or with ``wait`` False stopping, while another
     command writes it; ``notify`` gets the lines about that), the ops' stages after plan on the executor
     (``executor.make_executor``; ``jobs`` 1: here, one after another); returns the ``RunResult``."""
-    from viewsel.run.lock import run_lock
-
     run_dir = Path(out) if out is not None else default_run_dir(cfg)
     check_executor(executor, jobs, scheduler)  # bad flags fail before any work
     if executor == "dask":

@@ -43,17 +43,18 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel.geometry import transforms
-from viewsel.io.staged import StagedOutputs
-from viewsel.io.files import read_json
-from viewsel.config.seeds import rng_for
-from viewsel.run.provenance import Outcome
 from viewsel.bim.scene import scene_from_json
 from viewsel.config.schema import RunConfig
-from viewsel.config.seeds import selection_seed
+from viewsel.config.seeds import rng_for, selection_seed
+from viewsel.geometry import transforms
 from viewsel.io.errors import ViewselError
-from viewsel.records.op import Op
+from viewsel.io.files import read_json
+from viewsel.io.staged import StagedOutputs
+from viewsel.navigation.fleet import load_model, models as fleet_models, op_nav_grid, sampling_limits
 from viewsel.records.arrays import Poses
+from viewsel.records.op import Op
+from viewsel.robots import planar_base2world
+from viewsel.run.provenance import Outcome
 
 
 # --------------------------------------------------------------------------- base grid
@@ -240,8 +241,6 @@ def _draw_poses(robot, cfg: RunConfig, grid: np.ndarray, floor_z: float, centroi
     """Draw batches until ``n_poses`` pass or ``max_draws`` are spent: (kept (cam2world, base, arm) per batch,
     how many kept, draws up to the last kept pose, rejections by reason). ``limits``: the joints' (lower,
     upper) (``fleet.sampling_limits``)."""
-    from viewsel.robots import planar_base2world
-
     sc = cfg.sample_poses
     lower, upper = limits
     alpha = math.radians(sc.alpha_threshold_deg)
@@ -290,8 +289,6 @@ def flight_grid_xy(op: Op, spacing: float, margin: float) -> np.ndarray:
 
 def _sample_model(op: Op, cfg: RunConfig, model, floor_grid: np.ndarray, floor_z: float, console, mixed: bool):
     """One model's draws: (robot, kept batches, how many kept, draws, rejections, base-grid points)."""
-    from viewsel.navigation.fleet import load_model, sampling_limits
-
     sc = cfg.sample_poses
     robot = load_model(cfg, model)
     ceiling = None
@@ -301,9 +298,6 @@ def _sample_model(op: Op, cfg: RunConfig, model, floor_grid: np.ndarray, floor_z
     limits = sampling_limits(robot, model, ceiling)
     grid = flight_grid_xy(op, sc.base_spacing, model.body_radius) if model.aerial else floor_grid
     if model.aerial and model.region == "off_ground":
-        from viewsel.navigation.fleet import models as fleet_models
-        from viewsel.navigation.fleet import op_nav_grid
-
         ground = next((m for m in fleet_models(cfg) if not m.aerial), None)
         nav = op_nav_grid(op, cfg, ground)[0]
         grid = grid[~nav.is_free(grid)]
@@ -335,8 +329,6 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     ``sample_poses.n_poses`` pass (a ground model over the floor, an aerial one over the site's grid), and
     poses.npz holds them all with their ``model``.
     """
-    from viewsel.navigation.fleet import models as fleet_models
-
     t0 = time.perf_counter()
     op = Op(op_dir)
     sc = cfg.sample_poses

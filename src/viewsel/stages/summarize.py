@@ -13,7 +13,7 @@ deviation and variance over the K states of its distance to the element's
 centroid, whose mean is ``d_object``) and the combination's distance variance
 (the mean of its cameras' variances, as the ``distance_variance`` objective
 defines it) are computed here from ``trajectory.npz`` (the centroids,
-``records.Trajectory.object_centroids``) and the assigned cameras' positions,
+``records.arrays.Trajectory.object_centroids``) and the assigned cameras' positions,
 with ``selection.coverage.object_distance_variance``, so they are reported
 whether or not the front was taken over them.
 """
@@ -25,15 +25,16 @@ from typing import Optional
 
 import numpy as np
 
-from viewsel.io.staged import StagedOutputs
-from viewsel.io.files import atomic_write_bytes, write_json
-from viewsel.run.folders import op_dirs
-from viewsel.run.provenance import Outcome, read_manifest
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
+from viewsel.io.files import atomic_write_bytes, write_json
+from viewsel.io.staged import StagedOutputs
 from viewsel.records.op import Op
-from viewsel.selection.coverage import object_distance_variance
+from viewsel.report.pictures import make_report
+from viewsel.run.folders import op_dirs
+from viewsel.run.provenance import Outcome, read_manifest
 from viewsel.run.registry import OP_STAGES, RUN_STAGES
+from viewsel.selection.coverage import object_distance_variance
 
 CHOSEN_TOLERANCE = 0.02
 """The chosen solution counts as the render's best when its rendered AvgVis is within this of the best's."""
@@ -355,8 +356,6 @@ def stage_times_line(summary: dict) -> str:
 def run(run_dir: Path | str, cfg: Optional[RunConfig] = None, console=None) -> Outcome:
     """`viewsel summarize RUN_DIR`: write summary.json, summary.md and report/, print Table 3 to the console.
     The outcome lists what it wrote; it has no manifest (it always runs), so what it read is not listed."""
-    from viewsel.report.pictures import make_report
-
     run_dir = Path(run_dir)
     summary = build_summary(run_dir, cfg)
     # summary.json, summary.md and the pictures land together or not at all; pictures of ops no longer there go

@@ -20,12 +20,12 @@ candidate indices. For a pick nothing is cast: the solution with the highest
 coverage wins, ties to smaller distance, then smaller candidate indices.
 
 With ``visibility.model: mesh`` Eq. 6 is judged on the true geometry instead
-(``visibility_model.mesh_visibility_masks``: the meshes standing during the op,
+(``visibility.model.mesh_visibility_masks``: the meshes standing during the op,
 the robot's link boxes and the element's own mesh at state i, the first surface
 on the segment within ``visibility.epsilon`` of p); with
 ``visibility.occluding_robots`` too, a solution's Vis per state also lets the
 supervising robots at its other viewpoints hide points
-(``visibility_model.combination_visibility_with_robots``), while
+(``visibility.model.combination_visibility_with_robots``), while
 ``visibility.npz``'s ``visible`` stays each camera's own.
 
 ``selection.json`` (docs/formats.md): ``solution`` (index into pareto.json),
@@ -61,18 +61,18 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from viewsel.io.staged import StagedOutputs
-from viewsel.run.provenance import Outcome
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
-from viewsel.records.op import Op
-from viewsel.records.docs import Selection
-from viewsel.run.registry import stage
+from viewsel.io.staged import StagedOutputs
 from viewsel.records.arrays import VisibilityArrays, camera_entries
+from viewsel.records.docs import Selection
+from viewsel.records.op import Op
+from viewsel.run.provenance import Outcome
+from viewsel.run.registry import stage
 from viewsel.selection.coverage import combination_coverage, object_distance_variance
 from viewsel.selection.ranking import rank_solutions
 from viewsel.visibility.model import (combination_visibility, combination_visibility_with_robots, op_robot_boxes,
-                               op_visibility)
+                                      op_visibility)
 
 STAGE = "visibility"
 

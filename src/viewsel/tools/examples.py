@@ -5,16 +5,16 @@ found in the repository or, installed from a wheel, as package data (``viewsel.e
 from __future__ import annotations
 
 import re
+from importlib.resources import files
 from pathlib import Path
 
 from viewsel.io.errors import ViewselError
+from viewsel.io.files import atomic_write_bytes
 
 
 def example_roots() -> tuple[Path, Path]:
     """The folders of the shipped configs and BIMs: the repository's src/viewsel/examples/ and src/viewsel/examples/bim/ (the editable
     install maps them to viewsel.examples and viewsel.examples.bim; a wheel holds them there)."""
-    from importlib.resources import files
-
     configs = Path(str(files("viewsel.examples")))
     bims = Path(str(files("viewsel.examples.bim")))
     return configs, bims
@@ -52,8 +52,6 @@ def copy_example(name: str, out: Path | str, overwrite: bool = False) -> Path:
     if there and not overwrite:
         raise ViewselError(f"{there[0]} exists; pass --overwrite to replace the example's files, or choose another "
                            "folder")
-    from viewsel.io.files import atomic_write_bytes
-
     for rel, source in files.items():
         if source is None:
             data = (text[:m.start(1)] + f"bim/{bim.name}" + text[m.end(1):]).encode("utf-8")

@@ -30,9 +30,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
+import numpy as np
 import yaml
 
+from viewsel.config.load import load_config
 from viewsel.io.errors import ViewselError
+from viewsel.io.files import atomic_write_bytes, read_json
+from viewsel.io.staged import StagedOutputs
+from viewsel.records.arrays import Trajectory
+from viewsel.report.pictures import save_figure
+from viewsel.run.executor import check_executor, for_each, make_executor
+from viewsel.run.folders import op_dirs
+from viewsel.selection.coverage import object_state_distances
+from viewsel.tools.examples import copy_example, example_config, example_roots
+from viewsel.tools.sweep import csv_value, point_task
 
 BEGIN = "<!-- viewsel experiments: begin -->"
 END = "<!-- viewsel experiments: end -->"
@@ -51,8 +62,6 @@ OUTPUTS = ("experiments.md", "experiments.csv") + tuple(f"{p}.png" for p in PICT
 def paper_tables() -> list[dict[str, Any]]:
     """The paper's Tables 3-6 (``src/viewsel/examples/paper_tables.yaml``): each {number, title, note?, rows: [{run, target,
     pick: [3 values], place: [6 values]}]}."""
-    from viewsel.tools.examples import example_roots
-
     path = example_roots()[0] / "paper_tables.yaml"
     if not path.is_file():
         raise ViewselError(f"{path}: the paper's tables are missing; reinstall viewsel")
@@ -113,10 +122,6 @@ def run(out: Optional[Path] = None, runs: Optional[Path] = None, only: Optional[
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from viewsel.config.load import load_config
-    from viewsel.tools.examples import example_config, copy_example
-    from viewsel.run.executor import check_executor, for_each, make_executor
-    from viewsel.tools.sweep import point_task
 
     names = _select(only)
     check_executor(executor, jobs, scheduler)
@@ -223,12 +228,6 @@ def object_distances(run_dir: Path) -> dict[str, list[list[float]]]:
     """Per place op of a run (by target): each final camera's distance to the element's centroid at every state
     (Eq. 9 before its mean; ``selection.coverage.object_state_distances``), from trajectory.npz and
     assignment.json."""
-    import numpy as np
-
-    from viewsel.run.folders import op_dirs
-    from viewsel.io.files import read_json
-    from viewsel.records.arrays import Trajectory
-    from viewsel.selection.coverage import object_state_distances
 
     out = {}
     for op in op_dirs(run_dir):
@@ -301,8 +300,6 @@ def _readme_block(text: Optional[str], path) -> tuple[int, int]:
 
 def update_readme(path: Path, rows: list[dict[str, Any]], out: Path) -> None:
     """Rewrite the README's block (atomically) with the tables and the pictures in ``out``."""
-    from viewsel.io.files import atomic_write_bytes
-
     text = path.read_text(encoding="utf-8")
     a, b = _readme_block(text, path)
     prefix = os.path.relpath(out, path.resolve().parent).replace(os.sep, "/") + "/"
@@ -311,10 +308,6 @@ def update_readme(path: Path, rows: list[dict[str, Any]], out: Path) -> None:
 
 def write_outputs(out: Path, rows: list[dict[str, Any]], boxes: dict[str, dict[str, list[list[float]]]]) -> list[Path]:
     """experiments.md, experiments.csv and the pictures, landing together; returns them."""
-    from viewsel.io.staged import StagedOutputs
-    from viewsel.io.files import atomic_write_bytes
-    from viewsel.tools.sweep import csv_value
-
     with StagedOutputs(out) as st:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
@@ -341,9 +334,6 @@ def plot_all(rows: list[dict[str, Any]], boxes, out_dir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
-
-    from viewsel.report.pictures import save_figure
 
     ours = [r for r in rows if r["source"] == "ours"]
     paper = {(r["run"], r["target"]): r for r in rows if r["source"] == "paper"}

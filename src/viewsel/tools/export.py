@@ -14,17 +14,23 @@ import csv
 import io
 import json
 import math
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
+import rhino3dm as r3
+import yaml
 
-from viewsel.io.files import atomic_write_bytes
-from viewsel.run.folders import op_dirs
-from viewsel.io.errors import ViewselError
 from viewsel.geometry.transforms import make_transform, matrix_to_quat, rot_z
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import atomic_write_bytes
+from viewsel.planning.site import site_during
+from viewsel.records.docs import Control
 from viewsel.records.op import Op
+from viewsel.run.folders import op_dirs
 
 FORMATS = ("csv", "json", "ros", "rhino", "gltf")
 FRUSTUM_DEPTH = 1.0
@@ -69,8 +75,6 @@ def viewpoints(run_dir: Path) -> list[Viewpoint]:
         info, asg = op.info, op.assignment
         ctl = {}
         if op.path("control.json").exists():
-            from viewsel.records.docs import Control
-
             ctl = {r["robot"]: r["joints"] for r in Control.load(op.path("control.json")).robots}
         for a in asg.assignments:
             cam = asg.viewpoints[a["camera"]] if a["camera"] is not None else None
@@ -152,8 +156,6 @@ def _pose_stamped(T: np.ndarray, frame_id: str) -> dict:
 
 def to_ros(vps: list[Viewpoint]) -> dict[str, bytes]:
     """One YAML file per robot: per op, the camera's and the base's poses as geometry_msgs/PoseStamped."""
-    import yaml
-
     by_robot: dict[str, list] = {}
     for v in vps:
         if v.cam2world is None:
@@ -191,8 +193,6 @@ def _element_path(op: Op) -> Optional[np.ndarray]:
 
 def to_rhino(run_dir: Path, vps: list[Viewpoint]) -> bytes:
     """A .3dm: a layer per op (a sub-layer each for frusta, bases and the element's path)."""
-    import rhino3dm as r3
-
     model = r3.File3dm()
     model.Settings.ModelUnitSystem = r3.UnitSystem.Meters
 
@@ -231,9 +231,6 @@ def to_rhino(run_dir: Path, vps: list[Viewpoint]) -> bytes:
 
 def _rhino_bytes(model) -> bytes:
     """The .3dm's bytes (rhino3dm writes only to a path: a temporary file, read back and removed)."""
-    import os
-    import tempfile
-
     fd, tmp = tempfile.mkstemp(suffix=".3dm")
     os.close(fd)
     try:
@@ -250,7 +247,6 @@ def to_gltf(run_dir: Path, vps: list[Viewpoint], op_name: str, states: int = 5) 
     deep) and the supervising robots' paths (2 cm above the floor)."""
     import trimesh
 
-    from viewsel.planning.site import site_during
 
     op = Op(Path(run_dir) / "ops" / op_name)
     scene = trimesh.Scene()

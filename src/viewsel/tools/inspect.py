@@ -21,7 +21,10 @@ from typing import Any, Optional
 
 import numpy as np
 
+from viewsel.bim import ifc, rhino as rh
+from viewsel.bim.select import matches
 from viewsel.io.errors import ViewselError
+from viewsel.report.pictures import save_figure
 
 _MARKED_ONLY = ("IfcFurnishingElement", "IfcFurniture", "IfcDoor", "IfcWindow")
 """IFC classes inspect draws at their placement instead of tessellating (their meshes are large and slow)."""
@@ -32,7 +35,6 @@ def _ifc_items(path: Path) -> tuple[dict, list[dict]]:
     import ifcopenshell.util.placement as up
     import ifcopenshell.util.unit as uu
 
-    from viewsel.bim import ifc
 
     model = ifc.open_ifc(path)
     scale = float(uu.calculate_unit_scale(model))
@@ -62,7 +64,6 @@ def _ifc_items(path: Path) -> tuple[dict, list[dict]]:
 def _rhino_items(path: Path) -> tuple[dict, list[dict]]:
     import rhino3dm
 
-    from viewsel.bim import rhino as rh
 
     model = rhino3dm.File3dm.Read(str(path))
     if model is None:
@@ -87,8 +88,6 @@ def _rhino_items(path: Path) -> tuple[dict, list[dict]]:
 
 
 def _selector_matches(cfg, items: list[dict]) -> list[dict]:
-    from viewsel.bim.select import matches
-
     site = cfg.site
     out = []
     entries = [("site.include", i, s) for i, s in enumerate(site.include)]
@@ -166,8 +165,6 @@ def _plans(items: list[dict], facts: dict, out: Path, cfg) -> list[Path]:
     import matplotlib.pyplot as plt
     from shapely.geometry import MultiPoint
 
-    from viewsel.report.pictures import save_figure
-    from viewsel.bim.select import matches
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

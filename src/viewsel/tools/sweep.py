@@ -23,18 +23,35 @@ each metric against each swept key, every run a dot, the mean per op a line.
 
 from __future__ import annotations
 
+import csv
+import io
 import itertools
+import json
 import math
 import os
 import re
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
+import numpy as np
+import pyarrow as pa
 import yaml
 
+from viewsel.config.load import load_config
+from viewsel.config.reads import read_key
+from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
+from viewsel.io.files import atomic_write_bytes, read_json
+from viewsel.io.staged import StagedOutputs
+from viewsel.report.pictures import save_figure
+from viewsel.run.executor import check_executor, for_each, make_executor
+from viewsel.run.lock import folder_lock, run_lock
+from viewsel.run.provenance import manifest_is_fresh, read_manifest
+from viewsel.run.registry import SUMMARIZE, stage
+from viewsel.run.runner import Runner, run_stages
 
 METRICS = ("coverage", "d_envelope_v1", "d_envelope_v2", "d_object_v1", "d_object_v2", "avg_visibility",
            "distance", "total_path_length")
@@ -139,9 +156,6 @@ def make_points(grid: list[tuple[str, list[Any]]], seeds: Optional[int]) -> list
 
 def _check_keys(cfg, grid: list[tuple[str, list[Any]]]) -> None:
     """Every swept key is a key of ``cfg`` (a typo stops the sweep before it starts, not as N failed rows)."""
-    from viewsel.config.schema import RunConfig
-    from viewsel.config.reads import read_key
-
     for key, _ in grid:
         if key == "bim" or key in RunConfig.model_fields:
             continue
@@ -152,9 +166,6 @@ def _check_keys(cfg, grid: list[tuple[str, list[Any]]]) -> None:
 
 def _group_key(cfg) -> str:
     """What extract-bim and plan read, as one string: points with the same one share those stages' files."""
-    import json
-
-    from viewsel.config.reads import read_key
 
     return json.dumps([cfg.section(s) for s in RUN_LEVEL] + [read_key(cfg, "bim")], sort_keys=True, default=str)
 
@@ -162,10 +173,6 @@ def _group_key(cfg) -> str:
 def _adopt(donor: Path, run_dir: Path, cfg) -> bool:
     """Give ``run_dir`` the donor's extract-bim and plan files (hard links, else copies) when their manifests are
     fresh under ``cfg`` and ``run_dir``'s own are not; returns whether it did."""
-    import shutil
-
-    from viewsel.run.provenance import manifest_is_fresh, read_manifest
-    from viewsel.run.registry import stage
 
     def fresh(root: Path) -> bool:
         return all(manifest_is_fresh(stage(n).manifest_path(root), cfg.section(n), cfg=cfg) for n in RUN_LEVEL)
@@ -195,11 +202,6 @@ def point_task(config: str, overrides: list[str], run_dir: str, donor: Optional[
     written. Returns {"ran", "skipped", "seconds", "adopted", "ops" (summary.json's op rows), "error"}."""
     from rich.console import Console
 
-    from viewsel.io.files import read_json
-    from viewsel.config.load import load_config
-    from viewsel.run.runner import Runner, run_stages
-    from viewsel.run.lock import run_lock
-    from viewsel.run.registry import SUMMARIZE
 
     t0 = time.perf_counter()
     out: dict[str, Any] = {"ran": [], "skipped": [], "adopted": False, "ops": [], "error": None}
@@ -283,9 +285,6 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
     """The sweep (module docstring); ``console`` gets the progress and one line per finished point."""
     from rich.console import Console
 
-    from viewsel.config.load import load_config
-    from viewsel.run.executor import check_executor, for_each, make_executor
-    from viewsel.run.lock import folder_lock
 
     config = Path(config).resolve()
     grid = parse_grid(grids)
@@ -397,12 +396,6 @@ def csv_value(v: Any) -> str:
 
 def write_outputs(out: Path, grid, points: list[Point], rows: list[dict[str, Any]], seeds: Optional[int]) -> list[Path]:
     """sweep.csv, sweep.parquet, sweep.md, sweep.json and plots/, landing together; returns them."""
-    import csv
-    import io
-    import json
-
-    from viewsel.io.staged import StagedOutputs
-    from viewsel.io.files import atomic_write_bytes
 
     cols = _columns(grid, seeds)
     with StagedOutputs(out, replaces=["plots/*"]) as st:
@@ -425,12 +418,8 @@ def write_outputs(out: Path, grid, points: list[Point], rows: list[dict[str, Any
 
 def _parquet(path: Path, cols: list[str], rows: list[dict[str, Any]]) -> None:
     """The rows as a Parquet table: a column of numbers where every value is one, else of text."""
-    import io
-
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from viewsel.io.files import atomic_write_bytes
 
     arrays = {}
     for c in cols:
@@ -499,9 +488,6 @@ def plot_metrics(grid, rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
-
-    from viewsel.report.pictures import save_figure
 
     ok = [r for r in rows if r["error"] is None]
     ops = sorted({r["op"] for r in ok})

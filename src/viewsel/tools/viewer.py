@@ -13,6 +13,8 @@ state controls), for scripts and the tests; ``serve`` runs the server until Ctrl
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -21,10 +23,14 @@ from typing import Any, Optional
 
 import numpy as np
 
-from viewsel.run.folders import op_dirs
-from viewsel.io.files import read_json
-from viewsel.io.errors import ViewselError
+from viewsel.bim.scene import load_scene
+from viewsel.config.load import load_config
 from viewsel.geometry.transforms import matrix_to_quat
+from viewsel.io.errors import ViewselError
+from viewsel.io.files import read_json
+from viewsel.records.arrays import Trajectory
+from viewsel.records.docs import Selection
+from viewsel.run.folders import op_dirs, run_config_of
 
 COLOURS = {"as_built": (170, 170, 170), "material": (176, 122, 70), "target": (80, 170, 90),
            "robot": (255, 140, 0), "element": (40, 110, 220), "path": (40, 110, 220), "envelope": (230, 80, 60)}
@@ -98,8 +104,6 @@ def _cameras(op: Path) -> list[dict[str, Any]]:
                  "robot": by_cam.get(i, {}).get("robot", f"v{i + 1}"), "path": by_cam.get(i, {}).get("path")}
                 for i, v in enumerate(a["viewpoints"])]
     if (op / "selection.json").exists():
-        from viewsel.records.docs import Selection
-
         sel = Selection.load(op / "selection.json")
         return [{"cam2world": np.asarray(c["cam2world"], float), "base": c["base"], "robot": f"v{i + 1}",
                  "path": None} for i, c in enumerate(sel.cameras())]
@@ -107,8 +111,6 @@ def _cameras(op: Path) -> list[dict[str, Any]]:
 
 
 def _op_nodes(server, op: Path, cfg, floor_z: float) -> tuple[dict[str, Any], Any]:
-    from viewsel.records.arrays import Trajectory
-
     tr = Trajectory.load(op / "trajectory.npz")
     root = f"/ops/{op.name}"
     h: dict[str, Any] = {}
@@ -147,10 +149,6 @@ def _op_nodes(server, op: Path, cfg, floor_z: float) -> tuple[dict[str, Any], An
 
 def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Viewer:
     """Put the run into ``server`` (a ``viser.ViserServer``) with its op and state controls; returns the Viewer."""
-    from viewsel.bim.scene import load_scene
-    from viewsel.config.load import load_config
-    from viewsel.run.folders import run_config_of
-
     run_dir = Path(run_dir)
     if not (run_dir / "bim" / "scene.json").exists():
         raise ViewselError(f"{run_dir}: not a run folder (no bim/scene.json); pass a folder `viewsel run-all` "
@@ -204,9 +202,6 @@ def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Vi
 def serve(run_dir: Path | str, op: Optional[str] = None, host: str = "127.0.0.1", port: int = 8080,
           cfg=None, say=print) -> None:
     """`viewsel view`: start the server, say its address, serve until Ctrl-C."""
-    import contextlib
-    import sys
-
     import viser
 
     with contextlib.redirect_stdout(sys.stderr):  # viser's banner is a log line, not the command's result

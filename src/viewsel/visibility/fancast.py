@@ -5,7 +5,7 @@ numpy spent most of the mesh model's time here (gathering ray-box pairs, then th
 numba kernels run the same exact float64 slab test (``meshcast.slab_interval``'s arithmetic, a zero direction
 component included) in one pass over every (camera, state, point), on all cores, with no pair arrays:
 
-- ``classify``: the view test (``geometry.in_view``'s frustum), the segments no longer than epsilon (visible
+- ``classify``: the view test (``transforms.in_view``'s frustum), the segments no longer than epsilon (visible
   whatever they meet), the segments a box meets more than epsilon before the point (hidden), and of the rest the
   bounding-box tests that say which triangle scenes could hide them: the held element's (the segment enters its
   mesh's box in its own frame) and the static one's (it meets the box of a static part); a segment with neither
@@ -37,7 +37,7 @@ in view and hidden (by a box, in ``classify``); and the flags of a segment left 
 the static scene (either or both, 4 | 8)."""
 
 _VIEW_EPS = 1e-12
-"""The frustum test's slack, as ``geometry.in_view`` has it."""
+"""The frustum test's slack, as ``transforms.in_view`` has it."""
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -24,7 +24,7 @@ has no inside). Open3D works in float32: the triangles and ray origins are taken
 relative to the scene's centre, so over a site of tens of metres a hit is placed
 to about 1e-5 m; the slab test is exact in float64.
 
-The visibility model that uses them is ``visibility_model.mesh_visibility_masks``.
+The visibility model that uses them is ``visibility.model.mesh_visibility_masks``.
 """
 
 from __future__ import annotations
@@ -32,6 +32,8 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
+
+from viewsel.io.open3d_lib import import_open3d
 
 def segment_rays(origins: np.ndarray, targets: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 6's segments as occlusion rays: (directions (R, 3) float64, clear (R,) bool).
@@ -88,8 +90,6 @@ class TriangleScene:
         self.part_bounds = (np.array(lo).reshape(-1, 3), np.array(hi).reshape(-1, 3))
         self.scene = None
         if len(F):
-            from viewsel.io.open3d_lib import import_open3d
-
             self.o3d = import_open3d()
             self.scene = self.o3d.t.geometry.RaycastingScene()
             self.scene.add_triangles(self.o3d.core.Tensor(np.ascontiguousarray(V - self.offset, dtype=np.float32)),

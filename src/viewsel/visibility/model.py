@@ -32,16 +32,21 @@ point); a segment that meets nothing is visible. The mechanism is ``meshcast``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Optional, Sequence
+from typing import Callable, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 
-from viewsel.geometry.transforms import in_view, invert_transform, obb_surface_points, transform_points
-from viewsel.visibility.meshcast import TriangleScene, move_rays, obb_occluded, segment_rays
 from viewsel.geometry.ogm import Grid, obb_surface_voxel_indices
-from viewsel.visibility.raycast import VoxelBlock, VoxelCaster, make_caster
+from viewsel.geometry.sampling import sample_surface
+from viewsel.geometry.transforms import in_view, invert_transform, obb_surface_points, transform_points
 from viewsel.io.errors import ViewselError
+from viewsel.navigation.fleet import load_model, models
+from viewsel.planning.site import earlier_op_dirs, site_during
+from viewsel.robots import load_construction_robot, planar_base2world
 from viewsel.selection.bits import popcount
+from viewsel.visibility import fancast
+from viewsel.visibility.meshcast import TriangleScene, move_rays, obb_occluded, segment_rays
+from viewsel.visibility.raycast import VoxelBlock, VoxelCaster, make_caster
 
 if TYPE_CHECKING:
     from viewsel.config.schema import RunConfig
@@ -80,7 +85,7 @@ def state_grid(env: Grid, box_center: np.ndarray, box_rotation: np.ndarray, box_
 class StateBoxVoxels:
     """The surface voxels of a trajectory's boxes at one state (the OBB part of Eq. 5), quickly.
 
-    Each box's surface samples (``geometry.obb_surface_points`` at half the voxel size, as
+    Each box's surface samples (``transforms.obb_surface_points`` at half the voxel size, as
     ``ogm.obb_surface_voxel_indices`` takes them) are made once in the box's own frame, since the boxes keep
     their size along the trajectory; a state only moves them. Gives the voxels of ``state_box_voxels`` (the fast path of Eq. 5, tested equal to it)
     (and those outside the grid, which the casters drop) as a dense block.
@@ -233,7 +238,7 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     pairs, meshes that move from state to state (the robot's links whose URDF collision geometry is a mesh, in
     place of their boxes): every segment still visible after the rest is cast against each of them, moved into
     its frame at its own state.
-    returns : (C, K, P) bool: p_k in view of camera n (the frustum of ``geometry.in_view``) and no surface on the
+    returns : (C, K, P) bool: p_k in view of camera n (the frustum of ``transforms.in_view``) and no surface on the
     segment from the camera centre to p_k more than epsilon before p_k (a segment no longer than epsilon is visible).
 
     States go in blocks of about ``batch_rays`` camera-point pairs. In a block one compiled pass
@@ -245,8 +250,6 @@ def mesh_visibility_masks(static: TriangleScene, box_center: np.ndarray, box_rot
     its own state), and those still clear in one query to the static scene (``fancast.segment_rays`` in either
     frame). No scene is built per state.
     """
-    from viewsel.visibility import fancast
-
     cam2world = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
     object2world = np.asarray(object2world, dtype=np.float64)
     box_center = fancast.arr(box_center)
@@ -319,8 +322,6 @@ def robots_hidden(visible: np.ndarray, cam2world: np.ndarray, object2world: np.n
     returns : (len(pairs), K, P) bool, True where a box of robot m meets the segment from camera c's centre more
     than epsilon before the point (only where ``visible[c]``). Pairs go in blocks of about ``batch`` answers.
     """
-    from viewsel.visibility import fancast
-
     visible = fancast.arr(np.asarray(visible, dtype=bool), bool)
     C, K, P = visible.shape
     out = np.zeros((len(pairs), K, P), dtype=bool)
@@ -414,8 +415,6 @@ def element_surface(op: "Op", cfg: "RunConfig") -> tuple[Optional[np.ndarray], l
     op's material (op.json ``material``), its mesh in RUN_DIR/bim/meshes/, sampled as extract-bim samples M(E)'s
     meshes, so the moving element occupies its voxels the way the materials on the rack do.
     """
-    from viewsel.geometry.sampling import sample_surface
-
     if cfg.visibility.element_model != "surface" or not op.trajectory.holds_element:
         return None, []
     V, F, files = op_element_mesh(op, "visibility.element_model: surface", "set element_model: obb")
@@ -431,8 +430,6 @@ def op_static_mesh(op: "Op") -> tuple[np.ndarray, np.ndarray, np.ndarray, list[P
     returns : vertices (n, 3) float64 world metres, triangles (m, 3) int64, where each object's triangles start
     ((objects + 1,) int64, ``TriangleScene``'s parts), files read beyond the op folder.
     """
-    from viewsel.planning.site import earlier_op_dirs, site_during
-
     scene = op.scene
     site = site_during(scene, op.run_dir, op.name)
     material = op.info.get("material")
@@ -494,8 +491,6 @@ def op_robot_meshes(op: "Op", cfg: "RunConfig"):
     no URDF."""
     tr = op.trajectory
     centre, rotation, extent = tr.boxes(without_element=True)
-    from viewsel.robots import load_construction_robot
-
     model = load_construction_robot(cfg)
     meshes = model.link_meshes()
     names = [str(n) for n in tr.box_names]
@@ -517,9 +512,6 @@ def op_robot_boxes(op: "Op", cfg: "RunConfig", candidates: np.ndarray) -> tuple[
     candidates : (C,) int indices into candidates.npz. returns : per candidate (center (B, 3), rotation (B, 3, 3),
     extent (B, 3)) world metres; the URDF's path.
     """
-    from viewsel.navigation.fleet import load_model, models
-    from viewsel.robots import planar_base2world
-
     poses, cand = op.poses, op.candidates
     cand.check_poses(poses)
     pi = cand.pose_index[np.asarray(candidates, dtype=np.int64)]

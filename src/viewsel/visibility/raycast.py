@@ -40,8 +40,9 @@ from typing import Optional, Protocol
 
 import numpy as np
 
-from viewsel.io.errors import ViewselError
 from viewsel.geometry.ogm import Grid
+from viewsel.io.errors import ViewselError
+from viewsel.io.open3d_lib import import_open3d
 
 RAYCASTERS = ("open3d", "voxel", "reference")
 """Names accepted by ``make_caster`` (and by the config key ``visibility.raycaster``)."""
@@ -66,7 +67,7 @@ class VoxelCaster(Protocol):
 class VoxelBlock:
     """Extra occupied voxels as a dense bool block: voxel (0, 0, 0) of ``block`` is grid index ``lo``.
 
-    What ``visibility_model.StateBoxVoxels.block`` gives; every caster takes it where it takes (n, 3) indices.
+    What ``visibility.model.StateBoxVoxels.block`` gives; every caster takes it where it takes (n, 3) indices.
     """
 
     block: np.ndarray
@@ -379,8 +380,6 @@ class Open3DCaster:
     """Open3D RaycastingScene over the exposed voxel faces (see the module docstring)."""
 
     def __init__(self, grid: Grid):
-        from viewsel.io.open3d_lib import import_open3d
-
         self.grid = grid
         self.o3d = import_open3d()
         self._env = _FaceScene(grid.occupied, np.zeros(3, dtype=np.int64), self.o3d)

@@ -28,7 +28,7 @@ PIPELINE_FIXTURES = frozenset(SHARED_RUNS) | {
     "fuzz_run", "fuzz_scene",            # test_fuzz: the small run's artifacts, its scene extracted
     "exported",                          # test_export: the small run exported
 }
-"""Fixtures that run a pipeline: a test using one is marked ``slow`` (README "Tests and benchmarks")."""
+"""Fixtures that run a pipeline: a test using one is marked ``slow`` (docs/testing.md)."""
 
 
 def pytest_collection_modifyitems(items):

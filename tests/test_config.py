@@ -20,7 +20,7 @@ PAPER_VALUES = {
     ("optimize", "population"): 200,
     ("optimize", "generations"): 70,
     ("optimize", "coverage_threshold"): 0.97,
-    ("camera", "fov_h_deg"): 69.4,  # the colour camera's view (README: "The camera model")
+    ("camera", "fov_h_deg"): 69.4,  # the colour camera's view (docs/results.md: "The camera model")
     ("camera", "fov_v_deg"): 42.5,
     ("camera", "far"): 10.0,
 }

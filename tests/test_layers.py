@@ -42,7 +42,7 @@ RANK: dict[str, int] = {
 HEAVY = {"open3d", "pybullet", "pybullet_data", "ompl", "dask", "distributed", "viser",
          # named others: slow to import (a second or more between them) and needed by one command or stage each
          "matplotlib", "pymoo", "numba", "ifcopenshell", "rhino3dm", "pyarrow", "trimesh", "scipy", "PIL",
-         "shapely", "xacro", "yaml_include", "typer", "rich", "IPython"}
+         "shapely", "xacro"}
 """Libraries a function may import where it needs them, so that `viewsel --help` and ``import viewsel`` stay
 fast (tests/test_cli.py checks what start-up imports)."""
 

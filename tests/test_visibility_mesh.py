@@ -116,7 +116,7 @@ def test_the_far_face_of_a_hollow_frame_is_seen_through_the_bay_and_hidden_behin
               [-0.562, -0.02, 0.0]]   # a stud's side face, inside the bay, seen at a slant
     vis = cast(points, cam, element=hollow_frame(), pose=pose, eps=0.05)
     assert vis.tolist() == [True, False, True, True]
-    # epsilon 0.10 > 89 mm: what lies behind a stud counts as seen through its front face (the README's choice)
+    # epsilon 0.10 > 89 mm: what lies behind a stud counts as seen through its front face (docs/choices.md)
     assert cast(points, cam, element=hollow_frame(), pose=pose, eps=0.10).tolist() == [True, True, True, True]
     # and the reference agrees, point by point
     V, F = hollow_frame()

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional, Sequence, TYPE_CHECKING, Union
 
+from rich.console import Console
+
 from viewsel.io.errors import ViewselError
 from viewsel.io.open3d_lib import preload_libusb
 from viewsel.version import __version__
@@ -50,9 +52,7 @@ def load_config(config: ConfigLike, overrides: Sequence[str] = ()) -> "RunConfig
     return _load(Path(config), overrides)
 
 
-def _console(progress: bool):
-    from rich.console import Console
-
+def _console(progress: bool) -> Console:
     return Console(stderr=True, quiet=not progress)
 
 

@@ -249,7 +249,7 @@ def read_ifc(path: Path, site=None) -> BimSource:
     if no_geometry:
         notes.append(f"skipped {no_geometry} element(s) without body geometry")
     if not any(o.layer == "target" for o in objects):
-        raise ViewselError(f"{path}: no targets; name the elements to install in the config's site.targets (README: "
+        raise ViewselError(f"{path}: no targets; name the elements to install in the config's site.targets (docs/bim.md: "
                            f"\"Real models\"; `viewsel inspect {path}` lists them) or give them the property set {PSET}"
                            " with Layer = Targets (and Type, Normal, Order)")
     return BimSource(path=path, format="ifc", units=unit_name(model, None), scale=scale,

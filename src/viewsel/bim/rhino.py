@@ -93,7 +93,7 @@ def read_rhino(path: Path, site=None) -> BimSource:
     if "target" not in found_layers and not site.given:
         raise ViewselError(f"{path}: no 'Targets' layer; add a layer named Targets (any case, sub-layers allowed)"
                            " holding the elements to install, next to As-built and Materials, or name the targets"
-                           " in the config's site.targets (README: \"Real models\")")
+                           " in the config's site.targets (docs/bim.md: \"Real models\")")
 
     found: list[tuple[SourceObject, object]] = []
     for obj in model.Objects:

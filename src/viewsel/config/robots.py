@@ -14,7 +14,7 @@ class CameraConfig(Section):
     """The supervising robots' camera (Intel RealSense D435, Table 2)."""
 
     sensor: Literal["depth", "color"] = "color"
-    """Which D435 sensor defines the view: `color` (69.4 x 42.5 deg, the default: it matches the paper's tables better, README "The camera model") or `depth` (87 x 58 deg)."""
+    """Which D435 sensor defines the view: `color` (69.4 x 42.5 deg, the default: it matches the paper's tables better, docs/results.md "The camera model") or `depth` (87 x 58 deg)."""
     fov_h_deg: Optional[float] = Field(None, gt=0, lt=180)
     """Horizontal field of view in degrees; empty to take the chosen sensor's."""
     fov_v_deg: Optional[float] = Field(None, gt=0, lt=180)
@@ -75,7 +75,7 @@ class ConstructionRobotConfig(Section):
     """World position (x, y, z) of the tracked base's footprint centre, metres; the base stands still during an
     op. `auto`: plan searches the floor for a base pose (position and heading) per target from which its grasp and
     its install have IK solutions, clear of the site, keeping the previous target's base where it still works
-    (README: "Placing the robot"); each op's base is in its op.json."""
+    (docs/bim.md: "Real models: the site section"); each op's base is in its op.json."""
     base_yaw_deg: float = 0.0
     """Heading of the tracked base about world Z, degrees (0: the arm's zero pose points along world +X); with
     `base_position: auto` the search chooses it."""
@@ -102,7 +102,7 @@ class SupervisorStart(Section):
     """The robot's name, used in `assignment.json` and the summary."""
     model: Optional[str] = None
     """Its robot model: a built-in name (`turtlebot3_omx_d435`, the drone `quadrotor_d435`) or a path to a URDF
-    (relative to the config file); empty: `robots.supervising.urdf`. A fleet may mix models (README: "Mixed
+    (relative to the config file); empty: `robots.supervising.urdf`. A fleet may mix models (docs/robot-setup.md: "Mixed
     fleets and drones"); each model's settings are in `robots.supervising.models`."""
     start: tuple[float, float] = (0.0, 0.0)
     """Start position (x, y) of its base on the floor, metres (a drone starts landed there and counts its climb to

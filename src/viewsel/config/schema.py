@@ -58,7 +58,7 @@ class RunConfig(Section):
     """The last step, `summarize`."""
     site: SiteConfig = Field(default_factory=SiteConfig)
     """Which elements of the model are as-built, targets and materials, and the floor, chosen here instead of in
-    the model (README: "Real models"); read by extract-bim."""
+    the model (docs/bim.md: "Real models"); read by extract-bim."""
 
     # Set by load_config: the folder relative paths in the file are resolved against.
     _base_dir: Path = Path(".")

@@ -128,7 +128,7 @@ class OptimizeConfig(Section):
         default_factory=lambda: list(DEFAULT_OBJECTIVES))
     """The objectives of the front, in column order: `coverage` (maximised, C(V), Eq. 3) and `distance` (minimised, d(V), Eq. 8 / Eq. 9) always first, then any of `visibility` (-AvgVis, Eq. 4: every candidate is ray-cast once, as in `visibility`) and `distance_variance` (the variance over the states of each camera's Eq. 9 distance, averaged over the cameras; the paper's §6), both for place ops only (a pick keeps coverage and distance), and `travel` (every op: the supervising robots' total path length to the combination's viewpoints under the optimal assignment, from where the previous op left them; the paper's §6), metres."""
     algorithm: Literal["nsga2", "nsga3", "auto"] = "nsga2"
-    """The evolutionary method where `method` is nsga2: `nsga2` (the paper's, whatever the number of objectives), `nsga3` (pymoo's NSGA-III with Das-Dennis reference directions whenever the front has more than two objectives), `auto` (NSGA-III from four objectives on). README "Choices" has the measurements behind the default."""
+    """The evolutionary method where `method` is nsga2: `nsga2` (the paper's, whatever the number of objectives), `nsga3` (pymoo's NSGA-III with Das-Dennis reference directions whenever the front has more than two objectives), `auto` (NSGA-III from four objectives on). docs/choices.md has the measurements behind the default."""
     visibility_objective: bool = False
     """Deprecated, use `objectives`: `true` adds `visibility` to `objectives` (the same as listing it there); once loaded it says whether `visibility` is among them."""
 

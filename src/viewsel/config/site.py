@@ -106,7 +106,7 @@ class SiteFloorSelect(Section):
 
 
 class SiteConfig(Section):
-    """Turns a model as an architect gives it into a task, without editing the file (README: "Real models").
+    """Turns a model as an architect gives it into a task, without editing the file (docs/bim.md: "Real models").
 
     Empty (the default) the model must carry viewsel's own layers or property set. Where both speak, this
     section wins."""

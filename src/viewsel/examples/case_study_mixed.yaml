@@ -2,7 +2,7 @@
 # The drone (built-in quadrotor_d435: a D435 on a pitch gimbal) samples its viewpoints over the whole site
 # grid M(E) at 1.5-3.5 m, above the racks and walls where the TurtleBots cannot stand; optimize takes at most
 # two TurtleBot cameras and one drone camera per solution, and allocate gives each viewpoint a robot of its
-# own model (README: "Mixed fleets"). Keys: `viewsel config-schema`.
+# own model (docs/robot-setup.md: "Mixed fleets"). Keys: `viewsel config-schema`.
 name: case_study_mixed
 bim: bim/case_study.3dm    # relative to this file
 seed: 0

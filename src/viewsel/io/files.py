@@ -25,7 +25,7 @@ from viewsel.io.errors import ViewselError
 from viewsel.version import __version__
 
 
-# One version per artifact kind; bump it (and note it in the README) when a format changes.
+# One version per artifact kind; bump it (and note it in docs/formats.md) when a format changes.
 SCHEMA_VERSIONS: dict[str, int] = {
     "scene": 1,
     "ogm": 1,

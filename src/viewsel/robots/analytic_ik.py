@@ -173,6 +173,27 @@ class SphericalWristIK:
         self.wrist_in_frame = M[:3, :3].T @ (self.wrist_centre - M[:3, 3])
         """(3,) the wrist centre in the tool frame, metres: the same for every q."""
 
+        K, K2 = self._exponentials()
+        y = self._arm_plane()
+        self._wrist_constants(K, K2, y)
+
+        # whole turns k_j with q_j + 2 pi k_j inside the limits for some q_j in [-pi, pi]
+        kmin = np.ceil((self.lower - np.pi) / TWO_PI).astype(int)
+        kmax = np.floor((self.upper + np.pi) / TWO_PI).astype(int)
+        self._shift_list = [[TWO_PI * k for k in range(a, b + 1)] for a, b in zip(kmin.tolist(), kmax.tolist())]
+        self._limits = list(zip(self.lower.tolist(), self.upper.tolist()))
+        self.exact = bool(exact)
+        """True if the geometry has the solver's form to 1e-12 (m, rad): the closed form is then exact to
+        rounding, and ``solve`` checks its results by forward kinematics only near singularities."""
+        # On an approximate geometry the closed form is off by about the geometry's misfit: keep roots that
+        # look a little out of reach or out of the limits until the polished values decide.
+        self._reach_eps = _REACH_EPS if self.exact else _APPROX_SLACK
+        self._prune_tol = _LIMIT_TOL if self.exact else _APPROX_SLACK
+
+    def _exponentials(self) -> tuple[np.ndarray, np.ndarray]:
+        """The joints' twists as (4, 4) matrices, exp(xi_i q) = I + sin(q) X1_i + (1 - cos(q)) X2_i; returns the
+        axes' cross-product matrices K and K @ K, (6, 3, 3) each."""
+        M = self.frame_at_zero
         w, r = self.axes, self.points
         K = np.stack([_skew(a) for a in w])                      # (6, 3, 3): K_i x = w_i x x
         K2 = K @ K
@@ -183,7 +204,11 @@ class SphericalWristIK:
         self._X2[:, :3, :3], self._X2[:, :3, 3] = K2, -np.einsum("ijk,ik->ij", K2, r)
         self._I3, self._I4 = np.eye(3), np.eye(4)
         self._MRt = M[:3, :3].T.copy()
+        return K, K2
 
+    def _arm_plane(self) -> np.ndarray:
+        """The arm plane of axes 1-3 and the wrist centre, its lengths and angles; returns the arm frame's y."""
+        w, r = self.axes, self.points
         # The arm frame F: origin on axis 1, z along axis 1, y along axis 2 (made exactly normal to z), x = y x z.
         z = w[0]
         y = w[1] - z * (z @ w[1])
@@ -211,7 +236,11 @@ class SphericalWristIK:
         """The sign of sin(psi) of elbow bit 0 (elbow up)."""
         self._s3 = 1.0 if w[2] @ y >= 0 else -1.0
         """+1 if axis 3 points along axis 2, -1 if against it."""
+        return y
 
+    def _wrist_constants(self, K: np.ndarray, K2: np.ndarray, y: np.ndarray) -> None:
+        """The wrist's constants: axes 4-6 as Paden-Kahan subproblem 2, and the wrist singularity."""
+        w = self.axes
         # wrist (Paden-Kahan subproblem 2 about axes 4 and 5, written out as dot products with fixed vectors)
         a4, a5, a6 = w[3], w[4], w[5]
         n = np.cross(a4, a5)
@@ -240,19 +269,6 @@ class SphericalWristIK:
         """The sign of subproblem 2's root that has sin(q5 - q5_0) >= 0 (wrist bit 0)."""
         self._q1_free = float(np.clip(0.0, self.lower[0], self.upper[0]))
         self._q4_free = float(np.clip(0.0, self.lower[3], self.upper[3]))
-
-        # whole turns k_j with q_j + 2 pi k_j inside the limits for some q_j in [-pi, pi]
-        kmin = np.ceil((self.lower - np.pi) / TWO_PI).astype(int)
-        kmax = np.floor((self.upper + np.pi) / TWO_PI).astype(int)
-        self._shift_list = [[TWO_PI * k for k in range(a, b + 1)] for a, b in zip(kmin.tolist(), kmax.tolist())]
-        self._limits = list(zip(self.lower.tolist(), self.upper.tolist()))
-        self.exact = bool(exact)
-        """True if the geometry has the solver's form to 1e-12 (m, rad): the closed form is then exact to
-        rounding, and ``solve`` checks its results by forward kinematics only near singularities."""
-        # On an approximate geometry the closed form is off by about the geometry's misfit: keep roots that
-        # look a little out of reach or out of the limits until the polished values decide.
-        self._reach_eps = _REACH_EPS if self.exact else _APPROX_SLACK
-        self._prune_tol = _LIMIT_TOL if self.exact else _APPROX_SLACK
 
     # ------------------------------------------------------------------ construction
 

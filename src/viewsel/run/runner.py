@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Optional
 
+from rich.console import Console
+
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.run.executor import Executor, InlineExecutor
@@ -146,8 +148,6 @@ def op_task(cfg: RunConfig, op_dir: str, names: list[str], force: bool) -> dict[
     """One piece of work on a worker: the stages ``names`` of one op, in order (those whose manifests are fresh
     skipped). Returns what happened, as run-all prints it: ``events`` (``("ran", label, seconds, first line)``
     or ``("skipped", label, 0, "")``) and ``error``, the first stage error's line (the stages after it not run)."""
-    from rich.console import Console
-
     events: list[tuple[str, str, float, str]] = []
     runner = Runner(cfg, force, Console(stderr=True, quiet=True),
                     report=lambda label, secs, first: events.append(("ran", label, secs, first)),

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+from rich.progress import Progress
 
 from viewsel.config.schema import RunConfig
 from viewsel.geometry import transforms
@@ -176,8 +177,6 @@ def render_states(world, robot, element: Optional[int], traj: Trajectory, states
     The renderer is deterministic, so the files are the same for any number of workers. A worker that fails or
     dies leaves its states to this process.
     """
-    from rich.progress import Progress
-
     held = element is not None
     n_cols = len(cameras) + sum(len(g) for g in _groups(front, held))
     P = max(len(traj.object_points_local), 1)

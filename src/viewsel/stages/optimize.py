@@ -59,7 +59,7 @@ and in NSGA-II's chromosome (one segment of genes per model).
 Pick ops have no element and keep two objectives, or three with ``travel``. Both methods take any of these
 fronts; NSGA-II stays NSGA-II with three or four objectives unless
 ``optimize.algorithm`` asks for NSGA-III (``nsga3``: with more than two, ``auto``:
-from four; pymoo's NSGA-III was measured no better on four, README "Choices"),
+from four; pymoo's NSGA-III was measured no better on four, docs/choices.md),
 and pareto.json's ``nsga2`` says which algorithm ran whenever there are more
 than two objectives.
 """
@@ -70,6 +70,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from rich.progress import Progress
 
 from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import rng_for, selection_seed
@@ -110,8 +111,6 @@ def _solutions(combos, F, names: list[str]) -> list[dict]:
 def _visibility_objective(op: Op, cfg: RunConfig, console=None):
     """(-AvgVis of combinations from every candidate's cast visibility, the element files it read beyond the
     op's own); with a progress bar over the states."""
-    from rich.progress import Progress
-
 
     M = op.candidates.M
     with Progress(transient=True, console=console) as progress:

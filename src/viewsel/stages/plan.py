@@ -42,11 +42,13 @@ from __future__ import annotations
 import fnmatch
 import re
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from rich.console import Console
+from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from viewsel.bim.scene import GRID_FILE, SCENE_FILE, Scene, SceneObject, load_scene
 from viewsel.config.schema import RunConfig
@@ -77,9 +79,6 @@ class _OpProgress:
     """One rich progress line per op: name, IK time, planning time, states."""
 
     def __init__(self, console):
-        from rich.console import Console
-        from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
         self.progress = Progress(SpinnerColumn(finished_text="[green]✓"), TextColumn("{task.description}"),
                                  TimeElapsedColumn(), console=console or Console(stderr=True), transient=False)
         self.tasks: dict[str, int] = {}
@@ -266,8 +265,76 @@ def _check_stations(cfg: RunConfig, targets: list[SceneObject]) -> None:
                                    f"scene (its targets: {', '.join(names[:8])}{', ...' if len(names) > 8 else ''})")
 
 
+def _check_fixed_base(fixed: BasePose, bim_grid: Grid, i: int, target: SceneObject) -> None:
+    """A base the config places must stand inside M(E) (the model plus ``extract_bim.reach_radius``)."""
+    xy = np.asarray(fixed.position[:2], dtype=np.float64)
+    if np.any(xy < bim_grid.origin[:2]) or np.any(xy > bim_grid.upper[:2]):
+        raise ViewselError(f"op {op_name(2 * i + 1, 'pick', target.name)}: the base at {fixed.key} "
+                           f"{list(fixed.position)} lies outside M(E) ({np.round(bim_grid.origin[:2], 2).tolist()}"
+                           f" .. {np.round(bim_grid.upper[:2], 2).tolist()}), which covers the model and "
+                           "extract_bim.reach_radius around it; raise that or move the base")
+
+
+@dataclass
+class _Where:
+    """Where the planning of the run stands between targets: the planner of the current base (one per base,
+    made once), the robot's joints, the last install (the next pick starts by retreating from it) and the site."""
+
+    cfg: RunConfig
+    scene: Scene
+    site: Site
+    planners: dict = field(default_factory=dict)
+    checked: set = field(default_factory=set)
+    planner: Optional[Planner] = None
+    q_now: Optional[np.ndarray] = None
+    last: Optional[tuple[SceneObject, Contacts]] = None
+
+    def planner_at(self, base: Optional[BasePose]) -> Planner:
+        key = base if base is not None else BasePose((0.0, 0.0, 0.0), 0.0, AUTO)
+        if key not in self.planners:
+            self.planners[key] = Planner(self.cfg, self.scene, key)
+        return self.planners[key]
+
+
+def _plan_from_a_base(where: _Where, writer: _OpWriter, prog: _OpProgress, i: int, target: SceneObject,
+                      tries: list[BasePose], fixed: Optional[BasePose]) -> list[dict]:
+    """Plan target ``i`` from the first base of ``tries`` that passes the base check and plans (a fixed base:
+    the only one, its errors raised as they are); ``where`` moves on to after its place. Returns its ops' stats."""
+    failures: list[str] = []
+    for base in tries:
+        nxt = where.planner_at(base)
+        if base not in where.checked:
+            try:
+                nxt.base_check(where.site)
+            except ViewselError as e:
+                if fixed is not None:
+                    raise
+                failures.append(str(e))
+                continue
+            where.checked.add(base)
+        if base != where.planner.base:  # the base drives to another place with its arm at home
+            where.q_now, where.last = nxt.home.copy(), None
+        where.planner = writer.planner = nxt
+        try:
+            site_after, q_after, c, stats = _plan_target(where.planner, writer, prog, where.cfg.seed, i, target,
+                                                         where.site, where.q_now, where.last)
+        except ViewselError as e:
+            if fixed is not None:
+                raise
+            failures.append(f"from ({base.position[0]:.2f}, {base.position[1]:.2f}) heading "
+                            f"{base.yaw_deg:.0f} deg: {e}")
+            continue
+        where.site, where.q_now, where.last = site_after, q_after, (target, c)
+        return stats
+    why = f"; the best tried: {failures[0]}" if failures else ""
+    raise ViewselError(f"op {op_name(2 * i + 1, 'pick', target.name)}: {AUTO} found no base pose for "
+                       f"target '{target.name}' that plans ({len(tries)} tried){why}; place the base "
+                       "(robots.construction.stations or base_position) or raise "
+                       "robots.construction.auto_base_tries")
+
+
 def run(run_dir: Path, cfg: RunConfig, console=None) -> Outcome:
-    """Plan every op of the run: ``ops/NN_kind_target/{op.json, trajectory.npz, env_ogm.npz}`` and ops/plan.manifest.json."""
+    """Plan every op of the run: ``ops/NN_kind_target/{op.json, trajectory.npz, env_ogm.npz}``."""
     t0 = time.perf_counter()
     run_dir = Path(run_dir)
     scene = load_scene(run_dir)
@@ -277,77 +344,29 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> Outcome:
                            "BIM's Targets layer")
     bim_grid = scene.env_grid()
     _check_stations(cfg, targets)
-    planners: dict[BasePose, Planner] = {}
     ops_dir = run_dir / "ops"
-    site = Site.initial(scene)
-
-    def planner_at(base: Optional[BasePose]) -> Planner:
-        key = base if base is not None else BasePose((0.0, 0.0, 0.0), 0.0, AUTO)
-        if key not in planners:
-            planners[key] = Planner(cfg, scene, key)
-        return planners[key]
-
-    planner = planner_at(base_of(cfg, targets[0].name))
-    q_now = planner.home.copy()
-    last: Optional[tuple[SceneObject, Contacts]] = None
+    where = _Where(cfg, scene, Site.initial(scene))
+    where.planner = where.planner_at(base_of(cfg, targets[0].name))
+    where.q_now = where.planner.home.copy()
     stats: list[dict] = []
-    checked: set[BasePose] = set()
     # every op is staged until the last is planned: an op that fails leaves the ops of the run before as they were;
     # the op folders of an earlier, longer plan go in the same step
     with StagedOutputs(ops_dir, replaces=["[0-9][0-9]*"]) as staged, _OpProgress(console) as prog:
-        writer = _OpWriter(planner, scene, bim_grid, cfg, ops_dir, staged)
+        writer = _OpWriter(where.planner, scene, bim_grid, cfg, ops_dir, staged)
         for i, target in enumerate(targets):
             fixed = base_of(cfg, target.name)
             if fixed is not None:
-                xy = np.asarray(fixed.position[:2], dtype=np.float64)
-                if np.any(xy < bim_grid.origin[:2]) or np.any(xy > bim_grid.upper[:2]):
-                    raise ViewselError(f"op {op_name(2 * i + 1, 'pick', target.name)}: the base at {fixed.key} "
-                                       f"{list(fixed.position)} lies outside M(E) ({np.round(bim_grid.origin[:2], 2).tolist()}"
-                                       f" .. {np.round(bim_grid.upper[:2], 2).tolist()}), which covers the model and "
-                                       "extract_bim.reach_radius around it; raise that or move the base")
+                _check_fixed_base(fixed, bim_grid, i, target)
                 tries = [fixed]
             else:
-                tries = _searched_bases(planner_at(None), cfg, scene, site, bim_grid, target, i,
-                                        planner.base if planner.base.key == AUTO else None, prog)
-            failures: list[str] = []
-            for base in tries:
-                nxt = planner_at(base)
-                if base not in checked:
-                    try:
-                        nxt.base_check(site)
-                    except ViewselError as e:
-                        if fixed is not None:
-                            raise
-                        failures.append(str(e))
-                        continue
-                    checked.add(base)
-                if base != planner.base:  # the base drives to another place with its arm at home
-                    q_now, last = nxt.home.copy(), None
-                planner = writer.planner = nxt
-                try:
-                    site_after, q_after, c, target_stats = _plan_target(planner, writer, prog, cfg.seed, i, target,
-                                                                        site, q_now, last)
-                except ViewselError as e:
-                    if fixed is not None:
-                        raise
-                    failures.append(f"from ({base.position[0]:.2f}, {base.position[1]:.2f}) heading "
-                                    f"{base.yaw_deg:.0f} deg: {e}")
-                    continue
-                break
-            else:
-                why = f"; the best tried: {failures[0]}" if failures else ""
-                raise ViewselError(f"op {op_name(2 * i + 1, 'pick', target.name)}: {AUTO} found no base pose for "
-                                   f"target '{target.name}' that plans ({len(tries)} tried){why}; place the base "
-                                   "(robots.construction.stations or base_position) or raise "
-                                   "robots.construction.auto_base_tries")
-            site, q_now = site_after, q_after
-            stats += target_stats
-            last = (target, c)
+                tries = _searched_bases(where.planner_at(None), cfg, scene, where.site, bim_grid, target, i,
+                                        where.planner.base if where.planner.base.key == AUTO else None, prog)
+            stats += _plan_from_a_base(where, writer, prog, i, target, tries, fixed)
 
     wall = time.perf_counter() - t0
     bim = run_dir / "bim"
     meshes = sorted({bim / o.mesh for o in scene.objects})
     ks = ", ".join(str(s["K"]) for s in stats)
     return Outcome(f"plan: {len(stats)} ops for {len(targets)} target(s) -> {ops_dir} (K = {ks}; {wall:.1f} s)",
-                   inputs=[bim / SCENE_FILE, bim / GRID_FILE, *meshes, planner.model.urdf_path],
+                   inputs=[bim / SCENE_FILE, bim / GRID_FILE, *meshes, where.planner.model.urdf_path],
                    outputs=writer.written, extra={"ops": stats})

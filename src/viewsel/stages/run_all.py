@@ -14,6 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional
 
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
 from viewsel.config.schema import RunConfig
 from viewsel.io.files import read_json
 from viewsel.run.executor import Executor, check_executor, make_executor
@@ -100,9 +103,6 @@ def _said_once(label: str, first: str) -> str:
 
 def _run(cfg: RunConfig, run_dir: Path, force: bool, console, table_console=None,
          where: tuple = ("local", None, None)) -> RunResult:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
     console = console or Console(stderr=True)
     t0 = time.perf_counter()
     columns = (SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),

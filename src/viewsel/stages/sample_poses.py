@@ -42,6 +42,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from viewsel.bim.scene import scene_from_json
 from viewsel.config.schema import RunConfig
@@ -219,9 +221,6 @@ class _LazyProgress:
             left = (self.total - kept) / rate if rate > 0 else max_draws - drawn
             if min(left, max_draws - drawn) < LONG_SAMPLING_BATCHES * batch:
                 return
-            from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
             console = self.console if self.console is not None else Console(stderr=True)
             if not console.is_terminal:
                 return

@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from rich import box
+from rich.table import Table
 
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
@@ -318,9 +320,6 @@ def rich_table(summary: dict, width: Optional[int] = None):
     Pick and place side by side as in the paper (the cells of summary.md), or,
     where that is wider than ``width`` characters, one row per op.
     """
-    from rich import box
-    from rich.table import Table
-
     header, rows = table3(summary)
     labels = [(("Pick" if h.startswith("Pick") else "Place"), h.removeprefix("Pick ").removeprefix("Place ")
                .replace("d(G(s),", "d(G,")) for h in header[1:]]

@@ -60,6 +60,8 @@ from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
@@ -181,9 +183,6 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     n_cams = len({c for s in op.pareto.combos for c in s})
     K = op.trajectory.K
     if op.trajectory.holds_element:
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
         with Progress(*columns, console=console if console is not None else Console(stderr=True),
                       transient=True) as progress:

@@ -15,8 +15,8 @@ beside the configs (``src/viewsel/examples/paper_tables.yaml``, package ``viewse
   ``avg_visibility.png`` (AvgVis per run, with the rendered value where simulate ran).
 
 ``--readme PATH`` also rewrites the block between ``<!-- viewsel experiments: begin -->`` and ``<!-- viewsel
-experiments: end -->`` in PATH with the tables and pictures (paths relative to PATH), so the README's tables are
-this command's output; tests/test_experiments.py checks that the README's block is what the committed
+experiments: end -->`` in PATH with the tables and pictures (paths relative to PATH), so docs/results.md's tables are
+this command's output; tests/test_experiments.py checks that its block is what the committed
 ``docs/experiments/experiments.csv`` renders to.
 """
 
@@ -32,6 +32,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 import yaml
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from viewsel.config.load import load_config
 from viewsel.io.errors import ViewselError
@@ -119,9 +121,6 @@ def run(out: Optional[Path] = None, runs: Optional[Path] = None, only: Optional[
         overrides: Sequence[str] = (), readme: Optional[Path] = None, executor: str = "local",
         jobs: Optional[int] = None, scheduler: Any = None, console=None) -> ExperimentsResult:
     """The experiments (module docstring); ``console`` gets the progress and a line per finished run."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
 
     names = _select(only)
     check_executor(executor, jobs, scheduler)

@@ -39,6 +39,8 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 import pyarrow as pa
 import yaml
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from viewsel.config.load import load_config
 from viewsel.config.reads import read_key
@@ -200,8 +202,6 @@ def point_task(config: str, overrides: list[str], run_dir: str, donor: Optional[
     """One point on a worker: its config (the sweep's and its own ``--set``), the donor's run-level files if they
     fit, every stage not fresh (``names``: only these, and no summary), the summary when anything ran or none is
     written. Returns {"ran", "skipped", "seconds", "adopted", "ops" (summary.json's op rows), "error"}."""
-    from rich.console import Console
-
 
     t0 = time.perf_counter()
     out: dict[str, Any] = {"ran": [], "skipped": [], "adopted": False, "ops": [], "error": None}
@@ -283,9 +283,6 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
         overrides: Sequence[str] = (), executor: str = "local", jobs: Optional[int] = None, scheduler: Any = None,
         console=None, wait: bool = True, notify: Optional[Callable[[str], None]] = None) -> SweepResult:
     """The sweep (module docstring); ``console`` gets the progress and one line per finished point."""
-    from rich.console import Console
-
-
     config = Path(config).resolve()
     grid = parse_grid(grids)
     if not grid and seeds is None:
@@ -303,77 +300,94 @@ def run(config: Path | str, grids: Sequence[str], seeds: Optional[int] = None, o
     results: dict[int, dict[str, Any]] = {}
     with folder_lock(out, True, wait, notify):
         (out / "points").mkdir(parents=True, exist_ok=True)
-        groups: dict[str, int] = {}  # group -> donor point index
-        donor_of: dict[int, int] = {}  # point index -> its group's donor
-        for p in points:
-            try:
-                key = _group_key(load_config(config, overrides + p.overrides))
-            except ViewselError as e:
-                results[p.index] = {"error": str(e), "ran": [], "skipped": [], "ops": []}
-                continue
-            donor_of[p.index] = groups.setdefault(key, p.index)
-        run_dir = {p.index: str(out / "points" / p.name) for p in points}
-        ex_jobs = len(points) - len(results)
-
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
+        donor_of = _donors(config, overrides, points, results)
+        run_dirs = {p.index: str(out / "points" / p.name) for p in points}
         columns = (SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                    TextColumn("points"), TimeElapsedColumn())
         with Progress(*columns, console=console) as progress, \
-                make_executor(executor, jobs, scheduler, n_tasks=max(1, ex_jobs)) as ex:
-            pc = progress.console
+                make_executor(executor, jobs, scheduler, n_tasks=max(1, len(points) - len(results))) as ex:
             if ex.name != "inline":
-                pc.print(f"[dim]points on a {ex.describe()}[/dim]")
-            task = progress.add_task("extract-bim and plan", total=len(groups))
-            donors = sorted(groups.values())
-            failed_donor: dict[int, str] = {}
-
-            donor_ran: dict[int, list[str]] = {}
-
-            def donor_done(i: int, res: dict[str, Any]) -> None:
-                progress.advance(task)
-                donor_ran[i] = list(res["ran"])
-                if res["error"] is not None:
-                    failed_donor[i] = res["error"]
-                    pc.print(f"[red]{points[i].name}[/red]: extract-bim and plan failed: {res['error']}",
-                             markup=True, highlight=False, soft_wrap=True)
-                elif res["ran"]:
-                    pc.print(f"{points[i].name}: ran {', '.join(res['ran'])} ({res['seconds']:.1f} s)",
-                             highlight=False, soft_wrap=True)
-
-            for_each(ex, [(i, point_task, (str(config), overrides + points[i].overrides, run_dir[i], None,
-                                            list(RUN_LEVEL))) for i in donors], donor_done,
-                     key=lambda i: f"plan-{points[i].name}")
+                progress.console.print(f"[dim]points on a {ex.describe()}[/dim]")
+            task = progress.add_task("extract-bim and plan", total=len(set(donor_of.values())))
+            donor_ran, failed = _plan_donors(ex, progress, task, config, overrides, points, donor_of, run_dirs)
             progress.update(task, description="points", completed=0, total=len(points))
             progress.advance(task, len(results))
-
-            def point_done(i: int, res: dict[str, Any]) -> None:
-                results[i] = res
-                progress.advance(task)
-                p = points[i]
-                if res["error"] is not None:
-                    pc.print(f"[red]{p.name}[/red]: {res['error']}", markup=True, highlight=False, soft_wrap=True)
-                else:
-                    what = f"ran {len(res['ran'])} stage(s)" if res["ran"] else "up to date"
-                    pc.print(f"[green]{p.name}[/green]: {what} ({res['seconds']:.1f} s)", markup=True,
-                             highlight=False, soft_wrap=True)
-
-            todo = []
-            for p in points:
-                if p.index in results:
-                    continue
-                d = donor_of[p.index]
-                if d in failed_donor:
-                    results[p.index] = {"error": failed_donor[d], "ran": [], "skipped": [], "ops": []}
-                    progress.advance(task)
-                    continue
-                todo.append((p.index, point_task, (str(config), overrides + p.overrides, run_dir[p.index],
-                                                   run_dir[d], None)))
-            for_each(ex, todo, point_done, key=lambda i: f"point-{points[i].name}")
+            _run_points(ex, progress, task, config, overrides, points, donor_of, run_dirs, failed, results)
         rows = [r for p in points for r in rows_of(p, results[p.index])]
         files = write_outputs(out, grid, points, rows, seeds)
     ran = {p.name: donor_ran.get(p.index, []) + list(results[p.index].get("ran", [])) for p in points}
     return SweepResult(out, points, rows, ran, time.perf_counter() - t0, files)
+
+
+def _donors(config: Path, overrides: list[str], points: list[Point], results: dict[int, dict]) -> dict[int, int]:
+    """Each point's donor: the first point of its group (the points whose run-level stages read the same keys
+    alike), whose extract-bim and plan it shares. A point whose config does not load gets its error in
+    ``results`` and no donor."""
+    groups: dict[str, int] = {}  # group -> donor point index
+    donor_of: dict[int, int] = {}  # point index -> its group's donor
+    for p in points:
+        try:
+            key = _group_key(load_config(config, overrides + p.overrides))
+        except ViewselError as e:
+            results[p.index] = {"error": str(e), "ran": [], "skipped": [], "ops": []}
+            continue
+        donor_of[p.index] = groups.setdefault(key, p.index)
+    return donor_of
+
+
+def _plan_donors(ex, progress, task, config: Path, overrides: list[str], points: list[Point],
+                 donor_of: dict[int, int], run_dirs: dict[int, str]) -> tuple[dict[int, list[str]], dict[int, str]]:
+    """extract-bim and plan of every donor on the executor; returns what each ran and the donors that failed
+    (with their error, which every point of their group then reports)."""
+    pc = progress.console
+    donor_ran: dict[int, list[str]] = {}
+    failed: dict[int, str] = {}
+
+    def done(i: int, res: dict[str, Any]) -> None:
+        progress.advance(task)
+        donor_ran[i] = list(res["ran"])
+        if res["error"] is not None:
+            failed[i] = res["error"]
+            pc.print(f"[red]{points[i].name}[/red]: extract-bim and plan failed: {res['error']}",
+                     markup=True, highlight=False, soft_wrap=True)
+        elif res["ran"]:
+            pc.print(f"{points[i].name}: ran {', '.join(res['ran'])} ({res['seconds']:.1f} s)",
+                     highlight=False, soft_wrap=True)
+
+    for_each(ex, [(i, point_task, (str(config), overrides + points[i].overrides, run_dirs[i], None, list(RUN_LEVEL)))
+                  for i in sorted(set(donor_of.values()))], done, key=lambda i: f"plan-{points[i].name}")
+    return donor_ran, failed
+
+
+def _run_points(ex, progress, task, config: Path, overrides: list[str], points: list[Point],
+                donor_of: dict[int, int], run_dirs: dict[int, str], failed: dict[int, str],
+                results: dict[int, dict[str, Any]]) -> None:
+    """Every point's run on the executor, its planned files from its donor; each result into ``results``."""
+    pc = progress.console
+
+    def done(i: int, res: dict[str, Any]) -> None:
+        results[i] = res
+        progress.advance(task)
+        p = points[i]
+        if res["error"] is not None:
+            pc.print(f"[red]{p.name}[/red]: {res['error']}", markup=True, highlight=False, soft_wrap=True)
+        else:
+            what = f"ran {len(res['ran'])} stage(s)" if res["ran"] else "up to date"
+            pc.print(f"[green]{p.name}[/green]: {what} ({res['seconds']:.1f} s)", markup=True,
+                     highlight=False, soft_wrap=True)
+
+    todo = []
+    for p in points:
+        if p.index in results:
+            continue
+        d = donor_of[p.index]
+        if d in failed:
+            results[p.index] = {"error": failed[d], "ran": [], "skipped": [], "ops": []}
+            progress.advance(task)
+            continue
+        todo.append((p.index, point_task, (str(config), overrides + p.overrides, run_dirs[p.index], run_dirs[d],
+                                           None)))
+    for_each(ex, todo, done, key=lambda i: f"point-{points[i].name}")
 
 
 # --------------------------------------------------------------------------- the table and the pictures

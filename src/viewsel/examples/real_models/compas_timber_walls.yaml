@@ -1,7 +1,7 @@
 # viewsel run config: a compas_timber example as its author saved it (Rhino 7, two wall surfaces with door and
 # window openings on layer Default, no user strings), file untouched. The model is not part of viewsel (its
 # licence is its authors'): get examples/Ass_from_srf_V2.3dm from the public repository gramaziokohler/compas_timber
-# and put it beside this file. README: "Real models: the site section".
+# and put it beside this file. docs/bim.md: "Real models: the site section".
 name: compas_timber_walls
 bim: Ass_from_srf_V2.3dm
 robots:

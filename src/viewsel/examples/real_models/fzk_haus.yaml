@@ -1,11 +1,11 @@
 # viewsel run config: the KIT "FZK-Haus" as ArchiCAD exported it (IFC4, metres, two storeys), file untouched.
 # The model is not part of viewsel (its licence is its authors'): get AC20-FZK-Haus.ifc from the public
-# repository imlerith01/Utilities and put it beside this file. README: "Real models: the site section".
+# repository imlerith01/Utilities and put it beside this file. docs/bim.md: "Real models: the site section".
 name: fzk_haus
 bim: AC20-FZK-Haus.ifc
 robots:
   construction:
-    base_position: auto          # plan searches the floor for the base (README: "Placing the robot")
+    base_position: auto          # plan searches the floor for the base (docs/bim.md: "Real models: the site section")
   supervising:
     fleet:
       - {id: sr1, start: [9.0, 2.0]}

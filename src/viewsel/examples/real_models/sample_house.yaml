@@ -1,7 +1,7 @@
 # viewsel run config: a sample house as Revit exported it (IFC4, millimetres, furniture, curtain walls, a roof
 # storey), file untouched. The model is not part of viewsel (its licence is its authors'): get
 # Ifc4_SampleHouse.ifc from the public repository youshengCode/IfcSampleFiles and put it beside this file.
-# README: "Real models: the site section".
+# docs/bim.md: "Real models: the site section".
 name: sample_house
 bim: Ifc4_SampleHouse.ifc
 robots:

@@ -5,7 +5,7 @@ name: L-2
 bim: ../bim/L-2.3dm    # relative to this file
 seed: 0
 camera:
-  sensor: color          # the D435's colour camera's view is the coverage frustum (README: "The camera model")
+  sensor: color          # the D435's colour camera's view is the coverage frustum (docs/results.md: "The camera model")
   fov_h_deg: 69.4        # paper Table 2: colour FOV 69.4 x 42.5 deg (the depth camera's is 87 x 58)
   fov_v_deg: 42.5        # paper Table 2
   near: 0.28             # D435 min-Z at 1280 x 720 (docs/robots.md)

@@ -44,8 +44,9 @@ lock:
 
 # The manual (docs/) as a site in site/, MkDocs with the Material theme; --strict fails on a broken link or a
 # page left out of the nav. tests/test_docs.py builds it too.
+# (NO_MKDOCS_2_WARNING: Material 9.8 prints a banner about MkDocs 2 otherwise.)
 docs: setup
-	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d site
+	@NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -d site && echo "docs: site/index.html"
 
 # Two workers on the two cores; the tests of one shared run (tests/conftest.py) stay on one worker.
 PYTEST_FLAGS ?= -n 2 --dist loadgroup

@@ -3,7 +3,8 @@ module's private names; modules stay small; imports inside functions are only fo
 
 The layers, bottom to top (docs/architecture.md draws them): ``io`` (files, formats, errors), ``config``,
 ``run`` (the registry, the runner, provenance, executors, locks), the domain packages (``geometry``, then
-``robots`` and ``selection``, ``bim``, ``records``, ``navigation``, ``planning``, ``visibility``), ``report``,
+``robots`` and ``selection``, ``bim``, ``records``, ``navigation``, ``planning``, ``visibility`` and
+``simulation``, ``adapt``), ``report``,
 ``stages``, ``tools``, and on top the API (``viewsel/__init__.py``) and the CLI. A module may import its own
 package and any package of a lower rank; packages of one rank are independent of each other.
 """
@@ -31,11 +32,12 @@ RANK: dict[str, int] = {
     "planning": 9,
     "visibility": 10,
     "simulation": 10,
-    "report": 11,
-    "stages": 12,
-    "tools": 13,
-    "__init__": 14,
-    "cli": 15,
+    "adapt": 11,
+    "report": 12,
+    "stages": 13,
+    "tools": 14,
+    "__init__": 15,
+    "cli": 16,
 }
 """Each top-level module or package of viewsel, by its layer: imports go to a lower number (or the same package)."""
 
@@ -276,7 +278,7 @@ def test_the_checkers_find_what_they_are_for(tmp_path):
         (root / rel).parent.mkdir(parents=True, exist_ok=True)
         (root / rel).write_text(text)
     paths = sorted(root.rglob("*.py"))
-    assert upward_imports(root, paths) == ["viewsel.io.files -> viewsel.stages.plan: io (layer 1) imports stages (layer 12)"]
+    assert upward_imports(root, paths) == ["viewsel.io.files -> viewsel.stages.plan: io (layer 1) imports stages (layer 13)"]
     assert sorted(map(tuple, circles(root, paths))) == [
         ("viewsel.io.files", "viewsel.stages.optimize", "viewsel.stages.plan"), ("viewsel.run.a", "viewsel.run.b")]
     assert private_imports(root, paths) == ["run/a.py:3 uses viewsel.io.files._hidden",

@@ -189,10 +189,13 @@ def stage_times() -> None:
                   for m in ("voxel", "mesh")}
         print(f"{'op':<28}{'model':>7}{'stage s':>9}{'cast s':>8}{'K':>6}{'P':>6}{'cams':>6}{'rays':>10}"
               f"{'M rays/s':>10}{'AvgVis':>8}")
+        from rich.console import Console
+
+        quiet = Console(stderr=True, quiet=True)
         for op in ops:
             for label, c in models.items():
                 t0 = time.perf_counter()
-                run_stage(stage("visibility"), op, c)
+                run_stage(stage("visibility"), op, c, console=quiet)  # no progress bar while timed
                 dt = time.perf_counter() - t0
                 sel = read_json(op / "selection.json", "selection")
                 v = sel["visibility"]

@@ -16,7 +16,7 @@ from pathlib import Path
 
 def _paper() -> dict[str, tuple]:
     """scenario/target -> (pick C, pick d1, pick d2, place C, place dG1, dG2, dobj1, dobj2, AvgVis), from the
-    paper's tables viewsel ships (src/viewsel/examples/paper_tables.yaml, read by ``pipeline.experiments``)."""
+    paper's tables viewsel ships (src/viewsel/examples/paper_tables.yaml, read by ``viewsel.tools.experiments``)."""
     from viewsel.tools.experiments import paper_tables
 
     return {(f"case_study/{r['target']}" if t["number"] == 3 else r["run"]): tuple(r["pick"]) + tuple(r["place"])

@@ -153,3 +153,28 @@ def test_run_all_after_a_change_re_runs_the_stages_it_reaches_and_no_other(small
         assert ran == []
     else:
         assert ran, key  # each of the others is read by some stage
+
+
+def test_a_run_folder_reached_through_a_link_records_paths_inside_it_relative(tmp_path):
+    """extract-bim lands its files in the resolved folder, but its manifest names them from the folder as given,
+    so the run stays fresh when it is moved or reached another way."""
+    from pathlib import Path
+
+    from viewsel.run.provenance import is_fresh
+    from viewsel.run.registry import stage
+
+    repo = Path(__file__).resolve().parents[1]
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real", target_is_directory=True)
+    bim = tmp_path / "scene.yaml"
+    shutil.copy(repo / "src" / "viewsel" / "examples" / "bim" / "case_study.yaml", bim)
+    shutil.copytree(repo / "src" / "viewsel" / "examples" / "bim" / "meshes", tmp_path / "meshes")
+    cfg = config_from_dict({"bim": bim.name}, base_dir=tmp_path)
+    run_stage(stage("extract-bim"), tmp_path / "link" / "run", cfg)
+    manifest = read_json(tmp_path / "real" / "run" / "bim" / "extract-bim.manifest.json", "manifest")
+    outputs = [e["path"] for e in manifest["outputs"]]
+    assert "scene.json" in outputs and "env_ogm.npz" in outputs and not [p for p in outputs if p.startswith(("/", ".."))]
+    for way in ("link", "real"):
+        assert is_fresh(stage("extract-bim"), tmp_path / way / "run", cfg), way
+    shutil.move(tmp_path / "real" / "run", tmp_path / "moved")
+    assert is_fresh(stage("extract-bim"), tmp_path / "moved", cfg)

@@ -102,6 +102,6 @@ def test_bad_files_are_one_line_too(tmp_path):
     for name, words in (("bad.yaml", "not valid YAML at line"), ("twice.yaml", "two intrusions are called 'a'"),
                         ("bad.jsonl", "bad.jsonl:2: not a JSON object"), ("cloud.yaml", "give (n, 3) finite"),
                         ("missing.yaml", "missing.yaml")):
-        with pytest.raises(ViewselError, match="") as e:
+        with pytest.raises(ViewselError) as e:
             intrusions.load_intrusions(tmp_path / name)
         assert words in str(e.value) and "\n" not in str(e.value), (name, str(e.value))

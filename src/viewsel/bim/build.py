@@ -1,7 +1,7 @@
 """From what a reader found to the scene: element frames, local meshes, names and every check of Table 1.
 
 Element frames (shared by all formats, see the module docstring of
-``pipeline.bim``): a material's rotation is its ``rotation`` attribute, else
+``viewsel.bim``): a material's rotation is its ``rotation`` attribute, else
 the rotation the format gives (IFC placement), else identity; a target's is
 its ``rotation`` attribute (whose +y must agree with the normal), else
 ``transforms.frame_from_normal(normal)``. The position is the ``position``

@@ -8,7 +8,7 @@ Mapping:
   ``Layer`` (``As-built`` / ``Materials`` / ``Targets``; default As-built),
   ``Type``, ``Role``, ``Position``, ``Rotation`` / ``RotationRpyDeg``,
   ``PickDirection``, ``Offset``, ``Normal``, ``Order``: the keys of
-  ``pipeline.bim``'s docstring. Vectors are text (``"0, -1, 0"``); lengths
+  ``viewsel.bim``'s docstring. Vectors are text (``"0, -1, 0"``); lengths
   (Position, Offset) are in the project's length unit.
 - Role: ``Role`` if set (an empty text means none), else ``floor`` for an
   ``IfcSlab`` whose PredefinedType is FLOOR or BASESLAB.
@@ -159,7 +159,6 @@ def tessellate(model, elements: list, threads: int | None = None,
     ``outlines``: openings and boolean results left out (quicker; enough for a plan view, not for extract-bim)."""
     import ifcopenshell.geom
 
-
     meshes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     if not elements:
         return meshes
@@ -198,7 +197,6 @@ def read_ifc(path: Path, site=None) -> BimSource:
     import ifcopenshell.util.element as ue
     import ifcopenshell.util.placement as up
     import ifcopenshell.util.unit as uu
-
 
     site = site or SiteConfig()
     model = open_ifc(path)

@@ -9,7 +9,7 @@ extrusions are read through the render meshes Rhino saved with them. With a
 what each is (``bim.select``); its selectors see the object's name, layer path,
 id and user strings. Attributes:
 the object's user strings (Attributes > User Text), keys as in
-``pipeline.bim``'s docstring, lengths in the model's units.
+``viewsel.bim``'s docstring, lengths in the model's units.
 """
 
 from __future__ import annotations
@@ -63,7 +63,6 @@ def _meshes_of(geometry, rhino3dm) -> list | None:
 def read_rhino(path: Path, site=None) -> BimSource:
     """Read a .3dm file into a BimSource (world meshes in metres); ``site``: the config's site section."""
     import rhino3dm
-
 
     site = site or SiteConfig()
 

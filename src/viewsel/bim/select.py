@@ -62,7 +62,7 @@ def _layer_names(path: str) -> list[str]:
 
 
 def matches(selector, ident: dict) -> bool:
-    """Whether an element's identity (``SourceObject.ident``) matches a ``config.Selector``: every key given."""
+    """Whether an element's identity (``SourceObject.ident``) matches a ``config.site.Selector``: every key given."""
     for key in IDENT_KEYS:
         pattern = getattr(selector, key)
         if pattern is None:

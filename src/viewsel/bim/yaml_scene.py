@@ -33,7 +33,7 @@ Each object has exactly one of ``box``, ``boxes`` or ``mesh``, given in the
 object's own frame. ``position`` and the rotation place that frame: for a
 material its stored pose, for a target the installed pose (rotation from the
 normal unless given), for an as-built object wherever it stands (default: the
-world origin). Attribute keys are those of ``pipeline.bim``'s docstring.
+world origin). Attribute keys are those of ``viewsel.bim``'s docstring.
 """
 
 from __future__ import annotations

@@ -52,6 +52,7 @@ def _consoles() -> None:
     err_console = Console(stderr=True, quiet=_state["quiet"])
     _error_console = Console(stderr=True)
 
+
 def _stage_help(section: str) -> str:
     """The config keys of one section, for a command's --help (read from the pydantic models)."""
     from viewsel.config.schema import RunConfig

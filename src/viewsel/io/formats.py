@@ -1,4 +1,4 @@
-"""The JSON artifacts' formats as pydantic models (records.py and bim/scene.py build on ``Doc``): what a reader
+"""The JSON artifacts' formats as pydantic models (records/ and bim/scene.py build on ``Doc``): what a reader
 checks before it uses a file, so a value of the wrong type, a NaN or a list of the wrong length is one line that
 names the file and the place in it (``doc_error``), never an error deep inside a stage."""
 

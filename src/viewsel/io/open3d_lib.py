@@ -20,12 +20,12 @@ def preload_libusb() -> None:
         return
     except OSError:
         pass
-    try:
-        path = libusb_package.get_library_path()
-        if path is not None:
+    path = libusb_package.get_library_path()
+    if path is not None:
+        try:
             ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
-    except (ImportError, OSError):
-        pass
+        except OSError:
+            pass
 
 
 def import_open3d():
@@ -34,12 +34,9 @@ def import_open3d():
     if "open3d" in sys.modules:
         return sys.modules["open3d"]
     if ctypes.util.find_library("usb-1.0") is None:
-        try:
-            path = libusb_package.get_library_path()
-            if path is not None:
-                ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
-        except ImportError:
-            pass
+        path = libusb_package.get_library_path()
+        if path is not None:
+            ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
     import open3d
 
     return open3d

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Iterable, Iterator, Optional
+from typing import Iterable, Optional
 
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import atomic_write_bytes
@@ -42,7 +41,7 @@ class StagedOutputs:
         self._tmp: Optional[Path] = None
 
     def __enter__(self) -> "StagedOutputs":
-        # inside the output folder, so a run's staging never lies outside the run (runlock.remove_leftovers
+        # inside the output folder, so a run's staging never lies outside the run (lock.remove_leftovers
         # removes what a killed command left)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self._tmp = Path(tempfile.mkdtemp(prefix=".staging.", dir=self.out_dir))
@@ -124,10 +123,3 @@ def finish_staged(tmp: Path) -> bool:
         return False
     _land(tmp, tmp.parent, files, stale)
     return True
-
-
-@contextlib.contextmanager
-def stage_outputs(out_dir: Path | str) -> Iterator[StagedOutputs]:
-    """Shorthand for ``with StagedOutputs(out_dir) as staged``."""
-    with StagedOutputs(out_dir) as s:
-        yield s

@@ -3,7 +3,7 @@
 A fleet (``robots.supervising.fleet``) may mix models: each entry names its
 ``model`` (a built-in name or a URDF path; ``robots.supervising.urdf`` where it
 names none), and ``robots.supervising.models`` holds each model's settings
-(``config.SupervisingModelConfig``). A model is ``ground`` (a mobile
+(``config.robots.SupervisingModelConfig``). A model is ``ground`` (a mobile
 manipulator: its base stands on the floor, it drives over the 2D grid) or
 ``aerial`` (a drone whose URDF's first joint is a prismatic ``altitude``, the
 body centre's height above the floor: it flies through free 3D cells).
@@ -198,8 +198,8 @@ class TravelFields:
     """One distance field per robot from where it stands: a viewpoint's path cost is then a lookup.
 
     ``cost(base (M, 3), arm (M, J), model_of (M,))`` gives (R, M) metres, inf where a robot cannot reach a
-    viewpoint or is of another model. A ground robot's field is over the op's 2D grid (``navigation``), a
-    drone's over its 3D flight grid (``navigation3d``), its climb from a landed start included.
+    viewpoint or is of another model. A ground robot's field is over the op's 2D grid (``grid2d``), a
+    drone's over its 3D flight grid (``grid3d``), its climb from a landed start included.
     """
 
     def __init__(self, op, cfg: RunConfig, robots: list[RobotState]):

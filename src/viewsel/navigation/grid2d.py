@@ -89,8 +89,6 @@ class NavGrid(CellGrid):
         return window[best] if d[best] <= radius else None
 
 
-
-
 def box_footprints(box_center: np.ndarray, box_rotation: np.ndarray, box_extent: np.ndarray,
                    z_lo: float, z_hi: float) -> list:
     """The 2D footprints (shapely Polygons) of the parts of OBBs between the heights z_lo and z_hi.

@@ -1,6 +1,6 @@
 """3D navigation for a supervising drone: the inflated flight grid, shortest paths, line-of-sight shortening.
 
-The 3D counterpart of ``navigation``: an op's occupancy grid M(E) (fine voxels, typically 0.05 m) is pooled
+The 3D counterpart of ``grid2d``: an op's occupancy grid M(E) (fine voxels, typically 0.05 m) is pooled
 into coarse cells (default about 0.2 m, so a 15 x 15 x 5 m site has about 10^5 cells), the cells the drone's
 centre may occupy are those farther than its radius from every blocked cell, and one Dijkstra run over the
 26-connected free cells gives the distance from the drone's start to every cell, so that every candidate

@@ -67,12 +67,11 @@ def candidate_bases(planner, scene, site, target, material, previous, spacing: f
                     grid) -> Iterator[tuple[tuple[float, float, float], float]]:
     """Base poses ((x, y, z), yaw degrees) for a target, best first (see the module docstring); lazily checked.
 
-    planner : a ``plan.Planner`` (its model, tool, home, reach, closed-form IK); grid : the op's M(E).
+    planner : a ``planning.planner.Planner`` (its model, tool, home, reach, closed-form IK); grid : the op's M(E).
     previous : the previous target's BasePose or None.
     """
     from shapely import contains_xy
     from shapely.ops import unary_union
-
 
     model, home = planner.model, planner.home
     floor_z = float(scene.floor_height)

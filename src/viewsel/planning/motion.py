@@ -260,4 +260,3 @@ def check_path(is_free: StateCheck, path: np.ndarray, radii: np.ndarray, sweep: 
         if not motion_is_free(is_free, path[k], path[k + 1], radii, sweep):
             return k
     return None
-

@@ -406,7 +406,6 @@ def _op_key(run_dir: Path, op: Path, cfg: RunConfig) -> str:
     import matplotlib
     import PIL
 
-
     h = hashlib.sha256()
     h.update(f"{code_version()}\0{matplotlib.__version__}\0{PIL.__version__}\0".encode())
     # where the run and the BIM file lie is no part of a picture: the config without its bim path, scene.json

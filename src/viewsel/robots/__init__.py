@@ -86,7 +86,7 @@ def load_robot(name_or_path: str, base_dir: Optional[Path] = None, frames: Optio
 def load_with_packages(cfg, urdf: str, frames: Mapping[str, str], key: str) -> RobotModel:
     """load_robot with the config's ``robots.package_paths`` (resolved against the config file's folder).
 
-    A stage's config (``config.ConfigReads``) records the key only when the description looked for a ROS
+    A stage's config (``config.reads.ConfigReads``) records the key only when the description looked for a ROS
     package, so the manifests of robots that name none keep their bytes."""
     raw = cfg.unwrap() if hasattr(type(cfg), "unwrap") else cfg
     folders = [raw.resolve(f) for f in raw.robots.package_paths]

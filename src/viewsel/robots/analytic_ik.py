@@ -174,8 +174,8 @@ class SphericalWristIK:
         """(3,) the wrist centre in the tool frame, metres: the same for every q."""
 
         K, K2 = self._exponentials()
-        y = self._arm_plane()
-        self._wrist_constants(K, K2, y)
+        self._arm_plane()
+        self._wrist_constants(K, K2)
 
         # whole turns k_j with q_j + 2 pi k_j inside the limits for some q_j in [-pi, pi]
         kmin = np.ceil((self.lower - np.pi) / TWO_PI).astype(int)
@@ -206,8 +206,8 @@ class SphericalWristIK:
         self._MRt = M[:3, :3].T.copy()
         return K, K2
 
-    def _arm_plane(self) -> np.ndarray:
-        """The arm plane of axes 1-3 and the wrist centre, its lengths and angles; returns the arm frame's y."""
+    def _arm_plane(self) -> None:
+        """The arm plane of axes 1-3 and the wrist centre: the arm frame, its lengths and angles."""
         w, r = self.axes, self.points
         # The arm frame F: origin on axis 1, z along axis 1, y along axis 2 (made exactly normal to z), x = y x z.
         z = w[0]
@@ -236,9 +236,8 @@ class SphericalWristIK:
         """The sign of sin(psi) of elbow bit 0 (elbow up)."""
         self._s3 = 1.0 if w[2] @ y >= 0 else -1.0
         """+1 if axis 3 points along axis 2, -1 if against it."""
-        return y
 
-    def _wrist_constants(self, K: np.ndarray, K2: np.ndarray, y: np.ndarray) -> None:
+    def _wrist_constants(self, K: np.ndarray, K2: np.ndarray) -> None:
         """The wrist's constants: axes 4-6 as Paden-Kahan subproblem 2, and the wrist singularity."""
         w = self.axes
         # wrist (Paden-Kahan subproblem 2 about axes 4 and 5, written out as dot products with fixed vectors)

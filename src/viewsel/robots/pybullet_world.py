@@ -6,7 +6,7 @@ or a body name (docs/formats.md, conventions). The world runs in DIRECT mode (no
 holds robots loaded from their URDFs, static bodies (meshes, boxes) and
 movable bodies (a held element), answers distance queries, and solves
 inverse kinematics. Which pairs count as a collision is decided by
-``CollisionChecker``.
+the checkers of ``pybullet_collision`` (``ContactChecker``, ``DistanceChecker``).
 """
 
 from __future__ import annotations

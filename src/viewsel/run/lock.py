@@ -25,6 +25,7 @@ from viewsel.io.errors import ViewselError
 from viewsel.io.staged import finish_staged
 from viewsel.run.folders import run_dir_of_op
 
+
 @contextlib.contextmanager
 def folder_lock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Callable[[str], None]]) -> Iterator[None]:
     """Hold the lock of ``folder`` (made if need be), alone or shared."""

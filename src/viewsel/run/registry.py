@@ -27,7 +27,6 @@ from types import ModuleType
 from typing import Literal, Optional
 
 
-
 @dataclass(frozen=True)
 class Stage:
     """One stage of the pipeline (see the module docstring for the ``run`` contract)."""
@@ -121,8 +120,6 @@ SUMMARIZE = Stage("summarize", "summarize", "summarize", "run",
 BY_NAME: dict[str, Stage] = {s.name: s for s in STAGES + (SUMMARIZE,)}
 RUN_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "run")
 OP_STAGES: tuple[Stage, ...] = tuple(s for s in STAGES if s.scope == "op")
-STAGE_MODULES: frozenset[str] = frozenset(s.module for s in STAGES + (SUMMARIZE,))
-"""Modules of ``viewsel.stages`` that implement a stage: none of them imports another (tests/test_layers.py)."""
 
 
 def stage(name: str) -> Stage:

@@ -9,7 +9,7 @@
 | ``solvers`` | ``solve_exact`` (every combination) and ``solve_nsga2`` (the paper's NSGA-II, pymoo) |
 | ``ranking`` | §4.4.2: the Pareto solutions ranked by AvgVis (place) or coverage (pick) |
 
-The visibility model (Eq. 5-7) is ``pipeline.visibility_model``; the ray casters are ``pipeline.raycast``.
+The visibility model (Eq. 5-7) is ``viewsel.visibility.model``; the ray casters are in ``viewsel.visibility``.
 pymoo is imported by ``problem`` and ``solvers`` only, so ``bits``, ``coverage``, ``pareto`` and ``ranking``
 stay light.
 """

@@ -438,7 +438,7 @@ def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, lis
 
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
-    """`viewsel allocate OP_DIR`: write assignment.json (and allocation.png) and allocate.manifest.json."""
+    """`viewsel allocate OP_DIR`: write assignment.json, control.json (and allocation.png); the runner writes the manifest."""
     op_dir = Path(op_dir)
     out, det = allocate_op(op_dir, cfg)
     outputs = ["assignment.json", "control.json"] + (["allocation.png"] if cfg.allocate.picture else [])

@@ -1,7 +1,7 @@
 """Stage `extract-bim` (paper §3.2, §3.3): a BIM file to bim/scene.json, bim/meshes/*.ply and the grid M(E).
 
 Reads a Rhino ``.3dm``, an ``.ifc`` or a viewsel ``.yaml`` scene (see
-``pipeline.bim`` for the attribute keys), converts it to metres, computes every
+``viewsel.bim`` for the attribute keys), converts it to metres, computes every
 element's frame, merges the floor's top faces into polygons and voxelises
 points sampled on every as-built and material mesh (not the targets: they are
 not built yet) into M(E). Everything is checked before anything is written, and
@@ -188,7 +188,8 @@ def run(run_dir: Path, cfg: RunConfig, console=None) -> Outcome:
             v, f = o.mesh_local()
             staged.append(write_ply(bim_dir / o.mesh, v, f))
         staged.append(save_grid(bim_dir / GRID_FILE, grid))
-        outputs = [out_dir / "bim" / p.relative_to(bim_dir) for p in staged]
+        # where they land, named from run_dir as given (not resolved), as the manifest beside them is
+        outputs = [run_dir / "bim" / p.relative_to(bim_dir) for p in staged]
 
     if console is not None:  # once the files are written: an error after a warning is the only line
         for w in (n for n in src.notes if n.startswith("warning: ")):

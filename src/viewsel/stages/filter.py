@@ -215,7 +215,7 @@ def body_centers(robot, base: np.ndarray, arm: np.ndarray, floor_z: float) -> np
 
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
-    """Filter the op's poses into candidates; write ``candidates.npz`` and ``filter.manifest.json``."""
+    """Filter the op's poses into candidates; write ``candidates.npz`` (the runner writes the manifest)."""
     t0 = time.perf_counter()
     op = Op(op_dir)
     tr, env, poses = op.trajectory, op.grid, op.poses

@@ -211,7 +211,7 @@ def _travel_objective(op: Op, cfg: RunConfig):
 
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
-    """Find the op's Pareto front; write ``pareto.json`` and ``optimize.manifest.json``."""
+    """Find the op's Pareto front; write ``pareto.json`` (the runner writes the manifest)."""
     t0 = time.perf_counter()
     op = Op(op_dir)
     cand = op.candidates

@@ -321,7 +321,7 @@ def _sample_model(op: Op, cfg: RunConfig, model, floor_grid: np.ndarray, floor_z
 
 
 def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
-    """Sample camera poses for the op; write ``poses.npz`` and ``sample-poses.manifest.json``.
+    """Sample camera poses for the op; write ``poses.npz`` (the runner writes the manifest).
 
     A progress bar shows for long sampling on ``console`` (a rich Console; default: stderr); pass run-all's
     console so the bar nests in its display. A mixed fleet's models are sampled one after another, each until

@@ -41,6 +41,7 @@ from viewsel.selection.coverage import object_distance_variance
 CHOSEN_TOLERANCE = 0.02
 """The chosen solution counts as the render's best when its rendered AvgVis is within this of the best's."""
 
+
 def _wall(path: Path) -> Optional[float]:
     m = read_manifest(path)
     return None if m is None else m.get("wall_s")

@@ -2,16 +2,16 @@
 
 Reads an op's ``pareto.json``, ``candidates.npz``, ``poses.npz``,
 ``trajectory.npz`` and ``env_ogm.npz``; writes ``selection.json``,
-``visibility.npz`` and ``visibility.manifest.json``.
+``visibility.npz`` (the runner writes ``visibility.manifest.json`` from what it returns).
 
 For a place (the trajectory holds an element: ``object_index`` >= 0 and P > 0),
 every distinct camera of the Pareto front is ray-cast once
-(``visibility_model``) against each per-state grid M(theta_i) (Eq. 5: M(E) plus the surface voxels of every box
+(``visibility.model``) against each per-state grid M(theta_i) (Eq. 5: M(E) plus the surface voxels of every box
 at state i, the held element's box included; with ``visibility.element_model:
 surface`` the element occupies the voxels of its own mesh surfaces at state i
 instead of its box's, read from ``bim/meshes/``), for the target points
 ``object2world[i] @ object_points_local``; Vis(p, v) follows Eq. 6 as defined
-in ``visibility_model`` (first occupied voxel on the segment camera -> p, its centre
+in ``visibility.model`` (first occupied voxel on the segment camera -> p, its centre
 within ``visibility.epsilon`` of p; a clear segment is measured at p's own
 voxel). A solution's Vis per state (Eq. 7) ORs its cameras' masks, AvgVis
 (Eq. 4) averages them over the states. The selected solution has the highest

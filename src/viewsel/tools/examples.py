@@ -5,7 +5,7 @@ found in the repository or, installed from a wheel, as package data (``viewsel.e
 from __future__ import annotations
 
 import re
-from importlib.resources import files
+from importlib import resources
 from pathlib import Path
 
 from viewsel.io.errors import ViewselError
@@ -13,10 +13,10 @@ from viewsel.io.files import atomic_write_bytes
 
 
 def example_roots() -> tuple[Path, Path]:
-    """The folders of the shipped configs and BIMs: the repository's src/viewsel/examples/ and src/viewsel/examples/bim/ (the editable
-    install maps them to viewsel.examples and viewsel.examples.bim; a wheel holds them there)."""
-    configs = Path(str(files("viewsel.examples")))
-    bims = Path(str(files("viewsel.examples.bim")))
+    """The folders of the shipped configs and BIMs, the packages viewsel.examples and viewsel.examples.bim
+    (src/viewsel/examples/ and its bim/ in the repository; the same packages in an installed wheel)."""
+    configs = Path(str(resources.files("viewsel.examples")))
+    bims = Path(str(resources.files("viewsel.examples.bim")))
     return configs, bims
 
 

@@ -1,6 +1,6 @@
 """`viewsel experiments [--out DIR] [--only NAMES] [--readme README.md]`: the paper's §6 from scratch.
 
-Runs the case study and the ten scenarios (the shipped configs and BIMs, ``pipeline.examples``, copied to
+Runs the case study and the ten scenarios (the shipped configs and BIMs, ``viewsel.examples``, copied to
 ``RUNS/configs/<name>/``) through the stages of ``run-all`` (one run folder each, ``RUNS/<name>/``, default
 ``OUT/runs/``; each run one piece of work on the executor, so ``--jobs 2`` runs two at once), then sets their results beside the paper's own, which ship as data
 beside the configs (``src/viewsel/examples/paper_tables.yaml``, package ``viewsel.examples``):

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-import rhino3dm as r3
 import yaml
 
 from viewsel.geometry.transforms import make_transform, matrix_to_quat, rot_z
@@ -193,6 +192,8 @@ def _element_path(op: Op) -> Optional[np.ndarray]:
 
 def to_rhino(run_dir: Path, vps: list[Viewpoint]) -> bytes:
     """A .3dm: a layer per op (a sub-layer each for frusta, bases and the element's path)."""
+    import rhino3dm as r3
+
     model = r3.File3dm()
     model.Settings.ModelUnitSystem = r3.UnitSystem.Meters
 
@@ -246,7 +247,6 @@ def to_gltf(run_dir: Path, vps: list[Viewpoint], op_name: str, states: int = 5) 
     element at ``states`` states spread over the op, the element's path, the cameras' frusta (``FRUSTUM_DEPTH``
     deep) and the supervising robots' paths (2 cm above the floor)."""
     import trimesh
-
 
     op = Op(Path(run_dir) / "ops" / op_name)
     scene = trimesh.Scene()
@@ -306,4 +306,3 @@ def export(run_dir: Path | str, fmt: str, out: Path | str) -> list[Path]:
     data = {"csv": lambda: to_csv(vps), "json": lambda: to_json(vps),
             "rhino": lambda: to_rhino(run_dir, vps)}[fmt]()
     return [atomic_write_bytes(out, data)]
-

@@ -35,7 +35,6 @@ def _ifc_items(path: Path) -> tuple[dict, list[dict]]:
     import ifcopenshell.util.placement as up
     import ifcopenshell.util.unit as uu
 
-
     model = ifc.open_ifc(path)
     scale = float(uu.calculate_unit_scale(model))
     found = ifc.element_identities(model)
@@ -63,7 +62,6 @@ def _ifc_items(path: Path) -> tuple[dict, list[dict]]:
 
 def _rhino_items(path: Path) -> tuple[dict, list[dict]]:
     import rhino3dm
-
 
     model = rhino3dm.File3dm.Read(str(path))
     if model is None:
@@ -164,7 +162,6 @@ def _plans(items: list[dict], facts: dict, out: Path, cfg) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from shapely.geometry import MultiPoint
-
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
-import pyarrow as pa
 import yaml
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
@@ -51,7 +50,7 @@ from viewsel.io.staged import StagedOutputs
 from viewsel.report.pictures import save_figure
 from viewsel.run.executor import check_executor, for_each, make_executor
 from viewsel.run.lock import folder_lock, run_lock
-from viewsel.run.provenance import manifest_is_fresh, read_manifest
+from viewsel.run.provenance import is_fresh, read_manifest
 from viewsel.run.registry import SUMMARIZE, stage
 from viewsel.run.runner import Runner, run_stages
 
@@ -168,7 +167,6 @@ def _check_keys(cfg, grid: list[tuple[str, list[Any]]]) -> None:
 
 def _group_key(cfg) -> str:
     """What extract-bim and plan read, as one string: points with the same one share those stages' files."""
-
     return json.dumps([cfg.section(s) for s in RUN_LEVEL] + [read_key(cfg, "bim")], sort_keys=True, default=str)
 
 
@@ -177,7 +175,7 @@ def _adopt(donor: Path, run_dir: Path, cfg) -> bool:
     fresh under ``cfg`` and ``run_dir``'s own are not; returns whether it did."""
 
     def fresh(root: Path) -> bool:
-        return all(manifest_is_fresh(stage(n).manifest_path(root), cfg.section(n), cfg=cfg) for n in RUN_LEVEL)
+        return all(is_fresh(stage(n), root, cfg) for n in RUN_LEVEL)
 
     if fresh(run_dir) or not fresh(donor):
         return False
@@ -432,8 +430,8 @@ def write_outputs(out: Path, grid, points: list[Point], rows: list[dict[str, Any
 
 def _parquet(path: Path, cols: list[str], rows: list[dict[str, Any]]) -> None:
     """The rows as a Parquet table: a column of numbers where every value is one, else of text."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
-
 
     arrays = {}
     for c in cols:

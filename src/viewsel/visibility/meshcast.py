@@ -35,6 +35,7 @@ import numpy as np
 
 from viewsel.io.open3d_lib import import_open3d
 
+
 def segment_rays(origins: np.ndarray, targets: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 6's segments as occlusion rays: (directions (R, 3) float64, clear (R,) bool).
 

@@ -29,7 +29,7 @@ Casters (``make_caster(name, grid)``):
 Where a ray passes within float rounding of a voxel edge or corner, casters
 may name different, equally first, voxels; nothing else may differ.
 
-The visibility model that uses them (Eq. 5-7) is ``visibility_model``.
+The visibility model that uses them (Eq. 5-7) is ``visibility.model``.
 """
 
 from __future__ import annotations

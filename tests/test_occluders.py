@@ -37,8 +37,20 @@ def test_a_capsule_blocks_with_its_rounded_ends():
     assert not occluders.capsule_blocks(CAMERA, TARGET, [2.0, 0.25, 0.0], [2.0, 0.25, 2.0], 0.25)[0]
 
 
+def _point_segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(n, S) distance of S points x (S, 3) to each segment a_i b_i, by projection clamped to the segment."""
+    d = b - a
+    dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    rel = x[None, :, :] - a[:, None, :]
+    s = np.clip(np.einsum("isk,ik->is", rel, d) / dd[:, None], 0.0, 1.0)
+    return np.linalg.norm(rel - s[:, :, None] * d[:, None, :], axis=2)
+
+
 def test_segment_distance_matches_brute_force_on_random_segments():
+    # brute force: the nearest of 2001 points along p q to each segment a_i b_i; the distance is 1-Lipschitz in
+    # the point, so the sampled minimum is within half a sample spacing above the true one
     rng = np.random.default_rng(4)
+    s = np.linspace(0.0, 1.0, 2001)
     for _ in range(40):
         a, b = rng.uniform(-2, 2, (200, 3)), rng.uniform(-2, 2, (200, 3))
         p, q = rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3)
@@ -47,12 +59,9 @@ def test_segment_distance_matches_brute_force_on_random_segments():
         if rng.random() < 0.2:
             b = a + np.outer(rng.uniform(-1, 1, 200), q - p)      # parallel to the axis
         got = occluders.segment_segment_distance(a, b, p, q)
-        s = np.linspace(0.0, 1.0, 401)
-        on_ab = a[:, None, :] + s[None, :, None] * (b - a)[:, None, :]          # (n, S, 3)
-        on_pq = p + s[:, None] * (q - p)                                         # (S, 3)
-        brute = np.linalg.norm(on_ab[:, :, None, :] - on_pq[None, None], axis=3).min(axis=(1, 2))
-        step = (np.linalg.norm(b - a, axis=1) + np.linalg.norm(q - p)) / 400
-        assert np.all(got <= brute + 1e-9) and np.all(brute - got <= step + 1e-9)
+        brute = _point_segment_distance(p + s[:, None] * (q - p), a, b).min(axis=1)
+        half_step = 0.5 * np.linalg.norm(q - p) / 2000
+        assert np.all(got <= brute + 1e-9) and np.all(brute - got <= half_step + 1e-9)
 
 
 def test_a_wall_between_camera_and_element_hides_it():

@@ -1,0 +1,80 @@
+"""Visibility with intrusions (src/viewsel/adapt/masks.py): the op's masks less what an intrusion hides equal the
+masks of the site with the intrusion built in, and an intrusion hides nothing outside its window."""
+
+import numpy as np
+import pytest
+
+from synthetic import make_synthetic_op, make_synthetic_poses
+from test_visibility import _cfg as visibility_cfg
+from test_visibility import write_candidates_and_front
+from viewsel.adapt import intrusions, masks
+from viewsel.bim.shapes import box_mesh
+from viewsel.geometry.transforms import make_transform, rot_z
+from viewsel.records.op import Op
+from viewsel.visibility import model
+
+WINDOW = [4, 7]
+
+
+@pytest.fixture
+def place_op(tmp_path):
+    op = make_synthetic_op(tmp_path, kind="place", K=10, n_object_points=120)
+    make_synthetic_poses(op, n=200)
+    write_candidates_and_front(op)
+    return op
+
+
+def _pallet(op: Op, cams: np.ndarray) -> dict:
+    """A box half-way between the cameras and the element, turned 20 degrees: it hides part of the element."""
+    element = op.trajectory.object_points(WINDOW[0]).mean(axis=0)
+    between = 0.5 * (cams[:, :3, 3].mean(axis=0) + element)
+    return {"kind": "box", "id": "pallet", "center": [float(between[0]), float(between[1]), 0.9],
+            "size": [0.5, 0.7, 1.8], "yaw_deg": 20.0, "states": WINDOW}
+
+
+def _built_in(monkeypatch, spec: dict) -> None:
+    """The site with the box standing in it at every state: its triangles among the op's static ones."""
+    real = model.op_static_mesh
+
+    def with_box(op):
+        V, F, parts, files = real(op)
+        T = make_transform(rot_z(np.radians(spec["yaw_deg"])), spec["center"])
+        bv, bf = box_mesh(spec["size"], T)
+        return (np.concatenate([V, bv]), np.concatenate([F, bf + len(V)]),
+                np.concatenate([parts, [parts[-1] + len(bf)]]), files)
+
+    monkeypatch.setattr(model, "op_static_mesh", with_box)
+
+
+def test_a_box_intrusion_hides_exactly_what_the_box_built_into_the_site_hides(place_op, monkeypatch):
+    op = Op(place_op)
+    cfg = visibility_cfg(place_op, model="mesh")
+    tr = op.trajectory
+    cams = op.candidates.cam2world[:8]
+    points = np.stack([tr.object_points(k) for k in range(tr.K)])
+    before, _ = model.op_visibility(op, cfg, cams)
+    spec = _pallet(op, cams)
+    pallet = intrusions.parse_intrusion(spec, "test")
+    after = masks.visible_with(before, [pallet], cams, points, tr.t, cfg.visibility.epsilon)
+    _built_in(monkeypatch, spec)
+    built, _ = model.op_visibility(Op(place_op), cfg, cams)
+    inside = np.zeros(tr.K, dtype=bool)
+    inside[WINDOW[0]:WINDOW[1] + 1] = True
+    assert np.array_equal(after[:, inside], built[:, inside])      # the same masks while it stands there
+    assert np.array_equal(after[:, ~inside], before[:, ~inside])   # and the op's own elsewhere
+    hid = (before & ~after)[:, inside].sum()
+    assert hid > 50 and after[:, inside].sum() > 50, (hid, after[:, inside].sum())  # it hides some, not all
+
+
+def test_hidden_by_leaves_short_segments_and_points_in_front_of_the_shape_seen():
+    # a camera at the origin looking along +x; points before, inside-epsilon-of and behind a wall at x = 2
+    cam = make_transform(np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], dtype=float).T, [0.0, 0.0, 1.0])
+    pts = np.array([[[1.5, 0.0, 1.0], [2.0, 0.0, 1.0], [2.2, 0.0, 1.0], [3.0, 0.0, 1.0], [3.0, 2.0, 1.0]]])
+    wall = intrusions.parse_intrusion({"kind": "box", "id": "w", "center": [2.0, 0.0, 1.0], "size": [0.1, 2.0, 2.0]},
+                                      "test")
+    hidden = masks.hidden_by([wall], cam[None], pts, np.array([0.0]), epsilon=0.1)
+    # before the wall: seen; inside it, its near face (x = 1.95) 0.05 m before the point, within epsilon 0.1: seen
+    # (Eq. 6); 0.25 m behind its face: hidden; behind it: hidden; the line to (3, 2) passes x = 2 at y = 1.33,
+    # beyond the wall's 1 m half width: seen
+    assert hidden[0, 0].tolist() == [False, False, True, True, False]
+    assert not masks.hidden_by([], cam[None], pts, np.array([0.0]), 0.1).any()

@@ -78,3 +78,48 @@ def test_hidden_by_leaves_short_segments_and_points_in_front_of_the_shape_seen()
     # beyond the wall's 1 m half width: seen
     assert hidden[0, 0].tolist() == [False, False, True, True, False]
     assert not masks.hidden_by([], cam[None], pts, np.array([0.0]), 0.1).any()
+
+
+def test_a_standing_worker_hides_what_a_fine_capsule_mesh_built_into_the_site_hides(place_op, monkeypatch):
+    """The analytic capsule against a 64-sided capsule mesh standing in the site: the masks differ at most for
+    segments passing within the mesh's deviation from the true surface."""
+    import trimesh
+
+    from viewsel.geometry.occluders import segment_segment_distance
+    from viewsel.visibility.meshcast import segment_rays
+
+    op = Op(place_op)
+    cfg = visibility_cfg(place_op, model="mesh")
+    tr = op.trajectory
+    cams = op.candidates.cam2world[:8]
+    points = np.stack([tr.object_points(k) for k in range(tr.K)])
+    before, _ = model.op_visibility(op, cfg, cams)
+    box = _pallet(op, cams)
+    radius, height = 0.3, 1.8
+    spec = {"kind": "person", "id": "w", "path": [box["center"][:2]], "radius": radius, "height": height,
+            "states": WINDOW}
+    worker = intrusions.parse_intrusion(spec, "test")
+    after = masks.visible_with(before, [worker], cams, points, tr.t, cfg.visibility.epsilon)
+    mesh = trimesh.creation.capsule(height=height - 2 * radius, radius=radius, count=[64, 64])
+    v = np.asarray(mesh.vertices) + [box["center"][0], box["center"][1], height / 2]
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    real = model.op_static_mesh
+
+    def with_capsule(o):
+        V, F, parts, files = real(o)
+        return np.concatenate([V, v]), np.concatenate([F, f + len(V)]), np.concatenate([parts, [parts[-1] + len(f)]]), files
+
+    monkeypatch.setattr(model, "op_static_mesh", with_capsule)
+    built, _ = model.op_visibility(Op(place_op), cfg, cams)
+    k0, k1 = WINDOW
+    assert np.array_equal(after[:, :k0], before[:, :k0]) and np.array_equal(after[:, k1 + 1:], before[:, k1 + 1:])
+    differ = np.argwhere(after[:, k0:k1 + 1] != built[:, k0:k1 + 1])
+    deviation = radius * (1 - np.cos(np.pi / 64)) + 1e-6   # the inscribed mesh lies this close inside the surface
+    p = np.array([box["center"][0], box["center"][1], radius])
+    q = np.array([box["center"][0], box["center"][1], height - radius])
+    for c, k, i in differ:
+        dirs, _ = segment_rays(cams[c, :3, 3][None], points[k0 + k, i][None], cfg.visibility.epsilon)
+        d = segment_segment_distance(cams[c, :3, 3][None], cams[c, :3, 3][None] + dirs, p, q)[0]
+        assert radius - deviation <= d <= radius + 1e-9, (c, k, i, d)
+    hid = (before & ~after)[:, k0:k1 + 1].sum()
+    assert hid > 50 and len(differ) <= 0.02 * hid, (hid, len(differ))

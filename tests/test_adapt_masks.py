@@ -2,11 +2,9 @@
 masks of the site with the intrusion built in, and an intrusion hides nothing outside its window."""
 
 import numpy as np
-import pytest
 
-from synthetic import make_synthetic_op, make_synthetic_poses
 from test_visibility import _cfg as visibility_cfg
-from test_visibility import write_candidates_and_front
+from test_visibility_mesh import place_op  # noqa: F401  (the fixture: a synthetic place op with a front)
 from viewsel.adapt import intrusions, masks
 from viewsel.bim.shapes import box_mesh
 from viewsel.geometry.transforms import make_transform, rot_z
@@ -14,14 +12,6 @@ from viewsel.records.op import Op
 from viewsel.visibility import model
 
 WINDOW = [4, 7]
-
-
-@pytest.fixture
-def place_op(tmp_path):
-    op = make_synthetic_op(tmp_path, kind="place", K=10, n_object_points=120)
-    make_synthetic_poses(op, n=200)
-    write_candidates_and_front(op)
-    return op
 
 
 def _pallet(op: Op, cams: np.ndarray) -> dict:
@@ -32,31 +22,36 @@ def _pallet(op: Op, cams: np.ndarray) -> dict:
             "size": [0.5, 0.7, 1.8], "yaw_deg": 20.0, "states": WINDOW}
 
 
-def _built_in(monkeypatch, spec: dict) -> None:
-    """The site with the box standing in it at every state: its triangles among the op's static ones."""
-    real = model.op_static_mesh
-
-    def with_box(op):
-        V, F, parts, files = real(op)
-        T = make_transform(rot_z(np.radians(spec["yaw_deg"])), spec["center"])
-        bv, bf = box_mesh(spec["size"], T)
-        return (np.concatenate([V, bv]), np.concatenate([F, bf + len(V)]),
-                np.concatenate([parts, [parts[-1] + len(bf)]]), files)
-
-    monkeypatch.setattr(model, "op_static_mesh", with_box)
-
-
-def test_a_box_intrusion_hides_exactly_what_the_box_built_into_the_site_hides(place_op, monkeypatch):
+def _scene(place_op):
+    """The op, the mesh model's config, its trajectory, eight candidate cameras, the target points (K, P, 3) and
+    the cameras' masks before any intrusion."""
     op = Op(place_op)
     cfg = visibility_cfg(place_op, model="mesh")
     tr = op.trajectory
     cams = op.candidates.cam2world[:8]
     points = np.stack([tr.object_points(k) for k in range(tr.K)])
     before, _ = model.op_visibility(op, cfg, cams)
+    return op, cfg, tr, cams, points, before
+
+
+def _built_in(monkeypatch, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """The site with a shape standing in it at every state: its triangles (world) among the op's static ones."""
+    real = model.op_static_mesh
+
+    def with_shape(op):
+        V, F, parts, files = real(op)
+        return (np.concatenate([V, vertices]), np.concatenate([F, np.asarray(faces, dtype=np.int64) + len(V)]),
+                np.concatenate([parts, [parts[-1] + len(faces)]]), files)
+
+    monkeypatch.setattr(model, "op_static_mesh", with_shape)
+
+
+def test_a_box_intrusion_hides_exactly_what_the_box_built_into_the_site_hides(place_op, monkeypatch):
+    op, cfg, tr, cams, points, before = _scene(place_op)
     spec = _pallet(op, cams)
     pallet = intrusions.parse_intrusion(spec, "test")
     after = masks.visible_with(before, [pallet], cams, points, tr.t, cfg.visibility.epsilon)
-    _built_in(monkeypatch, spec)
+    _built_in(monkeypatch, *box_mesh(spec["size"], make_transform(rot_z(np.radians(spec["yaw_deg"])), spec["center"])))
     built, _ = model.op_visibility(Op(place_op), cfg, cams)
     inside = np.zeros(tr.K, dtype=bool)
     inside[WINDOW[0]:WINDOW[1] + 1] = True
@@ -88,12 +83,7 @@ def test_a_standing_worker_hides_what_a_fine_capsule_mesh_built_into_the_site_hi
     from viewsel.geometry.occluders import segment_segment_distance
     from viewsel.visibility.meshcast import segment_rays
 
-    op = Op(place_op)
-    cfg = visibility_cfg(place_op, model="mesh")
-    tr = op.trajectory
-    cams = op.candidates.cam2world[:8]
-    points = np.stack([tr.object_points(k) for k in range(tr.K)])
-    before, _ = model.op_visibility(op, cfg, cams)
+    op, cfg, tr, cams, points, before = _scene(place_op)
     box = _pallet(op, cams)
     radius, height = 0.3, 1.8
     spec = {"kind": "person", "id": "w", "path": [box["center"][:2]], "radius": radius, "height": height,
@@ -102,14 +92,7 @@ def test_a_standing_worker_hides_what_a_fine_capsule_mesh_built_into_the_site_hi
     after = masks.visible_with(before, [worker], cams, points, tr.t, cfg.visibility.epsilon)
     mesh = trimesh.creation.capsule(height=height - 2 * radius, radius=radius, count=[64, 64])
     v = np.asarray(mesh.vertices) + [box["center"][0], box["center"][1], height / 2]
-    f = np.asarray(mesh.faces, dtype=np.int64)
-    real = model.op_static_mesh
-
-    def with_capsule(o):
-        V, F, parts, files = real(o)
-        return np.concatenate([V, v]), np.concatenate([F, f + len(V)]), np.concatenate([parts, [parts[-1] + len(f)]]), files
-
-    monkeypatch.setattr(model, "op_static_mesh", with_capsule)
+    _built_in(monkeypatch, v, mesh.faces)
     built, _ = model.op_visibility(Op(place_op), cfg, cams)
     k0, k1 = WINDOW
     assert np.array_equal(after[:, :k0], before[:, :k0]) and np.array_equal(after[:, k1 + 1:], before[:, k1 + 1:])

@@ -26,71 +26,19 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Iterable, Literal, Optional, Union
+from typing import Iterable, Optional, Union
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
+from pydantic import ValidationError
 
+from viewsel.adapt import kernels
+from viewsel.config.intrusions import KINDS, SPEC, BoxSpec, PersonSpec, PointsSpec
 from viewsel.geometry import occluders
 from viewsel.geometry.transforms import rot_z
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import read_ply_vertices
-from viewsel.io.formats import XY, Vec3, doc_error
-
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-Window = Annotated[list[float], Field(min_length=2, max_length=2)]
-
-
-class _Shape(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-
-    id: str = Field(min_length=1, description="A name for the intrusion, unique among those of an op.")
-    states: Optional[Annotated[list[int], Field(min_length=2, max_length=2)]] = Field(
-        None, description="[first, last]: the op's states it is there, inclusive.")
-    times: Optional[Window] = Field(None, description="[t0, t1]: seconds on the op's trajectory clock it is there.")
-
-    @model_validator(mode="after")
-    def _one_window(self):
-        if self.states is not None and self.times is not None:
-            raise ValueError("give `states` or `times`, not both")
-        w = self.states if self.states is not None else self.times
-        if w is not None and not (0 <= w[0] <= w[1]):
-            raise ValueError(f"the window {list(w)} must run forward from 0 or later")
-        return self
-
-
-class PersonSpec(_Shape):
-    kind: Literal["person"]
-    path: list[XY] = Field(min_length=1, description="[[x, y], ...]: where the person's feet go, world metres.")
-    radius: Positive = Field(0.25, description="The capsule's radius, metres (a worker's half shoulder width).")
-    height: Positive = Field(1.8, description="The person's height, metres.")
-
-    @model_validator(mode="after")
-    def _tall_enough(self):
-        if self.height < 2 * self.radius:
-            raise ValueError(f"height {self.height} is less than twice the radius {self.radius}")
-        return self
-
-
-class BoxSpec(_Shape):
-    kind: Literal["box"]
-    center: Vec3 = Field(description="[x, y, z]: the box's centre, world metres.")
-    size: Annotated[list[Positive], Field(min_length=3, max_length=3)] = Field(
-        description="[sx, sy, sz]: full side lengths, metres.")
-    yaw_deg: float = Field(0.0, description="Turn about +z, degrees.")
-
-
-class PointsSpec(_Shape):
-    kind: Literal["points"]
-    file: str = Field(min_length=1, description="A .ply or .npy of (n, 3) world points, relative to this file.")
-    radius: Positive = Field(0.05, description="Each point blocks as a ball of this radius, metres.")
-
-
-Spec = Annotated[Union[PersonSpec, BoxSpec, PointsSpec], Field(discriminator="kind")]
-_SPEC = TypeAdapter(Spec)
-KINDS = ("person", "box", "points")
-
+from viewsel.io.formats import doc_error
 
 @dataclass(frozen=True)
 class Intrusion:
@@ -132,40 +80,164 @@ class Intrusion:
         out[first:last + 1] = True
         return out
 
-    def foot(self, state: int, t: np.ndarray) -> np.ndarray:
-        """A person's (x, y) at ``state``: along ``path`` by arc length, at constant speed over the window."""
+    def foot(self, state, t: np.ndarray) -> np.ndarray:
+        """A person's (x, y) at ``state`` (an int: (2,); an array of states: (n, 2)): along ``path`` by arc
+        length, at constant speed over the window."""
         path = np.asarray(self.spec.path, dtype=np.float64)
+        states = np.asarray(state, dtype=np.int64)
+        flat = states.reshape(-1)
         if len(path) == 1:
-            return path[0]
-        first, last = self.window(t)
-        u = 0.0 if last <= first else (float(t[state]) - float(t[first])) / max(float(t[last]) - float(t[first]),
-                                                                                  1e-12)
-        u = min(max(u, 0.0), 1.0)
-        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        along = np.concatenate([[0.0], np.cumsum(seg)])
-        s = u * along[-1]
-        i = int(min(np.searchsorted(along, s, side="right") - 1, len(seg) - 1))
-        frac = 0.0 if seg[i] <= 0 else (s - along[i]) / seg[i]
-        return path[i] + frac * (path[i + 1] - path[i])
+            out = np.repeat(path, len(flat), axis=0)
+        else:
+            first, last = self.window(t)
+            span = float(t[last]) - float(t[first]) if last > first else 0.0
+            u = np.zeros(len(flat)) if span <= 0 else np.clip((t[flat] - t[first]) / max(span, 1e-12), 0.0, 1.0)
+            along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+            s = u * along[-1]
+            out = np.column_stack([np.interp(s, along, path[:, 0]), np.interp(s, along, path[:, 1])])
+        return out[0] if states.ndim == 0 else out
 
-    def blocks(self, a: np.ndarray, b: np.ndarray, state: int, t: np.ndarray, floor_z: float = 0.0) -> np.ndarray:
-        """(n,) bool: the segments a_i b_i (camera centres to target points, world) it blocks at ``state``
-        (none outside its window); a person and a box stand on ``floor_z`` unless the box's centre says where."""
-        a = np.atleast_2d(np.asarray(a, dtype=np.float64))
-        n = len(np.broadcast_arrays(a, np.atleast_2d(np.asarray(b, dtype=np.float64)))[0])
+    def _axis(self, state, t: np.ndarray, floor_z: float) -> tuple[np.ndarray, np.ndarray]:
+        """A person's capsule axis (p, q) at ``state`` (int: (3,) each; array: (n, 3) each)."""
+        s = self.spec
+        xy = np.atleast_2d(self.foot(state, t))
+        p = np.column_stack([xy, np.full(len(xy), floor_z + s.radius)])
+        q = np.column_stack([xy, np.full(len(xy), floor_z + s.height - s.radius)])
+        return (p[0], q[0]) if np.ndim(state) == 0 else (p, q)
+
+    def blocks(self, a: np.ndarray, b: np.ndarray, state, t: np.ndarray, floor_z: float = 0.0) -> np.ndarray:
+        """(n,) bool: the segments a_i b_i (camera centres to target points, world) it blocks at ``state`` (one
+        int, or (n,) a state per segment; none outside its window); a person stands on ``floor_z``, a box where
+        its centre says."""
+        a, b = np.broadcast_arrays(np.atleast_2d(np.asarray(a, dtype=np.float64)),
+                                   np.atleast_2d(np.asarray(b, dtype=np.float64)))
         first, last = self.window(t)
-        if not first <= state <= last:
-            return np.zeros(n, dtype=bool)
+        states = np.broadcast_to(np.asarray(state, dtype=np.int64), (len(a),))
+        out = np.zeros(len(a), dtype=bool)
+        inside = (states >= first) & (states <= last)
+        if not inside.any():
+            return out
+        a, b, states = a[inside], b[inside], states[inside]
+        s = self.spec
+        if s.kind == "person":
+            p, q = self._axis(states, t, floor_z)
+            out[inside] = occluders.capsule_blocks(a, b, p, q, s.radius)
+        elif s.kind == "box":
+            out[inside] = occluders.box_blocks(a, b, np.asarray(s.center, dtype=np.float64),
+                                               rot_z(math.radians(s.yaw_deg)), np.asarray(s.size, dtype=np.float64))
+        else:
+            out[inside] = occluders.cloud_blocks(a, b, self.points, s.radius)
+        return out
+
+    def near(self, a: np.ndarray, b: np.ndarray, reach: np.ndarray, state, t: np.ndarray,
+             floor_z: float = 0.0) -> np.ndarray:
+        """(n,) bool: segment a_i b_i passes within ``reach`` (n,) of the shape at ``state`` (int or (n,)): a
+        quick test that never says no for a segment some point within ``reach`` of which the shape blocks (a
+        person's capsule axis; a box's or a cloud's bounding ball)."""
+        s = self.spec
+        if s.kind == "person":  # seen from above: the segment's shadow passes near the foot (heights aside)
+            foot = np.atleast_2d(self.foot(np.broadcast_to(np.asarray(state, dtype=np.int64), (len(a),)), t))
+            a2, d2 = a[:, :2], b[:, :2] - a[:, :2]
+            dd = np.maximum(np.einsum("ij,ij->i", d2, d2), 1e-24)
+            u = np.clip(np.einsum("ij,ij->i", foot - a2, d2) / dd, 0.0, 1.0)
+            return np.linalg.norm(a2 + u[:, None] * d2 - foot, axis=1) <= s.radius + reach + 1e-9
+        ball, radius = self.bounds(0, t, floor_z)
+        d = b - a
+        dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-24)
+        u = np.clip(np.einsum("ij,ij->i", ball - a, d) / dd, 0.0, 1.0)
+        return np.linalg.norm(a + u[:, None] * d - ball, axis=1) <= radius + reach + 1e-9
+
+    def shape_rows(self, states: np.ndarray, t: np.ndarray, floor_z: float = 0.0) -> tuple[int, np.ndarray, np.ndarray]:
+        """The shape at each of ``states`` as ``adapt.kernels`` takes it: (kind code, (S, 15) rows, cloud (n, 3))."""
+        states = np.asarray(states, dtype=np.int64).reshape(-1)
+        rows = np.zeros((len(states), 15))
+        s = self.spec
+        cloud = np.zeros((1, 3))
+        if s.kind == "person":
+            p, q = self._axis(states, t, floor_z)
+            rows[:, 0:3], rows[:, 3:6], rows[:, 6] = p, q, s.radius
+            return kernels.CAPSULE, rows, cloud
+        if s.kind == "box":
+            rows[:, 0:3] = s.center
+            rows[:, 3:12] = rot_z(math.radians(s.yaw_deg)).reshape(-1)
+            rows[:, 12:15] = 0.5 * np.asarray(s.size, dtype=np.float64)
+            return kernels.BOX, rows, cloud
+        rows[:, 6] = s.radius
+        rows[:, 7:10] = self.points.min(axis=0)
+        rows[:, 10:13] = self.points.max(axis=0)
+        return kernels.CLOUD, rows, np.ascontiguousarray(self.points, dtype=np.float64)
+
+    def states_in(self, t: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """The given state indices (ascending) at which it is there."""
+        first, last = self.window(t)
+        states = np.asarray(states, dtype=np.int64)
+        return states[(states >= first) & (states <= last)]
+
+    def bounds(self, state: int, t: np.ndarray, floor_z: float = 0.0) -> tuple[np.ndarray, float]:
+        """(centre (3,), radius): a ball holding the whole shape at ``state``, for a quick first test."""
         s = self.spec
         if s.kind == "person":
             x, y = self.foot(state, t)
-            p = np.array([x, y, floor_z + s.radius])
-            q = np.array([x, y, floor_z + s.height - s.radius])
-            return occluders.capsule_blocks(a, b, p, q, s.radius)
+            return np.array([x, y, floor_z + s.height / 2.0]), s.height / 2.0
         if s.kind == "box":
-            return occluders.box_blocks(a, b, np.asarray(s.center, dtype=np.float64), rot_z(math.radians(s.yaw_deg)),
-                                        np.asarray(s.size, dtype=np.float64))
-        return occluders.cloud_blocks(a, b, self.points, s.radius)
+            return np.asarray(s.center, dtype=np.float64), float(np.linalg.norm(s.size)) / 2.0
+        lo, hi = self.points.min(axis=0), self.points.max(axis=0)
+        return (lo + hi) / 2.0, float(np.linalg.norm(hi - lo)) / 2.0 + s.radius
+
+    def collides(self, base_xy: np.ndarray, radius: float, z0: float, z1: float, states: np.ndarray,
+                 t: np.ndarray, floor_z: float = 0.0) -> np.ndarray:
+        """(M,) bool: a supervising robot's bounding cylinder (``radius`` about each of base_xy (M, 2), heights
+        [z0, z1]) meets the shape at one of ``states`` while it is there (a person over the floor to its height)."""
+        base_xy = np.asarray(base_xy, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(len(base_xy), dtype=bool)
+        ks = self.states_in(t, states)
+        if not len(ks) or not len(base_xy):
+            return out
+        s = self.spec
+        if s.kind == "person":
+            if z0 > floor_z + s.height or z1 < floor_z:
+                return out
+            feet = self.foot(ks, t)
+            d = np.linalg.norm(base_xy[:, None, :] - feet[None], axis=2).min(axis=1)
+            return d <= radius + s.radius
+        if s.kind == "box":
+            if z1 < s.center[2] - s.size[2] / 2.0 or z0 > s.center[2] + s.size[2] / 2.0:
+                return out
+            c, a = math.cos(math.radians(s.yaw_deg)), math.sin(math.radians(s.yaw_deg))
+            rel = base_xy - np.asarray(s.center[:2])
+            local = np.column_stack([c * rel[:, 0] + a * rel[:, 1], -a * rel[:, 0] + c * rel[:, 1]])
+            gap = np.maximum(np.abs(local) - np.asarray(s.size[:2]) / 2.0, 0.0)
+            return np.linalg.norm(gap, axis=1) <= radius
+        pts = self.points[(self.points[:, 2] >= z0 - s.radius) & (self.points[:, 2] <= z1 + s.radius)]
+        for i in range(0, len(pts), 4096):
+            d = np.linalg.norm(base_xy[:, None, :] - pts[None, i:i + 4096, :2], axis=2).min(axis=1)
+            out |= d <= radius + s.radius
+        return out
+
+    def footprint(self, states: np.ndarray, t: np.ndarray, z0: float, z1: float, floor_z: float = 0.0):
+        """The ground it takes between heights z0 and z1 at the given states while it is there (a shapely
+        geometry, None where it takes none): a walking person's swept disk, a box's rectangle, the points' disks."""
+        import shapely
+
+        ks = self.states_in(t, states)
+        s = self.spec
+        if not len(ks):
+            return None
+        if s.kind == "person":
+            if z0 > floor_z + s.height or z1 < floor_z:
+                return None
+            feet = self.foot(ks, t)
+            line = shapely.Point(feet[0]) if len(feet) == 1 else shapely.LineString(feet)
+            return line.buffer(s.radius)
+        if s.kind == "box":
+            if z1 < s.center[2] - s.size[2] / 2.0 or z0 > s.center[2] + s.size[2] / 2.0:
+                return None
+            hx, hy = s.size[0] / 2.0, s.size[1] / 2.0
+            R = rot_z(math.radians(s.yaw_deg))[:2, :2]
+            corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]) @ R.T + np.asarray(s.center[:2])
+            return shapely.Polygon(corners)
+        pts = self.points[(self.points[:, 2] >= z0 - s.radius) & (self.points[:, 2] <= z1 + s.radius)]
+        return shapely.MultiPoint(pts[:, :2]).buffer(s.radius) if len(pts) else None
 
 
 def parse_intrusion(obj, where: str, base_dir: Path | str = ".") -> Intrusion:
@@ -177,14 +249,26 @@ def parse_intrusion(obj, where: str, base_dir: Path | str = ".") -> Intrusion:
     if obj.get("kind") not in KINDS:
         raise ViewselError(f"{where}: `kind` is {obj.get('kind')!r}; give one of {', '.join(KINDS)}")
     try:
-        spec = _SPEC.validate_python(obj)
+        spec = SPEC.validate_python(obj)
     except ValidationError as e:
         line = doc_error(e)
         # pydantic names the discriminator's branch first ("person.radius"); the entry is already named
         line = line.split(".", 1)[1] if line.split(".", 1)[0] in KINDS and "." in line.split(":")[0] else line
         raise ViewselError(f"{where}: {line}; see docs/formats.md, \"Intrusions\"") from None
+    return intrusion_of(spec, where, base_dir)
+
+
+def intrusion_of(spec, where: str, base_dir: Path | str = ".") -> Intrusion:
+    """An intrusion from its checked spec (``config.intrusions``), a ``points`` file read relative to ``base_dir``."""
     points = _load_points(Path(base_dir) / spec.file, where) if spec.kind == "points" else None
     return Intrusion(spec, points)
+
+
+def config_intrusions(cfg, op_name: str) -> list[Intrusion]:
+    """The run config's ``adapt.intrusions`` of one op (their point files relative to the config file)."""
+    where = f"{cfg.source or 'the run config'}: adapt.intrusions"
+    return [intrusion_of(spec, f"{where}, {spec.id!r}", cfg.base_dir) for spec in cfg.adapt.intrusions
+            if spec.op == op_name]
 
 
 def _load_points(path: Path, where: str) -> np.ndarray:

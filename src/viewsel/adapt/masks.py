@@ -1,12 +1,18 @@
-"""Visibility with intrusions: the op's Vis(p_k, v_n) masks (Eq. 6), less what each intrusion hides.
+"""What intrusions hide: the op's Vis(p_k, v_n) (Eq. 6) and coverage (Eq. 2) masks, less the sight lines they block.
 
-An intrusion adds a solid to the site at some states. A target point p_k seen
-from camera n stays seen unless an active intrusion meets the segment from the
-camera centre to p_k more than ``visibility.epsilon`` before p_k, the same
-rule ``visibility.model`` applies to the BIM's geometry (``meshcast.segment_rays``:
+An intrusion adds a solid to the site at some states. A point seen from camera n
+stays seen unless an active intrusion meets the segment from the camera centre
+to the point more than ``visibility.epsilon`` before it, the same rule
+``visibility.model`` applies to the BIM's geometry (``meshcast.segment_rays``:
 the segment shortened by epsilon, a segment no longer than epsilon seen whatever
-it meets). So only the rays an intrusion can block are cast again, against its
-one shape, and what the op already computed stands for the rest.
+it meets). The same test takes G(s)'s envelope points out of a camera's coverage:
+a worker between the camera and the robot hides the robot's corner behind them.
+
+Only the segments an intrusion can reach are tested exactly. The targets come in
+groups (a box's 8 corners, the element's P points) with a bounding ball each;
+a camera's segments to a group all lie within the ball's radius of the segment
+to its centre, so a pair whose centre segment stays farther than the ball's radius
+from the intrusion (``Intrusion.near``) is passed over.
 """
 
 from __future__ import annotations
@@ -15,39 +21,95 @@ from typing import Sequence
 
 import numpy as np
 
+from viewsel.adapt import kernels
 from viewsel.adapt.intrusions import Intrusion
-from viewsel.visibility.meshcast import segment_rays
+
+
+def hidden_groups(intrusions: Sequence[Intrusion], origins: np.ndarray, targets: np.ndarray, t: np.ndarray,
+                  states: np.ndarray, epsilon: float, floor_z: float = 0.0, want=None) -> np.ndarray:
+    """(C, S, G, Q) bool: target q of group g at state ``states[s]`` hidden from camera c by an active intrusion.
+
+    origins : (C, 3) camera centres; targets : (K, G, Q, 3) world points of every state (only ``states`` are
+    read); t : (K,) the trajectory's times (the intrusions' windows); states : (S,) state indices;
+    epsilon : metres; floor_z : where people stand; want : optional (C, S, G) bool, the pairs worth asking
+    about (a camera that sees none of a group's points there loses nothing to an intrusion); the others are
+    answered False.
+    """
+    origins = np.ascontiguousarray(np.asarray(origins, dtype=np.float64).reshape(-1, 3))
+    states = np.asarray(states, dtype=np.int64).reshape(-1)
+    C, (G, Q) = len(origins), targets.shape[1:3]
+    out = np.zeros((C, len(states), G, Q), dtype=bool)
+    if not C or not G or not Q or not intrusions:
+        return out
+    pts = np.asarray(targets, dtype=np.float64)[states]                           # (S, G, Q, 3)
+    centre = pts.mean(axis=2)                                                      # (S, G, 3)
+    reach = np.linalg.norm(pts - centre[:, :, None], axis=3).max(axis=2)           # (S, G)
+    for intrusion in intrusions:
+        first, last = intrusion.window(t)
+        on = np.flatnonzero((states >= first) & (states <= last))
+        if not len(on):
+            continue
+        # the (camera, state, group) pairs while it is there, each tested in the compiled pass
+        if want is None:
+            cs, s_on, gs = (x.reshape(-1) for x in np.meshgrid(np.arange(C), np.arange(len(on)), np.arange(G),
+                                                               indexing="ij"))
+        else:
+            cs, s_on, gs = np.nonzero(np.asarray(want, dtype=bool)[:, on])
+        if not len(cs):
+            continue
+        kind, rows, cloud = intrusion.shape_rows(states[on], t, floor_z)
+        hit = kernels.hidden_pairs(origins, pts[on], centre[on], reach[on], cs.astype(np.int64), s_on.astype(np.int64),
+                                   gs.astype(np.int64), kind, rows, cloud, float(epsilon))
+        out[cs, on[s_on], gs] |= hit
+    return out
+
+
+GROUP = 16
+"""Target points per group of the quick test (a kd-split of the element's points, fixed in its own frame)."""
+
+
+def point_groups(points: np.ndarray, size: int = GROUP) -> np.ndarray:
+    """(G, Q) int: the points (P, 3) split in halves along their longest side until no part holds more than
+    ``size``, each part's row padded with its own first point (a repeat answers the same)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    parts, todo = [], [np.arange(len(points))]
+    while todo:
+        idx = todo.pop()
+        if len(idx) <= size:
+            parts.append(idx)
+            continue
+        axis = int(np.argmax(np.ptp(points[idx], axis=0)))
+        order = idx[np.argsort(points[idx, axis], kind="stable")]
+        todo += [order[len(order) // 2:], order[:len(order) // 2]]
+    Q = max((len(i) for i in parts), default=0)
+    return np.array([np.concatenate([i, np.full(Q - len(i), i[0])]) for i in parts], dtype=np.int64).reshape(-1, Q)
 
 
 def hidden_by(intrusions: Sequence[Intrusion], cam2world: np.ndarray, points: np.ndarray, t: np.ndarray,
-              epsilon: float, floor_z: float = 0.0) -> np.ndarray:
-    """(C, K, P) bool: target point p of state k hidden from camera c by some intrusion active at k.
-
-    cam2world : (C, 4, 4); points : (K, P, 3) the target points in world at every state; t : (K,) the
-    trajectory's times (the intrusions' windows); epsilon : metres; floor_z : where people stand.
-    """
+              epsilon: float, floor_z: float = 0.0, states=None, visible=None) -> np.ndarray:
+    """(C, S, P) bool: target point p of state ``states[s]`` (default: every state) hidden from camera c by some
+    intrusion active then. cam2world : (C, 4, 4); points : (K, P, 3) the target points in world at every state,
+    grouped for the quick test by where they lie at the first state (``point_groups``: a rigid element's
+    points keep their groups at every state). visible : optional (C, S, P) bool, the masks the answer will be
+    taken from: only points seen there are asked about."""
     cam2world = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
     points = np.asarray(points, dtype=np.float64)
-    C, (K, P) = len(cam2world), points.shape[:2]
-    out = np.zeros((C, K, P), dtype=bool)
-    if not C or not P:
+    K, P = points.shape[:2]
+    states = np.arange(K) if states is None else np.asarray(states, dtype=np.int64)
+    out = np.zeros((len(cam2world), len(states), P), dtype=bool)
+    if not P or not len(states) or not intrusions:
         return out
-    centres = cam2world[:, :3, 3]
-    origins = np.repeat(centres, P, axis=0)                                  # (C * P, 3), camera-major
-    if not intrusions:
-        return out
-    for k in np.flatnonzero(np.any([i.active(t) for i in intrusions], axis=0)):
-        targets = np.tile(points[k], (C, 1))
-        dirs, clear = segment_rays(origins, targets, epsilon)
-        ends = origins + dirs
-        hit = np.zeros(C * P, dtype=bool)
-        for intrusion in intrusions:
-            hit |= intrusion.blocks(origins, ends, int(k), t, floor_z)
-        out[:, k, :] = (hit & ~clear).reshape(C, P)
+    groups = point_groups(points[states[0]])
+    want = None if visible is None else np.asarray(visible, dtype=bool)[:, :, groups].any(axis=3)
+    hidden = hidden_groups(intrusions, cam2world[:, :3, 3], points[:, groups], t, states, epsilon, floor_z, want)
+    C, S, G, Q = hidden.shape
+    # a padded column repeats a point of its own group, whose answer it shares: plain assignment will do
+    out[:, :, groups.reshape(-1)] = hidden.reshape(C, S, G * Q)
     return out
 
 
 def visible_with(visible: np.ndarray, intrusions: Sequence[Intrusion], cam2world: np.ndarray, points: np.ndarray,
                  t: np.ndarray, epsilon: float, floor_z: float = 0.0) -> np.ndarray:
     """The op's masks ``visible`` (C, K, P) with what the intrusions hide taken away (``hidden_by``)."""
-    return np.asarray(visible, dtype=bool) & ~hidden_by(intrusions, cam2world, points, t, epsilon, floor_z)
+    visible = np.asarray(visible, dtype=bool)
+    return visible & ~hidden_by(intrusions, cam2world, points, t, epsilon, floor_z, visible=visible)

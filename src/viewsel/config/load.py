@@ -163,6 +163,9 @@ def config_yaml(cfg: RunConfig, path: Path | str) -> str:
     path = Path(path)
     data = cfg.model_dump(mode="json")
     data["bim"] = Path(os.path.relpath(cfg.bim_path.resolve(), path.parent.resolve())).as_posix()
+    for spec, entry in zip(cfg.adapt.intrusions, (data.get("adapt") or {}).get("intrusions", [])):
+        if spec.kind == "points":  # a point cloud's file, like the BIM, relative to the file that names it
+            entry["file"] = Path(os.path.relpath(cfg.resolve(spec.file).resolve(), path.parent.resolve())).as_posix()
     if data.get("name") is None:
         data["name"] = cfg.run_name
     return "# The resolved config this run was made with (written by viewsel).\n" + yaml.safe_dump(data, sort_keys=False)

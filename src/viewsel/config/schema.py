@@ -14,7 +14,7 @@ from pydantic import Field
 
 from viewsel.config.robots import CameraConfig, RobotsConfig
 from viewsel.config.section import Section
-from viewsel.config.sections import (AllocateConfig, ExtractBimConfig, FilterConfig, OptimizeConfig, PlanConfig,
+from viewsel.config.sections import (AdaptConfig, AllocateConfig, ExtractBimConfig, FilterConfig, OptimizeConfig, PlanConfig,
                                      SamplePosesConfig, SimulateConfig, SummarizeConfig, VisibilityConfig)
 from viewsel.config.site import SiteConfig
 
@@ -22,7 +22,7 @@ from viewsel.config.site import SiteConfig
 class RunConfig(Section):
     """A whole viewsel run: the BIM, the seed, the shared camera and robots, one section per stage."""
 
-    LATER_KEYS = {"site": SiteConfig()}
+    LATER_KEYS = {"site": SiteConfig(), "adapt": AdaptConfig()}
 
     name: Optional[str] = None
     """Run name; the default run folder is runs/<name>. Empty for the config file's stem."""
@@ -52,6 +52,8 @@ class RunConfig(Section):
     """Stage `visibility`."""
     allocate: AllocateConfig = Field(default_factory=AllocateConfig)
     """Stage `allocate`."""
+    adapt: AdaptConfig = Field(default_factory=AdaptConfig)
+    """Stage `adapt`: intrusions during the ops, and the viewpoints re-selected for them."""
     simulate: SimulateConfig = Field(default_factory=SimulateConfig)
     """Stage `simulate`."""
     summarize: SummarizeConfig = Field(default_factory=SummarizeConfig)

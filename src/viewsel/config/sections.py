@@ -1,4 +1,4 @@
-"""One config section per stage: extract-bim, plan, sample-poses, filter, optimize, visibility, allocate, simulate, summarize."""
+"""One config section per stage: extract-bim, plan, sample-poses, filter, optimize, visibility, allocate, adapt, simulate, summarize."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
+from viewsel.config.intrusions import Spec
 from viewsel.config.section import Section
 
 
@@ -193,6 +194,36 @@ class AllocateConfig(Section):
     """The construction robot's boxes at the op's first state block the 2D grid too (it stands there while the supervising robots drive)."""
     picture: bool = True
     """Draw allocation.png (2D grid, floor, starts, paths, goals with headings)."""
+
+
+class AdaptConfig(Section):
+    """`adapt` (the paper's §7): workers and obstacles that enter an op, and the viewpoints re-selected for them."""
+
+    intrusions: list[Spec] = Field(default_factory=list)
+    """Intrusions known before the run (docs/formats.md, "Intrusions"), each naming its `op`: run-all's `adapt` stage answers each as it arrives and leaves, as `viewsel adapt --follow` would; with `plan_ahead` the op's selection knows them from the start. Empty: the stage does not run."""
+    plan_ahead: bool = False
+    """Take `intrusions` into account from the start: filter, optimize, visibility and allocate plan the op for a site that holds them while they are there, and the `adapt` stage writes the op's schedule, split where a robot must move (at most `max_moves`). Off: the plan knows nothing of them and `adapt` reacts to each when it is reported."""
+    max_moves: int = Field(1, ge=0)
+    """With `plan_ahead`: at most this many times per op the supervising robots move to another viewpoint set (0: one set for the whole op)."""
+    min_gain: float = Field(0.02, ge=0, le=1)
+    """A re-selection moves the robots only when its choice beats the viewpoints they hold by more than this, in AvgVis over the states that remain (a pick: in coverage C(V)); else they stay (a move costs time and the gain is in the noise)."""
+
+    @property
+    def enabled(self) -> bool:
+        """run-all runs the `adapt` stage only when there are intrusions."""
+        return bool(self.intrusions)
+
+    @model_validator(mode="after")
+    def _each_names_its_op(self):
+        seen = set()
+        for n, i in enumerate(self.intrusions):
+            if i.op is None:
+                raise ValueError(f"intrusion {n + 1} ({i.id!r}) names no `op`; give the op folder it enters, "
+                                 "e.g. op: 02_place_T1")
+            if (i.op, i.id) in seen:
+                raise ValueError(f"two intrusions of op {i.op} are called {i.id!r}; give each its own `id`")
+            seen.add((i.op, i.id))
+        return self
 
 
 class SimulateConfig(Section):

@@ -33,40 +33,43 @@ def _as_segments(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def segment_segment_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(n,) shortest distance between segments a_i b_i and the one segment p q (points (3,)); either may be a
-    point. The closest pair is found in closed form and clamped to both segments (Ericson, Real-Time Collision
-    Detection, 5.1.9)."""
+    """(n,) shortest distance between segments a_i b_i and p q (points (3,), or (n, 3): a segment of its own for
+    each); either may be a point. The closest pair is found in closed form and clamped to both segments (Ericson,
+    Real-Time Collision Detection, 5.1.9)."""
     a, b = _as_segments(a, b)
-    p, q = np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
-    d1 = b - a                      # (n, 3)
-    d2 = q - p                      # (3,)
-    r = a - p                       # (n, 3)
+    n = len(a)
+    p = np.broadcast_to(np.asarray(p, dtype=np.float64), (n, 3))
+    q = np.broadcast_to(np.asarray(q, dtype=np.float64), (n, 3))
+    d1 = b - a
+    d2 = q - p
+    r = a - p
     aa = np.einsum("ij,ij->i", d1, d1)
-    ee = float(d2 @ d2)
-    f = r @ d2
-    s = np.zeros(len(a))
-    t = np.zeros(len(a))
-    if ee <= TOL**2:  # the second segment is a point
-        ok = aa > TOL**2
-        s[ok] = np.clip(-np.einsum("ij,ij->i", d1[ok], r[ok]) / aa[ok], 0.0, 1.0)
-    else:
-        c = np.einsum("ij,ij->i", d1, r)
-        bb = d1 @ d2
-        denom = aa * ee - bb * bb
-        line = denom > TOL * np.maximum(aa * ee, TOL)
-        s[line] = np.clip((bb[line] * f[line] - c[line] * ee) / denom[line], 0.0, 1.0)
-        t = (bb * s + f) / ee
-        low, high = t < 0.0, t > 1.0
-        t = np.clip(t, 0.0, 1.0)
-        fix = (low | high) & (aa > TOL**2)
-        s[fix] = np.clip((t[fix] * bb[fix] - c[fix]) / aa[fix], 0.0, 1.0)
+    ee = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", r, d2)
+    c = np.einsum("ij,ij->i", d1, r)
+    bb = np.einsum("ij,ij->i", d1, d2)
+    s = np.zeros(n)
+    t = np.zeros(n)
+    point2 = ee <= TOL**2                       # the second segment is a point
+    ok = point2 & (aa > TOL**2)
+    s[ok] = np.clip(-c[ok] / aa[ok], 0.0, 1.0)
+    seg = ~point2
+    denom = aa * ee - bb * bb
+    line = seg & (denom > TOL * np.maximum(aa * ee, TOL))
+    s[line] = np.clip((bb[line] * f[line] - c[line] * ee[line]) / denom[line], 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tt = np.where(seg, (bb * s + f) / np.where(seg, ee, 1.0), 0.0)
+    fix = seg & ((tt < 0.0) | (tt > 1.0)) & (aa > TOL**2)
+    t = np.where(seg, np.clip(tt, 0.0, 1.0), t)
+    s[fix] = np.clip((t[fix] * bb[fix] - c[fix]) / aa[fix], 0.0, 1.0)
     closest_a = a + s[:, None] * d1
     closest_p = p + t[:, None] * d2
     return np.linalg.norm(closest_a - closest_p, axis=1)
 
 
 def capsule_blocks(a: np.ndarray, b: np.ndarray, p: np.ndarray, q: np.ndarray, radius: float) -> np.ndarray:
-    """(n,) bool: segment a_i b_i passes within ``radius`` of the capsule's axis p q (less ``TOL``)."""
+    """(n,) bool: segment a_i b_i passes within ``radius`` of the capsule's axis p q (less ``TOL``); p, q (3,) or
+    (n, 3), one capsule per segment."""
     return segment_segment_distance(a, b, p, q) < float(radius) - TOL
 
 

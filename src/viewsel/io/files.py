@@ -41,6 +41,8 @@ SCHEMA_VERSIONS: dict[str, int] = {
     "simulation": 1,
     "summary": 1,
     "manifest": 1,
+    "adapt_masks": 1,
+    "adaptation": 1,
 }
 
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -149,9 +149,9 @@ def floor_of_scene(scene):
     return floor, scene.floor_height
 
 
-def op_nav_grid(op, cfg: RunConfig, model: Optional[SupervisingModel] = None):
+def op_nav_grid(op, cfg: RunConfig, model: Optional[SupervisingModel] = None, more: Sequence = ()):
     """The op's inflated 2D grid for a ground model (default: the fleet's first): (``grid2d.NavGrid``, floor
-    geometry or None, floor height in metres, the files it read)."""
+    geometry or None, floor height in metres, the files it read). ``more``: shapely polygons that block it too."""
     acfg = cfg.allocate
     floor, floor_z = floor_of_scene(op.scene)
     read = [op.scene_path]
@@ -162,7 +162,7 @@ def op_nav_grid(op, cfg: RunConfig, model: Optional[SupervisingModel] = None):
         obstacles = box_footprints(tr.box_center[0], tr.box_rotation[0], tr.box_extent, floor_z + lo, floor_z + hi)
         read.append(op.path("trajectory.npz"))
     radius = cfg.robots.supervising.footprint_radius if model is None else model.footprint_radius
-    nav = build_nav_grid(op.grid, floor, floor_z, acfg.height_band, radius, obstacles)
+    nav = build_nav_grid(op.grid, floor, floor_z, acfg.height_band, radius, list(obstacles) + list(more))
     return nav, floor, floor_z, read
 
 

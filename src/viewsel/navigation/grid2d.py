@@ -10,6 +10,7 @@ import numpy as np
 
 from viewsel.geometry.ogm import Grid, band_occupancy
 from viewsel.geometry.transforms import obb_corners
+from viewsel.navigation import sightlines
 
 # Box edges as pairs of corner indices: the corner order of docs/formats.md numbers a corner 4 sx + 2 sy + sz (bits).
 _BOX_EDGES = np.array([(i, i ^ b) for i in range(8) for b in (1, 2, 4) if i < i ^ b])
@@ -157,6 +158,34 @@ def build_nav_grid(grid: Grid, floor, floor_z: float, height_band: tuple[float, 
     return NavGrid(free=free, blocked_raw=blocked, origin=origin, cell=vs)
 
 
+def with_obstacles(nav: NavGrid, polygons: Sequence, radius: float) -> NavGrid:
+    """``nav`` with more shapely polygons blocked (cells within half a cell of them, as ``build_nav_grid``) and
+    inflated again by ``radius``; only the cells under the polygons' bounds are tested against them."""
+    import shapely
+    from scipy import ndimage
+
+    polygons = [p for p in polygons if p is not None and not p.is_empty]
+    if not polygons:
+        return nav
+    blocked = nav.blocked_raw.copy()
+    X, Y = blocked.shape
+    for poly in polygons:
+        grown = poly.buffer(nav.cell / 2.0)
+        x0, y0, x1, y1 = grown.bounds
+        i0, j0 = (int(np.floor(v)) for v in (np.array([x0, y0]) - nav.origin) / nav.cell)
+        i1, j1 = (int(np.ceil(v)) for v in (np.array([x1, y1]) - nav.origin) / nav.cell)
+        i0, j0, i1, j1 = max(i0, 0), max(j0, 0), min(i1, X), min(j1, Y)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        gx, gy = np.meshgrid(nav.origin[0] + (np.arange(i0, i1) + 0.5) * nav.cell,
+                             nav.origin[1] + (np.arange(j0, j1) + 0.5) * nav.cell, indexing="ij")
+        blocked[i0:i1, j0:j1] |= shapely.contains_xy(grown, gx, gy)
+    if blocked.all():
+        return NavGrid(free=np.zeros_like(blocked), blocked_raw=blocked, origin=nav.origin, cell=nav.cell)
+    dist = ndimage.distance_transform_edt(~blocked, sampling=nav.cell)
+    return NavGrid(free=dist >= radius + nav.cell / 2.0 - 1e-9, blocked_raw=blocked, origin=nav.origin, cell=nav.cell)
+
+
 # --------------------------------------------------------------------------- shortest paths
 
 
@@ -213,41 +242,20 @@ def segment_free(nav: NavGrid, a: np.ndarray, b: np.ndarray) -> bool:
     """Whether every cell the segment a -> b ((2,) float world x, y, metres) passes through is free.
 
     Exact: the segment is cut where it crosses grid lines, and the cell holding the middle of each piece is
-    tested; a piece that only touches a cell at a grid corner does not enter it.
+    tested; a piece that only touches a cell at a grid corner does not enter it (``sightlines.segment_free``).
     """
-    ua = (np.asarray(a, dtype=np.float64) - nav.origin) / nav.cell
-    ub = (np.asarray(b, dtype=np.float64) - nav.origin) / nav.cell
-    d = ub - ua
-    ts = [np.array([0.0, 1.0])]
-    for k in range(2):
-        if d[k] != 0.0:
-            lo, hi = sorted((ua[k], ub[k]))
-            lines = np.arange(math.ceil(lo), math.floor(hi) + 1, dtype=np.float64)
-            ts.append((lines - ua[k]) / d[k])
-    t = np.unique(np.clip(np.concatenate(ts), 0.0, 1.0))
-    mids = (t[:-1] + t[1:]) / 2.0 if len(t) > 1 else np.zeros(1)
-    cells = np.floor(ua + mids[:, None] * d).astype(np.int64)
-    if not nav.inside(cells).all():
-        return False
-    return bool(nav.free[cells[:, 0], cells[:, 1]].all())
+    return bool(sightlines.segment_free(nav.free, float(nav.origin[0]), float(nav.origin[1]), float(nav.cell),
+                                        float(a[0]), float(a[1]), float(b[0]), float(b[1])))
 
 
 def pull_string(nav: NavGrid, points: np.ndarray) -> np.ndarray:
     """Shorten a free polyline (m, 2) float world x, y, metres by line of sight: from each kept point, go straight
     to the last point of the rest that it sees over free cells. The ends stay; the result ((k, 2) float64, a
     subset of the points) stays in free cells wherever the input did."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
     if len(pts) <= 2:
         return pts
-    keep = [0]
-    i = 0
-    while i < len(pts) - 1:
-        j = i + 1
-        while j + 1 < len(pts) and segment_free(nav, pts[i], pts[j + 1]):
-            j += 1
-        keep.append(j)
-        i = j
-    return pts[keep]
+    return pts[sightlines.pull(nav.free, float(nav.origin[0]), float(nav.origin[1]), float(nav.cell), pts)]
 
 
 def polyline_length(points: np.ndarray) -> float:

@@ -16,6 +16,7 @@ from typing import Iterator, Optional, Sequence
 
 import numpy as np
 
+from viewsel.io.errors import ViewselError
 from viewsel.selection.bits import EXACT_CHUNK
 from viewsel.selection.pareto import non_dominated
 from viewsel.selection.problem import ViewSelectionProblem
@@ -432,3 +433,26 @@ def solve_nsga2(problem: ViewSelectionProblem, coverage_threshold: float, popula
     best_combo = best[0]
     return SolveResult("nsga2", combos, Fm, best_combo, problem.objectives(best_combo[None])[0], n_eval,
                        time.perf_counter() - t0, info)
+
+
+def solve_configured(problem: ViewSelectionProblem, oc, n_comb: int, seed: int, where: str) -> tuple[str, dict]:
+    """Run the method ``oc`` (an ``OptimizeConfig``) asks for, and exact beside NSGA-II where asked and affordable:
+    (the method, its ``SolveResult`` by name). ``n_comb``: the combinations exact would score; ``seed``: NSGA-II's;
+    ``where`` names the op in an error."""
+    exact_ok = n_comb <= oc.max_exact_combinations
+    method = oc.method if oc.method != "auto" else ("exact" if exact_ok else "nsga2")
+    if method == "exact" and not exact_ok:
+        raise ViewselError(f"{where}: exact would score {n_comb:,} combinations of {problem.n_candidates} candidates "
+                           f"(N = {problem.n_cameras}), more than optimize.max_exact_combinations = "
+                           f"{oc.max_exact_combinations:,}; raise it, or set optimize.method to nsga2 or auto")
+    runs: dict[str, SolveResult] = {}
+    if method == "nsga2":
+        many = problem.n_obj >= 4 if oc.algorithm == "auto" else problem.n_obj > 2
+        algorithm = "nsga3" if oc.algorithm != "nsga2" and many else "nsga2"
+        runs["nsga2"] = solve_nsga2(problem, oc.coverage_threshold, oc.population, oc.generations, seed,
+                                    algorithm=algorithm)
+        if oc.compare_with_exact and exact_ok:
+            runs["exact"] = solve_exact(problem, oc.coverage_threshold)
+    else:
+        runs["exact"] = solve_exact(problem, oc.coverage_threshold)
+    return method, runs

@@ -26,9 +26,9 @@ from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.io.staged import StagedOutputs
 from viewsel.navigation import grid2d, grid3d
-from viewsel.navigation.fleet import (RobotState as Robot, current_robots, load_model, models, op_flight_grid,
-                                      op_nav_grid, start_point)
-from viewsel.navigation.grid2d import NavGrid, PathTable, assign, shortest_paths
+from viewsel.navigation.fleet import RobotState as Robot, current_robots, load_model, start_point
+from viewsel.navigation.grid2d import NavGrid, PathTable, assign
+from viewsel.navigation.ways import Ways
 from viewsel.records.arrays import camera_entries
 from viewsel.records.docs import Assignment, Control
 from viewsel.records.op import Op
@@ -165,94 +165,7 @@ def _draw(path: Path, nav: NavGrid, floor, robots: list[Robot], entries: list[di
     plt.close(fig)
 
 
-class _Ways:
-    """The op's grids per model (a ground model's 2D grid, a drone's 3D flight grid) and the path tables of a
-    solution's viewpoints: a robot gets a path only to viewpoints of its own model."""
-
-    def __init__(self, op: Op, cfg: RunConfig, robots: list[Robot]):
-        self.cfg = cfg
-        self.models = models(cfg)
-        self.robots = robots
-        self.index = {m.name: m.index for m in self.models}
-        self.navs: dict[int, NavGrid] = {}
-        self.flights: dict[int, object] = {}
-        self._fields: dict[int, object] = {}
-        self.read: list[Path] = []
-        self.floor, self.floor_z = None, 0.0
-        first_ground = next((m for m in self.models if not m.aerial), self.models[0])
-        nav, self.floor, self.floor_z, read = op_nav_grid(op, cfg, first_ground)
-        self.read += read
-        self.nav = nav  # the picture's background
-        self.footprint_radius = first_ground.footprint_radius
-        if any(m.aerial for m in self.models) and op.path("trajectory.npz") not in self.read:
-            self.read.append(op.path("trajectory.npz"))  # the flight grid holds the construction robot
-        for m in self.models:
-            if m.aerial:
-                self.flights[m.index] = op_flight_grid(op, cfg, m, self.floor_z)
-            else:
-                self.navs[m.index] = nav if m is first_ground else op_nav_grid(op, cfg, m)[0]
-
-    def _field(self, r: int, m) -> object:
-        """Drone r's distance field over its flight grid, from where it stands: one per op, whichever solutions
-        allocate tries."""
-        if r not in self._fields:
-            self._fields[r] = grid3d.distance_field(self.flights[m.index],
-                                                          start_point(self.robots[r], m, self.floor_z),
-                                                          self.cfg.allocate.snap_radius)
-        return self._fields[r]
-
-    def model_of(self, camera: dict) -> int:
-        return self.index[camera["model"]] if "model" in camera else 0
-
-    def table(self, vp: Viewpoints) -> PathTable:
-        """Path lengths and paths from every robot to every viewpoint of the solution (inf across models);
-        a drone's paths are 3D (``flight``) with their ground track in ``paths``."""
-        acfg = self.cfg.allocate
-        R, V = len(self.robots), len(vp.cameras)
-        table = PathTable(cost=np.full((R, V), np.inf), paths=[[None] * V for _ in range(R)],
-                          start_ok=np.zeros(R, dtype=bool), goal_ok=np.zeros(V, dtype=bool))
-        table.flight = [[None] * V for _ in range(R)]
-        cam_model = [self.model_of(c) for c in vp.cameras]
-        for m in self.models:
-            rs = [r for r, robot in enumerate(self.robots) if robot.model == m.index]
-            vs = [v for v in range(V) if cam_model[v] == m.index]
-            if not rs or not vs:
-                table.start_ok[rs] = True
-                continue
-            if m.aerial:
-                fg = self.flights[m.index]
-                goals = [np.array([vp.cameras[v]["base"][0], vp.cameras[v]["base"][1],
-                                   self.floor_z + vp.cameras[v]["arm"][0]]) for v in vs]
-                for r in rs:
-                    field = self._field(r, m)
-                    table.start_ok[r] = field.start_cell is not None
-                    for v, goal in zip(vs, goals):
-                        path = grid3d.path_to(fg, field, goal, acfg.snap_radius, smooth=acfg.smooth_paths)
-                        table.goal_ok[v] |= bool(fg.snap(goal, acfg.snap_radius) is not None)
-                        if path is None:
-                            continue
-                        robot = self.robots[r]
-                        if robot.z is None:  # the take-off from the start, straight up
-                            path = np.vstack([[robot.x, robot.y, self.floor_z], path])
-                        table.flight[r][v] = path
-                        table.paths[r][v] = path[:, :2]
-                        table.cost[r, v] = grid3d.polyline_length(path)
-                continue
-            starts = np.array([[self.robots[r].x, self.robots[r].y] for r in rs], dtype=np.float64)
-            goals = np.array([[vp.cameras[v]["base"][0], vp.cameras[v]["base"][1]] for v in vs], dtype=np.float64)
-            sub = shortest_paths(self.navs[m.index], starts, goals, acfg.connectivity, acfg.snap_radius,
-                                 acfg.smooth_paths)
-            for i, r in enumerate(rs):
-                table.start_ok[r] = sub.start_ok[i]
-                for j, v in enumerate(vs):
-                    table.cost[r, v] = sub.cost[i, j]
-                    table.paths[r][v] = sub.paths[i][j]
-            for j, v in enumerate(vs):
-                table.goal_ok[v] = sub.goal_ok[j]
-        return table
-
-
-def _reachable_solution(op: Op, cfg: RunConfig, ways: _Ways, robots: list[Robot], first: Viewpoints) -> tuple[
+def _reachable_solution(op: Op, cfg: RunConfig, ways: Ways, robots: list[Robot], first: Viewpoints) -> tuple[
         Viewpoints, PathTable, list[tuple[int, int]], Optional[str], list[Path]]:
     """The selected solution, or (``allocate.fallback_to_next_solution``) the next-ranked one every viewpoint of
     which gets its own robot: (its viewpoints, their paths, (robot, viewpoint) pairs, why the selection could not
@@ -267,7 +180,7 @@ def _reachable_solution(op: Op, cfg: RunConfig, ways: _Ways, robots: list[Robot]
     tried = 0
     while True:
         tried += 1
-        table = ways.table(vp)
+        table = ways.table(vp.cameras)
         pairs = assign(table.cost)
         if pairs is not None:
             return vp, table, pairs, first_reason, read
@@ -291,7 +204,7 @@ def _reachable_solution(op: Op, cfg: RunConfig, ways: _Ways, robots: list[Robot]
                                f"free the way or move the robots' starts (robots.supervising.fleet)")
 
 
-def _moves(robots: list[Robot], vp: Viewpoints, table: PathTable, pairs: list[tuple[int, int]], ways: _Ways,
+def _moves(robots: list[Robot], vp: Viewpoints, table: PathTable, pairs: list[tuple[int, int]], ways: Ways,
            mixed: bool) -> list[dict]:
     """assignment.json's entry per robot: its start, goal and path; a robot without a viewpoint stays. A drone's
     entry adds its ``altitude`` at the goal and its 3D ``flight_path``; a mixed fleet's entries name their model."""
@@ -330,7 +243,7 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
     inputs = [op.path("selection.json"), op.path("env_ogm.npz")]
     if prev_path is not None:
         inputs.append(prev_path)
-    ways = _Ways(op, cfg, robots)
+    ways = Ways(op, cfg, robots)
     inputs += ways.read
     nav, floor, floor_z = ways.nav, ways.floor, ways.floor_z
 
@@ -397,7 +310,7 @@ def _path_clear(points: np.ndarray, grid, segment_free) -> bool:
     return True
 
 
-def control(op: Op, cfg: RunConfig, out: dict, ways: "_Ways") -> tuple[dict, list[Path]]:
+def control(op: Op, cfg: RunConfig, out: dict, ways: "Ways") -> tuple[dict, list[Path]]:
     """control.json's content (and the URDFs that name the joints): per robot its drive (or flight) and joint targets, each path checked against the
     op's grid: a ground robot's every segment over free cells of the inflated 2D grid (a connector from a start or
     goal snapped off a blocked cell excepted), a drone's every segment after its take-off over free cells of its

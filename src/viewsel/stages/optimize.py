@@ -119,29 +119,6 @@ def _visibility_objective(op: Op, cfg: RunConfig, console=None):
     return avg_visibility_objective(vis), files
 
 
-def _solve(op: Op, cfg: RunConfig, problem, n_comb: int) -> tuple[str, dict]:
-    """Run the configured method (and exact beside NSGA-II where asked and affordable): (method, results by name)."""
-    oc = cfg.optimize
-    exact_ok = n_comb <= oc.max_exact_combinations
-    method = oc.method if oc.method != "auto" else ("exact" if exact_ok else "nsga2")
-    if method == "exact" and not exact_ok:
-        raise ViewselError(f"{op.dir}: exact would score {n_comb:,} combinations of {problem.n_candidates} candidates "
-                           f"(N = {problem.n_cameras}), more than optimize.max_exact_combinations = "
-                           f"{oc.max_exact_combinations:,}; raise it, or set optimize.method to nsga2 or auto")
-    seed = int(rng_for(selection_seed(cfg), "optimize", op.name).integers(0, 2**31 - 1))
-    runs: dict[str, solvers.SolveResult] = {}
-    if method == "nsga2":
-        many = problem.n_obj >= 4 if oc.algorithm == "auto" else problem.n_obj > 2
-        algorithm = "nsga3" if oc.algorithm != "nsga2" and many else "nsga2"
-        runs["nsga2"] = solvers.solve_nsga2(problem, oc.coverage_threshold, oc.population, oc.generations, seed,
-                                            algorithm=algorithm)
-        if oc.compare_with_exact and exact_ok:
-            runs["exact"] = solvers.solve_exact(problem, oc.coverage_threshold)
-    else:
-        runs["exact"] = solvers.solve_exact(problem, oc.coverage_threshold)
-    return method, runs
-
-
 def _pareto_json(cfg: RunConfig, kind: str, use_object: bool, problem, method: str, runs: dict, n_comb: int,
                  threshold_met: bool, combos, F: np.ndarray, ref: list[float]) -> dict:
     """pareto.json's content: the method, the front, its hypervolume and, where both ran, NSGA-II's share of exact's."""
@@ -237,7 +214,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
                                             "group_sizes": sup.group_sizes}
     problem = ViewSelectionProblem(cand.coverage_mask, n_points, distance, N, extra_objectives=extras, **groups)
     n_comb = count_combinations(M, N, **groups)
-    method, runs = _solve(op, cfg, problem, n_comb)
+    seed = int(rng_for(selection_seed(cfg), "optimize", op.name).integers(0, 2**31 - 1))
+    method, runs = solvers.solve_configured(problem, oc, n_comb, seed, str(op.dir))
     res = runs[method]
 
     ref = hv_reference(oc.coverage_threshold, cfg.camera.far, extra=problem.objective_names[2:], travel=travel_ref)

@@ -41,5 +41,9 @@ def test_the_wheel_holds_the_api_the_robots_and_the_examples(tmp_path):
             "viewsel/examples/paper_tables.yaml", "viewsel/tools/experiments.py", "viewsel/tools/viewer.py"}
     want |= {f"viewsel/examples/scenarios/{p.name}" for p in (REPO / "src" / "viewsel" / "examples" / "scenarios").glob("*.yaml")}
     want |= {f"viewsel/examples/bim/{p.name}" for p in (REPO / "src" / "viewsel" / "examples" / "bim").glob("*.3dm")}
+    want |= {f"viewsel/examples/adapt/{p.name}" for p in (REPO / "src" / "viewsel" / "examples" / "adapt").glob("*.yaml")}
+    # every package of the source tree, each module of it
+    want |= {p.relative_to(REPO / "src").as_posix() for p in (REPO / "src" / "viewsel").rglob("*.py")
+             if "__pycache__" not in p.parts}
     assert want <= names, sorted(want - names)
     assert not [n for n in names if n.startswith(("tests/", "src/", "runs/"))]

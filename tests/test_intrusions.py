@@ -68,7 +68,8 @@ def test_files_in_yaml_and_json_lines_with_a_leave(tmp_path):
              json.dumps({"kind": "box", "id": "b", "center": [0, 0, 0], "size": [1, 1, 1]}), '{"leave": "w1"}']
     (tmp_path / "events.jsonl").write_text("\n".join(lines) + "\n")
     assert [i.id for i in intrusions.load_intrusions(tmp_path / "events.jsonl")] == ["b"]
-    assert intrusions.parse_line('{"leave": "b"}', "stdin line 1") == "b"
+    assert intrusions.parse_line('{"leave": "b"}', "stdin line 1") == intrusions.Leave("b")
+    assert intrusions.parse_line('{"leave": "b", "at": 40}', "stdin line 1") == intrusions.Leave("b", 40)
     assert intrusions.parse_line("   ", "stdin line 2") is None
 
 

@@ -296,14 +296,16 @@ def check_unique(found: Iterable[Intrusion], where: str) -> list[Intrusion]:
     return out
 
 
-def load_intrusions(path: Path | str) -> list[Intrusion]:
-    """The intrusions of a file: ``.yaml``/``.yml`` (a list, or ``intrusions:`` holding one) or JSON lines
-    (anything else: one object per line, blank lines and ``#`` comments skipped)."""
+def load_events(path: Path | str) -> list[Union[Intrusion, "Leave"]]:
+    """The events of a file in its order: ``.yaml``/``.yml`` (a list of intrusions, or ``intrusions:`` holding
+    one; each arrives) or JSON lines (anything else: one intrusion or ``{"leave": ID}`` per line, blank lines and
+    ``#`` comments skipped). Two intrusions with one ``id`` are an error unless the first has left."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ViewselError(f"{path}: {e.strerror or e}; give the intrusions file (YAML, or JSON lines)") from None
+    except (OSError, UnicodeDecodeError) as e:
+        why = getattr(e, "strerror", None) or str(e)
+        raise ViewselError(f"{path}: {why}; give the intrusions file (YAML, or JSON lines)") from None
     if path.suffix in (".yaml", ".yml"):
         try:
             data = yaml.safe_load(text)
@@ -317,21 +319,51 @@ def load_intrusions(path: Path | str) -> list[Intrusion]:
             data = []
         if not isinstance(data, list):
             raise ViewselError(f"{path}: expected a list of intrusions (or `intrusions:` holding one)")
-        found = [parse_intrusion(o, f"{path}, entry {n + 1}", path.parent) for n, o in enumerate(data)]
-    else:
-        found = []
-        for n, line in enumerate(text.splitlines(), start=1):
-            event = parse_line(line, f"{path}:{n}", path.parent)
-            if isinstance(event, Intrusion):
-                found.append(event)
-            elif isinstance(event, str):
-                found = [i for i in found if i.id != event]
-    return check_unique(found, str(path))
+        events = [parse_intrusion(o, f"{path}, entry {n + 1}", path.parent) for n, o in enumerate(data)]
+        check_unique(events, str(path))
+        return events
+    return events_of_lines(text.splitlines(), str(path), path.parent)
 
 
-def parse_line(line: str, where: str, base_dir: Path | str = ".") -> Union[Intrusion, str, None]:
-    """One JSON line: an intrusion, the ``id`` of one that leaves (``{"leave": ID}``), or None for a blank
-    line or a ``#`` comment."""
+def events_of_lines(lines: Iterable[str], where: str, base_dir: Path | str = ".") -> list:
+    """The events of JSON lines (``parse_line`` each), the n-th named "WHERE:n" in an error."""
+    events, here = [], set()
+    for n, line in enumerate(lines, start=1):
+        event = parse_line(line, f"{where}:{n}", base_dir)
+        if isinstance(event, Intrusion):
+            if event.id in here:
+                raise ViewselError(f"{where}:{n}: an intrusion called {event.id!r} is already there; give each "
+                                   "its own `id`, or end the first with {\"leave\": ID}")
+            here.add(event.id)
+        elif isinstance(event, Leave):
+            here.discard(event.id)
+        if event is not None:
+            events.append(event)
+    return events
+
+
+def load_intrusions(path: Path | str) -> list[Intrusion]:
+    """The intrusions of a file (``load_events``) still there after its last line."""
+    out: list[Intrusion] = []
+    for e in load_events(path):
+        if isinstance(e, Intrusion):
+            out.append(e)
+        else:
+            out = [i for i in out if i.id != e.id]
+    return out
+
+
+@dataclass(frozen=True)
+class Leave:
+    """A line that ends an intrusion early: ``{"leave": ID}``, with ``at``, the state it is reported at."""
+
+    id: str
+    at: Optional[int] = None
+
+
+def parse_line(line: str, where: str, base_dir: Path | str = ".") -> Union[Intrusion, Leave, None]:
+    """One JSON line: an intrusion, one that leaves (``{"leave": ID, "at": STATE}``, ``at`` optional), or None
+    for a blank line or a ``#`` comment."""
     line = line.strip()
     if not line or line.startswith("#"):
         return None
@@ -340,8 +372,14 @@ def parse_line(line: str, where: str, base_dir: Path | str = ".") -> Union[Intru
     except json.JSONDecodeError as e:
         raise ViewselError(f"{where}: not a JSON object ({e.msg} at column {e.colno}); give one intrusion per "
                            "line") from None
-    if isinstance(obj, dict) and set(obj) == {"leave"}:
+    if isinstance(obj, dict) and "leave" in obj:
+        if set(obj) - {"leave", "at"}:
+            raise ViewselError(f"{where}: a leave line holds `leave` and `at` only, not "
+                               f"{', '.join(sorted(set(obj) - {'leave', 'at'}))}")
         if not isinstance(obj["leave"], str) or not obj["leave"]:
             raise ViewselError(f"{where}: `leave` names the `id` of an intrusion, a string")
-        return obj["leave"]
+        at = obj.get("at")
+        if at is not None and (isinstance(at, bool) or not isinstance(at, int) or at < 0):
+            raise ViewselError(f"{where}: `at` is the op's state the intrusion leaves at, an integer >= 0, not {at!r}")
+        return Leave(obj["leave"], at)
     return parse_intrusion(obj, where, base_dir)

@@ -39,6 +39,7 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
+from viewsel.adapt import kernels
 from viewsel.adapt.cache import load_or_build
 from viewsel.adapt.intrusions import Intrusion
 from viewsel.adapt.masks import hidden_by, hidden_groups
@@ -46,6 +47,7 @@ from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import rng_for, selection_seed
 from viewsel.io.errors import ViewselError
 from viewsel.navigation.fleet import RobotState, models
+from viewsel.navigation import sightlines
 from viewsel.navigation.grid2d import assign
 from viewsel.navigation.ways import Ways
 from viewsel.records.arrays import camera_entries
@@ -134,9 +136,16 @@ class Reselector:
         self._boxes: dict[int, tuple] = {}
         self._ways: Optional[Ways] = None
         self.seed = int(rng_for(selection_seed(cfg), "adapt", op.name).integers(0, 2**31 - 1))
+        self._warm()
         if "travel" in cfg.optimize.objectives:
             raise ViewselError(f"{op.dir}: optimize.objectives holds travel, which adapt does not re-score (the "
                                "ways change with the intrusions); drop it from optimize.objectives for this run")
+
+    def _warm(self) -> None:
+        """Load the compiled kernels and build the ways now, so the first event is answered as fast as the rest."""
+        kernels.warm()
+        sightlines.warm()
+        self._ways = Ways(self.op, self.cfg, [])
 
     # ------------------------------------------------------------------ the pieces
 
@@ -287,6 +296,9 @@ class Reselector:
             if fr.solutions else []
         timings["ranking"] = time.perf_counter() - tic
         before = self._metrics(current, coverage[-1], per[-1])
+        planned = self.set_metrics([], current, states)  # what the held set would give with nothing intruding
+        before["planned_coverage"] = planned["coverage"]
+        before["planned_avg_visibility"] = planned["avg_visibility"]
         tic = time.perf_counter()
         chosen = self._choose(state, fleet, fr, ranking, avg, before, blocked_now,
                               obstacles_for if obstacles_for is not None else active)
@@ -295,9 +307,6 @@ class Reselector:
         j = chosen.pop("_solution")
         after = before if j is None else {**self._metrics(fr.solutions[j], coverage[j], per[j]), "solution": int(j),
                                           "distance": float(fr.distance[j])}
-        planned = self.set_metrics([], current, states)  # what the plan expected of them, for the record
-        before["planned_coverage"] = planned["coverage"]
-        before["planned_avg_visibility"] = planned["avg_visibility"]
         answer = {"op": self.op.name, "state": int(state), "time_s": float(self.t[state]),
                   "states": [int(state), self.K - 1], "active": [i.id for i in active], "before": before,
                   "after": after, **chosen,
@@ -336,15 +345,17 @@ class Reselector:
         gain = new_score - float(before[score])
         if fr.solutions[best] == fleet.cameras:
             return {**out, **keep, "reason": "the re-selection chooses the viewpoints the robots hold"}
-        if not blocked_now and gain <= self.cfg.adapt.min_gain:
+        loss = float(before[f"planned_{score}"]) - float(before[score])
+        floor = self.cfg.adapt.min_gain
+        if not blocked_now and loss <= floor:
+            return {**out, **keep, "reason": f"the intrusions cost the held viewpoints {loss:.3f} in {score}, not "
+                                             f"more than adapt.min_gain = {floor}; the robots keep their viewpoints"}
+        if not blocked_now and gain <= floor:
             return {**out, **keep, "reason": f"the best set gains {gain:+.3f} in {score}, not more than "
-                                             f"adapt.min_gain = {self.cfg.adapt.min_gain}; the robots keep their "
-                                             "viewpoints"}
+                                             f"adapt.min_gain = {floor}; the robots keep their viewpoints"}
         band = self.cfg.allocate.height_band
         foot = [g for g in (i.footprint(np.array([state]), self.t, self.floor_z + band[0], self.floor_z + band[1],
                                         self.floor_z) for i in obstacles) if g is not None]
-        if self._ways is None:
-            self._ways = Ways(self.op, self.cfg, fleet.robots)
         ways = self._ways.moved(fleet.robots, foot)
         for j in ranking:
             entries = camera_entries(self.cand, self.poses, fr.solutions[j])
@@ -357,7 +368,8 @@ class Reselector:
             moves, new = self._moves(fleet, fr.solutions[j], entries, table, pairs)
             got = float(avg[j]) if self.is_place else float(fr.coverage[j])
             why = "an intrusion stands where a robot does" if blocked_now else \
-                f"the new set gains {got - float(before[score]):+.3f} in {score}"
+                f"the intrusions cost the held viewpoints {loss:.3f} in {score}; the new set gains " \
+                f"{got - float(before[score]):+.3f}"
             if j != best:
                 why += f" (solution {best} cannot be reached; the next-ranked reachable one is {j})"
             return {**out, "moved": True, "moves": moves, "_fleet": new, "_solution": int(j), "reason": why}

@@ -306,7 +306,56 @@ def _op_command(s) -> None:
 
 
 for _s in OP_STAGES:
-    _op_command(_s)
+    if _s.name != "adapt":  # its own command below: it also takes intrusions from a file or standard input
+        _op_command(_s)
+
+
+@app.command("adapt", epilog=_stage_help("adapt"))
+@_guard
+def adapt_cmd(
+    op_dir: Path = typer.Argument(..., help="An op folder: RUN_DIR/ops/NN_kind_target (allocated)."),
+    intrusions: Optional[str] = typer.Option(
+        None, "--intrusions", "-i", metavar="FILE|-",
+        help="The intrusions (YAML, or JSON lines with {\"leave\": ID} lines), '-' for standard input; each an "
+             "event answered in order. Default: the run config's adapt.intrusions of this op."),
+    follow: bool = typer.Option(False, "--follow", "-f",
+                                help="Read standard input line by line and answer each line at once with one JSON "
+                                     "line on standard output (for a ROS node or a script)."),
+    config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt, no_wait: bool = NoWaitOpt,
+):
+    """Re-select the op's viewpoints as intrusions (workers, boxes, point clouds) enter and leave; writes adapt/."""
+    from viewsel.io.errors import ViewselError
+    from viewsel.run.folders import require_op_dir, run_dir_of_op
+    from viewsel.run.lock import op_lock
+
+    require_op_dir(op_dir)
+    if follow and intrusions not in (None, "-"):
+        raise ViewselError(f"--follow reads standard input, not {intrusions}; drop --follow to answer the file's "
+                           "events, or pipe the file in")
+    cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
+    with op_lock(op_dir, wait=not no_wait, on_wait=_note, on_clean=_note):
+        if intrusions is None and not follow:
+            msg = _run_stage(stage("adapt"), op_dir, cfg, console=err_console)
+            _print(msg, _stage_doc(stage("adapt"), op_dir, msg))
+            return
+        from viewsel.stages import adapt as adapt_stage
+
+        if follow:
+            def emit(doc: dict) -> None:
+                sys.stdout.write(json.dumps(doc, default=str) + "\n")
+                sys.stdout.flush()
+
+            adapt_stage.follow(op_dir, cfg, sys.stdin, emit, Path.cwd(), console=err_console)
+            return
+        from viewsel.adapt.intrusions import events_of_lines, load_events
+
+        if intrusions == "-":
+            events = events_of_lines(sys.stdin.read().splitlines(), "stdin", Path.cwd())
+            where = "stdin"
+        else:
+            events, where = load_events(Path(intrusions)), intrusions
+        msg, summary = adapt_stage.adapt_events(op_dir, cfg, events, where, console=err_console)
+    _print(msg, {"command": "adapt", "target": str(Path(op_dir).resolve()), "message": msg, "summary": summary})
 
 
 @app.command("run-all")

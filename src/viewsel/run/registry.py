@@ -49,7 +49,8 @@ class Stage:
     summary: str
     """one line for ``--help`` and the docs"""
     optional: bool = False
-    """whether a config key can leave it out of run-all (simulate: ``simulate.enabled``)"""
+    """whether a config key can leave it out of run-all (simulate: ``simulate.enabled``; adapt: runs only with
+    ``adapt.intrusions``)"""
 
     def inputs_for(self, cfg=None) -> tuple[str, ...]:
         """``inputs`` under a config: optimize with the `travel` objective also reads the poses, the grid, the
@@ -101,6 +102,12 @@ STAGES: tuple[Stage, ...] = (
           ("selection.json", "env_ogm.npz", "prev:assignment.json", "run:bim/scene.json", "trajectory.npz"),
           ("assignment.json", "control.json", "allocation.png"), "allocate.manifest.json",
           "Assign the selected viewpoints to supervising robots by path cost; writes assignment.json and control.json."),
+    Stage("adapt", "adapt", "adapt", "op",
+          ("op.json", "trajectory.npz", "env_ogm.npz", "candidates.npz", "poses.npz", "assignment.json",
+           "run:bim/scene.json"),
+          ("adapt/adapt.json", "adapt/*.json", "adapt/*.npy", "adapt_masks.npz"), "adapt.manifest.json",
+          "Re-select the op's viewpoints as intrusions (workers, boxes, point clouds) enter and leave; writes adapt/.",
+          optional=True),
     Stage("simulate", "simulate", "simulate", "op",
           ("op.json", "trajectory.npz", "assignment.json", "run:bim/scene.json"),
           ("sim/simulation.json", "sim/fused_cloud.ply", "sim/frames/*.png", "sim/cam*.gif", "sim/drive.gif",

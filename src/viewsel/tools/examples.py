@@ -24,12 +24,12 @@ def example_names() -> list[str]:
     """case_study first, then the scenarios in name order."""
     configs, _ = example_roots()
     return ["case_study"] * (configs / "case_study.yaml").is_file() + sorted(
-        p.stem for p in (configs / "scenarios").glob("*.yaml"))
+        p.stem for p in (configs / "scenarios").glob("*.yaml")) + sorted(p.stem for p in (configs / "adapt").glob("*.yaml"))
 
 
 def example_config(name: str) -> Path:
     configs, _ = example_roots()
-    for p in (configs / f"{name}.yaml", configs / "scenarios" / f"{name}.yaml"):
+    for p in (configs / f"{name}.yaml", configs / "scenarios" / f"{name}.yaml", configs / "adapt" / f"{name}.yaml"):
         if p.is_file():
             return p
     raise ViewselError(f"no example {name!r}; the examples are {', '.join(example_names())}")

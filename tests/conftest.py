@@ -1,6 +1,6 @@
 """Shared fixtures: the repository root, a typer CliRunner, the CLI app, and the two runs the suite shares.
 
-``case_study`` runs the case study through every stage but simulate once per
+``case_study`` runs the case study through every stage but adapt and simulate once per
 session; ``small_run`` runs a one-frame version of it through run-all, simulate
 included. Tests read them and never write into them (copy a run first to change it).
 """
@@ -75,7 +75,7 @@ def cli_app():
 
 @pytest.fixture(scope="session")
 def case_study(tmp_path_factory):
-    """src/viewsel/examples/case_study.yaml through extract-bim .. allocate (every stage but simulate) in one run folder.
+    """src/viewsel/examples/case_study.yaml through extract-bim .. allocate (every stage but adapt and simulate) in one run folder.
 
     Attributes: ``cfg``, ``run_dir``, ``ops`` (the op folders in order) and ``messages`` (each stage's first
     line, by "<op>: <stage>" or the run-level stage's name).
@@ -89,7 +89,7 @@ def case_study(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("case_study") / "run"
     messages: dict[str, str] = {}
     runner = Runner(cfg, report=lambda label, seconds, first: messages.__setitem__(label, first))
-    run_stages(cfg, run_dir, [s.name for s in STAGES if s.name != "simulate"], runner=runner)
+    run_stages(cfg, run_dir, [s.name for s in STAGES if s.name not in ("simulate", "adapt")], runner=runner)
     return SimpleNamespace(cfg=cfg, run_dir=run_dir, ops=op_dirs(run_dir), messages=messages)
 
 

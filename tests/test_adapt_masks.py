@@ -106,3 +106,41 @@ def test_a_standing_worker_hides_what_a_fine_capsule_mesh_built_into_the_site_hi
         assert radius - deviation <= d <= radius + 1e-9, (c, k, i, d)
     hid = (before & ~after)[:, k0:k1 + 1].sum()
     assert hid > 50 and len(differ) <= 0.02 * hid, (hid, len(differ))
+
+
+def test_a_point_cloud_hides_what_its_balls_built_into_the_site_hide(place_op, monkeypatch, tmp_path):
+    """A cloud of 0.12 m balls (what a depth sensor saw of a stack of boxes) against fine icospheres standing in
+    the site: the masks differ at most for segments passing within the spheres' deviation from the true balls."""
+    import trimesh
+
+    from viewsel.visibility.meshcast import segment_rays
+
+    op, cfg, tr, cams, points, before = _scene(place_op)
+    centre = np.array(_pallet(op, cams)["center"])
+    g = np.arange(-0.3, 0.31, 0.15)
+    cloud = np.array([[centre[0] + x, centre[1] + y, z] for x in g for y in g for z in (0.4, 0.7, 1.0, 1.3)])
+    np.save(tmp_path / "seen.npy", cloud)
+    radius = 0.12
+    found = intrusions.parse_intrusion({"kind": "points", "id": "stack", "file": "seen.npy", "radius": radius,
+                                        "states": WINDOW}, "test", tmp_path)
+    after = masks.visible_with(before, [found], cams, points, tr.t, cfg.visibility.epsilon)
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    V = np.concatenate([np.asarray(ball.vertices) + p for p in cloud])
+    F = np.concatenate([np.asarray(ball.faces) + k * len(ball.vertices) for k in range(len(cloud))])
+    _built_in(monkeypatch, V, F)
+    built, _ = model.op_visibility(Op(place_op), cfg, cams)
+    k0, k1 = WINDOW
+    assert np.array_equal(after[:, :k0], before[:, :k0]) and np.array_equal(after[:, k1 + 1:], before[:, k1 + 1:])
+    differ = np.argwhere(after[:, k0:k1 + 1] != built[:, k0:k1 + 1])
+    # an icosphere of 4 subdivisions lies within 0.4% of its radius inside the ball
+    edge = np.linalg.norm(ball.vertices[ball.faces[:, 0]] - ball.vertices[ball.faces[:, 1]], axis=1).max()
+    deviation = radius - np.sqrt(radius**2 - (edge / np.sqrt(3)) ** 2) + 1e-6
+    for c, k, i in differ:
+        a = cams[c, :3, 3]
+        dirs, _ = segment_rays(a[None], points[k0 + k, i][None], cfg.visibility.epsilon)
+        b = a + dirs[0]
+        t = np.clip(((cloud - a) @ (b - a)) / ((b - a) @ (b - a)), 0, 1)
+        d = np.linalg.norm(a + t[:, None] * (b - a) - cloud, axis=1).min()
+        assert radius - deviation <= d <= radius + 1e-9, (c, k, i, d)
+    hid = (before & ~after)[:, k0:k1 + 1].sum()
+    assert hid > 50 and len(differ) <= 0.02 * hid, (hid, len(differ))

@@ -48,7 +48,7 @@ def test_the_makefile_chain_gets_its_stages_from_the_registry(tmp_path):
 
     cfg = config_from_dict({"bim": "x.yaml", "simulate": {"enabled": False}}, base_dir=tmp_path)
     text = config_stamps.make_vars(cfg, tmp_path / "x.yaml")
-    enabled = [s.name for s in registry.OP_STAGES if s.name != "simulate"]
+    enabled = [s.name for s in registry.OP_STAGES if s.name not in ("simulate", "adapt")]  # both off here
     assert f"OP_STAGES := {' '.join(enabled)}\n" in text
     for s in registry.OP_STAGES:
         assert f"OUT.{s.name} := {s.outputs[0]}\n" in text

@@ -264,6 +264,12 @@ def intrusion_of(spec, where: str, base_dir: Path | str = ".") -> Intrusion:
     return Intrusion(spec, points)
 
 
+def planned_intrusions(cfg, op_name: str) -> list[Intrusion]:
+    """The intrusions the plan of an op knows from the start: ``adapt.intrusions`` of the op with
+    ``adapt.plan_ahead``, else none."""
+    return config_intrusions(cfg, op_name) if cfg.adapt.plan_ahead else []
+
+
 def config_intrusions(cfg, op_name: str) -> list[Intrusion]:
     """The run config's ``adapt.intrusions`` of one op (their point files relative to the config file)."""
     where = f"{cfg.source or 'the run config'}: adapt.intrusions"

@@ -113,3 +113,38 @@ def visible_with(visible: np.ndarray, intrusions: Sequence[Intrusion], cam2world
     """The op's masks ``visible`` (C, K, P) with what the intrusions hide taken away (``hidden_by``)."""
     visible = np.asarray(visible, dtype=bool)
     return visible & ~hidden_by(intrusions, cam2world, points, t, epsilon, floor_z, visible=visible)
+
+
+def robots_collide(intrusions: Sequence[Intrusion], base: np.ndarray, arm: np.ndarray, model_of: np.ndarray,
+                   fleet_models: Sequence, floor_z: float, states: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(M,) bool: the supervising robot standing at pose m (base (M, 3) x, y, yaw; arm (M, J); model_of (M,) its
+    model's index into ``fleet_models``) meets an intrusion at one of ``states`` while it is there: a ground
+    robot's bounding cylinder (``radius``, ``floor_clearance`` .. ``height``, as filter's), a drone's body sphere
+    taken as a cylinder of its radius around its body centre."""
+    base = np.asarray(base, dtype=np.float64).reshape(-1, 3)
+    hit = np.zeros(len(base), dtype=bool)
+    for m in fleet_models:
+        mine = np.flatnonzero(np.asarray(model_of) == m.index)
+        if not len(mine):
+            continue
+        for i in intrusions:
+            if m.aerial:
+                z = floor_z + np.asarray(arm)[mine, 0]
+                for lo in np.unique(z):
+                    at = mine[z == lo]
+                    hit[at] |= i.collides(base[at, :2], m.body_radius, lo - m.body_radius, lo + m.body_radius,
+                                          states, t, floor_z)
+            else:
+                hit[mine] |= i.collides(base[mine, :2], m.radius, floor_z + m.floor_clearance, floor_z + m.height,
+                                        states, t, floor_z)
+    return hit
+
+
+def envelope_hidden(intrusions: Sequence[Intrusion], cam2world: np.ndarray, envelope: np.ndarray, in_view: np.ndarray,
+                    t: np.ndarray, states: np.ndarray, epsilon: float, floor_z: float = 0.0) -> np.ndarray:
+    """(C, S, L, 8) bool: the corners of G(s) (``envelope`` (K, L, 8, 3), Eq. 1) that camera c has in view at
+    ``states[s]`` (``in_view`` (C, S, L, 8), Eq. 2) and an intrusion hides from it: what leaves its coverage."""
+    origins = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)[:, :3, 3]
+    in_view = np.asarray(in_view, dtype=bool)
+    return in_view & hidden_groups(intrusions, origins, envelope, t, states, epsilon, floor_z,
+                                   want=in_view.any(axis=3))

@@ -42,7 +42,7 @@ import numpy as np
 from viewsel.adapt import kernels
 from viewsel.adapt.cache import load_or_build
 from viewsel.adapt.intrusions import Intrusion
-from viewsel.adapt.masks import hidden_by, hidden_groups
+from viewsel.adapt.masks import hidden_by, hidden_groups, robots_collide
 from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import rng_for, selection_seed
 from viewsel.io.errors import ViewselError
@@ -106,6 +106,8 @@ class _Front:
     extras: dict = field(default_factory=dict)
     cov: Optional[np.ndarray] = None
     """(M, S, L, 8) bool: every candidate's in-view masks of the remaining states, less what intrusions hide"""
+    kept: Optional[np.ndarray] = None
+    """the candidates that passed the filter (indices into candidates.npz), ascending"""
 
 
 class Reselector:
@@ -135,6 +137,8 @@ class Reselector:
         self.models = models(cfg)
         self._boxes: dict[int, tuple] = {}
         self._ways: Optional[Ways] = None
+        self.last_front: Optional[_Front] = None
+        """the front of the last decision (the tests compare its filter with a full run's)"""
         self.seed = int(rng_for(selection_seed(cfg), "adapt", op.name).integers(0, 2**31 - 1))
         self._warm()
         if "travel" in cfg.optimize.objectives:
@@ -151,24 +155,9 @@ class Reselector:
 
     def collides(self, intrusions: Sequence[Intrusion], states: np.ndarray) -> np.ndarray:
         """(M,) bool: the robot standing at candidate m meets an intrusion at one of ``states``."""
-        hit = np.zeros(self.M, dtype=bool)
-        base = self.poses.base[self.cand.pose_index][:, :2]
-        arm = self.poses.arm[self.cand.pose_index]
-        for m in self.models:
-            mine = np.flatnonzero(self.model_of == m.index)
-            if not len(mine):
-                continue
-            for i in intrusions:
-                if m.aerial:  # the body sphere, as a cylinder of its radius over its own height band
-                    z = self.floor_z + arm[mine, 0]
-                    for lo in np.unique(z):
-                        at = mine[z == lo]
-                        hit[at] |= i.collides(base[at], m.body_radius, lo - m.body_radius, lo + m.body_radius,
-                                              states, self.t, self.floor_z)
-                else:
-                    hit[mine] |= i.collides(base[mine], m.radius, self.floor_z + m.floor_clearance,
-                                            self.floor_z + m.height, states, self.t, self.floor_z)
-        return hit
+        pi = self.cand.pose_index
+        return robots_collide(intrusions, self.poses.base[pi], self.poses.arm[pi], self.model_of, self.models,
+                              self.floor_z, states, self.t)
 
     def visibility(self, intrusions: Sequence[Intrusion], cams: np.ndarray, states: np.ndarray) -> np.ndarray:
         """(C, S, P) bool: the cached Vis of candidates ``cams`` at ``states``, less what the intrusions hide."""
@@ -211,7 +200,7 @@ class Reselector:
         ok &= ~self.collides(intrusions, states)
         keep = np.flatnonzero(ok)
         if not len(keep):
-            return _Front("none", [], np.zeros(0), np.zeros(0), False, 0, cov=cov)
+            return _Front("none", [], np.zeros(0), np.zeros(0), False, 0, cov=cov, kept=keep)
         centroids = self.tr.object_centroids[states]
         if self.is_place:
             distance = np.linalg.norm(self.centres[keep, None] - centroids[None], axis=2).mean(axis=1)   # Eq. 9
@@ -236,7 +225,7 @@ class Reselector:
         met = bool(res.combos)
         combos, F = (res.combos, res.F) if met else ([np.sort(res.best_combo)], res.best_F[None])
         sols = [sorted(int(keep[c]) for c in combo) for combo in combos]
-        return _Front(method, sols, -F[:, 0], F[:, 1], met, len(keep), {"n_combinations": n_comb}, cov)
+        return _Front(method, sols, -F[:, 0], F[:, 1], met, len(keep), {"n_combinations": n_comb}, cov, keep)
 
     def set_metrics(self, intrusions: Sequence[Intrusion], cams: list[int], states: np.ndarray) -> dict:
         """C(V) and (a place) AvgVis and Vis per state of one set of candidates over ``states``."""
@@ -260,10 +249,12 @@ class Reselector:
     # ------------------------------------------------------------------ one event
 
     def decide(self, intrusions: Sequence[Intrusion], state: int, fleet: Fleet,
-               obstacles_for: Optional[Sequence[Intrusion]] = None) -> tuple[dict, Fleet]:
+               obstacles_for: Optional[Sequence[Intrusion]] = None, react: bool = True) -> tuple[dict, Fleet]:
         """Re-select for states ``state``..K-1 with ``intrusions`` known: (the answer, the fleet after it).
 
-        ``obstacles_for``: the intrusions whose footprints block the ways (default: the active ones)."""
+        ``obstacles_for``: the intrusions whose footprints block the ways (default: the active ones); ``react``:
+        move only when the intrusions cost the held viewpoints more than ``adapt.min_gain`` (False, planning
+        ahead: whenever the new set gains more than that)."""
         t0 = time.perf_counter()
         if not 0 <= state < self.K:
             raise ViewselError(f"{self.op.name}: state {state} lies outside the op's states 0..{self.K - 1}; give "
@@ -301,12 +292,13 @@ class Reselector:
         before["planned_avg_visibility"] = planned["avg_visibility"]
         tic = time.perf_counter()
         chosen = self._choose(state, fleet, fr, ranking, avg, before, blocked_now,
-                              obstacles_for if obstacles_for is not None else active)
+                              obstacles_for if obstacles_for is not None else active, react)
         timings["assignment"] = time.perf_counter() - tic
         decision_ms = 1e3 * (time.perf_counter() - t0)
         j = chosen.pop("_solution")
         after = before if j is None else {**self._metrics(fr.solutions[j], coverage[j], per[j]), "solution": int(j),
                                           "distance": float(fr.distance[j])}
+        self.last_front = fr
         answer = {"op": self.op.name, "state": int(state), "time_s": float(self.t[state]),
                   "states": [int(state), self.K - 1], "active": [i.id for i in active], "before": before,
                   "after": after, **chosen,
@@ -330,7 +322,7 @@ class Reselector:
         return out
 
     def _choose(self, state, fleet: Fleet, fr: _Front, ranking, avg, before: dict, blocked_now: bool,
-                obstacles: Sequence[Intrusion]) -> dict:
+                obstacles: Sequence[Intrusion], react: bool = True) -> dict:
         """Keep or move: the answer's ``selected``, ``moved``, ``reason``, ``moves``, the new fleet (``_fleet``)
         and the solution the robots take (``_solution``, None where they keep theirs)."""
         score = "avg_visibility" if self.is_place else "coverage"
@@ -347,10 +339,11 @@ class Reselector:
             return {**out, **keep, "reason": "the re-selection chooses the viewpoints the robots hold"}
         loss = float(before[f"planned_{score}"]) - float(before[score])
         floor = self.cfg.adapt.min_gain
-        if not blocked_now and loss <= floor:
+        held = bool(fleet.cameras)  # robots that hold no viewpoint yet always take the choice
+        if held and react and not blocked_now and loss <= floor:
             return {**out, **keep, "reason": f"the intrusions cost the held viewpoints {loss:.3f} in {score}, not "
                                              f"more than adapt.min_gain = {floor}; the robots keep their viewpoints"}
-        if not blocked_now and gain <= floor:
+        if held and not blocked_now and gain <= floor:
             return {**out, **keep, "reason": f"the best set gains {gain:+.3f} in {score}, not more than "
                                              f"adapt.min_gain = {floor}; the robots keep their viewpoints"}
         band = self.cfg.allocate.height_band

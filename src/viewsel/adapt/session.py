@@ -114,6 +114,38 @@ class Session:
             out.append(i.spec.model_dump(mode="json", exclude_none=True))
         return out
 
+    def plan_ahead(self, intrusions: list[Intrusion]) -> None:
+        """``adapt.plan_ahead``: the intrusions known from the start; the op's schedule splits where a move pays
+        (at most ``adapt.max_moves`` times), each split at a state where an intrusion comes or goes. Greedy: of
+        the states left, the move whose gain over the rest of the op, weighted by the share of the op it holds
+        for, is largest goes first; a gain of ``adapt.min_gain`` or less is no move."""
+        r, K, t = self.r, self.r.K, self.r.t
+        for i in intrusions:
+            self.intrusions[i.id] = i
+        cuts = set()
+        for i in intrusions:
+            first, last = i.window(t)
+            if first <= last:
+                cuts |= {first, last + 1}
+        cuts = sorted(c for c in cuts if 0 < c < K)
+        score = "avg_visibility" if r.is_place else "coverage"
+        for _ in range(self.cfg.adapt.max_moves):
+            best = None
+            for c in cuts:
+                if c <= self.state:
+                    continue
+                answer, fleet = r.decide(intrusions, c, self.fleet, react=False)
+                if not answer["moved"]:
+                    continue
+                worth = (float(answer["after"][score]) - float(answer["before"][score])) * (K - c) / K
+                if best is None or worth > best[0]:
+                    best = (worth, c, answer, fleet)
+            if best is None:
+                break
+            _, c, answer, self.fleet = best
+            self.state = c
+            self.answers.append({"decision": len(self.answers) + 1, "event": {"planned": True, "at": c}, **answer})
+
     def everyone(self) -> list[Intrusion]:
         """Every intrusion of the session as it turned out (those that left, with their windows cut)."""
         return list(self.gone.values()) + list(self.intrusions.values())

@@ -10,6 +10,9 @@ state order, and answered by a re-selection for the states that remain
 intrusions would:
 
 - ``adapt/NNN.json``: one per decision (docs/formats.md, "Adaptation");
+
+with ``adapt.plan_ahead`` the plan (filter .. allocate) already knew them, and the session instead splits the
+op's schedule where a move pays, at most ``adapt.max_moves`` times (``Session.plan_ahead``); it then writes
 - ``adapt/adapt.json``: the intrusions, the decisions in brief, the schedule (the
   viewpoint set from each state on) and the whole op's C(V) and AvgVis for the
   plan without intrusions (``planned``), the plan kept with them (``kept``) and
@@ -86,8 +89,11 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
         message = f"adapt {op.name}: no intrusion enters this op; wrote {op.path('adapt/adapt.json')}"
     else:
         session = open_session(op.dir, cfg, console)
-        for event in replay_order(found, op.trajectory.t):
-            session.handle(event, f"{cfg.source or 'the run config'}: adapt.intrusions {event.id!r}")
+        if cfg.adapt.plan_ahead:  # the plan knew them: split the schedule where a move pays
+            session.plan_ahead(found)
+        else:
+            for event in replay_order(found, op.trajectory.t):
+                session.handle(event, f"{cfg.source or 'the run config'}: adapt.intrusions {event.id!r}")
         files = summary_files(session)
         summary = files["adapt/adapt.json"]
         outputs += [op.path(rel) for rel in files if rel != "adapt/adapt.json"] + [op.path(CACHE)]

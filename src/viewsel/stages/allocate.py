@@ -22,6 +22,7 @@ from typing import Optional
 
 import numpy as np
 
+from viewsel.adapt.intrusions import planned_intrusions
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.io.staged import StagedOutputs
@@ -244,6 +245,11 @@ def allocate_op(op_dir: Path, cfg: RunConfig) -> tuple[dict, dict]:
     if prev_path is not None:
         inputs.append(prev_path)
     ways = Ways(op, cfg, robots)
+    ahead = planned_intrusions(cfg, op.name)  # adapt.plan_ahead: the known intrusions there at state 0 block ways
+    if ahead:
+        lo, hi = (ways.floor_z + h for h in acfg.height_band)
+        ways = ways.moved(robots, [f for f in (i.footprint(np.array([0]), op.trajectory.t, lo, hi, ways.floor_z)
+                                               for i in ahead) if f is not None])
     inputs += ways.read
     nav, floor, floor_z = ways.nav, ways.floor, ways.floor_z
 

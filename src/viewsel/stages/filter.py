@@ -21,6 +21,10 @@ occupied voxel of M(E) and keeping ``envelope_margin`` from every box of G(s),
 the construction robot and the held element at every state of the op.
 candidates.npz then carries each candidate's ``model``.
 
+With ``adapt.plan_ahead``, the op's known intrusions (``adapt.intrusions``) stand in the site while they are
+there: the envelope points one hides from a camera leave its coverage (``adapt.masks.envelope_hidden``), and a
+pose whose robot would meet one is dropped with the collisions (``adapt.masks.robots_collide``).
+
 Coverage masks (``selection.coverage``) are computed in batches of cameras so
 memory stays bounded and stored bit-packed, so later stages never recompute them.
 """
@@ -32,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from viewsel.adapt.intrusions import planned_intrusions
+from viewsel.adapt.masks import envelope_hidden, robots_collide
 from viewsel.config.schema import RunConfig
 from viewsel.geometry import ogm, transforms
 from viewsel.io.errors import ViewselError
@@ -40,6 +46,7 @@ from viewsel.navigation.fleet import models as fleet_models
 from viewsel.records.arrays import Candidates
 from viewsel.records.op import Op
 from viewsel.run.provenance import Outcome
+from viewsel.selection.bits import pack_masks, unpack_masks
 from viewsel.selection.coverage import (coverage_masks, envelope_distance, object_corner_columns, object_distance,
                                         single_view_coverage)
 from viewsel.visibility.model import state_box_voxels
@@ -234,6 +241,14 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
 
     target_cols = object_corner_columns(K, L, object_index) if has_target else None
     packed, target_packed = coverage_masks(envelope, cam2world, cam.fov_h, cam.fov_v, cam.near, cam.far, target_cols)
+    ahead = planned_intrusions(cfg, op.name)
+    if ahead:  # adapt.plan_ahead: what the known intrusions hide leaves the coverage (adapt.masks.envelope_hidden)
+        in_view = unpack_masks(packed, n_points).reshape(M0, K, L, 8)
+        in_view &= ~envelope_hidden(ahead, cam2world, envelope.reshape(K, L, 8, 3), in_view, tr.t, np.arange(K),
+                                    cfg.visibility.epsilon, float(poses.floor_z))
+        flat = in_view.reshape(M0, -1)
+        packed = pack_masks(flat)
+        target_packed = pack_masks(flat[:, target_cols]) if has_target else None
     coverage = single_view_coverage(packed, n_points)
     ok_cov = coverage >= fc.c_single  # Eq. 11
     if has_target:
@@ -259,6 +274,9 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
         overlap = ~h & envelope_overlap(xy, m.radius, z0, z1, envelope)
         h[overlap] = robot_collision(xy[overlap], env, tr.box_center, tr.box_rotation, tr.box_extent, m.radius, z0, z1)
         hit[mine] = h
+    if ahead:  # and no robot stands where a known intrusion will be
+        hit |= robots_collide(ahead, base[idx], poses.arm[idx], model_of[idx], fleet_models(cfg), floor_z,
+                              np.arange(K), tr.t)
     keep = idx[~hit]
 
     counts = [n_drawn, M0, int(ok_cov.sum()), int(ok_target.sum()), len(keep)]

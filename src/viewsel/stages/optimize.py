@@ -72,6 +72,8 @@ from pathlib import Path
 import numpy as np
 from rich.progress import Progress
 
+from viewsel.adapt.intrusions import planned_intrusions
+from viewsel.adapt.masks import visible_with
 from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import rng_for, selection_seed
 from viewsel.io.errors import ViewselError
@@ -116,6 +118,11 @@ def _visibility_objective(op: Op, cfg: RunConfig, console=None):
     with Progress(transient=True, console=console) as progress:
         task = progress.add_task(f"visibility objective {op.name} ({M} candidates)", total=op.trajectory.K)
         vis, files = op_visibility(op, cfg, op.candidates.cam2world, on_state=lambda i: progress.advance(task))
+    ahead = planned_intrusions(cfg, op.name)
+    if ahead:  # adapt.plan_ahead: the known intrusions hide what they hide
+        tr = op.trajectory
+        vis = visible_with(vis, ahead, op.candidates.cam2world, np.stack([tr.object_points(k) for k in range(tr.K)]),
+                           tr.t, cfg.visibility.epsilon, float(op.poses.floor_z))
     return avg_visibility_objective(vis), files
 
 
@@ -240,6 +247,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     inputs = [op.path("op.json"), op.path("candidates.npz")]
     if with_vis:
         inputs += [op.path("trajectory.npz"), op.path("env_ogm.npz")] + vis_files
+        if cfg.adapt.plan_ahead and cfg.adapt.intrusions:
+            inputs.append(op.path("poses.npz"))  # the floor the known intrusions stand on
     elif with_var:
         inputs.append(op.path("trajectory.npz"))
     inputs = list(dict.fromkeys(inputs + travel_files))

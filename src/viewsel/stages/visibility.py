@@ -19,6 +19,9 @@ AvgVis; ties go to higher coverage, then smaller distance, then the smaller
 candidate indices. For a pick nothing is cast: the solution with the highest
 coverage wins, ties to smaller distance, then smaller candidate indices.
 
+With ``adapt.plan_ahead`` the op's known intrusions (``adapt.intrusions``) hide, while they are there, what
+they hide (``adapt.masks.visible_with``).
+
 With ``visibility.model: mesh`` Eq. 6 is judged on the true geometry instead
 (``visibility.model.mesh_visibility_masks``: the meshes standing during the op,
 the robot's link boxes and the element's own mesh at state i, the first surface
@@ -63,6 +66,8 @@ import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from viewsel.adapt.intrusions import planned_intrusions
+from viewsel.adapt.masks import visible_with
 from viewsel.config.schema import RunConfig
 from viewsel.io.errors import ViewselError
 from viewsel.io.staged import StagedOutputs
@@ -118,6 +123,11 @@ def select(op: Op, cfg: RunConfig, on_state: Optional[Callable[[int], None]] = N
     files: list[Path] = []
     if is_place:
         visible, files = op_visibility(op, cfg, cand.cam2world[camera_candidates], on_state)
+        ahead = planned_intrusions(cfg, op.name)
+        if ahead:  # adapt.plan_ahead: the known intrusions hide what they hide (adapt.masks)
+            points = np.stack([tr.object_points(k) for k in range(K)])
+            visible = visible_with(visible, ahead, cand.cam2world[camera_candidates], points, tr.t,
+                                   cfg.visibility.epsilon, float(op.poses.floor_z))
         if cfg.visibility.model == "mesh" and cfg.visibility.occluding_robots:
             boxes, urdf = op_robot_boxes(op, cfg, camera_candidates)
             vis_per_state = combination_visibility_with_robots(

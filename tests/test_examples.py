@@ -15,7 +15,7 @@ def test_examples_list_and_copy_out(tmp_path, cli_runner, cli_app):
 
     res = cli_runner.invoke(cli_app, ["example"])
     names = res.output.split()
-    assert res.exit_code == 0 and names[0] == "case_study" and "Sp-1" in names and len(names) == 11
+    assert res.exit_code == 0 and names[0] == "case_study" and "Sp-1" in names and "D-1" in names and len(names) == 13
     res = cli_runner.invoke(cli_app, ["example", "Sp-1", str(tmp_path / "x")])
     assert res.exit_code == 0, res.output
     cfg = load_config(tmp_path / "x" / "Sp-1.yaml")

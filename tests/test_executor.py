@@ -144,7 +144,7 @@ def test_run_ops_keeps_an_ops_order_and_allocate_after_the_previous_ops():
 
     groups = run_all._groups(list(OP_STAGES))
     assert [[s.name for s in g] for g, _ in groups] == [["sample-poses", "filter", "optimize", "visibility"],
-                                                        ["allocate"], ["simulate"]]
+                                                        ["allocate"], ["adapt", "simulate"]]
     assert [chained for _, chained in groups] == [False, True, False]
 
 

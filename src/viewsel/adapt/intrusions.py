@@ -167,6 +167,40 @@ class Intrusion:
         rows[:, 10:13] = self.points.max(axis=0)
         return kernels.CLOUD, rows, np.ascontiguousarray(self.points, dtype=np.float64)
 
+    def mesh_local(self) -> tuple[np.ndarray, np.ndarray]:
+        """A triangle mesh of the shape in its own frame (vertices (n, 3) metres, faces (m, 3)), for the render:
+        a person a capsule standing on its frame's origin, a box centred there, a cloud each point an octahedron
+        of its radius (in world, its frame the world's)."""
+        import trimesh
+
+        s = self.spec
+        if s.kind == "person":
+            mesh = trimesh.creation.capsule(height=s.height - 2 * s.radius, radius=s.radius, count=[16, 16])
+            return np.asarray(mesh.vertices) + [0.0, 0.0, s.height / 2.0], np.asarray(mesh.faces)
+        if s.kind == "box":
+            mesh = trimesh.creation.box(extents=s.size)
+            return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+        r = s.radius
+        ov = np.array([[r, 0, 0], [-r, 0, 0], [0, r, 0], [0, -r, 0], [0, 0, r], [0, 0, -r]], dtype=np.float64)
+        of = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+        n = len(self.points)
+        return (self.points[:, None, :] + ov[None]).reshape(-1, 3), (of[None] + 6 * np.arange(n)[:, None, None]).reshape(-1, 3)
+
+    def pose(self, state: int, t: np.ndarray, floor_z: float = 0.0) -> Optional[np.ndarray]:
+        """(4, 4) where ``mesh_local`` stands at ``state``, None outside its window."""
+        first, last = self.window(t)
+        if not first <= state <= last:
+            return None
+        s = self.spec
+        T = np.eye(4)
+        if s.kind == "person":
+            T[:2, 3] = self.foot(int(state), t)
+            T[2, 3] = floor_z
+        elif s.kind == "box":
+            T[:3, :3] = rot_z(math.radians(s.yaw_deg))
+            T[:3, 3] = s.center
+        return T
+
     def states_in(self, t: np.ndarray, states: np.ndarray) -> np.ndarray:
         """The given state indices (ascending) at which it is there."""
         first, last = self.window(t)

@@ -20,8 +20,8 @@ redraws only what changed).
 from __future__ import annotations
 
 import hashlib
-import html
 import io
+import html
 import json
 import shutil
 from pathlib import Path
@@ -40,35 +40,9 @@ from viewsel.run.folders import op_dirs
 from viewsel.run.provenance import code_version
 from viewsel.selection.coverage import object_state_distances
 from viewsel.selection.problem import ViewSelectionProblem
+from viewsel.report.adaptation import CAPTION as ADAPTATION_CAPTION, plot_adaptation
+from viewsel.report.figures import mpl, save_figure
 from viewsel.version import __version__
-
-
-def _mpl():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    # the SVGs' element ids from a fixed salt (not random), so the same run draws the same bytes
-    matplotlib.rcParams["svg.hashsalt"] = "viewsel"
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-PNG_DPI = 150
-"""Resolution of the PNG pictures; each also comes as SVG beside it (the same name, .svg)."""
-
-
-def save_figure(fig, path: Path, dpi: int = PNG_DPI, svg: bool = True) -> Path:
-    """Save a figure atomically as PNG at ``dpi`` and, with ``svg``, as SVG beside it (rendered to memory, then
-    renamed); returns the PNG's path."""
-
-    targets = ([("svg", path.with_suffix(".svg"))] if svg else []) + [("png", path)]
-    for fmt, target in targets:
-        buf = io.BytesIO()
-        fig.savefig(buf, format=fmt, dpi=PNG_DPI, bbox_inches="tight", metadata={"Date": None} if fmt == "svg"
-                    else None)
-        atomic_write_bytes(target, buf.getvalue())
-    return path
 
 
 def _frustum_footprint(cam2world: np.ndarray, fov_h: float, far_draw: float) -> np.ndarray:
@@ -80,7 +54,7 @@ def _frustum_footprint(cam2world: np.ndarray, fov_h: float, far_draw: float) -> 
 
 def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
     """Top-down plan of one op: floor, obstacles (height band), envelope footprint, candidates, chosen frusta, paths."""
-    plt = _mpl()
+    plt = mpl()
     run_dir = op_dir.parent.parent
     scene_p = run_dir / "bim" / "scene.json"
     traj_p = op_dir / "trajectory.npz"
@@ -173,7 +147,7 @@ def plot_plan(op_dir: Path, cfg: RunConfig, out: Path) -> Path | None:
 def plot_pareto(op_dir: Path, out: Path) -> Path | None:
     """The Pareto front of coverage against distance, the selected solution marked; for a place the
     solutions are coloured by their AvgVis (Eq. 4), by which the selection ranked them."""
-    plt = _mpl()
+    plt = mpl()
     par_p = op_dir / "pareto.json"
     if not par_p.exists():
         return None
@@ -245,7 +219,7 @@ def _random_combinations(op_dir: Path, n_cameras: int, n: int = 2000, seed: int 
 
 def plot_funnel(op_dir: Path, out: Path) -> Path | None:
     """The filter funnel (candidates.npz's funnel): how many poses each step of sample-poses and filter kept."""
-    plt = _mpl()
+    plt = mpl()
     cand_p = op_dir / "candidates.npz"
     if not cand_p.exists():
         return None
@@ -273,7 +247,7 @@ def depth_view(depth_png: Path, out: Path, far: float) -> Path:
     0 to ``far`` metres, no hit black, with a colour bar."""
     from PIL import Image
 
-    plt = _mpl()
+    plt = mpl()
     d = np.asarray(Image.open(io.BytesIO(depth_png.read_bytes())), dtype=np.float64) / 1000.0
     fig, ax = plt.subplots(figsize=(5, 5 * d.shape[0] / max(1, d.shape[1]) + 0.3))
     cmap = plt.get_cmap("turbo").with_extremes(bad="black")
@@ -300,7 +274,7 @@ def rendered_visibility(op_dir: Path, solution: int) -> tuple[np.ndarray, np.nda
 def plot_visibility(op_dir: Path, out: Path) -> Path | None:
     """Vis(G_obj, V) (Eq. 7) state by state for the assigned solution, its mean AvgVis (Eq. 4), and where
     `simulate` ran, the visibility it rendered at its states."""
-    plt = _mpl()
+    plt = mpl()
     asg_p = op_dir / "assignment.json"
     if not asg_p.exists():
         return None
@@ -334,7 +308,7 @@ def plot_distances(op_dir: Path, out: Path) -> Path | None:
     Camera n's box holds d_n,i = ||Centroid(P_obj, theta_i) - (x_n, y_n, z_n)||, i = 1..K (Eq. 9's terms,
     metres), its mean marked (d(obj, v_n), Eq. 9 for camera n alone) and its standard deviation in the label.
     """
-    plt = _mpl()
+    plt = mpl()
     traj_p, asg_p = op_dir / "trajectory.npz", op_dir / "assignment.json"
     if not traj_p.exists() or not asg_p.exists():
         return None
@@ -381,7 +355,7 @@ def make_report(run_dir: Path | str, cfg: RunConfig, out_dir: Optional[Path] = N
             pictures = []
             for fn, suffix in ((lambda o, p: plot_plan(o, cfg, p), "plan"), (plot_pareto, "pareto"),
                                (plot_funnel, "funnel"), (plot_visibility, "visibility"),
-                               (plot_distances, "distances")):
+                               (plot_distances, "distances"), (plot_adaptation, "adaptation")):
                 p = fn(op, out_dir / f"{op.name}_{suffix}.png")
                 if p is not None:
                     pictures.append((p.name, _CAPTIONS[suffix]))
@@ -461,7 +435,8 @@ _CAPTIONS = {"plan": "plan view: floor, obstacles, the motion envelope, candidat
              "pareto": "the Pareto front of coverage against distance, the selected solution ringed",
              "funnel": "how many poses each step of sample-poses and filter kept",
              "visibility": "the element's visibility state by state (grid estimate, and the render where simulate ran)",
-             "distances": "each camera's distance to the element over the op"}
+             "distances": "each camera's distance to the element over the op",
+             "adaptation": ADAPTATION_CAPTION}
 
 
 def _frames(run_dir: Path, op: Path, out_dir: Path, far: float) -> list[tuple[str, str, str]]:

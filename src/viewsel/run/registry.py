@@ -55,10 +55,12 @@ class Stage:
     def inputs_for(self, cfg=None) -> tuple[str, ...]:
         """``inputs`` under a config: optimize with the `travel` objective also reads the poses, the grid, the
         trajectory, the scene and the previous op's assignment.json (the robots' ways start where it left them);
-        sample-poses for a fleet with a drone reads the op's grid."""
+        sample-poses for a fleet with a drone reads the op's grid; simulate with intrusions reads adapt/adapt.json."""
         if self.name == "optimize" and cfg is not None and "travel" in cfg.optimize.objectives:
             return self.inputs + ("poses.npz", "env_ogm.npz", "trajectory.npz", "run:bim/scene.json",
                                   "prev:assignment.json")
+        if self.name == "simulate" and cfg is not None and cfg.adapt.enabled:
+            return self.inputs + ("adapt/adapt.json",)  # it draws the intrusions and renders the adapted sets
         if self.name == "sample-poses" and cfg is not None and any(
                 m.aerial for m in cfg.robots.supervising.resolved_models()):
             return self.inputs + ("env_ogm.npz",)  # a drone samples over the op's grid

@@ -19,7 +19,7 @@ from viewsel.robots import pybullet_render
 from viewsel.robots.pybullet_render import Intrinsics
 from viewsel.run.executor import default_cores
 from viewsel.simulation.compare import FrontCameras
-from viewsel.simulation.scene import stand_robots
+from viewsel.simulation.scene import place_intrusions, stand_robots
 
 
 def intrinsics_for(cfg: RunConfig):
@@ -96,13 +96,33 @@ class Renders:
     """per assigned camera, (n, 3) float world points, metres, of its depth at the cloud state"""
     cloud_colors: list[np.ndarray]
     """per assigned camera, (n, 3) uint8 colours of those points"""
+    adapted_column: int = 0
+    """the first column of the adapted cameras (``Extras.schedule``): camera n of the set a state's segment holds
+    is column adapted_column + n at that state (all False at states before the first move)"""
+
+
+@dataclass
+class Extras:
+    """What an adapted op adds to its replay: the intrusions' bodies and the schedule's later viewpoint sets."""
+
+    intrusions: list
+    """(body, poses (S, 4, 4), NaN where absent) per intrusion (``scene.add_intrusions``)"""
+    schedule: list
+    """(first state, last state, cameras (``records.arrays.camera_entries``)) of each set after the first: at the
+    rendered states within it the supervising robots stand at its viewpoints and its cameras render too"""
+
+    @property
+    def width(self) -> int:
+        return max((len(c) for _, _, c in self.schedule), default=0)
 
 
 def render_some(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, picks: list[int],
                  cameras: list[np.ndarray], front: Optional[FrontCameras], cloud_pick: int, K, cfg: RunConfig,
-                 tick) -> list[dict]:
+                 extras: Optional[Extras], tick) -> list[dict]:
     """Render the rendered states ``picks`` (indices into ``states``): per state a dict of its RGB frames, PNG
     files, visibility columns (P, C) and, at ``cloud_pick``, the back-projected cloud. ``tick()`` after each view.
+    ``extras`` (an adapted op): the intrusions placed at each state, and the later sets' cameras rendered where
+    they hold (their RGB as ``frames/adapted_cam<n>_<state>.png``, their visibility after the front's columns).
     ``robot`` is (the construction robot's handle, the placed supervising robots' handles, their viewpoints, the
     floor's height)."""
     cam = cfg.camera
@@ -110,11 +130,13 @@ def render_some(world, robot, element: Optional[int], traj: Trajectory, states: 
     points_local = np.asarray(traj.object_points_local, dtype=np.float64)
     robot, supervisors, viewpoints, floor_z = robot
     groups = _groups(front, held)
-    n_cols = len(cameras) + sum(len(g) for g in groups)
+    n_cols = len(cameras) + sum(len(g) for g in groups) + (extras.width if extras is not None else 0)
     out = []
     for s in picks:
         i = states[s]
         robot.set_q(traj.q[i])
+        if extras is not None:
+            place_intrusions(world, extras.intrusions, s)
         if held:
             world.set_body_pose(element, traj.object2world[i])
         pts_world = transforms.transform_points(traj.object2world[i], points_local) if held else None
@@ -142,6 +164,19 @@ def render_some(world, robot, element: Optional[int], traj: Trajectory, states: 
                 tick()
         if groups:
             stand_robots(supervisors, viewpoints, floor_z)
+        segment = next((c for first, last, c in (extras.schedule if extras is not None else []) if first <= i <= last),
+                       None)
+        if segment is not None:  # an adapted set holds this state: its robots there, its cameras' views
+            stand_robots(supervisors, segment, floor_z)
+            for n, c in enumerate(segment):
+                T = np.asarray(c["cam2world"], dtype=np.float64)
+                r = pybullet_render.render_view(world, T, K, cam.near, cam.far, rgb=True, link=False)
+                got["files"][f"frames/adapted_cam{n + 1}_{int(i):03d}.png"] = media.png(r.rgb)
+                if held:
+                    got["visibility"][:, col] = render_visibility(pts_world, T, r.depth, r.body, element, K, cfg)
+                col += 1
+                tick()
+            stand_robots(supervisors, viewpoints, floor_z)
         out.append(got)
     return out
 
@@ -162,7 +197,8 @@ def render_workers(cfg: RunConfig, n_states: int) -> int:
 
 
 def render_states(world, robot, element: Optional[int], traj: Trajectory, states: np.ndarray, cameras: list[np.ndarray],
-                   front: Optional[FrontCameras], cloud_pick: int, K, cfg: RunConfig, label: str, console) -> Renders:
+                   front: Optional[FrontCameras], cloud_pick: int, K, cfg: RunConfig, label: str, console,
+                   extras: Optional[Extras] = None) -> Renders:
     """Step the construction robot (and the element) through the rendered states and render every camera there.
 
     states : (S,) trajectory indices; cameras : the assigned cameras' (4, 4) cam2world (frames, GIFs, cloud);
@@ -178,15 +214,17 @@ def render_states(world, robot, element: Optional[int], traj: Trajectory, states
     dies leaves its states to this process.
     """
     held = element is not None
-    n_cols = len(cameras) + sum(len(g) for g in _groups(front, held))
+    first_adapted = len(cameras) + sum(len(g) for g in _groups(front, held))
+    n_cols = first_adapted + (extras.width if extras is not None else 0)
     P = max(len(traj.object_points_local), 1)
     W = render_workers(cfg, len(states))
     deal = [list(range(w, len(states), W)) for w in range(W)]
     args = (world, robot, element, traj, states)
-    tail = (cameras, front, cloud_pick, K, cfg)
+    tail = (cameras, front, cloud_pick, K, cfg, extras)
     results: list[dict] = []
     with Progress(transient=True, console=console) as progress:
-        task = progress.add_task(label, total=len(states) * n_cols)
+        later = sum(len(c) for i in states for first, last, c in (extras.schedule if extras else []) if first <= i <= last)
+        task = progress.add_task(label, total=len(states) * first_adapted + later)
         ctx = multiprocessing.get_context("fork") if W > 1 else None
         children = []
         for w in range(1, W):
@@ -216,7 +254,8 @@ def render_states(world, robot, element: Optional[int], traj: Trajectory, states
                 results += payload
     results.sort(key=lambda r: r["s"])
     out = Renders(frames={n: [] for n in range(len(cameras))}, files={},
-                   visibility=np.zeros((len(states), P, n_cols), dtype=bool), cloud_points=[], cloud_colors=[])
+                   visibility=np.zeros((len(states), P, n_cols), dtype=bool), cloud_points=[], cloud_colors=[],
+                   adapted_column=first_adapted)
     for r in results:
         for n, rgb in enumerate(r["frames"]):
             out.frames[n].append(rgb)

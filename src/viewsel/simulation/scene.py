@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
@@ -24,6 +25,43 @@ COLORS = {
     "element": (0.85, 0.25, 0.25, 1.0),
 }
 """RGBA per kind of body, as in the paper's BIM figure: as-built yellow, materials blue, the moving element red."""
+
+INTRUSION_COLORS = {"person": (1.0, 0.45, 0.0, 1.0), "box": (0.55, 0.40, 0.25, 1.0), "points": (0.75, 0.20, 0.75, 1.0)}
+"""RGBA of the intrusions the render draws: a worker in hi-vis orange, a box brown, a point cloud magenta."""
+
+AWAY = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, -1000.0], [0, 0, 0, 1.0]])
+"""Where an intrusion waits while it is not there: a kilometre under the floor, out of every view."""
+
+
+@dataclass
+class Shape:
+    """An intrusion as the render draws it: its mesh in its own frame and its pose at each rendered state."""
+
+    name: str
+    kind: str
+    vertices: np.ndarray
+    """(n, 3) metres"""
+    faces: np.ndarray
+    """(m, 3) int"""
+    poses: np.ndarray
+    """(S, 4, 4): its pose at each rendered state, NaN where it is not there"""
+
+
+def add_intrusions(world, shapes: list[Shape]) -> list[tuple[int, np.ndarray]]:
+    """A visual body per intrusion (both windings: it moves), waiting away; returns (body, poses) pairs."""
+    out = []
+    for sh in shapes:
+        body = add_visual_mesh(world, f"intrusion_{sh.name}", sh.vertices, sh.faces, AWAY,
+                               INTRUSION_COLORS.get(sh.kind, INTRUSION_COLORS["box"]))
+        out.append((body, sh.poses))
+    return out
+
+
+def place_intrusions(world, bodies: list[tuple[int, np.ndarray]], s: int) -> None:
+    """Each intrusion where it is at rendered state ``s`` (index into the rendered states), or away."""
+    for body, poses in bodies:
+        T = poses[s]
+        world.set_body_pose(body, T if np.all(np.isfinite(T)) else AWAY)
 
 
 def add_site(world, scene: Scene, site: Site, op: OpInfo, traj: Trajectory, held: bool, states: np.ndarray,

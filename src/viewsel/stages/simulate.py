@@ -42,10 +42,11 @@ from typing import Optional
 
 import numpy as np
 
+from viewsel.adapt.intrusions import parse_intrusion
 from viewsel.config.schema import RunConfig
 from viewsel.io import media
 from viewsel.io.errors import ViewselError
-from viewsel.io.files import atomic_write_bytes, write_json, write_ply
+from viewsel.io.files import atomic_write_bytes, read_json, write_json, write_ply
 from viewsel.io.staged import StagedOutputs
 from viewsel.planning.site import site_during
 from viewsel.records.arrays import camera_entries
@@ -55,11 +56,60 @@ from viewsel.robots.pybullet_world import World
 from viewsel.run.provenance import Outcome
 from viewsel.simulation.compare import compare_solutions, front_cameras
 from viewsel.simulation.drive import drive_frames
-from viewsel.simulation.render import Renders, fuse_cloud, intrinsics_for, render_states, rendered_states
-from viewsel.simulation.scene import add_robots, add_site
+from viewsel.simulation.render import (Extras, Renders, fuse_cloud, intrinsics_for, render_states,
+                                       rendered_states)
+from viewsel.simulation.scene import Shape, add_intrusions, add_robots, add_site
 
 
 STAGE = "simulate"
+
+
+def adaptation(op: Op, states: np.ndarray, floor_z: float):
+    """What adapt/adapt.json adds to the replay, or None without it (or without intrusions): (the intrusions as
+    ``scene.Shape``, the schedule's later sets as (first, last, camera entries), the summary)."""
+    path = op.path("adapt/adapt.json")
+    if not path.is_file():
+        return None
+    summary = read_json(path, "adaptation", ("intrusions", "schedule"))
+    if not summary["intrusions"]:
+        return None
+    t = op.trajectory.t
+    found = [parse_intrusion(spec, f"{path}, intrusion {n + 1}", path.parent)
+             for n, spec in enumerate(summary["intrusions"])]
+    shapes = []
+    for i in found:
+        V, F = i.mesh_local()
+        poses = np.full((len(states), 4, 4), np.nan)
+        for s, k in enumerate(states):
+            T = i.pose(int(k), t, floor_z)
+            if T is not None:
+                poses[s] = T
+        shapes.append(Shape(i.id, i.kind, V, F, poses))
+    later = [(int(seg["first"]), int(seg["last"]), camera_entries(op.candidates, op.poses, seg["cameras"]))
+             for seg in summary["schedule"][1:]]
+    return shapes, later, summary
+
+
+def compare_adaptation(renders: Renders, states: np.ndarray, n_assigned: int, later: list, summary: dict) -> dict:
+    """simulation.json's ``adaptation``: from the first move on, the rendered AvgVis of the plan's cameras (the
+    intrusions in the scene) and of the adapted sets', each beside its estimate (adapt.json's ``kept`` and
+    ``adapted`` Vis per state at the rendered states)."""
+    first = min((f for f, _, _ in later), default=None)
+    picks = np.flatnonzero(states >= first) if first is not None else np.zeros(0, dtype=np.int64)
+    vis = renders.visibility
+    old = vis[picks][:, :, :n_assigned].any(axis=2).mean(axis=1)
+    new = vis[picks][:, :, renders.adapted_column:].any(axis=2).mean(axis=1)
+    kept = np.asarray(summary["kept"].get("visibility_per_state") or [np.nan] * (int(states.max()) + 1))
+    est = np.asarray(summary["adapted"].get("visibility_per_state") or [np.nan] * (int(states.max()) + 1))
+    ks = states[picks]
+
+    def side(rendered, estimate):
+        return {"rendered_avg": round(float(rendered.mean()), 6) if len(rendered) else None,
+                "estimate_avg": round(float(estimate.mean()), 6) if len(estimate) else None,
+                "rendered_per_state": rendered.round(6).tolist(), "estimate_per_state": estimate.round(6).tolist()}
+
+    return {"states": ks.tolist(), "moves_at": [f for f, _, _ in later], "old": side(old, kept[ks]),
+            "new": side(new, est[ks])}
 
 
 def _result(op_dir: Path, op: dict, cfg: RunConfig, K, solution, states: np.ndarray, cameras: list[np.ndarray],
@@ -144,14 +194,19 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> Outcome:
         inputs += [handle.path(n) for n in ("pareto.json", "candidates.npz", "poses.npz", "selection.json",
                                              "visibility.npz")]
 
-    extra = front.extra if front else []
+    adapted = adaptation(handle, states, scene.floor_height)
+    if adapted is not None:
+        inputs.append(handle.path("adapt/adapt.json"))
+    extra = (front.extra if front else []) + ([np.asarray(c["cam2world"], dtype=np.float64) for _, _, cams in
+                                                adapted[1] for c in cams] if adapted else [])
     clip_boxes = np.array([near_clip_box(T, K, cfg.camera.near) for T in cameras + extra]).reshape(-1, 2, 3)
     with World() as world:
         # the robots first: nearest the cameras
         robots = add_robots(world, cfg, traj, asg, viewpoints, scene.floor_height)
         element = add_site(world, scene, site, op, traj, held, states, clip_boxes)
+        extras = Extras(add_intrusions(world, adapted[0]), adapted[1]) if adapted else None
         renders = render_states(world, robots, element, traj, states, cameras, front, cloud_pick, K, cfg,
-                                 f"simulate {op_dir.name}", console)
+                                 f"simulate {op_dir.name}", console, extras)
         robots[0].set_q(traj.q[0])
         if held:
             world.set_body_pose(element, traj.object2world[0])
@@ -164,6 +219,8 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> Outcome:
         result["solutions"] = compare_solutions(front, renders.visibility, grid_per_state, states,
                                                 handle.selection.ranking, chosen)
 
+    if adapted is not None and held:
+        result["adaptation"] = compare_adaptation(renders, states, len(cameras), adapted[1], adapted[2])
     sim_dir = op_dir / "sim"
     if drive:
         result["drive"] = {"animation": "drive.gif", "overview": "overview.png", "frames": len(drive)}
@@ -179,6 +236,10 @@ def run(op_dir: Path | str, cfg: RunConfig, console=None) -> Outcome:
         vis_txt += (f"; {sol['n_solutions']} solutions over {sol['n_cameras']} cameras: Spearman rho {rho}, "
                     f"chosen {sol['grid_choice']} renders {sol['grid_choice_rendered_avg']:.3f}, "
                     f"render's best {sol['render_best']} {sol['render_best_rendered_avg']:.3f}")
+    if "adaptation" in result and result["adaptation"]["states"]:
+        ad = result["adaptation"]
+        vis_txt += (f"; adapted from state {ad['states'][0]}: rendered AvgVis {ad['new']['rendered_avg']:.3f} "
+                    f"(estimate {ad['new']['estimate_avg']:.3f}) against the plan kept {ad['old']['rendered_avg']:.3f}")
     message = (f"simulate {op_dir.name}: {len(states)} states x {len(cameras)} camera(s) at {K.width}x{K.height}"
                f"{vis_txt}, fused cloud {len(cloud_xyz)} points; wrote sim/ ({time.perf_counter() - t0:.1f} s)")
     return Outcome(message, inputs=inputs, outputs=[sim_dir / "simulation.json", sim_dir / "fused_cloud.ply"])

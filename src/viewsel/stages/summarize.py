@@ -32,6 +32,7 @@ from viewsel.io.errors import ViewselError
 from viewsel.io.files import atomic_write_bytes, write_json
 from viewsel.io.staged import StagedOutputs
 from viewsel.records.op import Op
+from viewsel.report.adaptation import adaptation_fields
 from viewsel.report.pictures import make_report
 from viewsel.run.folders import op_dirs
 from viewsel.run.provenance import Outcome, read_manifest
@@ -86,7 +87,8 @@ def op_row(op_dir: Path) -> dict:
             if e is not None and e.get("altitude") is not None:
                 cams[-1]["altitude"] = e["altitude"]
     sim = simulation_fields(op.simulation.data if place and op.path("sim/simulation.json").exists() else None)
-    return {
+    adapted = adaptation_fields(op.dir)
+    row = {
         "op": op.name,
         "kind": info.kind,
         "target": info.get("target"),
@@ -106,8 +108,12 @@ def op_row(op_dir: Path) -> dict:
         "total_path_length": asg.get("total_cost"),
         "solution": asg.get("solution"),
         "fallback_from": asg.get("fallback_from"),
-        "stage_wall_s": {s.name: _wall(s.manifest_path(op.dir)) for s in OP_STAGES},
+        "stage_wall_s": {s.name: _wall(s.manifest_path(op.dir)) for s in OP_STAGES
+                         if s.name != "adapt" or s.manifest_path(op.dir).exists()},
     }
+    if adapted is not None:  # an op intrusions entered (adapt/adapt.json)
+        row["adaptation"] = adapted
+    return row
 
 
 def simulation_fields(simulation: Optional[dict]) -> dict:
@@ -266,6 +272,23 @@ def spread_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def adaptation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
+    """Per op an intrusion entered: its decisions and moves, the score (AvgVis; a pick's C(V)) of the plan with
+    nothing intruding, of the plan kept with the intrusions and of the adapted schedule, and the render's AvgVis
+    of the kept and the adapted cameras after the first move where simulate ran."""
+    header = ["Op", "decisions", "moved at states", "planned", "kept", "adapted", "rendered kept",
+              "rendered adapted", "decision (ms, median)"]
+    rows = []
+    for r in summary["ops"]:
+        a = r.get("adaptation")
+        if a is None:
+            continue
+        rows.append([r["op"], str(a["n_decisions"]), ", ".join(map(str, a["moves_at"])) or "–", _f(a["planned"], 3),
+                     _f(a["kept"], 3), _f(a["adapted"], 3), _f(a.get("rendered_kept"), 3),
+                     _f(a.get("rendered_adapted"), 3), _f(a["decision_ms_median"], 0)])
+    return header, rows
+
+
 def _md_table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
@@ -295,6 +318,12 @@ def markdown(summary: dict) -> str:
                 "trajectory's states of each camera's distance to the element's centroid (whose mean is "
                 "d(obj, v_n), Eq. 9), and Var(V), the mean of the cameras' variances (the paper's §6; the "
                 "`distance_variance` objective). Metres, square metres.\n\n" + _md_table(dh, drows))
+    adh, adrows = adaptation_rows(summary)
+    if adrows:
+        sim += ("\n## Adaptation\n\nThe ops intrusions entered (adapt/adapt.json): the element's AvgVis over the "
+                "op for the plan with nothing intruding, the plan kept while the intrusions are there and the "
+                "adapted schedule; where simulate ran, the rendered AvgVis of the kept and the adapted cameras "
+                "from the first move on.\n\n" + _md_table(adh, adrows))
     return (f"# viewsel run `{summary['run']}`\n\n"
             "Distances in metres. d(G(s), v_n): Eq. 8 for camera n alone; d(obj, v_n): Eq. 9 for camera n alone; "
             "C(V): Eq. 3; AvgVis(V): Eq. 4.\n\n"

@@ -238,3 +238,35 @@ def test_an_op_no_intrusion_enters_keeps_its_plan(run, case_study):
     fleet = fleet_after_allocate(Op(op_dir), case_study.cfg)
     assert summary["decisions"] == [] and summary["schedule"][0]["cameras"] == fleet.cameras
     assert not (op_dir / CACHE).exists()
+
+
+def test_the_viewer_shows_the_intrusion_while_it_is_there_and_the_cameras_that_hold(run, case_study):
+    import socket
+
+    import viser
+
+    from viewsel.config.load import config_from_dict
+    from viewsel.tools import viewer
+
+    op_dir = run / "ops" / OP
+    data = case_study.cfg.model_dump(mode="json")
+    data["adapt"] = load_config(EXAMPLES / "D-1.yaml").adapt.model_dump(mode="json")
+    run_stage("adapt", op_dir, config_from_dict(data, base_dir=case_study.cfg.base_dir))
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    try:
+        v = viewer.build(server, run, case_study.cfg, op=OP)
+        h = v._handles[OP]
+        worker = intrusions.parse_intrusion(_specs("D-1")[0], "test")
+        t = Op(op_dir).trajectory.t
+        v.show_state(10)
+        assert not h["intrusion:worker"].visible and h["camera0"].visible and not h["adapted1_0"].visible
+        v.show_state(55)
+        assert h["intrusion:worker"].visible and not h["camera0"].visible and h["adapted1_0"].visible
+        assert np.allclose(h["intrusion:worker"].position[:2], worker.foot(55, t), atol=1e-6)
+        v.show_state(100)  # gone again; the adapted set still holds
+        assert not h["intrusion:worker"].visible and h["adapted1_1"].visible
+    finally:
+        server.stop()

@@ -4,8 +4,11 @@ The viewer shows the site (every object of bim/scene.json: as-built grey, materi
 translucent), and for the op chosen in its panel: the construction robot's collision boxes and the held element
 at the state the slider picks (``Play`` steps through the states), the element's path over the op, the motion
 envelope G(s) (Eq. 1) as points, and per supervising robot its camera frustum at its viewpoint, its base and the
-path it drives there (from assignment.json; an op not yet allocated shows its selection's cameras). World frame,
-z up, metres. Nothing is written; the run is only read.
+path it drives there (from assignment.json; an op not yet allocated shows its selection's cameras). An op
+intrusions entered (adapt/adapt.json) shows them too, each where it is at the slider's state and only while it is
+there (a worker hi-vis orange, a box brown, a cloud magenta), and the adapted schedule's cameras: each viewpoint
+set while it holds, the plan's before the first move. World frame, z up, metres. Nothing is written; the run is
+only read.
 
 ``build(server, run_dir)`` puts all of it into a ``viser.ViserServer`` and returns the ``Viewer`` (its op and
 state controls), for scripts and the tests; ``serve`` runs the server until Ctrl-C.
@@ -23,13 +26,15 @@ from typing import Any, Optional
 
 import numpy as np
 
+from viewsel.adapt.intrusions import parse_intrusion
 from viewsel.bim.scene import load_scene
 from viewsel.config.load import load_config
 from viewsel.geometry.transforms import matrix_to_quat
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import read_json
-from viewsel.records.arrays import Trajectory
+from viewsel.records.arrays import Trajectory, camera_entries
 from viewsel.records.docs import Selection
+from viewsel.records.op import Op
 from viewsel.run.folders import op_dirs, run_config_of
 
 COLOURS = {"as_built": (170, 170, 170), "material": (176, 122, 70), "target": (80, 170, 90),
@@ -54,6 +59,8 @@ class Viewer:
     state: int = 0
     _handles: dict[str, dict[str, Any]] = field(default_factory=dict, repr=False)
     _boxes: dict[str, Any] = field(default_factory=dict, repr=False)
+    _adapt: dict[str, Any] = field(default_factory=dict, repr=False)
+    """per adapted op: (its intrusions, the schedule's segments as (first, last, the handle keys of its cameras))"""
 
     def show_op(self, op: str) -> None:
         """Show ``op``'s nodes only, at its first state."""
@@ -74,6 +81,17 @@ class Viewer:
             h = handles[f"box{j}"]
             h.position = tuple(float(v) for v in tr.box_center[i, j])
             h.wxyz = _wxyz(tr.box_rotation[i, j])
+        found, segments, floor_z = self._adapt.get(self.op, ([], [], 0.0))
+        for intrusion in found:
+            h = handles[f"intrusion:{intrusion.id}"]
+            T = intrusion.pose(i, tr.t, floor_z)
+            h.visible = T is not None
+            if T is not None:
+                h.position = tuple(float(v) for v in T[:3, 3])
+                h.wxyz = _wxyz(T[:3, :3])
+        for first, last, keys in segments:
+            for key in keys:
+                handles[key].visible = first <= i <= last
         self.state = i
 
 
@@ -147,6 +165,46 @@ def _op_nodes(server, op: Path, cfg, floor_z: float) -> tuple[dict[str, Any], An
     return h, tr
 
 
+INTRUSION_COLOURS = {"person": (255, 115, 0), "box": (140, 102, 64), "points": (190, 50, 190)}
+
+
+def _adaptation(server, op: Path, cfg, h: dict[str, Any], tr, floor_z: float):
+    """An adapted op's intrusions and later viewpoint sets as nodes (``h`` gains them); returns what
+    ``Viewer.show_state`` needs, or None for an op nothing entered."""
+    path = op / "adapt" / "adapt.json"
+    if not path.is_file():
+        return None
+    doc = read_json(path, "adaptation", ("intrusions", "schedule"))
+    if not doc["intrusions"]:
+        return None
+    root = f"/ops/{op.name}"
+    found = [parse_intrusion(spec, f"{path}, intrusion {n + 1}", path.parent) for n, spec in enumerate(doc["intrusions"])]
+    for i in found:
+        V, F = i.mesh_local()
+        h[f"intrusion:{i.id}"] = server.scene.add_mesh_simple(
+            f"{root}/intrusions/{i.id}", vertices=np.asarray(V, np.float32), faces=np.asarray(F, np.uint32),
+            color=INTRUSION_COLOURS[i.kind], flat_shading=True)
+    handle = Op(op)
+    originals = [k for k in h if k.startswith("camera")]
+    segments = []
+    for k, seg in enumerate(doc["schedule"]):
+        if k == 0:
+            segments.append((int(seg["first"]), int(seg["last"]), originals))
+            continue
+        keys = []
+        for n, c in enumerate(camera_entries(handle.candidates, handle.poses, seg["cameras"])):
+            T = np.asarray(c["cam2world"], dtype=np.float64)
+            key = f"adapted{k}_{n}"
+            h[key] = server.scene.add_camera_frustum(
+                f"{root}/adapted/{k}/v{n + 1}", fov=float(cfg.camera.fov_v),
+                aspect=float(cfg.camera.fov_h / cfg.camera.fov_v), scale=0.35,
+                color=CAMERA_COLOURS[n % len(CAMERA_COLOURS)], wxyz=_wxyz(T[:3, :3]),
+                position=tuple(float(v) for v in T[:3, 3]))
+            keys.append(key)
+        segments.append((int(seg["first"]), int(seg["last"]), keys))
+    return found, segments, floor_z
+
+
 def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Viewer:
     """Put the run into ``server`` (a ``viser.ViserServer``) with its op and state controls; returns the Viewer."""
     run_dir = Path(run_dir)
@@ -170,6 +228,9 @@ def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Vi
                                       float(hi[2] + 0.55 * size))
     for o in ops:
         handles, tr = _op_nodes(server, o, cfg, floor)
+        adapted = _adaptation(server, o, cfg, handles, tr, floor)
+        if adapted is not None:
+            v._adapt[o.name] = adapted
         v._handles[o.name], v._boxes[o.name] = handles, tr
         v.nodes[o.name] = [h.name for h in handles.values()]
     first = op or v.ops[0]

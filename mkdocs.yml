@@ -49,6 +49,7 @@ nav:
   - Run folders: outputs.md
   - BIM input: bim.md
   - Robots in a run: robot-setup.md
+  - Adapting to workers and obstacles: adapt.md
   - Choices where the paper leaves one open: choices.md
   - Results: results.md
   - Reliability: reliability.md

@@ -1,6 +1,6 @@
 """Compiled kernels for what an intrusion hides: the tests of ``geometry.occluders``, one pass over the pairs.
 
-``hidden_pairs`` takes the (camera, state, group) pairs worth asking about and,
+``mark_hidden`` takes the (camera, state, group) pairs worth asking about and,
 for each, first the quick test (the segment from the camera to the group's
 centre against the shape grown by the group's reach), then every point of the
 group: the segment to it shortened by epsilon (``meshcast.segment_rays``' rule:
@@ -123,13 +123,13 @@ def _blocks(kind, ax, ay, az, bx, by, bz, row, cloud, grow):
 
 
 @njit(cache=True, parallel=True)
-def hidden_pairs(origins, targets, centre, reach, pc, ps, pg, kind, shape, cloud, epsilon):
-    """(n, Q) bool for the pairs (pc, ps, pg) (camera, state row, group): which of the group's Q targets the shape
-    hides from the camera. origins (C, 3); targets (S, G, Q, 3); centre (S, G, 3) and reach (S, G) each group's
-    ball; shape (S, 15) as the module says; cloud (n, 3)."""
+def mark_hidden(origins, targets, centre, reach, pc, ps, pg, kind, shape, cloud, epsilon, out, out_s):
+    """For the pairs (pc, ps, pg) (camera, state row, group): set ``out[c, out_s[s], g, k]`` where the shape
+    hides target k of the group from the camera (nothing is cleared, so several shapes OR into one ``out``).
+    origins (C, 3); targets (S, G, Q, 3); centre (S, G, 3) and reach (S, G) each group's ball; shape (S, 15) as
+    the module says; cloud (n, 3); out (C, S', G, Q) bool; out_s (S,) the state rows' places in ``out``."""
     n = pc.shape[0]
     Q = targets.shape[2]
-    out = np.zeros((n, Q), dtype=np.bool_)
     for j in prange(n):
         c, s, g = pc[j], ps[j], pg[j]
         ax, ay, az = origins[c, 0], origins[c, 1], origins[c, 2]
@@ -145,8 +145,21 @@ def hidden_pairs(origins, targets, centre, reach, pc, ps, pg, kind, shape, cloud
             if length <= epsilon:
                 continue
             f = 1.0 - epsilon / length
-            out[j, k] = _blocks(kind, ax, ay, az, ax + f * dx, ay + f * dy, az + f * dz, row, cloud, 0.0)
-    return out
+            if _blocks(kind, ax, ay, az, ax + f * dx, ay + f * dy, az + f * dz, row, cloud, 0.0):
+                out[c, out_s[s], g, k] = True
+
+
+def hidden_pairs(origins, targets, centre, reach, pc, ps, pg, kind, shape, cloud, epsilon):
+    """(n, Q) bool for the pairs (pc, ps, pg): which of the group's Q targets the shape hides from the camera
+    (``mark_hidden`` with each pair made its own camera, state and group)."""
+    n, Q = len(pc), targets.shape[2]
+    rows = np.arange(n, dtype=np.int64)
+    out = np.zeros((n, 1, 1, Q), dtype=np.bool_)
+    mark_hidden(np.ascontiguousarray(origins[pc]), np.ascontiguousarray(targets[ps, pg][:, None]),
+                np.ascontiguousarray(centre[ps, pg][:, None]), np.ascontiguousarray(reach[ps, pg][:, None]), rows,
+                rows, np.zeros(n, dtype=np.int64), kind, np.ascontiguousarray(shape[ps]), cloud, epsilon, out,
+                np.zeros(n, dtype=np.int64))
+    return out[:, 0, 0]
 
 
 def warm() -> None:
@@ -159,4 +172,5 @@ def warm() -> None:
     shape = np.zeros((1, 15))
     shape[0, 6] = 0.1
     for kind in (CAPSULE, BOX, CLOUD):
-        hidden_pairs(origins, targets, centre, reach, idx, idx, idx, kind, shape, np.zeros((1, 3)), 0.05)
+        mark_hidden(origins, targets, centre, reach, idx, idx, idx, kind, shape, np.zeros((1, 3)), 0.05,
+                    np.zeros((1, 1, 1, 2), dtype=np.bool_), idx)

@@ -25,15 +25,22 @@ from viewsel.adapt import kernels
 from viewsel.adapt.intrusions import Intrusion
 
 
+def group_balls(targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each group's ball: centre (K, G, 3) and reach (K, G), the farthest of its points from the centre."""
+    pts = np.asarray(targets, dtype=np.float64)
+    centre = pts.mean(axis=2)
+    return centre, np.linalg.norm(pts - centre[:, :, None], axis=3).max(axis=2)
+
+
 def hidden_groups(intrusions: Sequence[Intrusion], origins: np.ndarray, targets: np.ndarray, t: np.ndarray,
-                  states: np.ndarray, epsilon: float, floor_z: float = 0.0, want=None) -> np.ndarray:
+                  states: np.ndarray, epsilon: float, floor_z: float = 0.0, want=None, balls=None) -> np.ndarray:
     """(C, S, G, Q) bool: target q of group g at state ``states[s]`` hidden from camera c by an active intrusion.
 
     origins : (C, 3) camera centres; targets : (K, G, Q, 3) world points of every state (only ``states`` are
     read); t : (K,) the trajectory's times (the intrusions' windows); states : (S,) state indices;
     epsilon : metres; floor_z : where people stand; want : optional (C, S, G) bool, the pairs worth asking
     about (a camera that sees none of a group's points there loses nothing to an intrusion); the others are
-    answered False.
+    answered False; balls : optional ``group_balls(targets)`` of every state, computed once by the caller.
     """
     origins = np.ascontiguousarray(np.asarray(origins, dtype=np.float64).reshape(-1, 3))
     states = np.asarray(states, dtype=np.int64).reshape(-1)
@@ -41,9 +48,9 @@ def hidden_groups(intrusions: Sequence[Intrusion], origins: np.ndarray, targets:
     out = np.zeros((C, len(states), G, Q), dtype=bool)
     if not C or not G or not Q or not intrusions:
         return out
-    pts = np.asarray(targets, dtype=np.float64)[states]                           # (S, G, Q, 3)
-    centre = pts.mean(axis=2)                                                      # (S, G, 3)
-    reach = np.linalg.norm(pts - centre[:, :, None], axis=3).max(axis=2)           # (S, G)
+    centre, reach = balls if balls is not None else group_balls(np.asarray(targets)[states])
+    if balls is not None:
+        centre, reach = centre[states], reach[states]                              # (S, G, 3), (S, G)
     for intrusion in intrusions:
         first, last = intrusion.window(t)
         on = np.flatnonzero((states >= first) & (states <= last))
@@ -58,9 +65,10 @@ def hidden_groups(intrusions: Sequence[Intrusion], origins: np.ndarray, targets:
         if not len(cs):
             continue
         kind, rows, cloud = intrusion.shape_rows(states[on], t, floor_z)
-        hit = kernels.hidden_pairs(origins, pts[on], centre[on], reach[on], cs.astype(np.int64), s_on.astype(np.int64),
-                                   gs.astype(np.int64), kind, rows, cloud, float(epsilon))
-        out[cs, on[s_on], gs] |= hit
+        pts = np.ascontiguousarray(np.asarray(targets, dtype=np.float64)[states[on]])   # (S', G, Q, 3)
+        kernels.mark_hidden(origins, pts, np.ascontiguousarray(centre[on]), np.ascontiguousarray(reach[on]),
+                            cs.astype(np.int64), s_on.astype(np.int64), gs.astype(np.int64), kind, rows, cloud,
+                            float(epsilon), out, on.astype(np.int64))
     return out
 
 
@@ -86,12 +94,13 @@ def point_groups(points: np.ndarray, size: int = GROUP) -> np.ndarray:
 
 
 def hidden_by(intrusions: Sequence[Intrusion], cam2world: np.ndarray, points: np.ndarray, t: np.ndarray,
-              epsilon: float, floor_z: float = 0.0, states=None, visible=None) -> np.ndarray:
+              epsilon: float, floor_z: float = 0.0, states=None, visible=None, grouped=None) -> np.ndarray:
     """(C, S, P) bool: target point p of state ``states[s]`` (default: every state) hidden from camera c by some
     intrusion active then. cam2world : (C, 4, 4); points : (K, P, 3) the target points in world at every state,
     grouped for the quick test by where they lie at the first state (``point_groups``: a rigid element's
     points keep their groups at every state). visible : optional (C, S, P) bool, the masks the answer will be
-    taken from: only points seen there are asked about."""
+    taken from: only points seen there are asked about. grouped : optional ``point_groups`` of the points and
+    ``group_balls`` of ``points[:, groups]``, (groups, grouped points, balls), computed once by the caller.""" 
     cam2world = np.asarray(cam2world, dtype=np.float64).reshape(-1, 4, 4)
     points = np.asarray(points, dtype=np.float64)
     K, P = points.shape[:2]
@@ -99,9 +108,10 @@ def hidden_by(intrusions: Sequence[Intrusion], cam2world: np.ndarray, points: np
     out = np.zeros((len(cam2world), len(states), P), dtype=bool)
     if not P or not len(states) or not intrusions:
         return out
-    groups = point_groups(points[states[0]])
+    groups, targets, balls = grouped if grouped is not None else (lambda g: (g, points[:, g], None))(
+        point_groups(points[states[0]]))
     want = None if visible is None else np.asarray(visible, dtype=bool)[:, :, groups].any(axis=3)
-    hidden = hidden_groups(intrusions, cam2world[:, :3, 3], points[:, groups], t, states, epsilon, floor_z, want)
+    hidden = hidden_groups(intrusions, cam2world[:, :3, 3], targets, t, states, epsilon, floor_z, want, balls)
     C, S, G, Q = hidden.shape
     # a padded column repeats a point of its own group, whose answer it shares: plain assignment will do
     out[:, :, groups.reshape(-1)] = hidden.reshape(C, S, G * Q)

@@ -42,7 +42,7 @@ import numpy as np
 from viewsel.adapt import kernels
 from viewsel.adapt.cache import load_or_build
 from viewsel.adapt.intrusions import Intrusion
-from viewsel.adapt.masks import hidden_by, hidden_groups, robots_collide
+from viewsel.adapt.masks import group_balls, hidden_by, hidden_groups, point_groups, robots_collide
 from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import rng_for, selection_seed
 from viewsel.io.errors import ViewselError
@@ -133,10 +133,15 @@ class Reselector:
         self.visible = self.cache.visible
         self.points = np.stack([tr.object_points(k) for k in range(self.K)]) if self.is_place else \
             np.zeros((self.K, 0, 3))
+        self.envelope_balls = group_balls(self.envelope)
+        groups = point_groups(self.points[0]) if self.is_place else np.zeros((0, 0), dtype=np.int64)
+        grouped = self.points[:, groups] if self.is_place else None
+        self.grouped = (groups, grouped, group_balls(grouped)) if self.is_place else None
         self.model_of = np.zeros(self.M, dtype=np.int64) if cand.model is None else np.asarray(cand.model, np.int64)
         self.models = models(cfg)
         self._boxes: dict[int, tuple] = {}
         self._ways: Optional[Ways] = None
+        self._plain: dict[tuple, tuple] = {}
         self.last_front: Optional[_Front] = None
         """the front of the last decision (the tests compare its filter with a full run's)"""
         self.seed = int(rng_for(selection_seed(cfg), "adapt", op.name).integers(0, 2**31 - 1))
@@ -166,7 +171,7 @@ class Reselector:
         if not intrusions or not self.is_place:
             return vis
         return vis & ~hidden_by(intrusions, self.cand.cam2world[cams], self.points, self.t, self.eps, self.floor_z,
-                                states, visible=vis)
+                                states, visible=vis, grouped=self.grouped)
 
     def robot_boxes(self, cams: Sequence[int]) -> list:
         """The supervising robot's collision boxes at each of candidates ``cams`` (computed once per candidate)."""
@@ -192,7 +197,7 @@ class Reselector:
         cov = self.coverage[:, states]
         if intrusions:
             cov = cov & ~hidden_groups(intrusions, self.centres, self.envelope, self.t, states, self.eps,
-                                       self.floor_z, want=cov.any(axis=3))
+                                       self.floor_z, want=cov.any(axis=3), balls=self.envelope_balls)
         flat = cov.reshape(self.M, -1)
         ok = flat.mean(axis=1) >= fc.c_single                                             # Eq. 11
         if self.is_place:
@@ -227,6 +232,20 @@ class Reselector:
         sols = [sorted(int(keep[c]) for c in combo) for combo in combos]
         return _Front(method, sols, -F[:, 0], F[:, 1], met, len(keep), {"n_combinations": n_comb}, cov, keep)
 
+    def plain(self, cams: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """A set's union of in-view masks of G(s) ((K, L, 8) bool) and its Vis per state ((K,); NaN for a pick)
+        with nothing intruding, computed once per set (the held set's is asked at every event)."""
+        key = tuple(int(c) for c in cams)
+        if key not in self._plain:
+            if not key:
+                self._plain[key] = (np.zeros((self.K, self.L, 8), dtype=bool), np.zeros(self.K))
+            else:
+                idx = np.array(key, dtype=np.int64)
+                per = self.combination_vis(self.visible[idx], idx, np.arange(len(idx))[None],
+                                           np.arange(self.K))[0] if self.is_place else np.full(self.K, np.nan)
+                self._plain[key] = (self.coverage[idx].any(axis=0), per)
+        return self._plain[key]
+
     def set_metrics(self, intrusions: Sequence[Intrusion], cams: list[int], states: np.ndarray) -> dict:
         """C(V) and (a place) AvgVis and Vis per state of one set of candidates over ``states``."""
         if not cams:
@@ -234,7 +253,7 @@ class Reselector:
         cov = self.coverage[cams][:, states]
         if intrusions:
             cov = cov & ~hidden_groups(intrusions, self.centres[cams], self.envelope, self.t, states, self.eps,
-                                       self.floor_z, want=cov.any(axis=3))
+                                       self.floor_z, want=cov.any(axis=3), balls=self.envelope_balls)
         out = {"cameras": [int(c) for c in cams], "coverage": float(cov.any(axis=0).mean())}
         if self.is_place:
             cams_a = np.array(cams, dtype=np.int64)
@@ -287,9 +306,10 @@ class Reselector:
             if fr.solutions else []
         timings["ranking"] = time.perf_counter() - tic
         before = self._metrics(current, coverage[-1], per[-1])
-        planned = self.set_metrics([], current, states)  # what the held set would give with nothing intruding
-        before["planned_coverage"] = planned["coverage"]
-        before["planned_avg_visibility"] = planned["avg_visibility"]
+        cov_plain, per_plain = self.plain(current)  # what the held set would give with nothing intruding
+        before["planned_coverage"] = float(cov_plain[state:].mean()) if current else 0.0
+        before["planned_avg_visibility"] = (float(per_plain[state:].mean()) if current else 0.0) \
+            if self.is_place else None
         tic = time.perf_counter()
         chosen = self._choose(state, fleet, fr, ranking, avg, before, blocked_now,
                               obstacles_for if obstacles_for is not None else active, react)

@@ -65,6 +65,7 @@ class Session:
         self.r = reselector or Reselector(op_dir, cfg)
         self.cfg = cfg
         self.fleet: Fleet = fleet_after_allocate(self.r.op, cfg)
+        self.r.plain(self.fleet.cameras)  # the held set's own Vis, asked at every event: once, before any
         self.start: Fleet = self.fleet
         self.intrusions: dict[str, Intrusion] = {}
         self.gone: dict[str, Intrusion] = {}

@@ -180,10 +180,21 @@ def with_obstacles(nav: NavGrid, polygons: Sequence, radius: float) -> NavGrid:
         gx, gy = np.meshgrid(nav.origin[0] + (np.arange(i0, i1) + 0.5) * nav.cell,
                              nav.origin[1] + (np.arange(j0, j1) + 0.5) * nav.cell, indexing="ij")
         blocked[i0:i1, j0:j1] |= shapely.contains_xy(grown, gx, gy)
-    if blocked.all():
-        return NavGrid(free=np.zeros_like(blocked), blocked_raw=blocked, origin=nav.origin, cell=nav.cell)
-    dist = ndimage.distance_transform_edt(~blocked, sampling=nav.cell)
-    return NavGrid(free=dist >= radius + nav.cell / 2.0 - 1e-9, blocked_raw=blocked, origin=nav.origin, cell=nav.cell)
+    added = blocked & ~nav.blocked_raw
+    if not added.any():
+        return NavGrid(free=nav.free, blocked_raw=blocked, origin=nav.origin, cell=nav.cell)
+    # a cell stays free when it is free already and far enough from every added cell (build_nav_grid's rule,
+    # the minimum of the distances to the old and the new blocked cells); the added cells' distances are
+    # measured in a window that holds every cell nearer than the threshold to one of them
+    limit = radius + nav.cell / 2.0 - 1e-9
+    pad = int(np.ceil(limit / nav.cell)) + 1
+    ii, jj = np.nonzero(added)
+    i0, i1 = max(int(ii.min()) - pad, 0), min(int(ii.max()) + pad + 1, X)
+    j0, j1 = max(int(jj.min()) - pad, 0), min(int(jj.max()) + pad + 1, Y)
+    dist = ndimage.distance_transform_edt(~added[i0:i1, j0:j1], sampling=nav.cell)
+    free = nav.free.copy()
+    free[i0:i1, j0:j1] &= dist >= limit
+    return NavGrid(free=free, blocked_raw=blocked, origin=nav.origin, cell=nav.cell)
 
 
 # --------------------------------------------------------------------------- shortest paths

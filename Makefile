@@ -13,7 +13,7 @@ RUN_DIR ?= runs/$(basename $(notdir $(CONFIG)))
 SET ?=
 SETARGS := $(foreach s,$(SET),--set $(s))
 
-.PHONY: setup lock docs test test-fast test-latest run chain run-all scenarios experiments bench samples samples-numpy wheel wheel-check clean
+.PHONY: setup lock docs test test-fast test-latest run chain run-all scenarios adapt experiments bench samples samples-numpy wheel wheel-check clean
 
 setup: $(STAMP)
 
@@ -28,8 +28,8 @@ $(STAMP): $(LOCK) pyproject.toml
 	  && $(BIN)/python -m pip check >> $(SETUP_LOG) 2>&1 \
 	  || { grep -v "is ignored: it is neither a file nor a directory" $(SETUP_LOG) | tail -20 >&2; \
 	       echo "error: installing $(LOCK) failed, or it lacks a package pyproject.toml needs (run make lock); the whole log: $(SETUP_LOG)" >&2; exit 1; }
-	@echo "setup: compiling the mesh visibility model's kernels (numba, once per machine, about 30 s)"
-	@$(BIN)/python -c "from viewsel.visibility import fancast; fancast.warm()"
+	@echo "setup: compiling the mesh visibility model's and adapt's kernels (numba, once per machine, about 40 s)"
+	@$(BIN)/python -c "from viewsel.visibility import fancast; from viewsel.adapt import kernels; from viewsel.navigation import sightlines; fancast.warm(); kernels.warm(); sightlines.warm()"
 	@touch $@
 
 # The lock from pyproject.toml's ranges, the newest releases that fit, for every platform (uv pip compile
@@ -67,7 +67,7 @@ test-latest:
 	  || { tail -20 $(LATEST)/setup.log >&2; echo "error: installing the newest releases failed ($(LATEST)/setup.log)" >&2; exit 1; }
 	@echo "test-latest: the releases installed there that differ from $(LOCK):"
 	@$(LATEST)/bin/python tests/lockfile.py $(LOCK)
-	@NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache $(LATEST)/bin/python -c "from viewsel.visibility import fancast; fancast.warm()"
+	@NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache $(LATEST)/bin/python -c "from viewsel.visibility import fancast; from viewsel.adapt import kernels; from viewsel.navigation import sightlines; fancast.warm(); kernels.warm(); sightlines.warm()"
 	NUMBA_CACHE_DIR=$(CURDIR)/$(LATEST)/numba-cache VIEWSEL_GOLDEN_BYTES=may-differ $(LATEST)/bin/python -m pytest $(PYTEST_FLAGS)
 
 # `make run` builds the run from the single stage commands as file targets (mk/run.mk), so
@@ -93,6 +93,12 @@ run-all: setup
 SCENARIOS := $(sort $(wildcard src/viewsel/examples/scenarios/*.yaml))
 scenarios: setup
 	@set -e; for c in $(SCENARIOS); do $(BIN)/viewsel run-all $$c; done
+
+# The adaptation scenarios (D-1: a worker crossing a camera's view, D-2: a pallet set down), each through run-all
+# into runs/D-N/ with its adapt.intrusions answered and the render's check (docs/adapt.md).
+ADAPT_SCENARIOS := $(sort $(wildcard src/viewsel/examples/adapt/*.yaml))
+adapt: setup
+	@set -e; for c in $(ADAPT_SCENARIOS); do $(BIN)/viewsel run-all $$c; done
 
 # The case study and the ten scenarios beside the paper's Tables 3-6 and figures (docs/experiments/), and the
 # docs/results.md's tables rewritten from them; runs go to runs/experiments/.

@@ -270,3 +270,44 @@ def test_the_viewer_shows_the_intrusion_while_it_is_there_and_the_cameras_that_h
         assert not h["intrusion:worker"].visible and h["adapted1_1"].visible
     finally:
         server.stop()
+
+
+def _scenario_cfg(case_study, name: str):
+    from viewsel.config.load import config_from_dict
+
+    data = case_study.cfg.model_dump(mode="json")
+    data["adapt"] = load_config(EXAMPLES / f"{name}.yaml").adapt.model_dump(mode="json")
+    return config_from_dict(data, base_dir=case_study.cfg.base_dir)
+
+
+def test_run_all_schedules_adapt_after_allocate_and_skips_it_when_fresh(run, case_study):
+    from viewsel.run.folders import op_dirs
+    from viewsel.run.registry import STAGES
+    from viewsel.run.runner import Runner, run_stages
+
+    cfg = _scenario_cfg(case_study, "D-1")
+    names = [s.name for s in STAGES if s.name != "simulate"]
+    runner = run_stages(cfg, run, names, runner=Runner(cfg))
+    assert f"{OP}: adapt" in runner.ran and all(f"{o.name}: adapt" in runner.ran + runner.skipped
+                                                for o in op_dirs(run))
+    assert not any(label.endswith(("filter", "visibility", "allocate")) for label in runner.ran)  # plan unchanged
+    again = run_stages(cfg, run, names, runner=Runner(cfg))
+    assert again.ran == [] and f"{OP}: adapt" in again.skipped
+
+
+def test_simulate_draws_the_intrusion_and_the_render_confirms_the_adaptation(run, case_study):
+    cfg = _scenario_cfg(case_study, "D-1")
+    op_dir = run / "ops" / OP
+    run_stage("adapt", op_dir, cfg)
+    small = cfg.model_copy(update={"simulate": cfg.simulate.model_copy(update={"max_frames": 8, "scale": 0.25})})
+    message = run_stage("simulate", op_dir, small)
+    sim = json.loads((op_dir / "sim" / "simulation.json").read_text())
+    ad = sim["adaptation"]
+    assert ad["moves_at"] == [30] and ad["states"] and min(ad["states"]) >= 30, message
+    assert ad["new"]["rendered_avg"] > ad["old"]["rendered_avg"] + 0.05
+    assert abs(ad["new"]["rendered_avg"] - ad["new"]["estimate_avg"]) <= 0.08
+    frames = sorted(p.name for p in (op_dir / "sim" / "frames").glob("adapted_cam*.png"))
+    assert len(frames) == 2 * len(ad["states"])
+    # before the worker comes, the plan's camera 1 sees as without it; while it walks, less
+    plain = json.loads((op_dir / "adapt" / "adapt.json").read_text())
+    assert plain["kept"]["avg_visibility"] < plain["planned"]["avg_visibility"]

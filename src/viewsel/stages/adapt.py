@@ -77,8 +77,8 @@ def run(op_dir: Path, cfg: RunConfig, console=None) -> Outcome:
     """Answer the config's intrusions of this op; write adapt/ (the runner writes the manifest)."""
     op = Op(op_dir)
     found = config_intrusions(cfg, op.name)
-    inputs = [op.path(f) for f in stage(STAGE).inputs] + \
-        [cfg.resolve(i.spec.file) for i in found if i.kind == "points"]
+    inputs = [op.run_dir / f.removeprefix("run:") if f.startswith("run:") else op.path(f)
+              for f in stage(STAGE).inputs] + [cfg.resolve(i.spec.file) for i in found if i.kind == "points"]
     outputs = [op.path("adapt/adapt.json")]
     if not found:
         fleet = fleet_after_allocate(op, cfg)

@@ -287,6 +287,7 @@ def test_run_all_schedules_adapt_after_allocate_and_skips_it_when_fresh(run, cas
 
     cfg = _scenario_cfg(case_study, "D-1")
     names = [s.name for s in STAGES if s.name != "simulate"]
+    (run / "ops" / OP / "adapt.manifest.json").unlink(missing_ok=True)  # whatever the tests before left there
     runner = run_stages(cfg, run, names, runner=Runner(cfg))
     assert f"{OP}: adapt" in runner.ran and all(f"{o.name}: adapt" in runner.ran + runner.skipped
                                                 for o in op_dirs(run))

@@ -82,6 +82,8 @@ def test_a_stage_called_up_to_date_after_a_change_computes_the_same_files(small_
     for stage in OP_STAGES:
         if stage.name == "simulate":
             continue  # its renders take seconds each; the small run's simulate is covered by test_simulate
+        if not stage.enabled(base):
+            continue  # adapt: the small run has no intrusions (tests/test_adapt.py runs it and its freshness)
         manifest = stage.manifest_path(op)
         reads = read_json(manifest, "manifest")["reads"]
         before = _outputs(op, stage)

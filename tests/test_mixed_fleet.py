@@ -310,7 +310,7 @@ def test_the_travel_objective_reaches_the_front_and_waits_for_the_previous_alloc
         assert all("travel" in s for s in par["solutions"])
     groups = run_all._groups(list(OP_STAGES), mixed.cfg)
     assert [[s.name for s in g] for g, _ in groups] == [["sample-poses", "filter"], ["optimize"], ["visibility"],
-                                                        ["allocate"], ["simulate"]]
+                                                        ["allocate"], ["adapt", "simulate"]]
     assert [w for _, w in groups] == [False, True, False, True, False]
     manifest = json.loads((mixed.ops[1] / "optimize.manifest.json").read_text())
     assert any(i["path"].endswith("01_pick_T1/assignment.json") for i in manifest["inputs"])

@@ -194,7 +194,10 @@ class Session:
             "intrusions": self.intrusion_specs(),
             "decisions": [{"decision": a["decision"], "event": a["event"], "state": a["state"],
                            "moved": a["moved"], "reason": a["reason"], "decision_ms": a["decision_ms"],
-                           "before": a["before"].get(score), "after": a["after"].get(score)} for a in self.answers],
+                           "before": a["before"].get(score), "after": a["after"].get(score),
+                           "moves": [{"robot": m["robot"], "candidate": m["candidate"],
+                                      "path_length": round(m["path_length"], 3)} for m in a["moves"] if m["moves"]]}
+                          for a in self.answers],
             "schedule": schedule,
             "planned": brief(planned), "kept": brief(kept), "adapted": adapted,
             "mask_cache": {"file": r.cache.path.name, "size_mb": round(r.cache.size_mb, 4)},

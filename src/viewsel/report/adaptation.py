@@ -44,6 +44,7 @@ def adaptation_fields(op_dir: Path) -> Optional[dict]:
     score = doc.get("score", "avg_visibility")
     out = {"score": score, "n_decisions": len(doc["decisions"]),
            "moves_at": [d["state"] for d in doc["decisions"] if d["moved"]],
+           "moves": [{"state": d["state"], **m} for d in doc["decisions"] if d["moved"] for m in d.get("moves", [])],
            "planned": doc["planned"].get(score), "kept": doc["kept"].get(score), "adapted": doc["adapted"].get(score),
            "decision_ms_median": float(np.median([d["decision_ms"] for d in doc["decisions"]]))}
     sim = op_dir / "sim" / "simulation.json"
@@ -62,7 +63,7 @@ def plot_adaptation(op_dir: Path, out: Path) -> Optional[Path]:
         return None
     plt = mpl()
     K = int(doc["n_states"])
-    fig, ax = plt.subplots(figsize=(8, 3.8))
+    fig, ax = plt.subplots(figsize=(8, 4.4))
     for spec in doc["intrusions"]:
         first, last = spec.get("states") or [0, K - 1]
         if first <= last < K + 1:
@@ -80,7 +81,10 @@ def plot_adaptation(op_dir: Path, out: Path) -> Optional[Path]:
     for d in doc["decisions"]:
         if d["moved"]:
             ax.axvline(d["state"], color="#264653", lw=1, ls=":")
-            ax.text(d["state"] + 0.5, 0.02, f"move {d['decision']}", fontsize=7, color="#264653")
+            who = "; ".join(f"{m['robot']} to candidate {m['candidate']}, {m['path_length']:.1f} m"
+                            for m in d.get("moves", []))
+            ax.text(d["state"] + 0.5, 0.02, f"move {d['decision']}: {who}" if who else f"move {d['decision']}",
+                    fontsize=7, color="#264653")
     sim = op_dir / "sim" / "simulation.json"
     ad = read_json(sim, "simulation").get("adaptation") if sim.is_file() else None
     if ad and ad["states"]:
@@ -93,7 +97,7 @@ def plot_adaptation(op_dir: Path, out: Path) -> Optional[Path]:
     ax.set_xlabel("trajectory state i")
     ax.set_ylabel("Vis(G_obj, V)")
     ax.set_title(f"{op_dir.name}: adapting to {', '.join(s['id'] for s in doc['intrusions'])}", fontsize=10)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     path = save_figure(fig, out)
     plt.close(fig)
     return path

@@ -276,14 +276,16 @@ def adaptation_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
     """Per op an intrusion entered: its decisions and moves, the score (AvgVis; a pick's C(V)) of the plan with
     nothing intruding, of the plan kept with the intrusions and of the adapted schedule, and the render's AvgVis
     of the kept and the adapted cameras after the first move where simulate ran."""
-    header = ["Op", "decisions", "moved at states", "planned", "kept", "adapted", "rendered kept",
-              "rendered adapted", "decision (ms, median)"]
+    header = ["Op", "decisions", "moves (state: robot -> candidate, path)", "planned", "kept", "adapted",
+              "rendered kept", "rendered adapted", "decision (ms, median)"]
     rows = []
     for r in summary["ops"]:
         a = r.get("adaptation")
         if a is None:
             continue
-        rows.append([r["op"], str(a["n_decisions"]), ", ".join(map(str, a["moves_at"])) or "–", _f(a["planned"], 3),
+        moves = "; ".join(f"{m['state']}: {m['robot']} -> {m['candidate']}, {m['path_length']:.2f} m"
+                          for m in a.get("moves", []))
+        rows.append([r["op"], str(a["n_decisions"]), moves or "–", _f(a["planned"], 3),
                      _f(a["kept"], 3), _f(a["adapted"], 3), _f(a.get("rendered_kept"), 3),
                      _f(a.get("rendered_adapted"), 3), _f(a["decision_ms_median"], 0)])
     return header, rows

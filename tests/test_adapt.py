@@ -312,3 +312,16 @@ def test_simulate_draws_the_intrusion_and_the_render_confirms_the_adaptation(run
     # before the worker comes, the plan's camera 1 sees as without it; while it walks, less
     plain = json.loads((op_dir / "adapt" / "adapt.json").read_text())
     assert plain["kept"]["avg_visibility"] < plain["planned"]["avg_visibility"]
+
+
+def test_a_worker_beside_a_robot_makes_it_leave_and_does_not_wall_it_in(run, case_study, reselector):
+    fleet = fleet_after_allocate(Op(run / "ops" / OP), case_study.cfg)
+    robot = fleet.robots[0]
+    beside = [robot.x + 0.4, robot.y]   # 0.4 m off: the worker's capsule (0.25) meets the robot's cylinder (0.45)
+    worker = intrusions.parse_intrusion({"kind": "person", "id": "w", "path": [beside], "states": [20, 121]}, "test")
+    answer, after = reselector.decide([worker], 20, fleet)
+    assert answer["moved"] and answer["reason"].startswith("an intrusion stands where a robot does"), answer["reason"]
+    move = next(m for m in answer["moves"] if m["robot"] == robot.id)
+    assert move["moves"] and move["path_length"] > 0.3
+    path = np.asarray(move["path"])
+    assert np.linalg.norm(path[1:] - np.asarray(beside), axis=1).min() > 0.25  # it drives away, not through them

@@ -47,10 +47,19 @@ class Ways:
 
     def moved(self, robots: list[RobotState], obstacles: Sequence = ()) -> "Ways":
         """These grids with the robots standing elsewhere and more polygons blocking the ground grids
-        (``grid2d.with_obstacles``, each model inflated by its own footprint): no grid is built again."""
+        (``grid2d.with_obstacles``, each model inflated by its own footprint): no grid is built again. The
+        polygons leave free the ground each ground robot stands on (its footprint and a cell and a half around
+        it): something beside a robot blocks its way past, not its leaving."""
+        import shapely
+
         other = copy.copy(self)
         other.robots = robots
         other._fields = {}
+        keep = [shapely.Point(r.x, r.y).buffer(self.models[r.model].footprint_radius + 1.5 * self.nav.cell)
+                for r in robots if not self.models[r.model].aerial]
+        if keep and obstacles:
+            around = shapely.union_all(keep)
+            obstacles = [g.difference(around) for g in obstacles]
         other.navs = {g: with_obstacles(nav, obstacles, self.models[g].footprint_radius)
                       for g, nav in self.navs.items()}
         first = next((g for g, m in enumerate(self.models) if not m.aerial), None)

@@ -314,18 +314,19 @@ def markdown(summary: dict) -> str:
                   "rankings of all Pareto solutions and whether the solution the grid chose is the render's best "
                   f"(or within {CHOSEN_TOLERANCE:g} of it)" if all_solutions else "")
                + ".\n\n" + _md_table(sh, srows))
-    dh, drows = spread_rows(summary)
-    if drows:
-        sim += ("\n## Distance spread per camera\n\nThe place ops' cameras: the standard deviation over the "
-                "trajectory's states of each camera's distance to the element's centroid (whose mean is "
-                "d(obj, v_n), Eq. 9), and Var(V), the mean of the cameras' variances (the paper's §6; the "
-                "`distance_variance` objective). Metres, square metres.\n\n" + _md_table(dh, drows))
-    adh, adrows = adaptation_rows(summary)
-    if adrows:
-        sim += ("\n## Adaptation\n\nThe ops intrusions entered (adapt/adapt.json): the element's AvgVis over the "
-                "op for the plan with nothing intruding, the plan kept while the intrusions are there and the "
-                "adapted schedule; where simulate ran, the rendered AvgVis of the kept and the adapted cameras "
-                "from the first move on.\n\n" + _md_table(adh, adrows))
+    sections = [
+        ("Distance spread per camera", spread_rows(summary),
+         "The place ops' cameras: the standard deviation over the trajectory's states of each camera's distance to "
+         "the element's centroid (whose mean is d(obj, v_n), Eq. 9), and Var(V), the mean of the cameras' variances "
+         "(the paper's §6; the `distance_variance` objective). Metres, square metres."),
+        ("Adaptation", adaptation_rows(summary),
+         "The ops intrusions entered (adapt/adapt.json): the element's AvgVis over the op for the plan with nothing "
+         "intruding, the plan kept while the intrusions are there and the adapted schedule; where simulate ran, "
+         "the rendered AvgVis of the kept and the adapted cameras from the first move on."),
+    ]
+    for title, (header, rows_), text in sections:
+        if rows_:
+            sim += f"\n## {title}\n\n{text}\n\n" + _md_table(header, rows_)
     return (f"# viewsel run `{summary['run']}`\n\n"
             "Distances in metres. d(G(s), v_n): Eq. 8 for camera n alone; d(obj, v_n): Eq. 9 for camera n alone; "
             "C(V): Eq. 3; AvgVis(V): Eq. 4.\n\n"

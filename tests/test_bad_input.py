@@ -159,3 +159,126 @@ def test_a_read_only_op_or_run_folder_says_so_and_changes_nothing(small_run, tmp
                                                  "--set", "filter.c_single=0.31"]), after_progress=True)
     assert str(run) in line and "not writable" in line and "nothing was changed" in line, line
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+# --------------------------------------------------------------------------- bounded reads (src/viewsel/io/bounded.py)
+
+
+def _capped(*args, timeout: float = 30.0):
+    """`viewsel ARGS` in a child process held to 2 GB of address space and ``timeout`` seconds: an unbounded read
+    fails the test, not the machine."""
+    import resource
+    import subprocess
+    import sys
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+    return subprocess.run([sys.executable, "-c", "from viewsel.cli.main import main; main()", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, preexec_fn=cap)
+
+
+def _special_files(tmp_path):
+    """A FIFO, a character device and a symlink loop, each named as a config would be."""
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    loop = tmp_path / "loop.yaml"
+    loop.symlink_to(loop)
+    return {"a FIFO (named pipe)": fifo, "a character device": "/dev/zero", "a symlink loop": loop}
+
+
+def test_a_config_that_is_no_regular_file_is_one_line_at_once(tmp_path):
+    import time
+
+    for what, path in _special_files(tmp_path).items():
+        t0 = time.perf_counter()
+        res = _capped("plan", tmp_path / "run", "--config", path, timeout=20)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and what in lines[0] and str(path) in lines[0], res.stderr
+        assert time.perf_counter() - t0 < 10
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_bim_that_is_no_regular_file_says_what_it_is(tmp_path, cli_runner, cli_app):
+    for what, path in _special_files(tmp_path).items():
+        line = _one_line(cli_runner.invoke(cli_app, ["extract-bim", str(path), "--out", str(tmp_path / "run")]))
+        assert what in line and "BIM file not found" not in line, line
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_artifact_that_is_a_fifo_is_refused_not_waited_for(tmp_path):
+    from viewsel.io.files import read_json
+
+    fifo = tmp_path / "selection.json"
+    os.mkfifo(fifo)
+    with pytest.raises(ViewselError, match="is a FIFO"):
+        read_json(fifo, "selection")
+
+
+def test_a_config_too_large_or_with_too_many_values_aliases_or_levels(tmp_path, cli_runner, cli_app, monkeypatch):
+    from viewsel.io import bounded
+
+    big = tmp_path / "big.yaml"
+    big.write_text("bim: x.3dm\nname: " + "x" * 3000 + "\n")
+    monkeypatch.setenv("VIEWSEL_MAX_CONFIG_MB", "0.001")
+    line = _one_line(cli_runner.invoke(cli_app, ["plan", str(tmp_path / "run"), "--config", str(big)]))
+    assert "more than the 0.001 MB a config file may hold" in line and "VIEWSEL_MAX_CONFIG_MB" in line
+    monkeypatch.delenv("VIEWSEL_MAX_CONFIG_MB")
+    monkeypatch.setitem(bounded.YAML_LIMITS, "nodes", 1000)
+    many = tmp_path / "many.yaml"
+    many.write_text("bim: x.3dm\nsite: {floor: {height: 0, polygon: [" + ", ".join(["[0, 0]"] * 2000) + "]}}\n")
+    assert "more than 1,000 YAML values" in _one_line(
+        cli_runner.invoke(cli_app, ["plan", str(tmp_path / "run"), "--config", str(many)]))
+    bomb = tmp_path / "bomb.yaml"
+    rows = ["a0: &a0 [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"] + [
+        f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 12)]
+    bomb.write_text("bim: x.3dm\n" + "\n".join(rows) + "\n")
+    monkeypatch.setitem(bounded.YAML_LIMITS, "nodes", 1_000_000)
+    monkeypatch.setitem(bounded.YAML_LIMITS, "aliases", 50)
+    assert "more than 50 YAML aliases" in _one_line(
+        cli_runner.invoke(cli_app, ["plan", str(tmp_path / "run"), "--config", str(bomb)]))
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("bim: x.3dm\nname: " + "[" * 100 + "]" * 100 + "\n")
+    assert "nested more than 64 levels" in _one_line(
+        cli_runner.invoke(cli_app, ["plan", str(tmp_path / "run"), "--config", str(deep)]))
+
+
+def test_a_config_of_millions_of_numbers_ends_in_bounded_time_and_memory(tmp_path):
+    import time
+
+    huge = tmp_path / "huge.yaml"
+    huge.write_text("bim: x.3dm\nsite: {floor: {height: 0, polygon: [" + ", ".join(["0"] * 1_500_000) + "]}}\n")
+    t0 = time.perf_counter()
+    res = _capped("plan", tmp_path / "run", "--config", huge)
+    assert res.returncode == 2 and "YAML values" in res.stderr, res.stderr
+    assert time.perf_counter() - t0 < 15
+
+
+# --------------------------------------------------------------------------- numbers and names, at load
+
+
+@pytest.mark.parametrize("text, key", [
+    ("site: {materials: {from_targets: {position: [.nan, 0, 0]}}}", "position"),
+    ("site: {materials: {from_targets: {position: [0, 0, 0], yaw_deg: .inf}}}", "yaw_deg"),
+    ("site: {floor: {height: 0, polygon: [[0, 0], [1, .inf], [1, 1]]}}", "floor"),
+    ("robots: {supervising: {fleet: [{id: a, start: [.nan, 0]}]}}", "start"),
+    ("camera: {far: .inf}", "camera.far"),
+])
+def test_nan_and_infinity_are_refused_where_the_config_is_read(tmp_path, cli_runner, cli_app, text, key):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("bim: x.3dm\n" + text + "\n")
+    line = _one_line(cli_runner.invoke(cli_app, ["plan", str(tmp_path / "run"), "--config", str(cfg)]))
+    assert key in line and ("finite" in line or "more problem" in line), line
+
+
+def test_run_all_refuses_an_unknown_robot_before_extract_bim(tmp_path, cli_runner, cli_app, repo_root):
+    bim = repo_root / "src" / "viewsel" / "examples" / "bim" / "case_study.3dm"
+    for text, key in [("robots: {supervising: {fleet: [{id: a, start: [0, 0]}, {id: b, start: [1, 1], model: nosuch}]}}",
+                       "robots.supervising.fleet[1].model"),
+                      ("robots: {supervising: {urdf: missing/robot.urdf}}", "robots.supervising.urdf"),
+                      ("robots: {construction: {urdf: nosuch}}", "robots.construction.urdf")]:
+        cfg = tmp_path / "c.yaml"
+        cfg.write_text(f"bim: {bim}\n{text}\n")
+        line = _one_line(cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(tmp_path / "run")]))
+        assert line.startswith(f"error: {key}:"), line
+        assert not (tmp_path / "run").exists()

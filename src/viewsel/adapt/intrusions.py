@@ -36,6 +36,7 @@ from viewsel.adapt import kernels
 from viewsel.config.intrusions import KINDS, SPEC, BoxSpec, PersonSpec, PointsSpec
 from viewsel.geometry import occluders
 from viewsel.geometry.transforms import rot_z
+from viewsel.io.bounded import load_yaml, read_text
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import read_ply_vertices
 from viewsel.io.formats import doc_error
@@ -341,14 +342,10 @@ def load_events(path: Path | str) -> list[Union[Intrusion, "Leave"]]:
     one; each arrives) or JSON lines (anything else: one intrusion or ``{"leave": ID}`` per line, blank lines and
     ``#`` comments skipped). Two intrusions with one ``id`` are an error unless the first has left."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        why = getattr(e, "strerror", None) or str(e)
-        raise ViewselError(f"{path}: {why}; give the intrusions file (YAML, or JSON lines)") from None
+    text = read_text(path, "intrusions", "intrusions file", "give the intrusions file (YAML, or JSON lines)")
     if path.suffix in (".yaml", ".yml"):
         try:
-            data = yaml.safe_load(text)
+            data = load_yaml(text, str(path))
         except yaml.YAMLError as e:
             mark = getattr(e, "problem_mark", None)
             at = f" at line {mark.line + 1}" if mark is not None else ""

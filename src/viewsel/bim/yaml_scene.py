@@ -47,6 +47,7 @@ from viewsel.bim.build import element_rotation, rotation_from_attributes
 from viewsel.bim.shapes import box_mesh, merge_meshes
 from viewsel.bim.source import BimSource, SourceObject, canonical_key, canonical_layer, parse_numbers, unit_scale
 from viewsel.geometry.transforms import make_transform, transform_points
+from viewsel.io.bounded import load_yaml, read_text
 from viewsel.io.errors import ViewselError
 
 _TOP_KEYS = {"units", "objects", "description", "name"}
@@ -56,8 +57,9 @@ _BOX_KEYS = {"size", "position", "rotation", "rotation_rpy_deg"}
 
 
 def _load_yaml(path: Path):
+    text = read_text(path, "scene", "scene file", "a viewsel scene is UTF-8 YAML", text="YAML text")
     try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
+        return load_yaml(text, str(path))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""

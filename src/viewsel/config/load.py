@@ -12,6 +12,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from viewsel.config.schema import RunConfig
+from viewsel.io.bounded import load_yaml, read_text
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import atomic_write_bytes
 
@@ -99,14 +100,13 @@ def load_config(path: Path | str, overrides: Sequence[str] = ()) -> RunConfig:
     """Read and validate a run config from YAML, with ``--set`` overrides; raise ViewselError with one clear
     line on any problem."""
     path = Path(path)
-    if not path.exists():
+    if not path.exists() and not path.is_symlink():
         raise ViewselError(f"{path}: config file not found; pass an existing YAML file (see src/viewsel/examples/case_study.yaml)")
     if path.is_dir():
         raise ViewselError(f"{path}: is a folder; pass the config file (YAML) itself")
+    text = read_text(path, "config", "config file", "pass the run config", text="YAML text")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError as e:
-        raise ViewselError(f"{path}: not a YAML text file (byte {e.start} is not UTF-8); pass the run config") from e
+        data = load_yaml(text, str(path))
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""

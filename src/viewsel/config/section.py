@@ -8,7 +8,9 @@ from pydantic import BaseModel, ConfigDict, model_serializer
 
 
 class Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, validate_default=True)
+    # every number of a config is finite: NaN or infinity is refused where it is read, naming its key
+    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, validate_default=True,
+                              allow_inf_nan=False)
 
     LATER_KEYS: ClassVar[dict[str, Any]] = {}
     """Keys added after the formats were fixed, each with the value a run made before it existed had: a dump

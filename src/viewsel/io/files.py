@@ -21,6 +21,7 @@ from typing import Any, Iterable, Optional
 
 import numpy as np
 
+from viewsel.io import bounded
 from viewsel.io.errors import ViewselError
 from viewsel.version import __version__
 
@@ -137,10 +138,11 @@ def _check_version(path: Path, kind: str, found) -> None:
 def read_json(path: Path | str, kind: str, required: Iterable[str] = (), hint: Optional[str] = None) -> dict:
     """Read a JSON artifact, checking its schema version and that the required keys are there."""
     path = Path(path)
-    if not path.exists():
+    if not path.exists() and not path.is_symlink():
         raise _missing(path, f"{kind} file", hint)
+    raw = bounded.read_bytes(path, "json", f"{kind} file", "re-run the stage that writes it")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(raw.decode("utf-8"))
     except json.JSONDecodeError as e:
         raise ViewselError(f"{path}: not valid JSON (line {e.lineno}): {e.msg}; re-run the stage that writes it") from e
     except UnicodeDecodeError as e:

@@ -36,8 +36,8 @@ BUILTIN_ROBOTS: dict[str, str] = {
 }
 """Built-in robot name -> URDF file in ``URDF_DIR``."""
 
-__all__ = ["BUILTIN_ROBOTS", "RobotModel", "load_robot", "load_construction_robot", "load_supervising_robot",
-           "planar_base2world", "resolve_urdf"]
+__all__ = ["BUILTIN_ROBOTS", "RobotModel", "check_robots", "load_robot", "load_construction_robot",
+           "load_supervising_robot", "planar_base2world", "resolve_urdf"]
 
 
 def resolve_urdf(name_or_path: str, base_dir: Optional[Path] = None, key: str = "urdf") -> Path:
@@ -55,6 +55,17 @@ def resolve_urdf(name_or_path: str, base_dir: Optional[Path] = None, key: str = 
         raise ViewselError(f"{key}: URDF file {p} not found; give an existing .urdf or .xacro (relative to the "
                            f"config file) or a built-in name ({', '.join(BUILTIN_ROBOTS)})")
     return p
+
+
+def check_robots(cfg) -> None:
+    """Every robot the config names resolves (``resolve_urdf``: a built-in name, or a file relative to the config
+    file): the construction robot and each supervising model of the fleet; one line naming the key otherwise.
+    Cheap (no file is parsed): `run-all` checks it before extract-bim."""
+    sup = cfg.robots.supervising
+    resolve_urdf(cfg.robots.construction.urdf, cfg.base_dir, "robots.construction.urdf")
+    for n, robot in enumerate(sup.fleet):
+        key = f"robots.supervising.fleet[{n}].model" if robot.model else "robots.supervising.urdf"
+        resolve_urdf(sup.model_of(robot), cfg.base_dir, key)
 
 
 @functools.lru_cache(maxsize=16)

@@ -28,7 +28,9 @@ from viewsel.run.folders import run_dir_of_op
 
 @contextlib.contextmanager
 def folder_lock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Callable[[str], None]]) -> Iterator[None]:
-    """Hold the lock of ``folder`` (made if need be), alone or shared."""
+    """Hold the lock of ``folder`` (made if need be, and removed again if the command leaves it empty: a command
+    that fails before writing anything leaves no folder behind), alone or shared."""
+    made = _first_missing(folder)
     folder.mkdir(parents=True, exist_ok=True)
     fd = os.open(folder, os.O_RDONLY)
     try:
@@ -45,6 +47,19 @@ def folder_lock(folder: Path, exclusive: bool, wait: bool, on_wait: Optional[Cal
         yield
     finally:
         os.close(fd)  # releases the lock
+        if made is not None and made.is_dir() and not any(p.is_file() for p in made.rglob("*")):
+            shutil.rmtree(made, ignore_errors=True)
+
+
+def _first_missing(folder: Path) -> Optional[Path]:
+    """The outermost of ``folder`` and its parents that does not exist yet (None: it exists)."""
+    folder = Path(folder).absolute()
+    missing = None
+    for p in [folder, *folder.parents]:
+        if p.exists():
+            break
+        missing = p
+    return missing
 
 
 def remove_leftovers(folder: Path) -> tuple[int, int]:

@@ -26,6 +26,7 @@ from viewsel.bim.yaml_scene import read_yaml_scene
 from viewsel.config.schema import RunConfig
 from viewsel.config.site import SiteConfig
 from viewsel.geometry.ogm import Grid, empty_grid, save_grid
+from viewsel.io.bounded import regular_file
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import sha256_file, write_json, write_ply
 from viewsel.io.staged import StagedOutputs
@@ -41,8 +42,7 @@ def read_bim(bim_file: Path, site=None) -> BimSource:
     names and leaves out is applied while reading, ``bim.select.assign``)."""
     site = site or SiteConfig()
     bim_file = Path(bim_file)
-    if not bim_file.is_file():
-        raise ViewselError(f"{bim_file}: BIM file not found; pass an existing .3dm, .ifc or .yaml file")
+    regular_file(bim_file, "BIM file", "pass an existing .3dm, .ifc or .yaml file")
     fmt = FORMATS.get(bim_file.suffix.lower())
     if fmt is None:
         raise ViewselError(f"{bim_file}: unknown BIM format '{bim_file.suffix}'; use .3dm (Rhino), .ifc (IFC)"

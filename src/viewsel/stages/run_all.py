@@ -18,6 +18,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
 from viewsel.config.schema import RunConfig
+from viewsel.io.bounded import regular_file
+from viewsel.robots import check_robots
 from viewsel.io.files import read_json
 from viewsel.run.executor import Executor, check_executor, make_executor
 from viewsel.run.folders import default_run_dir, op_dirs
@@ -89,10 +91,22 @@ def run(cfg: RunConfig, out: Optional[Path] = None, force: bool = False, console
     (``executor.make_executor``; ``jobs`` 1: here, one after another); returns the ``RunResult``."""
     run_dir = Path(out) if out is not None else default_run_dir(cfg)
     check_executor(executor, jobs, scheduler)  # bad flags fail before any work
+    preflight(cfg)  # and what the config names but does not hold, before extract-bim
     if executor == "dask":
         make_executor(executor, jobs, scheduler).close()  # and an address that answers nothing
     with run_lock(run_dir, wait=wait, on_wait=notify, on_clean=notify):
         return _run(cfg, run_dir, force, console, table_console, (executor, jobs, scheduler))
+
+
+def preflight(cfg: RunConfig) -> None:
+    """What run-all can know is wrong before it starts (one line naming the key): the BIM file is a readable
+    file, every robot resolves (``robots.check_robots``), every point-cloud intrusion's file is there."""
+    regular_file(cfg.bim_path, "BIM file", "give `bim` an existing .3dm, .ifc or .yaml file, relative to the config")
+    check_robots(cfg)
+    for n, spec in enumerate(cfg.adapt.intrusions):
+        if spec.kind == "points":
+            regular_file(cfg.resolve(spec.file), f"adapt.intrusions[{n}].file",
+                         "give a .npy or .ply of (n, 3) points, relative to the config file")
 
 
 def _said_once(label: str, first: str) -> str:

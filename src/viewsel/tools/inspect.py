@@ -23,6 +23,7 @@ import numpy as np
 
 from viewsel.bim import ifc, rhino as rh
 from viewsel.bim.select import matches
+from viewsel.io.bounded import regular_file
 from viewsel.io.errors import ViewselError
 from viewsel.report.pictures import save_figure
 
@@ -104,8 +105,7 @@ def _selector_matches(cfg, items: list[dict]) -> list[dict]:
 def inspect(bim_file: Path, cfg=None, out: Optional[Path] = None, pictures: bool = True) -> dict[str, Any]:
     """What ``viewsel inspect`` reports, as JSON data (see the module docstring); plan views go to ``out``."""
     bim_file = Path(bim_file)
-    if not bim_file.is_file():
-        raise ViewselError(f"{bim_file}: BIM file not found; pass an existing .3dm or .ifc file")
+    regular_file(bim_file, "BIM file", "pass an existing .3dm or .ifc file")
     suffix = bim_file.suffix.lower()
     if suffix == ".ifc":
         facts, items = _ifc_items(bim_file)

@@ -282,3 +282,61 @@ def test_run_all_refuses_an_unknown_robot_before_extract_bim(tmp_path, cli_runne
         line = _one_line(cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(tmp_path / "run")]))
         assert line.startswith(f"error: {key}:"), line
         assert not (tmp_path / "run").exists()
+
+
+# --------------------------------------------------------------------------- one line for every usage and OS error
+
+
+def test_usage_errors_are_one_line_naming_the_option(tmp_path):
+    for args, needle in [(["sweep", "x.yaml", "--seeds", "three"], "'--seeds'"),
+                         (["run-all", "x.yaml", "--jobs", "many"], "'--jobs'"),
+                         (["run-all", "x.yaml", "--bogus"], "--bogus"),
+                         (["plan"], "Missing argument")]:
+        res = _capped(*args, timeout=30)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], \
+            res.stderr
+        assert "--help" in lines[0] and "Traceback" not in res.stderr
+
+
+def test_a_scheduler_address_is_checked_before_any_connection(tmp_path, cli_runner, cli_app):
+    import time
+
+    config = make_small_config(tmp_path)
+    for address, needle in [("not a url", "not a scheduler address"), ("tcp://127.0.0.1:99999", "port 99999"),
+                            ("http://127.0.0.1:8786", "unknown scheme 'http'")]:
+        t0 = time.perf_counter()
+        line = _one_line(cli_runner.invoke(cli_app, ["run-all", str(config), "--out", str(tmp_path / "run"),
+                                                     "--executor", "dask", "--scheduler", address]))
+        assert needle in line and time.perf_counter() - t0 < 5, line
+    assert not (tmp_path / "run").exists()
+
+
+def test_view_checks_the_run_and_the_op_before_it_serves(small_run, tmp_path, cli_runner, cli_app):
+    line = _one_line(cli_runner.invoke(cli_app, ["view", str(tmp_path)]))
+    assert "not a run folder" in line
+    line = _one_line(cli_runner.invoke(cli_app, ["view", str(small_run.run_dir), "--op", "99_place_T9"]))
+    assert "--op 99_place_T9" in line and "01_pick_T1" in line
+
+
+def test_a_full_disk_names_the_file_and_the_stage_and_a_read_only_export_its_own_name(small_run, tmp_path,
+                                                                                        cli_runner, cli_app,
+                                                                                        monkeypatch):
+    import errno
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    op = run / "ops" / "02_place_T1"
+    real = os.fsync
+
+    def full(fd):
+        real(fd)
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "fsync", full)
+    line = _one_line(cli_runner.invoke(cli_app, ["filter", str(op)]))
+    assert line.startswith("error: filter: ") and str(op / "candidates.npz") in line, line
+    assert "no space left" in line and ".staging." not in line and ".tmp" not in line
+    line = _one_line(cli_runner.invoke(cli_app, ["export", str(run), "--format", "csv", "--out",
+                                                 str(tmp_path / "vp.csv")]))
+    assert str(tmp_path / "vp.csv") in line and ".tmp" not in line, line

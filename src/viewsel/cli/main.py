@@ -12,17 +12,18 @@ before the command and after it.
 
 from __future__ import annotations
 
-import errno
 import functools
 import inspect
 import json
 import signal
 import sys
 import traceback
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Optional
 
 import typer
+from typer._click import exceptions as usage  # typer's own Click: its parser raises these
 from rich.console import Console
 
 from viewsel.run.registry import OP_STAGES, stage
@@ -92,6 +93,8 @@ def _guard(fn: Callable) -> Callable:
                 _fail(f"error: {e}")
                 raise typer.Exit(2)
             if isinstance(e, OSError):  # the file system said no: name the path and say what would fix it
+                from viewsel.io.errors import os_error_line
+
                 _fail(f"error: {os_error_line(e)}")
                 raise typer.Exit(2)
             # a bug in viewsel, not bad input
@@ -142,27 +145,12 @@ def _with_common_options(fn: Callable) -> Callable:
         _state["verbose"] = _state["verbose"] or verbose_
         _state["quiet"] = _state["quiet"] or quiet_
         _state["json"] = _state["json"] or json_
+        if _state["verbose"]:  # -v after the command: the warnings the callback silenced are shown again
+            warnings.simplefilter("default")
         return fn(*args, **kwargs)
 
     wrapper.__signature__ = sig.replace(parameters=[*sig.parameters.values(), *_COMMON])
     return wrapper
-
-
-def os_error_line(e: OSError) -> str:
-    """One line for an error of the file system: the path, what went wrong, the fix, and that nothing was
-    changed (every stage stages its files and moves them in only when all are written)."""
-    path = e.filename if e.filename is not None else "a file"
-    if isinstance(e, (FileExistsError, NotADirectoryError)):
-        fix = "a run folder (--out) must be a folder, not a file or below one: choose another path"
-    elif isinstance(e, IsADirectoryError):
-        fix = "expected a file there, found a folder"
-    elif isinstance(e, PermissionError) or e.errno == errno.EROFS:
-        fix = "not writable: fix its permissions or write another run folder (--out)"
-    elif e.errno == errno.ENOSPC:
-        fix = "no space left on the device: free some and run again"
-    else:
-        fix = e.strerror or type(e).__name__
-    return f"{path}: {e.strerror or type(e).__name__}; {fix}; nothing was changed"
 
 
 def _load_config(config: Optional[Path], run_dir: Optional[Path] = None, overrides: Optional[list[str]] = None):
@@ -192,9 +180,13 @@ def _print(result, doc: Optional[dict[str, Any]] = None) -> None:
 
 def _run_stage(s, target: Path, cfg, console=None) -> str:
     """Stage ``s`` on ``target`` (``provenance.run_stage``: the manifest written, the run's config kept)."""
+    from viewsel.io.errors import ViewselError, os_error_line
     from viewsel.run.provenance import run_stage
 
-    return run_stage(s, target, cfg, console=console)
+    try:
+        return run_stage(s, target, cfg, console=console)
+    except OSError as e:  # the file system said no: the stage and the user's file in one line
+        raise ViewselError(f"{s.name}: {os_error_line(e)}") from e
 
 
 def _stage_doc(s, target: Path, message: str) -> dict[str, Any]:
@@ -220,6 +212,8 @@ def _main(verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the 
           version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
                                        help="Print viewsel's version and stop.")):
     _state.update(verbose=verbose, quiet=quiet, json=json_out)
+    if not verbose:  # a library's warnings are for --verbose: the user gets viewsel's one line, or the result
+        warnings.simplefilter("ignore")
 
 
 ConfigOpt = typer.Option(None, "--config", "-c", help="The run config (YAML). Default: the run folder's run_config.yaml.",
@@ -546,10 +540,26 @@ def _terminate(signum, frame) -> None:
 
 
 def main() -> None:
-    """Console-script entry point: SIGTERM and SIGHUP end a command as Ctrl-C does (``errors.Terminated``)."""
+    """Console-script entry point: SIGTERM and SIGHUP end a command as Ctrl-C does (``errors.Terminated``); a
+    usage error (an unknown option, a value of the wrong type) is one line naming the option and what it takes,
+    exit 2."""
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _terminate)
-    app()
+    try:
+        code = app(standalone_mode=False)
+    except usage.NoArgsIsHelpError as e:  # `viewsel` alone: the help, as before
+        Console(stderr=True).print(e.ctx.get_help() if e.ctx is not None else "", markup=False, highlight=False)
+        sys.exit(2)
+    except usage.UsageError as e:
+        where = f"; see `{e.ctx.command_path} --help`" if e.ctx is not None else ""
+        message = " ".join(e.format_message().split()).rstrip(".")
+        Console(stderr=True).print(f"error: {message}{where}", markup=False, highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except usage.ClickException as e:
+        Console(stderr=True).print(f"error: {' '.join(e.format_message().split())}", markup=False,
+                                   highlight=False, soft_wrap=True)
+        sys.exit(e.exit_code)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,10 @@ def atomic_write_bytes(path: Path | str, data: bytes) -> Path:
     new file would (``_file_mode``: readable by others as the umask allows), not the temporary file's 0600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as e:  # name the file being written, not its temporary name
+        raise type(e)(e.errno, e.strerror, str(path)) from None
     try:
         os.fchmod(fd, _file_mode())
         with os.fdopen(fd, "wb") as f:
@@ -67,6 +70,10 @@ def atomic_write_bytes(path: Path | str, data: bytes) -> Path:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as e:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise type(e)(e.errno, e.strerror, str(path)) from None  # a full disk names the file, not "a file"
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

@@ -23,6 +23,7 @@ import concurrent.futures as cf
 import ctypes
 import multiprocessing
 import os
+import re
 import signal
 import socket
 import time
@@ -244,6 +245,8 @@ def check_executor(kind: str = "local", jobs: Optional[int] = None, scheduler: A
                            "`dask scheduler`)")
     if kind == "local" and scheduler is not None:
         raise ViewselError("--scheduler is for --executor dask; drop it, or add --executor dask")
+    if kind == "dask" and isinstance(scheduler, str):
+        check_address(scheduler)
     if jobs is not None and jobs < 1:
         raise ViewselError(f"--jobs {jobs}: must be 1 or more")
     if kind == "local" and jobs is None:
@@ -251,6 +254,24 @@ def check_executor(kind: str = "local", jobs: Optional[int] = None, scheduler: A
     if kind == "dask" and jobs is not None:
         raise ViewselError("--jobs is for --executor local (a Dask cluster runs as many as its workers have "
                            "threads); drop it")
+
+
+SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+"""The address schemes of a Dask scheduler."""
+
+
+def check_address(address: str) -> None:
+    """A Dask scheduler address is ``[SCHEME://]HOST:PORT`` (``SCHEMES``; port 1-65535), checked before any
+    connection is tried: one line otherwise."""
+    m = re.fullmatch(r"(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9a-fA-F:]+\]|[^:/\s]+):(?P<port>\d{1,5})/?", address)
+    fix = "give it as tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786 (`dask scheduler` prints it)"
+    if m is None:
+        raise ViewselError(f"--scheduler {address!r}: not a scheduler address; {fix}")
+    if m["scheme"] is not None and m["scheme"] not in SCHEMES:
+        raise ViewselError(f"--scheduler {address!r}: unknown scheme {m['scheme']!r} (one of {', '.join(SCHEMES)}); "
+                           f"{fix}")
+    if not 1 <= int(m["port"]) <= 65535:
+        raise ViewselError(f"--scheduler {address!r}: port {m['port']} is outside 1-65535; {fix}")
 
 
 def make_executor(kind: str = "local", jobs: Optional[int] = None, scheduler: Any = None,

@@ -22,7 +22,7 @@ from typing import Any, Callable, Iterable, Optional
 from rich.console import Console
 
 from viewsel.config.schema import RunConfig
-from viewsel.io.errors import ViewselError
+from viewsel.io.errors import ViewselError, os_error_line
 from viewsel.run.executor import Executor, InlineExecutor
 from viewsel.run.folders import op_dirs, run_dir_of_op
 from viewsel.run.lock import remove_leftovers
@@ -63,6 +63,8 @@ class Runner:
             msg = run_recorded(stage, self.module(stage), target, self.cfg, self.console)
         except ViewselError as e:
             raise ViewselError(f"{label}: {e}") from e
+        except OSError as e:  # the file system said no: the stage and the user's file in one line
+            raise ViewselError(f"{label}: {os_error_line(e)}") from e
         first = (msg or "").strip().splitlines()[0] if msg else ""
         self.record("ran", label, time.perf_counter() - t0, first)
 

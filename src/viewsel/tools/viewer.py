@@ -205,8 +205,9 @@ def _adaptation(server, op: Path, cfg, h: dict[str, Any], tr, floor_z: float):
     return found, segments, floor_z
 
 
-def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Viewer:
-    """Put the run into ``server`` (a ``viser.ViserServer``) with its op and state controls; returns the Viewer."""
+def check_run(run_dir: Path | str, op: Optional[str] = None) -> list[Path]:
+    """The run's op folders, or one line: not a run folder, no ops yet, or no op ``op`` (checked before a server
+    starts)."""
     run_dir = Path(run_dir)
     if not (run_dir / "bim" / "scene.json").exists():
         raise ViewselError(f"{run_dir}: not a run folder (no bim/scene.json); pass a folder `viewsel run-all` "
@@ -214,6 +215,15 @@ def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Vi
     ops = op_dirs(run_dir)
     if not ops:
         raise ViewselError(f"{run_dir}: no ops yet; run `viewsel plan {run_dir}` first")
+    if op is not None and op not in [o.name for o in ops]:
+        raise ViewselError(f"--op {op}: {run_dir} has no such op; its ops are {', '.join(o.name for o in ops)}")
+    return ops
+
+
+def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Viewer:
+    """Put the run into ``server`` (a ``viser.ViserServer``) with its op and state controls; returns the Viewer."""
+    run_dir = Path(run_dir)
+    ops = check_run(run_dir, op)
     if cfg is None:
         cfg = load_config(run_config_of(run_dir))
     server.scene.set_up_direction("+z")
@@ -262,8 +272,12 @@ def build(server, run_dir: Path | str, cfg=None, op: Optional[str] = None) -> Vi
 
 def serve(run_dir: Path | str, op: Optional[str] = None, host: str = "127.0.0.1", port: int = 8080,
           cfg=None, say=print) -> None:
-    """`viewsel view`: start the server, say its address, serve until Ctrl-C."""
+    """`viewsel view`: check the run and ``op``, start the server, say its address, serve until Ctrl-C."""
     import viser
+
+    check_run(run_dir, op)  # a bad folder or op is one line, before any server starts
+    if cfg is None:
+        cfg = load_config(run_config_of(run_dir))
 
     with contextlib.redirect_stdout(sys.stderr):  # viser's banner is a log line, not the command's result
         try:

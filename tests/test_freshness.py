@@ -180,3 +180,47 @@ def test_a_run_folder_reached_through_a_link_records_paths_inside_it_relative(tm
         assert is_fresh(stage("extract-bim"), tmp_path / way / "run", cfg), way
     shutil.move(tmp_path / "real" / "run", tmp_path / "moved")
     assert is_fresh(stage("extract-bim"), tmp_path / "moved", cfg)
+
+
+def test_a_single_stage_refuses_a_key_an_earlier_stage_read_or_cascades(small_run, tmp_path, cli_runner, cli_app):
+    """One run describes one camera: a single op stage run with a --set of a key an earlier stage of the op (or
+    plan) read is refused in one line naming those stages; --cascade runs the op's ones again first."""
+    import json
+
+    import yaml
+
+    run = tmp_path / "run"
+    shutil.copytree(small_run.run_dir, run)
+    op = run / "ops" / "02_place_T1"
+    base = load_config(run / "run_config.yaml")
+    leaves = set(_leaf_keys(RunConfig))
+    names = [s.name for s in OP_STAGES]
+    checked = 0
+    for s in OP_STAGES:
+        if not s.enabled(base) or s.name == "sample-poses":
+            continue
+        for e in OP_STAGES[:names.index(s.name)]:
+            if not e.enabled(base):
+                continue
+            reads = json.loads(e.manifest_path(op).read_text())["reads"]
+            for key in sorted(k for k in reads if k in leaves)[:3]:
+                data = _with({}, key, base)
+                if data is None:
+                    continue
+                node = data
+                for part in key.split(".")[:-1]:
+                    node = node[part]
+                value = yaml.safe_dump(node[key.split(".")[-1]], default_flow_style=True).strip().removesuffix("...")
+                res = cli_runner.invoke(cli_app, [s.name, str(op), "--set", f"{key}={value.strip()}"])
+                lines = res.output.strip().splitlines()
+                if res.exit_code == 2 and f"key '{key}'" in res.output:
+                    continue  # the changed value is out of its range: the config itself refuses it
+                assert res.exit_code == 2 and len(lines) == 1, (s.name, key, res.output)
+                assert f"{e.name} read" in lines[0] and key.split(".")[-1] in lines[0], (s.name, key, lines[0])
+                checked += 1
+    assert checked >= 10, checked
+    before = (op / "candidates.npz").read_bytes()
+    res = cli_runner.invoke(cli_app, ["visibility", str(op), "--set", "filter.c_single=0.45", "--cascade"])
+    assert res.exit_code == 0, res.output
+    assert (op / "candidates.npz").read_bytes() != before  # filter ran again, then optimize, then visibility
+    assert json.loads((op / "filter.manifest.json").read_text())["reads"]["filter.c_single"] == 0.45

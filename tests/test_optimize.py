@@ -287,7 +287,7 @@ def test_threshold_not_reached_is_exit_2_unless_allowed(tmp_path, cli_runner, cl
     op = make_synthetic_op(tmp_path, kind="place", K=10)
     make_synthetic_poses(op, n=120, seed=2)
     narrow = {"camera": {"fov_h_deg": 40.0, "fov_v_deg": 30.0}, "filter": {"c_single": 0.2, "c_single_target": 0.2}}
-    run_stage("filter", op, load_config(write_config(op.parent.parent, narrow)))
+    run_stage("filter", op, load_config(write_config(op.parent.parent, {**narrow, **_fleet(1)})))
     c = read_npz(op / "candidates.npz", "candidates")
     assert c["coverage"].max() < 1.0
     cfg = write_config(op.parent.parent, {**narrow, "optimize": {"coverage_threshold": 1.0}, **_fleet(1)})

@@ -280,17 +280,47 @@ def plan_cmd(run_dir: Path = typer.Argument(..., help="The run folder (with bim/
     _print(msg, _stage_doc(stage("plan"), run_dir, msg))
 
 
+CascadeOpt = typer.Option(False, "--cascade",
+                          help="Where the config gives other values to keys the op's earlier stages read, run "
+                               "those stages again first (as make would) instead of refusing.")
+
+
+def _upstream(s, op_dir: Path, cfg, cascade: bool) -> None:
+    """Refuse (or with ``cascade`` re-run first) a single op stage whose earlier stages read config keys that
+    ``cfg`` now gives other values (``provenance.stale_upstream``): one run describes one camera."""
+    from viewsel.io.errors import ViewselError
+    from viewsel.run.provenance import stale_upstream
+
+    stale = stale_upstream(s, op_dir, cfg)
+    if not stale:
+        return
+    said = "; ".join(f"{name} read {', '.join(keys)}" for name, keys in stale)
+    run_level = [name for name, _ in stale if stage(name).scope == "run"]
+    if run_level or not cascade:
+        fix = (f"{' and '.join(run_level)} must run again for the whole run: `viewsel run-all` with this config"
+               if run_level else "pass --cascade to run them again first, or `viewsel run-all` with this config")
+        raise ViewselError(f"{s.name} {op_dir}: the config changes keys the op's earlier stages used ({said}); "
+                           f"running {s.name} alone would mix two configs; {fix}")
+    names = [t.name for t in OP_STAGES]
+    first = min(names.index(name) for name, _ in stale)
+    for t in OP_STAGES[first:names.index(s.name)]:
+        if t.enabled(cfg):
+            _note(_run_stage(t, op_dir, cfg, console=err_console).splitlines()[0])
+
+
 def _op_command(s) -> None:
-    """One CLI command per op stage of the registry: ``viewsel <stage> OP_DIR [--config C] [--set K=V]``."""
+    """One CLI command per op stage of the registry: ``viewsel <stage> OP_DIR [--config C] [--set K=V]
+    [--cascade]``."""
     def cmd(op_dir: Path = typer.Argument(..., help="An op folder: RUN_DIR/ops/NN_kind_target."),
             config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt,
-            no_wait: bool = NoWaitOpt):
+            no_wait: bool = NoWaitOpt, cascade: bool = CascadeOpt):
         from viewsel.run.folders import require_op_dir, run_dir_of_op
         from viewsel.run.lock import op_lock
 
         require_op_dir(op_dir)  # a missing op folder names itself, before any word about configs
         cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
         with op_lock(op_dir, wait=not no_wait, on_wait=_note, on_clean=_note):
+            _upstream(s, op_dir, cfg, cascade)
             msg = _run_stage(s, op_dir, cfg, console=err_console)
         _print(msg, _stage_doc(s, op_dir, msg))
 
@@ -316,6 +346,7 @@ def adapt_cmd(
                                 help="Read standard input line by line and answer each line at once with one JSON "
                                      "line on standard output (for a ROS node or a script)."),
     config: Optional[Path] = ConfigOpt, overrides: Optional[list[str]] = SetOpt, no_wait: bool = NoWaitOpt,
+    cascade: bool = CascadeOpt,
 ):
     """Re-select the op's viewpoints as intrusions (workers, boxes, point clouds) enter and leave; writes adapt/."""
     from viewsel.io.errors import ViewselError
@@ -328,6 +359,7 @@ def adapt_cmd(
                            "events, or pipe the file in")
     cfg = _load_config(config, run_dir_of_op(op_dir), overrides)
     with op_lock(op_dir, wait=not no_wait, on_wait=_note, on_clean=_note):
+        _upstream(stage("adapt"), op_dir, cfg, cascade)
         if intrusions is None and not follow:
             msg = _run_stage(stage("adapt"), op_dir, cfg, console=err_console)
             _print(msg, _stage_doc(stage("adapt"), op_dir, msg))

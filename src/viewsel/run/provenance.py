@@ -22,6 +22,7 @@ from viewsel.config.reads import ConfigReads, read_key
 from viewsel.io.errors import ViewselError
 from viewsel.io.files import atomic_write_bytes, json_default, read_json, sha256_file, write_json
 from viewsel.run.folders import RUN_CONFIG, run_dir_of_op
+from viewsel.run.registry import OP_STAGES, RUN_STAGES
 from viewsel.version import __version__
 
 
@@ -195,6 +196,31 @@ def keep_run_config(stage, target: Path | str, cfg) -> None:
     except OSError:
         pass
     atomic_write_bytes(path, text)
+
+
+def stale_upstream(stage, target: Path | str, cfg) -> list[tuple[str, list[str]]]:
+    """The earlier stages of an op stage whose manifests record a config key that ``cfg`` now gives another
+    value: [(stage name, [the keys])], in pipeline order (the run-level stages, then the op's). A stage run on
+    their files under ``cfg`` would mix two configs (the coverage of one camera ranked by the visibility of
+    another); the command refuses it, or with ``--cascade`` runs them first."""
+    if stage.scope != "op":
+        return []
+    target = Path(target)
+    run_dir = run_dir_of_op(target)
+    earlier = [(s, run_dir) for s in RUN_STAGES] + \
+        [(s, target) for s in OP_STAGES[:[t.name for t in OP_STAGES].index(stage.name)] if s.enabled(cfg)]
+    out = []
+    for s, where in earlier:
+        m = read_manifest(s.manifest_path(where))
+        reads = (m or {}).get("reads")
+        if not isinstance(reads, dict):
+            continue
+        # a BIM no longer where the config says (a run folder moved) tells nothing: only another BIM counts
+        changed = sorted(k for k, v in reads.items()
+                         if read_key(cfg, k) != v and not (k == "bim" and read_key(cfg, k) is None))
+        if changed:
+            out.append((s.name, changed))
+    return out
 
 
 def run_stage(stage, target: Path | str, cfg, console=None) -> str:

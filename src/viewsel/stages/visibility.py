@@ -43,7 +43,8 @@ mean d_envelope for a pick (Eq. 8); for a place also ``avg_visibility``,
 masks and, with the ``distance_variance`` objective, ``distance_variance``;
 for a pick ``avg_visibility`` is null), ``visibility`` (``epsilon``, ``voxel_size``,
 ``raycaster``, ``element_model``, for the mesh model ``model`` (and ``occluding_robots`` when set),
-``n_points``, ``n_states``, ``n_cameras_cast``), ``ranking``
+``n_points``, ``n_states``, ``n_cameras_cast``, and ``camera``: the view it used, ``sensor``, ``fov_h_deg``,
+``fov_v_deg``, ``near``, ``far``), ``ranking``
 (every solution index, best first, so `allocate` can fall back in order) and
 ``ranking_avg_visibility`` (each ranked solution's AvgVis, null for a pick).
 
@@ -110,6 +111,9 @@ def _visibility_record(op: Op, cfg: RunConfig, P: int, K: int, n_cast: int) -> d
         if vc.occluding_robots:
             out["occluding_robots"] = True
     out.update({"n_points": int(P), "n_states": int(K), "n_cameras_cast": int(n_cast)})
+    cam = cfg.camera  # the view Eq. 2 and Eq. 6 judged by (filter's masks came from the same: the CLI checks it)
+    out["camera"] = {"sensor": cam.sensor, "fov_h_deg": round(float(np.degrees(cam.fov_h)), 9),
+                     "fov_v_deg": round(float(np.degrees(cam.fov_v)), 9), "near": float(cam.near), "far": float(cam.far)}
     return out
 
 

@@ -18,6 +18,37 @@ REPO = Path(__file__).resolve().parents[1]
 os.environ.setdefault("VIEWSEL_JOBS", "1")
 
 
+SUBPROCESS_TIMEOUT = 900.0
+"""Seconds a child process of a test may take when the test gives no timeout of its own: a hang fails the test
+(``subprocess.TimeoutExpired``) instead of holding CI forever. Every ``subprocess.run``, ``Popen.wait`` and
+``Popen.communicate`` of the suite gets it."""
+
+
+def _bounded_children() -> None:
+    import subprocess
+
+    run, wait, communicate = subprocess.run, subprocess.Popen.wait, subprocess.Popen.communicate
+    if getattr(run, "_viewsel_bounded", False):
+        return
+
+    def bounded_run(*args, timeout=None, **kwargs):
+        return run(*args, timeout=SUBPROCESS_TIMEOUT if timeout is None else timeout, **kwargs)
+
+    def bounded_wait(self, timeout=None):
+        return wait(self, timeout=SUBPROCESS_TIMEOUT if timeout is None else timeout)
+
+    def bounded_communicate(self, input=None, timeout=None):
+        return communicate(self, input=input, timeout=SUBPROCESS_TIMEOUT if timeout is None else timeout)
+
+    bounded_run._viewsel_bounded = True
+    subprocess.run = bounded_run
+    subprocess.Popen.wait = bounded_wait
+    subprocess.Popen.communicate = bounded_communicate
+
+
+_bounded_children()
+
+
 SHARED_RUNS = ("case_study", "small_run")
 
 PIPELINE_FIXTURES = frozenset(SHARED_RUNS) | {

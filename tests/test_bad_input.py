@@ -251,7 +251,12 @@ def test_a_config_of_millions_of_numbers_ends_in_bounded_time_and_memory(tmp_pat
     t0 = time.perf_counter()
     res = _capped("plan", tmp_path / "run", "--config", huge)
     assert res.returncode == 2 and "YAML values" in res.stderr, res.stderr
-    assert time.perf_counter() - t0 < 15
+    assert time.perf_counter() - t0 < 10
+    huge.write_text("bim: x.3dm\nsite: {floor: {height: 0, polygon: [" + ", ".join(["0"] * 10_000_000) + "]}}\n")
+    t0 = time.perf_counter()
+    res = _capped("plan", tmp_path / "run", "--config", huge)
+    assert res.returncode == 2 and "more than the 16 MB a config file may hold" in res.stderr, res.stderr
+    assert time.perf_counter() - t0 < 5
 
 
 # --------------------------------------------------------------------------- numbers and names, at load
@@ -340,3 +345,19 @@ def test_a_full_disk_names_the_file_and_the_stage_and_a_read_only_export_its_own
     line = _one_line(cli_runner.invoke(cli_app, ["export", str(run), "--format", "csv", "--out",
                                                  str(tmp_path / "vp.csv")]))
     assert str(tmp_path / "vp.csv") in line and ".tmp" not in line, line
+
+
+def test_a_child_process_of_the_suite_that_hangs_fails_instead(monkeypatch):
+    import subprocess
+    import sys
+
+    import conftest
+
+    monkeypatch.setattr(conftest, "SUBPROCESS_TIMEOUT", 0.5)
+    with pytest.raises(subprocess.TimeoutExpired):
+        subprocess.run([sys.executable, "-c", "import time; time.sleep(30)"])
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    with pytest.raises(subprocess.TimeoutExpired):
+        proc.wait()
+    proc.kill()
+    proc.wait(timeout=10)

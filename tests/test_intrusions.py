@@ -100,7 +100,7 @@ def test_bad_files_are_one_line_too(tmp_path):
     (tmp_path / "bad.jsonl").write_text('{"kind": "box", "id": "a", "center": [0, 0, 0], "size": [1, 1, 1]}\n{oops\n')
     np.save(tmp_path / "flat.npy", np.zeros((4, 2)))
     (tmp_path / "cloud.yaml").write_text("- {kind: points, id: c, file: flat.npy}\n")
-    for name, words in (("bad.yaml", "not valid YAML at line"), ("twice.yaml", "two intrusions are called 'a'"),
+    for name, words in (("bad.yaml", "broken YAML at line"), ("twice.yaml", "two intrusions are called 'a'"),
                         ("bad.jsonl", "bad.jsonl:2: not a JSON object"), ("cloud.yaml", "give (n, 3) finite"),
                         ("missing.yaml", "missing.yaml")):
         with pytest.raises(ViewselError) as e:

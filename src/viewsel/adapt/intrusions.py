@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Iterable, Optional, Union
 
 import numpy as np
-import yaml
 from pydantic import ValidationError
 
 from viewsel.adapt import kernels
@@ -344,12 +343,7 @@ def load_events(path: Path | str) -> list[Union[Intrusion, "Leave"]]:
     path = Path(path)
     text = read_text(path, "intrusions", "intrusions file", "give the intrusions file (YAML, or JSON lines)")
     if path.suffix in (".yaml", ".yml"):
-        try:
-            data = load_yaml(text, str(path))
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            at = f" at line {mark.line + 1}" if mark is not None else ""
-            raise ViewselError(f"{path}: not valid YAML{at}; fix the syntax") from None
+        data = load_yaml(text, str(path))
         if isinstance(data, dict) and "intrusions" in data:
             data = data["intrusions"]
         if data is None:

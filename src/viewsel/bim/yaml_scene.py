@@ -41,7 +41,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from viewsel.bim.build import element_rotation, rotation_from_attributes
 from viewsel.bim.shapes import box_mesh, merge_meshes
@@ -58,15 +57,7 @@ _BOX_KEYS = {"size", "position", "rotation", "rotation_rpy_deg"}
 
 def _load_yaml(path: Path):
     text = read_text(path, "scene", "scene file", "a viewsel scene is UTF-8 YAML", text="YAML text")
-    try:
-        return load_yaml(text, str(path))
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(e, "problem", None) or "syntax error"
-        raise ViewselError(f"{path}: broken YAML{where}: {problem}; fix the syntax") from e
-    except UnicodeDecodeError as e:
-        raise ViewselError(f"{path}: not a text file ({e.reason}); a viewsel scene is UTF-8 YAML") from e
+    return load_yaml(text, str(path))
 
 
 def _box(spec, what: str, scale: float) -> tuple[np.ndarray, np.ndarray]:

@@ -105,13 +105,7 @@ def load_config(path: Path | str, overrides: Sequence[str] = ()) -> RunConfig:
     if path.is_dir():
         raise ViewselError(f"{path}: is a folder; pass the config file (YAML) itself")
     text = read_text(path, "config", "config file", "pass the run config", text="YAML text")
-    try:
-        data = load_yaml(text, str(path))
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        problem = getattr(e, "problem", None) or "syntax error"
-        raise ViewselError(f"{path}: broken YAML{where}: {problem}; fix the syntax") from e
+    data = load_yaml(text, str(path))
     if data is None:
         data = {}
     if not isinstance(data, dict):

@@ -105,13 +105,19 @@ _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 def load_yaml(text: str, where: str):
     """``yaml.safe_load(text)`` within ``YAML_LIMITS`` (one line naming ``where`` and the limit otherwise), the
-    limits counted first on the C parser's events (fast); a syntax error is left to the caller, as
-    ``yaml.safe_load`` raises it."""
+    limits counted first on the C parser's events (fast); a syntax error is one line too: ``WHERE: broken YAML
+    at line L, column C: PROBLEM; fix the syntax``."""
     try:
         _within_limits(text, where)
     except yaml.YAMLError:
         pass  # safe_load below says where, in its own words
-    return yaml.safe_load(text)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or "syntax error"
+        raise ViewselError(f"{where}: broken YAML{at}: {problem}; fix the syntax") from None
 
 
 def _within_limits(text: str, where: str) -> None:

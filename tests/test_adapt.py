@@ -325,3 +325,30 @@ def test_a_worker_beside_a_robot_makes_it_leave_and_does_not_wall_it_in(run, cas
     assert move["moves"] and move["path_length"] > 0.3
     path = np.asarray(move["path"])
     assert np.linalg.norm(path[1:] - np.asarray(beside), axis=1).min() > 0.25  # it drives away, not through them
+
+
+def test_with_nsga2_the_reselection_from_the_start_equals_optimize_on_the_site_with_the_pallet(run, case_study,
+                                                                                              tmp_path):
+    """NSGA-II too: the re-selection draws optimize's own seed, so on the same site it finds optimize's front."""
+    from viewsel.config.load import config_from_dict
+
+    spec = _specs("D-2")[0]
+    full = tmp_path / "full"
+    shutil.copytree(run, full, ignore=shutil.ignore_patterns(CACHE, "adapt"))
+    data = case_study.cfg.model_dump(mode="json")
+    data["optimize"] = {**data["optimize"], "method": "nsga2", "population": 60, "generations": 20}
+    plain = config_from_dict(data, base_dir=case_study.cfg.base_dir)
+    data["adapt"] = {"plan_ahead": True, "intrusions": [{**spec, "op": OP}]}
+    ahead = config_from_dict(data, base_dir=case_study.cfg.base_dir)
+    op_dir = full / "ops" / OP
+    for name in ("filter", "optimize"):
+        run_stage(name, op_dir, ahead)
+    fresh = Op(op_dir)
+    r = Reselector(run / "ops" / OP, plain)
+    answer, _ = r.decide([intrusions.parse_intrusion(spec, "test")], 0, _before_the_op(run / "ops" / OP, plain),
+                         react=False)
+    assert answer["front"]["method"] == fresh.pareto["method"] == "nsga2"
+    old = r.cand.pose_index
+    got = [sorted(int(old[c]) for c in s["candidates"]) for s in answer["front"]["solutions"]]
+    want = [sorted(int(fresh.candidates.pose_index[c]) for c in s) for s in fresh.pareto.combos]
+    assert got == want

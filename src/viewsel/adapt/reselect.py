@@ -144,7 +144,8 @@ class Reselector:
         self._plain: dict[tuple, tuple] = {}
         self.last_front: Optional[_Front] = None
         """the front of the last decision (the tests compare its filter with a full run's)"""
-        self.seed = int(rng_for(selection_seed(cfg), "adapt", op.name).integers(0, 2**31 - 1))
+        # optimize's own draw: NSGA-II from the start on the same site gives optimize's front
+        self.seed = int(rng_for(selection_seed(cfg), "optimize", op.name).integers(0, 2**31 - 1))
         self._warm()
         if "travel" in cfg.optimize.objectives:
             raise ViewselError(f"{op.dir}: optimize.objectives holds travel, which adapt does not re-score (the "
@@ -211,12 +212,11 @@ class Reselector:
             distance = np.linalg.norm(self.centres[keep, None] - centroids[None], axis=2).mean(axis=1)   # Eq. 9
         else:
             distance = np.linalg.norm(self.centres[keep] - self.envelope[states].reshape(-1, 3).mean(axis=0), axis=1)
-        extras, extra_vis = [], None
+        extras = []
         wanted = [o for o in oc.objectives[2:] if self.is_place]
         for name in wanted:
             if name == "visibility":
-                extra_vis = self.visibility(intrusions, keep, states)
-                extras.append(("-avg_visibility", avg_visibility_objective(extra_vis)))
+                extras.append(("-avg_visibility", avg_visibility_objective(self.visibility(intrusions, keep, states))))
             elif name == "distance_variance":
                 extras.append(("distance_variance",
                                distance_variance_objective(object_distance_variance(self.centres[keep], centroids))))

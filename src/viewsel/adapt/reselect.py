@@ -46,7 +46,7 @@ from viewsel.adapt.masks import group_balls, hidden_by, hidden_groups, point_gro
 from viewsel.config.schema import RunConfig
 from viewsel.config.seeds import rng_for, selection_seed
 from viewsel.io.errors import ViewselError
-from viewsel.navigation.fleet import RobotState, models
+from viewsel.navigation.fleet import RobotState, TravelFields, models
 from viewsel.navigation import sightlines
 from viewsel.navigation.grid2d import assign
 from viewsel.navigation.ways import Ways
@@ -54,7 +54,8 @@ from viewsel.records.arrays import camera_entries
 from viewsel.records.op import Op
 from viewsel.selection.bits import pack_masks
 from viewsel.selection.coverage import object_distance_variance
-from viewsel.selection.problem import ViewSelectionProblem, avg_visibility_objective, distance_variance_objective
+from viewsel.selection.problem import (ViewSelectionProblem, avg_visibility_objective, bounded_travel_objective,
+                                       distance_variance_objective)
 from viewsel.selection.ranking import rank_solutions
 from viewsel.selection.solvers import count_combinations, solve_configured
 from viewsel.visibility.model import combination_visibility, combination_visibility_with_robots, op_robot_boxes
@@ -142,14 +143,12 @@ class Reselector:
         self._boxes: dict[int, tuple] = {}
         self._ways: Optional[Ways] = None
         self._plain: dict[tuple, tuple] = {}
+        self._travel_grids: dict = {}
         self.last_front: Optional[_Front] = None
         """the front of the last decision (the tests compare its filter with a full run's)"""
         # optimize's own draw: NSGA-II from the start on the same site gives optimize's front
         self.seed = int(rng_for(selection_seed(cfg), "optimize", op.name).integers(0, 2**31 - 1))
         self._warm()
-        if "travel" in cfg.optimize.objectives:
-            raise ViewselError(f"{op.dir}: optimize.objectives holds travel, which adapt does not re-score (the "
-                               "ways change with the intrusions); drop it from optimize.objectives for this run")
 
     def _warm(self) -> None:
         """Load the compiled kernels and build the ways now, so the first event is answered as fast as the rest."""
@@ -191,8 +190,10 @@ class Reselector:
                                                       self.tr.object_points_local, self.eps, self.robot_boxes(cams))
         return combination_visibility(vis, rows)
 
-    def front(self, intrusions: Sequence[Intrusion], states: np.ndarray) -> _Front:
-        """Steps 1-3 of the module docstring: the kept candidates' front over ``states``."""
+    def front(self, intrusions: Sequence[Intrusion], states: np.ndarray,
+              robots: Optional[list[RobotState]] = None) -> _Front:
+        """Steps 1-3 of the module docstring: the kept candidates' front over ``states``; with the `travel`
+        objective, each robot's way from where it stands (``robots``) to each candidate."""
         cfg, fc, oc = self.cfg, self.cfg.filter, self.cfg.optimize
         S = len(states)
         cov = self.coverage[:, states]
@@ -213,8 +214,15 @@ class Reselector:
         else:
             distance = np.linalg.norm(self.centres[keep] - self.envelope[states].reshape(-1, 3).mean(axis=0), axis=1)
         extras = []
-        wanted = [o for o in oc.objectives[2:] if self.is_place]
+        wanted = [o for o in oc.objectives[2:] if self.is_place or o == "travel"]
         for name in wanted:
+            if name == "travel":  # the ways from where the robots stand now, over the op's grids (optimize's)
+                pi = self.cand.pose_index[keep]
+                fields = TravelFields(self.op, cfg, robots, self._travel_grids)
+                self._travel_grids = fields.grids
+                cost = fields.cost(self.poses.base[pi], self.poses.arm[pi], self.model_of[keep])
+                extras.append(("travel", bounded_travel_objective(
+                    cost, np.array([r.model for r in robots], dtype=np.int64), self.model_of[keep])[0]))
             if name == "visibility":
                 extras.append(("-avg_visibility", avg_visibility_objective(self.visibility(intrusions, keep, states))))
             elif name == "distance_variance":
@@ -282,7 +290,7 @@ class Reselector:
         active = [i for i in intrusions if len(i.states_in(self.t, states))]
         timings = {}
         tic = time.perf_counter()
-        fr = self.front(active, states)
+        fr = self.front(active, states, fleet.robots)
         timings["front"] = time.perf_counter() - tic
         tic = time.perf_counter()
         current = fleet.cameras

@@ -5,7 +5,7 @@ assignment.json, nothing intruding) and takes events in the order they are
 reported:
 
 - an intrusion arrives (``Intrusion``): it joins the active ones, reported at its
-  ``at`` (default: the first state of its window);
+  ``at`` (default: the first state of its window, or the last event's state if that is later);
 - one leaves (``Leave``): it is dropped from that state (``at``; default: the
   state of the last event), its window ending there.
 
@@ -36,13 +36,15 @@ Event = Union[Intrusion, Leave]
 
 
 def report_state(event: Event, t: np.ndarray, last: int) -> int:
-    """The op's state an event is answered at: its ``at``, else an arrival's first state, a leave's ``last``."""
+    """The op's state an event is answered at: its ``at``; else a leave at ``last`` (the last event's state), an
+    arrival at the first state of its window, or at ``last`` if that has passed (an intrusion there since
+    before it was reported is reported now)."""
     if isinstance(event, Leave):
         return last if event.at is None else int(event.at)
     if event.spec.at is not None:
         return int(event.spec.at)
     first, last_state = event.window(t)
-    return first if first <= last_state else len(t) - 1
+    return max(first, last) if first <= last_state else max(len(t) - 1, last)
 
 
 def replay_order(events: list[Event], t: np.ndarray) -> list[Event]:

@@ -199,15 +199,16 @@ class TravelFields:
 
     ``cost(base (M, 3), arm (M, J), model_of (M,))`` gives (R, M) metres, inf where a robot cannot reach a
     viewpoint or is of another model. A ground robot's field is over the op's 2D grid (``grid2d``), a
-    drone's over its 3D flight grid (``grid3d``), its climb from a landed start included.
+    drone's over its 3D flight grid (``grid3d``), its climb from a landed start included. ``grids``: those of
+    an earlier instance on the same op (the robots elsewhere), so only the fields are computed.
     """
 
-    def __init__(self, op, cfg: RunConfig, robots: list[RobotState]):
+    def __init__(self, op, cfg: RunConfig, robots: list[RobotState], grids: Optional[dict] = None):
         self.models = models(cfg)
         self.robots = robots
         self.snap = cfg.allocate.snap_radius
         self.read: list[Path] = []
-        self.grids: dict[int, object] = {}
+        self.grids: dict[int, object] = dict(grids or {})  # another instance's ``grids``: not built again
         self.fields: list[np.ndarray] = []
         floor, floor_z = floor_of_scene(op.scene)
         self.floor_z = floor_z

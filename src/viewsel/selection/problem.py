@@ -294,3 +294,20 @@ def travel_objective(cost: np.ndarray, robot_groups: np.ndarray, candidate_group
         return out
 
     return objective
+
+
+def bounded_travel_objective(cost: np.ndarray, robot_groups: np.ndarray,
+                             candidate_groups: np.ndarray) -> tuple[Callable[[np.ndarray], np.ndarray], float]:
+    """``travel_objective`` with a finite value for every combination, and its hypervolume reference: (the
+    objective, ref metres). ref is the sum over the robots of their longest finite way to a candidate, plus a
+    metre; a combination no assignment reaches counts as twice ref, beyond it, so it adds no hypervolume.
+    cost : (R, M) metres, inf where a robot cannot reach a candidate (``fleet.TravelFields.cost``)."""
+    finite = np.where(np.isfinite(cost), cost, 0.0)
+    ref = float(finite.max(axis=1).sum()) + 1.0 if finite.size else 1.0
+    exact = travel_objective(cost, robot_groups, candidate_groups)
+
+    def objective(combos: np.ndarray) -> np.ndarray:
+        v = exact(combos)
+        return np.where(np.isfinite(v), v, 2.0 * ref)
+
+    return objective, ref

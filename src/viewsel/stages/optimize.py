@@ -85,8 +85,8 @@ from viewsel.run.provenance import Outcome
 from viewsel.selection import solvers
 from viewsel.selection.coverage import object_distance_variance
 from viewsel.selection.pareto import hv_reference, hypervolume
-from viewsel.selection.problem import (ViewSelectionProblem, avg_visibility_objective, distance_variance_objective,
-                                       travel_objective)
+from viewsel.selection.problem import (ViewSelectionProblem, avg_visibility_objective, bounded_travel_objective,
+                                       distance_variance_objective)
 from viewsel.selection.solvers import count_combinations
 from viewsel.visibility.model import op_visibility
 
@@ -179,18 +179,10 @@ def _travel_objective(op: Op, cfg: RunConfig):
     pi = np.asarray(cand.pose_index, dtype=np.int64)
     model_of = np.zeros(cand.M, dtype=np.int64) if cand.model is None else np.asarray(cand.model, dtype=np.int64)
     cost = fields.cost(poses.base[pi], poses.arm[pi], model_of)
-    finite = np.where(np.isfinite(cost), cost, 0.0)
-    ref = float(finite.max(axis=1).sum()) + 1.0
     read = [op.path("poses.npz"), op.path("env_ogm.npz"), op.scene_path, op.path("trajectory.npz")] + fields.read
     if prev is not None:
         read.append(prev)
-    exact = travel_objective(cost, np.array([r.model for r in robots], dtype=np.int64), model_of)
-
-    def objective(combos: np.ndarray) -> np.ndarray:
-        # a combination no assignment reaches counts as twice the reference: beyond it, so it adds no hypervolume
-        v = exact(combos)
-        return np.where(np.isfinite(v), v, 2.0 * ref)
-
+    objective, ref = bounded_travel_objective(cost, np.array([r.model for r in robots], dtype=np.int64), model_of)
     return objective, ref, list(dict.fromkeys(read))
 
 

@@ -346,3 +346,25 @@ def test_six_robots_of_two_models_run_through(tmp_path):
         for e in by.values():
             if e["camera"] is not None:
                 assert op.assignment.viewpoints[e["camera"]]["model"] == e["model"]
+
+
+def test_a_mixed_fleet_with_the_travel_objective_adapts_to_a_pallet(mixed, tmp_path):
+    """adapt re-scores travel from where the robots stand: the drone's flight grid and the ground robots' grid."""
+    import shutil
+
+    from viewsel.adapt import intrusions
+    from viewsel.adapt.reselect import Reselector, fleet_after_allocate
+    from viewsel.records.op import Op
+
+    run = tmp_path / "run"
+    shutil.copytree(mixed.run_dir, run)  # adapt writes its mask cache into the op folder
+    op = run / "ops" / "02_place_T1"
+    r = Reselector(op, mixed.cfg)
+    fleet = fleet_after_allocate(r.op, mixed.cfg)
+    pallet = intrusions.parse_intrusion({"kind": "box", "id": "p", "center": [1.6, 0.3, 0.55],
+                                         "size": [1.2, 1.0, 1.1], "yaw_deg": 108, "states": [40, 121]}, "test")
+    answer, after = r.decide([pallet], 40, fleet)
+    assert "travel" in Op(op).pareto["objectives"]
+    assert answer["front"]["solutions"] and answer["selected"] is not None
+    assert len(after.robots) == len(fleet.robots) and {m["robot"] for m in answer["moves"]} == \
+        {x.id for x in fleet.robots}

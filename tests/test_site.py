@@ -55,6 +55,40 @@ def test_element_frame_of_an_upright_wall_turned_in_plan_and_of_a_flat_panel():
     assert np.allclose(R[:, 1], (0, 0, 1)) and np.allclose(ext, (2.0, 0.1, 1.0), atol=1e-6)
 
 
+def test_exactly_planar_linear_and_single_point_geometry_gets_a_frame():
+    """A flat plate (a bare surface, exactly planar) used to crash in trimesh's hull: its box is the smallest
+    rectangle in its plane, 0 thick; a line and a point get theirs; NaN is one clear error."""
+    import trimesh
+
+    from viewsel.geometry.transforms import oriented_bounds, transform_points
+    from viewsel.io.errors import ViewselError
+
+    R0 = rot_z(math.radians(30))
+    plate = np.array([[x, 0.0, z] for x in (-0.6, 0.6) for z in (0.0, 2.4)]) @ R0.T + (1.0, 2.0, 0.0)
+    R, c, ext = element_frame(plate)
+    assert np.allclose(ext, (1.2, 0.0, 2.4), atol=1e-9) and np.allclose(c, (1.0, 2.0, 1.2), atol=1e-9)
+    assert np.allclose(R[:, 2], (0, 0, 1)) and abs(abs(R[:, 1] @ R0[:, 1]) - 1) < 1e-9
+    flat = np.array([[x, y, 0.3] for x in (0.0, 2.0) for y in (0.0, 1.0)])
+    R, c, ext = element_frame(flat)
+    assert np.allclose(R[:, 1], (0, 0, 1)) and np.allclose(ext, (2.0, 0.0, 1.0), atol=1e-9)
+    rng = np.random.default_rng(4)
+    tilted = (rng.uniform(-1, 1, (50, 3)) * (1.5, 0.7, 0.0)) @ trimesh.transformations.rotation_matrix(
+        0.6, (1, 2, 0.5))[:3, :3].T
+    T, e = oriented_bounds(tilted)
+    local = transform_points(T, tilted)
+    assert np.allclose(local.min(axis=0), -e / 2, atol=1e-9) and np.allclose(local.max(axis=0), e / 2, atol=1e-9)
+    assert e.min() < 1e-9 and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3))
+    T, e = oriented_bounds(np.array([[0.0, 0, 0], [1, 1, 1], [2, 2, 2]]))
+    assert np.allclose(sorted(e), (0, 0, np.sqrt(12)), atol=1e-9)
+    T, e = oriented_bounds(np.array([[1.0, 2.0, 3.0]]))
+    assert np.allclose(e, 0) and np.allclose(transform_points(T, np.array([[1.0, 2.0, 3.0]])), 0)
+    box = rng.uniform(-1, 1, (300, 3)) * (2.0, 0.1, 1.0)
+    assert np.allclose(oriented_bounds(box)[1], trimesh.bounds.oriented_bounds(box)[1])
+    for bad in (np.array([[0.0, 0, np.nan]]), np.zeros((0, 3))):
+        with pytest.raises(ViewselError, match="non-finite|no points"):
+            oriented_bounds(bad)
+
+
 def test_a_surface_thickened_is_a_closed_panel():
     import trimesh
 

@@ -32,7 +32,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from viewsel.bim.source import SourceObject
-from viewsel.geometry.transforms import matrix_to_quat, rot_z
+from viewsel.geometry.transforms import matrix_to_quat, oriented_bounds, rot_z
 from viewsel.io.errors import ViewselError
 
 IDENT_KEYS = ("name", "global_id", "ifc_class", "storey", "layer", "object_id", "tag")
@@ -157,7 +157,14 @@ def _plan_sides(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(shorter, longer) side (2,) of the smallest rectangle around the points' plan (the first side on a tie)."""
     from shapely.geometry import MultiPoint
 
-    c = np.asarray(MultiPoint(v[:, :2]).minimum_rotated_rectangle.exterior.coords)[:4]
+    rect = MultiPoint(v[:, :2]).minimum_rotated_rectangle
+    if rect.geom_type != "Polygon":  # the plan is a line (an upright plate, 0 thick) or a point
+        ends = np.asarray(rect.coords, dtype=np.float64)
+        long = ends[-1] - ends[0] if len(ends) > 1 else np.array([1.0, 0.0])
+        if np.linalg.norm(long) <= 1e-300:
+            long = np.array([1.0, 0.0])
+        return np.array([-long[1], long[0]]), long  # the short side's direction: its length is 0
+    c = np.asarray(rect.exterior.coords)[:4]
     e1, e2 = c[1] - c[0], c[2] - c[1]
     n1, n2 = np.linalg.norm(e1), np.linalg.norm(e2)
     return (e1 if n1 <= n2 else e2), (e1 if n1 >= n2 else e2)
@@ -173,10 +180,8 @@ def element_frame(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     axes, z the one nearer up. y's sign is left to the caller (here: +y has a positive z, else a positive
     x, y component order).
     """
-    import trimesh
-
     v = np.asarray(vertices, dtype=np.float64)
-    T, ext = trimesh.bounds.oriented_bounds(v)
+    T, ext = oriented_bounds(v)
     axes = np.asarray(T[:3, :3])  # T maps world to the box: its rows are the box axes in world
     order = np.argsort(ext)
     thin = axes[order[0]]
@@ -359,9 +364,7 @@ def complete(objects: list[SourceObject], site, scale: float, path,
 def _material_frame(vertices: np.ndarray, pick: np.ndarray, target_ext: np.ndarray, what: str):
     """A material's frame: y against the picking direction (the face the gripper touches), x and z the box axes
     whose sides measure as the target's length and height."""
-    import trimesh
-
-    T, ext = trimesh.bounds.oriented_bounds(np.asarray(vertices, dtype=np.float64))
+    T, ext = oriented_bounds(np.asarray(vertices, dtype=np.float64))
     axes = np.asarray(T[:3, :3])
     j = int(np.argmax(np.abs(axes @ pick)))
     if abs(float(axes[j] @ pick)) < math.cos(math.radians(5.0)):

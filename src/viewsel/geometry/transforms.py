@@ -242,3 +242,51 @@ def angle_to_target(cam2world: np.ndarray, target: np.ndarray) -> np.ndarray:
     cross = np.linalg.norm(np.cross(z, r), axis=-1)
     dot = np.einsum("...i,...i->...", z, r)
     return np.arctan2(cross, dot)
+
+
+def oriented_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The oriented bounding box of points (n, 3), as ``trimesh.bounds.oriented_bounds`` gives it: (T (4, 4)
+    world to box, the box centred at the origin of its frame; extents (3,)), metres. Where the points span no
+    volume it is found in the space they do span, one or more extents 0: an exactly planar mesh by the
+    smallest rectangle around it in its plane (shapely's minimum rotated rectangle), points on a line by the
+    line, one point by itself. Non-finite points are one ViewselError."""
+    v = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if not len(v) or not np.all(np.isfinite(v)):
+        raise ViewselError("a geometry with no points, or with non-finite coordinates (NaN, infinity); re-export "
+                           "it from its modeller")
+    centre = v.mean(axis=0)
+    rel = v - centre
+    scale = max(float(np.abs(rel).max()), 1e-12)
+    _, s, vt = np.linalg.svd(rel / scale, full_matrices=True)
+    s = np.concatenate([s, np.zeros(3 - len(s))])
+    rank = int(np.sum(s > 1e-9 * max(float(s[0]), 1e-300)))
+    if rank == 3:
+        import trimesh
+
+        try:
+            T, ext = trimesh.bounds.oriented_bounds(v)
+            return np.asarray(T, dtype=np.float64), np.asarray(ext, dtype=np.float64)
+        except Exception:  # qhull refuses nearly flat hulls: the planar answer below is then the box's
+            rank = 2
+    axes = np.asarray(vt, dtype=np.float64)               # rows: the principal directions
+    if rank == 2:                                           # planar: the smallest rectangle in the plane
+        from shapely import MultiPoint
+
+        uv = rel @ axes[:2].T
+        rect = np.asarray(MultiPoint(uv).minimum_rotated_rectangle.exterior.coords)[:4]
+        e1 = rect[1] - rect[0]
+        a1 = e1 / max(np.linalg.norm(e1), 1e-300)
+        a2 = np.array([-a1[1], a1[0]])
+        u1, u2 = a1 @ axes[:2], a2 @ axes[:2]
+        axes = np.array([u1, u2, np.cross(u1, u2)])
+    elif rank == 1:                                         # a line: along it, any two axes across
+        axes = np.array([axes[0], axes[1], np.cross(axes[0], axes[1])])
+    elif rank == 0:
+        axes = np.eye(3)
+    local = rel @ axes.T
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    mid = (lo + hi) / 2.0
+    T = np.eye(4)
+    T[:3, :3] = axes
+    T[:3, 3] = -(axes @ centre) - mid
+    return T, hi - lo

@@ -287,6 +287,9 @@ def test_run_all_refuses_an_unknown_robot_before_extract_bim(tmp_path, cli_runne
         line = _one_line(cli_runner.invoke(cli_app, ["run-all", str(cfg), "--out", str(tmp_path / "run")]))
         assert line.startswith(f"error: {key}:"), line
         assert not (tmp_path / "run").exists()
+    res = _capped("run-all", cfg, "--out", tmp_path / "run")  # stderr to a pipe, as to a log file: not wrapped
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1 and len(lines[0]) > 100, res.stderr
 
 
 # --------------------------------------------------------------------------- one line for every usage and OS error

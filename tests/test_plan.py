@@ -440,8 +440,15 @@ def test_base_inside_an_object_and_bad_home(tmp_path):
     run_dir = write_site(tmp_path / "run")
     cfg = config_from_dict({"bim": "x.yaml", "robots": {"construction": {"base_position": [1.2, 0.0, 0.0]}}},
                            base_dir=tmp_path)
-    with pytest.raises(ViewselError, match=r"the robot's base \(\w+\) overlaps 'low_wall'"):
+    with pytest.raises(ViewselError, match=r"the robot's base \(\w+\) overlaps 'low_wall'") as e:
         run_stage("plan", run_dir, cfg)
+    assert not str(e.value).startswith("plan:")  # the runner says "plan: " once, where it runs the stage
+    from viewsel.run.registry import stage
+    from viewsel.run.runner import Runner
+
+    with pytest.raises(ViewselError) as e:
+        Runner(cfg).stage(stage("plan"), run_dir)
+    assert str(e.value).startswith("plan: the robot's base") and "plan: plan:" not in str(e.value)
     cfg = config_from_dict({"bim": "x.yaml", "robots": {"construction": {"home_q_deg": [0, -90, 90]}}},
                            base_dir=tmp_path)
     with pytest.raises(ViewselError, match="home_q_deg has 3 values, but the robot kr60_3_tracked has 6 joints"):

@@ -45,13 +45,15 @@ _state = {"verbose": False, "quiet": False, "json": False}
 
 
 def _consoles() -> None:
-    """Make the consoles for this command: stdout not hard-wrapped when piped (a table as wide as it needs, up
-    to 1000 columns, whatever $COLUMNS a terminal left behind), stderr quiet under --quiet."""
+    """Make the consoles for this command: stdout and stderr not hard-wrapped when piped or redirected (a table
+    as wide as it needs, up to 1000 columns, whatever $COLUMNS a terminal left behind), stderr quiet under
+    --quiet."""
     global console, err_console, _error_console
     width = None if sys.stdout.isatty() else 1000
     console = Console(width=width)
-    err_console = Console(stderr=True, quiet=_state["quiet"])
-    _error_console = Console(stderr=True)
+    err_width = None if sys.stderr.isatty() else 1000  # a log file gets whole lines, not 80 columns
+    err_console = Console(stderr=True, quiet=_state["quiet"], width=err_width)
+    _error_console = Console(stderr=True, width=err_width)
 
 
 def _stage_help(section: str) -> str:

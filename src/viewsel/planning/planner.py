@@ -441,7 +441,7 @@ class Planner:
             ow.close()
         if deep:
             c = deep[0]
-            raise ViewselError(f"plan: the robot's base ({c.link_a}) overlaps '{c.body_b}' by "
+            raise ViewselError(f"the robot's base ({c.link_a}) overlaps '{c.body_b}' by "
                                f"{-c.distance * 1000:.0f} mm at {self.base.key} {list(self.base.position)}; move "
                                "the base or the object")
 

@@ -327,8 +327,9 @@ def _plan_from_a_base(where: _Where, writer: _OpWriter, prog: _OpProgress, i: in
         where.site, where.q_now, where.last = site_after, q_after, (target, c)
         return stats
     why = f"; the best tried: {failures[0]}" if failures else ""
-    raise ViewselError(f"op {op_name(2 * i + 1, 'pick', target.name)}: {AUTO} found no base pose for "
-                       f"target '{target.name}' that plans ({len(tries)} tried){why}; place the base "
+    ops = f"{op_name(2 * i + 1, 'pick', target.name)}, {op_name(2 * i + 2, 'place', target.name)}"
+    raise ViewselError(f"target '{target.name}' (ops {ops}): {AUTO} found no base pose from which both its "
+                       f"ops plan ({len(tries)} tried){why}; place the base "
                        "(robots.construction.stations or base_position) or raise "
                        "robots.construction.auto_base_tries")
 

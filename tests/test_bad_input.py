@@ -364,3 +364,39 @@ def test_a_child_process_of_the_suite_that_hangs_fails_instead(monkeypatch):
         proc.wait()
     proc.kill()
     proc.wait(timeout=10)
+
+
+# --------------------------------------------------------------------------- degenerate geometry
+
+
+DEGENERATE = {
+    "a flat plate": (np.array([[-0.6, 0, -1.2], [0.6, 0, -1.2], [0.6, 0, 1.2], [-0.6, 0, 1.2]]),
+                     np.array([[0, 1, 2], [0, 2, 3]])),
+    "zero area": (np.array([[0.1, 0.2, 0.3]] * 3), np.array([[0, 1, 2]])),
+    "collinear": (np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]), np.array([[0, 1, 2]])),
+    "a NaN vertex": (np.array([[0.0, 0, 0], [1, 0, 0], [np.nan, 1, 0]]), np.array([[0, 1, 2]])),
+    "a single point": (np.array([[0.0, 0, 0]]), np.zeros((0, 3), dtype=np.int64)),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(DEGENERATE))
+def test_degenerate_geometry_through_extract_bim_is_a_result_or_one_line(kind, tmp_path, cli_runner, cli_app):
+    """A target or material whose mesh spans no volume (a bare plate, zero area, a line, a point) or holds a NaN
+    is extracted or refused in one line (exit 2), never an internal error."""
+    import yaml
+
+    config = make_small_config(tmp_path)
+    scene = tmp_path / "scene" / "small.yaml"
+    data = yaml.safe_load(scene.read_text())
+    V, F = DEGENERATE[kind]
+    write_ply(tmp_path / "scene" / "meshes" / "odd.ply", np.asarray(V, dtype=np.float64), F)
+    for obj in data["objects"]:
+        if obj["name"] in ("T1", "M1"):
+            obj["mesh"] = "meshes/odd.ply"
+    scene.write_text(yaml.safe_dump(data, sort_keys=False))
+    res = cli_runner.invoke(cli_app, ["extract-bim", str(scene), "--out", str(tmp_path / "run"), "--config",
+                                      str(config)])
+    if res.exit_code != 0:
+        line = _one_line(res)
+        assert "internal error" not in line and ("odd.ply" in line or "T1" in line or "M1" in line), line

@@ -476,8 +476,15 @@ def test_elements_too_close_to_the_robot_are_named_as_such(tmp_path):
 
     run_dir = write_site(tmp_path / "run", wall=False, radius=1.6)
     with pytest.raises(ViewselError, match="op 01_pick_T1: cannot pick .*robot/link_3 .*the arm folds into itself or "
-                                           "the element: it stands too close to the robot"):
+                                           r"the element: it stands (\d+\.\d+) m from the arm's first axis in plan, "
+                                           r"too close for a reach of (\d+\.\d+) m: move it .* about (\d+\.\d+) m "
+                                           r"farther, along \[[-+]\d\.\d\d, [-+]\d\.\d\d\]") as e:
         run_stage("plan", run_dir, site_config(tmp_path))
+    import re
+
+    dist, reach, more = (float(x) for x in re.search(r"stands (\S+) m .* reach of (\S+) m: .* about (\S+) m",
+                                                     str(e.value)).groups())
+    assert dist < 2 * reach / 3 and abs(dist + more - 2 * reach / 3) < 0.02  # by how much: to two thirds of it
 
 
 @pytest.mark.slow

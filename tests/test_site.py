@@ -170,6 +170,11 @@ def test_a_rhino_model_with_an_architects_layers(tmp_path):
     objs2 = {o.name for o in build_objects(read_site(tmp_path / "house.3dm",
                                                      load_config(_config(tmp_path, tmp_path / "house.3dm", site2))))}
     assert "T1" in objs2 and not {"Wall-South", "Wall-North"} & objs2
+    # a selector that matches many suggests the keys a Rhino file has, not IFC's
+    many = {**site, "targets": [{"select": {"layer": "Walls"}, "order": 1}]}
+    with pytest.raises(ViewselError, match=r"matches \d+ elements .*add keys \(layer, object_id, name, tag\)") as e:
+        read_site(tmp_path / "house.3dm", load_config(_config(tmp_path, tmp_path / "house.3dm", many)))
+    assert "global_id" not in str(e.value)
 
 
 # --------------------------------------------------------------------------- bad input: one line, exit 2

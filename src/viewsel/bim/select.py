@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import fnmatch
 import math
+from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import numpy as np
@@ -92,6 +93,11 @@ def _listing(objects: list[SourceObject], idx: list[int], most: int = 5) -> str:
     return ", ".join(names) + more
 
 
+KEYS_BY_FORMAT = {".ifc": "global_id, storey, ifc_class, tag", ".3dm": "layer, object_id, name, tag",
+                  ".yaml": "name, layer", ".yml": "name, layer"}
+"""The selector keys that tell elements apart in each format, for the hint of a selector that matches many."""
+
+
 def _exactly_one(selector, objects: list[SourceObject], key: str, path) -> int:
     idx = matching(selector, objects)
     if not idx:
@@ -99,7 +105,9 @@ def _exactly_one(selector, objects: list[SourceObject], key: str, path) -> int:
                            f"{path}` lists the names, classes, storeys and layers to select by")
     if len(idx) > 1:
         raise ViewselError(f"{key}.select {selector.describe()} matches {len(idx)} elements of {path} "
-                           f"({_listing(objects, idx)}); add keys (global_id, storey, ...) until it matches one")
+                           f"({_listing(objects, idx)}); add keys "
+                           f"({KEYS_BY_FORMAT.get(Path(str(path)).suffix.lower(), 'name, layer, tag')}) until it "
+                           "matches one")
     return idx[0]
 
 

@@ -380,8 +380,7 @@ class Planner:
         folded = "robot/" in reason and ("and robot/" in reason or f" and {material.name} " in reason
                                          or f"{material.name} and robot/" in reason)
         if folded:
-            hint = ("; the arm folds into itself or the element: it stands too close to the robot, move it (or the "
-                    f"base, {self.base.key}) farther away")
+            hint = "; the arm folds into itself or the element: " + self._too_close(material)
         elif "IK" in reason:
             hint = (f"; the robot cannot reach it from {self.base.key}: move the base or the material (its position; "
                     "site.materials.from_targets)")
@@ -392,6 +391,19 @@ class Planner:
             hint = f"; move the base ({self.base.key}) or the material, or lower plan.collision_margin"
         return ViewselError(f"op {name}: cannot pick material '{material.name}' and install it at target "
                             f"'{target.name}': {reason} (clearance {carry.pad * 100:.1f} cm){hint}")
+
+    def _too_close(self, material: SceneObject) -> str:
+        """How far the material stands from the arm's first axis and which way is away, in numbers: the robot's
+        grasps sit best near two thirds of its reach (the base search's preference)."""
+        centre = np.asarray(material.mesh_world()[0], dtype=np.float64).mean(axis=0)
+        d = centre[:2] - np.asarray(self.reach_origin[:2], dtype=np.float64)
+        dist = float(np.linalg.norm(d))
+        away = d / dist if dist > 1e-9 else np.array([1.0, 0.0])
+        want = 2.0 * float(self.reach) / 3.0
+        more = max(want - dist, 0.1)
+        return (f"it stands {dist:.2f} m from the arm's first axis in plan, too close for a reach of "
+                f"{self.reach:.2f} m: move it (or the base, {self.base.key}) about {more:.2f} m farther, along "
+                f"[{away[0]:+.2f}, {away[1]:+.2f}] (toward {want:.2f} m from the axis)")
 
     def _install_line(self, ow: OpWorld, q_i: np.ndarray, T_install: np.ndarray, T_pre_place: np.ndarray,
                       allowed: Pairs) -> tuple[Optional[np.ndarray], int, str]:

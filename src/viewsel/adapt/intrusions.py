@@ -129,24 +129,6 @@ class Intrusion:
             out[inside] = occluders.cloud_blocks(a, b, self.points, s.radius)
         return out
 
-    def near(self, a: np.ndarray, b: np.ndarray, reach: np.ndarray, state, t: np.ndarray,
-             floor_z: float = 0.0) -> np.ndarray:
-        """(n,) bool: segment a_i b_i passes within ``reach`` (n,) of the shape at ``state`` (int or (n,)): a
-        quick test that never says no for a segment some point within ``reach`` of which the shape blocks (a
-        person's capsule axis; a box's or a cloud's bounding ball)."""
-        s = self.spec
-        if s.kind == "person":  # seen from above: the segment's shadow passes near the foot (heights aside)
-            foot = np.atleast_2d(self.foot(np.broadcast_to(np.asarray(state, dtype=np.int64), (len(a),)), t))
-            a2, d2 = a[:, :2], b[:, :2] - a[:, :2]
-            dd = np.maximum(np.einsum("ij,ij->i", d2, d2), 1e-24)
-            u = np.clip(np.einsum("ij,ij->i", foot - a2, d2) / dd, 0.0, 1.0)
-            return np.linalg.norm(a2 + u[:, None] * d2 - foot, axis=1) <= s.radius + reach + 1e-9
-        ball, radius = self.bounds(0, t, floor_z)
-        d = b - a
-        dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-24)
-        u = np.clip(np.einsum("ij,ij->i", ball - a, d) / dd, 0.0, 1.0)
-        return np.linalg.norm(a + u[:, None] * d - ball, axis=1) <= radius + reach + 1e-9
-
     def shape_rows(self, states: np.ndarray, t: np.ndarray, floor_z: float = 0.0) -> tuple[int, np.ndarray, np.ndarray]:
         """The shape at each of ``states`` as ``adapt.kernels`` takes it: (kind code, (S, 15) rows, cloud (n, 3))."""
         states = np.asarray(states, dtype=np.int64).reshape(-1)
@@ -206,17 +188,6 @@ class Intrusion:
         first, last = self.window(t)
         states = np.asarray(states, dtype=np.int64)
         return states[(states >= first) & (states <= last)]
-
-    def bounds(self, state: int, t: np.ndarray, floor_z: float = 0.0) -> tuple[np.ndarray, float]:
-        """(centre (3,), radius): a ball holding the whole shape at ``state``, for a quick first test."""
-        s = self.spec
-        if s.kind == "person":
-            x, y = self.foot(state, t)
-            return np.array([x, y, floor_z + s.height / 2.0]), s.height / 2.0
-        if s.kind == "box":
-            return np.asarray(s.center, dtype=np.float64), float(np.linalg.norm(s.size)) / 2.0
-        lo, hi = self.points.min(axis=0), self.points.max(axis=0)
-        return (lo + hi) / 2.0, float(np.linalg.norm(hi - lo)) / 2.0 + s.radius
 
     def collides(self, base_xy: np.ndarray, radius: float, z0: float, z1: float, states: np.ndarray,
                  t: np.ndarray, floor_z: float = 0.0) -> np.ndarray:

@@ -12,7 +12,7 @@ Only the segments an intrusion can reach are tested exactly. The targets come in
 groups (a box's 8 corners, the element's P points) with a bounding ball each;
 a camera's segments to a group all lie within the ball's radius of the segment
 to its centre, so a pair whose centre segment stays farther than the ball's radius
-from the intrusion (``Intrusion.near``) is passed over.
+from the intrusion (grown by that radius: ``kernels.mark_hidden``) is passed over.
 """
 
 from __future__ import annotations
